@@ -39,8 +39,8 @@ import scipy.signal as ssig
 
 import previewctl as pc
 from previewctl.simulation import PlantBatch, simulate_batch
-from previewctl.simulation.linear import Exo, Mats, fold, preview_sum
-from previewctl.simulation.recursion import chunked, sequential
+from previewctl.simulation.kernels.linear import Exo, Mats, fold, preview_sum
+from previewctl.simulation.kernels.recursion import chunked, sequential
 from previewctl.simulation.signals import prepare
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))

@@ -288,10 +288,10 @@ def test_user_loop_updating_x_in_place(servo: pc.DiscreteSystem) -> None:
 
 
 def test_long_runs_use_the_compiled_loop_with_the_same_numbers(servo: pc.DiscreteSystem) -> None:
-    # simulate dispatches runs of FAST_ADAPTIVE_MIN_STEPS or more to adaptive.fastloop (numba);
+    # simulate dispatches runs of FAST_ADAPTIVE_MIN_STEPS or more to the compiled adaptive kernel (numba);
     # second route: the plain runtime loop (fast=False)
     pytest.importorskip("numba")
-    from previewctl.simulation.engine import FAST_ADAPTIVE_MIN_STEPS
+    from previewctl.simulation.kernels import FAST_ADAPTIVE_MIN_STEPS
 
     apc = pc.design_apc(servo, Q=20, R=1, horizon=7, gamma=27.36, Gamma=0.125)
     n = FAST_ADAPTIVE_MIN_STEPS

@@ -240,3 +240,46 @@ def test_incremental_closed_loop(servo: pc.DiscreteSystem, integral: pc.PreviewC
     assert np.abs(inc1.y - pos1.y).max() > 0.1
     assert np.abs(inc1.e[-1]).max() < 1e-6
     assert np.abs(pos1.e[-1]).max() < 1e-6
+
+
+def test_the_loop_tells_the_runtime_the_applied_input() -> None:
+    # the plain loop calls applied(u) after every step with u after saturation (docs of
+    # previewctl.simulation.kernels.plain): a runtime that asks for 5 under |u| <= 1 hears 1
+    from previewctl.runtime import RuntimeBase
+
+    class Pushes(RuntimeBase):
+        def __init__(self) -> None:
+            self.horizon, self.n, self.m, self.p, self.l, self.dt = 0, 4, 1, 1, 0, 0.2
+            self.heard: list[float] = []
+
+        def reset(self) -> None:
+            self.heard = []
+
+        def step(self, x, y, r_window, d_window=None):  # type: ignore[no-untyped-def]
+            return np.array([5.0])
+
+        def applied(self, u):  # type: ignore[no-untyped-def]
+            self.heard.append(float(u[0]))
+
+    rt = Pushes()
+    rt.heard = [99.0]  # reset() must clear it before the run
+    res = pc.simulate(pc.models.servomechanism(), rt, np.zeros(6), u_max=1.0, u_min=-1.0)
+    assert rt.heard == [1.0] * 6
+    assert res.u[:, 0].tolist() == [1.0] * 6
+
+
+def test_the_loop_checks_a_runtime_s_sampling_time() -> None:
+    from previewctl.runtime import RuntimeBase
+
+    class Slow(RuntimeBase):
+        def __init__(self) -> None:
+            self.horizon, self.n, self.m, self.p, self.l, self.dt = 0, 4, 1, 1, 0, 0.5
+
+        def reset(self) -> None:
+            pass
+
+        def step(self, x, y, r_window, d_window=None):  # type: ignore[no-untyped-def]
+            return np.zeros(1)
+
+    with pytest.raises(ValueError, match="designed for dt = 0.5"):
+        pc.simulate(pc.models.servomechanism(), Slow(), np.zeros(5))

@@ -479,7 +479,7 @@ def test_long_preview_cart_table_matches_plain_loop() -> None:
 
 @pytest.mark.parametrize("steps", [1, 3, 15, 16, 17, 250, 4097])
 def test_block_recursion_equals_step_by_step(steps: int) -> None:
-    from previewctl.simulation import recursion
+    from previewctl.simulation.kernels import recursion
 
     rng = np.random.default_rng(steps)
     Acl = rng.standard_normal((5, 5))
@@ -495,7 +495,7 @@ def test_block_recursion_equals_step_by_step(steps: int) -> None:
 
 
 def test_block_recursion_never_makes_nan_from_large_powers() -> None:
-    from previewctl.simulation import recursion
+    from previewctl.simulation.kernels import recursion
 
     # A_cl = 1e4: powers above 1e150 (i >= 38) would turn 0 * inf into NaN on a state that is
     # still exactly zero; the block is shortened to L = 37 (1e4^37 = 1e148) instead
@@ -522,9 +522,9 @@ def test_package_layout_keeps_the_import_path() -> None:
         assert name in sim.__all__
         assert getattr(pc, name) is getattr(sim, name)
     assert sim.simulate_batch.__module__ == "previewctl.simulation.batch"
-    from previewctl.simulation import _simulate_reference
+    from previewctl.simulation.kernels import plain_loop
 
-    assert _simulate_reference.__name__ == "simulate_reference"
+    assert plain_loop.__module__ == "previewctl.simulation.kernels.plain"
 
 
 def test_bench_simulate_quick_runs_and_writes_nothing() -> None:

@@ -9,6 +9,7 @@ recursions that stay fast for previews of thousands of samples.
 """
 
 from . import adaptive, models, plots, walking
+from ._version import __version__
 from .adaptive import AdaptiveController, design_apc, design_mrac
 from .assumptions import AssumptionCheck, AssumptionReport, check_assumptions
 from .design import PreviewController, design_preview, minimal_gamma
@@ -26,8 +27,6 @@ from .simulation import (
     simulate,
     simulate_batch,
 )
-
-__version__ = "0.1.0"
 
 __all__ = [
     "AdaptiveController",

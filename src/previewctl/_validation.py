@@ -117,3 +117,28 @@ def check_gamma(gamma: Any) -> float | None:
     if not np.isfinite(g) or g <= 0.0:
         raise ShapeError(f"gamma must be a positive finite number or None (LQ), got {gamma!r}")
     return g
+
+
+def vector(name: str, value: Any, size: int) -> FloatArray:
+    """``value`` as a float vector of shape ``(size,)``, or a ``ValueError`` naming ``name``."""
+    arr = np.asarray(value, dtype=float)
+    if arr.shape != (size,):
+        raise ValueError(f"{name} must have shape ({size},), got {arr.shape}")
+    return arr
+
+
+def window(name: str, value: Any, rows: int, cols: int) -> FloatArray:
+    """A preview window ``(rows, cols)`` (samples k..k+h by channels), or a ``ValueError``."""
+    arr = np.asarray(value, dtype=float)
+    if arr.shape != (rows, cols):
+        raise ValueError(
+            f"{name} must have shape ({rows}, {cols}) (samples k..k+h by channels), got {arr.shape}"
+        )
+    return arr
+
+
+def readonly(value: Any) -> FloatArray:
+    """A read-only float copy of ``value`` (the arrays of frozen results)."""
+    arr = np.array(value, dtype=float, copy=True)
+    arr.setflags(write=False)
+    return arr

@@ -17,7 +17,7 @@ from typing import Any, Literal, cast
 import click
 import numpy as np
 
-from . import __version__
+from ._version import __version__
 from .adaptive import AdaptiveController, design_apc, design_mrac
 from .assumptions import check_assumptions
 from .config import Config, ConfigError, load_config

@@ -45,12 +45,13 @@ from typing import Any, Literal, Protocol, runtime_checkable
 
 import numpy as np
 
-from ._validation import FloatArray
+from ._validation import FloatArray, vector, window
 from .design.controller import PreviewController
 
 __all__ = [
     "IncrementalPreviewRuntime",
     "PreviewRuntime",
+    "RuntimeBase",
     "RuntimeController",
     "runtime_for",
 ]
@@ -64,6 +65,19 @@ IMPLEMENTATIONS: tuple[str, ...] = ("positional", "incremental")
 @runtime_checkable
 class RuntimeController(Protocol):
     """What :func:`~previewctl.simulation.simulate` needs from a controller.
+
+    The required part is ``horizon``, ``m``, :meth:`reset`, :meth:`step` and
+    :meth:`record`. The library's runtimes derive from :class:`RuntimeBase`,
+    which adds what the simulation kernels use when it is there (a user's own
+    class may leave it out):
+
+    - ``n``, ``p``, ``l`` and ``dt``: the sizes and the sampling time of the
+      design model, checked against the plant before a run;
+    - ``applied(u)``: called after every :meth:`step` with the input the plant
+      really received (after saturation), for controllers that learn from it;
+    - ``kernel_data()``: a frozen description of the law (the design) that a
+      vectorized or compiled kernel of :mod:`previewctl.simulation.kernels` can
+      run instead of one :meth:`step` per sample, or ``None``.
 
     Attributes
     ----------
@@ -112,21 +126,32 @@ class RuntimeController(Protocol):
         ...
 
 
-# -- validation -----------------------------------------------------------
-def _vector(name: str, value: Any, size: int) -> FloatArray:
-    arr = np.asarray(value, dtype=float)
-    if arr.shape != (size,):
-        raise ValueError(f"{name} must have shape ({size},), got {arr.shape}")
-    return arr
+class RuntimeBase:
+    """The part of a runtime the kernels use beyond the protocol's minimum.
 
+    Subclasses set ``horizon, n, m, p, l`` and ``dt`` (``None`` when the
+    sampling time is unknown) in ``__init__`` and implement ``reset`` and
+    ``step``; the defaults here record nothing, ignore the applied input and
+    offer no kernel data (the plain loop runs them).
+    """
 
-def _window(name: str, value: Any, rows: int, cols: int) -> FloatArray:
-    arr = np.asarray(value, dtype=float)
-    if arr.shape != (rows, cols):
-        raise ValueError(
-            f"{name} must have shape ({rows}, {cols}) (samples k..k+h by channels), got {arr.shape}"
-        )
-    return arr
+    horizon: int
+    n: int
+    m: int
+    p: int
+    l: int
+    dt: float | None
+
+    def record(self) -> dict[str, Any]:
+        """Nothing to record: ``{}``."""
+        return {}
+
+    def applied(self, u: FloatArray) -> None:
+        """The input the plant received at the last step (after saturation); ignored here."""
+
+    def kernel_data(self) -> object | None:
+        """A frozen description of the law for a fast kernel, or ``None``: none here."""
+        return None
 
 
 def _check_initial(initial: str) -> None:
@@ -135,7 +160,7 @@ def _check_initial(initial: str) -> None:
 
 
 # -- the positional law (eq (2)) ---------------------------------------------
-class PreviewRuntime:
+class PreviewRuntime(RuntimeBase):
     """The preview controller of eq (2) at run time, in positional form.
 
     .. math::
@@ -171,6 +196,7 @@ class PreviewRuntime:
         self.m, self.n = (int(s) for s in ctrl.Kx.shape)
         self.p = int(ctrl.Kd.shape[2])
         self.l = 0 if ctrl.Kdist is None else int(ctrl.Kdist.shape[2])
+        self.dt = float(ctrl.system.dt)
         self._esum = np.zeros(self.p)
 
     def __repr__(self) -> str:
@@ -184,24 +210,24 @@ class PreviewRuntime:
         """Zero the error sum: the controller is back before ``k = 0``."""
         self._esum = np.zeros(self.p)
 
-    def record(self) -> dict[str, Any]:
-        """A fixed controller records nothing: ``{}``."""
-        return {}
+    def kernel_data(self) -> PreviewController | None:
+        """The design: a linear plant under it runs in the vectorized kernel."""
+        return self.controller
 
     def _inputs(
         self, x: Any, y: Any, r_window: Any, d_window: Any
     ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray | None]:
         h1 = self.horizon + 1
-        xv = _vector("x", x, self.n)
-        yv = _vector("y", y, self.p)
-        rw = _window("r_window", r_window, h1, self.p)
+        xv = vector("x", x, self.n)
+        yv = vector("y", y, self.p)
+        rw = window("r_window", r_window, h1, self.p)
         if self.l == 0:
             return xv, yv, rw, None
         if d_window is None:
             raise ValueError(
                 f"this controller previews the disturbance: pass d_window of shape ({h1}, {self.l})"
             )
-        return xv, yv, rw, _window("d_window", d_window, h1, self.l)
+        return xv, yv, rw, window("d_window", d_window, h1, self.l)
 
     def feedforward(self, r_window: FloatArray, d_window: FloatArray | None) -> FloatArray:
         """The preview terms ``sum_i Kd[i] r(k+i) + sum_i Kdist[i] d(k+i)``."""
@@ -296,6 +322,10 @@ class IncrementalPreviewRuntime(PreviewRuntime):
         super().__init__(ctrl)
         self.initial = initial
         self.reset()
+
+    def kernel_data(self) -> None:
+        """No vectorized kernel: the incremental law runs step by step."""
+        return None
 
     def __repr__(self) -> str:
         return f"IncrementalPreviewRuntime({self.controller!r}, initial={self.initial!r})"

@@ -20,23 +20,17 @@ from typing import Any
 
 import numpy as np
 
-from .._validation import FloatArray
+from .._validation import FloatArray, readonly, vector, window
 from ..design.controller import PreviewController
 from ..errors import DesignError
 from ..model import DiscreteSystem
-from ..runtime import _vector, _window
+from ..runtime import RuntimeBase
 from .error_models import ErrorModel, ModelFollowing, NominalClosedLoop, ServoTracking
 from .laws import AdaptationLaw
 
 __all__ = ["AdaptiveController", "AdaptiveRuntime"]
 
 Regressor = Callable[[FloatArray, FloatArray, FloatArray, "FloatArray | None"], FloatArray]
-
-
-def _ro(a: FloatArray) -> FloatArray:
-    a = np.array(a, dtype=float, copy=True)
-    a.setflags(write=False)
-    return a
 
 
 @dataclass(frozen=True, eq=False, repr=False)
@@ -196,7 +190,7 @@ class AdaptiveController:
                 "the ideal gains differ from the initial ones in entries that are not adapted "
                 f"(by {fixed_miss:.3g}); adapt them (adapt='all') to have an ideal parameter error"
             )
-        return dataclasses.replace(self, ideal_gains=_ro(K_ideal))
+        return dataclasses.replace(self, ideal_gains=readonly(K_ideal))
 
     def _ideal_target(self, plant: DiscreteSystem) -> FloatArray:
         """The matrix ``B_t K*`` must equal, from the matching conditions."""
@@ -215,7 +209,7 @@ class AdaptiveController:
         return target
 
 
-class AdaptiveRuntime:
+class AdaptiveRuntime(RuntimeBase):
     """Adaptive control at run time: the update law applied sample by sample.
 
     Per sample ``k``: the error sum (integral form), the regressor
@@ -237,6 +231,7 @@ class AdaptiveRuntime:
         self.m = design.m
         sysm = design.system
         self.n, self.p = sysm.n, sysm.p
+        self.dt: float | None = float(sysm.dt)
         self.l = 0
         for name, i, j in design.blocks:
             if name == "d":
@@ -270,16 +265,20 @@ class AdaptiveRuntime:
     def record(self) -> dict[str, Any]:
         return dict(self._rec)
 
+    def kernel_data(self) -> AdaptiveController:
+        """The design: a linear plant under it may run in the compiled adaptive kernel."""
+        return self.design
+
     def step(
         self, x: Any, y: Any, r_window: Any, d_window: Any = None
     ) -> FloatArray:
         """One sample of the adaptive law; returns ``u(k)``."""
         d = self.design
         law = d.law
-        xv = _vector("x", x, self.n)
-        yv = _vector("y", y, self.p)
-        rw = _window("r_window", r_window, self.horizon + 1, self.p)
-        dw = _window("d_window", d_window, self.horizon + 1, self.l) if self.l else None
+        xv = vector("x", x, self.n)
+        yv = vector("y", y, self.p)
+        rw = window("r_window", r_window, self.horizon + 1, self.p)
+        dw = window("d_window", d_window, self.horizon + 1, self.l) if self.l else None
         if d.integral:
             self._s = self._s + (yv - rw[0])
         zeta = d.regressor(xv, self._s, rw, dw)

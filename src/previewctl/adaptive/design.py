@@ -8,11 +8,12 @@ import numpy as np
 import scipy.linalg as sla
 
 from .._validation import FloatArray, as_matrix, check_shape, weight_matrix
+from .._validation import readonly as _ro
 from ..augmentation import build_problem
 from ..design.preview import _as_system, design_preview
 from ..design.riccati import solve_dare
 from ..errors import DesignError, ShapeError
-from .controller import AdaptiveController, _ro
+from .controller import AdaptiveController
 from .laws import AdaptationLaw, adaptation_gain
 
 __all__ = ["design_apc", "design_mrac"]

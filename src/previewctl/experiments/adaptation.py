@@ -61,11 +61,11 @@ import numpy as np
 
 from .._validation import FloatArray
 from ..adaptive import AdaptiveController, design_apc, design_mrac
+from ..adaptive.gain_rule import gamma_by_rule
 from ..design import PreviewController, design_preview
 from ..metrics import step_metrics
 from ..model import DiscreteSystem
 from ..models import SERVO_PAPER, servomechanism
-from ..reproduce.common import gamma_by_rule
 from ..simulation import SimulationResult, simulate
 
 __all__ = [

@@ -38,6 +38,7 @@ from typing import Any, Literal
 import numpy as np
 
 from ..model import DiscreteSystem
+from ..nonlinear import NonlinearPlant
 
 __all__ = [
     "HELICOPTER_PARAMETERS",
@@ -164,8 +165,6 @@ def helicopter_nonlinear(
     voltages, as in the linear model. Linearized at the equilibrium this plant is
     :func:`helicopter_continuous` of the same variant (tested).
     """
-    from ..simulation import NonlinearPlant
-
     P = params
     Bt = P.input_matrix(variant) * np.array([[P.J_p], [P.J_y]])  # torques per volt
     v_e = P.equilibrium_voltages(variant)

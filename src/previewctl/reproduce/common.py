@@ -1,4 +1,7 @@
-"""What the two benchmarks share: metric rows, the rule for Gamma, the paper's conventions."""
+"""What the two benchmarks share: metric rows and the paper's conventions.
+
+The rule for Gamma is :func:`previewctl.adaptive.gain_rule.gamma_by_rule`.
+"""
 
 from __future__ import annotations
 
@@ -8,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from ..adaptive import AdaptiveController
+from ..adaptive.gain_rule import gamma_by_rule
 from ..metrics import step_metrics
 from ..simulation import SimulationResult
 from .paper import PAPER_TABLES
@@ -121,23 +124,3 @@ def metric_rows(
                 )
             )
     return rows
-
-
-def gamma_by_rule(fixed: AdaptiveController, res: SimulationResult, *, adapted: Any = None) -> float:
-    """``g = 1 / max_k |zeta_a(k)|^2`` along the nominal run of the design with ``Gamma = 0``.
-
-    With ``Gamma = g I`` the normalized law's ``zeta' Gamma zeta <= 1`` on the
-    nominal run: at the largest regressor one update makes half of a full
-    one-step correction. The rule looks at no result that is reported.
-    ``adapted`` (bool, regressor length) marks ``zeta_a``; by default the
-    preview window for APC (``adapt="preview"``) and everything for MRAC.
-    """
-    zeta = fixed.regressors_along(res)
-    if adapted is None:
-        adapted = np.zeros(zeta.shape[1], dtype=bool)
-        names = ("r",) if fixed.kind == "apc" else ("x", "r")
-        for name, i, j in fixed.blocks:
-            if name in names:
-                adapted[i:j] = True
-    peak = float(np.max(np.sum(zeta[:, np.asarray(adapted, dtype=bool)] ** 2, axis=1)))
-    return 1.0 / peak

@@ -21,18 +21,26 @@ The reference and the previewed disturbance are held at their last value past
 the end of the given arrays; all initial conditions are zero unless given.
 
 Modules: :mod:`.plants` (what is driven), :mod:`.signals` (the exogenous
-inputs and their checks), :mod:`.loop` (the plain loop, one
-``controller.step`` per sample), :mod:`.linear` and :mod:`.recursion` (the
-vectorized loop of a linear plant under a fixed design), :mod:`.engine`
-(:func:`simulate`), :mod:`.batch` (:func:`simulate_batch`), :mod:`.result`.
+inputs and their checks), :mod:`.kernels` (the kernel layer: the plain loop,
+one ``controller.step`` per sample, and the vectorized and compiled kernels
+chosen by the runtime's ``kernel_data()``), :mod:`.engine` (:func:`simulate`),
+:mod:`.batch` (:func:`simulate_batch`), :mod:`.result`.
 """
 
 from .batch import BatchResult, simulate_batch
 from .engine import simulate
-from .loop import simulate_reference as _simulate_reference  # noqa: F401 - the plain loop, for tests
 from .plants import NonlinearPlant, PlantBatch
 from .result import SimulationError, SimulationResult
 from .signals import NoiseSpec
+
+
+def __getattr__(name: str) -> object:
+    # the compiled adaptive kernel imports numba: load it on first use
+    if name == "simulate_adaptive_linear":
+        from .kernels.adaptive import simulate_adaptive_linear
+
+        return simulate_adaptive_linear
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 __all__ = [
     "BatchResult",
@@ -42,5 +50,6 @@ __all__ = [
     "SimulationError",
     "SimulationResult",
     "simulate",
+    "simulate_adaptive_linear",
     "simulate_batch",
 ]

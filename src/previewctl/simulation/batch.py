@@ -29,10 +29,10 @@ import numpy as np
 from .._validation import FloatArray
 from ..design.controller import PreviewController
 from ..runtime import PreviewRuntime
-from . import batch_loop
-from .batch_loop import time_major
 from .engine import check_runtime
-from .linear import Exo, Mats, first_bad, fold, preview_sum_batch, simulate_linear
+from .kernels import batch as batch_loop
+from .kernels.batch import time_major
+from .kernels.linear import Exo, Mats, first_bad, fold, preview_sum_batch, simulate_linear
 from .plants import Dims, PlantBatch
 from .result import SimulationResult, readonly
 from .signals import BatchSignals, check_bound, prepare_batch, saturated
@@ -232,7 +232,7 @@ def simulate_batch(
     (the same results, up to round-off, as
     ``simulate(plants.system(i), design_i, reference_i, ...)``), all members
     at once: the time loop is outside and each step advances every member
-    with one elementwise product (see :mod:`previewctl.simulation.recursion`).
+    with one elementwise product (see :mod:`previewctl.simulation.kernels.recursion`).
 
     Parameters
     ----------

@@ -2,19 +2,15 @@
 
 from __future__ import annotations
 
-import importlib.util
 import math
 from typing import Any, Literal
 
 import numpy as np
 
-from ..design.controller import PreviewController
-from ..model import DiscreteSystem
-from ..runtime import PreviewRuntime, RuntimeController, runtime_for
-from .linear import simulate_linear
-from .loop import simulate_reference
+from ..runtime import RuntimeController, runtime_for
+from .kernels import fast_kernel, plain_loop
 from .plants import Dims, Plant, dims
-from .result import SimulationResult, Trace, divergence_error, make_result
+from .result import SimulationResult, divergence_error, make_result
 from .signals import check_bound, prepare
 
 __all__ = ["simulate"]
@@ -24,45 +20,28 @@ ON_DIVERGENCE: tuple[str, ...] = ("raise", "flag")
 
 
 def check_runtime(rt: RuntimeController, dm: Dims) -> None:
-    """The controller fits the plant: sizes, previewed disturbance, sampling time."""
+    """The controller fits the plant: sizes, previewed disturbance, sampling time.
+
+    ``m`` is always checked; ``n``, ``p``, ``l`` and ``dt`` when the runtime
+    gives them (:class:`~previewctl.runtime.RuntimeBase`; ``dt = None`` skips
+    the sampling-time check).
+    """
     if rt.m != dm.m:
         raise ValueError(f"the controller has m = {rt.m} inputs, the plant m = {dm.m}")
-    from ..adaptive import AdaptiveRuntime
-
-    if isinstance(rt, PreviewRuntime):
-        dt = rt.controller.system.dt
-    elif isinstance(rt, AdaptiveRuntime):
-        dt = rt.design.system.dt
-    else:
-        return
-    got = (rt.n, rt.p)
-    if got != (dm.n, dm.p):
-        raise ValueError(f"the controller was designed for (n, p) = {got}, the plant has {(dm.n, dm.p)}")
-    if rt.l not in (0, dm.l):
-        raise ValueError(f"the controller previews l = {rt.l} disturbances, the plant has {dm.l}")
-    if not math.isclose(dt, dm.dt, rel_tol=1e-9):
+    n, p = getattr(rt, "n", None), getattr(rt, "p", None)
+    if n is not None and p is not None and (n, p) != (dm.n, dm.p):
+        raise ValueError(f"the controller was designed for (n, p) = {(n, p)}, the plant has {(dm.n, dm.p)}")
+    l = getattr(rt, "l", 0)
+    if l not in (0, dm.l):
+        raise ValueError(f"the controller previews l = {l} disturbances, the plant has {dm.l}")
+    dt = getattr(rt, "dt", None)
+    if dt is not None and not math.isclose(dt, dm.dt, rel_tol=1e-9):
         raise ValueError(f"the controller was designed for dt = {dt:g}, the plant samples at {dm.dt:g}")
 
 
 def _check_on_divergence(on_divergence: str) -> None:
     if on_divergence not in ON_DIVERGENCE:
         raise ValueError(f"on_divergence must be one of {ON_DIVERGENCE}, got {on_divergence!r}")
-
-
-#: runs at least this long use the compiled adaptive loop (previewctl.adaptive.fastloop) when
-#: numba is installed; shorter ones use the plain loop, which needs no compilation (numba's
-#: first compile takes seconds)
-FAST_ADAPTIVE_MIN_STEPS = 5000
-
-
-def _fast_adaptive(controller: Any, sig: Any) -> bool:
-    from ..adaptive import AdaptiveController
-
-    return (
-        isinstance(controller, AdaptiveController)
-        and sig.noise_y.shape[0] >= FAST_ADAPTIVE_MIN_STEPS
-        and importlib.util.find_spec("numba") is not None
-    )
 
 
 def simulate(
@@ -131,11 +110,13 @@ def simulate(
         Raise :class:`SimulationError`, or return the run up to the
         divergence with ``diverged=True`` and ``diverged_at=k``.
     fast : bool
-        For a ``DiscreteSystem`` plant and a ``PreviewController`` (not a
-        runtime object), use the vectorized path (precomputed preview sums,
-        the law folded into a linear recursion evaluated block by block, see
-        :mod:`previewctl.simulation.recursion`); it agrees with the plain
-        loop to round-off. ``False`` always runs the plain loop.
+        Let :func:`~previewctl.simulation.kernels.fast_kernel` pick a faster
+        kernel for the runtime's law when there is one: for a
+        ``DiscreteSystem`` plant, the vectorized recursion of a fixed preview
+        law (:mod:`previewctl.simulation.kernels.recursion`) and, for runs of
+        ``FAST_ADAPTIVE_MIN_STEPS`` or more with numba installed, the compiled
+        adaptive loop. They agree with the plain loop to round-off. ``False``
+        always runs the plain loop.
 
     Returns
     -------
@@ -182,15 +163,9 @@ def simulate(
     }
     sig = prepare(dm.sizes, rt.horizon, reference, kw)
     rt.reset()
+    kernel = fast_kernel(rt, plant, sig) if fast else None
     with np.errstate(over="ignore", invalid="ignore"):
-        if fast and isinstance(plant, DiscreteSystem) and isinstance(controller, PreviewController):
-            trace = simulate_linear(plant, controller, sig, bound)
-        elif fast and isinstance(plant, DiscreteSystem) and _fast_adaptive(controller, sig):
-            from ..adaptive.fastloop import adaptive_trace  # lazy: imports numba
-
-            trace = Trace(**adaptive_trace(plant, controller, sig, bound))
-        else:
-            trace = simulate_reference(plant, rt, sig, bound)
+        trace = plain_loop(plant, rt, sig, bound) if kernel is None else kernel(bound)
     res = make_result(trace, sig, dm.dt)
     if trace.diverged_at is not None and on_divergence == "raise":
         raise divergence_error(trace, res, dm.dt)

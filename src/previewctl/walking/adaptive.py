@@ -43,7 +43,7 @@ Conventions, chosen so that an adaptive walk is comparable with the fixed one:
   the whole ``[x; s; r(k..k+h)]`` for ``adapt="all"``). Then
   ``zeta' Gamma zeta <= 1`` on the nominal walk: at its largest regressor an
   update of the normalized law makes half of a full one-step correction.
-  It is the rule of :func:`previewctl.reproduce.common.gamma_by_rule`,
+  It is the rule of :func:`previewctl.adaptive.gain_rule.gamma_by_rule`,
   extended to ``adapt="all"`` (that function counts the window only).
 """
 
@@ -59,6 +59,7 @@ import numpy as np
 from .._validation import FloatArray
 from ..adaptive import AdaptiveController, AdaptiveRuntime, design_apc
 from ..adaptive.error_models import NominalClosedLoop
+from ..adaptive.gain_rule import gamma_from_energy
 from ..design import PreviewController
 from ..model import DiscreteSystem
 from ..simulation import simulate
@@ -161,7 +162,7 @@ def adaptive_gamma_rule(
     started at :func:`rest_offset` for ``start="rest"``) and ``zeta_a`` its
     adapted entries (the window for ``adapt="preview"``, all for ``"all"``).
     Looks at no mismatched run. For ``adapt="preview"`` it equals
-    :func:`previewctl.reproduce.common.gamma_by_rule` on the same run.
+    :func:`previewctl.adaptive.gain_rule.gamma_by_rule` on the same run.
 
     Raises
     ------
@@ -182,10 +183,7 @@ def adaptive_gamma_rule(
         if start == "rest":
             s = s + rest_offset(ctrl, r)[None, :]
         energy = energy + np.sum(X * X, axis=1) + s * s
-    peak = energy.max(axis=0)
-    if not np.all(peak > 0.0):
-        raise ValueError("the rule for Gamma needs a reference that moves (the nominal regressor is zero)")
-    return np.asarray(1.0 / peak, dtype=float)
+    return gamma_from_energy(energy)
 
 
 # -- the result ---------------------------------------------------------------------

@@ -41,14 +41,14 @@ and, with ideal gains, the Lyapunov function (24) and the check of (14).
 Two implementations of the one algorithm, chosen by ``backend``:
 
 ``"numba"``
-    A ``numba.njit(cache=True)`` kernel (:mod:`._loop_compiled`): explicit
+    A ``numba.njit(cache=True)`` kernel (:mod:`._adaptive_compiled`): explicit
     loops, no allocation per step, no ``fastmath``. Its sums run in another
     order than numpy's BLAS calls, so it agrees with the plain loop to
     round-off (1e-14 of each signal's scale in the tests). numba is
     optional: ``pip install 'previewctl[fast]'``.
 ``"numpy"``
     The same steps as :class:`~previewctl.adaptive.controller.AdaptiveRuntime`
-    writes them, one Python iteration per sample (:mod:`._loop_numpy`); in
+    writes them, one Python iteration per sample (:mod:`._adaptive_numpy`); in
     practice it reproduces the plain loop bit for bit. ``"auto"`` (default)
     uses it when numba is not importable.
 
@@ -70,7 +70,7 @@ Examples
 --------
 >>> import numpy as np
 >>> import previewctl as pc
->>> from previewctl.adaptive.fastloop import simulate_adaptive_linear
+>>> from previewctl.simulation.kernels.adaptive import simulate_adaptive_linear
 >>> servo = pc.models.servomechanism()
 >>> apc = pc.design_apc(servo, Q=20, R=1, horizon=7, gamma=27.36, Gamma=0.01)
 >>> r = np.r_[np.zeros(25), np.ones(275)]
@@ -88,10 +88,12 @@ from typing import Any, Literal
 
 import numpy as np
 
-from .._validation import FloatArray
-from ..model import DiscreteSystem
-from . import _loop_compiled, _loop_numpy
-from ._loop_compiled import (
+from ..._validation import FloatArray
+from ...adaptive.controller import AdaptiveController
+from ...model import DiscreteSystem
+from ..signals import check_bound, prepare
+from . import _adaptive_compiled, _adaptive_numpy
+from ._adaptive_compiled import (
     B_DW,
     B_R0,
     B_RW,
@@ -115,14 +117,13 @@ from ._loop_compiled import (
     O_STRIDE,
     REASONS,
 )
-from .controller import AdaptiveController
 
 __all__ = ["BACKENDS", "HAVE_NUMBA", "Backend", "adaptive_trace", "simulate_adaptive_linear"]
 
 Backend = Literal["auto", "numba", "numpy"]
 BACKENDS: tuple[str, ...] = ("auto", "numba", "numpy")
 #: True when numba is importable: ``backend="auto"`` then runs the compiled kernel.
-HAVE_NUMBA: bool = _loop_compiled.HAVE_NUMBA
+HAVE_NUMBA: bool = _adaptive_compiled.HAVE_NUMBA
 
 
 # -- setting up ---------------------------------------------------------------------------------
@@ -283,10 +284,10 @@ def adaptive_trace(
         LYAPP, COND,
     ]
     if compiled:
-        stop, code = _loop_compiled.loop(*args)
+        stop, code = _adaptive_compiled.loop(*args)
     else:
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-            stop, code = _loop_numpy.loop(*args)
+            stop, code = _adaptive_numpy.loop(*args)
     k_end = N if stop < 0 else int(stop)
     extra: dict[str, FloatArray] = {"ePe": EPE[:k_end]}
     if record_gains:
@@ -360,9 +361,7 @@ def simulate_adaptive_linear(
         with ideal gains), ``diverged_at`` (``None`` or the step) and
         ``reason``.
     """
-    # simulate's own checks (imported here: the simulation package may import this module)
-    from ..simulation.signals import check_bound, prepare
-
+    # simulate's own checks
     bound = check_bound(divergence_bound)
     if not isinstance(plant, DiscreteSystem):
         raise TypeError(f"plant must be a DiscreteSystem, got {type(plant).__name__}")

@@ -1,6 +1,6 @@
 """The adaptive closed loop in numpy: the fallback of the compiled kernel without numba.
 
-:func:`loop` takes the arguments of :func:`previewctl.adaptive._loop_compiled.loop`
+:func:`loop` takes the arguments of :func:`previewctl.simulation.kernels._adaptive_compiled.loop`
 and runs the same algorithm with vector operations, one Python iteration per
 sample, written as :class:`~previewctl.adaptive.controller.AdaptiveRuntime`
 writes it.
@@ -13,8 +13,8 @@ import math
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
-from .._validation import FloatArray
-from ._loop_compiled import (
+from ..._validation import FloatArray
+from ._adaptive_compiled import (
     B_R0,
     B_RW,
     B_S,
@@ -54,7 +54,7 @@ def loop(
     X: FloatArray, U: FloatArray, Y: FloatArray, YM: FloatArray, G: FloatArray, EPE: FloatArray,
     LYAP: FloatArray, LYAPP: FloatArray, COND: FloatArray,
 ) -> tuple[int, int]:
-    """The loop of :func:`~previewctl.adaptive._loop_compiled.loop` with vector operations."""
+    """The loop of :func:`~previewctl.simulation.kernels._adaptive_compiled.loop` with vector operations."""
     N, m, p, nz = X.shape[0], B.shape[1], C.shape[0], K0.shape[1]
     model, integral = int(opts[O_MODEL]), bool(opts[O_INTEGRAL])
     normalized = bool(opts[O_NORMALIZED]) and bool(opts[O_ACTIVE])

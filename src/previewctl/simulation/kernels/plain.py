@@ -10,13 +10,13 @@ from typing import Any
 
 import numpy as np
 
-from .._validation import FloatArray
-from ..runtime import RuntimeController
-from .plants import Plant, plant_ops
-from .result import Trace
-from .signals import Signals
+from ..._validation import FloatArray
+from ...runtime import RuntimeController
+from ..plants import Plant, plant_ops
+from ..result import Trace
+from ..signals import Signals
 
-__all__: list[str] = []
+__all__ = ["plain_loop"]
 
 
 def state_problem(x: FloatArray, bound: float) -> str:
@@ -37,14 +37,19 @@ def stack_records(records: list[dict[str, Any]]) -> dict[str, FloatArray]:
     return {k: np.stack([np.asarray(rec[k], dtype=float) for rec in records]) for k in sorted(keys)}
 
 
-def simulate_reference(plant: Plant, rt: RuntimeController, sig: Signals, bound: float) -> Trace:
-    """The plain loop: one ``controller.step`` per sample, exactly as documented."""
+def plain_loop(plant: Plant, rt: RuntimeController, sig: Signals, bound: float) -> Trace:
+    """The plain loop: one ``controller.step`` per sample, exactly as documented.
+
+    After each step the runtime's ``applied(u)`` (when it has one) receives the
+    input after saturation, before the unmeasured input disturbance ``w_u``.
+    """
     N, h1 = sig.steps, rt.horizon + 1
     n, m, p = sig.x0.shape[0], sig.u_lo.shape[0], sig.r.shape[1]
     X, U, Y, YM = np.empty((N, n)), np.empty((N, m)), np.empty((N, p)), np.empty((N, p))
     records: list[dict[str, Any]] = []
     output, advance = plant_ops(plant)
     use_d = sig.d.shape[1] > 0
+    applied = getattr(rt, "applied", None)
     x, u_prev = sig.x0.copy(), np.zeros(m)
     stop, reason = None, ""
     for k in range(N):
@@ -61,6 +66,8 @@ def simulate_reference(plant: Plant, rt: RuntimeController, sig: Signals, bound:
             stop, reason = k, "the controller returned a non-finite u"
             break
         u = np.clip(uc, sig.u_lo, sig.u_hi)
+        if applied is not None:
+            applied(u)
         up = u + sig.w_u[k]
         y = output(x, up)
         if not np.all(np.isfinite(y)):

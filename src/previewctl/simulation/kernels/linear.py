@@ -25,12 +25,12 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.signal as ssig
 
-from .._validation import FloatArray
-from ..design.controller import PreviewController
-from ..model import DiscreteSystem
+from ..._validation import FloatArray
+from ...design.controller import PreviewController
+from ...model import DiscreteSystem
+from ..result import Trace
+from ..signals import Signals
 from . import recursion
-from .result import Trace
-from .signals import Signals
 
 __all__: list[str] = []
 

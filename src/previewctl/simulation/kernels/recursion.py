@@ -25,7 +25,7 @@ was chosen on measurements (``benchmarks/bench_simulate.py``):
   ~5e4 for the cart-table loop and its nearly double pole at 0.983.)
 * saturation: one step at a time with the clip (:func:`saturated`).
 
-A large batch of plants takes another route, :mod:`.batch_loop`.
+A large batch of plants takes another route, :mod:`.batch`.
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ import math
 
 import numpy as np
 
-from .._validation import FloatArray
+from ..._validation import FloatArray
 
 __all__: list[str] = []
 

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._validation import FloatArray
+from ..._validation import FloatArray
 from .linear import Exo, Loop, Mats
 
 __all__: list[str] = []

@@ -1,0 +1,96 @@
+"""The kernel layer: every closed loop of :mod:`previewctl.simulation` runs here.
+
+A *kernel* advances the loop of the :mod:`previewctl.simulation` docstring over
+a whole run and returns a :class:`~previewctl.simulation.result.Trace`. There
+is one interface between a runtime controller and the kernels:
+
+- :func:`plain_loop` (:mod:`.plain`) runs **any** runtime controller on any
+  plant, one ``step`` per sample; it is the reference every other kernel is
+  tested against, and the only kernel a new controller kind needs;
+- a runtime may describe its law by ``kernel_data()`` (a frozen design
+  object, see :class:`~previewctl.runtime.RuntimeBase`); :func:`fast_kernel`
+  maps that data to a faster kernel of the same loop when one exists:
+
+  ========================================  ==========================================
+  ``kernel_data()``                         kernel
+  ========================================  ==========================================
+  :class:`~previewctl.PreviewController`    :mod:`.linear` + :mod:`.recursion`
+                                            (the law folded into a linear recursion)
+  :class:`~previewctl.AdaptiveController`   :mod:`.adaptive` (numba :mod:`._adaptive_compiled`,
+                                            numpy twin :mod:`._adaptive_numpy`)
+  ========================================  ==========================================
+
+  :mod:`.batch` runs many linear plants under fixed laws at once
+  (:func:`~previewctl.simulation.simulate_batch`).
+
+The choice is made by :func:`functools.singledispatch` on the type of the
+kernel data, so a new kind of law registers its kernel here without touching
+:func:`~previewctl.simulation.simulate`.
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib.util
+from collections.abc import Callable
+from typing import Any
+
+from ...adaptive.controller import AdaptiveController
+from ...design.controller import PreviewController
+from ...model import DiscreteSystem
+from ..result import Trace
+from ..signals import Signals
+from .plain import plain_loop
+
+__all__ = ["FAST_ADAPTIVE_MIN_STEPS", "Kernel", "fast_kernel", "plain_loop"]
+
+#: A kernel bound to its plant, law and signals: ``kernel(divergence_bound) -> Trace``.
+Kernel = Callable[[float], Trace]
+
+#: runs at least this long use the compiled adaptive loop when numba is installed; shorter ones
+#: use the plain loop, which needs no compilation (numba's first compile takes seconds)
+FAST_ADAPTIVE_MIN_STEPS = 5000
+
+
+def fast_kernel(rt: Any, plant: Any, sig: Signals) -> Kernel | None:
+    """A faster kernel for ``rt``'s law on ``plant``, or ``None`` (then the plain loop runs).
+
+    Parameters
+    ----------
+    rt : RuntimeController
+        Asked for ``kernel_data()``; runtimes without it get ``None``.
+    plant : DiscreteSystem or NonlinearPlant
+    sig : Signals
+        The checked signals of the run.
+    """
+    data_of = getattr(rt, "kernel_data", None)
+    data = data_of() if callable(data_of) else None
+    if data is None:
+        return None
+    return _kernel_for(data, plant, sig)
+
+
+@functools.singledispatch
+def _kernel_for(data: object, plant: Any, sig: Signals) -> Kernel | None:
+    """No kernel registered for this kind of law: the plain loop runs it."""
+    return None
+
+
+@_kernel_for.register
+def _fixed(data: PreviewController, plant: Any, sig: Signals) -> Kernel | None:
+    if not isinstance(plant, DiscreteSystem):
+        return None
+    from .linear import simulate_linear
+
+    return lambda bound: simulate_linear(plant, data, sig, bound)
+
+
+@_kernel_for.register
+def _adaptive(data: AdaptiveController, plant: Any, sig: Signals) -> Kernel | None:
+    if not isinstance(plant, DiscreteSystem) or sig.steps < FAST_ADAPTIVE_MIN_STEPS:
+        return None
+    if importlib.util.find_spec("numba") is None:
+        return None
+    from .adaptive import adaptive_trace
+
+    return lambda bound: Trace(**adaptive_trace(plant, data, sig, bound))
