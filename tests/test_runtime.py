@@ -281,5 +281,5 @@ def test_the_loop_checks_a_runtime_s_sampling_time() -> None:
         def step(self, x, y, r_window, d_window=None):  # type: ignore[no-untyped-def]
             return np.zeros(1)
 
-    with pytest.raises(ValueError, match="designed for dt = 0.5"):
+    with pytest.raises(ValueError, match=r"designed for dt = 0\.5"):
         pc.simulate(pc.models.servomechanism(), Slow(), np.zeros(5))

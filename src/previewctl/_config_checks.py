@@ -7,7 +7,6 @@ starts with: ``design.horizon: expected a non-negative integer, got -3``.
 
 from __future__ import annotations
 
-import difflib
 import math
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -15,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from ._validation import FloatArray
+from .options import choices, close_match
 
 __all__ = [
     "ConfigError",
@@ -74,9 +74,14 @@ def integer(key: str, value: Any, *, minimum: int = 0) -> int:
     return value
 
 
-def choice(key: str, value: Any, choices: Sequence[str]) -> str:
-    if not isinstance(value, str) or value not in choices:
-        raise expected(key, "one of " + ", ".join(f'"{c}"' for c in choices), value)
+def choice(key: str, value: Any, allowed: Any) -> str:
+    """``value`` if it is one of ``allowed``: a tuple of strings or an alias of :mod:`previewctl.options`."""
+    names: tuple[str, ...] = tuple(allowed) if isinstance(allowed, tuple | list) else choices(allowed)
+    if not isinstance(value, str) or value not in names:
+        close = close_match(value, names)
+        hint = f' (did you mean "{close}"?)' if close else ""
+        raise ConfigError(f"{key}: expected one of " + ", ".join(f'"{c}"' for c in names)
+                          + f", got {show(value)}{hint}")
     return value
 
 
@@ -153,5 +158,5 @@ def unknown(prefix: str, name: str, allowed: Sequence[str], *, brackets: bool = 
     def show(n: str) -> str:
         return f"[{n}]" if brackets else n
 
-    close = difflib.get_close_matches(name, allowed, n=1)
-    return f"unknown {prefix}{show(name)}" + (f" (did you mean {show(close[0])}?)" if close else "")
+    close = close_match(name, allowed)
+    return f"unknown {prefix}{show(name)}" + (f" (did you mean {show(close)}?)" if close else "")

@@ -26,6 +26,7 @@ from ._validation import FloatArray, check_horizon
 from .augmentation import PreviewProblem, build_problem
 from .errors import DesignError
 from .model import DiscreteSystem
+from .options import Form
 
 __all__ = ["AssumptionCheck", "AssumptionReport", "check_assumptions"]
 
@@ -183,7 +184,7 @@ def check_assumptions(
     Q: object = 1.0,
     R: object = 1.0,
     horizon: int = 0,
-    form: str = "integral",
+    form: Form = "integral",
     Qx: object = None,
 ) -> AssumptionReport:
     """Check H1-H3 (and, for the integral form, no zero at z = 1).

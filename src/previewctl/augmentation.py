@@ -43,18 +43,16 @@ conservative choice; see ``docs/design.md``).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
 
 import numpy as np
 
 from ._validation import FloatArray, sqrt_psd, weight_matrix
 from .errors import DesignError
 from .model import DiscreteSystem
+from .options import Form, check_option
 
 __all__ = ["AugmentedSystem", "Form", "PreviewProblem", "build_problem"]
 
-Form = Literal["plain", "integral"]
-FORMS: tuple[str, ...] = ("plain", "integral")
 
 
 @dataclass(frozen=True, eq=False)
@@ -156,13 +154,12 @@ def build_problem(
     Q: object,
     R: object,
     horizon: int,
-    form: str,
+    form: Form,
     Qx: object = None,
     preview_disturbance: bool = False,
 ) -> PreviewProblem:
     """Validate the weights and build the core + delay line of ``form``."""
-    if form not in FORMS:
-        raise ValueError(f"form must be one of {FORMS}, got {form!r}")
+    check_option("form", form, Form)
     n, m, p, l = system.n, system.m, system.p, system.l
     Qm = weight_matrix("Q", Q, p, definite=False)
     Rm = weight_matrix("R", R, m, definite=True)
@@ -205,7 +202,7 @@ def build_problem(
         L = horizon
     return PreviewProblem(
         system=system,
-        form=form,  # type: ignore[arg-type]
+        form=form,
         horizon=horizon,
         Q=Qm,
         R=Rm,

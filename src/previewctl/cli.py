@@ -12,7 +12,7 @@ import math
 import sys
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal, cast
+from typing import Any, cast
 
 import click
 import numpy as np
@@ -25,6 +25,7 @@ from .design import PreviewController, design_preview, minimal_gamma
 from .errors import DesignError
 from .metrics import StepMetrics, step_metrics
 from .models import SERVO_PAPER, servomechanism
+from .options import Form
 from .simulation import SimulationError, SimulationResult, simulate
 from .walking.cli import walk
 
@@ -67,7 +68,7 @@ def example(name: str, form_name: str, horizon: int, json_out: Path | None) -> N
     finds the minimal gamma, and compares the structured route with the
     augmented Riccati solve.
     """
-    form = cast(Literal["plain", "integral"], form_name)
+    form = cast(Form, form_name)
     servo = servomechanism()
     Q, R, g = SERVO_PAPER.Q, SERVO_PAPER.R, SERVO_PAPER.gamma
     click.echo(f"Servomechanism of section 4.1: {servo!r}")

@@ -52,7 +52,7 @@ import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal, cast
+from typing import Any, cast
 
 import numpy as np
 
@@ -83,7 +83,8 @@ from ._validation import FloatArray, weight_matrix
 from .errors import DesignError
 from .model import DiscreteSystem
 from .models import HelicopterParameters, helicopter, helicopter_nonlinear, servomechanism
-from .models.helicopter import HELICOPTER_PARAMETERS, HELICOPTER_VARIANTS
+from .models.helicopter import HELICOPTER_PARAMETERS
+from .options import Adapt, AdaptiveKind, Form, Law, Method, ModelName, Reference, Variant
 from .simulation import NoiseSpec, NonlinearPlant
 
 __all__ = [
@@ -102,7 +103,6 @@ TABLES: tuple[str, ...] = (
 )
 SIMULATION_TABLES: tuple[str, ...] = ("simulation", "disturbance", "noise", "saturation", "plant")
 
-MODELS: tuple[str, ...] = ("servo", "helicopter")
 MATRICES: tuple[str, ...] = ("A", "B", "C", "D", "E")
 NAMES: tuple[str, ...] = ("outputs", "inputs")
 SERVO_KEYS: tuple[str, ...] = ("dt", "stiffness", "inertia_motor", "inertia_load", "input_gain")
@@ -119,19 +119,9 @@ DESIGN_KEYS: tuple[str, ...] = ("form", "Q", "R", "horizon", "gamma", "margin", 
                                 "preview_disturbance")
 #: design keys that MRAC (no preview) has no use for
 PREVIEW_ONLY: tuple[str, ...] = ("form", "horizon", "gamma", "margin", "method", "preview_disturbance")
-FORMS: tuple[str, ...] = ("integral", "plain")
-METHODS: tuple[str, ...] = ("structured", "augmented")
 
 ADAPTIVE_KEYS: tuple[str, ...] = ("kind", "Gamma", "law", "reference", "adapt", "projection", "sigma",
                                   "dead_zone", "step")
-ADAPTIVE_KINDS: tuple[str, ...] = ("apc", "mrac")
-LAWS: tuple[str, ...] = ("normalized", "paper")
-REFERENCE_MODELS: tuple[str, ...] = ("tracking", "nominal")
-ADAPTS: tuple[str, ...] = ("preview", "all")
-
-
-Form = Literal["plain", "integral"]
-Method = Literal["structured", "augmented"]
 
 
 # -- the system -----------------------------------------------------------------------
@@ -208,7 +198,7 @@ def _system_keys(kind: str) -> tuple[tuple[str, ...], str]:
 def _model_parameter(name: str, key: str, value: Any) -> Any:
     where = f"{name}.{key}"
     if key == "variant":
-        return choice(where, value, HELICOPTER_VARIANTS)
+        return choice(where, value, Variant)
     if key in ("dt", "stiffness", "inertia_motor", "inertia_load", "J_p", "J_y"):
         return number(where, value, positive=True)
     value = number(where, value)
@@ -260,7 +250,7 @@ def parse_system(name: str, raw: Any, *, plant: bool = False) -> SystemSpec:
     if kind is None:
         raise ConfigError(f"{name}: give model = \"servo\" or \"helicopter\", or the matrices A, B, C and dt")
     if kind != "matrices":
-        choice(f"{name}.model", raw["model"], MODELS)
+        choice(f"{name}.model", raw["model"], ModelName)
         given = [k for k in (*MATRICES, "continuous") if k in raw]
         if given:
             raise ConfigError(f"{name}: give either model = \"{kind}\" or the matrices A, B, C, not both "
@@ -372,9 +362,9 @@ def parse_design(raw: Any, sysm: DiscreteSystem, *, mrac: bool) -> DesignSpec:
     if preview_d and sysm.l == 0:
         raise ConfigError("design.preview_disturbance: the system has no disturbance input (give system.E)")
     return DesignSpec(
-        Q=Q, R=R, horizon=horizon, form=cast(Form, choice("design.form", d.get("form", "integral"), FORMS)),
+        Q=Q, R=R, horizon=horizon, form=cast(Form, choice("design.form", d.get("form", "integral"), Form)),
         gamma=gamma, margin=margin,
-        method=cast(Method, choice("design.method", d.get("method", "structured"), METHODS)),
+        method=cast(Method, choice("design.method", d.get("method", "structured"), Method)),
         Qx=Qx, preview_disturbance=preview_d,
     )
 
@@ -387,11 +377,11 @@ class AdaptiveSpec:
     ``reference`` and ``adapt`` are APC's (``None`` for MRAC).
     """
 
-    kind: str
+    kind: AdaptiveKind
     Gamma: FloatArray
-    law: str = "normalized"
-    reference: str | None = None
-    adapt: str | None = None
+    law: Law = "normalized"
+    reference: Reference | None = None
+    adapt: Adapt | None = None
     projection: float | str | None = None
     sigma: float = 0.0
     dead_zone: float = 0.0
@@ -409,7 +399,8 @@ class AdaptiveSpec:
 def parse_adaptive(raw: Any) -> AdaptiveSpec:
     """Check the ``[adaptive]`` table on its own (sizes are checked by the design)."""
     a = table("adaptive", raw, ADAPTIVE_KEYS)
-    kind = choice("adaptive.kind", required("adaptive", a, "kind", '"apc" or "mrac"'), ADAPTIVE_KINDS)
+    raw_kind = required("adaptive", a, "kind", '"apc" or "mrac"')
+    kind = cast(AdaptiveKind, choice("adaptive.kind", raw_kind, AdaptiveKind))
     Gamma = array("adaptive.Gamma", required("adaptive", a, "Gamma", "the adaptation gain"))
     if kind == "mrac":
         for key in ("reference", "adapt"):
@@ -425,15 +416,16 @@ def parse_adaptive(raw: Any) -> AdaptiveSpec:
         projection = float(raw_projection)
     else:
         raise expected("adaptive.projection", 'a positive radius, "auto" or "none"', raw_projection)
-    law = choice("adaptive.law", a.get("law", "normalized"), LAWS)
+    law = cast(Law, choice("adaptive.law", a.get("law", "normalized"), Law))
     step = number("adaptive.step", a.get("step", 1.0), positive=True)
     if law == "normalized" and not step < 2.0:
         raise expected("adaptive.step", "a number in (0, 2) for the normalized law", step)
     return AdaptiveSpec(
         kind=kind, Gamma=Gamma, law=law,
-        reference=choice("adaptive.reference", a.get("reference", "tracking"), REFERENCE_MODELS)
+        reference=cast(Reference, choice("adaptive.reference", a.get("reference", "tracking"), Reference))
         if kind == "apc" else None,
-        adapt=choice("adaptive.adapt", a.get("adapt", "preview"), ADAPTS) if kind == "apc" else None,
+        adapt=cast(Adapt, choice("adaptive.adapt", a.get("adapt", "preview"), Adapt))
+        if kind == "apc" else None,
         projection=projection,
         sigma=number("adaptive.sigma", a.get("sigma", 0.0), minimum=0.0),
         dead_zone=number("adaptive.dead_zone", a.get("dead_zone", 0.0), minimum=0.0),

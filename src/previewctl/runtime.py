@@ -41,12 +41,13 @@ Drive the controller from your own loop: measure, pass the window
 
 from __future__ import annotations
 
-from typing import Any, Literal, Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
 from ._validation import FloatArray, vector, window
 from .design.controller import PreviewController
+from .options import Implementation, Initial, check_option
 
 __all__ = [
     "IncrementalPreviewRuntime",
@@ -56,10 +57,6 @@ __all__ = [
     "runtime_for",
 ]
 
-Initial = Literal["positional", "zero"]
-INITIALS: tuple[str, ...] = ("positional", "zero")
-Implementation = Literal["positional", "incremental"]
-IMPLEMENTATIONS: tuple[str, ...] = ("positional", "incremental")
 
 
 @runtime_checkable
@@ -155,8 +152,7 @@ class RuntimeBase:
 
 
 def _check_initial(initial: str) -> None:
-    if initial not in INITIALS:
-        raise ValueError(f"initial must be one of {INITIALS}, got {initial!r}")
+    check_option("initial", initial, Initial)
 
 
 # -- the positional law (eq (2)) ---------------------------------------------
@@ -404,8 +400,7 @@ def runtime_for(
     >>> runtime_for(ctrl).horizon
     7
     """
-    if implementation not in IMPLEMENTATIONS:
-        raise ValueError(f"implementation must be one of {IMPLEMENTATIONS}, got {implementation!r}")
+    check_option("implementation", implementation, Implementation)
     _check_initial(initial)
     if isinstance(controller, PreviewController):
         if implementation == "incremental":

@@ -13,13 +13,11 @@ from ..augmentation import build_problem
 from ..design.preview import _as_system, design_preview
 from ..design.riccati import solve_dare
 from ..errors import DesignError, ShapeError
+from ..options import Adapt, Form, Law, Method, Reference, check_option
 from .controller import AdaptiveController
 from .laws import AdaptationLaw, adaptation_gain
 
 __all__ = ["design_apc", "design_mrac"]
-
-REFERENCES: tuple[str, ...] = ("tracking", "nominal")
-ADAPTS: tuple[str, ...] = ("preview", "all")
 
 
 def _lyapunov(A_m: FloatArray, Q: Any, L: Any) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -54,7 +52,7 @@ def design_mrac(
     Q: Any,
     R: Any,
     Gamma: Any,
-    law: Literal["paper", "normalized"] = "normalized",
+    law: Law = "normalized",
     reference_model: tuple[Any, Any] | None = None,
     Qx: Any = None,
     lyapunov_Q: Any = None,
@@ -156,10 +154,10 @@ def design_apc(
     horizon: int,
     Gamma: Any,
     gamma: float | None = None,
-    form: Literal["plain", "integral"] = "integral",
-    law: Literal["paper", "normalized"] = "normalized",
-    adapt: Literal["preview", "all"] = "preview",
-    reference: Literal["tracking", "nominal"] = "tracking",
+    form: Form = "integral",
+    law: Law = "normalized",
+    adapt: Adapt = "preview",
+    reference: Reference = "tracking",
     Qx: Any = None,
     preview_disturbance: bool = False,
     lyapunov_Q: Any = None,
@@ -168,7 +166,7 @@ def design_apc(
     projection: float | Literal["auto"] | None = "auto",
     sigma: float = 0.0,
     dead_zone: float = 0.0,
-    method: Literal["structured", "augmented"] = "structured",
+    method: Method = "structured",
 ) -> AdaptiveController:
     """Adaptive Preview Control: a preview controller whose gains adapt online.
 
@@ -213,10 +211,8 @@ def design_apc(
     >>> res.gains.shape
     (300, 1, 13)
     """
-    if reference not in REFERENCES:
-        raise ValueError(f"reference must be one of {REFERENCES}, got {reference!r}")
-    if adapt not in ADAPTS:
-        raise ValueError(f"adapt must be one of {ADAPTS}, got {adapt!r}")
+    check_option("reference", reference, Reference)
+    check_option("adapt", adapt, Adapt)
     sysm = _as_system(system)
     if reference == "tracking" and form != "integral":
         raise DesignError(

@@ -47,17 +47,17 @@ error is below the given size.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 
 from .._validation import FloatArray
 from ..errors import ShapeError
+from ..options import Law, check_option, choices
 
 __all__ = ["LAWS", "AdaptationLaw", "Law", "adaptation_gain"]
 
-Law = Literal["paper", "normalized"]
-LAWS: tuple[str, ...] = ("paper", "normalized")
+LAWS: tuple[str, ...] = choices(Law)
 
 
 def _nonneg(name: str, value: Any, *, allow_none: bool = False) -> float | None:
@@ -155,8 +155,7 @@ class AdaptationLaw:
         sigma: Any = 0.0,
         dead_zone: Any = 0.0,
     ) -> AdaptationLaw:
-        if kind not in LAWS:
-            raise ValueError(f"law must be one of {LAWS}, got {kind!r}")
+        check_option("law", kind, Law)
         mu = _nonneg("step", step)
         assert mu is not None
         if kind == "normalized" and not 0.0 < mu < 2.0:

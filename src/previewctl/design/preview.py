@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import math
-from typing import Any, Literal
+from typing import Any
 
 from .._validation import check_gamma, check_horizon
 from ..assumptions import assumptions_of
 from ..augmentation import PreviewProblem, build_problem
 from ..errors import DesignError, InfeasibleGammaError
 from ..model import DiscreteSystem
+from ..options import Form, Method, check_option
 from .augmented import augmented_design
 from .controller import PreviewController
 from .solution import GainSolution, Infeasible
@@ -17,8 +18,6 @@ from .structured import structured_hinf, structured_lq
 
 __all__ = ["design_preview", "minimal_gamma"]
 
-Method = Literal["structured", "augmented"]
-METHODS: tuple[str, ...] = ("structured", "augmented")
 
 #: the structured route falls back to the augmented solve, when its core
 #: Riccati equation cannot be solved, up to this augmented order
@@ -37,7 +36,7 @@ def _as_system(system: Any) -> DiscreteSystem:
 
 
 def _problem(
-    system: Any, Q: Any, R: Any, horizon: Any, form: str, Qx: Any, preview_disturbance: bool
+    system: Any, Q: Any, R: Any, horizon: Any, form: Form, Qx: Any, preview_disturbance: bool
 ) -> PreviewProblem:
     sysm = _as_system(system)
     h = check_horizon(horizon)
@@ -47,7 +46,7 @@ def _problem(
     return prob
 
 
-def _solve(prob: PreviewProblem, gamma: float | None, method: str) -> GainSolution:
+def _solve(prob: PreviewProblem, gamma: float | None, method: Method) -> GainSolution:
     if method == "augmented":
         return augmented_design(prob, gamma)
     try:
@@ -102,7 +101,7 @@ def design_preview(
     R: Any,
     horizon: int,
     gamma: float | None = None,
-    form: Literal["plain", "integral"] = "integral",
+    form: Form = "integral",
     method: Method = "structured",
     Qx: Any = None,
     preview_disturbance: bool = False,
@@ -162,8 +161,7 @@ def design_preview(
     >>> ctrl.Kd.shape, ctrl.spectral_radius < 1
     ((8, 1, 1), True)
     """
-    if method not in METHODS:
-        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    check_option("method", method, Method)
     g = check_gamma(gamma)
     prob = _problem(system, Q, R, horizon, form, Qx, preview_disturbance)
     report = assumptions_of(prob)
@@ -204,7 +202,7 @@ def minimal_gamma(
     Q: Any,
     R: Any,
     horizon: int,
-    form: Literal["plain", "integral"] = "integral",
+    form: Form = "integral",
     rtol: float = 1e-6,
     Qx: Any = None,
     preview_disturbance: bool = False,

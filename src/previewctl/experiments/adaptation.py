@@ -55,7 +55,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any, cast
 
 import numpy as np
 
@@ -66,6 +66,7 @@ from ..design import PreviewController, design_preview
 from ..metrics import step_metrics
 from ..model import DiscreteSystem
 from ..models import SERVO_PAPER, servomechanism
+from ..options import DesignName, Family, check_option, choices
 from ..simulation import SimulationResult, simulate
 
 __all__ = [
@@ -88,10 +89,8 @@ __all__ = [
     "simulate_design",
 ]
 
-Family = Literal["stiffness", "inertia", "input_gain", "disturbance"]
-FAMILIES: tuple[str, ...] = ("stiffness", "inertia", "input_gain", "disturbance")
-DesignName = Literal["preview", "lq", "mrac", "apc", "apc_nominal"]
-DESIGNS: tuple[DesignName, ...] = ("preview", "lq", "mrac", "apc", "apc_nominal")
+FAMILIES: tuple[str, ...] = choices(Family)
+DESIGNS: tuple[DesignName, ...] = cast(tuple[DesignName, ...], choices(DesignName))
 ADAPTIVE: tuple[DesignName, ...] = ("mrac", "apc", "apc_nominal")
 
 Controller = PreviewController | AdaptiveController
@@ -175,8 +174,7 @@ class Scenario:
     value: float
 
     def __post_init__(self) -> None:
-        if self.family not in FAMILIES:
-            raise ValueError(f"family must be one of {FAMILIES}, got {self.family!r}")
+        check_option("family", self.family, Family)
         v = float(self.value)
         if not math.isfinite(v):
             raise ValueError(f"value must be finite, got {self.value!r}")
@@ -294,8 +292,7 @@ def design_controllers(
     s = StudySetup() if setup is None else setup
     g = AdaptationGains.by_rule(s) if gains is None else gains
     for name in designs:
-        if name not in DESIGNS:
-            raise ValueError(f"design must be one of {DESIGNS}, got {name!r}")
+        check_option("design", name, DesignName)
     return {name: _design(name, s, g.of(name)) for name in designs}
 
 

@@ -33,12 +33,13 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 
 from ..model import DiscreteSystem
 from ..nonlinear import NonlinearPlant
+from ..options import Variant, check_option, choices
 
 __all__ = [
     "HELICOPTER_PARAMETERS",
@@ -49,8 +50,7 @@ __all__ = [
     "helicopter_nonlinear",
 ]
 
-Variant = Literal["printed", "equations", "physical"]
-HELICOPTER_VARIANTS: tuple[str, ...] = ("printed", "equations", "physical")
+HELICOPTER_VARIANTS: tuple[str, ...] = choices(Variant)
 
 
 @dataclass(frozen=True)
@@ -75,10 +75,9 @@ class HelicopterParameters:
     def J_shaft(self) -> float:
         return self.J_y - self.J_p
 
-    def input_matrix(self, variant: str) -> np.ndarray:
+    def input_matrix(self, variant: Variant) -> np.ndarray:
         """The 2 x 2 map from ``[dv_p, dv_y]`` to ``[theta'', psi'']`` of ``variant``."""
-        if variant not in HELICOPTER_VARIANTS:
-            raise ValueError(f"variant must be one of {HELICOPTER_VARIANTS}, got {variant!r}")
+        check_option("variant", variant, Variant)
         pitch = np.array([self.l * self.k_pp, self.k_py]) / self.J_p
         if variant == "printed":
             yaw = np.array([self.l * self.k_yy, self.k_py])
@@ -88,7 +87,7 @@ class HelicopterParameters:
             yaw = np.array([self.k_yp, self.l * self.k_yy])
         return np.vstack([pitch, yaw / self.J_y])
 
-    def equilibrium_voltages(self, variant: str) -> np.ndarray:
+    def equilibrium_voltages(self, variant: Variant) -> np.ndarray:
         """``[v_pe, v_ye]`` holding level flight (theta = 0, psi' = 0).
 
         Pitch: ``m g R_c`` is the gravity torque at theta = 0; yaw: no net

@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import math
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 
+from ..options import OnDivergence, check_option
 from ..runtime import RuntimeController, runtime_for
 from .kernels import fast_kernel, plain_loop
 from .plants import Dims, Plant, dims
@@ -15,8 +16,6 @@ from .signals import check_bound, prepare
 
 __all__ = ["simulate"]
 
-OnDivergence = Literal["raise", "flag"]
-ON_DIVERGENCE: tuple[str, ...] = ("raise", "flag")
 
 
 def check_runtime(rt: RuntimeController, dm: Dims) -> None:
@@ -40,8 +39,7 @@ def check_runtime(rt: RuntimeController, dm: Dims) -> None:
 
 
 def _check_on_divergence(on_divergence: str) -> None:
-    if on_divergence not in ON_DIVERGENCE:
-        raise ValueError(f"on_divergence must be one of {ON_DIVERGENCE}, got {on_divergence!r}")
+    check_option("on_divergence", on_divergence, OnDivergence)
 
 
 def simulate(

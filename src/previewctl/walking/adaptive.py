@@ -62,12 +62,11 @@ from ..adaptive.error_models import NominalClosedLoop
 from ..adaptive.gain_rule import gamma_from_energy
 from ..design import PreviewController
 from ..model import DiscreteSystem
+from ..options import Adapt, Law, Reference, Start, check_option
 from ..simulation import simulate
 from .cart_table import GRAVITY, cart_table, check_height, check_sampling
 from .footsteps import Footstep, FootstepPlan
 from .generator import (
-    STARTS,
-    Start,
     WalkResult,
     _as_plan,
     _ro,
@@ -84,12 +83,6 @@ __all__ = [
     "rest_offset",
 ]
 
-Reference = Literal["tracking", "nominal"]
-Adapt = Literal["preview", "all"]
-Law = Literal["normalized", "paper"]
-REFERENCES: tuple[str, ...] = ("tracking", "nominal")
-ADAPTS: tuple[str, ...] = ("preview", "all")
-LAWS: tuple[str, ...] = ("normalized", "paper")
 AXES: tuple[str, ...] = ("x", "y")
 
 
@@ -170,8 +163,7 @@ def adaptive_gamma_rule(
         The nominal regressor is zero (a reference that never moves): the
         rule has nothing to scale by.
     """
-    if adapt not in ADAPTS:
-        raise ValueError(f"adapt must be one of {ADAPTS}, got {adapt!r}")
+    check_option("adapt", adapt, Adapt)
     r = np.asarray(reference, dtype=float)
     r = r.reshape(r.shape[0], -1)
     h = ctrl.horizon
@@ -244,12 +236,6 @@ class AdaptiveWalkResult(WalkResult):
 
 
 # -- validation ---------------------------------------------------------------------
-def _check_choice(name: str, value: Any, options: tuple[str, ...]) -> str:
-    if not isinstance(value, str) or value not in options:
-        raise ValueError(f"{name} must be one of {options}, got {value!r}")
-    return value
-
-
 def _gamma_value(value: Any, what: str) -> float:
     if isinstance(value, bool):
         raise ValueError(f"Gamma must be a non-negative number, got {value!r}{what}")
@@ -363,10 +349,10 @@ def generate_adaptive_walk(
     (True, True)
     """
     plan = _as_plan(footsteps)
-    _check_choice("start", start, STARTS)
-    _check_choice("reference", reference, REFERENCES)
-    _check_choice("adapt", adapt, ADAPTS)
-    _check_choice("law", law, LAWS)
+    check_option("start", start, Start)
+    check_option("reference", reference, Reference)
+    check_option("adapt", adapt, Adapt)
+    check_option("law", law, Law)
     gammas = _check_gamma(Gamma)
     z, gv = check_height(zc, g)
     z_true = z if zc_true is None else check_height(zc_true, gv, name="zc_true")[0]

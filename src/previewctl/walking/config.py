@@ -50,9 +50,10 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import DesignError
+from ..options import Side, Start, Transfer, check_option
 from .cart_table import GRAVITY, check_height, check_sampling
-from .footsteps import SIDES, TRANSFERS, Footprint, Footstep, FootstepPlan, StepTiming, straight_walk
-from .generator import STARTS, WalkResult, generate_walk, preview_horizon
+from .footsteps import Footprint, Footstep, FootstepPlan, StepTiming, straight_walk
+from .generator import WalkResult, generate_walk, preview_horizon
 
 __all__ = ["ConfigError", "WalkConfig", "load_config", "parse_config"]
 
@@ -61,17 +62,17 @@ class ConfigError(ValueError):
     """A configuration that cannot be used; the message names the table and key."""
 
 
-# the schema: table -> key -> kind ("number", "int", or a tuple of allowed strings)
+# the schema: table -> key -> kind ("number", "int", or an option alias of previewctl.options)
 _SCHEMA: dict[str, dict[str, Any]] = {
     "robot": {"zc": "number", "zc_true": "number", "g": "number", "foot_length": "number",
               "foot_width": "number"},
     "controller": {"dt": "number", "preview": "number", "Q": "number", "R": "number", "gamma": "number",
-                   "start": STARTS},
+                   "start": Start},
     "timing": {"single": "number", "double": "number", "initial": "number", "final": "number",
-               "transfer": TRANSFERS},
-    "walk": {"n_steps": "int", "stride": "number", "width": "number", "first": SIDES},
+               "transfer": Transfer},
+    "walk": {"n_steps": "int", "stride": "number", "width": "number", "first": Side},
 }
-_FOOTSTEP_KEYS: dict[str, Any] = {"x": "number", "y": "number", "side": SIDES, "yaw": "number"}
+_FOOTSTEP_KEYS: dict[str, Any] = {"x": "number", "y": "number", "side": Side, "yaw": "number"}
 
 
 @dataclass(frozen=True, eq=False)
@@ -87,13 +88,13 @@ class WalkConfig:
     Q: float = 1.0
     R: float = 1e-6
     gamma: float | None = None
-    start: str = "rest"
+    start: Start = "rest"
 
     def generate(self) -> WalkResult:
         """Run :func:`generate_walk`; a :class:`~previewctl.DesignError` propagates."""
         return generate_walk(
             self.plan, zc=self.zc, dt=self.dt, preview=self.preview, Q=self.Q, R=self.R, gamma=self.gamma,
-            g=self.g, zc_true=self.zc_true, start=self.start,  # type: ignore[arg-type]
+            g=self.g, zc_true=self.zc_true, start=self.start,
         )
 
 
@@ -106,9 +107,10 @@ def _check_value(where: str, value: Any, kind: Any) -> Any:
         if isinstance(value, bool) or not isinstance(value, int):
             raise ConfigError(f"{where} must be an integer, got {value!r}")
         return value
-    if value not in kind:
-        raise ConfigError(f"{where} must be one of {', '.join(map(repr, kind))}, got {value!r}")
-    return value
+    try:
+        return check_option(where, value, kind)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
 
 
 def _table(name: str, raw: Any, schema: dict[str, Any]) -> dict[str, Any]:

@@ -34,11 +34,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 
 from .._validation import FloatArray
+from ..options import PhaseKind, Side, Transfer, check_option, choices
 from .support import convex_hull, rectangle, rectangles_overlap, signed_distance
 
 __all__ = [
@@ -54,11 +55,8 @@ __all__ = [
     "straight_walk",
 ]
 
-Side = Literal["left", "right"]
-SIDES: tuple[str, ...] = ("left", "right")
-Transfer = Literal["constant", "linear", "cubic"]
-TRANSFERS: tuple[str, ...] = ("constant", "linear", "cubic")
-PhaseKind = Literal["standing", "double", "single"]
+SIDES: tuple[str, ...] = choices(Side)
+TRANSFERS: tuple[str, ...] = choices(Transfer)
 
 
 # -- validation helpers -------------------------------------------------------
@@ -90,9 +88,7 @@ def _length(name: str, value: Any) -> float:
 
 
 def _side(name: str, value: Any) -> str:
-    if value not in SIDES:
-        raise ValueError(f"{name} must be one of {SIDES}, got {value!r}")
-    return str(value)
+    return str(check_option(name, value, Side))
 
 
 def _check_footsteps(steps: Any, footprint: Footprint) -> tuple[Footstep, ...]:
@@ -127,9 +123,7 @@ def _check_footsteps(steps: Any, footprint: Footprint) -> tuple[Footstep, ...]:
 
 
 def _check_transfer(transfer: Any) -> str:
-    if transfer not in TRANSFERS:
-        raise ValueError(f"transfer must be one of {TRANSFERS}, got {transfer!r}")
-    return str(transfer)
+    return str(check_option("transfer", transfer, Transfer))
 
 
 # -- the plan's parts ---------------------------------------------------------

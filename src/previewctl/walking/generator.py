@@ -34,7 +34,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 import scipy.linalg as sla
@@ -43,14 +43,13 @@ import scipy.signal as ssig
 from .._validation import FloatArray
 from ..design import PreviewController, design_preview
 from ..model import DiscreteSystem
+from ..options import Method, Start, check_option, choices
 from .cart_table import GRAVITY, cart_table, check_height, check_sampling
 from .footsteps import Footstep, FootstepPlan
 
 __all__ = ["WalkResult", "closed_loop", "design_walk_controller", "generate_walk", "preview_horizon"]
 
-Method = Literal["structured", "augmented"]
-Start = Literal["rest", "positional"]
-STARTS: tuple[str, ...] = ("rest", "positional")
+STARTS: tuple[str, ...] = choices(Start)
 
 
 # -- validation ---------------------------------------------------------------
@@ -411,8 +410,7 @@ def generate_walk(
     True
     """
     plan = _as_plan(footsteps)
-    if start not in STARTS:
-        raise ValueError(f"start must be one of {STARTS}, got {start!r}")
+    check_option("start", start, Start)
     z, gv = check_height(zc, g)
     z_true = z if zc_true is None else check_height(zc_true, gv, name="zc_true")[0]
     T = check_sampling(dt)

@@ -84,13 +84,14 @@ True
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 
 from ..._validation import FloatArray
 from ...adaptive.controller import AdaptiveController
 from ...model import DiscreteSystem
+from ...options import Backend, check_option, choices
 from ..signals import check_bound, prepare
 from . import _adaptive_compiled, _adaptive_numpy
 from ._adaptive_compiled import (
@@ -120,8 +121,7 @@ from ._adaptive_compiled import (
 
 __all__ = ["BACKENDS", "HAVE_NUMBA", "Backend", "adaptive_trace", "simulate_adaptive_linear"]
 
-Backend = Literal["auto", "numba", "numpy"]
-BACKENDS: tuple[str, ...] = ("auto", "numba", "numpy")
+BACKENDS: tuple[str, ...] = choices(Backend)
 #: True when numba is importable: ``backend="auto"`` then runs the compiled kernel.
 HAVE_NUMBA: bool = _adaptive_compiled.HAVE_NUMBA
 
@@ -205,8 +205,7 @@ def _kernel_args(
 
 def _backend(backend: str) -> bool:
     """True for the compiled kernel."""
-    if backend not in BACKENDS:
-        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    check_option("backend", backend, Backend)
     if backend == "numba" and not HAVE_NUMBA:
         raise ImportError("backend='numba' needs numba: pip install 'previewctl[fast]'")
     return backend == "numba" or (backend == "auto" and HAVE_NUMBA)

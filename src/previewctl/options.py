@@ -1,0 +1,123 @@
+"""Every enumerated option of previewctl, defined once, and the one check of them.
+
+Each option is a :data:`typing.Literal` alias; its allowed values are read from
+the alias with :func:`typing.get_args` (:func:`choices`), never typed twice.
+:func:`check_option` is the only check of an option's value::
+
+    >>> from previewctl.options import Form, check_option
+    >>> check_option("form", "integral", Form)
+    'integral'
+    >>> check_option("form", "integrale", Form)
+    Traceback (most recent call last):
+    ...
+    ValueError: form must be one of ('plain', 'integral'), got 'integrale' (did you mean 'integral'?)
+
+This module is layer 0: it imports nothing from previewctl.
+"""
+
+from __future__ import annotations
+
+import difflib
+from collections.abc import Sequence
+from typing import Any, Literal, get_args
+
+__all__ = [
+    "Adapt",
+    "AdaptiveKind",
+    "Backend",
+    "DesignName",
+    "Family",
+    "Form",
+    "Implementation",
+    "Initial",
+    "Law",
+    "Method",
+    "ModelName",
+    "OnDivergence",
+    "PhaseKind",
+    "Reference",
+    "Side",
+    "Start",
+    "Transfer",
+    "Variant",
+    "check_option",
+    "choices",
+    "close_match",
+]
+
+# -- design (augmentation, design.preview, adaptive.design) ---------------------------
+#: the augmentation: Takaba's delay line ("plain") or the error-system servo ("integral")
+Form = Literal["plain", "integral"]
+#: the route to the gains: plant-sized recursions or one Riccati solve of the augmented system
+Method = Literal["structured", "augmented"]
+
+# -- adaptive control -------------------------------------------------------------------
+#: the adaptation law: the paper's gradient law or the normalized one
+Law = Literal["paper", "normalized"]
+#: the adapted gains: the preview gains only, or all of them
+Adapt = Literal["preview", "all"]
+#: APC's error model: the ideal servo ("tracking") or the nominal preview closed loop
+Reference = Literal["tracking", "nominal"]
+#: the adaptive designs of a configuration
+AdaptiveKind = Literal["apc", "mrac"]
+
+# -- run time and simulation ------------------------------------------------------------
+#: the error sum of a positional runtime at reset: matched to the state, or zero
+Initial = Literal["positional", "zero"]
+#: the law in force: positional ``u = K zeta`` or incremental ``du = K dzeta``
+Implementation = Literal["positional", "incremental"]
+#: what :func:`~previewctl.simulate` does with a diverging run
+OnDivergence = Literal["raise", "flag"]
+#: the adaptive closed loop's kernel
+Backend = Literal["auto", "numba", "numpy"]
+
+# -- models -----------------------------------------------------------------------------
+#: the helicopter's input matrix (docs/models.md)
+Variant = Literal["printed", "equations", "physical"]
+#: the built-in models a configuration names (``[system] model = ...``)
+ModelName = Literal["servo", "helicopter"]
+
+# -- walking ----------------------------------------------------------------------------
+Side = Literal["left", "right"]
+#: the ZMP reference between two footprints in double support
+Transfer = Literal["constant", "linear", "cubic"]
+PhaseKind = Literal["standing", "double", "single"]
+#: the walk's start: at rest, or the positional law from zero
+Start = Literal["rest", "positional"]
+
+# -- experiments ------------------------------------------------------------------------
+#: the families of plant mismatch of the adaptation study
+Family = Literal["stiffness", "inertia", "input_gain", "disturbance"]
+#: the designs the adaptation study compares
+DesignName = Literal["preview", "lq", "mrac", "apc", "apc_nominal"]
+
+
+def choices(alias: Any) -> tuple[str, ...]:
+    """The allowed values of an option alias, in the order it lists them."""
+    values = get_args(alias)
+    if not values or not all(isinstance(v, str) for v in values):
+        raise TypeError(f"not an option alias (a Literal of strings): {alias!r}")
+    return values
+
+
+def close_match(value: Any, allowed: Sequence[str]) -> str | None:
+    """The allowed value closest to ``value`` (:func:`difflib.get_close_matches`), or ``None``."""
+    if not isinstance(value, str):
+        return None
+    found = difflib.get_close_matches(value, allowed, n=1)
+    return found[0] if found else None
+
+
+def check_option(name: str, value: object, alias: Any) -> str:
+    """Return ``value`` if it is one of the values of ``alias``, else raise a ``ValueError``.
+
+    The message names the option, lists the allowed values and gives the
+    closest one when there is one:
+    ``form must be one of ('plain', 'integral'), got 'integrale' (did you mean 'integral'?)``.
+    """
+    allowed = choices(alias)
+    if isinstance(value, str) and value in allowed:
+        return value
+    close = close_match(value, allowed)
+    hint = f" (did you mean {close!r}?)" if close else ""
+    raise ValueError(f"{name} must be one of {allowed}, got {value!r}{hint}")
