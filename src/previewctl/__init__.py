@@ -10,7 +10,7 @@ recursions that stay fast for previews of thousands of samples.
 
 from . import adaptive, models, plots, walking
 from ._version import __version__
-from .adaptive import AdaptiveController, design_apc, design_mrac
+from .adaptive import AdaptiveController, design_apc, design_mrac, design_self_tuning
 from .assumptions import AssumptionCheck, AssumptionReport, check_assumptions
 from .design import PreviewController, design_preview, minimal_gamma
 from .errors import DesignError, InfeasibleGammaError, ShapeError
@@ -53,6 +53,7 @@ __all__ = [
     "design_apc",
     "design_mrac",
     "design_preview",
+    "design_self_tuning",
     "minimal_gamma",
     "models",
     "plots",

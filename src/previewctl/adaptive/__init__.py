@@ -1,7 +1,9 @@
 """Adaptive control (Theorem 3.1) and Adaptive Preview Control.
 
 :func:`design_mrac` is the paper's "Adaptive Control Design" (no preview);
-:func:`design_apc` its "Adaptive Preview Control Design". The update laws
+:func:`design_apc` its "Adaptive Preview Control Design" (direct laws);
+:func:`design_self_tuning` the indirect route beyond the paper: online
+estimation of the plant and redesign of the preview controller. The update laws
 are in :mod:`previewctl.adaptive.laws`, the model errors in
 :mod:`previewctl.adaptive.error_models`; the choices are explained in
 ``docs/adaptive.md``.
@@ -9,6 +11,19 @@ are in :mod:`previewctl.adaptive.laws`, the model errors in
 
 from .controller import AdaptiveController, AdaptiveRuntime
 from .design import design_apc, design_mrac
+from .estimation import Parametrization
 from .laws import AdaptationLaw
+from .self_tuning import SelfTuningController, SelfTuningRuntime, design_self_tuning, redesign_log
 
-__all__ = ["AdaptationLaw", "AdaptiveController", "AdaptiveRuntime", "design_apc", "design_mrac"]
+__all__ = [
+    "AdaptationLaw",
+    "AdaptiveController",
+    "AdaptiveRuntime",
+    "Parametrization",
+    "SelfTuningController",
+    "SelfTuningRuntime",
+    "design_apc",
+    "design_mrac",
+    "design_self_tuning",
+    "redesign_log",
+]

@@ -1,0 +1,291 @@
+"""Online estimation of the plant for the self-tuning preview controller.
+
+Two estimators of the one-step model ``x(k) = A x(k-1) + B u(k-1) + E d(k-1)``
+from the measured state and the input the plant received, and the test that
+decides whether an estimate is good enough to redesign on.
+
+:class:`RegularizedRLS`
+    Recursive least squares of the unstructured ``[A B]`` with exponential
+    forgetting *regularized toward the prior* (Kulhavy & Zarrop 1993): in
+    information form
+
+    .. math::
+
+        H(k) &= \\lambda H(k-1) + (1 - \\lambda) H_0 + \\varphi(k) \\varphi(k)^T, \\\\
+        G(k) &= \\lambda G(k-1) + (1 - \\lambda) \\Theta_0 H_0 + x(k) \\varphi(k)^T,
+        \\qquad \\hat\\Theta(k) = G(k) H(k)^{-1},
+
+    with ``phi = [x(k-1); u(k-1)]``, ``H(0) = H_0`` and ``G(0) = Theta_0 H_0``
+    (``Theta_0 = [A B]`` of the design model). Plain forgetting lets ``H``
+    decay to zero in directions the data do not excite, so the covariance
+    ``H^-1`` grows without bound during a long hold and the estimate bursts
+    when excitation returns; here ``H(k) >= H_0`` for every ``k``, so the
+    covariance stays below ``H_0^-1``, and an unexcited direction relaxes to
+    the prior (after about ``ln(|phi|^2 / w) / (1 - lambda)`` samples for
+    ``H_0 = w I``) instead of drifting. Rows known exactly (an integrator
+    chain) can be held at the prior.
+:class:`ParameterEstimator`
+    The physical parameters ``theta`` of a user's :class:`Parametrization`
+    (``theta -> DiscreteSystem``) by the recursive Gauss-Newton (prediction
+    error) method with the same regularized forgetting, the model linearized
+    about the estimate and re-linearized at every redesign check; the
+    estimate is kept inside the given bounds.
+
+:func:`lookahead_error` is the validation both use: the ``M``-step-ahead
+prediction error of a model over the recent window, from each measured state
+with the applied inputs. A one-step (equation) error is what least squares
+minimizes, so it always favours the fit, and with noisy states it favours a
+biased one (errors in variables: the noise on ``x(k-1)`` shrinks the estimated
+``A``); a model that is biased that way predicts worse several steps ahead,
+where a model that really fits the plant predicts better.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .._validation import FloatArray, readonly
+from ..model import DiscreteSystem
+
+__all__ = ["ParameterEstimator", "Parametrization", "RegularizedRLS", "lookahead_error"]
+
+
+def _check_forgetting(forgetting: Any) -> float:
+    lam = float(forgetting) if isinstance(forgetting, (int, float, np.floating)) else math.nan
+    if isinstance(forgetting, bool) or not (0.0 < lam <= 1.0):
+        raise ValueError(f"forgetting must be a number in (0, 1], got {forgetting!r}")
+    return lam
+
+
+class RegularizedRLS:
+    """Least squares of ``target = Theta phi`` with forgetting regularized toward ``Theta_0``.
+
+    Parameters
+    ----------
+    theta0 : ndarray, (q, r)
+        The prior ``Theta_0`` (``[A B]`` of the design model).
+    forgetting : float in (0, 1]
+        ``lambda``; the memory is about ``1 / (1 - lambda)`` samples.
+    prior : ndarray, (r, r)
+        ``H_0``, positive definite: the prior's information.
+    held : sequence of int
+        Rows of ``Theta`` held at the prior (known exactly).
+    """
+
+    def __init__(self, theta0: FloatArray, *, forgetting: float, prior: FloatArray, held: Sequence[int] = ()):
+        self.theta0 = readonly(theta0)
+        self.forgetting = _check_forgetting(forgetting)
+        self.H0 = readonly(prior)
+        self.held = tuple(int(i) for i in held)
+        self._G0 = self.theta0 @ self.H0
+        self.reset()
+
+    def reset(self) -> None:
+        self.H = np.array(self.H0, copy=True)
+        self.G = np.array(self._G0, copy=True)
+        self.samples = 0
+
+    def update(self, phi: FloatArray, target: FloatArray) -> None:
+        """Add one sample: ``target ~ Theta phi``."""
+        lam = self.forgetting
+        # H = lam H + (1 - lam) H0 + phi phi',  G = lam G + (1 - lam) Theta0 H0 + target phi'
+        self.H *= lam
+        self.H += (1.0 - lam) * self.H0
+        self.H += np.outer(phi, phi)
+        self.G *= lam
+        self.G += (1.0 - lam) * self._G0
+        self.G += np.outer(target, phi)
+        self.samples += 1
+
+    def estimate(self) -> FloatArray:
+        """``Theta = G H^-1``, held rows at the prior."""
+        theta = np.linalg.solve(self.H, self.G.T).T
+        if self.held:
+            theta[list(self.held)] = self.theta0[list(self.held)]
+        return theta
+
+
+@dataclass(frozen=True, eq=False)
+class Parametrization:
+    """A model known up to a few physical parameters: ``theta -> DiscreteSystem``.
+
+    Parameters
+    ----------
+    build : callable
+        ``build(theta) -> DiscreteSystem`` (e.g. a ZOH discretization of the
+        physical equations); the same sizes and sampling time for every
+        ``theta``.
+    theta0 : array_like, (q,)
+        The design values; ``build(theta0)`` must be the design model.
+    lower, upper : array_like (q,), optional
+        Bounds the estimate is kept in (default: unbounded).
+    names : sequence of str, optional
+        Parameter names for records and reports.
+    step : float
+        Relative finite-difference step for the sensitivities ``dA/dtheta``.
+
+    Examples
+    --------
+    >>> import previewctl as pc
+    >>> servo = pc.adaptive.Parametrization(
+    ...     lambda th: pc.models.servomechanism(stiffness=th[0], inertia_load=th[1], input_gain=th[2]),
+    ...     theta0=[1.25, 1.0, -1.0], lower=[0.1, 0.1, -10.0], upper=[10.0, 10.0, -0.05],
+    ...     names=["stiffness", "inertia_load", "input_gain"])
+    >>> servo.size
+    3
+    """
+
+    build: Callable[[FloatArray], DiscreteSystem]
+    theta0: Any
+    lower: Any = None
+    upper: Any = None
+    names: Sequence[str] | None = None
+    step: float = 1e-6
+    _bounds: tuple[FloatArray, FloatArray] = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        if not callable(self.build):
+            raise TypeError(f"Parametrization.build must be callable, got {type(self.build).__name__}")
+        th = np.asarray(self.theta0, dtype=float)
+        if th.ndim != 1 or th.size == 0 or not np.all(np.isfinite(th)):
+            raise ValueError(f"theta0 must be a finite vector of parameters, got shape {th.shape}")
+        object.__setattr__(self, "theta0", readonly(th))
+        lo = np.full(th.size, -np.inf) if self.lower is None else np.asarray(self.lower, dtype=float)
+        hi = np.full(th.size, np.inf) if self.upper is None else np.asarray(self.upper, dtype=float)
+        for name, b in (("lower", lo), ("upper", hi)):
+            if b.shape != th.shape:
+                raise ValueError(f"{name} must have shape {th.shape} (a bound per parameter), got {b.shape}")
+        if not np.all(lo <= th) or not np.all(th <= hi):
+            raise ValueError(f"theta0 = {th.tolist()} is outside the bounds [{lo.tolist()}, {hi.tolist()}]")
+        if self.names is not None and len(self.names) != th.size:
+            raise ValueError(f"names must give {th.size} names, got {len(self.names)}")
+        if not (isinstance(self.step, (int, float)) and self.step > 0):
+            raise ValueError(f"step must be a positive number, got {self.step!r}")
+        object.__setattr__(self, "_bounds", (readonly(lo), readonly(hi)))
+
+    @property
+    def size(self) -> int:
+        return int(np.size(self.theta0))
+
+    @property
+    def bounds(self) -> tuple[FloatArray, FloatArray]:
+        return self._bounds
+
+    def system(self, theta: Any) -> DiscreteSystem:
+        """``build(theta)`` checked to be a :class:`~previewctl.DiscreteSystem`."""
+        sys = self.build(np.asarray(theta, dtype=float))
+        if not isinstance(sys, DiscreteSystem):
+            raise TypeError(f"Parametrization.build must return a DiscreteSystem, got {type(sys).__name__}")
+        return sys
+
+    def matrices(self, theta: Any) -> FloatArray:
+        """``[A B]`` of ``build(theta)``."""
+        s = self.system(theta)
+        return np.hstack([s.A, s.B])
+
+    def sensitivities(self, theta: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """``[A B]`` at ``theta`` and its derivatives ``d[A B]/dtheta_i`` (q, n, n+m), central differences."""
+        base = self.matrices(theta)
+        out = np.empty((theta.size, *base.shape))
+        for i in range(theta.size):
+            h = self.step * max(abs(float(theta[i])), 1.0)
+            up, dn = theta.copy(), theta.copy()
+            up[i] += h
+            dn[i] -= h
+            out[i] = (self.matrices(up) - self.matrices(dn)) / (2.0 * h)
+        return base, out
+
+
+class ParameterEstimator:
+    """Recursive Gauss-Newton estimate of a :class:`Parametrization`'s ``theta``.
+
+    With ``Theta(theta) = [A B](theta)`` linearized about ``theta_c`` (the
+    point of the last re-linearization), the one-step prediction at the
+    current estimate is ``Theta(theta_c) phi + J (theta - theta_c)`` with
+    ``J[:, i] = dTheta/dtheta_i phi`` (n, q). The update, with the same
+    regularized forgetting as :class:`RegularizedRLS`:
+
+    .. math::
+
+        H(k) &= \\lambda H(k-1) + (1-\\lambda) H_0 + J^T J, \\\\
+        \\hat\\theta(k) &= \\hat\\theta(k-1) + H(k)^{-1} \\left(J^T \\epsilon(k)
+            + (1-\\lambda) H_0 (\\theta_0 - \\hat\\theta(k-1))\\right),
+
+    ``epsilon`` the one-step prediction error; then clipped to the bounds.
+    """
+
+    def __init__(self, model: Parametrization, *, forgetting: float, prior: FloatArray):
+        self.model = model
+        self.forgetting = _check_forgetting(forgetting)
+        self.H0 = readonly(prior)
+        self.reset()
+
+    def reset(self) -> None:
+        self.theta = np.array(self.model.theta0, dtype=float, copy=True)
+        self.H = np.array(self.H0, copy=True)
+        self.samples = 0
+        self.relinearize()
+
+    def relinearize(self) -> None:
+        """Recompute ``Theta(theta_c)`` and its sensitivities at the current estimate."""
+        self._theta_c = self.theta.copy()
+        self._base, self._sens = self.model.sensitivities(self._theta_c)
+
+    def update(self, phi: FloatArray, target: FloatArray) -> None:
+        lam = self.forgetting
+        J = np.einsum("inr,r->ni", self._sens, phi)  # (n, q)
+        pred = self._base @ phi + J @ (self.theta - self._theta_c)
+        eps = target - pred
+        self.H *= lam
+        self.H += (1.0 - lam) * self.H0
+        self.H += J.T @ J
+        rhs = J.T @ eps + (1.0 - lam) * (self.H0 @ (self.model.theta0 - self.theta))
+        lo, hi = self.model.bounds
+        self.theta = np.clip(self.theta + np.linalg.solve(self.H, rhs), lo, hi)
+        self.samples += 1
+
+    def estimate(self) -> FloatArray:
+        """``[A B]`` of the model at the current ``theta`` (first order about ``theta_c``)."""
+        return self._base + np.einsum("i,inr->nr", self.theta - self._theta_c, self._sens)
+
+
+def lookahead_error(
+    A: FloatArray, B: FloatArray, X: FloatArray, U: FloatArray, W: FloatArray | None, steps: int,
+    scale: FloatArray,
+) -> float:
+    """Sum of squared ``1..steps``-step-ahead prediction errors over a window, scaled per state.
+
+    Parameters
+    ----------
+    A, B : ndarray
+        The model.
+    X : ndarray, (T, n)
+        Measured states ``x(k0), ..., x(k0 + T - 1)``.
+    U : ndarray, (T - 1, m)
+        The inputs the plant received between them.
+    W : ndarray (T - 1, n) or None
+        Known exogenous terms ``E d`` added to each step.
+    steps : int
+        Prediction length ``M``; predictions start at every ``x(k0 + s)``
+        with ``s + M <= T - 1``.
+    scale : ndarray, (n,)
+        Positive per-state scale the errors are divided by.
+    """
+    T = X.shape[0]
+    S = T - steps
+    if S < 1:
+        return math.nan
+    Z = X[:S].T
+    total = 0.0
+    for j in range(steps):
+        Z = A @ Z + B @ U[j : j + S].T
+        if W is not None:
+            Z = Z + W[j : j + S].T
+        err = (Z - X[j + 1 : j + 1 + S].T) / scale[:, None]
+        total += float(np.sum(err * err))
+    return total

@@ -1,0 +1,553 @@
+"""The self-tuning (certainty-equivalence) preview controller: :func:`design_self_tuning`.
+
+The indirect route to adaptive preview control: estimate the plant online,
+and redesign the preview controller on the estimate with the library's own
+design (:func:`~previewctl.design_preview`: LQ or H-infinity, either form,
+disturbance preview). Where the direct laws of :func:`~previewctl.design_apc`
+adapt gains toward copying a nominal loop and never see ``Q``, ``R`` or
+``gamma``, this controller aims at the true plant's optimal preview
+controller, the design a user would have made had they known the plant.
+
+Per sample ``k`` (:class:`SelfTuningRuntime`):
+
+1. learn: the estimator (:mod:`previewctl.adaptive.estimation`) takes
+   ``x(k) = A x(k-1) + B u(k-1) + E d(k-1)`` with the measured state and the
+   input the plant **received** (``applied(u)``, after saturation; the
+   commanded ``u`` when nobody calls it), and records the one-step prediction
+   error of the model in force;
+2. every ``redesign_every`` samples, *consider* a redesign on the estimate,
+   with the safeguards below; a redesign that passes them takes effect at once;
+3. control with the gains in force. In the integral form the law runs in
+   velocity form, ``u(k) = u(k-1) + du(k)`` with ``u(k-1)`` the applied input
+   (:class:`~previewctl.runtime.IncrementalPreviewRuntime`'s increments), so a
+   gain change moves only future increments: no bump, and integral action
+   without wind-up under saturation. Started with the positional offset, it
+   equals the fixed positional law to round-off while no redesign happens and
+   the input is not saturated. The plain form has no integrator and runs the
+   positional law (a gain change can step ``u`` there).
+
+The safeguards (the defaults are the safe ones: a controller built with the
+design arguments only may never redesign at all on a plant its design model
+describes well):
+
+- **evidence of mismatch**: the model in force must mispredict the recent
+  window: its ``lookahead``-step prediction error (:func:`~previewctl.adaptive.
+  estimation.lookahead_error`, states scaled by their window RMS) must exceed
+  ``tolerance`` times the window's signal energy;
+- **a better model**: the estimate must predict the same window ``lookahead``
+  steps ahead better than the model in force by the factor ``1 - margin``.
+  Multi-step prediction rejects the least-squares bias that measurement noise
+  on the state causes (errors in variables), which a one-step test would
+  accept;
+- **a design that exists**: the estimate must pass the design's assumption
+  checks (stabilizable, no zero at ``z = 1`` ...) and its Riccati existence
+  checks; otherwise the last good gains stay in force. For an H-infinity
+  design whose ``gamma`` is infeasible on the estimate, ``gamma_rule="margin"``
+  (default) redesigns at the same margin over the estimate's minimal gamma
+  as ``gamma`` has over the design model's; ``"keep"`` skips the redesign;
+- **bounded learning**: the regularized forgetting keeps the covariance below
+  the prior's, so long holds cannot wind it up and no estimate bursts.
+
+Records (``res.<name>`` after :func:`~previewctl.simulate`): ``estimate``
+(the estimated ``[A B]``, or ``theta`` for a :class:`~previewctl.adaptive.
+estimation.Parametrization`), ``model_in_force`` (the same for the model the
+gains were designed on), ``gains`` (the gains in force ``[Kx, Ki, Kd[1..h]]``
+flattened like :func:`~previewctl.design_apc`'s regressor gains), ``gamma``
+(the level in force; NaN for LQ), ``redesign`` (a code per sample,
+:data:`REDESIGN_CODES`), ``prediction_error`` (the model in force's one-step
+error of ``x(k)``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+
+from .._validation import FloatArray, vector, window
+from ..design.controller import PreviewController
+from ..design.preview import _as_system, design_preview, minimal_gamma
+from ..errors import DesignError, InfeasibleGammaError
+from ..model import DiscreteSystem
+from ..runtime import RuntimeBase
+from .estimation import ParameterEstimator, Parametrization, RegularizedRLS, lookahead_error
+
+__all__ = [
+    "REDESIGN_CODES",
+    "SelfTuningController",
+    "SelfTuningRuntime",
+    "design_self_tuning",
+    "redesign_log",
+]
+
+GammaRule = Literal["margin", "keep"]
+GAMMA_RULES: tuple[str, ...] = ("margin", "keep")
+
+#: ``res.redesign[k]``: what the check at sample ``k`` decided (0: no check at ``k``)
+REDESIGN_CODES: dict[int, str] = {
+    0: "no check at this sample",
+    1: "redesigned on the estimate",
+    2: "skipped: the model in force predicts the recent data (no evidence of mismatch)",
+    3: "skipped: the estimate does not predict the recent data better by the margin",
+    4: "skipped: no design exists for the estimate (assumptions or Riccati checks failed)",
+    5: "skipped: gamma is infeasible for the estimate (gamma_rule='keep' or no feasible level)",
+    6: "skipped: not enough data yet (fewer samples than the window)",
+}
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class SelfTuningController:
+    """A self-tuning preview controller design (:func:`design_self_tuning`).
+
+    Attributes
+    ----------
+    system : DiscreteSystem
+        The design model (the estimator's prior).
+    initial : PreviewController
+        The preview design of the design model: the gains in force until the
+        first redesign.
+    Q, R, horizon, gamma, form, Qx, preview_disturbance, method
+        The design arguments every redesign uses (``gamma`` the nominal level).
+    model : Parametrization or None
+        ``None``: the unstructured ``[A B]`` is estimated.
+    held_rows : tuple of int
+        Rows of ``[A B]`` held at the design model (unstructured estimate).
+    forgetting, prior_weight, redesign_every, window, lookahead, margin, tolerance
+        The estimator and the safeguards (:func:`design_self_tuning`).
+    gamma_rule : {"margin", "keep"}
+    gamma_margin : float or None
+        ``gamma / gamma_min`` of the design model (H-infinity only).
+    """
+
+    system: DiscreteSystem
+    initial: PreviewController
+    Q: Any
+    R: Any
+    horizon: int
+    gamma: float | None
+    form: str
+    Qx: Any
+    preview_disturbance: bool
+    method: str
+    model: Parametrization | None
+    held_rows: tuple[int, ...]
+    forgetting: float
+    prior_weight: float
+    redesign_every: int
+    window: int
+    lookahead: int
+    margin: float
+    tolerance: float
+    gamma_rule: str
+    gamma_margin: float | None
+
+    @property
+    def m(self) -> int:
+        return self.system.m
+
+    def __repr__(self) -> str:
+        est = "[A B]" if self.model is None else f"theta ({self.model.size} parameters)"
+        kind = "LQ" if self.gamma is None else f"H-infinity gamma={self.gamma:g}"
+        return (
+            f"SelfTuningController({kind}, form={self.form!r}, horizon={self.horizon}, estimates {est}, "
+            f"forgetting={self.forgetting}, redesign_every={self.redesign_every})"
+        )
+
+    def runtime(self) -> SelfTuningRuntime:
+        """A fresh runtime controller (for :func:`previewctl.simulate` or your own loop)."""
+        return SelfTuningRuntime(self)
+
+    def redesign(self, system: DiscreteSystem, gamma: float | None = None) -> PreviewController:
+        """The preview design of ``system`` with this controller's design arguments."""
+        return design_preview(
+            system, Q=self.Q, R=self.R, horizon=self.horizon, gamma=self.gamma if gamma is None else gamma,
+            form=self.form, method=self.method, Qx=self.Qx,  # type: ignore[arg-type]
+            preview_disturbance=self.preview_disturbance,
+        )
+
+
+def _positive_int(name: str, value: Any, low: int = 1) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
+        raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
+    return int(value)
+
+
+def _fraction(name: str, value: Any, *, closed: bool = False) -> float:
+    real = isinstance(value, (int, float, np.floating)) and not isinstance(value, bool)
+    v = float(value) if real else math.nan
+    if not (0.0 <= v < 1.0 or (closed and v == 1.0)):
+        raise ValueError(f"{name} must be a number in [0, 1{']' if closed else ')'}, got {value!r}")
+    return v
+
+
+def design_self_tuning(
+    system: Any,
+    *,
+    Q: Any,
+    R: Any,
+    horizon: int,
+    gamma: float | None = None,
+    form: Literal["plain", "integral"] = "integral",
+    Qx: Any = None,
+    preview_disturbance: bool = False,
+    method: Literal["structured", "augmented"] = "structured",
+    model: Parametrization | None = None,
+    held_rows: Any = (),
+    forgetting: float = 0.995,
+    prior_weight: float = 1e-3,
+    redesign_every: int = 10,
+    window: int = 100,
+    lookahead: int = 20,
+    margin: float = 0.25,
+    tolerance: float = 1e-6,
+    gamma_rule: GammaRule = "margin",
+) -> SelfTuningController:
+    """A self-tuning (certainty-equivalence) preview controller.
+
+    The preview design of :func:`~previewctl.design_preview` redesigned
+    online on an estimate of the plant; see the module docstring for the
+    loop, the safeguards and the records, and ``docs/adaptive.md`` for the
+    choices.
+
+    Parameters
+    ----------
+    system : DiscreteSystem or control.StateSpace
+        The design model: the first design and the estimator's prior.
+    Q, R, horizon, gamma, form, Qx, preview_disturbance, method
+        As in :func:`~previewctl.design_preview`; every redesign uses them.
+    model : Parametrization, optional
+        Estimate these physical parameters instead of the unstructured
+        ``[A B]``; ``model.build(model.theta0)`` must be ``system``.
+    held_rows : sequence of int
+        Rows of ``[A B]`` known exactly (unstructured estimate only).
+    forgetting : float in (0, 1]
+        ``lambda`` of the estimator (memory about ``1/(1-lambda)`` samples).
+    prior_weight : float > 0
+        ``w`` of the prior information ``H_0 = w I`` (``[A B]``; for a
+        parametrization ``w`` times the identity in relative parameter units,
+        ``H_0 = w diag(1/theta0^2)``).
+    redesign_every : int >= 1
+        Samples between redesign checks.
+    window, lookahead : int
+        The validation window (samples kept) and the prediction length of the
+        safeguards, ``lookahead < window``.
+    margin : float in [0, 1)
+        The estimate must predict the window better than the model in force
+        by the factor ``1 - margin``.
+    tolerance : float >= 0
+        The model in force's prediction error must exceed ``tolerance`` times
+        the window's signal energy before any redesign.
+    gamma_rule : {"margin", "keep"}
+        What to do when ``gamma`` is infeasible for an estimate.
+
+    Returns
+    -------
+    SelfTuningController
+
+    Raises
+    ------
+    DesignError
+        The design model itself has no preview design.
+    ValueError
+        Bad estimator settings (naming the argument), or a parametrization
+        whose model at ``theta0`` differs from ``system``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import previewctl as pc
+    >>> servo = pc.models.servomechanism()
+    >>> st = pc.design_self_tuning(servo, Q=20, R=1, horizon=7)
+    >>> true = pc.models.servomechanism(stiffness=2.5)            # the plant is stiffer
+    >>> r = np.tile(np.r_[np.zeros(100), np.ones(100)], 10)
+    >>> res = pc.simulate(true, st, r)
+    >>> bool((res.redesign == 1).any())                             # it redesigned on the estimate
+    True
+    """
+    sysm = _as_system(system)
+    if gamma_rule not in GAMMA_RULES:
+        raise ValueError(f"gamma_rule must be one of {GAMMA_RULES}, got {gamma_rule!r}")
+    lam = _fraction("forgetting", forgetting, closed=True)
+    if lam == 0.0:
+        raise ValueError(f"forgetting must be a number in (0, 1], got {forgetting!r}")
+    if isinstance(prior_weight, bool) or not isinstance(prior_weight, (int, float)) or not prior_weight > 0:
+        raise ValueError(f"prior_weight must be a positive number, got {prior_weight!r}")
+    every = _positive_int("redesign_every", redesign_every)
+    win = _positive_int("window", window, 2)
+    ahead = _positive_int("lookahead", lookahead)
+    if ahead >= win:
+        raise ValueError(f"lookahead must be smaller than window ({win}), got {ahead}")
+    marg = _fraction("margin", margin)
+    if isinstance(tolerance, bool) or not isinstance(tolerance, (int, float)) or not tolerance >= 0:
+        raise ValueError(f"tolerance must be a non-negative number, got {tolerance!r}")
+    rows = tuple(int(i) for i in np.atleast_1d(np.asarray(held_rows, dtype=int))) if len(held_rows) else ()
+    if any(not 0 <= i < sysm.n for i in rows):
+        raise ValueError(f"held_rows must be state indices in 0..{sysm.n - 1}, got {list(rows)}")
+    if model is not None:
+        if not isinstance(model, Parametrization):
+            raise TypeError(f"model must be a Parametrization or None, got {type(model).__name__}")
+        if rows:
+            raise ValueError("held_rows is for the unstructured estimate; a Parametrization fixes its own")
+        _check_parametrization(model, sysm)
+    initial = design_preview(
+        sysm, Q=Q, R=R, horizon=horizon, gamma=gamma, form=form, method=method, Qx=Qx,
+        preview_disturbance=preview_disturbance,
+    )
+    g_margin = None
+    if gamma is not None:
+        g_margin = float(gamma) / minimal_gamma(sysm, Q=Q, R=R, horizon=horizon, form=form, rtol=1e-4)
+    return SelfTuningController(
+        system=sysm, initial=initial, Q=Q, R=R, horizon=initial.horizon, gamma=initial.gamma, form=form,
+        Qx=Qx, preview_disturbance=preview_disturbance, method=method, model=model, held_rows=rows,
+        forgetting=lam, prior_weight=float(prior_weight), redesign_every=every, window=win, lookahead=ahead,
+        margin=marg, tolerance=float(tolerance), gamma_rule=gamma_rule, gamma_margin=g_margin,
+    )
+
+
+def _check_parametrization(model: Parametrization, sysm: DiscreteSystem) -> None:
+    s0 = model.system(model.theta0)
+    if (s0.n, s0.m, s0.p, s0.l) != (sysm.n, sysm.m, sysm.p, sysm.l):
+        raise ValueError(
+            f"the parametrization's model at theta0 has sizes (n, m, p, l) = {(s0.n, s0.m, s0.p, s0.l)}, "
+            f"the design system {(sysm.n, sysm.m, sysm.p, sysm.l)}"
+        )
+    if not math.isclose(s0.dt, sysm.dt, rel_tol=1e-9):
+        raise ValueError(
+            f"the parametrization's model samples at dt = {s0.dt:g}, the design system at {sysm.dt:g}"
+        )
+    ref = np.hstack([sysm.A, sysm.B])
+    miss = float(np.abs(np.hstack([s0.A, s0.B]) - ref).max())
+    if miss > 1e-8 * max(float(np.abs(ref).max()), 1.0):
+        raise ValueError(
+            f"the parametrization's model at theta0 differs from the design system by {miss:.3g} in [A B]: "
+            "theta0 must describe the design model"
+        )
+
+
+def _gains_row(ctrl: PreviewController) -> FloatArray:
+    parts = [ctrl.Kx] + ([ctrl.Ki] if ctrl.Ki is not None else []) + [np.hstack(list(ctrl.Kd))]
+    if ctrl.Kdist is not None:
+        parts.append(np.hstack(list(ctrl.Kdist)))
+    return np.hstack(parts)
+
+
+class SelfTuningRuntime(RuntimeBase):
+    """The self-tuning preview controller at run time (see the module docstring).
+
+    Drive it from your own loop like any runtime: :meth:`reset`, then per
+    sample :meth:`step` and, if the plant may receive another input than the
+    one returned (saturation, a rate limit, a manual override), :meth:`applied`
+    with the input it really received.
+
+    Attributes
+    ----------
+    controller : PreviewController
+        The design in force.
+    log : list of (int, int, str)
+        ``(k, code, detail)`` of every redesign check.
+    """
+
+    def __init__(self, design: SelfTuningController) -> None:
+        self.design = design
+        sysm = design.system
+        self.horizon, self.n, self.m, self.p, self.l = design.horizon, sysm.n, sysm.m, sysm.p, sysm.l
+        self.dt: float | None = float(sysm.dt)
+        self._integral = design.form == "integral"
+        self._uses_d = design.initial.Kdist is not None
+        self._theta0 = np.hstack([sysm.A, sysm.B])
+        if design.model is None:
+            self._est: RegularizedRLS | ParameterEstimator = RegularizedRLS(
+                self._theta0, forgetting=design.forgetting,
+                prior=design.prior_weight * np.eye(sysm.n + sysm.m), held=design.held_rows,
+            )
+        else:
+            th0 = np.where(design.model.theta0 != 0.0, design.model.theta0, 1.0)
+            self._est = ParameterEstimator(
+                design.model, forgetting=design.forgetting, prior=design.prior_weight * np.diag(1.0 / th0**2)
+            )
+        self.reset()
+
+    def __repr__(self) -> str:
+        return f"SelfTuningRuntime({self.design!r})"
+
+    # -- state ------------------------------------------------------------------
+    def reset(self) -> None:
+        d = self.design
+        self._est.reset()
+        self._set_controller(d.initial, self._theta0.copy(), d.gamma)
+        W = d.window + 1
+        self._X = np.zeros((W, self.n))
+        self._U = np.zeros((W, self.m))
+        self._Ed = np.zeros((W, self.n))
+        self._filled = 0
+        self._k = 0
+        self._x_prev = np.zeros(self.n)
+        self._r_prev = np.zeros(self.p)
+        self._d_prev = np.zeros(self.l)
+        self._u_last = np.zeros(self.m)
+        self._esum = np.zeros(self.p)
+        self._rec: dict[str, Any] = {}
+        self._failed: tuple[FloatArray, int] | None = None
+        self._why = ""
+        self.log: list[tuple[int, int, str]] = []
+
+    def _set_controller(self, ctrl: PreviewController, ab: FloatArray, gamma: float | None) -> None:
+        self.controller = ctrl
+        self._A_f, self._B_f = ab[:, : self.n].copy(), ab[:, self.n :].copy()
+        self._gamma_f = math.nan if gamma is None else float(gamma)
+        self._gains = _gains_row(ctrl)
+        # what the gains were designed on: [A B], or theta for a parametrization
+        est = self._est
+        self._model_params = est.theta.copy() if isinstance(est, ParameterEstimator) else ab.copy()
+
+    def applied(self, u: FloatArray) -> None:
+        """The input the plant received at the last step (after saturation): the estimator learns it."""
+        self._u_last = vector("u", u, self.m).copy()
+
+    # -- one sample ---------------------------------------------------------------
+    def step(self, x: Any, y: Any, r_window: Any, d_window: Any = None) -> FloatArray:
+        """Learn from ``x(k)``, maybe redesign, return ``u(k)`` with the gains in force."""
+        h1 = self.horizon + 1
+        xv = vector("x", x, self.n)
+        yv = vector("y", y, self.p)
+        rw = window("r_window", r_window, h1, self.p)
+        dw = None
+        if self.l:
+            if d_window is None and self._uses_d:
+                raise ValueError(
+                    f"this controller previews the disturbance: pass d_window of shape ({h1}, {self.l})"
+                )
+            dw = None if d_window is None else window("d_window", d_window, h1, self.l)
+        sysm = self.design.system
+        ed = sysm.E @ self._d_prev if self.l else np.zeros(self.n)
+        code = 0
+        pred_err = np.zeros(self.n)
+        if self._k > 0:
+            phi = np.concatenate([self._x_prev, self._u_last])
+            target = xv - ed
+            pred_err = target - (self._A_f @ self._x_prev + self._B_f @ self._u_last)
+            self._est.update(phi, target)
+            self._push(self._x_prev, self._u_last, ed)
+            if self._k % self.design.redesign_every == 0:
+                code = self._consider(xv)
+        u = self._law(xv, yv, rw, dw)
+        est = self._est.theta.copy() if isinstance(self._est, ParameterEstimator) else self._est.estimate()
+        self._rec = {
+            "estimate": est, "model_in_force": self._model_params, "gains": self._gains,
+            "gamma": self._gamma_f, "redesign": float(code), "prediction_error": pred_err,
+        }
+        self._x_prev = xv.copy()
+        self._r_prev = rw[0].copy()
+        if dw is not None:
+            self._d_prev = dw[0].copy()
+        self._u_last = u.copy()
+        self._k += 1
+        return u
+
+    def record(self) -> dict[str, Any]:
+        return dict(self._rec)
+
+    def _law(self, xv: FloatArray, yv: FloatArray, rw: FloatArray, dw: FloatArray | None) -> FloatArray:
+        ctrl = self.controller
+        if not self._integral:
+            u = ctrl.Kx @ xv + np.einsum("imp,ip->m", ctrl.Kd, rw)
+            if ctrl.Kdist is not None and dw is not None:
+                u = u + np.einsum("iml,il->m", ctrl.Kdist, dw)
+            return np.asarray(u, dtype=float)
+        assert ctrl.Ki is not None
+        if self._k == 0:
+            # u(-1) = sum_{i>=1} Kd[i] r(i-1) (+ Kdist): the positional law's value, no start bump
+            self._u_last = np.einsum("imp,ip->m", ctrl.Kd[1:], rw[:-1])
+            if ctrl.Kdist is not None and dw is not None:
+                self._u_last = self._u_last + np.einsum("iml,il->m", ctrl.Kdist[1:], dw[:-1])
+        # du = Kx (x(k) - x(k-1)) + Ki e(k) + sum_i Kd[i] (r(k+i) - r(k+i-1)) (+ Kdist terms)
+        dr = rw - np.vstack([self._r_prev[None, :], rw[:-1]])
+        e = yv - rw[0]
+        self._esum = self._esum + e
+        du = ctrl.Kx @ (xv - self._x_prev) + ctrl.Ki @ e + np.einsum("imp,ip->m", ctrl.Kd, dr)
+        if ctrl.Kdist is not None and dw is not None:
+            dd = dw - np.vstack([self._d_prev[None, :], dw[:-1]])
+            du = du + np.einsum("iml,il->m", ctrl.Kdist, dd)
+        return np.asarray(self._u_last + du, dtype=float)
+
+    # -- learning and redesign ----------------------------------------------------------
+    def _push(self, x_prev: FloatArray, u_prev: FloatArray, ed: FloatArray) -> None:
+        # rows are x(k-W..k-1) and the inputs after them; the newest last
+        self._X[:-1] = self._X[1:]
+        self._U[:-1] = self._U[1:]
+        self._Ed[:-1] = self._Ed[1:]
+        self._X[-1], self._U[-1], self._Ed[-1] = x_prev, u_prev, ed
+        self._filled = min(self._filled + 1, self._X.shape[0])
+
+    def _consider(self, x_now: FloatArray) -> int:
+        d = self.design
+        k = self._k
+        if isinstance(self._est, ParameterEstimator):
+            self._est.relinearize()
+        if self._filled < self._X.shape[0]:
+            return self._note(k, 6, f"{self._filled} of {self._X.shape[0]} samples")
+        X = np.vstack([self._X[1:], x_now[None, :]])  # x(k-W+1 .. k)
+        U, Ed = self._U[1:], self._Ed[1:]
+        Wd = Ed if self.l else None
+        scale = np.sqrt(np.mean(X * X, axis=0)) + 1e-12 * (1.0 + float(np.abs(X).max()))
+        energy = float(np.sum((X / scale) ** 2)) * d.lookahead
+        j_force = lookahead_error(self._A_f, self._B_f, X, U, Wd, d.lookahead, scale)
+        if not j_force > d.tolerance * energy:
+            return self._note(k, 2, f"error {j_force:.3g} <= {d.tolerance:g} x energy {energy:.3g}")
+        ab = self._est.estimate()
+        A_c, B_c = ab[:, : self.n], ab[:, self.n :]
+        j_cand = lookahead_error(A_c, B_c, X, U, Wd, d.lookahead, scale)
+        if not j_cand < (1.0 - d.margin) * j_force:
+            return self._note(k, 3, f"estimate {j_cand:.3g} vs in force {j_force:.3g}")
+        failed = self._failed
+        if failed is not None and np.abs(ab - failed[0]).max() <= 1e-3 * float(np.abs(failed[0]).max()):
+            # the same estimate as the last one no design exists for: do not redo the failing design
+            return self._note(k, failed[1], "the estimate has not moved since the last failed design")
+        code = self._redesign(ab, A_c, B_c)
+        if code in (4, 5):
+            self._failed = (ab, code)
+        detail = f"estimate {j_cand:.3g} vs in force {j_force:.3g}" if code == 1 else self._why
+        return self._note(k, code, detail)
+
+    def _redesign(self, ab: FloatArray, A_c: FloatArray, B_c: FloatArray) -> int:
+        """Design on the estimate and put it in force (1), or say why not (4, 5; ``self._why``)."""
+        d = self.design
+        sysm = d.system
+        try:
+            cand = DiscreteSystem(A_c, B_c, sysm.C, sysm.D, sysm.E, dt=sysm.dt)
+        except ValueError as exc:
+            self._why = str(exc)
+            return 4
+        gamma = d.gamma
+        try:
+            ctrl = d.redesign(cand)
+        except InfeasibleGammaError as exc:
+            if d.gamma_rule == "keep" or d.gamma_margin is None:
+                self._why = str(exc)
+                return 5
+            try:
+                form = d.form
+                gmin = minimal_gamma(cand, Q=d.Q, R=d.R, horizon=d.horizon, form=form, rtol=1e-4)  # type: ignore[arg-type]
+                gamma = d.gamma_margin * gmin
+                ctrl = d.redesign(cand, gamma)
+            except DesignError as exc2:
+                self._why = str(exc2)
+                return 5
+        except DesignError as exc:
+            self._why = str(exc)
+            return 4
+        self._set_controller(ctrl, ab, gamma)
+        self._failed = None
+        return 1
+
+    def _note(self, k: int, code: int, detail: str) -> int:
+        self.log.append((k, code, detail))
+        return code
+
+
+def redesign_log(res: Any) -> list[tuple[int, str]]:
+    """``(k, reason)`` of every redesign check along a run (``res.redesign`` decoded)."""
+    codes = np.asarray(res.redesign, dtype=int)
+    return [(int(k), REDESIGN_CODES[int(codes[k])]) for k in np.flatnonzero(codes)]
