@@ -161,3 +161,16 @@ def test_structured_falls_back_to_augmented_when_the_core_solve_fails(
     lq = pc.design_preview(servo, Q=20, R=1, horizon=7)
     assert lq.route == "augmented"
     assert pc.design_preview(servo, Q=20, R=1, horizon=7, method="augmented").route == "augmented"
+
+
+def test_one_config_error() -> None:
+    """Both configurations (design/simulate and walk) raise the one ConfigError, with hints."""
+    from previewctl import config, errors
+    from previewctl.walking import config as walk_config
+
+    assert config.ConfigError is walk_config.ConfigError is errors.ConfigError
+    assert issubclass(errors.ConfigError, ValueError)
+    with pytest.raises(errors.ConfigError, match=r"unknown key robot\.zcc \(did you mean zc\?\)"):
+        walk_config.parse_config({"robot": {"zcc": 0.8}})
+    with pytest.raises(errors.ConfigError, match=r"unknown table \[robots\] \(did you mean \[robot\]\?\)"):
+        walk_config.parse_config({"robots": {}})

@@ -14,7 +14,8 @@ from typing import Any
 import numpy as np
 
 from ._validation import FloatArray
-from .options import choices, close_match
+from .errors import ConfigError
+from .options import choices, close_match, unknown
 
 __all__ = [
     "ConfigError",
@@ -32,13 +33,6 @@ __all__ = [
     "unknown",
     "vector",
 ]
-
-
-class ConfigError(ValueError):
-    """A configuration that cannot be used; the message names the table and key."""
-
-    # public as previewctl.config.ConfigError (re-exported there)
-    __module__ = "previewctl.config"
 
 
 # -- values ---------------------------------------------------------------------------
@@ -152,11 +146,3 @@ def required(name: str, raw: Mapping[str, Any], key: str, what: str) -> Any:
         raise ConfigError(f"{name}.{key}: required ({what})")
     return raw[key]
 
-
-def unknown(prefix: str, name: str, allowed: Sequence[str], *, brackets: bool = False) -> str:
-    """``unknown <prefix><name>``, with the closest allowed name; ``brackets`` for tables: ``[name]``."""
-    def show(n: str) -> str:
-        return f"[{n}]" if brackets else n
-
-    close = close_match(name, allowed)
-    return f"unknown {prefix}{show(name)}" + (f" (did you mean {show(close)}?)" if close else "")

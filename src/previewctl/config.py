@@ -575,7 +575,7 @@ def parse_config(data: Mapping[str, Any], *, base_dir: str | Path = ".") -> Conf
     >>> parse_config({"system": {"model": "servo"}, "design": {"Q": 20, "R": 1, "horizn": 7}})
     Traceback (most recent call last):
     ...
-    previewctl.config.ConfigError: unknown key design.horizn (did you mean horizon?); the design table \
+    previewctl.errors.ConfigError: unknown key design.horizn (did you mean horizon?); the design table \
 takes: form, Q, R, horizon, gamma, margin, method, Qx, preview_disturbance
     """
     for name in data:

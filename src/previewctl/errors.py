@@ -8,10 +8,20 @@ can tell a malformed matrix from a design that does not exist.
 from __future__ import annotations
 
 __all__ = [
+    "ConfigError",
     "DesignError",
     "InfeasibleGammaError",
     "ShapeError",
 ]
+
+
+class ConfigError(ValueError):
+    """A configuration (a TOML file of the CLI) that cannot be used; the message names the table and key.
+
+    One class for every configuration (``previewctl design``/``simulate`` and
+    ``previewctl walk``), importable as ``previewctl.config.ConfigError`` too;
+    the CLI exits with code 2 on it.
+    """
 
 
 class ShapeError(ValueError):

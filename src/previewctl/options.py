@@ -43,6 +43,7 @@ __all__ = [
     "check_option",
     "choices",
     "close_match",
+    "unknown",
 ]
 
 # -- design (augmentation, design.preview, adaptive.design) ---------------------------
@@ -106,6 +107,19 @@ def close_match(value: Any, allowed: Sequence[str]) -> str | None:
         return None
     found = difflib.get_close_matches(value, allowed, n=1)
     return found[0] if found else None
+
+
+def unknown(prefix: str, name: str, allowed: Sequence[str], *, brackets: bool = False) -> str:
+    """``unknown <prefix><name>``, with the closest allowed name; ``brackets`` for tables: ``[name]``.
+
+    >>> unknown("key design.", "horizn", ("form", "horizon"))
+    'unknown key design.horizn (did you mean horizon?)'
+    """
+    def show(n: str) -> str:
+        return f"[{n}]" if brackets else n
+
+    close = close_match(name, allowed)
+    return f"unknown {prefix}{show(name)}" + (f" (did you mean {show(close)}?)" if close else "")
 
 
 def check_option(name: str, value: object, alias: Any) -> str:

@@ -49,17 +49,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..errors import DesignError
-from ..options import Side, Start, Transfer, check_option
+from ..errors import ConfigError, DesignError
+from ..options import Side, Start, Transfer, check_option, unknown
 from .cart_table import GRAVITY, check_height, check_sampling
 from .footsteps import Footprint, Footstep, FootstepPlan, StepTiming, straight_walk
 from .generator import WalkResult, generate_walk, preview_horizon
 
 __all__ = ["ConfigError", "WalkConfig", "load_config", "parse_config"]
-
-
-class ConfigError(ValueError):
-    """A configuration that cannot be used; the message names the table and key."""
 
 
 # the schema: table -> key -> kind ("number", "int", or an option alias of previewctl.options)
@@ -116,11 +112,10 @@ def _check_value(where: str, value: Any, kind: Any) -> Any:
 def _table(name: str, raw: Any, schema: dict[str, Any]) -> dict[str, Any]:
     if not isinstance(raw, dict):
         raise ConfigError(f"{name} must be a table, got {raw!r}")
-    unknown = [k for k in raw if k not in schema]
-    if unknown:
-        raise ConfigError(
-            f"unknown key {name}.{unknown[0]!s}; the {name} table takes: {', '.join(schema)}"
-        )
+    extra = [k for k in raw if k not in schema]
+    if extra:
+        raise ConfigError(f"{unknown(f'key {name}.', str(extra[0]), list(schema))}; "
+                          f"the {name} table takes: {', '.join(schema)}")
     return {k: _check_value(f"{name}.{k}", v, schema[k]) for k, v in raw.items()}
 
 
@@ -158,12 +153,13 @@ def parse_config(data: dict[str, Any]) -> WalkConfig:
     >>> parse_config({"robot": {"height": 0.7}})  # doctest: +ELLIPSIS
     Traceback (most recent call last):
     ...
-    previewctl.walking.config.ConfigError: unknown key robot.height; the robot table takes: zc, ...
+    previewctl.errors.ConfigError: unknown key robot.height; the robot table takes: zc, ...
     """
     tables = set(_SCHEMA) | {"footsteps"}
-    unknown = [k for k in data if k not in tables]
-    if unknown:
-        raise ConfigError(f"unknown table [{unknown[0]}]; the tables are: {', '.join(sorted(tables))}")
+    extra = [k for k in data if k not in tables]
+    if extra:
+        raise ConfigError(f"{unknown('table ', str(extra[0]), sorted(tables), brackets=True)}; "
+                          f"the tables are: {', '.join(sorted(tables))}")
     robot = _table("robot", data.get("robot", {}), _SCHEMA["robot"])
     ctl = _table("controller", data.get("controller", {}), _SCHEMA["controller"])
     timing = _table("timing", data.get("timing", {}), _SCHEMA["timing"])
