@@ -137,8 +137,17 @@ def window(name: str, value: Any, rows: int, cols: int) -> FloatArray:
     return arr
 
 
-def readonly(value: Any) -> FloatArray:
-    """A read-only float copy of ``value`` (the arrays of frozen results)."""
-    arr = np.array(value, dtype=float, copy=True)
+def readonly(value: Any, *, dtype: Any = float) -> FloatArray:
+    """A read-only copy of ``value`` (the arrays of frozen results), of ``dtype``.
+
+    ``dtype=None`` keeps the array's own type (complex poles, integer indices,
+    boolean flags).
+    """
+    arr = np.array(value, dtype=dtype, copy=True)
     arr.setflags(write=False)
     return arr
+
+
+def readonly_or_none(value: Any, *, dtype: Any = float) -> FloatArray | None:
+    """:func:`readonly`, with ``None`` (an absent optional block) kept as ``None``."""
+    return None if value is None else readonly(value, dtype=dtype)

@@ -16,16 +16,10 @@ from typing import Any
 import numpy as np
 import scipy.linalg as sla
 
-from ._validation import FloatArray, as_matrix, check_shape
+from ._validation import FloatArray, as_matrix, check_shape, readonly
 from .errors import ShapeError
 
 __all__ = ["DiscreteSystem"]
-
-
-def _frozen(arr: FloatArray) -> FloatArray:
-    out = np.array(arr, dtype=float, copy=True)
-    out.setflags(write=False)
-    return out
 
 
 def _matrices(A: Any, B: Any, C: Any, D: Any, E: Any) -> tuple[FloatArray, ...]:
@@ -111,11 +105,11 @@ class DiscreteSystem:
         self, A: Any, B: Any, C: Any, D: Any = None, E: Any = None, *, dt: float
     ) -> None:
         a, b, c, d, e = _matrices(A, B, C, D, E)
-        object.__setattr__(self, "A", _frozen(a))
-        object.__setattr__(self, "B", _frozen(b))
-        object.__setattr__(self, "C", _frozen(c))
-        object.__setattr__(self, "D", _frozen(d))
-        object.__setattr__(self, "E", _frozen(e))
+        object.__setattr__(self, "A", readonly(a))
+        object.__setattr__(self, "B", readonly(b))
+        object.__setattr__(self, "C", readonly(c))
+        object.__setattr__(self, "D", readonly(d))
+        object.__setattr__(self, "E", readonly(e))
         object.__setattr__(self, "dt", _check_dt(dt))
 
     # -- sizes -----------------------------------------------------------

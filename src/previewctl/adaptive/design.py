@@ -7,8 +7,7 @@ from typing import Any, Literal
 import numpy as np
 import scipy.linalg as sla
 
-from .._validation import FloatArray, as_matrix, check_shape, weight_matrix
-from .._validation import readonly as _ro
+from .._validation import FloatArray, as_matrix, check_shape, readonly, weight_matrix
 from ..augmentation import build_problem
 from ..design.preview import _as_system, design_preview
 from ..design.riccati import solve_dare
@@ -140,9 +139,9 @@ def design_mrac(
     rule = _law(law, Gamma, n + p, mask, "the regressor [x; r]", step=step, projection=projection,
                 sigma=sigma, dead_zone=dead_zone)
     return AdaptiveController(
-        kind="mrac", law=rule, K0=_ro(K0), blocks=blocks, reference="model", A_m=_ro(A_m), B_bar=_ro(B),
-        P=_ro(P), lyapunov_Q=_ro(Ql), lyapunov_LL=_ro(LL), system=sysm, horizon=0, integral=False,
-        A_ref=_ro(A_m), B_ref=_ro(B_m),
+        kind="mrac", law=rule, K0=readonly(K0), blocks=blocks, reference="model", A_m=readonly(A_m),
+        B_bar=readonly(B), P=readonly(P), lyapunov_Q=readonly(Ql), lyapunov_LL=readonly(LL), system=sysm,
+        horizon=0, integral=False, A_ref=readonly(A_m), B_ref=readonly(B_m),
     )
 
 
@@ -271,7 +270,7 @@ def design_apc(
         radius = projection
     rule = AdaptationLaw.build(law, G_full, step=step, projection=radius, sigma=sigma, dead_zone=dead_zone)
     return AdaptiveController(
-        kind="apc", law=rule, K0=_ro(K0), blocks=tuple(blocks), reference=reference, A_m=_ro(A_m),
-        B_bar=_ro(B_bar), P=_ro(P), lyapunov_Q=_ro(Ql), lyapunov_LL=_ro(LL), system=sysm, horizon=h,
-        integral=integral, preview=ctrl,
+        kind="apc", law=rule, K0=readonly(K0), blocks=tuple(blocks), reference=reference, A_m=readonly(A_m),
+        B_bar=readonly(B_bar), P=readonly(P), lyapunov_Q=readonly(Ql), lyapunov_LL=readonly(LL), system=sysm,
+        horizon=h, integral=integral, preview=ctrl,
     )

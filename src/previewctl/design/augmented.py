@@ -13,7 +13,7 @@ import numpy as np
 
 from ..augmentation import PreviewProblem
 from .riccati import RESIDUAL_TOL, solve_dare
-from .solution import DEFINITE_TOL, STABILITY_MARGIN, GainSolution, Infeasible
+from .solution import DEFINITE_TOL, STABILITY_MARGIN, GainSolution, Infeasible, check_closed_loop, check_w
 
 __all__ = ["augmented_design"]
 
@@ -54,13 +54,7 @@ def augmented_design(prob: PreviewProblem, gamma: float | None) -> GainSolution:
         # W = gamma^2 I - Lbar' P Lbar > 0   (condition of eq (8))
         W = g2 * np.eye(q) - Lb.T @ P @ Lb
         W = 0.5 * (W + W.T)
-        w_min = float(np.linalg.eigvalsh(W).min())
-        if w_min <= DEFINITE_TOL * g2:
-            raise Infeasible(
-                f"W = gamma^2 I - Lbar' P Lbar of eq (9) is not positive definite "
-                f"(smallest eigenvalue {w_min:.6g})",
-                "W",
-            )
+        check_w(W, g2)
         p_min = float(np.linalg.eigvalsh(P).min())
         if p_min < -DEFINITE_TOL * max(float(np.abs(P).max()), 1.0):
             raise Infeasible(
@@ -73,13 +67,7 @@ def augmented_design(prob: PreviewProblem, gamma: float | None) -> GainSolution:
         Pt = P + PL @ np.linalg.solve(W, PL.T)
         K = -np.linalg.solve(D.T @ D + G.T @ Pt @ G, G.T @ Pt @ F + D.T @ H)
     Acl_core = prob.Phi + prob.G @ K[:, :N0]
-    rho = float(max(abs(np.linalg.eigvals(Acl_core))))
-    if rho >= 1.0 - STABILITY_MARGIN:
-        raise Infeasible(
-            f"the preview closed loop is not stable (spectral radius {rho:.6g}); equivalently "
-            "P of eq (8) is not positive semi-definite",
-            "stability",
-        )
+    check_closed_loop(Acl_core)
     K_slots = K[:, N0:].reshape(m, L, q).transpose(1, 0, 2).copy()
     P_cross = P[:N0, N0:].reshape(N0, L, q).transpose(1, 0, 2).copy()
     return GainSolution(

@@ -6,21 +6,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._validation import FloatArray
+from .._validation import FloatArray, readonly, readonly_or_none
 from ..assumptions import AssumptionReport
 from ..augmentation import PreviewProblem
 from ..model import DiscreteSystem
 from .solution import GainSolution
 
 __all__ = ["PreviewController"]
-
-
-def _ro(a: FloatArray | None) -> FloatArray | None:
-    if a is None:
-        return None
-    a = np.array(a, copy=True)
-    a.setflags(write=False)
-    return a
 
 
 @dataclass(frozen=True, eq=False, repr=False)
@@ -128,26 +120,26 @@ class PreviewController:
             if Kdist is not None:
                 Kdist[:h] = sol.K_slots[:, :, p:]
         return cls(
-            Kx=_ro(Kx),  # type: ignore[arg-type]
-            Ki=_ro(Ki),
-            Kd=_ro(Kd),  # type: ignore[arg-type]
-            Kdist=_ro(Kdist),
+            Kx=readonly(Kx),
+            Ki=readonly_or_none(Ki),
+            Kd=readonly(Kd),
+            Kdist=readonly_or_none(Kdist),
             gamma=gamma,
             form=prob.form,
             horizon=h,
             method=method,
             route=sol.route,
-            P=_ro(sol.P_core),  # type: ignore[arg-type]
-            P_cross=_ro(sol.P_cross),  # type: ignore[arg-type]
-            P_full=_ro(sol.P_full),
-            W=_ro(sol.W),
-            closed_loop_poles=_ro(sol.closed_loop_poles),  # type: ignore[arg-type]
-            K_core=_ro(sol.K_core),  # type: ignore[arg-type]
-            K_slots=_ro(sol.K_slots),  # type: ignore[arg-type]
+            P=readonly(sol.P_core),
+            P_cross=readonly(sol.P_cross),
+            P_full=readonly_or_none(sol.P_full),
+            W=readonly_or_none(sol.W),
+            closed_loop_poles=readonly(sol.closed_loop_poles, dtype=None),
+            K_core=readonly(sol.K_core),
+            K_slots=readonly(sol.K_slots),
             system=sysm,
-            Q=_ro(prob.Q),  # type: ignore[arg-type]
-            R=_ro(prob.R),  # type: ignore[arg-type]
-            Qx=_ro(prob.Qx),  # type: ignore[arg-type]
+            Q=readonly(prob.Q),
+            R=readonly(prob.R),
+            Qx=readonly(prob.Qx),
             assumptions=assumptions,
             riccati_residual=sol.residual,
         )

@@ -8,7 +8,7 @@ import numpy as np
 
 from .._validation import FloatArray
 
-__all__ = ["GainSolution", "Infeasible"]
+__all__ = ["GainSolution", "Infeasible", "check_closed_loop", "check_w"]
 
 #: tolerances of the existence conditions, relative to the data's scale
 STABILITY_MARGIN = 1e-10  # spectral radius must be below 1 - this
@@ -22,6 +22,33 @@ class Infeasible(Exception):
         super().__init__(reason)
         self.reason = reason
         self.condition = condition
+
+
+def check_w(W: FloatArray, g2: float) -> None:
+    """Raise unless ``W = gamma^2 I - Lbar' P Lbar > 0`` (eq (8)), to a tolerance relative to ``gamma^2``."""
+    w_min = float(np.linalg.eigvalsh(W).min())
+    if w_min <= DEFINITE_TOL * g2:
+        raise Infeasible(
+            f"W = gamma^2 I - Lbar' P Lbar of eq (9) is not positive definite "
+            f"(smallest eigenvalue {w_min:.6g})",
+            "W",
+        )
+
+
+def spectral_radius(M: FloatArray) -> float:
+    """Largest modulus of the eigenvalues of ``M`` (0 for an empty matrix)."""
+    return float(max(abs(np.linalg.eigvals(M)))) if M.size else 0.0
+
+
+def check_closed_loop(Ac: FloatArray) -> None:
+    """Raise unless the preview closed loop ``Ac`` is Schur stable (with a margin)."""
+    rho = spectral_radius(Ac)
+    if rho >= 1.0 - STABILITY_MARGIN:
+        raise Infeasible(
+            f"the preview closed loop is not stable (spectral radius {rho:.6g}); equivalently "
+            "P of eq (8) is not positive semi-definite",
+            "stability",
+        )
 
 
 @dataclass(frozen=True, eq=False)

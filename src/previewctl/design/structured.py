@@ -67,13 +67,15 @@ import numpy as np
 
 from ..augmentation import PreviewProblem
 from .riccati import RESIDUAL_TOL, RiccatiSolution, solve_dare
-from .solution import DEFINITE_TOL, STABILITY_MARGIN, GainSolution, Infeasible
+from .solution import (
+    STABILITY_MARGIN,
+    GainSolution,
+    Infeasible,
+    check_closed_loop,
+    check_w,
+)
 
 __all__ = ["structured_hinf", "structured_lq"]
-
-
-def _spectral_radius(M: np.ndarray) -> float:
-    return float(max(abs(np.linalg.eigvals(M)))) if M.size else 0.0
 
 
 def structured_lq(prob: PreviewProblem) -> GainSolution:
@@ -160,10 +162,10 @@ def structured_hinf(prob: PreviewProblem, gamma: float, *, gains: bool = True) -
         # no delay line: u acts before w, so the w-block must be concave:
         # W = gamma^2 I - Hs'Hs - Psi' X Psi > 0   (eq (9) with Lbar = Psi)
         W = g2 * np.eye(q) - Hs.T @ Hs - Psi.T @ X0 @ Psi
-        _check_w(W, g2)
+        check_w(W, g2)
         Kx = sol0.K[:m]
         Ac = Phi + G @ Kx
-        _check_closed_loop(Ac)
+        check_closed_loop(Ac)
         return GainSolution(
             K_core=Kx,
             K_slots=np.empty((0, m, q)),
@@ -204,8 +206,8 @@ def structured_hinf(prob: PreviewProblem, gamma: float, *, gains: bool = True) -
         X = Phi.T @ X @ Phi + CzCz - Yx.T @ RbYx
         X = 0.5 * (X + X.T)
     W = -0.5 * (D + D.T)
-    _check_w(W, g2)
-    _check_closed_loop(Acs[L - 1])
+    check_w(W, g2)
+    check_closed_loop(Acs[L - 1])
 
     K_slots = np.empty((L, m, q))
     P_cross = np.empty((L, N0, q))
@@ -235,23 +237,3 @@ def structured_hinf(prob: PreviewProblem, gamma: float, *, gains: bool = True) -
         game_radius=sol0.radius,
         residual=sol0.residual,
     )
-
-
-def _check_w(W: np.ndarray, g2: float) -> None:
-    w_min = float(np.linalg.eigvalsh(W).min())
-    if w_min <= DEFINITE_TOL * g2:
-        raise Infeasible(
-            f"W = gamma^2 I - Lbar' P Lbar of eq (9) is not positive definite "
-            f"(smallest eigenvalue {w_min:.6g})",
-            "W",
-        )
-
-
-def _check_closed_loop(Ac: np.ndarray) -> None:
-    rho = _spectral_radius(Ac)
-    if rho >= 1.0 - STABILITY_MARGIN:
-        raise Infeasible(
-            f"the preview closed loop is not stable (spectral radius {rho:.6g}); equivalently "
-            "P of eq (8) is not positive semi-definite",
-            "stability",
-        )

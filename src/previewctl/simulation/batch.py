@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from .._validation import FloatArray
+from .._validation import FloatArray, readonly
 from ..design.controller import PreviewController
 from ..runtime import PreviewRuntime
 from .engine import check_runtime
@@ -34,7 +34,7 @@ from .kernels import batch as batch_loop
 from .kernels.batch import time_major
 from .kernels.linear import Exo, Mats, first_bad, fold, preview_sum_batch, simulate_linear
 from .plants import Dims, PlantBatch
-from .result import SimulationResult, readonly
+from .result import SimulationResult
 from .signals import BatchSignals, check_bound, prepare_batch, saturated
 
 __all__ = ["BatchResult", "simulate_batch"]
@@ -108,12 +108,6 @@ class BatchResult:
             diverged_at=None if at < 0 else at,
             **rows,
         )
-
-
-def _frozen(a: FloatArray) -> FloatArray:
-    a = np.array(a)
-    a.setflags(write=False)
-    return a
 
 
 def _designs(controller: Any, batch: PlantBatch) -> list[PreviewController]:
@@ -302,9 +296,9 @@ def simulate_batch(
         r=_member_major(r),
         e=_member_major(E),
         y_measured=_member_major(YM),
-        d=_frozen(d),
+        d=readonly(d),
         dt=batch.dt,
-        diverged=_frozen(first >= 0),
-        diverged_at=_frozen(first.astype(int)),
+        diverged=readonly(first >= 0, dtype=bool),
+        diverged_at=readonly(first, dtype=int),
         reasons=tuple(reasons),
     )

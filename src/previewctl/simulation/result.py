@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from .._validation import FloatArray
+from .._validation import FloatArray, readonly
 from .signals import Signals
 
 __all__ = ["SimulationError", "SimulationResult"]
@@ -126,12 +126,6 @@ class Trace:
     extra: dict[str, FloatArray]
     diverged_at: int | None = None
     reason: str = ""
-
-
-def readonly(a: FloatArray) -> FloatArray:
-    a = np.ascontiguousarray(a, dtype=float)
-    a.setflags(write=False)
-    return a
 
 
 def make_result(trace: Trace, sig: Signals, dt: float) -> SimulationResult:

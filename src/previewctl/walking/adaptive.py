@@ -56,7 +56,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from .._validation import FloatArray
+from .._validation import FloatArray, readonly
 from ..adaptive import AdaptiveController, AdaptiveRuntime, design_apc
 from ..adaptive.error_models import NominalClosedLoop
 from ..adaptive.gain_rule import gamma_from_energy
@@ -69,7 +69,6 @@ from .footsteps import Footstep, FootstepPlan
 from .generator import (
     WalkResult,
     _as_plan,
-    _ro,
     closed_loop,
     preview_horizon,
     trajectory_fields,
@@ -401,9 +400,9 @@ def generate_adaptive_walk(
         dt=T,
         start=start,
         designs=(designs[0], designs[1]),
-        Gamma=_ro(np.asarray(gammas, dtype=float)),
-        gains=_ro(gains),
-        ePe=_ro(epe),
+        Gamma=readonly(np.asarray(gammas, dtype=float)),
+        gains=readonly(gains),
+        ePe=readonly(epe),
         reference=reference,
         adapt=adapt,
         law=law,

@@ -40,7 +40,7 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.signal as ssig
 
-from .._validation import FloatArray
+from .._validation import FloatArray, readonly
 from ..design import PreviewController, design_preview
 from ..model import DiscreteSystem
 from ..options import Method, Start, check_option, choices
@@ -105,12 +105,6 @@ def _check_controller(ctrl: Any, model: DiscreteSystem) -> PreviewController:
 
 
 # -- the result ---------------------------------------------------------------
-def _ro(a: Any) -> FloatArray:
-    arr = np.ascontiguousarray(a)
-    arr.setflags(write=False)
-    return arr
-
-
 @dataclass(frozen=True, eq=False, repr=False)
 class WalkResult:
     """A generated walk: trajectories of both axes (columns x, y) and how they were made.
@@ -457,15 +451,15 @@ def trajectory_fields(
     zmp = np.einsum("j,kjq->kq", plant.C[0], X) + origin
     margins = plan.margin(np.vstack([zmp, ref]), np.concatenate([t, t]))
     return {
-        "t": _ro(t),
-        "zmp_ref": _ro(ref),
-        "zmp": _ro(zmp),
-        "com": _ro(com),
-        "com_vel": _ro(X[:, 1, :]),
-        "com_acc": _ro(X[:, 2, :]),
-        "jerk": _ro(U),
-        "margin": _ro(margins[:N]),
-        "ref_margin": _ro(margins[N:]),
-        "phase": _ro(plan.phase_index(t)),
+        "t": readonly(t),
+        "zmp_ref": readonly(ref),
+        "zmp": readonly(zmp),
+        "com": readonly(com),
+        "com_vel": readonly(X[:, 1, :]),
+        "com_acc": readonly(X[:, 2, :]),
+        "jerk": readonly(U),
+        "margin": readonly(margins[:N]),
+        "ref_margin": readonly(margins[N:]),
+        "phase": readonly(plan.phase_index(t), dtype=None),
         "plan": plan,
     }

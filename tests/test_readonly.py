@@ -1,0 +1,29 @@
+"""Frozen results hold read-only copies (one helper: previewctl._validation.readonly)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import previewctl as pc
+from previewctl._validation import readonly, readonly_or_none
+
+
+def test_readonly_copies_and_freezes() -> None:
+    a = np.arange(3)
+    ro = readonly(a)
+    assert ro.dtype == float and not ro.flags.writeable
+    a[0] = 7
+    assert ro[0] == 0.0
+    assert readonly(np.array([1j]), dtype=None).dtype == complex
+    assert readonly_or_none(None) is None
+    with pytest.raises(ValueError, match="read-only"):
+        ro[0] = 1.0
+
+
+def test_frozen_results_keep_their_types(servo: pc.DiscreteSystem) -> None:
+    ctrl = pc.design_preview(servo, Q=20, R=1, horizon=3, gamma=27.36)
+    assert np.iscomplexobj(ctrl.closed_loop_poles)
+    for arr in (ctrl.Kx, ctrl.Kd, ctrl.P, ctrl.closed_loop_poles, ctrl.W, servo.A):
+        assert not arr.flags.writeable
+    assert pc.design_preview(servo, Q=20, R=1, horizon=3, form="plain").Ki is None
