@@ -15,3 +15,11 @@ def test_bench_design_quick() -> None:
     )
     assert proc.returncode == 0, proc.stderr
     assert "| LQ | 10 |" in proc.stdout
+
+
+def test_bench_import_quick() -> None:
+    proc = subprocess.run(
+        [sys.executable, str(BENCH / "bench_import.py"), "--quick"], capture_output=True, text=True, timeout=300
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "| `import previewctl` |" in proc.stdout

@@ -6,43 +6,35 @@ recursions that stay fast for previews of thousands of samples.
 
 >>> import previewctl as pc
 >>> ctrl = pc.design_preview(pc.models.servomechanism(), Q=20, R=1, horizon=7)
+
+``__all__`` is the public contract (the API document): the models, the preview and
+adaptive designs, :func:`simulate` and :func:`step_metrics`, and the documented
+subpackages. More names stay reachable as ``pc.<name>`` (``pc.NoiseSpec``,
+``pc.simulate_batch``, ``pc.runtime_for``, ...); they and the subpackages that
+need matplotlib, numba or click are loaded on first use, so ``import previewctl``
+costs little more than ``import scipy.linalg`` (``benchmarks/bench_import.py``).
 """
 
-from . import adaptive, models, plots, walking
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
 from ._version import __version__
 from .adaptive import AdaptiveController, design_apc, design_mrac, design_self_tuning
-from .assumptions import AssumptionCheck, AssumptionReport, check_assumptions
+from .assumptions import check_assumptions
 from .design import PreviewController, design_preview, minimal_gamma
 from .errors import DesignError, InfeasibleGammaError, ShapeError
 from .metrics import StepMetrics, step_metrics
 from .model import DiscreteSystem
-from .runtime import IncrementalPreviewRuntime, PreviewRuntime, RuntimeController, runtime_for
-from .simulation import (
-    BatchResult,
-    NoiseSpec,
-    NonlinearPlant,
-    PlantBatch,
-    SimulationError,
-    SimulationResult,
-    simulate,
-    simulate_batch,
-)
+from .simulation import SimulationError, SimulationResult, simulate
 
 __all__ = [
     "AdaptiveController",
-    "AssumptionCheck",
-    "AssumptionReport",
-    "BatchResult",
     "DesignError",
     "DiscreteSystem",
-    "IncrementalPreviewRuntime",
     "InfeasibleGammaError",
-    "NoiseSpec",
-    "NonlinearPlant",
-    "PlantBatch",
     "PreviewController",
-    "PreviewRuntime",
-    "RuntimeController",
     "ShapeError",
     "SimulationError",
     "SimulationResult",
@@ -57,9 +49,45 @@ __all__ = [
     "minimal_gamma",
     "models",
     "plots",
-    "runtime_for",
+    "runtime",
     "simulate",
-    "simulate_batch",
+    "simulation",
     "step_metrics",
     "walking",
 ]
+
+#: names reachable as ``pc.<name>`` outside ``__all__``: name -> the module that defines it
+_LAZY: dict[str, str] = {
+    "AssumptionCheck": "assumptions",
+    "AssumptionReport": "assumptions",
+    "BatchResult": "simulation",
+    "NoiseSpec": "simulation",
+    "NonlinearPlant": "simulation",
+    "PlantBatch": "simulation",
+    "simulate_batch": "simulation",
+    "IncrementalPreviewRuntime": "runtime",
+    "PreviewRuntime": "runtime",
+    "RuntimeController": "runtime",
+    "runtime_for": "runtime",
+    "ConfigError": "errors",
+}
+
+#: subpackages and modules loaded on first access (``pc.walking``, ``pc.plots``, ...)
+_SUBMODULES: frozenset[str] = frozenset({
+    "adaptive", "assumptions", "augmentation", "config", "design", "errors", "experiments", "metrics",
+    "model", "models", "nonlinear", "options", "plots", "reproduce", "runtime", "simulation", "walking",
+})
+
+
+def __getattr__(name: str) -> Any:
+    if name in _SUBMODULES:
+        return importlib.import_module(f"{__name__}.{name}")
+    if name in _LAZY:
+        value = getattr(importlib.import_module(f"{__name__}.{_LAZY[name]}"), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | _SUBMODULES | set(_LAZY))

@@ -23,7 +23,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.signal as ssig
 
 from ..._validation import FloatArray
 from ...design.controller import PreviewController
@@ -102,6 +101,8 @@ def preview_sum(gains: FloatArray, padded: FloatArray, steps: int) -> FloatArray
     A direct correlation per channel pair (no FFT: the sums keep the
     round-off of the plain loop's).
     """
+    import scipy.signal as ssig  # deferred: scipy.signal is a slow import
+
     m, q = gains.shape[1], gains.shape[2]
     out = np.zeros((steps, m))
     for a in range(m):
