@@ -42,8 +42,6 @@ LAYERS: dict[str, int] = {
     "reproduce": 10,
     "walking": 10,
     "campaign": 10,
-    "_config_checks": 11,
-    "_config_signals": 11,
     "config": 11,
     "cli": 12,
     "__main__": 12,

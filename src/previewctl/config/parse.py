@@ -56,7 +56,14 @@ from typing import Any, cast
 
 import numpy as np
 
-from ._config_checks import (
+from .._validation import FloatArray, weight_matrix
+from ..errors import DesignError
+from ..model import DiscreteSystem
+from ..models import HelicopterParameters, helicopter, helicopter_nonlinear, servomechanism
+from ..models.helicopter import HELICOPTER_PARAMETERS
+from ..options import Adapt, AdaptiveKind, Form, Law, Method, ModelName, Reference, Variant
+from ..simulation import NoiseSpec, NonlinearPlant
+from .checks import (
     ConfigError,
     Shape,
     array,
@@ -72,20 +79,13 @@ from ._config_checks import (
     unknown,
     vector,
 )
-from ._config_signals import (
+from .signals import (
     SIMULATION_KEYS,
     disturbance_series,
     noise_specs,
     reference_samples,
     saturation_limits,
 )
-from ._validation import FloatArray, weight_matrix
-from .errors import DesignError
-from .model import DiscreteSystem
-from .models import HelicopterParameters, helicopter, helicopter_nonlinear, servomechanism
-from .models.helicopter import HELICOPTER_PARAMETERS
-from .options import Adapt, AdaptiveKind, Form, Law, Method, ModelName, Reference, Variant
-from .simulation import NoiseSpec, NonlinearPlant
 
 __all__ = [
     "AdaptiveSpec",

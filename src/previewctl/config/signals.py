@@ -15,10 +15,10 @@ from typing import Any
 
 import numpy as np
 
-from ._config_checks import ConfigError, array, choice, expected, integer, number, required, table, vector
-from ._validation import FloatArray
-from .model import DiscreteSystem
-from .simulation import NoiseSpec
+from .._validation import FloatArray
+from ..model import DiscreteSystem
+from ..simulation import NoiseSpec
+from .checks import ConfigError, array, choice, expected, integer, number, required, table, vector
 
 __all__ = ["disturbance_series", "noise_specs", "reference_samples", "saturation_limits", "steps_of"]
 

@@ -13,9 +13,9 @@ from typing import Any
 
 import numpy as np
 
-from ._validation import FloatArray
-from .errors import ConfigError
-from .options import choices, close_match, unknown
+from .._validation import FloatArray
+from ..errors import ConfigError
+from ..options import choices, close_match, unknown
 
 __all__ = [
     "ConfigError",
