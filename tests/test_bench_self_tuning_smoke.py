@@ -1,0 +1,38 @@
+"""The self-tuning benchmark and study still run (smoke runs that write nothing; no timing or result asserted)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _unchanged(paths: list[Path]) -> dict[Path, bytes | None]:
+    return {p: (p.read_bytes() if p.exists() else None) for p in paths}
+
+
+def test_bench_self_tuning_quick() -> None:
+    watched = [ROOT / "docs" / "benchmarks.md"]
+    before = _unchanged(watched)
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "bench_self_tuning.py"), "--quick"],
+        capture_output=True, text=True, timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "| self-tuning, nominal plant |" in proc.stdout
+    assert "one redesign" in proc.stdout
+    assert _unchanged(watched) == before  # --quick writes nothing
+
+
+def test_self_tuning_study_quick() -> None:
+    watched = [ROOT / "docs" / "adaptation-scenarios.md", ROOT / "docs" / "figures" / "self-tuning-study.png"]
+    before = _unchanged(watched)
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / "examples" / "self_tuning_study.py"), "--quick"],
+        capture_output=True, text=True, timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "| stiffness x2 |" in proc.stdout
+    assert _unchanged(watched) == before  # --quick writes nothing
