@@ -42,7 +42,7 @@ BAD_CONFIGS: dict[str, str] = {
     "infeasible_gamma": '[system]\nmodel = "servo"\n[design]\nQ = 20\nR = 1\nhorizon = 7\ngamma = 2.0\n',
 }
 SIMULATE_EXAMPLES = ("servo_simulate", "helicopter_simulate", "custom_matrices", "csv_reference",
-                     "setpoints_mrac")
+                     "setpoints_mrac", "servo_self_tuning")
 
 
 def _command(name: str, folder: Path) -> list[str]:
@@ -129,12 +129,22 @@ def _setpoints_mrac() -> tuple[Any, Any, np.ndarray, dict[str, Any]]:
     return mrac, pc.models.servomechanism(input_gain=-0.7), r, {}
 
 
+def _servo_self_tuning() -> tuple[Any, Any, np.ndarray, dict[str, Any]]:
+    servo = pc.models.servomechanism()
+    st = pc.design_self_tuning(servo, Q=20, R=1, horizon=7, gamma=27.36, forgetting=0.995, redesign_every=10)
+    r = np.zeros(_steps(200.0, 0.2))
+    for i, t in enumerate(range(0, 200, 20)):
+        r[t * 5:] = i % 2  # set-points 0, 1, 0, ... every 20 s
+    return st, pc.models.servomechanism(stiffness=2.5), r, {}
+
+
 BY_HAND: dict[str, Callable[[], tuple[Any, Any, np.ndarray, dict[str, Any]]]] = {
     "servo_simulate": _servo_simulate,
     "helicopter_simulate": _helicopter_simulate,
     "custom_matrices": _custom_matrices,
     "csv_reference": _csv_reference,
     "setpoints_mrac": _setpoints_mrac,
+    "servo_self_tuning": _servo_self_tuning,
 }
 
 
@@ -191,7 +201,8 @@ def test_simulate_example_metrics_are_the_librarys(runs: dict[str, Any], name: s
     np.testing.assert_allclose(table, np.column_stack([res.t, res.x, res.y, res.u, res.r, res.e]),
                                rtol=1e-9, atol=1e-12)
     gains = json.loads((out / "gains.json").read_text())
-    preview = ctrl if isinstance(ctrl, pc.PreviewController) else ctrl.preview
+    preview = (ctrl if isinstance(ctrl, pc.PreviewController)
+               else ctrl.initial if isinstance(ctrl, pc.adaptive.SelfTuningController) else ctrl.preview)
     if preview is not None:
         _check_gains(gains, preview)
     else:  # MRAC: u = Kx x + Kr r
@@ -199,7 +210,7 @@ def test_simulate_example_metrics_are_the_librarys(runs: dict[str, Any], name: s
         _close(gains["Kr"], ctrl.block(ctrl.K0, "r"), "Kr")
     figures = {p.name for p in out.glob("*.png")}
     assert {"response.png", "overview.png"} <= figures
-    assert ("gains.png" in figures) == isinstance(ctrl, pc.AdaptiveController)
+    assert ("gains.png" in figures) == (not isinstance(ctrl, pc.PreviewController))
 
 
 def test_the_saturated_example_hits_its_limits(runs: dict[str, Any]) -> None:

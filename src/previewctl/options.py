@@ -28,6 +28,7 @@ __all__ = [
     "DesignName",
     "Family",
     "Form",
+    "GammaRule",
     "Implementation",
     "Initial",
     "Law",
@@ -60,7 +61,9 @@ Adapt = Literal["preview", "all"]
 #: APC's error model: the ideal servo ("tracking") or the nominal preview closed loop
 Reference = Literal["tracking", "nominal"]
 #: the adaptive designs of a configuration
-AdaptiveKind = Literal["apc", "mrac"]
+AdaptiveKind = Literal["apc", "mrac", "self_tuning"]
+#: what the self-tuning controller does when gamma is infeasible for an estimate
+GammaRule = Literal["margin", "keep"]
 
 # -- run time and simulation ------------------------------------------------------------
 #: the error sum of a positional runtime at reset: matched to the state, or zero

@@ -62,7 +62,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any, Literal, get_args
 
 import numpy as np
 
@@ -71,6 +71,7 @@ from ..design.controller import PreviewController
 from ..design.preview import _as_system, design_preview, minimal_gamma
 from ..errors import DesignError, InfeasibleGammaError
 from ..model import DiscreteSystem
+from ..options import GammaRule, check_option
 from ..runtime import RuntimeBase
 from .estimation import ParameterEstimator, Parametrization, RegularizedRLS, lookahead_error
 
@@ -82,8 +83,7 @@ __all__ = [
     "redesign_log",
 ]
 
-GammaRule = Literal["margin", "keep"]
-GAMMA_RULES: tuple[str, ...] = ("margin", "keep")
+GAMMA_RULES: tuple[str, ...] = get_args(GammaRule)
 
 #: ``res.redesign[k]``: what the check at sample ``k`` decided (0: no check at ``k``)
 REDESIGN_CODES: dict[int, str] = {
@@ -267,8 +267,7 @@ def design_self_tuning(
     True
     """
     sysm = _as_system(system)
-    if gamma_rule not in GAMMA_RULES:
-        raise ValueError(f"gamma_rule must be one of {GAMMA_RULES}, got {gamma_rule!r}")
+    check_option("gamma_rule", gamma_rule, GammaRule)
     lam = _fraction("forgetting", forgetting, closed=True)
     if lam == 0.0:
         raise ValueError(f"forgetting must be a number in (0, 1], got {forgetting!r}")

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from ..adaptive import AdaptiveController, design_apc, design_mrac
+from ..adaptive.self_tuning import SelfTuningController, design_self_tuning
 from ..design import PreviewController, design_preview, minimal_gamma
 from ..errors import ConfigError, DesignError
 from ..metrics import StepMetrics, step_metrics
@@ -57,7 +58,7 @@ class UserDesign:
     configuration asked for ``gamma = "minimal"``.
     """
 
-    controller: PreviewController | AdaptiveController
+    controller: PreviewController | AdaptiveController | SelfTuningController
     kind: str
     gamma: float | None
     minimal_gamma: float | None = None
@@ -67,6 +68,8 @@ class UserDesign:
         """The (initial) preview design: the controller itself, or APC's; ``None`` for MRAC."""
         if isinstance(self.controller, PreviewController):
             return self.controller
+        if isinstance(self.controller, SelfTuningController):
+            return self.controller.initial
         return self.controller.preview
 
 
@@ -89,6 +92,9 @@ def design_from_config(cfg: Config) -> UserDesign:
         if a is None:
             return UserDesign(design_preview(sysm, gamma=gamma, method=d.method, **common), "preview",
                               gamma, gmin)
+        if a.kind == "self_tuning":
+            st = design_self_tuning(sysm, gamma=gamma, method=d.method, **common, **a.keywords())
+            return UserDesign(st, "self_tuning", gamma, gmin)
         apc = design_apc(sysm, gamma=gamma, method=d.method, **common, **a.keywords())
         return UserDesign(apc, "apc", gamma, gmin)
     except DesignError:
@@ -105,7 +111,9 @@ def describe(cfg: Config, des: UserDesign) -> str:
     if des.minimal_gamma is not None:
         kind += f" = {cfg.design.margin:g} x minimal {des.minimal_gamma:.6g}"
     kind += "" if des.gamma is None else ")"
-    head = "adaptive preview control (APC) on the " if des.kind == "apc" else ""
+    heads = {"apc": "adaptive preview control (APC) on the ",
+             "self_tuning": "self-tuning preview control, redesigning the "}
+    head = heads.get(des.kind, "")
     return f"{head}{kind} preview, {cfg.design.form} form, h = {cfg.design.horizon}"
 
 
@@ -147,6 +155,13 @@ def design_dict(cfg: Config, des: UserDesign) -> dict[str, Any]:
                 "spectral_radius": float(np.max(np.abs(poles)))}
     if isinstance(ctrl, AdaptiveController):
         out["adaptive"] = _adaptive_dict(ctrl)
+    if isinstance(ctrl, SelfTuningController):
+        out["adaptive"] = {
+            "kind": "self_tuning", "estimates": "[A B]" if ctrl.model is None else "parameters",
+            "forgetting": ctrl.forgetting, "prior_weight": ctrl.prior_weight,
+            "redesign_every": ctrl.redesign_every, "window": ctrl.window, "lookahead": ctrl.lookahead,
+            "margin": ctrl.margin, "tolerance": ctrl.tolerance, "gamma_rule": ctrl.gamma_rule,
+        }
     return out
 
 

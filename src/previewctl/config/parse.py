@@ -50,7 +50,7 @@ import dataclasses
 import math
 import tomllib
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, cast
 
@@ -61,7 +61,7 @@ from ..errors import DesignError
 from ..model import DiscreteSystem
 from ..models import HelicopterParameters, helicopter, helicopter_nonlinear, servomechanism
 from ..models.helicopter import HELICOPTER_PARAMETERS
-from ..options import Adapt, AdaptiveKind, Form, Law, Method, ModelName, Reference, Variant
+from ..options import Adapt, AdaptiveKind, Form, GammaRule, Law, Method, ModelName, Reference, Variant
 from ..simulation import NoiseSpec, NonlinearPlant
 from .checks import (
     ConfigError,
@@ -120,8 +120,14 @@ DESIGN_KEYS: tuple[str, ...] = ("form", "Q", "R", "horizon", "gamma", "margin", 
 #: design keys that MRAC (no preview) has no use for
 PREVIEW_ONLY: tuple[str, ...] = ("form", "horizon", "gamma", "margin", "method", "preview_disturbance")
 
+#: the keys of kind = "self_tuning" (design_self_tuning's estimator and safeguards)
+SELF_TUNING_KEYS: tuple[str, ...] = ("forgetting", "prior_weight", "redesign_every", "window", "lookahead",
+                                     "margin", "tolerance", "gamma_rule")
+#: the keys of the direct laws (apc, mrac), not used by the self-tuning controller
+DIRECT_KEYS: tuple[str, ...] = ("Gamma", "law", "reference", "adapt", "projection", "sigma", "dead_zone",
+                                "step")
 ADAPTIVE_KEYS: tuple[str, ...] = ("kind", "Gamma", "law", "reference", "adapt", "projection", "sigma",
-                                  "dead_zone", "step")
+                                  "dead_zone", "step", *SELF_TUNING_KEYS)
 
 
 # -- the system -----------------------------------------------------------------------
@@ -386,9 +392,12 @@ class AdaptiveSpec:
     sigma: float = 0.0
     dead_zone: float = 0.0
     step: float = 1.0
+    tuning: dict[str, Any] = field(default_factory=dict)
 
     def keywords(self) -> dict[str, Any]:
         """The keyword arguments of the design function."""
+        if self.kind == "self_tuning":
+            return dict(self.tuning)
         kw: dict[str, Any] = {"Gamma": self.Gamma, "law": self.law, "projection": self.projection,
                               "sigma": self.sigma, "dead_zone": self.dead_zone, "step": self.step}
         if self.kind == "apc":
@@ -399,8 +408,13 @@ class AdaptiveSpec:
 def parse_adaptive(raw: Any) -> AdaptiveSpec:
     """Check the ``[adaptive]`` table on its own (sizes are checked by the design)."""
     a = table("adaptive", raw, ADAPTIVE_KEYS)
-    raw_kind = required("adaptive", a, "kind", '"apc" or "mrac"')
+    raw_kind = required("adaptive", a, "kind", '"apc", "mrac" or "self_tuning"')
     kind = cast(AdaptiveKind, choice("adaptive.kind", raw_kind, AdaptiveKind))
+    if kind == "self_tuning":
+        return _parse_self_tuning(a)
+    for key in SELF_TUNING_KEYS:
+        if key in a:
+            raise ConfigError(f'adaptive.{key}: only used with kind = "self_tuning"')
     Gamma = array("adaptive.Gamma", required("adaptive", a, "Gamma", "the adaptation gain"))
     if kind == "mrac":
         for key in ("reference", "adapt"):
@@ -431,6 +445,27 @@ def parse_adaptive(raw: Any) -> AdaptiveSpec:
         dead_zone=number("adaptive.dead_zone", a.get("dead_zone", 0.0), minimum=0.0),
         step=step,
     )
+
+
+def _parse_self_tuning(a: Mapping[str, Any]) -> AdaptiveSpec:
+    """``kind = "self_tuning"``: :func:`~previewctl.design_self_tuning`'s settings (checked there too)."""
+    for key in DIRECT_KEYS:
+        if key in a:
+            raise ConfigError(f'adaptive.{key}: used by the direct laws (kind = "apc" or "mrac"), '
+                              'not by kind = "self_tuning"')
+    tuning: dict[str, Any] = {}
+    for key in ("forgetting", "prior_weight", "margin", "tolerance"):
+        if key in a:
+            tuning[key] = number(f"adaptive.{key}", a[key], minimum=0.0)
+    for key in ("redesign_every", "window", "lookahead"):
+        if key in a:
+            v = a[key]
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise expected(f"adaptive.{key}", "a positive integer (samples)", v)
+            tuning[key] = int(v)
+    if "gamma_rule" in a:
+        tuning["gamma_rule"] = choice("adaptive.gamma_rule", a["gamma_rule"], GammaRule)
+    return AdaptiveSpec(kind="self_tuning", Gamma=np.zeros(0), tuning=tuning)
 
 
 # -- the simulation -------------------------------------------------------------------
