@@ -73,7 +73,13 @@ from ..errors import DesignError, InfeasibleGammaError
 from ..model import DiscreteSystem
 from ..options import GammaRule, check_option
 from ..runtime import RuntimeBase
-from .estimation import ParameterEstimator, Parametrization, RegularizedRLS, lookahead_error
+from .estimation import (
+    ParameterEstimator,
+    Parametrization,
+    RegularizedRLS,
+    _check_forgetting,
+    lookahead_error,
+)
 
 __all__ = [
     "REDESIGN_CODES",
@@ -174,11 +180,11 @@ def _positive_int(name: str, value: Any, low: int = 1) -> int:
     return int(value)
 
 
-def _fraction(name: str, value: Any, *, closed: bool = False) -> float:
+def _fraction(name: str, value: Any) -> float:
     real = isinstance(value, (int, float, np.floating)) and not isinstance(value, bool)
     v = float(value) if real else math.nan
-    if not (0.0 <= v < 1.0 or (closed and v == 1.0)):
-        raise ValueError(f"{name} must be a number in [0, 1{']' if closed else ')'}, got {value!r}")
+    if not 0.0 <= v < 1.0:
+        raise ValueError(f"{name} must be a number in [0, 1), got {value!r}")
     return v
 
 
@@ -268,9 +274,7 @@ def design_self_tuning(
     """
     sysm = _as_system(system)
     check_option("gamma_rule", gamma_rule, GammaRule)
-    lam = _fraction("forgetting", forgetting, closed=True)
-    if lam == 0.0:
-        raise ValueError(f"forgetting must be a number in (0, 1], got {forgetting!r}")
+    lam = _check_forgetting(forgetting)
     if isinstance(prior_weight, bool) or not isinstance(prior_weight, (int, float)) or not prior_weight > 0:
         raise ValueError(f"prior_weight must be a positive number, got {prior_weight!r}")
     every = _positive_int("redesign_every", redesign_every)
