@@ -243,7 +243,9 @@ def test_chaotic_divergence_is_flagged_at_the_same_step(backend: str) -> None:
     design = pc.design_mrac(SERVO, Q=20, R=1, Gamma=50.0, law="paper")
     ref = plain_loop(SERVO, design, r)
     fast = simulate_adaptive_linear(SERVO, design, r, backend=backend)  # type: ignore[arg-type]
-    assert ref["diverged_at"] == 37
+    # the plain loop's own step moves with the BLAS build's round-off (37 under numpy 2.2's OpenBLAS,
+    # 36 under numpy 2.4's): it must diverge within the first period, and the kernel at the same step
+    assert ref["diverged_at"] is not None and 25 <= ref["diverged_at"] <= 50
     assert (fast["diverged_at"], fast["reason"]) == (ref["diverged_at"], ref["reason"])
     np.testing.assert_allclose(fast["u"][:8], ref["u"][:8], rtol=0, atol=TOL * np.abs(ref["u"][:8]).max())
 

@@ -19,13 +19,14 @@ minimising :math:`\sum_k Q e(k)^2 + R\, \Delta u(k)^2` with the ZMP error
 are the paper's: :math:`Q = 1`, :math:`R = 10^{-6}`, 1.6 s of preview at
 :math:`\Delta t` = 5 ms.
 
-The closed loop is computed without a per-sample Python loop: the reference
-is known in advance, so the preview feedforward of every sample is one
-correlation of the reference with the gains; the rest is the linear
-recursion :math:`z(k+1) = A_{cl} z(k) + b(k)` with :math:`z = [x; \sum_{j<k}
-e(j)]`, solved on the complex Schur form :math:`A_{cl} = U T U^H` (unitary
-``U``, so no loss of accuracy) as ``n`` first-order filters
-(``scipy.signal.lfilter``), for both axes at once. It agrees with
+The closed loop runs through the simulation kernel layer
+(:mod:`previewctl.simulation.kernels`) without a per-sample Python loop: the
+reference is known in advance, so the preview feedforward of every sample is
+one correlation of the reference with the gains
+(:func:`~previewctl.simulation.kernels.linear.preview_sum`); the rest is the
+linear recursion :math:`z(k+1) = A_{cl} z(k) + b(k)` with :math:`z = [x;
+\sum_{j<k} e(j)]`, evaluated block by block for both axes at once
+(:func:`~previewctl.simulation.kernels.recursion.chunked`). It agrees with
 :func:`previewctl.simulate` to round-off.
 """
 
@@ -37,13 +38,13 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import scipy.linalg as sla
-import scipy.signal as ssig
 
 from .._validation import FloatArray, readonly
 from ..design import PreviewController, design_preview
 from ..model import DiscreteSystem
 from ..options import Method, Start, check_option, choices
+from ..simulation.kernels.linear import preview_sum
+from ..simulation.kernels.recursion import chunked
 from .cart_table import GRAVITY, cart_table, check_height, check_sampling
 from .footsteps import Footstep, FootstepPlan
 
@@ -249,35 +250,6 @@ def design_walk_controller(
 
 
 # -- the closed loop ---------------------------------------------------------------
-def _lti_response(Acl: FloatArray, b: FloatArray) -> FloatArray:
-    """``z(k)`` for ``k = 0..N-1`` of ``z(k+1) = Acl z(k) + b(k)``, ``z(0) = 0``.
-
-    ``b`` is (n, q, N): ``q`` independent channels. On the complex Schur form
-    ``Acl = U T U^H`` the recursion of ``w = U^H z`` is triangular, so it is
-    solved from the last coordinate up as first-order filters
-    ``w_i(k+1) = T_ii w_i(k) + f_i(k)``. Returns (n, q, N).
-    """
-    n, q, N = b.shape
-    T, U = sla.schur(Acl.astype(complex), output="complex")
-    flat = b.reshape(n, q * N)
-    # c = U^H b (einsum: no threaded BLAS call for these thin products)
-    c = np.einsum("ji,jl->il", U.conj(), flat)
-    W = np.zeros((n, q * N), dtype=complex)
-    for i in range(n - 1, -1, -1):
-        # w_i(k+1) = T_ii w_i(k) + c_i(k) + sum_{j>i} T_ij w_j(k)
-        f = c[i] + np.einsum("j,jl->l", T[i, i + 1 :], W[i + 1 :])
-        W[i] = ssig.lfilter([0.0, 1.0], [1.0, -T[i, i]], f.reshape(q, N), axis=-1).reshape(-1)
-    return np.einsum("ij,jl->il", U, W).real.reshape(n, q, N)
-
-
-def _preview_feedforward(Kd: FloatArray, r: FloatArray, h: int) -> FloatArray:
-    """``sum_{i=0..h} Kd[i] r(k+i)`` (N, q) for all ``k``, the reference held after its end."""
-    q = r.shape[1]
-    padded = np.vstack([r, np.repeat(r[-1:], h, axis=0)])
-    g = Kd[:, 0, 0]
-    return np.column_stack([ssig.correlate(padded[:, j], g, mode="valid") for j in range(q)])
-
-
 def closed_loop(
     plant: DiscreteSystem,
     ctrl: PreviewController,
@@ -313,23 +285,25 @@ def closed_loop(
         raise ValueError("closed_loop needs an integral-form controller")
     n, h = plant.n, ctrl.horizon
     r = np.asarray(reference, dtype=float)
-    # v(k) = f(k) - Ki r(k): the part of u(k) known in advance
-    v = _preview_feedforward(ctrl.Kd, r, h) - r * Ki[0, 0]
+    N, q = r.shape
+    # v(k) = f(k) - Ki r(k): the part of u(k) known in advance (the reference held after its end)
+    padded = np.vstack([r, np.repeat(r[-1:], h, axis=0)])
+    f = np.column_stack([preview_sum(ctrl.Kd, padded[:, j : j + 1], N, "auto")[:, 0] for j in range(q)])
+    v = f - r * Ki[0, 0]
     if start == "rest" and h:
         # u(k) = u(-1) + sum_{j<=k} du(j) with u(-1) = 0 is the positional law
         # less its start offset sum_{i=1..h} Kd[i] r(i-1)
-        first = r[np.minimum(np.arange(h), r.shape[0] - 1)]
+        first = r[np.minimum(np.arange(h), N - 1)]
         v = v - ctrl.Kd[1:, 0, 0] @ first
     Ku = np.hstack([Kx + Ki @ C, Ki])  # (1, n+1): u = Ku z + v
     Az = np.block([[A, np.zeros((n, 1))], [C, np.eye(1)]])
     Bz = np.vstack([B, np.zeros((1, 1))])
-    Acl = Az + Bz @ Ku
-    # b(k) = Bz v(k) + [0; -r(k)]
-    b = Bz[:, :, None] * v.T[None, :, :]
-    b[n] -= r.T
-    Z = _lti_response(Acl, b)  # (n+1, q, N)
-    U = np.einsum("i,iqk->kq", Ku[0], Z) + v
-    return Z[:n].transpose(2, 0, 1), U
+    # z(k+1) = A_cl z(k) + b(k), b(k) = Bz v(k) + [0; -r(k)], per axis (q, N, n+1)
+    b = v.T[:, :, None] * Bz[:, 0][None, None, :]
+    b[:, :, n] -= r.T
+    Z = chunked(Az + Bz @ Ku, b, np.zeros((q, n + 1)))
+    U = Z @ Ku[0] + v.T  # (q, N)
+    return Z[:, :, :n].transpose(1, 2, 0), U.T
 
 
 # -- the generator ------------------------------------------------------------------

@@ -15,13 +15,13 @@ from __future__ import annotations
 import importlib
 import math
 from collections.abc import Callable
-from typing import Any, TypeVar, cast
+from typing import Any, NamedTuple, TypeVar, cast
 
 import numpy as np
 
 from ..._validation import FloatArray
 
-__all__ = ["HAVE_NUMBA", "loop"]
+__all__ = ["HAVE_NUMBA", "LawData", "PlantData", "Records", "SignalData", "loop"]
 
 
 def _load_numba() -> Any:
@@ -56,12 +56,6 @@ def _inline(fn: _F) -> _F:
 # codes shared by the two implementations
 MODELS = {"model": 0, "nominal": 1, "tracking": 2}
 B_X, B_S, B_R0, B_RW, B_DW = 0, 1, 2, 3, 4  # regressor blocks: x, s, r(k) (MRAC), r(k..k+h), d(k..k+h)
-# opts: integer options of the kernel
-(O_MODEL, O_NORMALIZED, O_ACTIVE, O_INTEGRAL, O_PROJ, O_IDEAL, O_GDIAG, O_GPDIAG, O_LD, O_H1,
- O_STRIDE, O_RECG, O_LO, O_HI) = range(14)
-N_OPTS = 14
-# par: real parameters
-P_MU, P_RADIUS, P_SIGMA, P_DEAD, P_BOUND = range(5)
 REASONS = (
     "",
     "the state is not finite",
@@ -69,6 +63,88 @@ REASONS = (
     "the controller returned a non-finite u",
     "the output is not finite",
 )
+
+
+# -- the kernel's data: frozen records of arrays and scalars (numba passes them as one struct) --
+class PlantData(NamedTuple):
+    """The plant ``x+ = A x + B u_p + E d + w_x``, ``y = C x + D u_p``."""
+
+    A: FloatArray
+    B: FloatArray
+    C: FloatArray
+    D: FloatArray
+    E: FloatArray
+
+
+class SignalData(NamedTuple):
+    """x(0), r and d held past the end (and flattened sample by sample), noises, disturbances, limits."""
+
+    x0: FloatArray
+    r_pad: FloatArray
+    d_pad: FloatArray
+    r_flat: FloatArray
+    d_flat: FloatArray
+    noise_y: FloatArray
+    noise_x: FloatArray
+    w_u: FloatArray
+    w_x: FloatArray
+    u_lo: FloatArray
+    u_hi: FloatArray
+
+
+class LawData(NamedTuple):
+    """The adaptive law: gains, Gamma and Gamma^+ (with their diagonals), the error model, the options."""
+
+    K0: FloatArray
+    K_ideal: FloatArray
+    Gam: FloatArray
+    gam_d: FloatArray
+    Gp: FloatArray
+    gp_d: FloatArray
+    A_m: FloatArray
+    M_dir: FloatArray
+    P: FloatArray
+    Q_l: FloatArray
+    A_ref: FloatArray
+    B_ref: FloatArray
+    Ad: FloatArray
+    Bd: FloatArray
+    Cd: FloatArray
+    Ed: FloatArray
+    blocks: Any  # (nb, 3) int64: [block code, start, stop] of the regressor
+    model: int  # MODELS
+    normalized: bool
+    active: bool
+    integral: bool
+    proj: bool
+    ideal: bool
+    gdiag: bool  # Gamma diagonal: use gam_d
+    gpdiag: bool  # Gamma^+ diagonal: use gp_d
+    ld: int  # previewed disturbances
+    h1: int  # h + 1
+    stride: int  # record K(k) every stride samples
+    rec_g: bool
+    lo: int  # the adapted span lo:hi of the regressor
+    hi: int
+    mu: float
+    radius: float
+    sigma: float
+    dead: float
+    bound: float  # divergence bound on |x|
+
+
+class Records(NamedTuple):
+    """The outputs, filled row by row: x, u, y, y_m, K(k) (flattened), E'PE, (24) and the check of (14)."""
+
+    X: FloatArray
+    U: FloatArray
+    Y: FloatArray
+    YM: FloatArray
+    G: FloatArray
+    EPE: FloatArray
+    LYAP: FloatArray
+    LYAPP: FloatArray
+    COND: FloatArray
 
 
 # -- the compiled kernel: explicit loops, no allocation per step ---------------------------
@@ -217,31 +293,21 @@ def _update(
 
 
 @_jit
-def loop(
-    # the plant
-    A: FloatArray, B: FloatArray, C: FloatArray, D: FloatArray, E: FloatArray,
-    # the signals: x(0), r and d held past the end (and flattened), noises, disturbances, limits
-    x0: FloatArray, r_pad: FloatArray, d_pad: FloatArray, r_flat: FloatArray, d_flat: FloatArray,
-    noise_y: FloatArray, noise_x: FloatArray, w_u: FloatArray, w_x: FloatArray, u_lo: FloatArray,
-    u_hi: FloatArray,
-    # the design: gains, Gamma and Gamma^+ (with their diagonals), the error model, the options
-    K0: FloatArray, K_ideal: FloatArray, Gam: FloatArray, gam_d: FloatArray, Gp: FloatArray,
-    gp_d: FloatArray, A_m: FloatArray, M_dir: FloatArray, P: FloatArray, Q_l: FloatArray,
-    A_ref: FloatArray, B_ref: FloatArray, Ad: FloatArray, Bd: FloatArray, Cd: FloatArray, Ed: FloatArray,
-    blocks: FloatArray, opts: FloatArray, par: FloatArray,
-    # the outputs, filled row by row
-    X: FloatArray, U: FloatArray, Y: FloatArray, YM: FloatArray, G: FloatArray, EPE: FloatArray,
-    LYAP: FloatArray, LYAPP: FloatArray, COND: FloatArray,
-) -> tuple[int, int]:
+def loop(plant: PlantData, sig: SignalData, law: LawData, rec: Records) -> tuple[int, int]:
     """The closed loop, sample by sample; returns ``(stop step or -1, reason code)``."""
+    A, B, C, D, E = plant
+    x0, r_pad, d_pad, r_flat, d_flat, noise_y, noise_x, w_u, w_x, u_lo, u_hi = sig
+    K0, K_ideal, Gam, gam_d, Gp, gp_d = law.K0, law.K_ideal, law.Gam, law.gam_d, law.Gp, law.gp_d
+    A_m, M_dir, P, Q_l = law.A_m, law.M_dir, law.P, law.Q_l
+    A_ref, B_ref, Ad, Bd, Cd, Ed = law.A_ref, law.B_ref, law.Ad, law.Bd, law.Cd, law.Ed
+    blocks = law.blocks
+    X, U, Y, YM, G, EPE, LYAP, LYAPP, COND = rec
     N, n, m, p, lp = X.shape[0], A.shape[0], B.shape[1], C.shape[0], E.shape[1]
     nz, ne, nd = K0.shape[1], A_m.shape[0], Ad.shape[0]
-    model, normalized, active, integral = opts[O_MODEL], opts[O_NORMALIZED], opts[O_ACTIVE], opts[O_INTEGRAL]
-    proj, ideal = opts[O_PROJ] != 0, opts[O_IDEAL] != 0
-    gdiag, gpdiag = opts[O_GDIAG] != 0, opts[O_GPDIAG] != 0
-    ld, h1, stride, rec_g = opts[O_LD], opts[O_H1], opts[O_STRIDE], opts[O_RECG] != 0
-    lo, hi = opts[O_LO], opts[O_HI]
-    mu, radius, sigma, dead, bound = par[P_MU], par[P_RADIUS], par[P_SIGMA], par[P_DEAD], par[P_BOUND]
+    model, normalized, active, integral = law.model, law.normalized, law.active, law.integral
+    proj, ideal, gdiag, gpdiag = law.proj, law.ideal, law.gdiag, law.gpdiag
+    ld, h1, stride, rec_g, lo, hi = law.ld, law.h1, law.stride, law.rec_g, law.lo, law.hi
+    mu, radius, sigma, dead, bound = law.mu, law.radius, law.sigma, law.dead, law.bound
     x, xv, xn = x0.copy(), np.zeros(n), np.zeros(n)
     ym, y, s = np.zeros(p), np.zeros(p), np.zeros(p)
     u, up, u_prev = np.zeros(m), np.zeros(m), np.zeros(m)

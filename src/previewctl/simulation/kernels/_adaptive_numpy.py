@@ -1,6 +1,6 @@
 """The adaptive closed loop in numpy: the fallback of the compiled kernel without numba.
 
-:func:`loop` takes the arguments of :func:`previewctl.simulation.kernels._adaptive_compiled.loop`
+:func:`loop` takes the data objects of :func:`previewctl.simulation.kernels._adaptive_compiled.loop`
 and runs the same algorithm with vector operations, one Python iteration per
 sample, written as :class:`~previewctl.adaptive.controller.AdaptiveRuntime`
 writes it.
@@ -14,60 +14,32 @@ import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
 from ..._validation import FloatArray
-from ._adaptive_compiled import (
-    B_R0,
-    B_RW,
-    B_S,
-    B_X,
-    O_ACTIVE,
-    O_GDIAG,
-    O_GPDIAG,
-    O_H1,
-    O_HI,
-    O_IDEAL,
-    O_INTEGRAL,
-    O_LD,
-    O_LO,
-    O_MODEL,
-    O_NORMALIZED,
-    O_PROJ,
-    O_RECG,
-    O_STRIDE,
-)
+from ._adaptive_compiled import B_R0, B_RW, B_S, B_X, LawData, PlantData, Records, SignalData
 
 __all__ = ["loop"]
 
 
-def loop(
-    # the plant
-    A: FloatArray, B: FloatArray, C: FloatArray, D: FloatArray, E: FloatArray,
-    # the signals: x(0), r and d held past the end (and flattened), noises, disturbances, limits
-    x0: FloatArray, r_pad: FloatArray, d_pad: FloatArray, r_flat: FloatArray, d_flat: FloatArray,
-    noise_y: FloatArray, noise_x: FloatArray, w_u: FloatArray, w_x: FloatArray, u_lo: FloatArray,
-    u_hi: FloatArray,
-    # the design: gains, Gamma and Gamma^+ (with their diagonals), the error model, the options
-    K0: FloatArray, K_ideal: FloatArray, Gam: FloatArray, gam_d: FloatArray, Gp: FloatArray,
-    gp_d: FloatArray, A_m: FloatArray, M_dir: FloatArray, P: FloatArray, Q_l: FloatArray,
-    A_ref: FloatArray, B_ref: FloatArray, Ad: FloatArray, Bd: FloatArray, Cd: FloatArray, Ed: FloatArray,
-    blocks: FloatArray, opts: FloatArray, par: FloatArray,
-    # the outputs, filled row by row
-    X: FloatArray, U: FloatArray, Y: FloatArray, YM: FloatArray, G: FloatArray, EPE: FloatArray,
-    LYAP: FloatArray, LYAPP: FloatArray, COND: FloatArray,
-) -> tuple[int, int]:
+def loop(plant: PlantData, sig: SignalData, law: LawData, rec: Records) -> tuple[int, int]:
     """The loop of :func:`~previewctl.simulation.kernels._adaptive_compiled.loop` with vector operations."""
+    A, B, C, D, E = plant
+    x0, r_pad, d_pad, r_flat, d_flat, noise_y, noise_x, w_u, w_x, u_lo, u_hi = sig
+    K0, K_ideal, Gam, gam_d, Gp, gp_d, A_m, M_dir = law[:8]
+    P, Q_l, A_ref, B_ref, Ad, Bd, Cd, Ed = law[8:16]
+    blocks = law.blocks
+    X, U, Y, YM, G, EPE, LYAP, LYAPP, COND = rec
     N, m, p, nz = X.shape[0], B.shape[1], C.shape[0], K0.shape[1]
-    model, integral = int(opts[O_MODEL]), bool(opts[O_INTEGRAL])
-    normalized = bool(opts[O_NORMALIZED]) and bool(opts[O_ACTIVE])
-    paper = not bool(opts[O_NORMALIZED]) and bool(opts[O_ACTIVE])
-    proj, ideal, gdiag, gpdiag = (bool(opts[i]) for i in (O_PROJ, O_IDEAL, O_GDIAG, O_GPDIAG))
-    ld, h1, stride, rec_g = int(opts[O_LD]), int(opts[O_H1]), int(opts[O_STRIDE]), bool(opts[O_RECG])
-    mu, radius, sigma, dead, bound = (float(v) for v in par)
+    model, integral = law.model, law.integral
+    normalized = law.normalized and law.active
+    paper = not law.normalized and law.active
+    proj, ideal, gdiag, gpdiag = law.proj, law.ideal, law.gdiag, law.gpdiag
+    ld, h1, stride, rec_g = law.ld, law.h1, law.stride, law.rec_g
+    mu, radius, sigma, dead, bound = law.mu, law.radius, law.sigma, law.dead, law.bound
     # the windows r(k..k+h), d(k..k+h) flattened sample by sample: row k of a strided view
     r_win = sliding_window_view(r_flat, h1 * p)[::p]
     d_win = sliding_window_view(d_flat, h1 * ld)[::ld] if ld else None
     parts = [(int(c), int(i), int(j)) for c, i, j in blocks]
     # Gamma is zero outside the adapted span lo:hi
-    ad = slice(int(opts[O_LO]), int(opts[O_HI]))
+    ad = slice(law.lo, law.hi)
     Gam_a, Gp_a = Gam[ad, ad], Gp[ad, ad]
     gam_a, gp_a = gam_d[ad], gp_d[ad]
     # exact zeros need not be added: skip what is absent

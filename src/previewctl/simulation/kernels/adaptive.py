@@ -101,22 +101,11 @@ from ._adaptive_compiled import (
     B_S,
     B_X,
     MODELS,
-    N_OPTS,
-    O_ACTIVE,
-    O_GDIAG,
-    O_GPDIAG,
-    O_H1,
-    O_HI,
-    O_IDEAL,
-    O_INTEGRAL,
-    O_LD,
-    O_LO,
-    O_MODEL,
-    O_NORMALIZED,
-    O_PROJ,
-    O_RECG,
-    O_STRIDE,
     REASONS,
+    LawData,
+    PlantData,
+    Records,
+    SignalData,
 )
 
 __all__ = ["BACKENDS", "HAVE_NUMBA", "Backend", "adaptive_trace", "simulate_adaptive_linear"]
@@ -160,10 +149,8 @@ def _check_fit(plant: DiscreteSystem, design: AdaptiveController) -> int:
     return ld
 
 
-def _kernel_args(
-    design: AdaptiveController, ld: int, bound: float, stride: int, record_gains: bool
-) -> tuple[list[Any], bool]:
-    """The design's part of the kernel's arguments, and what the records need."""
+def law_data(design: AdaptiveController, ld: int, bound: float, stride: int, record_gains: bool) -> LawData:
+    """The design's part of the kernel's data (a frozen :class:`LawData`)."""
     law = design.law
     sysm = design.system
     Gam = _c(law.Gamma)
@@ -187,20 +174,18 @@ def _kernel_args(
     Ad, Bd, Cd, Ed = (np.zeros((n, n)), empty, empty, empty)
     if model == 1:
         Ad, Bd, Cd, Ed = sysm.A, sysm.B, sysm.C, sysm.E
-    opts = np.zeros(N_OPTS, dtype=np.int64)
-    opts[[O_MODEL, O_NORMALIZED, O_ACTIVE, O_INTEGRAL, O_PROJ, O_IDEAL]] = [
-        model, law.kind == "normalized", law.active, design.integral, law.projection is not None, ideal,
-    ]
-    opts[[O_GDIAG, O_GPDIAG, O_LD, O_H1, O_STRIDE, O_RECG, O_LO, O_HI]] = [
-        _is_diagonal(Gam), _is_diagonal(Gp), ld, design.horizon + 1, stride, record_gains, lo, hi,
-    ]
-    par = np.array([law.step, law.projection or 0.0, law.sigma, law.dead_zone, bound])
-    args = [
-        _c(design.K0), _c(design.ideal_gains if ideal else np.zeros((m, nz))), Gam, _c(np.diag(Gam)), Gp,
-        _c(np.diag(Gp)), _c(design.A_m), _c(M_dir), _c(P),
-        _c(design.lyapunov_Q), _c(A_ref), _c(B_ref), _c(Ad), _c(Bd), _c(Cd), _c(Ed), blocks, opts, par,
-    ]
-    return args, ideal
+    return LawData(
+        K0=_c(design.K0), K_ideal=_c(design.ideal_gains if ideal else np.zeros((m, nz))),
+        Gam=Gam, gam_d=_c(np.diag(Gam)), Gp=Gp, gp_d=_c(np.diag(Gp)), A_m=_c(design.A_m), M_dir=_c(M_dir),
+        P=_c(P), Q_l=_c(design.lyapunov_Q), A_ref=_c(A_ref), B_ref=_c(B_ref), Ad=_c(Ad), Bd=_c(Bd),
+        Cd=_c(Cd), Ed=_c(Ed), blocks=blocks,
+        model=int(model), normalized=law.kind == "normalized", active=bool(law.active),
+        integral=bool(design.integral), proj=law.projection is not None, ideal=ideal,
+        gdiag=_is_diagonal(Gam), gpdiag=_is_diagonal(Gp), ld=int(ld), h1=design.horizon + 1,
+        stride=int(stride), rec_g=bool(record_gains), lo=lo, hi=hi,
+        mu=float(law.step), radius=float(law.projection or 0.0), sigma=float(law.sigma),
+        dead=float(law.dead_zone), bound=float(bound),
+    )
 
 
 def _backend(backend: str) -> bool:
@@ -270,23 +255,24 @@ def adaptive_trace(
     N = int(np.shape(sig.noise_y)[0])
     n, m, p, h = plant.n, plant.m, plant.p, design.horizon
     _check_signals(sig, N, (n, m, p, plant.l), h)
-    design_args, ideal = _kernel_args(design, ld, bound, stride, record_gains)
+    law = law_data(design, ld, bound, stride, record_gains)
     nz = design.regressor_size
     X, U, Y, YM = np.zeros((N, n)), np.zeros((N, m)), np.zeros((N, p)), np.zeros((N, p))
     G = np.zeros((-(-N // stride) if record_gains else 0, m, nz))
     EPE, LYAP, LYAPP, COND = np.zeros(N), np.zeros(N), np.zeros(N), np.zeros(N)
     r_pad, d_pad = _c(sig.r_pad), _c(sig.d_pad)
-    args = [
-        _c(plant.A), _c(plant.B), _c(plant.C), _c(plant.D), _c(plant.E), _c(sig.x0), r_pad, d_pad,
-        r_pad.reshape(-1), d_pad.reshape(-1), _c(sig.noise_y), _c(sig.noise_x), _c(sig.w_u), _c(sig.w_x),
-        _c(sig.u_lo), _c(sig.u_hi), *design_args, X, U, Y, YM, G.reshape(G.shape[0], m * nz), EPE, LYAP,
-        LYAPP, COND,
-    ]
+    plant_data = PlantData(_c(plant.A), _c(plant.B), _c(plant.C), _c(plant.D), _c(plant.E))
+    sig_data = SignalData(
+        _c(sig.x0), r_pad, d_pad, r_pad.reshape(-1), d_pad.reshape(-1), _c(sig.noise_y), _c(sig.noise_x),
+        _c(sig.w_u), _c(sig.w_x), _c(sig.u_lo), _c(sig.u_hi),
+    )
+    rec = Records(X, U, Y, YM, G.reshape(G.shape[0], m * nz), EPE, LYAP, LYAPP, COND)
     if compiled:
-        stop, code = _adaptive_compiled.loop(*args)
+        stop, code = _adaptive_compiled.loop(plant_data, sig_data, law, rec)
     else:
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-            stop, code = _adaptive_numpy.loop(*args)
+            stop, code = _adaptive_numpy.loop(plant_data, sig_data, law, rec)
+    ideal = law.ideal
     k_end = N if stop < 0 else int(stop)
     extra: dict[str, FloatArray] = {"ePe": EPE[:k_end]}
     if record_gains:

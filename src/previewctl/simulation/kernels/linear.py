@@ -95,11 +95,14 @@ def _add(a: FloatArray, b: FloatArray | None) -> FloatArray:
     return a if b is None else a + b
 
 
-def preview_sum(gains: FloatArray, padded: FloatArray, steps: int) -> FloatArray:
+def preview_sum(gains: FloatArray, padded: FloatArray, steps: int, method: str = "direct") -> FloatArray:
     """``sum_i gains[i] s(k+i)`` for all ``k``: gains ``(h+1, m, q)``, ``padded (N+h, q)``.
 
-    A direct correlation per channel pair (no FFT: the sums keep the
-    round-off of the plain loop's).
+    A correlation per channel pair. ``method="direct"`` (what
+    :func:`~previewctl.simulate` uses) keeps the round-off of the plain
+    loop's sums; ``"auto"`` lets scipy choose the FFT for long windows
+    (``O(N log N)`` instead of ``O(N h)``, round-off of the order of the
+    largest term: the walking generator at h = 3000).
     """
     import scipy.signal as ssig  # deferred: scipy.signal is a slow import
 
@@ -109,7 +112,7 @@ def preview_sum(gains: FloatArray, padded: FloatArray, steps: int) -> FloatArray
         for b in range(q):
             g = gains[:, a, b]
             if np.any(g != 0.0):
-                out[:, a] += ssig.correlate(padded[:, b], g, mode="valid", method="direct")
+                out[:, a] += ssig.correlate(padded[:, b], g, mode="valid", method=method)
     return out
 
 

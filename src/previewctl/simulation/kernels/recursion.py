@@ -74,34 +74,41 @@ def block_length(Acl: FloatArray, steps: int) -> tuple[int, FloatArray]:
 
 
 def chunked(Acl: FloatArray, b: FloatArray, z0: FloatArray) -> FloatArray:
-    """The rows of :func:`sequential`, computed block by block (module docstring)."""
-    N, nz = b.shape
+    """The rows of :func:`sequential`, computed block by block (module docstring).
+
+    ``b`` is ``(N, nz)`` and ``z0`` ``(nz,)`` for one run, or ``(q, N, nz)`` and
+    ``(q, nz)`` for ``q`` runs of the same loop (e.g. the two axes of a walk),
+    advanced together.
+    """
+    if b.ndim == 2:
+        return chunked(Acl, b[None], z0[None])[0]
+    q, N, nz = b.shape
     L, P = block_length(Acl, N)
     if L < 4:
-        return sequential(Acl, b, z0)
+        return np.stack([sequential(Acl, b[i], z0[i]) for i in range(q)])
     nb = -(-N // L)
-    # b of block j, sample i at Bb[i, j]: every W[i] below is contiguous
-    Bb = np.zeros((nb * L, nz))
-    Bb[:N] = b
-    Bb = np.ascontiguousarray(Bb.reshape(nb, L, nz).transpose(1, 0, 2))
-    # W_j(i): the recursion from zero inside block j, all blocks at once
-    W = np.empty((L + 1, nb, nz))
+    # b of run r, block j, sample i at Bb[i, r, j]: every W[i] below is contiguous
+    Bb = np.zeros((q, nb * L, nz))
+    Bb[:, :N] = b
+    Bb = np.ascontiguousarray(Bb.reshape(q, nb, L, nz).transpose(2, 0, 1, 3))
+    # W_j(i): the recursion from zero inside block j, all blocks (and runs) at once
+    W = np.empty((L + 1, q, nb, nz))
     W[0] = 0.0
     AT = Acl.T
     for i in range(L):
         np.matmul(W[i], AT, out=W[i + 1])
         W[i + 1] += Bb[i]
     # S(j+1) = A_cl^L S(j) + W_j(L), S(0) = z0
-    S = np.empty((nb, nz))
-    s, AL, WL = z0, P[L], W[L]
+    S = np.empty((q, nb, nz))
+    s, ALT, WL = z0, P[L].T, W[L]
     for j in range(nb):
-        S[j] = s
-        s = AL @ s + WL[j]
+        S[:, j] = s
+        s = s @ ALT + WL[:, j]
     # z(jL + i) = W_j(i) + A_cl^i S(j): one product with M[c, i nz + a] = P[i, a, c]
     M = P[:L].transpose(2, 0, 1).reshape(nz, L * nz)
-    Z = (S @ M).reshape(nb, L, nz)
-    Z += W[:L].transpose(1, 0, 2)
-    return Z.reshape(nb * L, nz)[:N]
+    Z = (S @ M).reshape(q, nb, L, nz)
+    Z += W[:L].transpose(1, 2, 0, 3)
+    return Z.reshape(q, nb * L, nz)[:, :N]
 
 
 def saturated(
