@@ -41,7 +41,7 @@ import previewctl as pc
 from previewctl.simulation import PlantBatch, simulate_batch
 from previewctl.simulation.kernels.linear import Exo, Mats, fold, preview_sum
 from previewctl.simulation.kernels.recursion import chunked, sequential
-from previewctl.simulation.signals import prepare
+from previewctl.simulation.signals import Exogenous, prepare
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _report import machine, median_time, write_section
@@ -153,11 +153,7 @@ def modal(Acl: np.ndarray, b: np.ndarray, z0: np.ndarray) -> np.ndarray:
 
 def techniques(name: str, plant: pc.DiscreteSystem, ctrl: pc.PreviewController, r: np.ndarray, repeat: int) -> dict:
     """The folded recursion z+ = A_cl z + b(k) alone, three ways, against one product per step."""
-    kw = dict.fromkeys(
-        ("steps", "x0", "disturbance", "noise", "state_noise", "input_disturbance", "state_disturbance",
-         "u_min", "u_max"),
-    )
-    sig = prepare((plant.n, plant.m, plant.p, plant.l), ctrl.horizon, r, kw)
+    sig = prepare((plant.n, plant.m, plant.p, plant.l), ctrl.horizon, r, Exogenous())
     ff = preview_sum(ctrl.Kd, sig.r_pad, sig.steps)
     loop = fold(Mats.of(plant), ctrl.Kx[None], ctrl.Ki[None], ff[None], Exo.of(sig), 1)
     Acl, b = loop.folded()

@@ -14,6 +14,7 @@ the condition (14).
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -243,6 +244,12 @@ class AdaptiveRuntime(RuntimeBase):
         self._Mn = np.linalg.solve(BPB, BtP)
         self._Mp = BtP @ Am
         self._model = design.error_model()
+        law = design.law
+        # what every step asks, decided once
+        self._normalized = law.kind == "normalized" and law.active
+        self._paper = law.kind == "paper" and law.active
+        self._sized = law.dead_zone > 0.0  # the error size matters only with a dead zone
+        self._ideal = design.ideal_gains is not None
         self.reset()
 
     def __repr__(self) -> str:
@@ -256,6 +263,7 @@ class AdaptiveRuntime(RuntimeBase):
         self._z_prev: FloatArray | None = None
         self._V_prev: float | None = None
         self._rec: dict[str, Any] = {}
+        self._last: tuple[FloatArray, FloatArray] | None = None
 
     @property
     def gains(self) -> FloatArray:
@@ -263,6 +271,11 @@ class AdaptiveRuntime(RuntimeBase):
         return self.K.copy()
 
     def record(self) -> dict[str, Any]:
+        if self._last is not None:
+            # computed on demand: a user's loop that never asks pays nothing for it
+            E, K = self._last
+            self._rec = {"gains": K.copy(), "ePe": float(E @ self.design.P @ E)}
+            self._last = None
         return dict(self._rec)
 
     def kernel_data(self) -> AdaptiveController:
@@ -283,24 +296,27 @@ class AdaptiveRuntime(RuntimeBase):
             self._s = self._s + (yv - rw[0])
         zeta = d.regressor(xv, self._s, rw, dw)
         E = self._model.error(xv, yv, rw, self._s)
-        P = d.P
-        if law.kind == "normalized" and law.active and self._E_prev is not None:
-            assert self._z_prev is not None
+        if self._normalized and self._E_prev is not None:
+            z_prev = self._z_prev
+            assert z_prev is not None
             # eps(k) = E(k) - A_m E(k-1), normalized gradient with zeta(k-1)
             eps = E - d.A_m @ self._E_prev
-            nz = 1.0 + float(self._z_prev @ law.Gamma @ self._z_prev)
+            Gz = law.gamma_times(z_prev)
+            size = math.inf
+            if self._sized:
+                size = math.sqrt(max(float(eps @ d.P @ eps), 0.0) / (1.0 + float(z_prev @ Gz)))
             self.K = law.increment(
-                K=self.K, K0=d.K0, direction=self._Mn @ eps, zeta=self._z_prev,
-                error_size=float(np.sqrt(max(float(eps @ P @ eps), 0.0) / nz)),
+                K=self.K, K0=d.K0, direction=self._Mn @ eps, zeta=z_prev, error_size=size, Gz=Gz
             )
         u = self.K @ zeta
-        self._record(E, self.K)
-        if law.kind == "paper" and law.active:
+        if self._ideal:
+            self._record(E, self.K)
+        else:
+            self._last = (E, self.K)
+        if self._paper:
             # K(k+1) = K(k) - Bbar' P A_m E(k) zeta(k)' Gamma   (15), repaired
-            self.K = law.increment(
-                K=self.K, K0=d.K0, direction=self._Mp @ E, zeta=zeta,
-                error_size=float(np.sqrt(max(float(E @ P @ E), 0.0))),
-            )
+            size = math.sqrt(max(float(E @ d.P @ E), 0.0)) if self._sized else math.inf
+            self.K = law.increment(K=self.K, K0=d.K0, direction=self._Mp @ E, zeta=zeta, error_size=size)
         self._model.advance(rw, dw)
         self._E_prev, self._z_prev = E, zeta
         return u

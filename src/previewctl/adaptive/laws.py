@@ -46,12 +46,12 @@ error is below the given size.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from .._validation import FloatArray
+from .._validation import FloatArray, readonly
 from ..errors import ShapeError
 from ..options import Law, check_option, choices
 
@@ -143,6 +143,20 @@ class AdaptationLaw:
     sigma: float = 0.0
     dead_zone: float = 0.0
     Gamma_pinv: FloatArray | None = None
+    # derived once (a run calls the products below every sample): Gamma's and Gamma^+'s
+    # diagonals when Gamma is diagonal (the usual scalar Gamma), and whether anything adapts
+    _diag: FloatArray | None = field(init=False, repr=False, default=None)
+    _pdiag: FloatArray | None = field(init=False, repr=False, default=None)
+    _active: bool = field(init=False, repr=False, default=False)
+
+    def __post_init__(self) -> None:
+        G = self.Gamma
+        diagonal = not np.any(G - np.diag(np.diag(G)))
+        object.__setattr__(self, "_active", bool(np.any(G != 0.0)))
+        if diagonal:
+            object.__setattr__(self, "_diag", readonly(np.diag(G)))
+            if self.Gamma_pinv is not None:
+                object.__setattr__(self, "_pdiag", readonly(np.diag(self.Gamma_pinv)))
 
     @classmethod
     def build(
@@ -180,13 +194,21 @@ class AdaptationLaw:
 
     def parameter_norm2(self, phi: FloatArray) -> float:
         """``tr(phi Gamma^+ phi')``: the parameter part of the Lyapunov function (24)."""
+        if self._pdiag is not None:
+            return float(((phi * phi) @ self._pdiag).sum())
         assert self.Gamma_pinv is not None
         return float(np.trace(phi @ self.Gamma_pinv @ phi.T))
+
+    def gamma_times(self, zeta: FloatArray) -> FloatArray:
+        """``Gamma zeta`` (element by element when ``Gamma`` is diagonal)."""
+        if self._diag is not None:
+            return self._diag * zeta
+        return self.Gamma @ zeta
 
     @property
     def active(self) -> bool:
         """False when ``Gamma = 0``: the controller is the fixed one."""
-        return bool(np.any(self.Gamma != 0.0))
+        return self._active
 
     def increment(
         self,
@@ -196,18 +218,19 @@ class AdaptationLaw:
         direction: FloatArray,
         zeta: FloatArray,
         error_size: float,
+        Gz: FloatArray | None = None,
     ) -> FloatArray:
         """Return the next gain from the update direction ``B'P(.)`` (length m).
 
         ``direction`` is ``Bbar' P A_m E(k)`` (paper) or
         ``(Bbar'P Bbar)^-1 Bbar' P eps(k)`` (normalized); ``zeta`` the
-        regressor that goes with it.
+        regressor that goes with it; ``Gz`` is ``Gamma zeta`` when the caller
+        has it already.
         """
-        Gz = self.Gamma @ zeta
+        if Gz is None:
+            Gz = self.gamma_times(zeta)
         scale = self.step / (1.0 + float(zeta @ Gz)) if self.kind == "normalized" else self.step
-        new = K.copy()
-        if error_size > self.dead_zone:
-            new -= scale * np.outer(direction, Gz)
+        new = K - scale * (direction[:, None] * Gz) if error_size > self.dead_zone else K.copy()
         if self.sigma:
             # leakage; K - K0 is zero outside the adapted columns, which never move
             new -= self.sigma * (K - K0)

@@ -35,7 +35,7 @@ from .kernels.batch import time_major
 from .kernels.linear import Exo, Mats, first_bad, fold, preview_sum_batch, simulate_linear
 from .plants import Dims, PlantBatch
 from .result import SimulationResult
-from .signals import BatchSignals, check_bound, prepare_batch, saturated
+from .signals import BatchSignals, Exogenous, check_bound, prepare_batch, saturated
 
 __all__ = ["BatchResult", "simulate_batch"]
 
@@ -259,22 +259,12 @@ def simulate_batch(
     TypeError
         A controller that is not a fixed design.
     """
+    exo = Exogenous.of(locals())  # the exogenous keywords, one bundle
     batch = plants if isinstance(plants, PlantBatch) else PlantBatch.from_systems(plants)
     ctrls = _designs(controller, batch)
     bound = check_bound(divergence_bound)
-    kw = {
-        "steps": steps,
-        "x0": x0,
-        "disturbance": disturbance,
-        "noise": noise,
-        "state_noise": state_noise,
-        "input_disturbance": input_disturbance,
-        "state_disturbance": state_disturbance,
-        "u_min": u_min,
-        "u_max": u_max,
-    }
     size = batch.size
-    sig = prepare_batch(size, (batch.n, batch.m, batch.p, batch.l), ctrls[0].horizon, reference, kw)
+    sig = prepare_batch(size, (batch.n, batch.m, batch.p, batch.l), ctrls[0].horizon, reference, exo)
     N = sig.steps
     with np.errstate(over="ignore", invalid="ignore"):
         if size <= PER_MEMBER_MAX:

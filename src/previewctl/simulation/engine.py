@@ -12,7 +12,7 @@ from ..runtime import RuntimeController, runtime_for
 from .kernels import fast_kernel, plain_loop
 from .plants import Dims, Plant, dims
 from .result import SimulationResult, divergence_error, make_result
-from .signals import check_bound, prepare
+from .signals import Exogenous, check_bound, prepare
 
 __all__ = ["simulate"]
 
@@ -143,23 +143,13 @@ def simulate(
     >>> res.y.shape, bool(abs(res.e[-1, 0]) < 1e-6)
     ((150, 1), True)
     """
+    exo = Exogenous.of(locals())  # the exogenous keywords, one bundle
     dm = dims(plant)
     bound = check_bound(divergence_bound)
     _check_on_divergence(on_divergence)
     rt = runtime_for(controller)
     check_runtime(rt, dm)
-    kw = {
-        "steps": steps,
-        "x0": x0,
-        "disturbance": disturbance,
-        "noise": noise,
-        "state_noise": state_noise,
-        "input_disturbance": input_disturbance,
-        "state_disturbance": state_disturbance,
-        "u_min": u_min,
-        "u_max": u_max,
-    }
-    sig = prepare(dm.sizes, rt.horizon, reference, kw)
+    sig = prepare(dm.sizes, rt.horizon, reference, exo)
     rt.reset()
     kernel = fast_kernel(rt, plant, sig) if fast else None
     with np.errstate(over="ignore", invalid="ignore"):

@@ -9,6 +9,7 @@ Only :class:`NoiseSpec` is public; the rest is used by the sibling modules.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -50,6 +51,41 @@ class NoiseSpec:
         rng = np.random.default_rng(self.seed)
         shape = (rows, cols) if members is None else (members, rows, cols)
         return rng.standard_normal(shape) * std
+
+
+#: the keywords of every simulate variant that carry exogenous inputs, in their documented order
+SIGNAL_KEYWORDS: tuple[str, ...] = (
+    "steps", "x0", "disturbance", "noise", "state_noise", "input_disturbance", "state_disturbance",
+    "u_min", "u_max",
+)
+
+
+@dataclass(frozen=True)
+class Exogenous:
+    """The exogenous inputs of a run as the user gave them (unchecked): one bundle for every
+    simulate variant (:func:`~previewctl.simulation.simulate`,
+    :func:`~previewctl.simulation.simulate_batch`,
+    :func:`~previewctl.simulation.kernels.adaptive.simulate_adaptive_linear`).
+
+    The fields are the keywords of :data:`SIGNAL_KEYWORDS`, with the meaning of
+    :func:`~previewctl.simulation.simulate`'s parameters; :func:`prepare` and
+    :func:`prepare_batch` check and expand them.
+    """
+
+    steps: Any = None
+    x0: Any = None
+    disturbance: Any = None
+    noise: Any = None
+    state_noise: Any = None
+    input_disturbance: Any = None
+    state_disturbance: Any = None
+    u_min: Any = None
+    u_max: Any = None
+
+    @classmethod
+    def of(cls, arguments: Mapping[str, Any]) -> Exogenous:
+        """The bundle of a simulate variant's arguments (e.g. its ``locals()``)."""
+        return cls(**{k: arguments[k] for k in SIGNAL_KEYWORDS})
 
 
 @dataclass(frozen=True)
@@ -182,22 +218,20 @@ def check_bound(divergence_bound: Any) -> float:
     return bound
 
 
-def prepare(
-    sizes: tuple[int, int, int, int], horizon: int, reference: Any, kw: dict[str, Any]
-) -> Signals:
+def prepare(sizes: tuple[int, int, int, int], horizon: int, reference: Any, exo: Exogenous) -> Signals:
     """Check and expand the signals of one run; ``sizes = (n, m, p, l)``."""
     n, m, p, l = sizes
     r_given = as_rows("reference", reference, p)
-    N = check_steps(kw["steps"], r_given.shape[0])
+    N = check_steps(exo.steps, r_given.shape[0])
     r_pad = hold(r_given, N + horizon)
-    if kw["disturbance"] is not None and l == 0:
+    if exo.disturbance is not None and l == 0:
         raise ValueError("disturbance was given but the plant has no disturbance input (l = 0)")
-    d_src = np.zeros((1, l)) if kw["disturbance"] is None else kw["disturbance"]
+    d_src = np.zeros((1, l)) if exo.disturbance is None else exo.disturbance
     d_pad = held("disturbance", d_src, l, N + horizon)
-    x0 = np.zeros(n) if kw["x0"] is None else array("x0", kw["x0"])
+    x0 = np.zeros(n) if exo.x0 is None else array("x0", exo.x0)
     if x0.shape != (n,):
         raise ValueError(f"x0 must have shape ({n},), got {x0.shape}")
-    lo, hi = limits(kw["u_min"], kw["u_max"], m)
+    lo, hi = limits(exo.u_min, exo.u_max, m)
     return Signals(
         steps=N,
         x0=finite("x0", x0.copy()),
@@ -205,10 +239,10 @@ def prepare(
         r_pad=r_pad,
         d=d_pad[:N],
         d_pad=d_pad,
-        noise_y=series("noise", kw["noise"], N, p),
-        noise_x=series("state_noise", kw["state_noise"], N, n),
-        w_u=constant_or_series("input_disturbance", kw["input_disturbance"], N, m),
-        w_x=constant_or_series("state_disturbance", kw["state_disturbance"], N, n),
+        noise_y=series("noise", exo.noise, N, p),
+        noise_x=series("state_noise", exo.state_noise, N, n),
+        w_u=constant_or_series("input_disturbance", exo.input_disturbance, N, m),
+        w_x=constant_or_series("state_disturbance", exo.state_disturbance, N, n),
         u_lo=lo,
         u_hi=hi,
     )
@@ -303,32 +337,32 @@ def _batch_constant_or_series(name: str, value: Any, size: int, steps: int, cols
 
 
 def prepare_batch(
-    size: int, sizes: tuple[int, int, int, int], horizon: int, reference: Any, kw: dict[str, Any]
+    size: int, sizes: tuple[int, int, int, int], horizon: int, reference: Any, exo: Exogenous
 ) -> BatchSignals:
     """Check and expand the signals of a batch; each may be shared or given per member."""
     n, m, p, l = sizes
     r_given = _batch_rows("reference", reference, size, p)
-    N = check_steps(kw["steps"], r_given.shape[1])
+    N = check_steps(exo.steps, r_given.shape[1])
     d_pad = None
-    if kw["disturbance"] is not None:
+    if exo.disturbance is not None:
         if l == 0:
             raise ValueError("disturbance was given but the plants have no disturbance input (l = 0)")
-        d_pad = hold(_batch_rows("disturbance", kw["disturbance"], size, l), N + horizon)
-    x0 = np.zeros((1, n)) if kw["x0"] is None else array("x0", kw["x0"])
+        d_pad = hold(_batch_rows("disturbance", exo.disturbance, size, l), N + horizon)
+    x0 = np.zeros((1, n)) if exo.x0 is None else array("x0", exo.x0)
     if x0.shape == (n,):
         x0 = x0[None]
     if x0.shape not in ((1, n), (size, n)):
         raise ValueError(f"x0 must have shape ({n},) or ({size}, {n}), got {x0.shape}")
-    lo, hi = limits(kw["u_min"], kw["u_max"], m)
+    lo, hi = limits(exo.u_min, exo.u_max, m)
     return BatchSignals(
         steps=N,
         x0=finite("x0", x0.copy()),
         r_pad=hold(r_given, N + horizon),
         d_pad=d_pad,
-        noise_y=_batch_series("noise", kw["noise"], size, N, p),
-        noise_x=_batch_series("state_noise", kw["state_noise"], size, N, n),
-        w_u=_batch_constant_or_series("input_disturbance", kw["input_disturbance"], size, N, m),
-        w_x=_batch_constant_or_series("state_disturbance", kw["state_disturbance"], size, N, n),
+        noise_y=_batch_series("noise", exo.noise, size, N, p),
+        noise_x=_batch_series("state_noise", exo.state_noise, size, N, n),
+        w_u=_batch_constant_or_series("input_disturbance", exo.input_disturbance, size, N, m),
+        w_x=_batch_constant_or_series("state_disturbance", exo.state_disturbance, size, N, n),
         u_lo=lo,
         u_hi=hi,
     )

@@ -92,7 +92,7 @@ from ..._validation import FloatArray
 from ...adaptive.controller import AdaptiveController
 from ...model import DiscreteSystem
 from ...options import Backend, check_option, choices
-from ..signals import check_bound, prepare
+from ..signals import Exogenous, check_bound, prepare
 from . import _adaptive_compiled, _adaptive_numpy
 from ._adaptive_compiled import (
     B_DW,
@@ -346,16 +346,12 @@ def simulate_adaptive_linear(
         with ideal gains), ``diverged_at`` (``None`` or the step) and
         ``reason``.
     """
+    exo = Exogenous.of(locals())  # the exogenous keywords, one bundle
     # simulate's own checks
     bound = check_bound(divergence_bound)
     if not isinstance(plant, DiscreteSystem):
         raise TypeError(f"plant must be a DiscreteSystem, got {type(plant).__name__}")
-    kw = {
-        "steps": steps, "x0": x0, "disturbance": disturbance, "noise": noise, "state_noise": state_noise,
-        "input_disturbance": input_disturbance, "state_disturbance": state_disturbance,
-        "u_min": u_min, "u_max": u_max,
-    }
-    sig = prepare((plant.n, plant.m, plant.p, plant.l), design.horizon, reference, kw)
+    sig = prepare((plant.n, plant.m, plant.p, plant.l), design.horizon, reference, exo)
     trace = adaptive_trace(
         plant, design, sig, bound, record_gains=record_gains, gain_stride=gain_stride, backend=backend
     )
