@@ -23,3 +23,14 @@ def test_bench_import_quick() -> None:
     )
     assert proc.returncode == 0, proc.stderr
     assert "| `import previewctl` |" in proc.stdout
+
+
+def test_bench_runtime_step_quick() -> None:
+    doc = BENCH.parent / "docs" / "benchmarks.md"
+    before = doc.read_bytes()
+    proc = subprocess.run(
+        [sys.executable, str(BENCH / "bench_runtime_step.py"), "--quick"], capture_output=True, text=True, timeout=300
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "| cart-table, h = 320: APC tracking |" in proc.stdout
+    assert doc.read_bytes() == before  # --quick writes nothing
