@@ -344,5 +344,5 @@ def test_bad_input() -> None:
         simulate_adaptive_linear(SERVO, dprev, r)
     with pytest.raises(TypeError, match="design must be an AdaptiveController"):
         simulate_adaptive_linear(SERVO, pc.design_preview(SERVO, Q=20, R=1, horizon=7), r)  # type: ignore[arg-type]
-    with pytest.raises(ValueError, match="divergence_bound must be a positive number"):
+    with pytest.raises(ValueError, match='divergence_bound must be "auto" or a positive number'):
         simulate_adaptive_linear(SERVO, design, r, divergence_bound=0.0)

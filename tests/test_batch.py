@@ -258,7 +258,7 @@ def test_simulate_batch_checks(ctrl: pc.PreviewController) -> None:
         simulate_batch(plants, ctrl, r, noise=np.zeros((3, 5, 1)))
     with pytest.raises(ValueError, match="u_min must not exceed u_max"):
         simulate_batch(plants, ctrl, r, u_min=1.0, u_max=0.0)
-    with pytest.raises(ValueError, match="divergence_bound must be a positive number"):
+    with pytest.raises(ValueError, match='divergence_bound must be "auto" or a positive number'):
         simulate_batch(plants, ctrl, r, divergence_bound=0.0)
     with pytest.raises(ValueError, match="reference has non-finite entries"):
         simulate_batch(plants, ctrl, np.full((3, 20, 1), np.nan))

@@ -381,7 +381,7 @@ def test_bad_shapes_raise_value_error(servo: pc.DiscreteSystem, integral: pc.Pre
         simulate(servo, integral, r, steps=0)
     with pytest.raises(ValueError, match="on_divergence must be one of"):
         simulate(servo, integral, r, on_divergence="ignore")  # type: ignore[arg-type]
-    with pytest.raises(ValueError, match="divergence_bound must be a positive number"):
+    with pytest.raises(ValueError, match='divergence_bound must be "auto" or a positive number'):
         simulate(servo, integral, r, divergence_bound=-1.0)
     with pytest.raises(ValueError, match="reference has non-finite entries"):
         simulate(servo, integral, np.array([1.0, np.nan]))

@@ -241,8 +241,9 @@ def simulate_cmd(config: Path, out_dir: Path) -> None:
     except ConfigError as exc:
         raise click.BadParameter(f"{config.name}: {exc}", param_hint="CONFIG") from None
     except SimulationError as exc:
-        click.echo(f"simulation failed: {config.name}: the closed loop diverged at step {exc.step} "
-                   f"(t = {exc.step * cfg.model.dt:g} s): {exc.reason}", err=True)
+        at = f"step {exc.step} (t = {exc.step * cfg.model.dt:g} s)"
+        what = f"the closed loop diverged at {at}: {exc.reason}" if exc.result.diverged else exc.reason
+        click.echo(f"simulation failed: {config.name}: {what}", err=True)
         raise click.exceptions.Exit(1) from None
     except DesignError:
         raise

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -32,10 +32,10 @@ from ..runtime import PreviewRuntime
 from .engine import check_runtime
 from .kernels import batch as batch_loop
 from .kernels.batch import time_major
-from .kernels.linear import Exo, Mats, first_bad, fold, preview_sum_batch, simulate_linear
+from .kernels.linear import Exo, Mats, closed_loop_radius, first_bad, fold, preview_sum_batch, simulate_linear
 from .plants import Dims, PlantBatch
-from .result import SimulationResult
-from .signals import BatchSignals, Exogenous, check_bound, prepare_batch, saturated
+from .result import RADIUS_TOL, SimulationResult, radius_reason
+from .signals import BatchSignals, Exogenous, check_bound, prepare_batch, resolve_bound, saturated
 
 __all__ = ["BatchResult", "simulate_batch"]
 
@@ -62,7 +62,13 @@ class BatchResult:
         The first bad sample of each member, ``-1`` for a member that did not
         diverge (the same test as :func:`~previewctl.simulation.simulate`).
     reasons : tuple of str
-        Why each member diverged (``""`` if it did not).
+        Why each member diverged or is unstable (``""`` if neither).
+    closed_loop_radius : ndarray, (size,)
+        Spectral radius of each member's closed loop (plant under its design),
+        known before the run.
+    unstable : ndarray of bool, (size,)
+        ``diverged`` or ``closed_loop_radius > 1``: a member whose run was too
+        short to blow up is still unstable.
     """
 
     t: FloatArray
@@ -77,6 +83,8 @@ class BatchResult:
     diverged: FloatArray
     diverged_at: FloatArray
     reasons: tuple[str, ...]
+    closed_loop_radius: FloatArray
+    unstable: FloatArray
 
     @property
     def size(self) -> int:
@@ -106,6 +114,9 @@ class BatchResult:
             extra={},
             diverged=at >= 0,
             diverged_at=None if at < 0 else at,
+            closed_loop_radius=float(self.closed_loop_radius[i]),
+            unstable=bool(self.unstable[i]),
+            reason=self.reasons[i],
             **rows,
         )
 
@@ -218,7 +229,7 @@ def simulate_batch(
     state_disturbance: Any = None,
     u_min: Any = None,
     u_max: Any = None,
-    divergence_bound: float = 1e8,
+    divergence_bound: float | Literal["auto"] = "auto",
 ) -> BatchResult:
     """Simulate every member of a batch of linear plants under fixed preview designs.
 
@@ -243,9 +254,12 @@ def simulate_batch(
         be given per member with a leading axis of length ``size``
         (``(size, N, c)`` for series, ``(size, n)`` for ``x0``). A
         :class:`NoiseSpec` draws ``(size, N, c)`` samples from its seed.
-    divergence_bound : float
-        As in ``simulate``; a member that diverges is flagged
-        (``diverged[i]``, ``diverged_at[i]``) and does not stop the others.
+    divergence_bound : "auto" or float
+        As in ``simulate`` (``"auto"``: relative to the largest signal of the
+        whole batch); a member that diverges is flagged (``diverged[i]``,
+        ``diverged_at[i]``) and does not stop the others. Each member's
+        closed-loop spectral radius is reported (``closed_loop_radius``,
+        ``unstable``).
 
     Returns
     -------
@@ -265,6 +279,7 @@ def simulate_batch(
     bound = check_bound(divergence_bound)
     size = batch.size
     sig = prepare_batch(size, (batch.n, batch.m, batch.p, batch.l), ctrls[0].horizon, reference, exo)
+    bound = resolve_bound(bound, sig)
     N = sig.steps
     with np.errstate(over="ignore", invalid="ignore"):
         if size <= PER_MEMBER_MAX:
@@ -277,6 +292,11 @@ def simulate_batch(
                 a[first[i] :, :, i] = np.nan
         r = np.broadcast_to(time_major(sig.r), (N, batch.p, size))
         E = Y - r
+    Kx, Ki = _gains(ctrls)
+    radius = closed_loop_radius(Mats(batch.A, batch.B, batch.C, batch.D, batch.E), Kx, Ki, size)
+    growing = radius > 1.0 + RADIUS_TOL
+    reasons = [why or (radius_reason(float(rho)) if grow else "") for why, rho, grow in zip(
+        reasons, radius, growing, strict=True)]
     d = np.zeros((size, N, batch.l)) if sig.d is None else np.broadcast_to(sig.d, (size, N, batch.l))
     return BatchResult(
         t=readonly(np.arange(N) * batch.dt),
@@ -291,4 +311,6 @@ def simulate_batch(
         diverged=readonly(first >= 0, dtype=bool),
         diverged_at=readonly(first, dtype=int),
         reasons=tuple(reasons),
+        closed_loop_radius=readonly(radius),
+        unstable=readonly((first >= 0) | growing, dtype=bool),
     )

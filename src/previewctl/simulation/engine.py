@@ -3,16 +3,16 @@
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
 from ..options import OnDivergence, check_option
 from ..runtime import RuntimeController, runtime_for
-from .kernels import fast_kernel, plain_loop
+from .kernels import fast_kernel, loop_radius, plain_loop
 from .plants import Dims, Plant, dims
-from .result import SimulationResult, divergence_error, make_result
-from .signals import Exogenous, check_bound, prepare
+from .result import SimulationResult, divergence_error, instability_error, make_result
+from .signals import Exogenous, check_bound, prepare, resolve_bound
 
 __all__ = ["simulate"]
 
@@ -56,7 +56,7 @@ def simulate(
     state_disturbance: Any = None,
     u_min: Any = None,
     u_max: Any = None,
-    divergence_bound: float = 1e8,
+    divergence_bound: float | Literal["auto"] = "auto",
     on_divergence: OnDivergence = "raise",
     fast: bool = True,
 ) -> SimulationResult:
@@ -98,15 +98,24 @@ def simulate(
     u_min, u_max : scalar or (m,), optional
         Actuator saturation applied to the controller's output before the
         plant; ``res.u`` is the saturated value.
-    divergence_bound : float
+    divergence_bound : "auto" or float
         A run diverges at the first ``k`` with ``max |x(k)| > bound`` or a
-        non-finite value (``np.inf`` to check finiteness only). Floating-point
-        overflow and invalid-operation warnings are silenced during the run
-        (also inside a NonlinearPlant's ``f``): what they signal is caught
-        by this check instead.
+        non-finite value. ``"auto"`` (default): ``bound = 1e8 * S`` with ``S``
+        the largest magnitude in ``x0``, the reference, the disturbance, the
+        noises and the input and state disturbances (1 when all are zero), so
+        the test does not depend on the units of the plant. A number is an
+        absolute bound on ``|x|`` (``np.inf`` to check finiteness only).
+        Besides, for a fixed preview design on a ``DiscreteSystem`` the
+        closed loop's spectral radius is computed before the run
+        (``res.closed_loop_radius``); above 1 the loop is reported unstable
+        (``res.unstable``, ``res.reason``) even when the run is too short to
+        blow up. Floating-point overflow and invalid-operation warnings are
+        silenced during the run (also inside a NonlinearPlant's ``f``): what
+        they signal is caught by these checks instead.
     on_divergence : {"raise", "flag"}
-        Raise :class:`SimulationError`, or return the run up to the
-        divergence with ``diverged=True`` and ``diverged_at=k``.
+        Raise :class:`SimulationError` when the run diverges or the loop is
+        unstable, or return the run (up to the divergence) with
+        ``diverged``, ``diverged_at``, ``unstable`` and ``reason`` set.
     fast : bool
         Let :func:`~previewctl.simulation.kernels.fast_kernel` pick a faster
         kernel for the runtime's law when there is one: for a
@@ -126,7 +135,8 @@ def simulate(
         Bad shapes (naming the argument, expected and actual shape) or a
         controller that does not fit the plant.
     SimulationError
-        The run diverged and ``on_divergence="raise"``.
+        The run diverged, or the loop is unstable (``closed_loop_radius > 1``),
+        and ``on_divergence="raise"``.
 
     See Also
     --------
@@ -150,11 +160,15 @@ def simulate(
     rt = runtime_for(controller)
     check_runtime(rt, dm)
     sig = prepare(dm.sizes, rt.horizon, reference, exo)
+    limit = resolve_bound(bound, sig)
     rt.reset()
     kernel = fast_kernel(rt, plant, sig) if fast else None
     with np.errstate(over="ignore", invalid="ignore"):
-        trace = plain_loop(plant, rt, sig, bound) if kernel is None else kernel(bound)
-    res = make_result(trace, sig, dm.dt)
-    if trace.diverged_at is not None and on_divergence == "raise":
-        raise divergence_error(trace, res, dm.dt)
+        trace = plain_loop(plant, rt, sig, limit) if kernel is None else kernel(limit)
+    res = make_result(trace, sig, dm.dt, loop_radius(rt, plant))
+    if on_divergence == "raise":
+        if trace.diverged_at is not None:
+            raise divergence_error(trace, res, dm.dt)
+        if res.unstable:
+            raise instability_error(res)
     return res

@@ -13,6 +13,10 @@ from .signals import Signals
 
 __all__ = ["SimulationError", "SimulationResult"]
 
+#: a loop counts as unstable when its spectral radius exceeds 1 by more than this (the eigenvalues
+#: of a designed loop carry round-off of about 1e-15 times its conditioning)
+RADIUS_TOL = 1e-9
+
 
 class SimulationError(RuntimeError):
     """The simulated closed loop diverged (or the ODE solver failed).
@@ -57,6 +61,15 @@ class SimulationResult:
     diverged_at : int or None
         The sample where the run diverged (``on_divergence="flag"``); the
         arrays then hold samples ``0..diverged_at-1``.
+    closed_loop_radius : float or None
+        Spectral radius of the closed loop of this plant under this
+        controller, when it is known before the run (a fixed preview design
+        on a ``DiscreteSystem``); ``None`` otherwise.
+    unstable : bool
+        The loop is unstable: it diverged, or ``closed_loop_radius > 1``
+        (a run too short to blow up is still unstable).
+    reason : str
+        Why the run diverged or is unstable (``""`` when neither).
     """
 
     t: FloatArray
@@ -71,6 +84,9 @@ class SimulationResult:
     extra: dict[str, FloatArray] = field(default_factory=dict)
     diverged: bool = False
     diverged_at: int | None = None
+    closed_loop_radius: float | None = None
+    unstable: bool = False
+    reason: str = ""
 
     def __getattr__(self, name: str) -> Any:
         # only called for missing attributes: expose the controller's records
@@ -111,6 +127,9 @@ class SimulationResult:
             extra={k: np.array(v) for k, v in self.extra.items()},
             diverged=self.diverged,
             diverged_at=self.diverged_at,
+            closed_loop_radius=self.closed_loop_radius,
+            unstable=self.unstable,
+            reason=self.reason,
         )
         return out
 
@@ -128,9 +147,13 @@ class Trace:
     reason: str = ""
 
 
-def make_result(trace: Trace, sig: Signals, dt: float) -> SimulationResult:
+def make_result(trace: Trace, sig: Signals, dt: float, radius: float | None = None) -> SimulationResult:
     k = trace.x.shape[0]
     r = sig.r[:k]
+    growing = radius is not None and radius > 1.0 + RADIUS_TOL
+    reason = trace.reason if trace.diverged_at is not None else ""
+    if radius is not None and growing and not reason:
+        reason = radius_reason(radius)
     return SimulationResult(
         t=readonly(np.arange(k) * dt),
         x=readonly(trace.x),
@@ -144,6 +167,16 @@ def make_result(trace: Trace, sig: Signals, dt: float) -> SimulationResult:
         extra={name: readonly(v) for name, v in trace.extra.items()},
         diverged=trace.diverged_at is not None,
         diverged_at=trace.diverged_at,
+        closed_loop_radius=radius,
+        unstable=trace.diverged_at is not None or growing,
+        reason=reason,
+    )
+
+
+def radius_reason(radius: float) -> str:
+    return (
+        f"the closed loop is unstable: spectral radius {radius:.6g} > 1, so the state grows without "
+        "bound however long the run"
     )
 
 
@@ -154,5 +187,16 @@ def divergence_error(trace: Trace, res: SimulationResult, dt: float) -> Simulati
         "pass on_divergence='flag' to get the run up to that step",
         step=k,
         reason=trace.reason,
+        result=res,
+    )
+
+
+def instability_error(res: SimulationResult) -> SimulationError:
+    """A run that stayed within the bound although its loop is unstable (``closed_loop_radius > 1``)."""
+    return SimulationError(
+        f"{res.reason} (max |y| = {float(np.max(np.abs(res.y))) if res.y.size else 0.0:.3g} after "
+        f"{res.steps} samples); pass on_divergence='flag' to get the run",
+        step=res.steps,
+        reason=res.reason,
         result=res,
     )

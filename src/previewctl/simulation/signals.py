@@ -9,6 +9,7 @@ Only :class:`NoiseSpec` is public; the rest is used by the sibling modules.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -208,14 +209,48 @@ def check_steps(steps: Any, default: int) -> int:
     return int(steps)
 
 
-def check_bound(divergence_bound: Any) -> float:
+#: ``divergence_bound="auto"``: a run diverges when ``max |x|`` exceeds this many times the size
+#: of what drives it (:func:`signal_scale`)
+AUTO_BOUND_FACTOR = 1e8
+
+
+def check_bound(divergence_bound: Any) -> float | None:
+    """The absolute bound on ``max |x|``, or ``None`` for ``"auto"`` (resolved by :func:`resolve_bound`)."""
+    if isinstance(divergence_bound, str):
+        if divergence_bound == "auto":
+            return None
+        raise ValueError(f'divergence_bound must be "auto" or a positive number, got {divergence_bound!r}')
+    if isinstance(divergence_bound, bool):
+        raise ValueError(f'divergence_bound must be "auto" or a positive number, got {divergence_bound!r}')
     try:
         bound = float(divergence_bound)
     except (TypeError, ValueError):
-        raise ValueError(f"divergence_bound must be a positive number, got {divergence_bound!r}") from None
+        raise ValueError(
+            f'divergence_bound must be "auto" or a positive number, got {divergence_bound!r}'
+        ) from None
     if not bound > 0.0:
-        raise ValueError(f"divergence_bound must be a positive number, got {divergence_bound!r}")
+        raise ValueError(f'divergence_bound must be "auto" or a positive number, got {divergence_bound!r}')
     return bound
+
+
+def signal_scale(*arrays: FloatArray | None) -> float:
+    """The largest magnitude among the exogenous signals and the initial state; 1 when all are zero.
+
+    What a stable loop's state can reach is proportional to it (linear
+    plants), whatever the units, so a bound relative to it does not depend
+    on them.
+    """
+    big = max((float(np.max(np.abs(a))) for a in arrays if a is not None and a.size), default=0.0)
+    return big if big > 0.0 and math.isfinite(big) else 1.0
+
+
+def resolve_bound(bound: float | None, sig: Signals | BatchSignals) -> float:
+    """``bound``, or for ``"auto"`` :data:`AUTO_BOUND_FACTOR` times the run's :func:`signal_scale`."""
+    if bound is not None:
+        return bound
+    return AUTO_BOUND_FACTOR * signal_scale(
+        sig.x0, sig.r_pad, sig.d_pad, sig.noise_y, sig.noise_x, sig.w_u, sig.w_x
+    )
 
 
 def prepare(sizes: tuple[int, int, int, int], horizon: int, reference: Any, exo: Exogenous) -> Signals:

@@ -42,7 +42,7 @@ from ..result import Trace
 from ..signals import Signals
 from .plain import plain_loop
 
-__all__ = ["FAST_ADAPTIVE_MIN_STEPS", "Kernel", "fast_kernel", "plain_loop"]
+__all__ = ["FAST_ADAPTIVE_MIN_STEPS", "Kernel", "fast_kernel", "loop_radius", "plain_loop"]
 
 #: A kernel bound to its plant, law and signals: ``kernel(divergence_bound) -> Trace``.
 Kernel = Callable[[float], Trace]
@@ -94,3 +94,20 @@ def _adaptive(data: AdaptiveController, plant: Any, sig: Signals) -> Kernel | No
     from .adaptive import adaptive_trace
 
     return lambda bound: Trace(**adaptive_trace(plant, data, sig, bound))
+
+
+def loop_radius(rt: Any, plant: Any) -> float | None:
+    """The spectral radius of ``rt``'s closed loop with ``plant`` when it is known before the run.
+
+    Known for a fixed linear law on a linear plant (a ``PreviewController``
+    kernel data on a ``DiscreteSystem``); ``None`` otherwise (adaptive,
+    self-tuning, incremental runtimes, nonlinear plants).
+    """
+    data_of = getattr(rt, "kernel_data", None)
+    data = data_of() if callable(data_of) else None
+    if not isinstance(data, PreviewController) or not isinstance(plant, DiscreteSystem):
+        return None
+    from .linear import Mats, closed_loop_radius
+
+    Ki = None if data.Ki is None else data.Ki[None]
+    return float(closed_loop_radius(Mats.of(plant), data.Kx[None], Ki, 1)[0])

@@ -84,7 +84,7 @@ True
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -92,7 +92,7 @@ from ..._validation import FloatArray
 from ...adaptive.controller import AdaptiveController
 from ...model import DiscreteSystem
 from ...options import Backend, check_option, choices
-from ..signals import Exogenous, check_bound, prepare
+from ..signals import Exogenous, check_bound, prepare, resolve_bound
 from . import _adaptive_compiled, _adaptive_numpy
 from ._adaptive_compiled import (
     B_DW,
@@ -312,7 +312,7 @@ def simulate_adaptive_linear(
     state_disturbance: Any = None,
     u_min: Any = None,
     u_max: Any = None,
-    divergence_bound: float = 1e8,
+    divergence_bound: float | Literal["auto"] = "auto",
     record_gains: bool = True,
     gain_stride: int = 1,
     backend: Backend = "auto",
@@ -332,9 +332,9 @@ def simulate_adaptive_linear(
     steps, x0, disturbance, noise, state_noise, input_disturbance, state_disturbance, u_min, u_max
         As in :func:`previewctl.simulate` (``noise`` and ``state_noise`` may be
         a :class:`~previewctl.NoiseSpec`).
-    divergence_bound : float
-        A diverging run is not an error here: the arrays stop before the step
-        ``diverged_at``.
+    divergence_bound : "auto" or float
+        As in :func:`previewctl.simulate`. A diverging run is not an error
+        here: the arrays stop before the step ``diverged_at``.
     record_gains, gain_stride, backend
         See :func:`adaptive_trace`.
 
@@ -353,7 +353,8 @@ def simulate_adaptive_linear(
         raise TypeError(f"plant must be a DiscreteSystem, got {type(plant).__name__}")
     sig = prepare((plant.n, plant.m, plant.p, plant.l), design.horizon, reference, exo)
     trace = adaptive_trace(
-        plant, design, sig, bound, record_gains=record_gains, gain_stride=gain_stride, backend=backend
+        plant, design, sig, resolve_bound(bound, sig), record_gains=record_gains, gain_stride=gain_stride,
+        backend=backend,
     )
     k = trace["x"].shape[0]
     out: dict[str, Any] = {

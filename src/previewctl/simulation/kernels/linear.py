@@ -182,6 +182,21 @@ def fold(mats: Mats, Kx: FloatArray, Ki: FloatArray | None, ff: FloatArray, exo:
     return Loop(Az, Bz, Ku, v, _cat(parts), z0)
 
 
+def closed_loop_radius(mats: Mats, Kx: FloatArray, Ki: FloatArray | None, size: int) -> FloatArray:
+    """Spectral radius of ``A_cl = A_z + B_z K_u`` (module docstring) per member, ``(size,)``.
+
+    The loop's own dynamics, known before the run: the exogenous signals only
+    drive it. ``rho > 1`` means the state grows without bound from almost
+    every start (unsaturated). Gains have a leading member axis (1 or
+    ``size``).
+    """
+    n, m, p = mats.A.shape[1], mats.B.shape[2], mats.C.shape[1]
+    exo = Exo(np.zeros((1, n)), np.zeros((1, 1, p)), None, None, None, None, None)
+    loop = fold(mats, Kx, Ki, np.zeros((1, 1, m)), exo, size)
+    Acl = loop.Az + loop.Bz @ loop.Ku
+    return np.abs(np.linalg.eigvals(Acl)).max(axis=-1)
+
+
 def outputs(
     Z: FloatArray, U: FloatArray, mats: Mats, exo: Exo, n: int
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
