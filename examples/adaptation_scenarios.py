@@ -163,8 +163,10 @@ Written by `examples/adaptation_scenarios.py` (the scenario runner is
     paper's three designs; it is here so that what MRAC owes to its *design* and what
     to its *adaptation* can be told apart;
   - `mrac`: `pc.design_mrac` (no preview; reference model (12) = the nominal LQ loop);
-  - `apc`: `pc.design_apc` with its defaults: reference 'tracking' (the ideal servo,
-    model error [y - r; dx]), only the 8 preview gains adapt;
+  - `apc`: `pc.design_apc` with the reproduction's options (`PAPER_APC`): reference
+    'tracking' (the ideal servo, model error [y - r; dx]), only the 8 preview gains adapt,
+    within a ball of their own size (`projection_fraction=1`; the library's safe default
+    is a 2 % ball, docs/adaptive.md section 3b);
   - `apc_nominal`: `pc.design_apc(reference='nominal', adapt='all')`: model following of
     the nominal preview loop, all 13 gains adapt.
 

@@ -253,16 +253,22 @@ def test_auto_projection_keeps_the_tracking_apc_bounded(servo: pc.DiscreteSystem
     r = step_reference()
     free = pc.design_apc(servo, Q=20, R=1, horizon=7, gamma=27.36, Gamma=0.125, projection=None)
     assert pc.simulate(true, free, r, on_divergence="flag").diverged
-    apc = pc.design_apc(servo, Q=20, R=1, horizon=7, gamma=27.36, Gamma=0.125)
-    K0a = apc.block(apc.K0, "r")
-    assert apc.law.projection == pytest.approx(np.linalg.norm(K0a) / np.sqrt(0.125))
-    res = pc.simulate(true, apc, r, on_divergence="flag")
-    assert not res.diverged
-    D = apc.block(res.gains - apc.K0, "r")
-    assert np.linalg.norm(D, axis=(1, 2)).max() <= np.linalg.norm(K0a) * (1 + 1e-12)
-    assert abs(res.e[-1, 0]) < 1e-3
-    # the nominal model keeps the Lyapunov argument: no projection by default
-    assert pc.design_apc(servo, Q=20, R=1, horizon=7, Gamma=0.1, reference="nominal").law.projection is None
+    # the ball of radius c |K0a| (c = projection_fraction: 0.02 by default, 1 = the gains' own size) in
+    # the Gamma^+ norm: for Gamma = g I that is the radius c |K0a|_F / sqrt(g) (closed form)
+    for c in (pc.adaptive.design.AUTO_PROJECTION_FRACTION, 1.0):
+        apc = pc.design_apc(servo, Q=20, R=1, horizon=7, gamma=27.36, Gamma=0.125, projection_fraction=c)
+        K0a = apc.block(apc.K0, "r")
+        assert apc.law.projection == pytest.approx(c * np.linalg.norm(K0a) / np.sqrt(0.125))
+        res = pc.simulate(true, apc, r, on_divergence="flag")
+        assert not res.diverged
+        D = apc.block(res.gains - apc.K0, "r")
+        assert np.linalg.norm(D, axis=(1, 2)).max() <= c * np.linalg.norm(K0a) * (1 + 1e-12)
+        assert abs(res.e[-1, 0]) < 1e-3
+    # all gains adapted towards the nominal loop keeps the Lyapunov argument: no projection by default;
+    # preview gains only (the default adapt) get the ball with either model
+    nominal_all = pc.design_apc(servo, Q=20, R=1, horizon=7, Gamma=0.1, reference="nominal", adapt="all")
+    assert nominal_all.law.projection is None
+    assert pc.design_apc(servo, Q=20, R=1, horizon=7, Gamma=0.1, reference="nominal").law.projection is not None
 
 
 def test_user_loop_updating_x_in_place(servo: pc.DiscreteSystem) -> None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any, Literal
 
 import numpy as np
@@ -16,7 +17,7 @@ from ..options import Adapt, Form, Law, Method, Reference, check_option
 from .controller import AdaptiveController
 from .laws import AdaptationLaw, adaptation_gain
 
-__all__ = ["design_apc", "design_mrac"]
+__all__ = ["AUTO_PROJECTION_FRACTION", "PAPER_APC", "design_apc", "design_mrac"]
 
 
 def _lyapunov(A_m: FloatArray, Q: Any, L: Any) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -145,6 +146,28 @@ def design_mrac(
     )
 
 
+#: the options of the APC rows of ``previewctl reproduce`` and of the scenario study
+#: (:mod:`previewctl.experiments.adaptation`): the normalized law, the tracking reference model, the
+#: preview gains adapted within a ball of their own nominal size (``projection_fraction=1``, this
+#: library's default before the safe one). Passed explicitly, so those numbers do not move with
+#: the defaults of :func:`design_apc`.
+PAPER_APC: dict[str, Any] = {"law": "normalized", "reference": "tracking", "adapt": "preview",
+                             "projection": "auto", "projection_fraction": 1.0}
+
+#: ``projection="auto"``: the adapted gains stay within this fraction of their own nominal size
+#: (a scale-free, Gamma-independent ball; the study behind the value is in docs/adaptive.md)
+AUTO_PROJECTION_FRACTION = 0.02
+
+
+def _fraction(value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ValueError(f"projection_fraction must be a positive number, got {value!r}")
+    c = float(value)
+    if not (math.isfinite(c) and c > 0.0):
+        raise ValueError(f"projection_fraction must be a positive finite number, got {value!r}")
+    return c
+
+
 def design_apc(
     system: Any,
     *,
@@ -163,6 +186,7 @@ def design_apc(
     L: Any = None,
     step: float = 1.0,
     projection: float | Literal["auto"] | None = "auto",
+    projection_fraction: float = AUTO_PROJECTION_FRACTION,
     sigma: float = 0.0,
     dead_zone: float = 0.0,
     method: Method = "structured",
@@ -189,15 +213,26 @@ def design_apc(
     :func:`design_mrac`; ``Gamma`` is a scalar, or a matrix of the
     regressor's size or of the adapted block's size.
 
-    ``projection="auto"`` (default): with the tracking model, which has no
-    ideal gain and so no Lyapunov function, the adapted gains are kept in
-    the ball ``tr((K - K0) Gamma^+ (K - K0)') <= tr(K0a Gamma^+ K0a')``
-    (``K0a`` the initial adapted gains): they may move by at most their own
-    nominal size. With ``adapt="preview"`` the feedback gains are fixed and
-    stable, so bounded preview gains keep the loop bounded-input
-    bounded-state: adaptation cannot destabilize it. With the nominal model
-    "auto" means no projection (the matched-case Lyapunov argument holds).
-    A number sets the radius; ``None`` disables it.
+    ``projection="auto"`` (default): the adapted gains are kept in the ball
+    ``tr((K - K0) Gamma^+ (K - K0)') <= c^2 tr(K0a Gamma^+ K0a')`` (``K0a``
+    the initial adapted gains, ``c = projection_fraction``, default
+    :data:`AUTO_PROJECTION_FRACTION` = 0.02): for a scalar ``Gamma`` they
+    may move by at most ``c`` times their own nominal size,
+    ``|K - K0|_F <= c |K0a|_F``, whatever ``Gamma`` and whatever the units
+    of the plant. This is the safe default (``docs/adaptive.md``, section
+    "Defaults that never make things worse"): with ``adapt="preview"`` the
+    feedback gains are fixed and stable, so bounded preview gains keep the
+    loop bounded-input bounded-state (adaptation cannot destabilize it),
+    and the price on a plant where there is nothing to learn is bounded by
+    ``c``: on the servo and 18 mismatches and noise cases it was at most
+    2.6 % (``Gamma`` from 1e-4 to 1e6), against 2.35x with ``c = 1``.
+    ``projection_fraction=1.0`` is the ball of the gains' own size (this
+    library's earlier default, which ``previewctl reproduce`` keeps for the
+    paper's rows). With ``reference="nominal", adapt="all"`` "auto" means
+    no projection: the matched-case Lyapunov argument (24) holds and the
+    ideal gains may lie far from ``K0``. A number sets the radius ``M``
+    itself (in the ``Gamma^+`` norm, so it scales with ``sqrt(Gamma)``);
+    ``None`` disables the projection.
 
     Examples
     --------
@@ -262,10 +297,14 @@ def design_apc(
     if isinstance(projection, str):
         if projection != "auto":
             raise ValueError(f"projection must be a positive number, None or 'auto', got {projection!r}")
+        c = _fraction(projection_fraction)
         K0a = np.where(mask[None, :], K0, 0.0)
         probe = AdaptationLaw.build(law, G_full, step=step)
         size = float(np.sqrt(max(probe.parameter_norm2(K0a), 0.0)))
-        radius = size if reference == "tracking" and size > 0.0 else None
+        # all gains adapted towards the nominal loop: the matched-case Lyapunov argument holds and a
+        # ball would stop the gains short of the ideal ones (no projection, as before)
+        lyapunov = reference == "nominal" and adapt == "all"
+        radius = c * size if size > 0.0 and not lyapunov else None
     else:
         radius = projection
     rule = AdaptationLaw.build(law, G_full, step=step, projection=radius, sigma=sigma, dead_zone=dead_zone)

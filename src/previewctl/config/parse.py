@@ -124,10 +124,9 @@ PREVIEW_ONLY: tuple[str, ...] = ("form", "horizon", "gamma", "margin", "method",
 SELF_TUNING_KEYS: tuple[str, ...] = ("forgetting", "prior_weight", "redesign_every", "window", "lookahead",
                                      "margin", "tolerance", "gamma_rule")
 #: the keys of the direct laws (apc, mrac), not used by the self-tuning controller
-DIRECT_KEYS: tuple[str, ...] = ("Gamma", "law", "reference", "adapt", "projection", "sigma", "dead_zone",
-                                "step")
-ADAPTIVE_KEYS: tuple[str, ...] = ("kind", "Gamma", "law", "reference", "adapt", "projection", "sigma",
-                                  "dead_zone", "step", *SELF_TUNING_KEYS)
+DIRECT_KEYS: tuple[str, ...] = ("Gamma", "law", "reference", "adapt", "projection", "projection_fraction",
+                                "sigma", "dead_zone", "step")
+ADAPTIVE_KEYS: tuple[str, ...] = ("kind", *DIRECT_KEYS, *SELF_TUNING_KEYS)
 
 
 # -- the system -----------------------------------------------------------------------
@@ -380,7 +379,8 @@ class AdaptiveSpec:
     """The ``[adaptive]`` table: :func:`~previewctl.design_apc` or :func:`~previewctl.design_mrac`.
 
     ``projection`` is a radius, ``"auto"`` (APC's default) or ``None``;
-    ``reference`` and ``adapt`` are APC's (``None`` for MRAC).
+    ``reference``, ``adapt`` and ``projection_fraction`` (the size of the
+    "auto" ball) are APC's (``None`` for MRAC).
     """
 
     kind: AdaptiveKind
@@ -389,6 +389,7 @@ class AdaptiveSpec:
     reference: Reference | None = None
     adapt: Adapt | None = None
     projection: float | str | None = None
+    projection_fraction: float | None = None
     sigma: float = 0.0
     dead_zone: float = 0.0
     step: float = 1.0
@@ -402,6 +403,8 @@ class AdaptiveSpec:
                               "sigma": self.sigma, "dead_zone": self.dead_zone, "step": self.step}
         if self.kind == "apc":
             kw |= {"reference": self.reference, "adapt": self.adapt}
+            if self.projection_fraction is not None:
+                kw["projection_fraction"] = self.projection_fraction
         return kw
 
 
@@ -417,7 +420,7 @@ def parse_adaptive(raw: Any) -> AdaptiveSpec:
             raise ConfigError(f'adaptive.{key}: only used with kind = "self_tuning"')
     Gamma = array("adaptive.Gamma", required("adaptive", a, "Gamma", "the adaptation gain"))
     if kind == "mrac":
-        for key in ("reference", "adapt"):
+        for key in ("reference", "adapt", "projection_fraction"):
             if key in a:
                 raise ConfigError(f'adaptive.{key}: only used with kind = "apc"')
     raw_projection = a.get("projection", "auto" if kind == "apc" else "none")
@@ -441,6 +444,8 @@ def parse_adaptive(raw: Any) -> AdaptiveSpec:
         adapt=cast(Adapt, choice("adaptive.adapt", a.get("adapt", "preview"), Adapt))
         if kind == "apc" else None,
         projection=projection,
+        projection_fraction=number("adaptive.projection_fraction", a["projection_fraction"], positive=True)
+        if "projection_fraction" in a else None,
         sigma=number("adaptive.sigma", a.get("sigma", 0.0), minimum=0.0),
         dead_zone=number("adaptive.dead_zone", a.get("dead_zone", 0.0), minimum=0.0),
         step=step,

@@ -16,8 +16,11 @@ run on plants that differ from that model:
     :func:`~previewctl.design_mrac`, no preview, reference model (12) the
     nominal LQ closed loop.
 ``"apc"``
-    :func:`~previewctl.design_apc` with its defaults: ``reference="tracking"``
-    (the ideal servo, model error ``[y - r; dx]``), ``adapt="preview"``.
+    :func:`~previewctl.design_apc` with the reproduction's options
+    (:data:`~previewctl.adaptive.design.PAPER_APC`): ``reference="tracking"``
+    (the ideal servo, model error ``[y - r; dx]``), ``adapt="preview"``, the
+    preview gains in a ball of their own size (``projection_fraction=1``;
+    the library's safe default is 0.02, ``docs/adaptive.md`` section 3b).
 ``"apc_nominal"``
     :func:`~previewctl.design_apc` with ``reference="nominal"`` and
     ``adapt="all"``: model following of the nominal preview closed loop.
@@ -61,6 +64,7 @@ import numpy as np
 
 from .._validation import FloatArray
 from ..adaptive import AdaptiveController, design_apc, design_mrac
+from ..adaptive.design import PAPER_APC
 from ..adaptive.gain_rule import gamma_by_rule
 from ..design import PreviewController, design_preview
 from ..metrics import step_metrics
@@ -230,7 +234,8 @@ def _design(name: DesignName, setup: StudySetup, Gamma: float) -> Controller:
     if name in ("lq", "mrac"):
         return design_mrac(model, Q=s.Q, R=s.R, Gamma=Gamma if name == "mrac" else 0.0, step=s.step)
     if name == "apc":
-        return design_apc(model, Q=s.Q, R=s.R, horizon=s.horizon, gamma=s.gamma, Gamma=Gamma, step=s.step)
+        return design_apc(model, Q=s.Q, R=s.R, horizon=s.horizon, gamma=s.gamma, Gamma=Gamma,
+                          **{**PAPER_APC, "step": s.step})
     return design_apc(
         model, Q=s.Q, R=s.R, horizon=s.horizon, gamma=s.gamma, Gamma=Gamma, step=s.step,
         reference="nominal", adapt="all",

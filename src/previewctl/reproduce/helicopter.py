@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from ..adaptive import design_apc, design_mrac
+from ..adaptive.design import PAPER_APC
 from ..design import design_preview, minimal_gamma
 from ..models import SERVO_PAPER, helicopter, helicopter_nonlinear, servomechanism
 from ..simulation import SimulationResult, simulate
@@ -41,13 +42,13 @@ def _designs(model: Any, r: np.ndarray, gamma: float) -> tuple[dict[str, Any], d
     P = SERVO_PAPER
     Q, R = P.Q * np.eye(2), P.R * np.eye(2)
     mrac0 = design_mrac(model, Q=Q, R=R, Gamma=0.0)
-    apc0 = design_apc(model, Q=Q, R=R, horizon=HORIZON, gamma=gamma, Gamma=0.0)
+    apc0 = design_apc(model, Q=Q, R=R, horizon=HORIZON, gamma=gamma, Gamma=0.0, **PAPER_APC)
     g_mrac = gamma_by_rule(mrac0, simulate(model, mrac0, r))
     g_apc = gamma_by_rule(apc0, simulate(model, apc0, r))
     designs = {
         "adaptive": design_mrac(model, Q=Q, R=R, Gamma=g_mrac),
         "preview": design_preview(model, Q=Q, R=R, horizon=HORIZON, gamma=gamma),
-        "apc": design_apc(model, Q=Q, R=R, horizon=HORIZON, gamma=gamma, Gamma=g_apc),
+        "apc": design_apc(model, Q=Q, R=R, horizon=HORIZON, gamma=gamma, Gamma=g_apc, **PAPER_APC),
     }
     return designs, {"Gamma_adaptive": g_mrac, "Gamma_apc": g_apc}
 

@@ -7,6 +7,7 @@ from collections.abc import Callable
 import numpy as np
 
 from ..adaptive import design_apc, design_mrac
+from ..adaptive.design import PAPER_APC
 from ..design import design_preview
 from ..models import SERVO_PAPER, servomechanism
 from ..simulation import SimulationResult, simulate
@@ -40,10 +41,12 @@ def run_servo(progress: Callable[[str], None] | None = None) -> BenchmarkResult:
     runs["preview"] = simulate(servo, preview, r)
     tick("servo: classical preview")
     # Adaptive preview control, h = 7, on the same H-infinity design
-    apc0 = design_apc(servo, Q=P.Q, R=P.R, horizon=P.horizon, gamma=P.gamma, Gamma=0.0)
+    # the reproduction's reading of the paper's APC: normalized law, tracking model, preview gains
+    # adapted inside a ball of their own size (projection_fraction=1), not the library's safe default
+    apc0 = design_apc(servo, Q=P.Q, R=P.R, horizon=P.horizon, gamma=P.gamma, Gamma=0.0, **PAPER_APC)
     g_apc = gamma_by_rule(apc0, simulate(servo, apc0, r))
     runs["apc"] = simulate(servo, design_apc(servo, Q=P.Q, R=P.R, horizon=P.horizon, gamma=P.gamma,
-                                             Gamma=g_apc), r)
+                                             Gamma=g_apc, **PAPER_APC), r)
     tick("servo: adaptive preview")
     rows = metric_rows("servo", "linear", runs, ("theta_L",), STEP_SAMPLE)
     choices = {

@@ -58,6 +58,7 @@ import numpy as np
 
 from .._validation import FloatArray, readonly
 from ..adaptive import AdaptiveController, AdaptiveRuntime, design_apc
+from ..adaptive.design import AUTO_PROJECTION_FRACTION
 from ..adaptive.error_models import NominalClosedLoop
 from ..adaptive.gain_rule import gamma_from_energy
 from ..design import PreviewController
@@ -282,6 +283,7 @@ def generate_adaptive_walk(
     adapt: Adapt = "all",
     law: Law = "normalized",
     projection: float | Literal["auto"] | None = "auto",
+    projection_fraction: float = AUTO_PROJECTION_FRACTION,
     sigma: float = 0.0,
     dead_zone: float = 0.0,
     step: float = 1.0,
@@ -317,10 +319,11 @@ def generate_adaptive_walk(
     adapt : {"all", "preview"}
         Adapt every gain (default) or only the preview gains.
     law : {"normalized", "paper"}
-    projection, sigma, dead_zone, step
+    projection, projection_fraction, sigma, dead_zone, step
         The robust options of :func:`~previewctl.design_apc`
-        (``projection="auto"``: a ball of the initial gains' size for the
-        tracking model, none for the nominal one).
+        (``projection="auto"``: a ball of ``projection_fraction`` times the
+        adapted gains' own size; none for the nominal model with every gain
+        adapted, the default here).
     start : {"rest", "positional"}
         As in :func:`~previewctl.walking.generate_walk` (module docstring).
 
@@ -361,7 +364,8 @@ def generate_adaptive_walk(
     plant = model if z_true == z else cart_table(zc=z_true, dt=T, g=gv)
     opts: dict[str, Any] = {
         "Q": Q, "R": R, "horizon": h, "gamma": gamma, "form": "integral", "law": law, "adapt": adapt,
-        "reference": reference, "projection": projection, "sigma": sigma, "dead_zone": dead_zone,
+        "reference": reference, "projection": projection, "projection_fraction": projection_fraction,
+        "sigma": sigma, "dead_zone": dead_zone,
         "step": step,
     }
     base = design_apc(model, Gamma=0.0, **opts)
