@@ -34,3 +34,14 @@ def test_bench_runtime_step_quick() -> None:
     assert proc.returncode == 0, proc.stderr
     assert "| cart-table, h = 320: APC tracking |" in proc.stdout
     assert doc.read_bytes() == before  # --quick writes nothing
+
+
+def test_bench_cold_start_quick() -> None:
+    doc = BENCH.parent / "docs" / "benchmarks.md"
+    before = doc.read_bytes()
+    proc = subprocess.run(
+        [sys.executable, str(BENCH / "bench_cold_start.py"), "--quick"], capture_output=True, text=True, timeout=600
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "| 5000 | cold |" in proc.stdout and "| 5000 | warm |" in proc.stdout
+    assert doc.read_bytes() == before  # --quick writes nothing

@@ -122,8 +122,9 @@ def simulate(
         ``DiscreteSystem`` plant, the vectorized recursion of a fixed preview
         law (:mod:`previewctl.simulation.kernels.recursion`) and, for runs of
         ``FAST_ADAPTIVE_MIN_STEPS`` or more with numba installed, the compiled
-        adaptive loop. They agree with the plain loop to round-off. ``False``
-        always runs the plain loop.
+        adaptive loop when it pays for the run, its compilation or cache load
+        included (:mod:`previewctl.simulation.kernels.tiering`). They agree
+        with the plain loop to round-off. ``False`` always runs the plain loop.
 
     Returns
     -------

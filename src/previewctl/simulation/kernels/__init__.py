@@ -31,7 +31,6 @@ kernel data, so a new kind of law registers its kernel here without touching
 from __future__ import annotations
 
 import functools
-import importlib.util
 from collections.abc import Callable
 from typing import Any
 
@@ -40,6 +39,7 @@ from ...design.controller import PreviewController
 from ...model import DiscreteSystem
 from ..result import Trace
 from ..signals import Signals
+from . import tiering
 from .plain import plain_loop
 
 __all__ = ["FAST_ADAPTIVE_MIN_STEPS", "Kernel", "fast_kernel", "loop_radius", "plain_loop"]
@@ -47,8 +47,9 @@ __all__ = ["FAST_ADAPTIVE_MIN_STEPS", "Kernel", "fast_kernel", "loop_radius", "p
 #: A kernel bound to its plant, law and signals: ``kernel(divergence_bound) -> Trace``.
 Kernel = Callable[[float], Trace]
 
-#: runs at least this long use the compiled adaptive loop when numba is installed; shorter ones
-#: use the plain loop, which needs no compilation (numba's first compile takes seconds)
+#: runs shorter than this always use the plain adaptive loop; longer ones use the compiled one
+#: when numba is installed and it pays for the run, compilation or cache load included
+#: (:func:`.tiering.use_compiled`)
 FAST_ADAPTIVE_MIN_STEPS = 5000
 
 
@@ -89,7 +90,8 @@ def _fixed(data: PreviewController, plant: Any, sig: Signals) -> Kernel | None:
 def _adaptive(data: AdaptiveController, plant: Any, sig: Signals) -> Kernel | None:
     if not isinstance(plant, DiscreteSystem) or sig.steps < FAST_ADAPTIVE_MIN_STEPS:
         return None
-    if importlib.util.find_spec("numba") is None:
+    # compile (or load numba's cache) only when it pays for this run (:mod:`.tiering`)
+    if not tiering.use_compiled(sig.steps, data.regressor_size):
         return None
     from .adaptive import adaptive_trace
 
