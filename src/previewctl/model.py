@@ -16,8 +16,10 @@ from typing import Any
 import numpy as np
 import scipy.linalg as sla
 
+from ._lti import discretize, lti_data
 from ._validation import FloatArray, as_matrix, check_shape, readonly
 from .errors import ShapeError
+from .options import Discretization, check_option
 
 __all__ = ["DiscreteSystem"]
 
@@ -179,30 +181,66 @@ class DiscreteSystem:
         *,
         dt: float | None = None,
         disturbance_inputs: list[int] | tuple[int, ...] | None = None,
+        method: Discretization = "zoh",
     ) -> DiscreteSystem:
-        """Build from a python-control ``StateSpace``.
+        """Build from a python-control or scipy.signal LTI model.
+
+        The one conversion of a foreign model (the design functions,
+        :func:`~previewctl.simulate` and the TOML ``num``/``den`` keys all
+        come here).
 
         Parameters
         ----------
-        ss : control.StateSpace
-            Discrete (``ss.dt > 0``) or continuous (``ss.dt == 0``).
+        ss : control.StateSpace, control.TransferFunction, scipy.signal.lti or dlti, or DiscreteSystem
+            Discrete (``ss.dt > 0``) or continuous (``ss.dt == 0``; scipy's
+            ``lti``). A transfer function is realized in one way, a
+            controllable canonical block per input column (it fixes no
+            state coordinates; a continuous one is sampled as a transfer
+            function first, so ``G`` at ``dt`` and
+            ``control.sample_system(G, dt)`` give the same matrices). A
+            ``DiscreteSystem`` is returned as it is.
         dt : float, optional
-            Sampling time for a continuous ``ss`` (discretized with a
-            zero-order hold) or for a discrete one with an unspecified
-            sampling time (``dt=True`` in python-control). For a discrete
-            ``ss`` with a numeric ``dt`` it must be omitted or equal.
+            Sampling time for a continuous ``ss`` (discretized by ``method``)
+            or for a discrete one with an unspecified sampling time
+            (``dt=True`` in python-control). For a discrete ``ss`` with a
+            numeric ``dt`` it must be omitted or equal.
         disturbance_inputs : sequence of int, optional
             Indices of the inputs of ``ss`` that are the previewed
             disturbance ``d`` (they become the columns of ``E``); the others
             are control inputs.
+        method : {"zoh", "foh", "tustin", "bilinear", "euler", "backward_diff", "impulse"}
+            How a continuous ``ss`` is sampled: ``"zoh"`` (default, exact for
+            inputs held by a DAC, :meth:`from_continuous`) or one of
+            :func:`scipy.signal.cont2discrete`'s methods (``"tustin"`` is
+            ``"bilinear"``); ignored for a discrete ``ss``.
+
+        Returns
+        -------
+        DiscreteSystem
+
+        Raises
+        ------
+        ShapeError
+            ``ss`` is not an LTI model, a continuous one has no ``dt``, the
+            ``dt`` disagrees with a discrete one's, or a disturbance input
+            has a feedthrough.
+
+        Examples
+        --------
+        >>> import control as ct
+        >>> import previewctl as pc
+        >>> motor = ct.tf([1], [0.5, 1, 0])              # 1 / (s (0.5 s + 1))
+        >>> sys = pc.DiscreteSystem.from_control(motor, dt=0.01)   # zero-order hold
+        >>> sys.n, sys.m, sys.p, sys.dt
+        (2, 1, 1, 0.01)
         """
-        try:
-            a, b, c, d = (np.asarray(getattr(ss, k), dtype=float) for k in ("A", "B", "C", "D"))
-            ss_dt = ss.dt
-        except AttributeError as exc:
-            raise ShapeError(
-                f"from_control expects a python-control StateSpace, got {type(ss).__name__}"
-            ) from exc
+        if isinstance(ss, DiscreteSystem):
+            if dt is not None and not np.isclose(float(dt), ss.dt):
+                raise ShapeError(f"dt={dt} disagrees with the DiscreteSystem's sampling time {ss.dt}")
+            return ss
+        check_option("method", method, Discretization)
+        data = lti_data(ss, dt=dt, method=method)
+        a, b, c, d = data.A, data.B, data.C, data.D
         cols = list(range(b.shape[1]))
         dist = sorted(set(disturbance_inputs or ()))
         if any(i not in cols for i in dist):
@@ -212,17 +250,26 @@ class DiscreteSystem:
         if dist and np.any(d[:, dist] != 0.0):
             raise ShapeError("disturbance inputs with a direct feedthrough (D columns) are not supported")
         e = b[:, dist] if dist else None
-        if ss_dt is None or (not isinstance(ss_dt, bool) and float(ss_dt) == 0.0):
+        if data.dt is None:
             if dt is None:
-                raise ShapeError("a continuous-time StateSpace needs dt= to be discretized (ZOH)")
-            return cls.from_continuous(a, bu, c, du, e, dt=dt)
-        if isinstance(ss_dt, bool):  # dt=True: discrete, sampling time unspecified
+                raise ShapeError(
+                    f"a continuous-time {data.kind.split()[-1]} needs dt= to be discretized "
+                    f"({method!r}): DiscreteSystem.from_control(sys, dt=...)"
+                )
+            if method == "zoh":
+                return cls.from_continuous(a, bu, c, du, e, dt=dt)
+            t = _check_dt(dt)
+            ad, bd, cd, dd = discretize(a, b, c, d, t, method)
+            if dist and np.any(dd[:, dist] != 0.0):
+                raise ShapeError(f"method={method!r} gives the disturbance inputs a feedthrough; use 'zoh'")
+            return cls(ad, bd[:, ctrl_cols], cd, dd[:, ctrl_cols], bd[:, dist] if dist else None, dt=t)
+        if data.dt is True:  # discrete, sampling time unspecified
             if dt is None:
-                raise ShapeError("the StateSpace has an unspecified sampling time (dt=True); pass dt=")
+                raise ShapeError(f"the {data.kind} has an unspecified sampling time (dt=True); pass dt=")
             return cls(a, bu, c, du, e, dt=dt)
-        if dt is not None and not np.isclose(float(dt), float(ss_dt)):
-            raise ShapeError(f"dt={dt} disagrees with the StateSpace's sampling time {ss_dt}")
-        return cls(a, bu, c, du, e, dt=float(ss_dt))
+        if dt is not None and not np.isclose(float(dt), float(data.dt)):
+            raise ShapeError(f"dt={dt} disagrees with the {data.kind}'s sampling time {data.dt}")
+        return cls(a, bu, c, du, e, dt=float(data.dt))
 
     def to_control(self) -> Any:
         """Return a discrete python-control ``StateSpace``.

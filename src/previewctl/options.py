@@ -26,6 +26,7 @@ __all__ = [
     "AdaptiveKind",
     "Backend",
     "DesignName",
+    "Discretization",
     "Family",
     "Form",
     "GammaRule",
@@ -52,6 +53,8 @@ __all__ = [
 Form = Literal["plain", "integral"]
 #: the route to the gains: plant-sized recursions or one Riccati solve of the augmented system
 Method = Literal["structured", "augmented"]
+#: sampling a continuous model (scipy.signal.cont2discrete's methods; "tustin" is "bilinear")
+Discretization = Literal["zoh", "foh", "tustin", "bilinear", "euler", "backward_diff", "impulse"]
 
 # -- adaptive control -------------------------------------------------------------------
 #: the adaptation law: the paper's gradient law or the normalized one

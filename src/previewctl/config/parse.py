@@ -12,6 +12,8 @@ every key; the examples in ``examples/`` show most of them.
     model = "servo"         # or "helicopter" (keys variant, dt and Table 4's parameters)
     stiffness = 1.25
     # A = [[...]]           # ... or matrices A, B, C (D, E optional), dt, continuous = true for ZOH
+    # num = [1.0]           # ... or a SISO transfer function: num, den (or zeros, poles, gain), dt,
+    # den = [0.5, 1.0, 0.0] #     continuous = true (sampled by discretization = "zoh", "tustin", ...)
 
     [design]
     form = "integral"       # or "plain"
@@ -58,10 +60,22 @@ import numpy as np
 
 from .._validation import FloatArray, weight_matrix
 from ..errors import DesignError
+from ..interop import transfer_system
 from ..model import DiscreteSystem
 from ..models import HelicopterParameters, helicopter, helicopter_nonlinear, servomechanism
 from ..models.helicopter import HELICOPTER_PARAMETERS
-from ..options import Adapt, AdaptiveKind, Form, GammaRule, Law, Method, ModelName, Reference, Variant
+from ..options import (
+    Adapt,
+    AdaptiveKind,
+    Discretization,
+    Form,
+    GammaRule,
+    Law,
+    Method,
+    ModelName,
+    Reference,
+    Variant,
+)
 from ..simulation import NoiseSpec, NonlinearPlant
 from .checks import (
     ConfigError,
@@ -104,6 +118,8 @@ TABLES: tuple[str, ...] = (
 SIMULATION_TABLES: tuple[str, ...] = ("simulation", "disturbance", "noise", "saturation", "plant")
 
 MATRICES: tuple[str, ...] = ("A", "B", "C", "D", "E")
+#: a SISO transfer function: num/den (descending powers) or zeros/poles/gain
+TRANSFER: tuple[str, ...] = ("num", "den", "zeros", "poles", "gain")
 NAMES: tuple[str, ...] = ("outputs", "inputs")
 SERVO_KEYS: tuple[str, ...] = ("dt", "stiffness", "inertia_motor", "inertia_load", "input_gain")
 HELICOPTER_KEYS: tuple[str, ...] = (
@@ -144,10 +160,14 @@ class SystemSpec:
         and the fields of :class:`~previewctl.models.HelicopterParameters`).
     matrices : dict of str to ndarray
         ``A``, ``B``, ``C`` and optionally ``D``, ``E`` (matrices only).
+    transfer : dict of str to ndarray
+        ``num`` and ``den``, or ``zeros``, ``poles`` and ``gain`` (a transfer function only).
     dt : float or None
         The sampling time (matrices; a model's is in ``parameters``).
     continuous : bool
-        The matrices are continuous-time, discretized with a zero-order hold.
+        The matrices (zero-order hold) or the transfer function (``discretization``) are in continuous time.
+    discretization : str
+        How a continuous transfer function is sampled (:class:`~previewctl.options.Discretization`).
     nonlinear : bool
         The helicopter's nonlinear equations of motion (``[plant]`` only).
     outputs, inputs : tuple of str or None
@@ -162,6 +182,8 @@ class SystemSpec:
     nonlinear: bool = False
     outputs: tuple[str, ...] | None = None
     inputs: tuple[str, ...] | None = None
+    transfer: dict[str, Any] = field(default_factory=dict)
+    discretization: Discretization = "zoh"
 
     def build(self) -> DiscreteSystem | NonlinearPlant:
         """Build the plant: a built-in model, or a :class:`~previewctl.DiscreteSystem` of the matrices.
@@ -181,6 +203,9 @@ class SystemSpec:
         mats, dt = self.matrices, self.dt
         if dt is None:
             raise ValueError("a system given by matrices needs dt")
+        if self.transfer:
+            return transfer_system(dt=dt, continuous=self.continuous, method=self.discretization,
+                                   **self.transfer)
         make = DiscreteSystem.from_continuous if self.continuous else DiscreteSystem
         return make(mats["A"], mats["B"], mats["C"], mats.get("D"), mats.get("E"), dt=dt)
 
@@ -188,6 +213,8 @@ class SystemSpec:
 def _system_kind(raw: Mapping[str, Any]) -> str | None:
     if "model" in raw:
         return str(raw["model"])
+    if any(k in raw for k in TRANSFER):
+        return "transfer"
     if any(k in raw for k in (*MATRICES, "continuous")):
         return "matrices"
     return None
@@ -198,6 +225,8 @@ def _system_keys(kind: str) -> tuple[tuple[str, ...], str]:
         return ("model", *SERVO_KEYS), 'a model = "servo" system'
     if kind == "helicopter":
         return ("model", *HELICOPTER_KEYS), 'a model = "helicopter" system'
+    if kind == "transfer":
+        return (*TRANSFER, "dt", "continuous", "discretization"), "a system given by a transfer function"
     return (*MATRICES, "dt", "continuous"), "a system given by matrices"
 
 
@@ -248,6 +277,28 @@ def _matrices(name: str, raw: Mapping[str, Any]) -> dict[str, FloatArray]:
     return out
 
 
+def _transfer(name: str, raw: Mapping[str, Any]) -> dict[str, Any]:
+    """``num``/``den`` or ``zeros``/``poles``/``gain``, each a list of numbers (``gain`` a number)."""
+    given = [k for k in TRANSFER if k in raw]
+    if {"num", "den"} & set(given) and {"zeros", "poles", "gain"} & set(given):
+        raise ConfigError(f"{name}: give either num and den or zeros, poles and gain, not both")
+    keys = ("num", "den") if {"num", "den"} & set(given) else ("zeros", "poles", "gain")
+    what = "a transfer function needs num and den (descending powers), or zeros, poles and gain"
+    out: dict[str, Any] = {}
+    for key in keys:
+        value = required(name, raw, key, what)
+        if key == "gain":
+            out[key] = number(f"{name}.gain", value)
+            continue
+        arr = np.array([]) if value == [] and key in ("zeros", "poles") else array(f"{name}.{key}", value)
+        if arr.ndim > 1:
+            raise expected(f"{name}.{key}", "a list of numbers (a SISO transfer function)", value)
+        out[key] = np.atleast_1d(arr)
+    if "den" in out and not np.any(out["den"]):
+        raise expected(f"{name}.den", "a denominator with a non-zero coefficient", raw["den"])
+    return out
+
+
 def parse_system(name: str, raw: Any, *, plant: bool = False) -> SystemSpec:
     """Check a ``[system]`` (or ``[plant]``) table and return its :class:`SystemSpec`."""
     if not isinstance(raw, dict):
@@ -255,9 +306,9 @@ def parse_system(name: str, raw: Any, *, plant: bool = False) -> SystemSpec:
     kind = _system_kind(raw)
     if kind is None:
         raise ConfigError(f"{name}: give model = \"servo\" or \"helicopter\", or the matrices A, B, C and dt")
-    if kind != "matrices":
+    if kind not in ("matrices", "transfer"):
         choice(f"{name}.model", raw["model"], ModelName)
-        given = [k for k in (*MATRICES, "continuous") if k in raw]
+        given = [k for k in (*MATRICES, *TRANSFER, "continuous") if k in raw]
         if given:
             raise ConfigError(f"{name}: give either model = \"{kind}\" or the matrices A, B, C, not both "
                               f"(found {name}.{given[0]})")
@@ -269,12 +320,21 @@ def parse_system(name: str, raw: Any, *, plant: bool = False) -> SystemSpec:
         raise ConfigError(f"{name}.nonlinear: only model = \"helicopter\" has nonlinear equations of motion")
     outputs = strings(f"{name}.outputs", raw["outputs"]) if "outputs" in raw else None
     inputs = strings(f"{name}.inputs", raw["inputs"]) if "inputs" in raw else None
-    if kind != "matrices":
+    if kind not in ("matrices", "transfer"):
         skip = ("model", "nonlinear", *NAMES)
         params = {k: _model_parameter(name, k, v) for k, v in raw.items() if k not in skip}
         return SystemSpec(model=kind, parameters=params, matrices={}, nonlinear=nonlinear, outputs=outputs,
                           inputs=inputs)
     dt = number(f"{name}.dt", required(name, raw, "dt", "the sampling time in seconds"), positive=True)
+    continuous = boolean(f"{name}.continuous", raw.get("continuous", False))
+    if kind == "transfer":
+        if "discretization" in raw and not continuous:
+            raise ConfigError(f"{name}.discretization: only for a continuous transfer function "
+                              "(continuous = true)")
+        method = cast(Discretization, choice(f"{name}.discretization", raw.get("discretization", "zoh"),
+                                             Discretization))
+        return SystemSpec(model=None, parameters={}, matrices={}, transfer=_transfer(name, raw), dt=dt,
+                          continuous=continuous, discretization=method, outputs=outputs, inputs=inputs)
     return SystemSpec(
         model=None, parameters={}, matrices=_matrices(name, raw), dt=dt,
         continuous=boolean(f"{name}.continuous", raw.get("continuous", False)), outputs=outputs,

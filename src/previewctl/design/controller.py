@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from .._validation import FloatArray, readonly, readonly_or_none
 from ..assumptions import AssumptionReport
 from ..augmentation import PreviewProblem
+from ..interop import ClosedLoop, as_system, closed_loop_systems, controller_system
 from ..model import DiscreteSystem
 from .solution import GainSolution
 
@@ -148,6 +150,45 @@ class PreviewController:
     def spectral_radius(self) -> float:
         """Largest modulus of the closed-loop poles (below 1: stable)."""
         return float(np.max(np.abs(self.closed_loop_poles)))
+
+    def to_control(self) -> Any:
+        """The controller as a discrete python-control ``StateSpace``.
+
+        Inputs ``[x; y; r_ahead]`` (and ``d_ahead`` when ``d`` is previewed),
+        output ``u``; the preview part is an FIR filter on the previewed
+        reference ``r_ahead(k) = r(k+h)`` (:mod:`previewctl.interop`). The
+        sign is previewctl's, ``u = +Kx x + ...``: ``Kx = -K`` of
+        ``control.dlqr``.
+
+        Examples
+        --------
+        >>> import previewctl as pc
+        >>> ctrl = pc.design_preview(pc.models.servomechanism(), Q=20, R=1, horizon=7)
+        >>> K = ctrl.to_control()
+        >>> K.ninputs, K.noutputs, K.nstates          # x (4), y, r_ahead; s (1) + 7 delays
+        (6, 1, 8)
+        """
+        return controller_system(self.Kx, self.Ki, self.Kd, self.Kdist, self.system.dt)
+
+    def closed_loop(self, plant: Any = None) -> ClosedLoop:
+        """The loop with ``plant`` (the design model by default) as python-control systems.
+
+        Returns a :class:`~previewctl.interop.ClosedLoop`: ``.system`` from the
+        previewed reference ``r(k+h)`` to ``[y; u; e]``, ``.loop`` the loop
+        broken at the plant input for ``control.margin``/``control.bode``.
+
+        Examples
+        --------
+        >>> import control as ct
+        >>> import previewctl as pc
+        >>> servo = pc.models.servomechanism()
+        >>> cl = pc.design_preview(servo, Q=20, R=1, horizon=7).closed_loop()
+        >>> gm, pm, wg, wp = ct.margin(cl.loop)   # gm < 1: the loop stands a gain *reduction* to gm
+        >>> round(float(gm), 3), round(float(pm), 1)
+        (0.578, 33.8)
+        """
+        return closed_loop_systems(self.Kx, self.Ki, self.Kd, self.Kdist,
+                                   self.system if plant is None else as_system(plant, what="plant"))
 
     def __repr__(self) -> str:
         kind = "LQ" if self.gamma is None else f"H-infinity gamma={self.gamma:g}"

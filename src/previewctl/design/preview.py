@@ -9,6 +9,7 @@ from .._validation import check_gamma, check_horizon
 from ..assumptions import assumptions_of
 from ..augmentation import PreviewProblem, build_problem
 from ..errors import DesignError, InfeasibleGammaError
+from ..interop import as_system
 from ..model import DiscreteSystem
 from ..options import Form, Method, check_option
 from .augmented import augmented_design
@@ -25,14 +26,7 @@ FALLBACK_MAX_ORDER = 1200
 
 
 def _as_system(system: Any) -> DiscreteSystem:
-    if isinstance(system, DiscreteSystem):
-        return system
-    if hasattr(system, "A") and hasattr(system, "dt"):
-        return DiscreteSystem.from_control(system)
-    raise TypeError(
-        f"system must be a previewctl.DiscreteSystem or a discrete python-control StateSpace, "
-        f"got {type(system).__name__}"
-    )
+    return as_system(system)
 
 
 def _problem(

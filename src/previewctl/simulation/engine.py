@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from ..interop import as_plant
 from ..options import OnDivergence, check_option
 from ..runtime import RuntimeController, runtime_for
 from .kernels import fast_kernel, plain_loop
@@ -143,6 +144,7 @@ def simulate(
     >>> res.y.shape, bool(abs(res.e[-1, 0]) < 1e-6)
     ((150, 1), True)
     """
+    plant = as_plant(plant, controller)
     dm = dims(plant)
     bound = check_bound(divergence_bound)
     _check_on_divergence(on_divergence)
