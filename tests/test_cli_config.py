@@ -148,6 +148,10 @@ BY_HAND: dict[str, Callable[[], tuple[Any, Any, np.ndarray, dict[str, Any]]]] = 
 }
 
 
+#: the error integrals of step_metrics, given for every reference
+INTEGRALS = ("iae", "ise", "itae", "iae_sum", "ise_sum", "itae_sum")
+
+
 def _close(written: Any, expected: Any, what: str) -> None:
     """``None`` in the JSON stands for NaN; numbers agree to round-off."""
     exp = np.asarray(expected, dtype=float)
@@ -182,7 +186,7 @@ def test_design_example_writes_the_gains_of_design_preview(runs: dict[str, Any])
 def test_simulate_example_metrics_are_the_librarys(runs: dict[str, Any], name: str) -> None:
     proc = runs[name]
     assert proc.returncode == 0, proc.stderr
-    assert "IAE summed over the outputs" in proc.stdout
+    assert "iae (time integral of |y - r|) summed over the outputs" in proc.stdout
     out = runs["folder"] / f"out_{name}"
     ctrl, plant, r, kw = BY_HAND[name]()
     res = pc.simulate(plant, ctrl, r, **kw)
@@ -192,12 +196,22 @@ def test_simulate_example_metrics_are_the_librarys(runs: dict[str, Any], name: s
     iae = 0.0
     for j, written in enumerate(metrics["channels"]):
         m = pc.step_metrics(res.t, res.y[:, j], reference=res.r[:, j])
+        # shape metrics only for a step-like reference (one change at most); the integrals always
+        step = np.count_nonzero(np.diff(res.r[:, j])) <= 1
         for field in dataclasses.fields(pc.StepMetrics):
-            _close(written[field.name], getattr(m, field.name), f"{name} {written['channel']} {field.name}")
+            if step or field.name in INTEGRALS:
+                _close(written[field.name], getattr(m, field.name), f"{name} {written['channel']} {field.name}")
+            else:
+                assert written[field.name] is None, (name, field.name)
+        assert ("note" in written) == (not step)
         iae += m.iae
     _close(metrics["iae_total"], iae, "iae_total")
 
     table = np.loadtxt(out / "simulation.csv", delimiter=",", skiprows=1)
+    header = (out / "simulation.csv").read_text().splitlines()[0].split(",")
+    names = [c["channel"] for c in metrics["channels"]]
+    assert header[1 + res.x.shape[1] : 1 + res.x.shape[1] + len(names)] == [f"y_{c}" for c in names]
+    assert header[-len(names):] == [f"e_{c}" for c in names]
     np.testing.assert_allclose(table, np.column_stack([res.t, res.x, res.y, res.u, res.r, res.e]),
                                rtol=1e-9, atol=1e-12)
     gains = json.loads((out / "gains.json").read_text())

@@ -48,8 +48,8 @@ def test_servo_preview_row_against_an_independent_run(servo_out: Path) -> None:
     rows = {x["design"]: x for x in json.loads((servo_out / "metrics.json").read_text())}
     row = rows["preview"]
     # the paper's IAE convention: the sum over samples
-    assert row["iae"] == pytest.approx(np.abs(res.e[:, 0]).sum(), rel=1e-10)
-    assert row["iae_time"] == pytest.approx(pc.step_metrics(res.t, res.y[:, 0], reference=r).iae, rel=1e-10)
+    assert row["iae_sum"] == pytest.approx(np.abs(res.e[:, 0]).sum(), rel=1e-10)
+    assert row["iae"] == pytest.approx(pc.step_metrics(res.t, res.y[:, 0], reference=r).iae, rel=1e-10)
     assert row["overshoot_pct"] == pytest.approx(100 * (res.y.max() - 1.0), rel=1e-9)
     assert row["peak_sample"] == int(np.argmax(res.y[:, 0]))
     # the paper's printed values beside ours
@@ -74,7 +74,7 @@ def test_helicopter_rows_and_plants(tmp_path: Path) -> None:
     r[10:] = [0.9, 0.5]
     sim = pc.simulate(heli, ctrl, r)
     row = next(x for x in res.rows if x.plant == "linear" and x.design == "preview" and x.channel == "psi")
-    assert row.iae == pytest.approx(np.abs(sim.e[:, 1]).sum(), rel=1e-10)
+    assert row.iae_sum == pytest.approx(np.abs(sim.e[:, 1]).sum(), rel=1e-10)
     # gamma follows the stated rule: the servo's margin over the no-preview minimum
     g0 = pc.minimal_gamma(heli, Q=20 * np.eye(2), R=np.eye(2), horizon=0)
     assert gamma == pytest.approx(res.choices["gamma_margin"] * g0, rel=1e-12)

@@ -199,15 +199,13 @@ def _summary(cfg: Config, metrics: dict[str, Any]) -> list[str]:
         return "-" if v is None else format(v, fmt)
 
     lines = [f"  {'channel':<10} {'overshoot [%]':>14} {'peak time [s]':>14} {'settling [s]':>13} "
-             f"{'IAE':>11}"]
+             f"{'iae':>11}"]
     for c in metrics["channels"]:
         lines.append(f"  {c['channel']:<10} {show(c['overshoot_pct'], '14.3f')} "
                      f"{show(c['peak_time'], '14.3f')} {show(c['settling_time'], '13.3f')} "
                      f"{show(c['iae'], '11.5g')}")
-    lines.append(f"IAE summed over the outputs = {metrics['iae_total']:.6g}")
-    if cfg.simulation is not None and cfg.simulation.reference_kind != "step":
-        lines.append("(overshoot and settling are measured as for one step from 0 to the final value; "
-                     "for this reference the error integrals say more)")
+    lines.append(f"iae (time integral of |y - r|) summed over the outputs = {metrics['iae_total']:.6g}")
+    lines += [f"({note})" for note in sorted({c["note"] for c in metrics["channels"] if "note" in c})]
     if metrics["saturated_fraction"] is not None:
         share = 100 * metrics["saturated_fraction"]
         lines.append(f"the control is at a limit on {share:.1f} % of the samples")
@@ -216,9 +214,10 @@ def _summary(cfg: Config, metrics: dict[str, Any]) -> list[str]:
 
 @cli.command("simulate")
 @click.argument("config", type=click.Path(exists=True, dir_okay=False, path_type=Path))
-@click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False, path_type=Path),
-              help="Directory for gains.json, metrics.json, simulation.csv and the figures.")
-def simulate_cmd(config: Path, out_dir: Path) -> None:
+@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Directory for gains.json, metrics.json, simulation.csv and the figures "
+                   "[default: results/<CONFIG's stem>].")
+def simulate_cmd(config: Path, out_dir: Path | None) -> None:
     """Design the controller of a TOML CONFIG, simulate it and write metrics, CSV and figures.
 
     Besides the [system], [design] and [adaptive] tables of `previewctl
@@ -229,6 +228,7 @@ def simulate_cmd(config: Path, out_dir: Path) -> None:
     each output, the IAE sum), OUT/simulation.csv, OUT/gains.json and the
     figures response.png, overview.png (and gains.png for adaptive designs).
     """
+    out_dir = Path("results") / config.stem if out_dir is None else out_dir
     cfg = _load(config)
     sim = cfg.simulation
     if sim is None:
@@ -258,7 +258,7 @@ def simulate_cmd(config: Path, out_dir: Path) -> None:
     out_dir.mkdir(parents=True, exist_ok=True)
     files = [_write_json(out_dir / "gains.json", design_dict(cfg, des)),
              _write_json(out_dir / "metrics.json", metrics), out_dir / "simulation.csv"]
-    res.to_csv(files[-1])
+    res.to_csv(files[-1], outputs=cfg.outputs, inputs=cfg.inputs)
     files += _figures(cfg, des, runs, out_dir, config.stem)
     plant_name = {"design model": "the design model"}.get(metrics["plant"], f"a {metrics['plant']} plant")
     click.echo(f"{config.name}: {describe(cfg, des)}, on {plant_name}")

@@ -175,20 +175,36 @@ def _finite(value: Any) -> float | None:
     return v if math.isfinite(v) else None
 
 
-def channel_metrics(t: np.ndarray, y: np.ndarray, r: np.ndarray) -> dict[str, float | None]:
+def step_like(r: np.ndarray) -> bool:
+    """A reference with at most one change of value (a step, or constant): shape metrics mean something."""
+    return int(np.count_nonzero(np.diff(np.asarray(r, dtype=float)) != 0.0)) <= 1
+
+
+#: the note of a channel whose reference is not a single step
+NOT_A_STEP = ("the reference is not a single step: overshoot, rise, settling and peak are not given "
+              "(they are defined for one step); iae, ise and itae are the error integrals against it")
+
+
+def channel_metrics(t: np.ndarray, y: np.ndarray, r: np.ndarray) -> dict[str, Any]:
     """:func:`~previewctl.step_metrics` of one channel against its reference; NaN is ``None``.
 
-    A channel with no step at all (the reference and the output both end
-    where they started) has no shape metrics: only the error integrals,
-    with the shape fields ``None``.
+    The shape metrics (overshoot, rise, settling, peak) are given for a
+    step-like reference only (:func:`step_like`: one step, or constant);
+    otherwise, and for a channel with no step at all, only the error
+    integrals, with the shape fields ``None`` and a ``note`` saying why.
     """
-    try:
-        m = step_metrics(t, y, reference=r)
-        return {f: _finite(getattr(m, f)) for f in _FIELDS}
-    except ValueError:
-        # the error integrals against the reference do not depend on the step size
-        m = step_metrics(t, y, reference=r, final_value=1.0)
-        return {f: _finite(getattr(m, f)) if f in _INTEGRALS else None for f in _FIELDS}
+    if step_like(r):
+        try:
+            m = step_metrics(t, y, reference=r)
+            return {f: _finite(getattr(m, f)) for f in _FIELDS}
+        except ValueError:
+            pass
+        note = "no step: the reference and the output end where they started; only the error integrals"
+    else:
+        note = NOT_A_STEP
+    # the error integrals against the reference do not depend on the step size
+    m = step_metrics(t, y, reference=r, final_value=1.0)
+    return {f: _finite(getattr(m, f)) if f in _INTEGRALS else None for f in _FIELDS} | {"note": note}
 
 
 def metrics_dict(cfg: Config, des: UserDesign, res: SimulationResult) -> dict[str, Any]:

@@ -25,8 +25,10 @@ FIELDS: tuple[str, ...] = ("overshoot_pct", "peak_time", "settling_time", "iae")
 class MetricRow:
     """One design on one output channel (one row of metrics.json).
 
-    ``iae`` follows the paper's tables: the per-sample sum ``sum_k |e(k)|``
-    (docs/reproduction.md); ``iae_time`` is the time integral. ``peak_time``
+    ``iae`` is the time integral of ``|e|`` (trapezoid rule, as
+    :func:`~previewctl.step_metrics`), ``iae_sum`` the per-sample sum
+    ``sum_k |e(k)|``, the convention of the paper's tables, which
+    ``paper_iae`` (the printed value) sits beside (docs/reproduction.md). ``peak_time``
     and ``settling_time`` are in seconds from the reference step;
     ``peak_sample`` and ``settling_sample`` are sample indices from the start
     of the run, the unit in which the paper's "(s)" columns are consistent.
@@ -41,7 +43,7 @@ class MetricRow:
     peak_time: float | None
     settling_time: float | None
     iae: float
-    iae_time: float
+    iae_sum: float
     peak_sample: int | None
     settling_sample: float | None
     effort: float
@@ -58,7 +60,7 @@ class MetricRow:
             "peak_time": self.peak_time,
             "settling_time": self.settling_time,
             "iae": self.iae,
-            "iae_time": self.iae_time,
+            "iae_sum": self.iae_sum,
             "peak_sample": self.peak_sample,
             "settling_sample": self.settling_sample,
             "effort": self.effort,
@@ -115,8 +117,8 @@ def metric_rows(
                     overshoot_pct=os_pct,
                     peak_time=_none_if_nan(peak),
                     settling_time=_none_if_nan(settle),
-                    iae=float(np.sum(np.abs(e))),
-                    iae_time=float(np.atleast_1d(m.iae)[c]),
+                    iae=float(np.atleast_1d(m.iae)[c]),
+                    iae_sum=float(np.sum(np.abs(e))),
                     peak_sample=None if math.isnan(peak) else round(peak / dt) + step_sample,
                     settling_sample=None if math.isnan(settle) else settle / dt + step_sample,
                     effort=float(np.sum(res.u**2) * dt),

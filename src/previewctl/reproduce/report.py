@@ -24,7 +24,7 @@ def _fmt(v: Any, digits: int = 4) -> str:
 
 def _table(rows: list[MetricRow]) -> str:
     head = ("| plant | design | channel | overshoot % (paper) | peak sample (paper) | settling sample "
-            "(paper) | IAE sum (paper) | peak s | settling s | IAE integral | effort |")
+            "(paper) | iae_sum (paper) | peak s | settling s | iae | effort |")
     out = [head, "|" + "---|" * 11]
     for r in rows:
         p = r.paper
@@ -38,8 +38,8 @@ def _table(rows: list[MetricRow]) -> str:
             f"{_fmt(r.overshoot_pct, 3)} ({_fmt(p.get('overshoot_pct'))})",
             f"{_fmt(r.peak_sample)} ({_fmt(p.get('peak_time'))})",
             f"{_fmt(r.settling_sample, 3)} ({_fmt(p.get('settling_time'))})",
-            f"{_fmt(r.iae, 5)} ({_fmt(p.get('iae'))})",
-            _fmt(r.peak_time, 3), _fmt(r.settling_time, 3), _fmt(r.iae_time, 4), _fmt(r.effort, 3),
+            f"{_fmt(r.iae_sum, 5)} ({_fmt(p.get('iae'))})",
+            _fmt(r.peak_time, 3), _fmt(r.settling_time, 3), _fmt(r.iae, 4), _fmt(r.effort, 3),
         ]
         out.append("| " + " | ".join(cells) + " |")
     return "\n".join(out)
@@ -47,7 +47,7 @@ def _table(rows: list[MetricRow]) -> str:
 
 def summary_table(result: BenchmarkResult) -> str:
     """A short plain-text table for the terminal: ours against the paper's."""
-    lines = [f"{result.name}: design/channel   overshoot%  IAE(sum)   [paper]"]
+    lines = [f"{result.name}: design/channel   overshoot%   iae_sum   [paper]"]
     for r in result.rows:
         if r.plant not in ("linear",):
             continue
@@ -55,7 +55,7 @@ def summary_table(result: BenchmarkResult) -> str:
         if r.diverged_at is not None:
             lines.append(f"  {r.design:9s} {r.channel:8s} diverged at {r.diverged_at:g} s")
             continue
-        lines.append(f"  {r.design:9s} {r.channel:8s} {r.overshoot_pct:8.2f}  {r.iae:9.4f}   "
+        lines.append(f"  {r.design:9s} {r.channel:8s} {r.overshoot_pct:8.2f}  {r.iae_sum:9.4f}   "
                      f"[{_fmt(p.get('overshoot_pct'))}, {_fmt(p.get('iae'))}]")
     return "\n".join(lines)
 
@@ -74,8 +74,9 @@ def write_benchmark(result: BenchmarkResult, out: Path, notes: str) -> list[Path
     report = [
         f"# Reproduction: {result.name}",
         "",
-        "Our values with the paper's in parentheses. *IAE sum* is the paper's convention",
-        "(sum over samples of |y - r|); *peak / settling sample* are sample indices from the start of",
+        "Our values with the paper's in parentheses. *iae_sum* is the paper's convention",
+        "(sum over samples of |y - r|), *iae* the time integral of |y - r| (trapezoid rule, the",
+        "`iae` of step_metrics); *peak / settling sample* are sample indices from the start of",
         "the run, the unit in which the paper's \"(s)\" columns are consistent; *peak s* and",
         "*settling s* are our seconds from the reference step (MATLAB stepinfo definitions, 2 % band).",
         "",

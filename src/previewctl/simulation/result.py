@@ -86,20 +86,30 @@ class SimulationResult:
         """Number of samples ``N`` in the result."""
         return int(self.t.shape[0])
 
-    def columns(self) -> list[str]:
-        """CSV header: ``t, x0.., y0.., u0.., r0.., e0..``."""
-        names = ["t"]
-        for key in ("x", "y", "u", "r", "e"):
-            names += [f"{key}{i}" for i in range(getattr(self, key).shape[1])]
+    def columns(self, *, outputs: Any = None, inputs: Any = None) -> list[str]:
+        """CSV header: ``t, x0.., y0.., u0.., r0.., e0..``.
+
+        With channel names (``outputs``, ``inputs``): ``t, x0.., y_<out>..,
+        u_<in>.., r_<out>.., e_<out>..``.
+        """
+        names = ["t"] + [f"x{i}" for i in range(self.x.shape[1])]
+        labels = {"y": outputs, "u": inputs, "r": outputs, "e": outputs}
+        for key in ("y", "u", "r", "e"):
+            size, given = getattr(self, key).shape[1], labels[key]
+            if given is not None and len(given) != size:
+                what = "inputs" if key == "u" else "outputs"
+                raise ValueError(f"{what} must have {size} names, got {len(given)}")
+            names += [f"{key}{i}" for i in range(size)] if given is None else [f"{key}_{g}" for g in given]
         return names
 
-    def to_csv(self, path: str | Path) -> None:
+    def to_csv(self, path: str | Path, *, outputs: Any = None, inputs: Any = None) -> None:
         """Write the columns of :meth:`columns` to ``path`` (comma separated, one header line).
 
         Read back with ``np.loadtxt(path, delimiter=",", skiprows=1)``.
         """
         data = np.column_stack([self.t, self.x, self.y, self.u, self.r, self.e])
-        np.savetxt(path, data, delimiter=",", header=",".join(self.columns()), comments="", fmt="%.17g")
+        header = ",".join(self.columns(outputs=outputs, inputs=inputs))
+        np.savetxt(path, data, delimiter=",", header=header, comments="", fmt="%.17g")
 
     def to_dict(self) -> dict[str, Any]:
         """The fields as a dict of arrays (copies), ``extra`` as a nested dict."""
