@@ -46,9 +46,11 @@ def test_walk_default_plan_writes_csv_and_figures(tmp_path: Path) -> None:
     proc = run("walk", "--out", str(tmp_path))
     assert proc.returncode == 0, proc.stderr
     header = (tmp_path / "walk.csv").read_text().splitlines()[0]
-    assert header.replace(" ", "") == "t,zmp_ref_x,zmp_ref_y,zmp_x,zmp_y,com_x,com_y"
+    # the API's columns first, then the CoM velocity, acceleration and jerk (issue 12)
+    assert header.replace(" ", "") == ("t,zmp_ref_x,zmp_ref_y,zmp_x,zmp_y,com_x,com_y,"
+                                       "com_vx,com_vy,com_ax,com_ay,jerk_x,jerk_y")
     data = np.loadtxt(tmp_path / "walk.csv", delimiter=",", skiprows=1)
-    assert data.shape[1] == 7 and data.shape[0] > 1000
+    assert data.shape[1] == 13 and data.shape[0] > 1000
     assert sorted(p.name for p in tmp_path.glob("*.png"))
 
 

@@ -348,11 +348,18 @@ def test_cli_default_walk_writes_the_library_values(tmp_path: Path) -> None:
     result = CliRunner().invoke(walk, ["--out", str(tmp_path / "out")])
     assert result.exit_code == 0, result.output
     header, data = read_csv(tmp_path / "out" / "walk.csv")
-    assert tuple(header) == CSV_COLUMNS == ("t", "zmp_ref_x", "zmp_ref_y", "zmp_x", "zmp_y", "com_x", "com_y")
+    assert tuple(header) == CSV_COLUMNS == ("t", "zmp_ref_x", "zmp_ref_y", "zmp_x", "zmp_y", "com_x", "com_y",
+                                            "com_vx", "com_vy", "com_ax", "com_ay", "jerk_x", "jerk_y")
     ref = walking.generate_walk(walking.straight_walk(6), zc=ZC)
     assert len(ref.plan.footsteps) - 2 >= 6  # at least six steps
-    expected = np.column_stack([ref.t, ref.zmp_ref, ref.zmp, ref.com])
+    expected = np.column_stack([ref.t, ref.zmp_ref, ref.zmp, ref.com, ref.com_vel, ref.com_acc, ref.jerk])
     np.testing.assert_allclose(data, expected, rtol=1e-10, atol=1e-12)
+    # the columns are the cart-table's state and input: the exact integration of a held jerk
+    # (Kajita et al. 2003, eq (6)) takes one row to the next, to the CSV's 12 digits
+    dt, c, v, a, j = ref.dt, data[:, 5:7], data[:, 7:9], data[:, 9:11], data[:, 11:13]
+    np.testing.assert_allclose(c[1:], c[:-1] + dt * v[:-1] + dt**2 / 2 * a[:-1] + dt**3 / 6 * j[:-1], atol=1e-9)
+    np.testing.assert_allclose(v[1:], v[:-1] + dt * a[:-1] + dt**2 / 2 * j[:-1], atol=1e-9)
+    np.testing.assert_allclose(a[1:], a[:-1] + dt * j[:-1], atol=1e-7)
     for name in ("walk_time.png", "walk_top.png"):
         assert (tmp_path / "out" / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
@@ -363,7 +370,14 @@ def test_cli_example_config(tmp_path: Path) -> None:
     _, data = read_csv(tmp_path / "walk.csv")
     timing = walking.StepTiming(single=0.8, double=0.2, initial=1.0, final=1.5)
     ref = walking.generate_walk(walking.straight_walk(8, stride=0.25, width=0.2, timing=timing), zc=ZC)
-    np.testing.assert_allclose(data[:, 5:], ref.com, atol=1e-11)
+    np.testing.assert_allclose(data[:, 5:7], ref.com, atol=1e-11)
+
+
+def test_cli_walk_alone_writes_to_results_walk(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.chdir(tmp_path)
+    result = CliRunner().invoke(walk, [])
+    assert result.exit_code == 0, result.output
+    assert (tmp_path / "results" / "walk" / "walk.csv").is_file()
 
 
 def test_cli_explicit_footsteps(tmp_path: Path) -> None:
@@ -381,7 +395,7 @@ def test_cli_explicit_footsteps(tmp_path: Path) -> None:
     steps = (walking.Footstep(0, 0.1, "left"), walking.Footstep(0, -0.1, "right"),
              walking.Footstep(0.2, 0.12, "left", yaw=0.2), walking.Footstep(0.2, -0.08, "right", yaw=0.2))
     ref = walking.generate_walk(walking.FootstepPlan(steps, transfer="linear"), zc=0.7, dt=0.01)
-    np.testing.assert_allclose(data[:, 5:], ref.com, atol=1e-11)
+    np.testing.assert_allclose(data[:, 5:7], ref.com, atol=1e-11)
 
 
 @pytest.mark.parametrize(

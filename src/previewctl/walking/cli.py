@@ -1,7 +1,9 @@
-"""``previewctl walk [CONFIG] --out DIR``: generate a walk from the shell.
+"""``previewctl walk [CONFIG] [--out DIR]``: generate a walk from the shell.
 
 Writes ``DIR/walk.csv`` (columns ``t, zmp_ref_x, zmp_ref_y, zmp_x, zmp_y,
-com_x, com_y``; s and m) and the figures ``DIR/walk_time.png`` and
+com_x, com_y``, then the CoM velocity ``com_vx, com_vy``, acceleration
+``com_ax, com_ay`` and the jerk input ``jerk_x, jerk_y``; s, m, m/s, m/s^2,
+m/s^3; ``DIR`` is ``results/walk`` by default) and the figures ``DIR/walk_time.png`` and
 ``DIR/walk_top.png``. Without ``CONFIG`` it walks the default plan: six steps
 of 0.3 m with Kajita et al. (2003)'s robot and controller. A bad
 configuration is a usage error (exit code 2, the message names the key); a
@@ -23,20 +25,23 @@ from .plot import save_figures
 
 __all__ = ["CSV_COLUMNS", "walk", "write_csv"]
 
-CSV_COLUMNS: tuple[str, ...] = ("t", "zmp_ref_x", "zmp_ref_y", "zmp_x", "zmp_y", "com_x", "com_y")
+CSV_COLUMNS: tuple[str, ...] = ("t", "zmp_ref_x", "zmp_ref_y", "zmp_x", "zmp_y", "com_x", "com_y",
+                                 "com_vx", "com_vy", "com_ax", "com_ay", "jerk_x", "jerk_y")
 
 
 def write_csv(result: WalkResult, path: str | Path) -> Path:
     """Write the trajectories of ``result`` as CSV with the columns :data:`CSV_COLUMNS`."""
     p = Path(path)
-    table = np.column_stack([result.t, result.zmp_ref, result.zmp, result.com])
+    table = np.column_stack([result.t, result.zmp_ref, result.zmp, result.com, result.com_vel,
+                             result.com_acc, result.jerk])
     np.savetxt(p, table, delimiter=",", header=",".join(CSV_COLUMNS), comments="", fmt="%.12g")
     return p
 
 
 @click.command("walk")
 @click.argument("config", required=False, type=click.Path(exists=True, dir_okay=False, path_type=Path))
-@click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False, path_type=Path),
+@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path),
+              default=Path("results/walk"), show_default=True,
               help="Directory for walk.csv and the figures (created if needed).")
 def walk(config: Path | None, out_dir: Path) -> None:
     """Generate a walk by ZMP preview control and write walk.csv and the figures.
