@@ -11,3 +11,13 @@ import previewctl as pc
 def servo() -> pc.DiscreteSystem:
     """The servomechanism of the paper's section 4.1."""
     return pc.models.servomechanism()
+
+
+@pytest.fixture(autouse=True)
+def _close_pyplot_figures():
+    """Figures made without a path are pyplot's (previewctl.plots): close them after every test."""
+    yield
+    if "matplotlib.pyplot" in __import__("sys").modules:
+        import matplotlib.pyplot as plt
+
+        plt.close("all")

@@ -85,13 +85,13 @@ def test_control_is_drawn_as_held_stairs(runs: dict) -> None:
 def test_error_panel_and_overview(runs: dict, tmp_path: Path) -> None:
     fig = plots.plot_error(runs, output_labels=["theta_L [rad]"])
     (ax,) = fig.axes
-    assert ax.get_ylabel() == "e: theta_L [rad]"
+    assert ax.get_ylabel() == "error y - r: theta_L [rad]"
     data = [ln.get_ydata() for ln in ax.get_lines()[:3]]
     for y, res in zip(data, runs.values(), strict=True):
         np.testing.assert_array_equal(y, res.e[:, 0])
     fig = plots.plot_overview(runs, output_labels=["theta_L [rad]"], input_labels=["u [V]"],
                               path=tmp_path / "overview.png")
-    assert [a.get_ylabel() for a in fig.axes] == ["theta_L [rad]", "e: theta_L [rad]", "u [V]"]
+    assert [a.get_ylabel() for a in fig.axes] == ["theta_L [rad]", "error y - r: theta_L [rad]", "u [V]"]
     # one legend for the three panels (same style per design everywhere)
     assert [a.get_legend() is not None for a in fig.axes] == [True, False, False]
     assert [a.get_xlabel() for a in fig.axes] == ["", "", "time [s]"]
@@ -153,7 +153,7 @@ def test_gains_of_an_adaptive_run(runs: dict, tmp_path: Path) -> None:
     fig = plots.plot_gains(wide)
     assert len(fig.axes) == 1
     assert fig.axes[0].get_legend() is None
-    assert [t.get_text() for t in fig.axes[0].texts] == ["20 entries"]
+    assert fig.axes[0].get_title(loc="right").startswith("20 entries")
     with pytest.raises(ValueError, match=r"LQ, h = 0 has no recorded trace extra\['gains'\]"):
         plots.plot_gains(runs)
 
@@ -177,13 +177,77 @@ def test_batch_envelope(tmp_path: Path) -> None:
         plots.plot_batch(res.member(0))  # type: ignore[arg-type]
 
 
-def test_no_global_matplotlib_state(runs: dict) -> None:
+def test_saved_figures_leave_no_pyplot_state(runs: dict, tmp_path: Path) -> None:
+    # a figure only written to a file is not pyplot's: scripts and the CLI leave no open figures
     import matplotlib.pyplot as plt
 
     backend, figs = matplotlib.get_backend(), plt.get_fignums()
-    fig = plots.plot_overview(runs)
+    fig = plots.plot_overview(runs, path=tmp_path / "o.png")
     assert (matplotlib.get_backend(), plt.get_fignums()) == (backend, figs)
     assert type(fig.canvas).__name__ == "FigureCanvasAgg"
+
+
+def test_figures_behave_like_matplotlib(runs: dict) -> None:
+    import matplotlib.pyplot as plt
+
+    # without ax, fig or path: a pyplot figure, so plt.show() shows it and plt.close frees it
+    fig = plots.plot_response(runs)
+    assert fig.number in plt.get_fignums()
+    # ax=: drawn into the caller's axes (one per panel), their figure returned
+    mine, axes = plt.subplots(3, 1)
+    assert plots.plot_overview(runs, ax=axes) is mine
+    np.testing.assert_array_equal(axes[2].get_lines()[0].get_ydata(), runs["LQ, h = 0"].u[:, 0])
+    one, ax = plt.subplots()
+    assert plots.plot_control(runs, ax=ax, u_min=-0.5, u_max=0.5) is one
+    with pytest.raises(ValueError, match=r"ax must be 3 matplotlib Axes \(one per panel\), got 1"):
+        plots.plot_overview(runs, ax=ax)
+    # fig=: panels added to the caller's figure
+    empty = plt.figure()
+    assert plots.plot_error(runs, fig=empty) is empty and len(empty.axes) == 1
+    with pytest.raises(ValueError, match="not both"):
+        plots.plot_error(runs, fig=empty, ax=ax)
+
+
+def test_saturation_limits_and_every_reference(runs: dict) -> None:
+    fig = plots.plot_control(runs, u_min=-0.8, u_max=[0.9])
+    (ax,) = fig.axes
+    limits = [ln for ln in ax.get_lines() if list(ln.get_xdata()) == [0, 1]]  # axhline: axes coordinates
+    assert [float(ln.get_ydata()[0]) for ln in limits] == [-0.8, 0.9]
+    assert "saturation limit" in _legend_texts(ax)
+    with pytest.raises(ValueError, match="u_min/u_max must be a number or 1 numbers"):
+        plots.plot_control(runs, u_max=[1.0, 2.0])
+    # two runs with different references: both drawn, both in the legend
+    servo = pc.models.servomechanism()
+    ctrl = pc.design_preview(servo, Q=20, R=1, horizon=7)
+    a, b = simulate(servo, ctrl, np.ones(100)), simulate(servo, ctrl, -np.ones(100))
+    texts = _legend_texts(plots.plot_response({"up": a, "down": b}).axes[0])
+    assert texts == ["reference (up)", "up", "reference (down)", "down"]
+
+
+def test_legends_sit_outside_the_axes(runs: dict) -> None:
+    fig = plots.plot_response(runs)
+    fig.canvas.draw()
+    ax = fig.axes[0]
+    box, axbox = ax.get_legend().get_window_extent(), ax.get_window_extent()
+    assert box.x0 >= axbox.x1  # right of the data area: it covers no line
+
+
+def test_preview_gains_one_panel_per_pair() -> None:
+    # the helicopter's 2 x 2 preview gains: panel (j, q) holds Kd[:, j, q] over i dt
+    heli = pc.models.helicopter()
+    ctrl = pc.design_preview(heli, Q=20, R=1, horizon=10)
+    apc = pc.design_apc(heli, Q=20, R=1, horizon=10, Gamma=0.0)
+    fig = plots.plot_preview_gains({"LQ": ctrl, "APC (initial)": apc}, output_labels=["theta", "psi"],
+                                   input_labels=["dv_p", "dv_y"])
+    assert len(fig.axes) == 4
+    ax = fig.axes[1]  # psi -> dv_p
+    assert ax.get_title() == "psi -> dv_p"
+    lq, ap = ax.get_lines()[:2]
+    np.testing.assert_allclose(lq.get_xdata(), np.arange(11) * heli.dt)
+    np.testing.assert_array_equal(lq.get_ydata(), ctrl.Kd[:, 0, 1])
+    # Gamma = 0: the APC's initial preview gains are the design's own
+    np.testing.assert_allclose(ap.get_ydata(), apc.preview.Kd[:, 0, 1], rtol=1e-12, atol=1e-14)
+    assert fig.axes[2].get_xlabel() == "look-ahead [s]"
 
 
 def test_bad_results_raise() -> None:
@@ -197,5 +261,26 @@ def test_missing_matplotlib_names_the_extra(monkeypatch: pytest.MonkeyPatch, run
     # None in sys.modules makes the import fail, as if matplotlib were not installed
     monkeypatch.setitem(sys.modules, "matplotlib.figure", None)
     monkeypatch.setitem(sys.modules, "matplotlib.backends.backend_agg", None)
-    with pytest.raises(ImportError, match=r"pip install previewctl\[plot\]"):
+    with pytest.raises(ImportError, match=r"needs matplotlib: pip install matplotlib"):
         plots.plot_response(runs)
+
+
+def test_mimo_gains_by_block_and_input() -> None:
+    # the helicopter's APC has 56 gain entries: with the design, one line per (block, input), the
+    # distance of that block's gains from their start, computed here from the recorded trace
+    heli = pc.models.helicopter()
+    apc = pc.design_apc(heli, Q=20, R=1, horizon=10, Gamma=0.01)
+    r = np.column_stack([np.where(np.arange(60) >= 10, 0.2, 0.0), np.zeros(60)])
+    res = simulate(heli.with_matrices(B=0.8 * heli.B), apc, r)
+    fig = plots.plot_gains(res, design=apc, input_labels=["dv_p", "dv_y"], lyapunov=None)
+    (ax,) = fig.axes
+    names = [b for b, _, _ in apc.blocks]
+    assert _legend_texts(ax) == [f"{b} -> {u}" for u in ("dv_p", "dv_y") for b in names]
+    K = res.extra["gains"]
+    _, i, k = apc.blocks[names.index("r")]
+    line = ax.get_lines()[names.index("r")]  # r -> dv_p
+    np.testing.assert_allclose(line.get_ydata(), np.linalg.norm(K[:, 0, i:k] - K[0, 0, i:k], axis=1))
+    # the preview gains at the end of the run, by pair, are that block reshaped (h+1, m, p)
+    Kd, dt = plots.preview_gains(apc, K[-1])
+    np.testing.assert_array_equal(Kd[3, 1, 0], K[-1, 1, i + 3 * 2 + 0])
+    assert dt == heli.dt

@@ -451,3 +451,20 @@ def test_bench_walking_quick() -> None:
     )
     assert proc.returncode == 0, proc.stderr
     assert "design, h = 3000" in proc.stdout and "10 s walk" in proc.stdout
+
+
+def test_walking_figures_behave_like_matplotlib(tmp_path: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    w = walking.generate_walk(walking.straight_walk(2), zc=ZC)
+    before = plt.get_fignums()
+    walking.save_figures(w, tmp_path)  # files only: no pyplot figure left open
+    assert plt.get_fignums() == before
+    fig = walking.plot_timeseries(w)  # no fig=: pyplot's, so plt.show() shows it
+    assert fig.number in plt.get_fignums()
+    mine, ax = plt.subplots()
+    assert walking.plot_top_view(w, ax=ax) is mine and ax.get_aspect() == 1.0
+    # the legends sit above the panels (time series), outside the data
+    fig.canvas.draw()
+    top = fig.axes[0]
+    assert top.get_legend().get_window_extent().y0 >= top.get_window_extent().y1 - 1

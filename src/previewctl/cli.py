@@ -182,14 +182,25 @@ def _figures(cfg: Config, des: UserDesign, runs: dict[str, SimulationResult], ou
              title: str) -> list[Path]:
     from . import plots
 
-    outputs = list(cfg.outputs)
+    outputs, inputs = cfg.labels()
+    limits = {} if cfg.simulation is None else {"u_min": cfg.simulation.u_min, "u_max": cfg.simulation.u_max}
     files = [out_dir / "response.png", out_dir / "overview.png"]
     plots.plot_response(runs, title=title, path=files[0], output_labels=outputs)
-    plots.plot_overview(runs, title=title, path=files[1], output_labels=outputs,
-                        input_labels=list(cfg.inputs))
+    plots.plot_overview(runs, title=title, path=files[1], output_labels=outputs, input_labels=inputs,
+                        **limits)
     if des.kind != "preview":
         files.append(out_dir / "gains.png")
-        plots.plot_gains(runs, title=f"{title}: adaptive gains", path=files[-1])
+        plots.plot_gains(runs, title=f"{title}: adaptive gains", path=files[-1],
+                         input_labels=list(cfg.inputs),
+                         design=des.controller if des.kind != "self_tuning" else None)
+    if des.kind == "apc":  # the preview gains by input-output pair: initial and at the end of the run
+        res = runs.get("plant", runs.get(""))
+        gains: dict[str, Any] = {"initial": des.controller}
+        if res is not None and "gains" in res.extra and len(res.extra["gains"]):
+            gains["adapted (end of run)"] = plots.preview_gains(des.controller, res.extra["gains"][-1])[0]
+        files.append(out_dir / "preview_gains.png")
+        plots.plot_preview_gains(gains, output_labels=list(cfg.outputs), input_labels=list(cfg.inputs),
+                                 dt=cfg.model.dt, title=f"{title}: preview gains", path=files[-1])
     return files
 
 
@@ -259,7 +270,7 @@ def simulate_cmd(config: Path, out_dir: Path | None) -> None:
     files = [_write_json(out_dir / "gains.json", design_dict(cfg, des)),
              _write_json(out_dir / "metrics.json", metrics), out_dir / "simulation.csv"]
     res.to_csv(files[-1], outputs=cfg.outputs, inputs=cfg.inputs)
-    files += _figures(cfg, des, runs, out_dir, config.stem)
+    files += _figures(cfg, des, runs, out_dir, f"{config.stem}\n{describe(cfg, des)}")
     plant_name = {"design model": "the design model"}.get(metrics["plant"], f"a {metrics['plant']} plant")
     click.echo(f"{config.name}: {describe(cfg, des)}, on {plant_name}")
     click.echo(f"{res.steps} samples of {res.dt:g} s")

@@ -3,12 +3,19 @@
 Every function takes :class:`~previewctl.simulation.SimulationResult` objects
 (a dict ``label -> result`` overlays several designs, one colour each, the
 same colour in every panel), returns a :class:`matplotlib.figure.Figure` and,
-given ``path``, saves it as PNG. The figures are built on
-:class:`matplotlib.figure.Figure` with the Agg canvas directly, not through
-``pyplot``: nothing global (backend, interactive state, open-figure list)
-changes, and they work on headless machines.
+given ``path``, saves it as PNG.
 
-matplotlib is an optional dependency: ``pip install previewctl[plot]``.
+Where the figure comes from, as matplotlib users expect:
+
+- ``ax=``: draw into your axes (one ``Axes``, or a sequence with one per
+  panel); the figure returned is theirs.
+- ``fig=``: draw into your figure (its panels are added with ``fig.subplots``).
+- neither: a new figure through ``pyplot`` (``plt.show()`` shows it,
+  ``plt.close(fig)`` frees it), unless ``path`` is given: a figure that is
+  only written to a file is built on the Agg canvas without ``pyplot``, so
+  scripts and the CLI leave no open figures and need no display.
+
+Legends sit outside the axes, on the right, so they never cover data.
 
 Time axes are in seconds (``k dt``). Outputs are drawn as lines (sampled
 continuous signals), control inputs as stairs (held over each sample, the
@@ -30,6 +37,7 @@ Examples
 
 from __future__ import annotations
 
+import textwrap
 import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -45,19 +53,23 @@ if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
 __all__ = [
+    "new_figure",
     "plot_batch",
     "plot_control",
     "plot_error",
     "plot_gains",
     "plot_overview",
+    "plot_preview_gains",
     "plot_response",
+    "preview_gains",
     "save",
+    "target_axes",
 ]
 
 Results = SimulationResult | Mapping[str, SimulationResult]
 Labels = Sequence[str] | None
 
-_INSTALL = "previewctl.plots needs matplotlib: pip install previewctl[plot]"
+_INSTALL = "previewctl.plots needs matplotlib: pip install matplotlib"
 # the reference is piecewise constant over the samples: stairs, dashed black
 _REF_STYLE: dict[str, Any] = {"color": "k", "linestyle": "--", "linewidth": 1.2, "drawstyle": "steps-post"}
 # designs: one colour and one line style each, so overlapping responses stay visible
@@ -66,18 +78,57 @@ _TIME = "time [s]"
 
 
 # -- plumbing ----------------------------------------------------------------------
-def _new_figure(rows: int, *, width: float = 8.0, row_height: float = 2.6) -> tuple[Figure, list[Axes]]:
-    """A constrained-layout Figure on an Agg canvas with ``rows`` stacked axes sharing time."""
+def new_figure(*, figsize: tuple[float, float], managed: bool) -> Figure:
+    """A constrained-layout figure: through ``pyplot`` when ``managed`` (and importable), else on Agg."""
     try:
         from matplotlib.backends.backend_agg import FigureCanvasAgg
         from matplotlib.figure import Figure
     except ImportError as exc:  # pragma: no cover - exercised only without matplotlib
         raise ImportError(_INSTALL) from exc
-    fig = Figure(figsize=(width, 0.9 + row_height * rows), layout="constrained")
+    if managed:
+        try:
+            import matplotlib.pyplot as plt
+        except ImportError:  # pragma: no cover - pyplot needs a GUI-less backend only
+            pass
+        else:
+            return plt.figure(figsize=figsize, layout="constrained")
+    fig = Figure(figsize=figsize, layout="constrained")
     FigureCanvasAgg(fig)
-    axes = list(fig.subplots(rows, 1, sharex=True, squeeze=False)[:, 0])
-    for ax in axes:
-        ax.grid(True, alpha=0.3)
+    return fig
+
+
+def target_axes(
+    rows: int, cols: int = 1, *, ax: Any = None, fig: Any = None, path: Any = None,
+    width: float = 8.0, row_height: float = 2.6, sharex: bool = True,
+) -> tuple[Figure, list[Axes]]:
+    """The ``rows x cols`` axes to draw into: the caller's ``ax`` (one per panel), a grid on ``fig``, or new.
+
+    Raises
+    ------
+    ValueError
+        ``ax`` has not one entry per panel, or both ``ax`` and ``fig`` are given.
+    """
+    if ax is not None and fig is not None:
+        raise ValueError("give ax= or fig=, not both")
+    if ax is not None:
+        axes = [ax] if hasattr(ax, "plot") else list(np.ravel(np.asarray(ax, dtype=object)))
+        if len(axes) != rows * cols or not all(hasattr(a, "plot") for a in axes):
+            raise ValueError(f"ax must be {rows * cols} matplotlib Axes (one per panel), got {len(axes)}")
+        return axes[0].figure, axes
+    if fig is None:
+        fig = new_figure(figsize=(width, 0.9 + row_height * rows), managed=path is None)
+    grid = fig.subplots(rows, cols, sharex=sharex, squeeze=False)
+    return fig, list(grid.ravel())
+
+
+def _new_figure(
+    rows: int, *, ax: Any = None, fig: Any = None, path: Any = None, width: float = 8.0,
+    row_height: float = 2.6,
+) -> tuple[Figure, list[Axes]]:
+    """``rows`` stacked axes sharing time (:func:`target_axes`), gridded, the last with the time label."""
+    fig, axes = target_axes(rows, ax=ax, fig=fig, path=path, width=width, row_height=row_height)
+    for a in axes:
+        a.grid(True, alpha=0.3)
     axes[-1].set_xlabel(_TIME)
     return fig, axes
 
@@ -92,7 +143,10 @@ def save(fig: Figure, path: str | Path, *, dpi: int = 150) -> Path:
 
 def _finish(fig: Figure, title: str | None, path: str | Path | None) -> Figure:
     if title:
-        fig.suptitle(title)
+        # wrapped to the figure's width (about 11 characters an inch at the title's size)
+        width = max(int(fig.get_figwidth() * 11), 40)
+        lines = [part for line in title.splitlines() for part in (textwrap.wrap(line, width) or [""])]
+        fig.suptitle("\n".join(lines))
     if path is not None:
         save(fig, path)
     return fig
@@ -142,10 +196,12 @@ def _styles(runs: Mapping[str, SimulationResult]) -> dict[str, dict[str, Any]]:
     }
 
 
-def _legend(ax: Axes) -> None:
+def _legend(ax: Axes, *, ncols: int = 1) -> None:
+    """The legend outside the axes, at their right: it never covers data."""
     labels = ax.get_legend_handles_labels()[1]
     if any(lbl and not lbl.startswith("_") for lbl in labels):
-        ax.legend(loc="best", fontsize="small", framealpha=0.85)
+        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, fontsize="small",
+                  ncols=ncols, frameon=False)
 
 
 def _design_label(name: str, res: SimulationResult | None = None) -> str:
@@ -173,11 +229,13 @@ def _draw_output(ax: Axes, runs: dict[str, SimulationResult], ch: int, key: str,
     styles = _styles(runs)
     first = next(iter(runs.values()))
     if reference and key == "y":
-        ax.plot(first.t, first.r[:, ch], label="reference", zorder=1, **_REF_STYLE)
+        own = [n for n, r in runs.items() if r is not first and not np.array_equal(r.r, first.r[: r.steps])]
+        label = "reference" if not own else f"reference ({_design_label(next(iter(runs)))})"
+        ax.plot(first.t, first.r[:, ch], label=label, zorder=1, **_REF_STYLE)
     for name, res in runs.items():
         if reference and key == "y" and res is not first and not np.array_equal(res.r, first.r[: res.steps]):
             ax.plot(res.t, res.r[:, ch], color=styles[name]["color"], linestyle="--", linewidth=0.9,
-                    drawstyle="steps-post")
+                    drawstyle="steps-post", label=f"reference ({_design_label(name)})")
         ax.plot(res.t, getattr(res, key)[:, ch], label=_design_label(name, res), **styles[name])
         if res.diverged_at is not None:
             ax.axvline(res.diverged_at * res.dt, color=styles[name]["color"], linestyle=":", lw=1.0)
@@ -185,10 +243,23 @@ def _draw_output(ax: Axes, runs: dict[str, SimulationResult], ch: int, key: str,
         ax.axhline(0.0, color="0.4", linewidth=0.8, zorder=0)
 
 
-def _draw_control(ax: Axes, runs: dict[str, SimulationResult], ch: int) -> None:
+def _draw_control(ax: Axes, runs: dict[str, SimulationResult], ch: int, limits: tuple[Any, Any]) -> None:
     styles = _styles(runs)
     for name, res in runs.items():
         ax.plot(res.t, res.u[:, ch], drawstyle="steps-post", label=_design_label(name, res), **styles[name])
+    drawn = False
+    m = next(iter(runs.values())).u.shape[1]
+    for bound in limits:
+        if bound is None:
+            continue
+        flat = np.asarray(bound, dtype=float).reshape(-1)
+        if flat.size not in (1, m):
+            raise ValueError(f"u_min/u_max must be a number or {m} numbers (one per input), got {flat.size}")
+        value = float(np.broadcast_to(flat, (m,))[ch])
+        if np.isfinite(value):
+            ax.axhline(value, color="0.35", linestyle=(0, (4, 2)), linewidth=1.0,
+                       label=None if drawn else "saturation limit")
+            drawn = True
 
 
 def _panels(
@@ -198,17 +269,29 @@ def _panels(
     reference: bool,
     title: str | None,
     path: str | Path | None,
+    ax: Any = None,
+    fig: Any = None,
+    limits: tuple[Any, Any] = (None, None),
 ) -> Figure:
-    fig, axes = _new_figure(len(spec))
-    for ax, (key, ch, ylabel) in zip(axes, spec, strict=True):
+    fig, axes = _new_figure(len(spec), ax=ax, fig=fig, path=path)
+    for a, (key, ch, ylabel) in zip(axes, spec, strict=True):
         if key == "u":
-            _draw_control(ax, runs, ch)
+            _draw_control(a, runs, ch, limits)
         else:
-            _draw_output(ax, runs, ch, key, reference)
-        _keep_readable(ax, runs, key, ch, reference)
-        ax.set_ylabel(ylabel)
-    # the runs keep their style in every panel: one legend, on the first
+            _draw_output(a, runs, ch, key, reference)
+        _keep_readable(a, runs, key, ch, reference)
+        a.set_ylabel(ylabel)
+    # the runs keep their style in every panel: one legend for them, on the first; the first panel
+    # of another kind (the saturation limits) has its own
     _legend(axes[0])
+    kinds = [key for key, _, _ in spec]
+    if "u" in kinds and kinds[0] != "u" and any(v is not None for v in limits):
+        a = axes[kinds.index("u")]
+        handles, labels = a.get_legend_handles_labels()
+        keep = [(h, lbl) for h, lbl in zip(handles, labels, strict=True) if lbl == "saturation limit"]
+        if keep:
+            a.legend(*zip(*keep, strict=True), loc="upper left", bbox_to_anchor=(1.01, 1.0),
+                     borderaxespad=0.0, fontsize="small", frameon=False)
     axes[0].set_xlim(*_time_span(runs))
     return _finish(fig, title, path)
 
@@ -226,6 +309,8 @@ def plot_response(
     reference: bool = True,
     title: str | None = None,
     path: str | Path | None = None,
+    ax: Any = None,
+    fig: Any = None,
 ) -> Figure:
     """Outputs against the reference, one panel per output channel, designs overlaid.
 
@@ -244,19 +329,45 @@ def plot_response(
     title : str, optional
     path : str or Path, optional
         Save the figure there as PNG.
+    ax : matplotlib Axes or sequence of Axes, optional
+        Draw into these (one per panel) instead of a new figure.
+    fig : matplotlib Figure, optional
+        Draw into this figure (the panels are added to it).
 
     Returns
     -------
     matplotlib.figure.Figure
         A run that diverged is cut where it diverged (a vertical dotted
         line, the time in its legend entry); the axes are then scaled to
-        the runs that did not.
+        the runs that did not. Without ``ax``, ``fig`` and ``path`` it is a
+        ``pyplot`` figure (``plt.show()`` shows it).
+
+    Raises
+    ------
+    ValueError
+        Channel indices or labels that do not fit the runs, or ``ax`` with
+        the wrong number of axes.
+    TypeError
+        ``results`` is not a result or a dict of them.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import matplotlib.pyplot as plt
+    >>> import previewctl as pc
+    >>> from previewctl import plots
+    >>> servo = pc.models.servomechanism()
+    >>> res = pc.simulate(servo, pc.design_preview(servo, Q=20, R=1, horizon=7), np.ones(100))
+    >>> fig, ax = plt.subplots()
+    >>> plots.plot_response(res, ax=ax, output_labels=["theta_L [rad]"]) is fig
+    True
+    >>> plt.close(fig)
     """
     runs = _as_runs(results)
     chans = _channels("y", runs, channels)
     p = next(iter(runs.values())).y.shape[1]
     spec = [("y", c, _label(output_labels, "y", c, p, "output")) for c in chans]
-    return _panels(runs, spec, reference=reference, title=title, path=path)
+    return _panels(runs, spec, reference=reference, title=title, path=path, ax=ax, fig=fig)
 
 
 def plot_control(
@@ -264,19 +375,26 @@ def plot_control(
     *,
     channels: Sequence[int] | None = None,
     input_labels: Labels = None,
+    u_min: Any = None,
+    u_max: Any = None,
     title: str | None = None,
     path: str | Path | None = None,
+    ax: Any = None,
+    fig: Any = None,
 ) -> Figure:
     """Applied control inputs ``u(k)`` (held over each sample), one panel per input.
 
     Parameters as :func:`plot_response`; ``input_labels`` names each input
-    with its unit (default ``u`` or ``u0, u1, ...``).
+    with its unit (default ``u`` or ``u0, u1, ...``); ``u_min``, ``u_max``
+    (a number or one per input, as :func:`~previewctl.simulate` takes them)
+    are drawn as dashed "saturation limit" lines.
     """
     runs = _as_runs(results)
     chans = _channels("u", runs, channels)
     m = next(iter(runs.values())).u.shape[1]
     spec = [("u", c, _label(input_labels, "u", c, m, "input")) for c in chans]
-    return _panels(runs, spec, reference=False, title=title, path=path)
+    return _panels(runs, spec, reference=False, title=title, path=path, ax=ax, fig=fig,
+                   limits=(u_min, u_max))
 
 
 def plot_error(
@@ -286,16 +404,23 @@ def plot_error(
     output_labels: Labels = None,
     title: str | None = None,
     path: str | Path | None = None,
+    ax: Any = None,
+    fig: Any = None,
 ) -> Figure:
     """Tracking errors ``e = y - r``, one panel per output channel.
 
-    Parameters as :func:`plot_response`; the axis reads ``e: <output label>``.
+    Parameters as :func:`plot_response`; the axis reads ``error y - r: <output label>``.
     """
     runs = _as_runs(results)
     chans = _channels("e", runs, channels)
     p = next(iter(runs.values())).e.shape[1]
-    spec = [("e", c, "e: " + _label(output_labels, "y", c, p, "output")) for c in chans]
-    return _panels(runs, spec, reference=False, title=title, path=path)
+    spec = [("e", c, _error_label(output_labels, c, p)) for c in chans]
+    return _panels(runs, spec, reference=False, title=title, path=path, ax=ax, fig=fig)
+
+
+def _error_label(labels: Labels, channel: int, count: int) -> str:
+    name = _label(labels, "y", channel, count, "output")
+    return f"error y - r: {name}" if labels is not None else f"error {name} - r{name[1:]}"
 
 
 def plot_overview(
@@ -303,17 +428,26 @@ def plot_overview(
     *,
     output_labels: Labels = None,
     input_labels: Labels = None,
+    u_min: Any = None,
+    u_max: Any = None,
     title: str | None = None,
     path: str | Path | None = None,
+    ax: Any = None,
+    fig: Any = None,
 ) -> Figure:
-    """Output against reference, tracking error and control input in one figure (all channels)."""
+    """Output against reference, tracking error and control input in one figure (all channels).
+
+    Parameters as :func:`plot_response` and :func:`plot_control`; ``ax``
+    needs one Axes per panel (``2 p + m``).
+    """
     runs = _as_runs(results)
     first = next(iter(runs.values()))
     p, m = _channels("y", runs, None), _channels("u", runs, None)
     spec = [("y", c, _label(output_labels, "y", c, len(p), "output")) for c in p]
-    spec += [("e", c, "e: " + _label(output_labels, "y", c, len(p), "output")) for c in p]
+    spec += [("e", c, _error_label(output_labels, c, len(p))) for c in p]
     spec += [("u", c, _label(input_labels, "u", c, first.u.shape[1], "input")) for c in m]
-    return _panels(runs, spec, reference=True, title=title, path=path)
+    return _panels(runs, spec, reference=True, title=title, path=path, ax=ax, fig=fig,
+                   limits=(u_min, u_max))
 
 
 # -- adaptive runs -------------------------------------------------------------------
@@ -331,8 +465,12 @@ def plot_gains(
     key: str = "gains",
     lyapunov: str | None = "lyapunov",
     max_legend: int = 12,
+    design: Any = None,
+    input_labels: Labels = None,
     title: str | None = None,
     path: str | Path | None = None,
+    ax: Any = None,
+    fig: Any = None,
 ) -> Figure:
     """The adaptive gains over time, ``res.extra[key]`` of shape ``(N, ...)``.
 
@@ -350,8 +488,17 @@ def plot_gains(
         The recorded Lyapunov trace, drawn when present (``None``: never).
     max_legend : int
         Above this many gain entries the legend is replaced by a note.
+    design : AdaptiveController, optional
+        The design of the runs: with it, and more than ``max_legend``
+        entries (a MIMO plant), each panel shows how far each block of the
+        regressor (``x``, ``s``, ``r``, ``d``) has moved from its initial
+        gains, one line per input: ``||K_j,block(k) - K_j,block(0)||``.
+    input_labels : sequence of str, optional
+        Names of the inputs for those lines (default ``u0, u1, ...``).
     title : str, optional
     path : str or Path, optional
+    ax, fig
+        As in :func:`plot_response` (``ax``: one Axes per panel).
 
     Raises
     ------
@@ -366,28 +513,141 @@ def plot_gains(
             "controllers (a fixed design records nothing)"
         )
     v_key = lyapunov if lyapunov is not None and all(lyapunov in r.extra for r in runs.values()) else None
-    fig, axes = _new_figure(len(runs) + int(v_key is not None))
-    for ax, (name, res) in zip(axes, runs.items(), strict=False):
-        cols, names = _flat(np.asarray(res.extra[key], dtype=float))
+    fig, axes = _new_figure(len(runs) + int(v_key is not None), ax=ax, fig=fig, path=path)
+    blocks = getattr(design, "blocks", None)
+    for a, (name, res) in zip(axes, runs.items(), strict=False):
+        trace = np.asarray(res.extra[key], dtype=float)
+        cols, names = _flat(trace)
+        if blocks is not None and trace.ndim == 3 and cols.shape[1] > max_legend:
+            m = trace.shape[1]
+            for j in range(m):
+                for b, i, k in blocks:
+                    moved = np.linalg.norm(trace[:, j, i:k] - trace[:1, j, i:k], axis=1)
+                    a.plot(res.t[: trace.shape[0]], moved, linewidth=1.3,
+                           label=f"{b} -> {_label(input_labels, 'u', j, m, 'input')}")
+            a.set_ylabel(f"gain change ({name})" if name else "gain change")
+            a.set_title("||K(k) - K(0)|| by regressor block and input", fontsize="small", loc="right")
+            _legend(a)
+            continue
         for j in range(cols.shape[1]):
-            ax.plot(res.t[: cols.shape[0]], cols[:, j], linewidth=1.2, label=f"{key}{names[j]}")
-        ax.set_ylabel(f"{key} ({name})" if name else key)
+            a.plot(res.t[: cols.shape[0]], cols[:, j], linewidth=1.2, label=f"{key}{names[j]}")
+        a.set_ylabel(f"{key} ({name})" if name else key)
         if cols.shape[1] <= max_legend:
-            ax.legend(loc="best", fontsize="small", ncols=min(4, cols.shape[1]), framealpha=0.85)
+            _legend(a, ncols=1 + (cols.shape[1] - 1) // 8)
         else:
-            ax.text(0.99, 0.97, f"{cols.shape[1]} entries", transform=ax.transAxes, ha="right", va="top",
-                    fontsize="small")
+            a.set_title(f"{cols.shape[1]} entries (plot_preview_gains draws the preview gains by pair)",
+                        fontsize="small", loc="right")
     if v_key is not None:
-        ax = axes[-1]
+        a = axes[-1]
         colors = _colors(runs)
         traces = {name: np.asarray(res.extra[v_key], dtype=float).reshape(-1) for name, res in runs.items()}
         for name, V in traces.items():
-            ax.plot(runs[name].t[: V.shape[0]], V, color=colors[name], label=_design_label(name), lw=1.4)
-        ax.set_ylabel(f"{v_key} V(k)")
+            a.plot(runs[name].t[: V.shape[0]], V, color=colors[name], label=_design_label(name), lw=1.4)
+        a.set_ylabel(f"{v_key} V(k)")
         if all(np.all(V > 0) for V in traces.values()):
-            ax.set_yscale("log")
-        _legend(ax)
+            a.set_yscale("log")
+        _legend(a)
     axes[0].set_xlim(*_time_span(runs))
+    return _finish(fig, title, path)
+
+
+# -- preview gains -------------------------------------------------------------------
+def preview_gains(design: Any, K: Any = None) -> tuple[FloatArray, float | None]:
+    """The preview gains ``Kd`` of shape ``(h+1, m, p)`` of a design, and its ``dt``.
+
+    ``design`` is a :class:`~previewctl.PreviewController`, an APC
+    (:class:`~previewctl.AdaptiveController` with preview; its initial
+    gains, or ``K`` (m, nz), e.g. ``res.extra["gains"][-1]``, the adapted
+    gains at the end of a run) or an array ``(h+1, m, p)`` (no ``dt``).
+    """
+    from .adaptive import AdaptiveController
+    from .design import PreviewController
+
+    if isinstance(design, PreviewController):
+        return np.asarray(design.Kd, dtype=float), float(design.system.dt)
+    if isinstance(design, AdaptiveController):
+        if design.preview is None:
+            raise ValueError("an MRAC design has no preview gains (it reads r(k) only)")
+        gains = design.K0 if K is None else np.asarray(K, dtype=float)
+        block = design.block(gains, "r")  # (m, (h+1) p), sample by sample
+        m, p = design.m, design.system.p
+        return block.reshape(m, design.horizon + 1, p).transpose(1, 0, 2), float(design.system.dt)
+    arr = np.asarray(design, dtype=float)
+    if arr.ndim != 3:
+        raise ValueError(f"preview gains must be a design or an array (h+1, m, p), got shape {arr.shape}")
+    return arr, None
+
+
+def plot_preview_gains(
+    designs: Any,
+    *,
+    output_labels: Labels = None,
+    input_labels: Labels = None,
+    dt: float | None = None,
+    title: str | None = None,
+    path: str | Path | None = None,
+    ax: Any = None,
+    fig: Any = None,
+) -> Figure:
+    """The preview gains over the look-ahead time, one panel per input-output pair.
+
+    Panel ``(j, q)`` shows ``Kd[i][j, q]``, the gain from the reference of
+    output ``q`` seen ``i dt`` seconds ahead to input ``j``, for every design
+    overlaid (readable for MIMO plants, where one line per entry is not).
+
+    Parameters
+    ----------
+    designs : design, array (h+1, m, p), or dict of str to either
+        See :func:`preview_gains`; a dict overlays several (e.g. an APC's
+        initial and adapted gains).
+    output_labels, input_labels : sequence of str, optional
+        Channel names (default ``y0..``, ``u0..``).
+    dt : float, optional
+        The sampling time of an array of gains (a design carries its own);
+        without one the axis is in samples.
+    title, path, ax, fig
+        As in :func:`plot_response`; ``ax`` needs ``m p`` axes.
+
+    Examples
+    --------
+    >>> import matplotlib.pyplot as plt
+    >>> import previewctl as pc
+    >>> from previewctl import plots
+    >>> heli = pc.models.helicopter()
+    >>> fig = plots.plot_preview_gains(pc.design_preview(heli, Q=20, R=1, horizon=10),
+    ...                                output_labels=["theta", "psi"], input_labels=["dv_p", "dv_y"])
+    >>> [ax.get_title() for ax in fig.axes]
+    ['theta -> dv_p', 'psi -> dv_p', 'theta -> dv_y', 'psi -> dv_y']
+    >>> plt.close(fig)
+    """
+    items = designs.items() if isinstance(designs, Mapping) else [("", designs)]
+    gains = {str(name): preview_gains(d) for name, d in items}
+    shapes = {g.shape[1:] for g, _ in gains.values()}
+    if len(shapes) != 1:
+        raise ValueError(f"the designs have different (m, p): {sorted(shapes)}")
+    ((m, p),) = shapes
+    fig, axes = target_axes(m, p, ax=ax, fig=fig, path=path, width=4.0 + 3.2 * p, row_height=2.3)
+    styles = _styles(dict.fromkeys(gains))  # type: ignore[arg-type]
+    for j in range(m):
+        for q in range(p):
+            a = axes[j * p + q]
+            for name, (Kd, step) in gains.items():
+                step = step if step is not None else dt
+                look = np.arange(Kd.shape[0]) * (step if step is not None else 1.0)
+                a.plot(look, Kd[:, j, q], marker="." if Kd.shape[0] <= 60 else None, label=name or None,
+                       **styles[name])
+            a.axhline(0.0, color="0.6", linewidth=0.7, zorder=0)
+            a.grid(True, alpha=0.3)
+            out = _label(output_labels, "y", q, p, "output") if p > 1 or output_labels else "y"
+            inp = _label(input_labels, "u", j, m, "input") if m > 1 or input_labels else "u"
+            a.set_title(f"{out} -> {inp}", fontsize="medium")
+            if j == m - 1:
+                has_dt = all(st is not None for _, st in gains.values()) or dt is not None
+                a.set_xlabel("look-ahead [s]" if has_dt else "look-ahead [samples]")
+            if q == 0:
+                a.set_ylabel("preview gain Kd")
+    if any(name for name in gains):
+        _legend(axes[p - 1])
     return _finish(fig, title, path)
 
 
@@ -401,6 +661,8 @@ def plot_batch(
     label: str | None = None,
     title: str | None = None,
     path: str | Path | None = None,
+    ax: Any = None,
+    fig: Any = None,
 ) -> Figure:
     """A Monte Carlo batch: every member (thin lines), the min-max envelope and the reference.
 
@@ -426,7 +688,7 @@ def plot_batch(
     data = getattr(result, key)
     if not 0 <= channel < data.shape[2]:
         raise ValueError(f"channel must be in 0..{data.shape[2] - 1}, got {channel}")
-    fig, (ax,) = _new_figure(1, row_height=3.6)
+    fig, (ax,) = _new_figure(1, row_height=3.6, ax=ax, fig=fig, path=path)
     t, series = result.t, data[:, :, channel]
     picks = np.unique(np.linspace(0, result.size - 1, min(max_lines, result.size)).astype(int))
     for i, j in enumerate(picks):

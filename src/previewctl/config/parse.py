@@ -130,6 +130,11 @@ MODEL_CHANNELS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
     "servo": (("theta_L",), ("u",)),
     "helicopter": (("theta", "psi"), ("dv_p", "dv_y")),
 }
+#: their units (docs/models.md); the servo's input is normalized (b = -1, J_M = 1), so it has none
+MODEL_UNITS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
+    "servo": (("rad",), ("",)),
+    "helicopter": (("rad", "rad"), ("V", "V")),
+}
 
 DESIGN_KEYS: tuple[str, ...] = ("form", "Q", "R", "horizon", "gamma", "margin", "method", "Qx",
                                 "preview_disturbance")
@@ -631,6 +636,15 @@ class Config:
     outputs: tuple[str, ...]
     inputs: tuple[str, ...]
     source: Path | None = None
+
+    def labels(self) -> tuple[list[str], list[str]]:
+        """Axis labels of the outputs and inputs: the channel names, with the built-in model's units."""
+        units = MODEL_UNITS.get(self.system.model or "") if self.system.outputs is None else None
+
+        def show(names: tuple[str, ...], us: tuple[str, ...] | None) -> list[str]:
+            return [f"{n} [{u}]" if us and u else n for n, u in zip(names, us or ("",) * len(names),
+                                                                    strict=True)]
+        return show(self.outputs, units[0] if units else None), show(self.inputs, units[1] if units else None)
 
 
 def _channel_names(spec: SystemSpec, sysm: DiscreteSystem) -> tuple[tuple[str, ...], tuple[str, ...]]:

@@ -21,8 +21,13 @@ def response_figure(
     title: str,
     signal: str = "y",
     show_input: bool = True,
+    input_label: str = "control u",
+    input_names: tuple[str, ...] | None = None,
 ) -> Path:
-    """One panel per channel (index, label, unit) of ``signal`` ("y" or "x"), and the inputs."""
+    """One panel per channel (index, label, unit) of ``signal`` ("y" or "x"), and the inputs.
+
+    The legends sit outside the axes, on the right, so they cover no data.
+    """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -40,16 +45,18 @@ def response_figure(
             ax.plot(res.t, data, color=COLORS.get(name), lw=1.6, label=tag, marker=".", ms=3)
         ax.set_ylabel(f"{label} [{unit}]")
         ax.grid(True, alpha=0.4)
-    axes[0].legend(loc="best", fontsize="small")
+    outside = {"loc": "upper left", "bbox_to_anchor": (1.01, 1.0), "borderaxespad": 0.0, "frameon": False}
+    axes[0].legend(fontsize="small", **outside)
     if show_input:
         ax = axes[-1]
         for name, res in runs.items():
             for j in range(res.u.shape[1]):
+                channel = input_names[j] if input_names else f"u{j}"
                 ax.step(res.t, res.u[:, j], where="post", color=COLORS.get(name), lw=1.2,
-                        ls="-" if j == 0 else ":", label=f"{name} u{j}" if res.u.shape[1] > 1 else name)
-        ax.set_ylabel("control u [V]")
+                        ls="-" if j == 0 else ":", label=f"{name} {channel}" if res.u.shape[1] > 1 else name)
+        ax.set_ylabel(input_label)
         ax.grid(True, alpha=0.4)
-        ax.legend(loc="best", fontsize="x-small", ncol=2)
+        ax.legend(fontsize="x-small", **outside)
     axes[-1].set_xlabel("time [s]")
     fig.suptitle(title)
     path.parent.mkdir(parents=True, exist_ok=True)

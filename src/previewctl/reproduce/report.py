@@ -106,7 +106,8 @@ def _figures(result: BenchmarkResult, d: Path) -> list[Path]:
     for plant, runs in result.runs.items():
         tag = "" if plant == "linear" else f"_{plant}"
         figs.append(response_figure(runs, [(0, "pitch theta", "rad"), (1, "yaw psi", "rad")],
-                                    d / f"figure3a{tag}.png",
+                                    d / f"figure3a{tag}.png", input_label="control u [V]",
+                                    input_names=("dv_p", "dv_y"),
                                     title=f"Figure 3(a): 2DOF helicopter, {plant} plant (h = 10)"))
         figs.append(response_figure(runs, [(2, "pitch rate", "rad/s"), (3, "yaw rate", "rad/s")],
                                     d / f"figure3b{tag}.png", signal="x", show_input=False,

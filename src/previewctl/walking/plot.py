@@ -6,9 +6,10 @@
   paths;
 * :func:`save_figures`: both as PNG files.
 
-The figures are :class:`matplotlib.figure.Figure` objects built without
-``pyplot``, so nothing here touches the global backend or opens a window.
-matplotlib is needed only for these functions (``pip install previewctl[plot]``).
+As :mod:`previewctl.plots`: ``fig=`` (the time series) or ``ax=`` (the top
+view) draws into yours; otherwise a new ``pyplot`` figure (``plt.show()``
+shows it). :func:`save_figures` builds its figures on the Agg canvas without
+``pyplot``, so writing files opens no window and leaves no open figure.
 """
 
 from __future__ import annotations
@@ -36,12 +37,10 @@ COLORS = {
 }
 
 
-def _figure(**kw: Any) -> Figure:
-    try:
-        from matplotlib.figure import Figure
-    except ImportError as exc:  # pragma: no cover - depends on the environment
-        raise ImportError("the walking figures need matplotlib: pip install 'previewctl[plot]'") from exc
-    return Figure(**kw)
+def _figure(figsize: tuple[float, float], managed: bool = True) -> Figure:
+    from ..plots import new_figure
+
+    return new_figure(figsize=figsize, managed=managed)
 
 
 def _title(walk: WalkResult) -> str:
@@ -61,10 +60,21 @@ def _shade_double_support(ax: Any, walk: WalkResult) -> None:
             label = None
 
 
-def plot_timeseries(walk: WalkResult) -> Figure:
+def plot_timeseries(walk: WalkResult, *, fig: Any = None) -> Figure:
     """ZMP reference, ZMP and CoM over time (x and y), and the ZMP margin.
 
     Grey bands mark the phases with both feet on the floor.
+
+    Parameters
+    ----------
+    walk : WalkResult
+        From :func:`~previewctl.walking.generate_walk`.
+    fig : matplotlib Figure, optional
+        Draw into this (empty) figure; default a new ``pyplot`` figure.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
 
     Examples
     --------
@@ -73,7 +83,7 @@ def plot_timeseries(walk: WalkResult) -> Figure:
     >>> [ax.get_ylabel() for ax in fig.axes]
     ['x (m)', 'y (m)', 'margin (mm)']
     """
-    fig = _figure(figsize=(9.0, 7.5), layout="constrained")
+    fig = _figure((9.0, 7.5)) if fig is None else fig
     axes = fig.subplots(3, 1, sharex=True, height_ratios=[1.0, 1.0, 0.7])
     t = walk.t
     for j, (ax, name) in enumerate(zip(axes[:2], ("x", "y"), strict=True)):
@@ -83,7 +93,9 @@ def plot_timeseries(walk: WalkResult) -> Figure:
         ax.plot(t, walk.com[:, j], color=COLORS["com"], lw=1.6, label="CoM")
         ax.set_ylabel(f"{name} (m)")
         ax.grid(True, alpha=0.3)
-    axes[0].legend(loc="upper left", ncols=4, framealpha=0.95, edgecolor="0.8", fontsize="small")
+    # above the data, between the title and the first panel: it covers no line
+    axes[0].legend(loc="lower left", bbox_to_anchor=(0.0, 1.01), ncols=4, frameon=False, fontsize="small",
+                   borderaxespad=0.0)
     ax = axes[2]
     _shade_double_support(ax, walk)
     ax.plot(t, 1e3 * walk.ref_margin, color=COLORS["ref"], lw=3.0, alpha=0.45, label="reference")
@@ -95,15 +107,28 @@ def plot_timeseries(walk: WalkResult) -> Figure:
     ax.grid(True, alpha=0.3)
     ax.set_ylim(min(0.0, 1e3 * float(walk.margin.min())) - 10.0, None)
     handles, labels = ax.get_legend_handles_labels()
-    ax.legend(handles[1:], labels[1:], loc="lower left", bbox_to_anchor=(0.0, 0.1), frameon=False, ncols=2,
+    ax.legend(handles[1:], labels[1:], loc="lower left", bbox_to_anchor=(0.0, 1.01), frameon=False, ncols=2,
               fontsize="small", title="ZMP distance to the edge of the support polygon",
-              title_fontsize="small", alignment="left")
+              title_fontsize="small", alignment="left", borderaxespad=0.0)
     fig.suptitle(_title(walk), fontsize="medium")
     return fig
 
 
-def plot_top_view(walk: WalkResult) -> Figure:
+def plot_top_view(walk: WalkResult, *, ax: Any = None, pyplot: bool = True) -> Figure:
     """Top view: the footprints, numbered in plan order, and the ZMP and CoM paths.
+
+    Parameters
+    ----------
+    walk : WalkResult
+    ax : matplotlib Axes, optional
+        Draw into these axes (their aspect is set equal); default a new
+        figure sized to the plan.
+    pyplot : bool
+        A new figure is ``pyplot``'s (default) or built on Agg alone.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
 
     Examples
     --------
@@ -123,8 +148,12 @@ def plot_top_view(walk: WalkResult) -> Figure:
     width = 10.0
     # equal axes over the full width; room below for the labels and the legend
     height = float(np.clip((width - 0.8) * span[1] / span[0], 1.5, 9.0)) + 1.6
-    fig = _figure(figsize=(width, height), layout="constrained")
-    ax = fig.subplots()
+    own = ax is None
+    if own:
+        fig = _figure((width, height), pyplot)
+        ax = fig.subplots()
+    else:
+        fig = ax.figure
     seen: set[str] = set()
     for i, f in enumerate(plan.footsteps):
         label = f"{f.side} foot" if f.side not in seen else None
@@ -149,7 +178,10 @@ def plot_top_view(walk: WalkResult) -> Figure:
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.grid(True, alpha=0.3)
-    fig.legend(loc="outside lower center", ncols=7, frameon=False, fontsize="small")
+    if own:
+        fig.legend(loc="outside lower center", ncols=7, frameon=False, fontsize="small")
+    else:
+        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False, fontsize="small")
     ax.set_title(f"Top view: footprints {plan.footprint.length:g} x {plan.footprint.width:g} m, "
                  "numbered in plan order", fontsize="medium")
     return fig
@@ -163,6 +195,8 @@ def save_figures(walk: WalkResult, directory: str | Path, *, dpi: int = 130) -> 
     out = Path(directory)
     out.mkdir(parents=True, exist_ok=True)
     paths = (out / "walk_time.png", out / "walk_top.png")
-    for fig, path in zip((plot_timeseries(walk), plot_top_view(walk)), paths, strict=True):
+    figures = (plot_timeseries(walk, fig=_figure((9.0, 7.5), managed=False)),
+               plot_top_view(walk, pyplot=False))
+    for fig, path in zip(figures, paths, strict=True):
         fig.savefig(path, dpi=dpi)
     return paths
