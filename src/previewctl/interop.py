@@ -60,12 +60,31 @@ def as_system(system: Any, *, what: str = "system") -> DiscreteSystem:
     the error says to sample it first with
     ``DiscreteSystem.from_control(sys, dt=...)``.
 
+    Parameters
+    ----------
+    system : DiscreteSystem, control.StateSpace, control.TransferFunction, scipy.signal.dlti
+        The model.
+    what : str
+        Its name in the error messages.
+
+    Returns
+    -------
+    DiscreteSystem
+        ``system`` itself, or :meth:`~previewctl.DiscreteSystem.from_control` of it.
+
     Raises
     ------
     TypeError
         ``system`` is not a model.
     ShapeError
         A continuous model (or one with an unspecified sampling time).
+
+    Examples
+    --------
+    >>> import control as ct
+    >>> from previewctl.interop import as_system
+    >>> as_system(ct.tf([0.1], [1.0, -0.9], 0.1))
+    DiscreteSystem(n=1, m=1, p=1, l=0, dt=0.1)
     """
     if isinstance(system, DiscreteSystem):
         return system
@@ -92,6 +111,33 @@ def as_plant(plant: Any, controller: Any = None) -> Any:
     zero-order hold at the controller's sampling time (the controller's
     ``dt`` or its design model's): the input of a sampled-data loop is held
     between samples, so the ZOH model is exact for it.
+
+    Parameters
+    ----------
+    plant : DiscreteSystem, NonlinearPlant or an LTI model
+        What :func:`~previewctl.simulate` was given.
+    controller : design or runtime, optional
+        Gives the sampling time of a continuous ``plant``.
+
+    Returns
+    -------
+    DiscreteSystem or the object given
+        Objects that are not LTI models pass through (``simulate`` checks them).
+
+    Raises
+    ------
+    ShapeError
+        A continuous model and no sampling time in ``controller``.
+
+    Examples
+    --------
+    >>> import control as ct
+    >>> import previewctl as pc
+    >>> from previewctl.interop import as_plant
+    >>> ctrl = pc.design_preview(pc.DiscreteSystem.from_control(ct.tf([1.0], [1.0, 1.0]), dt=0.1),
+    ...                          Q=1, R=1, horizon=2)
+    >>> as_plant(ct.tf([1.0], [1.0, 1.0]), ctrl).dt
+    0.1
     """
     if isinstance(plant, (DiscreteSystem, NonlinearPlant)) or not is_lti(plant):
         return plant
@@ -119,6 +165,29 @@ def transfer_system(
 
     ``continuous=True``: the polynomials are in ``s``, sampled at ``dt`` by
     ``method``; otherwise they are in ``z`` with sampling time ``dt``.
+
+    Parameters
+    ----------
+    dt : float
+        Sampling time in seconds.
+    num, den : sequence of float
+        Coefficients in descending powers.
+    zeros, poles : sequence of float, gain : float
+        Instead of ``num`` and ``den``.
+    continuous : bool
+        The polynomials are in ``s``.
+    method : {"zoh", "foh", "tustin", "bilinear", "euler", "backward_diff", "impulse"}
+        How a continuous one is sampled.
+
+    Returns
+    -------
+    DiscreteSystem
+        The realization of :meth:`~previewctl.DiscreteSystem.from_control`.
+
+    Raises
+    ------
+    ShapeError
+        An improper transfer function.
 
     Examples
     --------
@@ -188,6 +257,26 @@ def controller_system(
 
     ``r_ahead(k) = r(k+h)`` (and ``d_ahead(k) = d(k+h)`` when the design
     previews ``d``); see the module docstring for the delay line and the sign.
+
+    Parameters
+    ----------
+    Kx, Ki, Kd, Kdist : array_like
+        The gains of :class:`~previewctl.PreviewController` (``Ki``, ``Kdist`` may be ``None``).
+    dt : float
+        Sampling time.
+
+    Returns
+    -------
+    control.StateSpace
+        States: the error sum ``s`` (integral form), then the delay lines.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from previewctl.interop import controller_system
+    >>> K = controller_system(np.array([[-1.0]]), None, np.array([[[0.5]], [[0.25]]]), None, 0.1)
+    >>> K.nstates, K.input_labels
+    (1, ['x[0]', 'y[0]', 'r_ahead[0]'])
     """
     import control
 
@@ -234,7 +323,24 @@ class ClosedLoop:
 def closed_loop_systems(
     Kx: Any, Ki: Any, Kd: Any, Kdist: Any, plant: DiscreteSystem
 ) -> ClosedLoop:
-    """The closed loop of the law ``(Kx, Ki, Kd, Kdist)`` with ``plant`` (see :class:`ClosedLoop`)."""
+    """The closed loop of the law ``(Kx, Ki, Kd, Kdist)`` with ``plant`` (see :class:`ClosedLoop`).
+
+    Parameters
+    ----------
+    Kx, Ki, Kd, Kdist : array_like
+        The gains (``Ki``, ``Kdist`` may be ``None``).
+    plant : DiscreteSystem
+        The plant the loop is closed around (the design model or another).
+
+    Returns
+    -------
+    ClosedLoop
+
+    Raises
+    ------
+    ValueError
+        The gains do not fit the plant's sizes.
+    """
     import control
 
     Kx, Kd = np.asarray(Kx, dtype=float), np.asarray(Kd, dtype=float)

@@ -79,7 +79,24 @@ _TIME = "time [s]"
 
 # -- plumbing ----------------------------------------------------------------------
 def new_figure(*, figsize: tuple[float, float], managed: bool) -> Figure:
-    """A constrained-layout figure: through ``pyplot`` when ``managed`` (and importable), else on Agg."""
+    """A constrained-layout figure: through ``pyplot`` when ``managed`` (and importable), else on Agg.
+
+    Parameters
+    ----------
+    figsize : (float, float)
+        Width and height in inches.
+    managed : bool
+        ``pyplot``'s (``plt.show()`` shows it) or a bare Agg figure.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+
+    Raises
+    ------
+    ImportError
+        matplotlib is not installed.
+    """
     try:
         from matplotlib.backends.backend_agg import FigureCanvasAgg
         from matplotlib.figure import Figure
@@ -102,6 +119,23 @@ def target_axes(
     width: float = 8.0, row_height: float = 2.6, sharex: bool = True,
 ) -> tuple[Figure, list[Axes]]:
     """The ``rows x cols`` axes to draw into: the caller's ``ax`` (one per panel), a grid on ``fig``, or new.
+
+    Parameters
+    ----------
+    rows, cols : int
+        The panels.
+    ax : Axes or sequence of Axes, optional
+    fig : Figure, optional
+    path : str or Path, optional
+        A new figure is ``pyplot``'s unless a path is given (:func:`new_figure`).
+    width, row_height : float
+        Size of a new figure, inches.
+    sharex : bool
+        The panels of a new grid share the x axis.
+
+    Returns
+    -------
+    (Figure, list of Axes)
 
     Raises
     ------
@@ -134,7 +168,19 @@ def _new_figure(
 
 
 def save(fig: Figure, path: str | Path, *, dpi: int = 150) -> Path:
-    """Save ``fig`` as PNG at ``path`` (parent folders created); returns the path."""
+    """Save ``fig`` as PNG at ``path`` (parent folders created).
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+    path : str or Path
+    dpi : int
+
+    Returns
+    -------
+    Path
+        ``path``.
+    """
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=dpi, format="png")
@@ -384,10 +430,35 @@ def plot_control(
 ) -> Figure:
     """Applied control inputs ``u(k)`` (held over each sample), one panel per input.
 
-    Parameters as :func:`plot_response`; ``input_labels`` names each input
-    with its unit (default ``u`` or ``u0, u1, ...``); ``u_min``, ``u_max``
-    (a number or one per input, as :func:`~previewctl.simulate` takes them)
-    are drawn as dashed "saturation limit" lines.
+    Parameters
+    ----------
+    results, channels, title, path, ax, fig
+        As in :func:`plot_response`.
+    input_labels : sequence of str, optional
+        Each input with its unit (default ``u`` or ``u0, u1, ...``).
+    u_min, u_max : float or sequence of float, optional
+        Saturation limits (a number or one per input, as
+        :func:`~previewctl.simulate` takes them), drawn as dashed lines.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+
+    Raises
+    ------
+    ValueError
+        Labels, channels or limits that do not fit the inputs.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import previewctl as pc
+    >>> from previewctl import plots
+    >>> servo = pc.models.servomechanism()
+    >>> res = pc.simulate(servo, pc.design_preview(servo, Q=20, R=1, horizon=7), np.ones(50), u_max=1.0)
+    >>> fig = plots.plot_control(res, u_max=1.0, path="/dev/null")
+    >>> fig.axes[0].get_ylabel()
+    'u'
     """
     runs = _as_runs(results)
     chans = _channels("u", runs, channels)
@@ -409,7 +480,19 @@ def plot_error(
 ) -> Figure:
     """Tracking errors ``e = y - r``, one panel per output channel.
 
-    Parameters as :func:`plot_response`; the axis reads ``error y - r: <output label>``.
+    Parameters
+    ----------
+    results, channels, output_labels, title, path, ax, fig
+        As in :func:`plot_response`; the axis reads ``error y - r: <output label>``.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+
+    Raises
+    ------
+    ValueError
+        Labels or channels that do not fit the outputs.
     """
     runs = _as_runs(results)
     chans = _channels("e", runs, channels)
@@ -437,8 +520,18 @@ def plot_overview(
 ) -> Figure:
     """Output against reference, tracking error and control input in one figure (all channels).
 
-    Parameters as :func:`plot_response` and :func:`plot_control`; ``ax``
-    needs one Axes per panel (``2 p + m``).
+    Parameters
+    ----------
+    results, output_labels, title, path
+        As in :func:`plot_response`.
+    input_labels, u_min, u_max
+        As in :func:`plot_control`.
+    ax, fig
+        As in :func:`plot_response`; ``ax`` needs one Axes per panel (``2 p + m``).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
     """
     runs = _as_runs(results)
     first = next(iter(runs.values()))
@@ -500,6 +593,10 @@ def plot_gains(
     ax, fig
         As in :func:`plot_response` (``ax``: one Axes per panel).
 
+    Returns
+    -------
+    matplotlib.figure.Figure
+
     Raises
     ------
     ValueError
@@ -559,6 +656,29 @@ def preview_gains(design: Any, K: Any = None) -> tuple[FloatArray, float | None]
     (:class:`~previewctl.AdaptiveController` with preview; its initial
     gains, or ``K`` (m, nz), e.g. ``res.extra["gains"][-1]``, the adapted
     gains at the end of a run) or an array ``(h+1, m, p)`` (no ``dt``).
+
+    Parameters
+    ----------
+    design : PreviewController, AdaptiveController or array_like
+    K : array_like (m, nz), optional
+        Gains of an APC to read instead of its initial ones.
+
+    Returns
+    -------
+    (ndarray (h+1, m, p), float or None)
+
+    Raises
+    ------
+    ValueError
+        An MRAC design (no preview) or an array of the wrong rank.
+
+    Examples
+    --------
+    >>> import previewctl as pc
+    >>> from previewctl.plots import preview_gains
+    >>> Kd, dt = preview_gains(pc.design_preview(pc.models.servomechanism(), Q=20, R=1, horizon=7))
+    >>> Kd.shape, dt
+    ((8, 1, 1), 0.2)
     """
     from .adaptive import AdaptiveController
     from .design import PreviewController
@@ -678,8 +798,19 @@ def plot_batch(
         Draw at most this many members (evenly picked); the envelope uses all.
     label : str, optional
         Axis label with the unit (default ``y0``, ``u0``, ``e0``).
-    title, path
+    title, path, ax, fig
         As in :func:`plot_response`. Diverged members are counted in the legend.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+
+    Raises
+    ------
+    TypeError
+        ``result`` is not a :class:`~previewctl.simulation.BatchResult`.
+    ValueError
+        A bad ``key`` or ``channel``.
     """
     if not isinstance(result, BatchResult):
         raise TypeError(f"result must be a BatchResult, got {type(result).__name__}")

@@ -190,7 +190,28 @@ def plot_top_view(walk: WalkResult, *, ax: Any = None, pyplot: bool = True) -> F
 def save_figures(walk: WalkResult, directory: str | Path, *, dpi: int = 130) -> tuple[Path, Path]:
     """Write ``walk_time.png`` (:func:`plot_timeseries`) and ``walk_top.png`` (:func:`plot_top_view`).
 
-    The directory is created if needed; returns the two paths.
+    The figures are built on Agg without ``pyplot`` (no window, nothing left open).
+
+    Parameters
+    ----------
+    walk : WalkResult
+    directory : str or Path
+        Created if needed.
+    dpi : int
+
+    Returns
+    -------
+    (Path, Path)
+        The two files.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from previewctl import walking
+    >>> walk = walking.generate_walk(walking.straight_walk(2), zc=0.8)
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     [p.name for p in walking.save_figures(walk, d)]
+    ['walk_time.png', 'walk_top.png']
     """
     out = Path(directory)
     out.mkdir(parents=True, exist_ok=True)

@@ -1,0 +1,25 @@
+"""Sphinx configuration of the previewctl API reference (built by tests/test_docs_site.py with -W)."""
+
+from __future__ import annotations
+
+import previewctl
+
+project = "previewctl"
+author = "the previewctl developers"
+release = version = previewctl.__version__
+
+extensions = ["sphinx.ext.autodoc", "sphinx.ext.autosummary", "sphinx.ext.napoleon", "sphinx.ext.mathjax"]
+napoleon_google_docstring = False
+napoleon_numpy_docstring = True
+napoleon_use_rtype = False
+napoleon_use_ivar = True  # "Attributes" as fields: no second description of a dataclass field
+autodoc_default_options = {"members": True, "undoc-members": False, "show-inheritance": False}
+autodoc_typehints = "none"  # the numpydoc Parameters sections say the types
+autodoc_member_order = "bysource"
+autosummary_generate = False
+exclude_patterns = ["_build"]
+html_theme = "alabaster"
+html_title = f"previewctl {release}"
+# the numpydoc types ("array_like, (m, n)") are cross-referenced word by word: n, m, p are
+# attributes of several classes; those ambiguous look-ups are not errors of the docs
+suppress_warnings = ["ref.python"]
