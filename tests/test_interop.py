@@ -115,6 +115,12 @@ def test_continuous_model_at_a_design_says_how_to_sample() -> None:
         pc.DiscreteSystem.from_control(MOTOR, dt=DT, method="zho")
     with pytest.raises(pc.ShapeError, match="disagrees"):
         pc.DiscreteSystem.from_control(ct.sample_system(MOTOR, DT), dt=0.02)
+    sys = pc.DiscreteSystem.from_control(MOTOR, dt=DT)
+    assert pc.DiscreteSystem.from_control(sys) is sys
+    with pytest.raises(pc.ShapeError, match="already has its E"):
+        pc.DiscreteSystem.from_control(sys, disturbance_inputs=[0])
+    with pytest.raises(TypeError, match=r"plant must be a previewctl\.DiscreteSystem"):
+        pc.design_preview(sys, Q=1, R=1, horizon=2).closed_loop(pc.models.helicopter_nonlinear())
 
 
 # -- out: the gains beside dlqr --------------------------------------------------------------------

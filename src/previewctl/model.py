@@ -235,6 +235,9 @@ class DiscreteSystem:
         (2, 1, 1, 0.01)
         """
         if isinstance(ss, DiscreteSystem):
+            if disturbance_inputs:
+                raise ShapeError("disturbance_inputs is for a python-control or scipy model; a "
+                                 "DiscreteSystem already has its E (use with_matrices to change it)")
             if dt is not None and not np.isclose(float(dt), ss.dt):
                 raise ShapeError(f"dt={dt} disagrees with the DiscreteSystem's sampling time {ss.dt}")
             return ss
