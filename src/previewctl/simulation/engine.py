@@ -7,6 +7,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from ..interop import as_plant
 from ..options import OnDivergence, check_option
 from ..runtime import RuntimeController, runtime_for
 from .kernels import fast_kernel, loop_radius, plain_loop
@@ -155,6 +156,7 @@ def simulate(
     ((150, 1), True)
     """
     exo = Exogenous.of(locals())  # the exogenous keywords, one bundle
+    plant = as_plant(plant, controller)
     dm = dims(plant)
     bound = check_bound(divergence_bound)
     _check_on_divergence(on_divergence)
