@@ -10,6 +10,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -48,19 +49,27 @@ def test_the_warm_decisions(monkeypatch: pytest.MonkeyPatch) -> None:
     assert not tiering.use_compiled(10**7, 13)
 
 
-def test_the_cache_index_path_is_numbas_own() -> None:
+def test_the_cache_index_path_is_numbas_own(tmp_path: Path) -> None:
+    # second route: numba's own locator, in this process and in one with NUMBA_CACHE_DIR set
     pytest.importorskip("numba")
     from previewctl.simulation.kernels import _adaptive_compiled
 
     index = _adaptive_compiled.loop._cache._cache_file._index_path
-    assert index.endswith(".nbi")
+    assert str(index) in {str(tiering.index_path(d)) for d in tiering._cache_dirs()}
     tiering.compile_now()
-    assert os.path.exists(index)
-    if not os.environ.get("NUMBA_CACHE_DIR"):
-        assert tiering._cached_on_disk()
+    assert os.path.exists(index) and tiering._cached_on_disk()
+    code = (
+        "from previewctl.simulation.kernels import _adaptive_compiled as c, tiering as t\n"
+        "print(c.loop._cache._cache_file._index_path == str(t.index_path(t._cache_dirs()[0])))\n"
+        "print(t._cached_on_disk()); t.compile_now(); print(t._cached_on_disk())\n"
+    )
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["True", "False", "True"]
 
 
-def test_a_cold_first_call_of_a_medium_run_imports_no_numba(tmp_path: object) -> None:
+def test_a_cold_first_call_of_a_medium_run_imports_no_numba(tmp_path: Path) -> None:
     pytest.importorskip("numba")
     code = (
         "import sys, numpy as np, previewctl as pc\n"

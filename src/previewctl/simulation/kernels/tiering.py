@@ -23,6 +23,7 @@ after installation. No numba import happens unless the compiled route wins.
 
 from __future__ import annotations
 
+import hashlib
 import importlib.util
 import os
 import re
@@ -52,27 +53,50 @@ def _compiled_in_process() -> bool:
     return bool(mod is not None and mod.HAVE_NUMBA and getattr(mod.loop, "signatures", None))
 
 
-def _cached_on_disk() -> bool:
-    """A numba cache index of ``loop`` for the current source is beside the module (no numba import).
+def _cache_dirs() -> list[Path]:
+    """Where numba may keep the kernel's cache, in its own order of preference.
 
-    numba names it ``<module>.<function>-<first line>.py<major><minor>.nbi`` in ``__pycache__`` and
-    stores the source's modification time in it; an index older than the source is stale. With
-    ``NUMBA_CACHE_DIR`` set the cache lives elsewhere and counts as absent (the estimate is then
-    the cold one, never too optimistic).
+    ``NUMBA_CACHE_DIR`` when set (numba then uses only it), else ``__pycache__`` beside the
+    module, else the user-wide cache; outside the tree numba names the folder after the source
+    folder and the SHA-1 of its path (``numba.core.caching._CacheLocator``).
     """
-    if os.environ.get("NUMBA_CACHE_DIR"):
-        return False  # numba caches elsewhere: unknown, count it as cold
+    source_dir = str(_MODULE.parent.resolve())
+    sub = "_".join([os.path.basename(source_dir), hashlib.sha1(source_dir.encode()).hexdigest()])
+    chosen = os.environ.get("NUMBA_CACHE_DIR")
+    if chosen:
+        return [Path(chosen) / sub]
+    user = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "numba" / sub
+    return [_MODULE.parent / "__pycache__", user]
+
+
+def index_path(folder: Path) -> Path | None:
+    """numba's index file of ``loop`` in ``folder``: ``<module>.loop-<first line>.py<XY>.nbi``."""
     try:
         text = _MODULE.read_text()
-        match = re.search(r"^def loop\(", text, re.M)
-        if match is None:
-            return False
-        line = text.count("\n", 0, match.start())  # the decorator's line: numba counts from it
-        tag = f"py{sys.version_info.major}{sys.version_info.minor}"
-        index = _MODULE.parent / "__pycache__" / f"{_MODULE.stem}.loop-{line}.{tag}.nbi"
-        return index.exists() and index.stat().st_mtime >= _MODULE.stat().st_mtime
     except OSError:
-        return False
+        return None
+    match = re.search(r"^def loop\(", text, re.M)
+    if match is None:
+        return None
+    line = text.count("\n", 0, match.start())  # the decorator's line: numba counts from it
+    return folder / f"{_MODULE.stem}.loop-{line}.py{sys.version_info.major}{sys.version_info.minor}.nbi"
+
+
+def _cached_on_disk() -> bool:
+    """A numba cache index of ``loop`` for the current source exists (checked without importing numba).
+
+    numba stores the source's modification time in the index; an index older than the source
+    is stale and counts as absent.
+    """
+    try:
+        mtime = _MODULE.stat().st_mtime
+        for folder in _cache_dirs():
+            index = index_path(folder)
+            if index is not None and index.exists() and index.stat().st_mtime >= mtime:
+                return True
+    except OSError:
+        pass
+    return False
 
 
 def estimated_costs(steps: int, regressor_size: int) -> tuple[float, float]:
