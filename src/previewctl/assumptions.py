@@ -13,6 +13,39 @@ H3  The preview length h is a non-negative integer.
 The integral (error-system) form also needs, for the core (Phi, G) to be
 stabilizable, rank [[A - I, B], [C, D]] = n + p: no transmission zero of the
 plant at z = 1 and at least as many inputs as outputs (Katayama et al. 1985).
+
+How they are decided
+--------------------
+Each check is a Popov-Belevitch-Hautus (PBH) rank test at the points that
+matter, made on data that no longer carries the units of the state:
+
+1. *Balancing.* The state is rescaled by a diagonal of powers of two that
+   balances the system matrix (LAPACK ``gebal`` on ``[[A, b], [c, 0]]``, ``b``
+   and ``c`` the row norms of ``B`` and column norms of ``C`` of the pair at
+   hand, SLICOT ``TB01ID``'s idea), and every input column of ``B`` and
+   output row of ``C`` is normalized to the Frobenius norm ``nu`` of the
+   balanced ``A``. A diagonal change of units ``A' = T^-1 A T``,
+   ``B' = T^-1 B S_u``, ``C' = S_y C T`` is undone up to powers of two (the
+   rank conditions are invariant under all three), so the verdicts do not
+   depend on the units. Powers of two scale without rounding.
+2. *The points that matter.* H1: every eigenvalue ``lambda`` of ``A`` with
+   ``|lambda| >= 1 - CIRCLE_BAND``, tested at ``lambda`` itself when it is on
+   or outside the unit circle and at its radial projection ``lambda/|lambda|``
+   (the nearest point of the closed exterior) when it is just inside. H2:
+   every eigenvalue of ``A~`` within ``CIRCLE_BAND`` of the unit circle,
+   tested at its projection on the circle, and ``z = 1`` for the integral
+   form (the integrators of the error system). The zero check: ``z = 1``.
+   Eigenvalues are computed once, in O(n^3); each test is one singular value
+   decomposition without vectors, so the checks cost O(n^3) times the
+   (usually small) number of eigenvalues near or outside the unit circle,
+   where the old Krylov staircase cost one SVD per step, O(n^4).
+3. *The decision.* The assumption fails at a point ``mu`` when the smallest
+   singular value of the balanced PBH matrix (``[A - mu I, B]``,
+   ``[A~ - mu I; C~]`` or ``[A - I, B; C, D]``) is at most
+   ``RANK_TOL * nu``: by Eckart-Young that is exactly when a perturbation of
+   the balanced data of relative size ``RANK_TOL`` makes ``mu`` an
+   uncontrollable mode, an unobservable mode or a zero. See
+   ``RANK_TOL`` and ``CIRCLE_BAND`` for why these values.
 """
 
 from __future__ import annotations
@@ -20,7 +53,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg as sla
 
 from ._validation import FloatArray, check_horizon
 from .augmentation import PreviewProblem, build_problem
@@ -28,9 +60,27 @@ from .errors import DesignError
 from .model import DiscreteSystem
 from .options import Form
 
-__all__ = ["AssumptionCheck", "AssumptionReport", "check_assumptions"]
+__all__ = ["CIRCLE_BAND", "RANK_TOL", "AssumptionCheck", "AssumptionReport", "check_assumptions"]
 
-_UNIT_TOL = 1e-6  # |lambda| within this of 1 counts as on the unit circle
+#: Relative distance to a violating system at which an assumption counts as failed.
+#: Floor: a system that violates the assumption exactly, stored in double precision,
+#: gives a smallest singular value of order ``kappa * n * eps * nu`` after balancing
+#: (backward-stable eigenvalue and SVD routines; ``kappa`` the condition number of the
+#: offending eigenvalue), below 1e-9 for n up to ~1000 and kappa up to ~4e3. Ceiling: a
+#: system within 1e-9 of a violating one has a Riccati solution of size ~1e18 relative,
+#: or a closed-loop pole within ~1e-18 of the unit circle, which no double-precision
+#: solver resolves; the design would fail or be meaningless there anyway.
+RANK_TOL = 1e-9
+
+#: Eigenvalues this close to the unit circle (in modulus) are tested as if they could be
+#: on it: the computed eigenvalues of a Jordan block of size k on the circle are off by
+#: about eps^(1/k) (1.5e-8 for k = 2, 6e-6 for k = 3, 6e-4 for k = 5). The band only
+#: chooses where to test: a mode well inside it but off the circle passes, since its
+#: PBH matrix at the projected point is far from singular.
+CIRCLE_BAND = 1e-3
+
+_BALANCE_SWEEPS = 500  # Osborne sweeps at most (units over 1e+-30 take about 100)
+_MAX_LOG2_SCALE = 300.0  # state scalings within 2^+-300, so the squared weights stay finite
 
 
 @dataclass(frozen=True)
@@ -75,79 +125,245 @@ class AssumptionReport:
                 raise DesignError(f"assumption {c.name} fails: {c.detail}{hint}")
 
 
-def _orth(M: FloatArray, tol: float) -> FloatArray:
-    if M.size == 0:
-        return np.zeros((M.shape[0], 0))
-    u, s, _ = np.linalg.svd(M, full_matrices=False)
-    return u[:, s > tol]
+# ----------------------------------------------------------------------------- scaling
 
 
-def _uncontrollable_modes(A: FloatArray, B: FloatArray) -> FloatArray:
-    """Eigenvalues of A on the complement of the controllable subspace of (A, B).
+def _osborne(
+    W: FloatArray, b2: FloatArray, c2: FloatArray, size2: float = 0.0
+) -> tuple[FloatArray, float, float]:
+    """Balance ``[[A, b], [c', 0]]`` (squared entries ``W``, ``b2``, ``c2``) by a diagonal similarity.
 
-    Built with an orthogonal Krylov staircase, so the rank decisions are made
-    on singular values of [B, AB, ...], not on perturbed eigenvalues.
+    Returns ``(x, x_node, g)``: the state ``i`` is scaled by ``2^x_i``, the
+    input/output node by ``2^x_node``, and ``b`` and ``c`` both by ``2^g``.
+    Osborne's balancing in the 2-norm *without* the diagonal (LAPACK's
+    ``gebal`` counts the diagonal since 3.5, which leaves a dominant-diagonal
+    state in whatever units it came: a decoupled ``x+ = 1.2 x + 1e-12 u``
+    would stay as it is), all indices at once: ``x_k`` moves by an eighth of
+    ``log2(r_k^2 / c_k^2)`` (half the exact move of an isolated index, which
+    keeps the simultaneous update from oscillating). With ``size2 > 0``,
+    ``g`` makes ``|b|^2 + |c|^2 = 2 size2``: the size of ``B C`` is a choice of
+    the input and output units, fixed here by the size of ``A`` (``size2`` is
+    its squared Frobenius norm, diagonal included, which the similarity does not
+    shrink) so that it is unit-free. Stops when every row and column norm agree to 4 % (at most
+    ``_BALANCE_SWEEPS`` sweeps of two matrix-vector products; any diagonal
+    scaling is a similarity, so stopping early costs invariance, never
+    correctness). Indices with a zero row or column keep their scale.
+    """
+    n = W.shape[0]
+    x, xn, g = np.zeros(n), 0.0, 0.0
+    node = bool(np.any(b2 > 0.0) and np.any(c2 > 0.0))
+    for _ in range(_BALANCE_SWEEPS):
+        e, en, G = np.exp2(2.0 * x), 2.0 ** (2.0 * xn), 2.0 ** (2.0 * g)
+        bn, cn = b2 * (en * G / e), c2 * (e * G / en)  # squared balanced entries of b and c
+        col2 = e * (W.T @ (1.0 / e)) + cn
+        row2 = (W @ e) / e + bn
+        live = (col2 > 0.0) & (row2 > 0.0)
+        lr = np.zeros(n)
+        lr[live] = np.log2(row2[live] / col2[live])
+        lrn = float(np.log2(cn.sum() / bn.sum())) if node else 0.0
+        lg = float(np.log2(2.0 * size2 / (bn.sum() + cn.sum()))) if size2 > 0.0 and node else 0.0
+        if max(np.abs(lr).max(initial=0.0), abs(lrn), abs(lg)) < 0.1:
+            break
+        x = np.clip(x + 0.125 * lr, -_MAX_LOG2_SCALE, _MAX_LOG2_SCALE)
+        xn = float(np.clip(xn + 0.125 * lrn, -_MAX_LOG2_SCALE, _MAX_LOG2_SCALE))
+        g = float(np.clip(g + 0.25 * lg, -_MAX_LOG2_SCALE, _MAX_LOG2_SCALE))
+    return x, xn, g
+
+
+def _scaled(A: FloatArray, d: FloatArray) -> FloatArray:
+    """``diag(d)^-1 A diag(d)`` (exact for powers of two)."""
+    return np.asarray(A * (d[None, :] / d[:, None]))
+
+
+def _equal_columns(M: FloatArray) -> FloatArray:
+    """The non-zero columns of ``M``, scaled to a common 2-norm (a change of units).
+
+    The common norm is the geometric mean of theirs, so a single column is
+    left as it is: its size is then fixed with the state's by the balancing.
+    """
+    norms = np.linalg.norm(M, axis=0)
+    keep = norms > 0.0
+    if not np.any(keep):
+        return np.asarray(M[:, keep])
+    common = np.exp(np.mean(np.log(norms[keep])))
+    return np.asarray(M[:, keep] * (common / norms[keep]))
+
+
+@dataclass(frozen=True)
+class _Balanced:
+    """A system without its units: ``A = D^-1 A D``, ``B = D^-1 B S_u``, ``C = S_y C D``.
+
+    ``D`` (powers of two) balances the system matrix ``[[A, B], [C, 0]]``;
+    zero columns of ``B`` and rows of ``C`` are dropped (they carry nothing),
+    the others have comparable norms, and ``|B|^2 + |C|^2 = 2 nu^2`` where
+    ``nu`` is the Frobenius norm of the balanced ``A``.
+    """
+
+    A: FloatArray
+    B: FloatArray
+    C: FloatArray
+    nu: float
+
+
+def _balance(A: FloatArray, B: FloatArray, C: FloatArray) -> _Balanced:
+    """Balance ``(A, B, C)``: first ``A`` alone, then the system matrix with the inputs and outputs.
+
+    The first pass fixes the state units that ``A`` ties together, so that the
+    input columns and output rows can be normalized in units that do not
+    depend on the user's (the relative units of several inputs or outputs);
+    the second ties the rest through ``B`` and ``C``.
     """
     n = A.shape[0]
-    scale = max(float(np.abs(A).max()), float(np.abs(B).max()) if B.size else 0.0, 1e-300)
-    tol = 1e-10 * scale * max(n, 1)
-    V = _orth(B, tol)
-    while 0 < V.shape[1] < n:
-        W = A @ V
-        W = W - V @ (V.T @ W)
-        W = W - V @ (V.T @ W)  # re-orthogonalize once
-        new = _orth(W, tol)
-        if new.shape[1] == 0:
-            break
-        V = _orth(np.hstack([V, new]), tol)
-    if V.shape[1] >= n:
-        return np.zeros(0, dtype=complex)
-    U = sla.null_space(V.T) if V.shape[1] else np.eye(n)
-    return np.linalg.eigvals(U.T @ A @ U)
+    W = A**2
+    np.fill_diagonal(W, 0.0)
+    zero = np.zeros(n)
+    x0, _, _ = _osborne(W, zero, zero)
+    d0 = np.exp2(np.round(x0))
+    A0 = _scaled(A, d0)
+    B0 = _equal_columns(B / d0[:, None])
+    C0 = _equal_columns((C * d0[None, :]).T).T
+    W0 = A0**2
+    np.fill_diagonal(W0, 0.0)
+    size2 = float(np.sum(A0**2)) or 1.0
+    x, xn, g = _osborne(W0, np.sum(B0**2, axis=1), np.sum(C0**2, axis=0), size2)
+    d = np.exp2(np.round(x))
+    Ab = _scaled(A0, d)
+    nu = float(np.linalg.norm(Ab)) or 1.0
+    Bb = B0 / d[:, None] * 2.0 ** (xn + g)
+    Cb = C0 * d[None, :] * 2.0 ** (g - xn)
+    return _Balanced(Ab, Bb, Cb, nu)
+
+
+# ----------------------------------------------------------------------------- PBH tests
+
+
+def _pbh_margins(A: FloatArray, B: FloatArray, nu: float, points: FloatArray) -> FloatArray:
+    """``sigma_min([A - mu I, B]) / nu`` for each ``mu`` in ``points`` (balanced data).
+
+    A value at most :data:`RANK_TOL` means that a perturbation of relative
+    size ``RANK_TOL`` makes ``mu`` an uncontrollable mode of ``(A, B)``
+    (Eckart-Young); for the unobservable modes of ``(C, A)`` pass ``(A', C')``
+    (a matrix and its transpose have the same singular values).
+    """
+    n = A.shape[0]
+    out = np.empty(points.size)
+    for k, mu in enumerate(points):
+        shift = A - mu * np.eye(n) if mu.imag != 0.0 else A - mu.real * np.eye(n)
+        s = np.linalg.svd(np.hstack([shift, B.astype(shift.dtype)]), compute_uv=False)
+        out[k] = float(s[n - 1]) / nu
+    return out
+
+
+def _upper_half(eigs: FloatArray) -> FloatArray:
+    """One of each conjugate pair (the PBH margin of a real pair is the same at both)."""
+    eigs = np.asarray(eigs, dtype=complex)
+    return eigs[eigs.imag >= 0.0]
+
+
+def _with_conjugates(vals: FloatArray) -> FloatArray:
+    vals = np.asarray(vals, dtype=complex)
+    return np.concatenate([vals, np.conj(vals[vals.imag > 0.0])])
 
 
 def _fmt(vals: FloatArray) -> str:
-    return ", ".join(f"{complex(v).real:.4g}{complex(v).imag:+.4g}j" for v in vals)
+    """The values to 4 significant digits of their modulus, each printed once.
+
+    The computed eigenvalues of a Jordan block differ by ~eps^(1/k); shown to
+    four digits they are the one eigenvalue they stand for.
+    """
+    seen: list[str] = []
+    for v in np.asarray(vals, dtype=complex):
+        tiny = 1e-4 * abs(v)
+        re = v.real if abs(v.real) > tiny else 0.0
+        im = v.imag if abs(v.imag) > tiny else 0.0
+        text = f"{re:.4g}{im:+.4g}j"
+        if text not in seen:
+            seen.append(text)
+    return ", ".join(seen)
 
 
-def _h1(A: FloatArray, B: FloatArray) -> AssumptionCheck:
-    modes = _uncontrollable_modes(A, B)
-    bad = modes[np.abs(modes) >= 1.0 - 1e-9]
-    if bad.size:
+def _h1(A: FloatArray, B: FloatArray, C: FloatArray, eigs: FloatArray) -> AssumptionCheck:
+    cand = _upper_half(eigs)
+    cand = cand[np.abs(cand) >= 1.0 - CIRCLE_BAND]
+    radius = np.abs(cand)
+    # on or outside the circle: the eigenvalue itself; just inside: the nearest point of |z| >= 1
+    points = np.where(radius >= 1.0, cand, cand / np.where(radius > 0.0, radius, 1.0))
+    bal = _balance(A, B, C)
+    margins = _pbh_margins(bal.A, bal.B, bal.nu, points)
+    failed = margins <= RANK_TOL
+    if np.any(failed):
         return AssumptionCheck(
             "H1",
             False,
             f"(A, B) is not stabilizable: uncontrollable modes on or outside the unit circle at "
-            f"z = {_fmt(bad)}",
+            f"z = {_fmt(_with_conjugates(cand[failed]))} (PBH margin {margins[failed].min():.2g} "
+            f"<= {RANK_TOL:g} relative)",
             "check B (an actuator missing?) or remove the uncontrollable unstable mode",
         )
     return AssumptionCheck("H1", True, "(A, B) is stabilizable")
 
 
-def _h2(prob: PreviewProblem) -> AssumptionCheck:
+def _h2(prob: PreviewProblem, eigs_A: FloatArray) -> AssumptionCheck:
     Phi, G, Cz, Dz = prob.Phi, prob.G, prob.Cz, prob.Dz
     DtD = Dz.T @ Dz
-    At = Phi - G @ np.linalg.solve(DtD, Dz.T @ Cz)
-    Ct = Cz - Dz @ np.linalg.solve(DtD, Dz.T @ Cz)
-    modes = _uncontrollable_modes(At.T, Ct.T)  # unobservable modes of (Ct, At)
-    bad = modes[np.abs(np.abs(modes) - 1.0) < _UNIT_TOL]
-    if bad.size:
+    cross = Dz.T @ Cz
+    At = Phi - G @ np.linalg.solve(DtD, cross)
+    Ct = Cz - Dz @ np.linalg.solve(DtD, cross)
+    if prob.form == "integral":
+        # Dz' Cz = 0 there, so A~ = Phi = [[I, CA], [0, A]]: eig(A) and the integrators at 1
+        eigs = np.concatenate([np.asarray(eigs_A, dtype=complex), [1.0 + 0.0j]])
+    elif not np.any(cross):
+        eigs = np.asarray(eigs_A, dtype=complex)  # A~ = A
+    else:
+        eigs = np.linalg.eigvals(At)
+    cand = _upper_half(eigs)
+    cand = cand[np.abs(np.abs(cand) - 1.0) <= CIRCLE_BAND]
+    points = np.unique(np.round(cand / np.abs(cand), 15))
+    bal = _balance(At, G, Ct)
+    margins = _pbh_margins(bal.A.T, bal.C.T, bal.nu, points)  # unobservable modes of (C~, A~)
+    failed = margins <= RANK_TOL
+    if np.any(failed):
         return AssumptionCheck(
             "H2",
             False,
             "[A - e^{j theta} I, B; C_z, D_z] loses column rank on the unit circle: modes at "
-            f"z = {_fmt(bad)} are not seen by the weighted output",
+            f"z = {_fmt(_with_conjugates(points[failed]))} are not seen by the weighted output "
+            f"(PBH margin {margins[failed].min():.2g} <= {RANK_TOL:g} relative)",
             "weigh the states that carry these modes (Q on the output, or Qx)",
         )
     return AssumptionCheck("H2", True, "full column rank on the unit circle for the weighted output")
 
 
+def _zero_at_one_margins(sysm: DiscreteSystem) -> tuple[FloatArray, float]:
+    """The singular values of the balanced ``[A - I, B; C, D]`` and its Frobenius norm.
+
+    The system is balanced as for H1; then ``B`` and ``C`` are scaled by a
+    common ``kappa`` to the size of ``A - I`` (``[[X, k B], [k C, k^2 D]]`` is
+    ``diag(I, k) [[X, B], [C, D]] diag(I, k)``, of the same rank).
+    """
+    A, B, C, D = sysm.A, sysm.B, sysm.C, sysm.D
+    n = A.shape[0]
+    if B.size and C.size and np.any(B) and np.any(C) and np.any(D):
+        # D couples the inputs and outputs: keep them whole (no column dropped), scale as a block
+        bal = _Balanced(A, B, C, float(np.linalg.norm(A)) or 1.0)
+    else:
+        bal = _balance(A, B, C)
+        D = np.zeros((bal.C.shape[0], bal.B.shape[1]))
+    X = bal.A - np.eye(n)
+    kappa = (float(np.linalg.norm(X)) or 1.0) / bal.nu
+    M = np.block([[X, kappa * bal.B], [kappa * bal.C, kappa**2 * D]])
+    s = np.linalg.svd(M, compute_uv=False) if M.size else np.zeros(0)
+    # dropped zero rows of C are outputs the rank cannot reach
+    missing = sysm.p - bal.C.shape[0]
+    if missing > 0:
+        s = np.concatenate([s, np.zeros(missing)])
+    return s, float(np.linalg.norm(M))
+
+
 def _zero_at_one(sysm: DiscreteSystem) -> AssumptionCheck:
     n, p = sysm.n, sysm.p
-    M = np.block([[sysm.A - np.eye(n), sysm.B], [sysm.C, sysm.D]])
-    s = np.linalg.svd(M, compute_uv=False)
-    tol = 1e-10 * max(float(s.max()), 1e-300) * max(M.shape)
-    rank = int((s > tol).sum())
+    s, size = _zero_at_one_margins(sysm)
+    rank = int((s > RANK_TOL * size).sum()) if size > 0.0 else 0
     if rank < n + p:
         why = (
             f"fewer inputs (m = {sysm.m}) than outputs (p = {p})"
@@ -167,11 +383,12 @@ def _zero_at_one(sysm: DiscreteSystem) -> AssumptionCheck:
 def assumptions_of(prob: PreviewProblem) -> AssumptionReport:
     """The assumption report for an already built design problem."""
     sysm = prob.system
-    checks = [_h1(sysm.A, sysm.B)]
+    eigs = np.linalg.eigvals(sysm.A) if sysm.n else np.zeros(0, dtype=complex)
+    checks = [_h1(sysm.A, sysm.B, sysm.C, eigs)]
     if prob.form == "integral":
         checks.append(_zero_at_one(sysm))
     if all(c.holds for c in checks):
-        checks.append(_h2(prob))
+        checks.append(_h2(prob, eigs))
     else:
         checks.append(AssumptionCheck("H2", False, "not checked: the core is not stabilizable"))
     checks.append(AssumptionCheck("H3", True, f"preview length h = {prob.horizon} >= 0"))
