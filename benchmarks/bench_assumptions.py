@@ -139,7 +139,8 @@ Target of issue 11: the whole design at most {TARGET} x the DARE; measured
 {worst:.2f} x (random plants). The checks were one SVD per Krylov staircase step (O(n^4)):
 before this change they took 1.69 s of a 2.97 s design against a 1.01 s DARE on this
 machine (ratio 2.9). Now they are one eigenvalue decomposition, two balancings
-(O(n^2) sweeps) and one SVD per eigenvalue on or near the unit circle (and one at z = 1).
+(O(n^2) sweeps) and one SVD per eigenvalue on or near the unit circle (and one at z = 1),
+or, past 12 such points, one Schur form and O(n^2) per point (the orthogonal rows).
 """
     print(f"written to {write_section('assumptions', body)}")
 

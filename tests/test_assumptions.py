@@ -41,3 +41,25 @@ def test_failed_form_is_reported_not_raised() -> None:
     sys = pc.DiscreteSystem(0.5, 1.0, 1.0, 0.3, dt=1)
     rep = pc.check_assumptions(sys, form="integral")
     assert not rep.ok and "strictly proper" in rep.failed[0].detail
+
+
+def test_failure_detail_gives_the_margin_and_the_tolerance() -> None:
+    # diag(0.5, 1.2) with B = e1: the mode 1.2 is exactly uncontrollable, so its PBH matrix
+    # [A - 1.2 I, B] has the zero row [0, 0, 0]: margin exactly 0
+    from previewctl.assumptions import RANK_TOL
+
+    sys = pc.DiscreteSystem(np.diag([0.5, 1.2]), [[1.0], [0.0]], [[1.0, 1.0]], dt=1)
+    detail = pc.check_assumptions(sys, form="plain").failed[0].detail
+    assert "z = 1.2+0j" in detail and f"(PBH margin 0 <= {RANK_TOL:g} relative)" in detail
+
+
+def test_complex_pair_reported_once_each() -> None:
+    # an unstable oscillator 1.1 e^{+-0.5j} that B does not reach: both members named, once
+    th, r = 0.5, 1.1
+    A = np.zeros((3, 3))
+    A[:2, :2] = r * np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])
+    A[2, 2] = 0.3
+    sys = pc.DiscreteSystem(A, [[0.0], [0.0], [1.0]], [[1.0, 0.0, 1.0]], dt=1)
+    detail = pc.check_assumptions(sys, form="plain").failed[0].detail
+    re, im = r * np.cos(th), r * np.sin(th)
+    assert f"z = {re:.4g}+{im:.4g}j, {re:.4g}-{im:.4g}j (PBH" in detail

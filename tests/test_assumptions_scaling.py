@@ -11,6 +11,7 @@ the known answer the design tests compare with.
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -270,6 +271,50 @@ def test_random_plants_agree_with_the_exact_structure() -> None:
         A[-1, :-1] = 0.0  # ...and nothing feeds it: its mode is uncontrollable
         sys_ = in_units(hidden(A, B, rng.standard_normal((1, n)), seed=trial), wide_units(n, 6, seed=trial))
         assert pc.check_assumptions(sys_, form="plain").checks[0].holds is (not bad)
+
+
+def rotations(angles: np.ndarray) -> np.ndarray:
+    A = np.zeros((2 * angles.size, 2 * angles.size))
+    for k, th in enumerate(angles):
+        A[2 * k : 2 * k + 2, 2 * k : 2 * k + 2] = [[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]]
+    return A
+
+
+def test_many_modes_on_the_circle_one_uncontrollable() -> None:
+    # 30 undamped oscillators (60 eigenvalues on the circle: more test points than
+    # _DIRECT_POINTS, so the Schur route decides); B misses the one at e^{+-0.7j}
+    angles = 0.1 * np.arange(1, 31)
+    B = np.random.default_rng(2).standard_normal((60, 1))
+    B[12:14] = 0.0  # the block of angle 0.7
+    sys_ = in_units(hidden(rotations(angles), B, np.ones((1, 60))), wide_units(60, 4))
+    rep = pc.check_assumptions(sys_, form="plain")
+    assert rep.failed[0].name == "H1"
+    assert f"z = {np.cos(0.7):.4g}+{np.sin(0.7):.4g}j" in rep.failed[0].detail
+    assert rep.failed[0].detail.count("j") == 2  # that pair only
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_schur_route_agrees_with_one_svd_per_point(seed: int, monkeypatch: pytest.MonkeyPatch) -> None:
+    # the second, independent route: one SVD per point. The triangular route's value is an
+    # upper bound (inverse iteration) that must agree to a few per cent, and give the same verdicts
+    from previewctl import assumptions
+
+    rng = np.random.default_rng(seed)
+    A = rng.standard_normal((40, 40)) / np.sqrt(40)
+    C = rng.standard_normal((1, 40))
+    points = np.linalg.eigvals(A)[:20].astype(complex)
+    direct = assumptions._pbh_margins(A, C, 1.0, points)
+    monkeypatch.setattr(assumptions, "_DIRECT_POINTS", 0)
+    schur = assumptions._pbh_margins(A, C, 1.0, points)
+    assert np.all(schur >= direct * (1 - 1e-9)) and np.all(schur <= direct * 1.05)
+    for build in (uncontrollable_unstable, oscillator_unseen, zero_at_one):
+        for form in ("plain", "integral"):
+            monkeypatch.setattr(assumptions, "_DIRECT_POINTS", 0)
+            via_schur = str(pc.check_assumptions(build(), form=form))  # type: ignore[arg-type]
+            monkeypatch.setattr(assumptions, "_DIRECT_POINTS", 10**6)
+            via_svd = str(pc.check_assumptions(build(), form=form))  # type: ignore[arg-type]
+            margin = re.compile(r"\(PBH margin [^)]*\)")
+            assert margin.sub("", via_schur) == margin.sub("", via_svd)
 
 
 def test_benchmark_runs_quick() -> None:

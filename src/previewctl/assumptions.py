@@ -20,11 +20,10 @@ Each check is a Popov-Belevitch-Hautus (PBH) rank test at the points that
 matter, made on data that no longer carries the units of the state:
 
 1. *Balancing.* The state is rescaled by a diagonal of powers of two that
-   balances the system matrix (LAPACK ``gebal`` on ``[[A, b], [c, 0]]``, ``b``
-   and ``c`` the row norms of ``B`` and column norms of ``C`` of the pair at
-   hand, SLICOT ``TB01ID``'s idea), and every input column of ``B`` and
-   output row of ``C`` is normalized to the Frobenius norm ``nu`` of the
-   balanced ``A``. A diagonal change of units ``A' = T^-1 A T``,
+   balances the system matrix ``[[A, B], [C, 0]]`` (Osborne's iteration on
+   the off-diagonal entries, first of ``A`` alone, then with one input/output
+   node carrying ``B`` and ``C``, whose common size is tied to the size of
+   ``A``; see ``_osborne``). A diagonal change of units ``A' = T^-1 A T``,
    ``B' = T^-1 B S_u``, ``C' = S_y C T`` is undone up to powers of two (the
    rank conditions are invariant under all three), so the verdicts do not
    depend on the units. Powers of two scale without rounding.
@@ -35,10 +34,10 @@ matter, made on data that no longer carries the units of the state:
    every eigenvalue of ``A~`` within ``CIRCLE_BAND`` of the unit circle,
    tested at its projection on the circle, and ``z = 1`` for the integral
    form (the integrators of the error system). The zero check: ``z = 1``.
-   Eigenvalues are computed once, in O(n^3); each test is one singular value
-   decomposition without vectors, so the checks cost O(n^3) times the
-   (usually small) number of eigenvalues near or outside the unit circle,
-   where the old Krylov staircase cost one SVD per step, O(n^4).
+   Eigenvalues are computed once, in O(n^3); each test is one SVD without
+   vectors, or past ``_DIRECT_POINTS`` points, O(n^2) on one Schur form (see
+   ``_pbh_margins``): O(n^3 + points n^2), where the old Krylov staircase
+   made one SVD per step, O(n^4).
 3. *The decision.* The assumption fails at a point ``mu`` when the smallest
    singular value of the balanced PBH matrix (``[A - mu I, B]``,
    ``[A~ - mu I; C~]`` or ``[A - I, B; C, D]``) is at most
@@ -53,6 +52,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.linalg as sla
 
 from ._validation import FloatArray, check_horizon
 from .augmentation import PreviewProblem, build_problem
@@ -80,6 +80,8 @@ RANK_TOL = 1e-9
 CIRCLE_BAND = 1e-3
 
 _BALANCE_SWEEPS = 500  # Osborne sweeps at most (units over 1e+-30 take about 100)
+_DIRECT_POINTS = 12  # above: one Schur form, then O(n^2) per point (break-even ~ 10 points at n = 200)
+_INVERSE_STEPS = 5  # inverse-iteration steps for the smallest singular value of a triangular factor
 _MAX_LOG2_SCALE = 300.0  # state scalings within 2^+-300, so the squared weights stay finite
 
 
@@ -237,21 +239,67 @@ def _balance(A: FloatArray, B: FloatArray, C: FloatArray) -> _Balanced:
 # ----------------------------------------------------------------------------- PBH tests
 
 
-def _pbh_margins(A: FloatArray, B: FloatArray, nu: float, points: FloatArray) -> FloatArray:
-    """``sigma_min([A - mu I, B]) / nu`` for each ``mu`` in ``points`` (balanced data).
+def _pbh_margins(A: FloatArray, C: FloatArray, nu: float, points: FloatArray) -> FloatArray:
+    """``sigma_min([A - mu I; C]) / nu`` for each ``mu`` in ``points`` (balanced data).
 
     A value at most :data:`RANK_TOL` means that a perturbation of relative
-    size ``RANK_TOL`` makes ``mu`` an uncontrollable mode of ``(A, B)``
-    (Eckart-Young); for the unobservable modes of ``(C, A)`` pass ``(A', C')``
-    (a matrix and its transpose have the same singular values).
+    size ``RANK_TOL`` makes ``mu`` an unobservable mode of ``(C, A)``
+    (Eckart-Young); for the uncontrollable modes of ``(A, B)`` pass
+    ``(A', B')`` (a matrix and its transpose have the same singular values).
+
+    Up to ``_DIRECT_POINTS`` points: one SVD (no vectors) per point. More
+    (many eigenvalues on the circle, or outside it for H1): one complex Schur
+    form ``A = Z T Z^H`` first, then per point the triangular factor of
+    ``[T - mu I; C Z]`` (LAPACK ``tpqrt``, O(n^2 p)) and its smallest singular
+    value by inverse iteration (``_smallest_singular_value``), so the whole
+    test costs O(n^3 + points n^2) instead of O(points n^3).
     """
     n = A.shape[0]
     out = np.empty(points.size)
+    if points.size <= _DIRECT_POINTS:
+        for k, mu in enumerate(points):
+            shift = A - mu * np.eye(n) if mu.imag != 0.0 else A - mu.real * np.eye(n)
+            s = np.linalg.svd(np.vstack([shift, C.astype(shift.dtype)]), compute_uv=False)
+            out[k] = float(s[n - 1]) / nu
+        return out
+    T, Z = sla.schur(A, output="complex")
+    CZ = np.asarray(C @ Z, dtype=complex)
+    rows = np.arange(n)
     for k, mu in enumerate(points):
-        shift = A - mu * np.eye(n) if mu.imag != 0.0 else A - mu.real * np.eye(n)
-        s = np.linalg.svd(np.hstack([shift, B.astype(shift.dtype)]), compute_uv=False)
-        out[k] = float(s[n - 1]) / nu
+        R0 = T.copy()
+        R0[rows, rows] -= mu
+        if CZ.shape[0]:
+            R0, _, _, info = sla.lapack.ztpqrt(0, 1, R0, CZ)
+            if info != 0:  # pragma: no cover - LAPACK argument error
+                raise RuntimeError(f"ztpqrt failed with info = {info}")
+        out[k] = _smallest_singular_value(np.triu(R0)) / nu
     return out
+
+
+def _smallest_singular_value(R: FloatArray) -> float:
+    """The smallest singular value of the upper triangular ``R``, from above.
+
+    Inverse iteration on ``R^H R`` (``_INVERSE_STEPS`` steps, two triangular
+    solves each) from a fixed pseudo-random start; the result ``|R x|`` with
+    ``|x| = 1`` is never below the true value, and converges to it at the rate
+    ``(sigma_min / sigma_2)^2`` per step: immediately for the rank-deficient
+    matrices the test is there to catch (``sigma_min`` ~ eps), to within a
+    few per cent otherwise.
+    """
+    n = R.shape[0]
+    if np.any(np.diag(R) == 0.0):
+        return 0.0
+    start = np.random.default_rng(0).standard_normal(n)
+    x: FloatArray = (start / np.linalg.norm(start)).astype(complex)
+    for _ in range(_INVERSE_STEPS):
+        y = sla.solve_triangular(R, x, trans="C", check_finite=False)
+        y /= np.linalg.norm(y)
+        x = sla.solve_triangular(R, y, check_finite=False)
+        norm = np.linalg.norm(x)
+        if not np.isfinite(norm):
+            return 0.0
+        x /= norm
+    return float(np.linalg.norm(R @ x))
 
 
 def _upper_half(eigs: FloatArray) -> FloatArray:
@@ -289,7 +337,7 @@ def _h1(A: FloatArray, B: FloatArray, C: FloatArray, eigs: FloatArray) -> Assump
     # on or outside the circle: the eigenvalue itself; just inside: the nearest point of |z| >= 1
     points = np.where(radius >= 1.0, cand, cand / np.where(radius > 0.0, radius, 1.0))
     bal = _balance(A, B, C)
-    margins = _pbh_margins(bal.A, bal.B, bal.nu, points)
+    margins = _pbh_margins(bal.A.T, bal.B.T, bal.nu, points)  # uncontrollable modes
     failed = margins <= RANK_TOL
     if np.any(failed):
         return AssumptionCheck(
@@ -320,7 +368,7 @@ def _h2(prob: PreviewProblem, eigs_A: FloatArray) -> AssumptionCheck:
     cand = cand[np.abs(np.abs(cand) - 1.0) <= CIRCLE_BAND]
     points = np.unique(np.round(cand / np.abs(cand), 15))
     bal = _balance(At, G, Ct)
-    margins = _pbh_margins(bal.A.T, bal.C.T, bal.nu, points)  # unobservable modes of (C~, A~)
+    margins = _pbh_margins(bal.A, bal.C, bal.nu, points)  # unobservable modes of (C~, A~)
     failed = margins <= RANK_TOL
     if np.any(failed):
         return AssumptionCheck(
