@@ -50,6 +50,7 @@ SERVO_UNITS = {
         1e-6,
         1e6,
     ),
+    "extreme: states over 100 decades (entries of A' up to 1e100)": (np.diag([1e-50, 1.0, 1e50, 1.0]), 1.0, 1.0),
 }
 
 

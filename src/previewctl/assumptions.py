@@ -82,7 +82,7 @@ CIRCLE_BAND = 1e-3
 _BALANCE_SWEEPS = 500  # Osborne sweeps at most (units over 1e+-30 take about 100)
 _DIRECT_POINTS = 12  # above: one Schur form, then O(n^2) per point (break-even ~ 10 points at n = 200)
 _INVERSE_STEPS = 5  # inverse-iteration steps for the smallest singular value of a triangular factor
-_MAX_LOG2_SCALE = 300.0  # state scalings within 2^+-300, so the squared weights stay finite
+_MAX_LOG2_SCALE = 250.0  # each index within 2^+-250 (1e+-75): the log2 sums stay above underflow
 
 
 @dataclass(frozen=True)
@@ -153,23 +153,45 @@ def _osborne(
     """
     n = W.shape[0]
     x, xn, g = np.zeros(n), 0.0, 0.0
+    with np.errstate(divide="ignore"):
+        lb, lc = np.log2(b2), np.log2(c2)  # -inf for a zero row of B / column of C
     node = bool(np.any(b2 > 0.0) and np.any(c2 > 0.0))
     for _ in range(_BALANCE_SWEEPS):
-        e, en, G = np.exp2(2.0 * x), 2.0 ** (2.0 * xn), 2.0 ** (2.0 * g)
-        bn, cn = b2 * (en * G / e), c2 * (e * G / en)  # squared balanced entries of b and c
-        col2 = e * (W.T @ (1.0 / e)) + cn
-        row2 = (W @ e) / e + bn
-        live = (col2 > 0.0) & (row2 > 0.0)
+        # in log2, each product formed as 2^(exponent - its max): no overflow at any scale
+        lbn = lb + 2.0 * (xn + g - x)  # squared balanced entries of b ...
+        lcn = lc + 2.0 * (g - xn + x)  # ... and of c
+        col2 = _log2_sum_rows(W.T, -2.0 * x) + 2.0 * x  # column norms^2 of the A part
+        row2 = _log2_sum_rows(W, 2.0 * x) - 2.0 * x
+        col2, row2 = np.logaddexp2(col2, lcn), np.logaddexp2(row2, lbn)
+        live = np.isfinite(col2) & np.isfinite(row2)
         lr = np.zeros(n)
-        lr[live] = np.log2(row2[live] / col2[live])
-        lrn = float(np.log2(cn.sum() / bn.sum())) if node else 0.0
-        lg = float(np.log2(2.0 * size2 / (bn.sum() + cn.sum()))) if size2 > 0.0 and node else 0.0
-        if max(np.abs(lr).max(initial=0.0), abs(lrn), abs(lg)) < 0.1:
+        lr[live] = row2[live] - col2[live]
+        lrn = lgn = 0.0
+        if node:
+            sb, sc = _log2_sum(lbn), _log2_sum(lcn)
+            lrn = sc - sb
+            lgn = float(np.log2(2.0 * size2)) - float(np.logaddexp2(sb, sc)) if size2 > 0.0 else 0.0
+        if max(np.abs(lr).max(initial=0.0), abs(lrn), abs(lgn)) < 0.1:
             break
         x = np.clip(x + 0.125 * lr, -_MAX_LOG2_SCALE, _MAX_LOG2_SCALE)
         xn = float(np.clip(xn + 0.125 * lrn, -_MAX_LOG2_SCALE, _MAX_LOG2_SCALE))
-        g = float(np.clip(g + 0.25 * lg, -_MAX_LOG2_SCALE, _MAX_LOG2_SCALE))
+        g = float(np.clip(g + 0.25 * lgn, -_MAX_LOG2_SCALE, _MAX_LOG2_SCALE))
     return x, xn, g
+
+
+def _log2_sum(v: FloatArray) -> float:
+    """``log2(sum(2^v))`` without overflow (-inf for an empty or all -inf ``v``)."""
+    top = float(np.max(v, initial=-np.inf))
+    if not np.isfinite(top):
+        return -np.inf
+    return top + float(np.log2(np.sum(np.exp2(v - top))))
+
+
+def _log2_sum_rows(W: FloatArray, v: FloatArray) -> FloatArray:
+    """``log2(W @ 2^v)`` for ``W >= 0`` without overflow (-inf for a zero row)."""
+    top = float(np.max(v, initial=0.0))
+    with np.errstate(divide="ignore"):
+        return np.asarray(np.log2(W @ np.exp2(v - top)) + top)
 
 
 def _scaled(A: FloatArray, d: FloatArray) -> FloatArray:
@@ -211,29 +233,52 @@ def _balance(A: FloatArray, B: FloatArray, C: FloatArray) -> _Balanced:
     """Balance ``(A, B, C)``: first ``A`` alone, then the system matrix with the inputs and outputs.
 
     The first pass fixes the state units that ``A`` ties together, so that the
-    input columns and output rows can be normalized in units that do not
+    input columns and output rows can be compared in units that do not
     depend on the user's (the relative units of several inputs or outputs);
-    the second ties the rest through ``B`` and ``C``.
+    the second ties the rest through ``B`` and ``C``. The squared entries are
+    formed after dividing by a common factor (``_middle``, which changes no
+    balancing) so that they stay inside the double range.
     """
     n = A.shape[0]
-    W = A**2
-    np.fill_diagonal(W, 0.0)
     zero = np.zeros(n)
-    x0, _, _ = _osborne(W, zero, zero)
+    x0, _, _ = _osborne(_off_diagonal_squares(A, _middle(A)), zero, zero)
     d0 = np.exp2(np.round(x0))
     A0 = _scaled(A, d0)
+    if not np.all(np.isfinite(A0)):  # pragma: no cover - a scaling past the overflow threshold
+        d0, A0 = np.ones(n), A
     B0 = _equal_columns(B / d0[:, None])
     C0 = _equal_columns((C * d0[None, :]).T).T
-    W0 = A0**2
-    np.fill_diagonal(W0, 0.0)
-    size2 = float(np.sum(A0**2)) or 1.0
-    x, xn, g = _osborne(W0, np.sum(B0**2, axis=1), np.sum(C0**2, axis=0), size2)
+    a0, b0, c0 = _middle(A0), _middle(B0), _middle(C0)
+    size2 = float(np.sum((A0 / a0) ** 2))
+    x, xn, g = _osborne(
+        _off_diagonal_squares(A0, a0), np.sum((B0 / b0) ** 2, axis=1), np.sum((C0 / c0) ** 2, axis=0), size2
+    )
     d = np.exp2(np.round(x))
     Ab = _scaled(A0, d)
+    if not np.all(np.isfinite(Ab)):  # pragma: no cover - as above
+        d, Ab = np.ones(n), A0
     nu = float(np.linalg.norm(Ab)) or 1.0
-    Bb = B0 / d[:, None] * 2.0 ** (xn + g)
-    Cb = C0 * d[None, :] * 2.0 ** (g - xn)
+    Bb = (B0 / b0) / d[:, None] * (2.0 ** (xn + g) * a0)
+    Cb = (C0 / c0) * d[None, :] * (2.0 ** (g - xn) * a0)
     return _Balanced(Ab, Bb, Cb, nu)
+
+
+def _middle(M: FloatArray) -> float:
+    """The geometric mean of the largest and smallest non-zero ``|M_ij|`` (1 for ``M = 0``).
+
+    Dividing by it before squaring keeps entries spread over up to 1e+-154
+    around it inside the double range (dividing by the largest would let the
+    small ones underflow, which would hide them from the balancing).
+    """
+    mags = np.abs(M[M != 0.0])
+    return float(np.sqrt(mags.max() * mags.min())) if mags.size else 1.0
+
+
+def _off_diagonal_squares(A: FloatArray, scale: float) -> FloatArray:
+    """The squared entries of ``A / scale`` with a zero diagonal (Osborne's weights)."""
+    W = (A / scale) ** 2
+    np.fill_diagonal(W, 0.0)
+    return np.asarray(W)
 
 
 # ----------------------------------------------------------------------------- PBH tests
