@@ -67,6 +67,20 @@ def test_servo_in_other_units_gets_the_original_report(form: str, units: str) ->
     assert str(scaled) == str(original)
 
 
+@pytest.mark.parametrize("form", ["integral", "plain"])
+def test_helicopter_with_each_input_and_output_in_its_own_units(form: str) -> None:
+    # two inputs and two outputs, each in other units, states over 12 decades: the same plant,
+    # so the original report (all ok) is the known answer
+    heli = pc.models.helicopter()
+    T = wide_units(heli.n, 6, seed=1)
+    Ti = np.linalg.inv(T)
+    Su, Sy = np.array([1e-4, 1e3]), np.array([[1e5], [1e-2]])
+    other = pc.DiscreteSystem(Ti @ heli.A @ T, Ti @ heli.B * Su, Sy * (heli.C @ T), dt=heli.dt)
+    original = pc.check_assumptions(heli, Q=1, R=1, horizon=5, form=form)  # type: ignore[arg-type]
+    assert original.ok
+    assert str(pc.check_assumptions(other, Q=1, R=1, horizon=5, form=form)) == str(original)  # type: ignore[arg-type]
+
+
 @pytest.mark.parametrize("units", ["issue's units diag(1e-3, 1, 1e3, 1)", "state x 1e8", "input x 1e8"])
 def test_servo_in_other_units_designs_the_transformed_gains(units: str) -> None:
     # LQ integral design: with x = T x' and u = Su u', the cost (Q on e, R on du) is the same
