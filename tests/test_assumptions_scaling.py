@@ -341,3 +341,21 @@ def test_benchmark_runs_quick() -> None:
     )
     assert proc.returncode == 0, proc.stderr
     assert "| checks alone |" in proc.stdout
+
+
+@pytest.mark.parametrize("T", [np.eye(3), np.diag([1e-5, 1e3, 1e6])], ids=["as built", "other units"])
+def test_feedthrough_plant_h2_uses_the_shifted_matrix(T: np.ndarray) -> None:
+    # plain form with D != 0: A~ = A - B (Dz'Dz)^-1 Dz'Cz differs from A (its own eigenvalues).
+    # The oscillator e^{+-0.3j} feeds nothing the output sees: unobservable in z whatever D is;
+    # once C sees it, H2 holds
+    th = 0.3
+    A = np.zeros((3, 3))
+    A[:2, :2] = [[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]]
+    A[2, 2] = 0.5
+    B, D = np.array([[1.0], [0.0], [1.0]]), np.array([[0.5]])
+    Ti = np.linalg.inv(T)
+    blind = pc.DiscreteSystem(Ti @ A @ T, Ti @ B, np.array([[0.0, 0.0, 1.0]]) @ T, D, dt=1)
+    rep = pc.check_assumptions(blind, form="plain")
+    assert rep.failed[0].name == "H2" and "z = 0.9553+0.2955j" in rep.failed[0].detail
+    seeing = pc.DiscreteSystem(Ti @ A @ T, Ti @ B, np.array([[1.0, 0.0, 1.0]]) @ T, D, dt=1)
+    assert pc.check_assumptions(seeing, form="plain").ok
