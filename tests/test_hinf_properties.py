@@ -12,14 +12,20 @@ existence test it bisects on.
 from __future__ import annotations
 
 import itertools
+from functools import partial
 
 import numpy as np
 import pytest
 from _helpers import full_gain, random_system
+from hypothesis import HealthCheck, assume, event, given, settings
+from hypothesis import strategies as st
 
 import previewctl as pc
 from previewctl.augmentation import build_problem
+from previewctl.design import preview
 from previewctl.design.riccati import riccati_residual
+from previewctl.design.solution import Infeasible
+from previewctl.design.structured import structured_hinf
 
 
 def closed_loop_peak_gain(sys: pc.DiscreteSystem, ctrl: pc.PreviewController, **kw: object) -> float:
@@ -114,3 +120,73 @@ def test_eq9_gain_is_the_saddle_point_gain(servo: pc.DiscreteSystem) -> None:
     Y = Bb.T @ P @ aug.F + np.vstack([aug.D.T @ aug.H, np.zeros((1, P.shape[0]))])
     K_saddle = -np.linalg.solve(V, Y)[:1]
     np.testing.assert_allclose(full_gain(ctrl), K_saddle, rtol=1e-9, atol=1e-12)
+
+
+# -- the converged level recursion against the full one, on random plants and gammas ----------------
+
+
+@st.composite
+def long_problems(draw: st.DrawFn) -> tuple[pc.DiscreteSystem, dict]:
+    seed = draw(st.integers(0, 10_000))
+    n = draw(st.integers(1, 4))
+    m = draw(st.integers(1, 2))
+    p = draw(st.integers(1, m))
+    form = draw(st.sampled_from(["plain", "integral"]))
+    h = draw(st.integers(40, 400))
+    radius = draw(st.floats(0.3, 1.2))
+    sys = random_system(seed, n, m, p, radius=radius)
+    return sys, {"Q": draw(st.floats(0.1, 10.0)), "R": draw(st.floats(0.05, 5.0)), "horizon": h, "form": form}
+
+
+# derandomized: the same examples on every run
+@settings(max_examples=40, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
+@given(long_problems(), st.floats(0.9, 3.0))
+def test_property_converged_recursion_equals_full(problem: tuple, factor: float) -> None:
+    # second route: the same recursion over every level (converge=False). Same feasibility answer at
+    # every gamma, including infeasible ones (factor < 1); where feasible the same gains, P blocks and
+    # W to 1e-10 (the test's bound is 1e-12 on every replaced level)
+    sys, kw = problem
+    assume(pc.check_assumptions(sys, **kw).ok)
+    try:
+        lq = pc.design_preview(sys, **kw)
+    except pc.DesignError:
+        assume(False)
+        raise
+    assume(np.abs(lq.K_core).max() < 1e4)
+    prob = build_problem(sys, **kw)
+    g = factor * pc.minimal_gamma(sys, **kw)
+    outcomes = []
+    for conv in (True, False):
+        try:
+            outcomes.append(structured_hinf(prob, g, converge=conv))
+        except Infeasible as exc:
+            outcomes.append(exc.condition)
+    short, full = outcomes
+    event("shortcut taken" if not isinstance(short, str) and short.levels is not None else "all levels")
+    if isinstance(full, str):
+        assert short == full
+        return
+    assert not isinstance(short, str)
+    for name in ("K", "P_core", "P_cross", "W"):
+        a, b = getattr(short, name), getattr(full, name)
+        assert np.abs(a - b).max() <= 1e-10 * max(np.abs(b).max(), 1e-300), name
+
+
+@settings(max_examples=10, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
+@given(long_problems())
+def test_property_minimal_gamma_unchanged(problem: tuple) -> None:
+    # the bisection sees the same feasibility answers with and without the shortcut
+    sys, kw = problem
+    assume(pc.check_assumptions(sys, **kw).ok)
+    try:
+        g_short = pc.minimal_gamma(sys, rtol=1e-6, **kw)
+    except pc.DesignError:
+        assume(False)
+        raise
+    orig = preview.structured_hinf
+    preview.structured_hinf = partial(structured_hinf, converge=False)  # type: ignore[assignment]
+    try:
+        g_full = pc.minimal_gamma(sys, rtol=1e-6, **kw)
+    finally:
+        preview.structured_hinf = orig
+    assert g_short == g_full

@@ -73,6 +73,9 @@ class GainSolution:
     P_full: FloatArray | None = None
     route: str = "structured"
     """Which computation produced the gains: ``structured`` or ``augmented``."""
+    levels: int | None = None
+    """Structured H-infinity only: the levels the recursion ran before the LQ limit
+    took over (see :mod:`previewctl.design.convergence`); ``None`` when it ran all."""
 
     @property
     def K(self) -> FloatArray:

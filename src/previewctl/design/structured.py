@@ -51,6 +51,16 @@ rank-``q`` downdate per level:
     D_{j} = D_{j-1} - T_{j-1}^T G R_{b,j}^{-1} G^T T_{j-1},\\quad
     T_j = A_{c,j}^T T_{j-1},\\; T_1 = N_0^{(1)}.
 
+The levels converge to the stabilizing LQ solution (each is one LQ Riccati
+step), and from there on every level is the LQ one. The recursion therefore
+stops at the first level ``c`` at which the test of
+:mod:`previewctl.design.convergence` proves every later level within
+``LEVEL_RTOL ||X||`` of the limit, and finishes in closed form: the top
+gains and cross blocks are the LQ block recursion, the rest are the ``c``
+bottom vectors times one power of the LQ closed loop, and ``W`` adds a
+Stein sum by doubling. Cost: ``c`` levels (the servo: 134-190) plus
+``O(sqrt L)`` small products, instead of ``L`` levels.
+
 The existence conditions of eq (8)-(9) are then checked on this data: ``X_0``
 stabilizing (which makes ``P`` stabilizing), ``W > 0``, and ``Phi + G K_X``
 stable (with ``W > 0`` the Lyapunov identity ``P - A_cl' P A_cl >= 0`` makes
@@ -64,10 +74,24 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from scipy.linalg import lapack
 
+from .._validation import FloatArray
 from ..augmentation import PreviewProblem
+from .convergence import (
+    LEVEL_RTOL,
+    START_RTOL,
+    LevelLimit,
+    certified_stable,
+    level_bound,
+    limit_of,
+    powers_applied,
+    stein_sum,
+    w_tail_bound,
+)
 from .riccati import RESIDUAL_TOL, RiccatiSolution, solve_dare
 from .solution import (
+    DEFINITE_TOL,
     STABILITY_MARGIN,
     GainSolution,
     Infeasible,
@@ -76,6 +100,8 @@ from .solution import (
 )
 
 __all__ = ["structured_hinf", "structured_lq"]
+
+_posv = lapack.dposv
 
 
 def structured_lq(prob: PreviewProblem) -> GainSolution:
@@ -151,9 +177,17 @@ def core_game(prob: PreviewProblem, gamma: float) -> RiccatiSolution:
     return sol
 
 
-def structured_hinf(prob: PreviewProblem, gamma: float, *, gains: bool = True) -> GainSolution:
-    """H-infinity preview gains by the level recursion of the module docstring."""
-    Phi, G, Psi, Cz, Dz, Hs, L = prob.Phi, prob.G, prob.Psi, prob.Cz, prob.Dz, prob.Hs, prob.L
+def structured_hinf(
+    prob: PreviewProblem, gamma: float, *, gains: bool = True, converge: bool = True
+) -> GainSolution:
+    """H-infinity preview gains by the level recursion of the module docstring.
+
+    With ``converge=True`` the recursion stops at the first level allowed by
+    the test of :mod:`previewctl.design.convergence` and finishes with the LQ
+    block recursion and a closed-form tail; ``converge=False`` runs all ``L``
+    levels (the reference of the tests).
+    """
+    Phi, G, Psi, Hs, L = prob.Phi, prob.G, prob.Psi, prob.Hs, prob.L
     m, N0, q = G.shape[1], Phi.shape[0], Psi.shape[1]
     sol0 = core_game(prob, gamma)
     X0 = sol0.X
@@ -176,38 +210,206 @@ def structured_hinf(prob: PreviewProblem, gamma: float, *, gains: bool = True) -
             game_radius=sol0.radius,
             residual=sol0.residual,
         )
+    lv = _Levels(prob, X0, g2, converge)
+    if lv.limit is not None:
+        short = _assemble_converged(prob, lv, g2, gains)
+        if short is not None:
+            K_core, K_slots, P_core, P_cross, W, poles = short
+            return GainSolution(
+                K_core=K_core,
+                K_slots=K_slots,
+                P_core=P_core,
+                P_cross=P_cross,
+                W=W,
+                closed_loop_poles=poles,
+                game_radius=sol0.radius,
+                residual=sol0.residual,
+                levels=lv.stop,
+            )
+        # the shortened checks could not decide: run every level
+        lv = _Levels(prob, X0, g2, converge=False)
+    return _assemble_full(prob, lv, g2, gains, sol0)
 
-    DzCz, DzHs, DzDz = Dz.T @ Cz, Dz.T @ Hs, Dz.T @ Dz
-    CzCz = Cz.T @ Cz
-    Acs = np.empty((L, N0, N0))  # A_{c,j}, j = 1..L
-    n0s = np.empty((L, N0, q))  # N^(j)_0
-    X = X0
-    D = T = np.zeros((0, 0))
-    for j in range(L):
-        Rb = DzDz + G.T @ X @ G
-        Yx = G.T @ X @ Phi + DzCz
-        Ys = G.T @ X @ Psi + DzHs
-        RbYx = np.linalg.solve(Rb, Yx)
-        Kx = -RbYx
-        Ac = Phi + G @ Kx
-        n0 = Ac.T @ X @ Psi + (Cz + Dz @ Kx).T @ Hs
-        if j == 0:
-            # the s_0 block of U^(1): the u-minimized core game block minus gamma^2
-            D = Hs.T @ Hs - g2 * np.eye(q) + Psi.T @ X @ Psi - Ys.T @ np.linalg.solve(Rb, Ys)
-            T = n0
+
+def _spd_inverse(Rb: FloatArray, Im: FloatArray) -> FloatArray:
+    """``Rb^{-1}`` by Cholesky (LAPACK ``posv``, a fraction of ``np.linalg.solve``'s call cost)."""
+    inv, info = _posv(Rb, Im)[1:]
+    if info == 0:
+        return inv
+    return np.linalg.solve(Rb, Im)  # not positive definite: as the plain solve would
+
+
+class _Levels:
+    """The levels ``j = 0 .. c-1`` of the recursion (``c = L`` unless it converged).
+
+    ``Acs[j] = A_{c,j}``, ``n0s[j] = N_0^{(j)}``; ``D = -W_c`` and ``T = T_c`` (the
+    cross block of the last sample at level ``c``); ``X = X_c``, ``X_prev =
+    X_{c-1}``; ``limit`` is set when the recursion stopped at ``c = stop < L``
+    by the convergence test, with ``beta`` its bound.
+    """
+
+    def __init__(self, prob: PreviewProblem, X0: FloatArray, g2: float, converge: bool) -> None:
+        Phi, G, Psi, Cz, Dz, Hs, L = prob.Phi, prob.G, prob.Psi, prob.Cz, prob.Dz, prob.Hs, prob.L
+        m, N0, q = G.shape[1], Phi.shape[0], Psi.shape[1]
+        # one product gives every block a level needs:
+        # H = [G Phi Psi]' X [G Phi Psi] + [Dz Cz Hs]' [Dz Cz Hs]
+        Bc = np.hstack([G, Phi, Psi])
+        Ec = np.hstack([Dz, Cz, Hs])
+        EcE = Ec.T @ Ec
+        g2I = g2 * np.eye(q)
+        iu, ix, i_s = slice(0, m), slice(m, m + N0), slice(m + N0, m + N0 + q)
+        self.Acs: list[FloatArray] = []
+        self.n0s: list[FloatArray] = []
+        self.limit: LevelLimit | None = None
+        self.beta = math.inf
+        self.stop = L
+        self._next_check = 0
+        searching = converge and L > 1
+        start2 = START_RTOL**2
+        X = X_prev = X0
+        D = T = np.zeros((0, 0))
+        BcT, GT = Bc.T, G.T
+        Im = np.eye(m)
+        for j in range(L):
+            H = BcT @ X @ Bc + EcE
+            Rb, Yx, Ys = H[iu, iu], H[iu, ix], H[iu, i_s]
+            RbI = _spd_inverse(Rb, Im)
+            RbYx = RbI @ Yx  # = -K_x
+            Ac = Phi - G @ RbYx
+            # N_0 = Ac' X Psi + (Cz + Dz Kx)' Hs = Phi' X Psi + Cz' Hs + Kx' (G' X Psi + Dz' Hs)
+            n0 = H[ix, i_s] - RbYx.T @ Ys
+            if j == 0:
+                # the s_0 block of U^(1): the u-minimized core game block minus gamma^2
+                D = H[i_s, i_s] - g2I - Ys.T @ RbI @ Ys
+                T = n0
+            else:
+                v = GT @ T
+                D = D - v.T @ RbI @ v
+                T = Ac.T @ T
+            self.Acs.append(Ac)
+            self.n0s.append(n0)
+            if j == L - 1:
+                self.Rb_top, self.Kx_top, self.Ys_top = Rb, -RbYx, Ys
+            # X_{j+1} = LQ Riccati map of X_j
+            X_prev = X
+            X = H[ix, ix] - Yx.T @ RbYx
+            X += X.T
+            X *= 0.5
+            c = j + 1  # the level just reached; D = -W_c, T = T_c
+            if searching and c < L:
+                if self.limit is None and j % 4 == 0:
+                    dX = X - X_prev
+                    if np.vdot(dX, dX) <= start2 * np.vdot(X, X):
+                        # the bound falls geometrically: reaching LEVEL_RTOL takes about as many
+                        # levels again as reaching START_RTOL did; when fewer remain, stopping
+                        # early cannot pay for finding the limit (a cost rule, not an accuracy one)
+                        lim = limit_of(prob, X) if L - c >= c else None
+                        if lim is None:
+                            searching = False  # no (trusted) limit: run every level
+                        else:
+                            self.limit = lim
+                if self.limit is not None and self._converged(c, X, D):
+                    self.stop = c
+                    break
         else:
-            v = G.T @ T
-            D = D - v.T @ np.linalg.solve(Rb, v)
-            T = Ac.T @ T
-        Acs[j], n0s[j] = Ac, n0
-        if j == L - 1:
-            Rb_top, Kx_top, Ys_top = Rb, Kx, Ys
-        # X_{j+1} = LQ Riccati map of X_j
-        X = Phi.T @ X @ Phi + CzCz - Yx.T @ RbYx
-        X = 0.5 * (X + X.T)
-    W = -0.5 * (D + D.T)
+            self.limit = None
+        self.X, self.X_prev, self.D, self.T = X, X_prev, D, T
+
+    def _converged(self, c: int, X: FloatArray, D: FloatArray) -> bool:
+        lim = self.limit
+        assert lim is not None
+        # cheap screen first: the bound is at least ||Delta||_F min(1, cond Z / sqrt(N0))
+        dX = X - lim.X
+        if float(np.vdot(dX, dX)) * lim.screen**2 > (LEVEL_RTOL * lim.x_norm) ** 2:
+            return False
+        if c < self._next_check:
+            return False
+        beta = level_bound(lim, X)
+        if beta > LEVEL_RTOL * lim.x_norm:
+            # the levels approach the limit about as rho(A)^2 per level: do not look again
+            # before the bound can have reached the tolerance (a cost rule; stopping later
+            # than the first passing level is always allowed)
+            rate = -2.0 * math.log(max(lim.radius, 1e-3))
+            self._next_check = c + max(1, int(math.log(beta / (LEVEL_RTOL * lim.x_norm)) / rate))
+            return False
+        # Delta_c >= 0 (which the bound needs) holds when W_c > 0
+        if float(np.linalg.eigvalsh(-0.5 * (D + D.T)).min()) <= 0.0:
+            return False
+        self.beta = beta
+        return True
+
+
+Assembled = tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]
+
+
+def _assemble_converged(prob: PreviewProblem, lv: _Levels, g2: float, gains: bool) -> Assembled | None:
+    """Gains, blocks and W when the levels ``c .. L-1`` are the LQ limit; ``None`` if undecided.
+
+    With ``A``, ``K``, ``Rb``, ``N = A' X Psi + (Cz + Dz K)' Hs`` the limit's data and
+    ``V_i = A_{c,c-1}' ... A_{c,i+1}' N_0^{(i)}`` (``i < c``, independent of ``L``):
+
+    * ``P_cross[k] = A'^k N`` (``k <= L-1-c``), ``P_cross[L-1-i] = A'^{L-c} V_i``;
+    * ``K_slots[0] = -Rb^{-1} (G' X Psi + Dz' Hs)``, ``K_slots[k+1] = -Rb^{-1} G' A'^k N``
+      (``k <= L-2-c``), ``K_slots[L-1-i] = -Rb^{-1} G' A'^{L-1-c} V_i``;
+    * ``W = W_c + T_c' S_{L-c} T_c``, ``S_n = sum_{i<n} A^i G Rb^{-1} G' A'^i``.
+    """
+    lim = lv.limit
+    assert lim is not None
+    Phi, G, Psi, Cz, Dz, Hs, L = prob.Phi, prob.G, prob.Psi, prob.Cz, prob.Dz, prob.Hs, prob.L
+    m, N0, q = G.shape[1], Phi.shape[0], Psi.shape[1]
+    c = lv.stop
+    A, Rb, X = lim.A, lim.Rb, lim.X
+    # the existence conditions, decided as the full recursion would decide them
+    if not certified_stable(lim, lv.beta):
+        return None
+    RbG = np.linalg.solve(Rb, G.T)
+    S, _ = stein_sum(A, G @ RbG, L - c)
+    Wc = -0.5 * (lv.D + lv.D.T)
+    T = lv.T
+    W = Wc + T.T @ S @ T
+    W = 0.5 * (W + W.T)
+    e_w = w_tail_bound(lim, T, lv.X_prev, float(np.linalg.eigvalsh(Wc).max()))
+    if e_w is None:
+        return None
+    margin = float(np.linalg.eigvalsh(W).min()) - DEFINITE_TOL * g2
+    if margin <= e_w:
+        if margin > -e_w:
+            return None  # within the bound of the threshold: let the full recursion decide
+        check_w(W, g2)  # raises: the full W is below the threshold too
+    K_slots = np.empty((L, m, q))
+    P_cross = np.empty((L, N0, q))
+    if gains:
+        AT = A.T
+        N = AT @ X @ Psi + (Cz + Dz @ lim.K).T @ Hs
+        # the LQ part: P_cross[k] = A'^k N, k = 0 .. L-1-c
+        powers_applied(AT, N, L - c, P_cross)
+        K_slots[0] = -np.linalg.solve(Rb, G.T @ X @ Psi + Dz.T @ Hs)
+        K_slots[1 : L - c] = -np.einsum("mn,jnq->jmq", RbG, P_cross[: L - 1 - c])
+        # the tail: V_i for i = c-1 .. 0, then one power of A' for all of them
+        V = np.empty((c, N0, q))
+        Bm = np.eye(N0)
+        for i in range(c - 1, -1, -1):
+            V[i] = Bm @ lv.n0s[i]
+            Bm = Bm @ lv.Acs[i].T
+        Vs = V[::-1].transpose(1, 0, 2).reshape(N0, c * q)  # i = c-1, ..., 0
+        ATp = np.linalg.matrix_power(AT, L - 1 - c)
+        tail_k = (-RbG @ ATp @ Vs).reshape(m, c, q).transpose(1, 0, 2)
+        tail_p = (AT @ ATp @ Vs).reshape(N0, c, q).transpose(1, 0, 2)
+        K_slots[L - c :] = tail_k
+        P_cross[L - c :] = tail_p
+    return lim.K, K_slots, X, P_cross, W, np.linalg.eigvals(A)
+
+
+def _assemble_full(
+    prob: PreviewProblem, lv: _Levels, g2: float, gains: bool, sol0: RiccatiSolution
+) -> GainSolution:
+    Phi, G, Psi, L = prob.Phi, prob.G, prob.Psi, prob.L
+    m, N0, q = G.shape[1], Phi.shape[0], Psi.shape[1]
+    Acs, n0s = lv.Acs, lv.n0s
+    W = -0.5 * (lv.D + lv.D.T)
     check_w(W, g2)
     check_closed_loop(Acs[L - 1])
+    Rb_top, Kx_top, Ys_top = lv.Rb_top, lv.Kx_top, lv.Ys_top
 
     K_slots = np.empty((L, m, q))
     P_cross = np.empty((L, N0, q))
@@ -230,7 +432,7 @@ def structured_hinf(prob: PreviewProblem, gamma: float, *, gains: bool = True) -
     return GainSolution(
         K_core=Kx_top,
         K_slots=K_slots,
-        P_core=X,
+        P_core=lv.X,
         P_cross=P_cross,
         W=W,
         closed_loop_poles=np.linalg.eigvals(Acs[L - 1]),

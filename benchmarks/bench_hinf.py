@@ -1,0 +1,162 @@
+"""H-infinity design time against the horizon: the converged level recursion, the full one, LQ.
+
+For the paper's servomechanism in the integral form (Q = 20, R = 1, gamma = 27.36)
+at h = 1e2 .. 1e5, in one process, CPU time (medians):
+
+* ``H-inf``: ``pc.design_preview(..., gamma=27.36)`` (checks included), which stops the
+  level recursion at convergence (:mod:`previewctl.design.convergence`);
+* ``full recursion``: the same design with every level run (``converge=False``), the
+  route before; one run at the longest horizons;
+* ``LQ``: ``pc.design_preview(...)`` with ``gamma=None``.
+
+Also the largest relative difference of the gains, the cross blocks of P and W between
+the two H-infinity routes, and the level at which the recursion stopped. Writes the
+section ``hinf`` of docs/benchmarks.md. Run: ``OPENBLAS_NUM_THREADS=1 python
+benchmarks/bench_hinf.py`` (a few minutes; ``--quick`` for a smoke run that writes
+nothing).
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import os
+import statistics
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+import previewctl as pc
+from previewctl.augmentation import build_problem
+from previewctl.design import preview
+from previewctl.design.structured import structured_hinf
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _report import machine, write_section
+
+Q, R, GAMMA = 20.0, 1.0, 27.36
+
+
+def cpu_median(fn: Callable[[], object], repeat: int, budget: float = 20.0) -> float:
+    """Median CPU time of ``fn`` over up to ``repeat`` runs within ``budget`` CPU seconds."""
+    times: list[float] = []
+    for _ in range(max(repeat, 1)):
+        t0 = time.process_time()
+        fn()
+        times.append(time.process_time() - t0)
+        if sum(times) > budget:
+            break
+    return statistics.median(times)
+
+
+def rel(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.abs(a - b).max() / max(np.abs(b).max(), 1e-300))
+
+
+def gain(c: pc.PreviewController) -> np.ndarray:
+    return np.hstack([c.K_core, *c.K_slots])
+
+
+def full_design(servo: pc.DiscreteSystem, h: int) -> pc.PreviewController:
+    orig = preview.structured_hinf
+    preview.structured_hinf = functools.partial(structured_hinf, converge=False)  # type: ignore[assignment]
+    try:
+        return pc.design_preview(servo, Q=Q, R=R, horizon=h, gamma=GAMMA)
+    finally:
+        preview.structured_hinf = orig
+
+
+def run(horizons: list[int], full_max: int, repeat: int) -> list[dict]:
+    servo = pc.models.servomechanism()
+    pc.design_preview(servo, Q=Q, R=R, horizon=10, gamma=GAMMA)  # warm imports and caches
+    rows = []
+    for h in horizons:
+        reps = repeat if h <= 10_000 else max(3, repeat // 4)
+        hinf = lambda h=h: pc.design_preview(servo, Q=Q, R=R, horizon=h, gamma=GAMMA)  # noqa: E731
+        lq = lambda h=h: pc.design_preview(servo, Q=Q, R=R, horizon=h)  # noqa: E731
+        row: dict = {"h": h, "hinf": cpu_median(hinf, reps), "lq": cpu_median(lq, reps)}
+        row["levels"] = structured_hinf(build_problem(servo, Q=Q, R=R, horizon=h, form="integral"), GAMMA).levels
+        if h <= full_max:
+            full_reps = reps if h <= 2000 else 1
+            row["full"] = cpu_median(lambda h=h: full_design(servo, h), full_reps)
+            s, f = hinf(), full_design(servo, h)
+            row["dK"] = rel(gain(s), gain(f))
+            row["dP"] = max(rel(s.P, f.P), rel(s.P_cross, f.P_cross))
+            row["dW"] = rel(s.W, f.W)
+        rows.append(row)
+        print(_line(row), flush=True)
+    return rows
+
+
+def _t(t: float) -> str:
+    return f"{t * 1e3:.3g} ms" if t < 1 else f"{t:.3g} s"
+
+
+def _line(r: dict) -> str:
+    s = f"h={r['h']:>6}  H-inf {_t(r['hinf']):>9}  LQ {_t(r['lq']):>9}  levels {r['levels']}"
+    if "full" in r:
+        s += f"  full {_t(r['full']):>9} (x{r['full'] / r['hinf']:.3g})  dK {r['dK']:.1e} dP {r['dP']:.1e} dW {r['dW']:.1e}"
+    return s
+
+
+def table(rows: list[dict]) -> str:
+    out = [
+        "| h | H-inf (converged) | levels run | full recursion | ratio full / converged | LQ design | H-inf / LQ | gain diff | P diff | W diff |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for r in rows:
+        lv = str(r["levels"]) if r["levels"] is not None else "all"
+        if "full" in r:
+            full = f"{_t(r['full'])} | {r['full'] / r['hinf']:.3g}"
+            diffs = f"{r['dK']:.1e} | {r['dP']:.1e} | {r['dW']:.1e}"
+        else:
+            full, diffs = "not run | ", " | | "
+        out.append(
+            f"| {r['h']} | {_t(r['hinf'])} | {lv} | {full} | {_t(r['lq'])} | {r['hinf'] / r['lq']:.2g} | {diffs} |"
+        )
+    return "\n".join(out)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="small horizons, write nothing")
+    args = ap.parse_args()
+    if args.quick:
+        print(table(run([100, 400], full_max=400, repeat=2)))
+        return
+    horizons = [100, 300, 1000, 3000, 10_000, 30_000, 100_000]
+    rows = run(horizons, full_max=100_000, repeat=15)
+    by_h = {r["h"]: r for r in rows}
+    growth = by_h[100_000]["hinf"] / by_h[1000]["hinf"]
+    vs_lq = by_h[1000]["hinf"] / by_h[1000]["lq"]
+    threads = os.environ.get("OPENBLAS_NUM_THREADS", "default")
+    body = "\n".join(
+        [
+            "## H-infinity design against the horizon: stopping the level recursion at convergence",
+            "",
+            "`benchmarks/bench_hinf.py`: the servomechanism of section 4.1, integral form, Q = 20,",
+            f"R = 1, gamma = {GAMMA}; `pc.design_preview` with its checks, CPU time, medians, one process,",
+            f"OPENBLAS_NUM_THREADS={threads}. *H-inf (converged)*: the structured route, which stops the",
+            "level recursion at the level the convergence test allows (*levels run*; docs/design.md,",
+            "section 3.1) and finishes with the LQ block recursion; *full recursion*: the same design",
+            "running every level (the route before, `converge=False`; one run from h = 3000 on);",
+            "*diffs*: largest relative difference between the two (gain on the augmented state; core",
+            "and cross blocks of P; W).",
+            "",
+            f"Machine: {machine()}; load average {os.getloadavg()[0]:.1f} at the end of the run.",
+            "",
+            table(rows),
+            "",
+            f"H-inf at h = 1e5 / at h = 1e3: **{growth:.2f}** (target <= 3); H-inf / LQ design at h = 1000:",
+            f"**{vs_lq:.2f}** (target <= 3).",
+        ]
+    )
+    print(body)
+    print(f"written to {write_section('hinf', body)}")
+
+
+if __name__ == "__main__":
+    main()
