@@ -25,24 +25,29 @@ A^{i-c}``, hence (``tr(E A^n Z A'^n) <= tr(E Z)`` for ``E >= 0``)
 .. math::
 
     \\|X_i - X_\\infty\\|_2 \\le \\operatorname{tr}(\\Delta_i Z) \\le
-    \\beta_c := \\operatorname{tr}(\\Delta_c Z)  \\quad (i \\ge c),
+    \\operatorname{tr}(\\Delta_c Z)  \\quad (i \\ge c),
 
 and ``tr(Delta_i Z)`` falls at least by the factor ``1 - 1/lambda_max(Z)`` per
 level. ``Delta_c >= 0`` holds as soon as ``W_c > 0`` (the ``W`` of eq (9) for
 horizon ``c``): the last sample of level ``j`` has the cross block ``T_j`` and
 the diagonal block ``-W_j``, so the Schur complement that removes it gives
-``X_{j-1} - X_j = T_j W_j^{-1} T_j'``; ``W_j`` is non-decreasing in ``j`` and
+``X_{j-1} - X_j = T_j W_j^{-1} T_j'``; ``W_j`` is non-decreasing in ``j``, so the
+levels do not increase from ``c`` on, and as they converge to ``X_inf`` (the
+test passes only within ``1e-12 ||X_inf||`` of it, where the map contracts: its
+quadratic term is at most ``||G Rb^{-1} G'|| ||Delta||^2``),
 ``Delta_c = sum_{j > c} T_j W_j^{-1} T_j' >= 0``.
 
 The test
 --------
 Stop at the first level ``c`` (``1 <= c < L``) with ``W_c > 0`` and
 ``beta_c <= LEVEL_RTOL ||X_inf||_2``, where ``beta_c`` is evaluated as
-``tr(|Delta_c| Z)`` (``|.|`` on the eigenvalues: an upper bound of
-``tr(Delta_c Z)`` that the rounding of the computed ``Delta_c`` cannot make
-smaller). Levels ``c .. L-1`` are then replaced by ``X_inf``; the error of each
-is below ``beta_c`` and decaying. ``X_inf`` is the Newton-polished solution of
-the LQ equation, accepted only with a closed loop of spectral radius below 1
+``min(tr(|Delta_c| Z), cond(Z) max|lambda(Delta_c)|)`` (``|.|`` on the
+eigenvalues: upper bounds of ``tr(Delta_c Z)`` and of ``cond(Z) ||Delta_c||_2``
+that the rounding of the computed ``Delta_c`` cannot make smaller; the second
+holds because ``||A^n||_2^2 <= cond(Z) ||A^n||_Z^2 <= cond(Z)``). Levels
+``c .. L-1`` are then replaced by ``X_inf``; the error of each is below
+``beta_c`` and decaying. ``X_inf`` is the Newton-polished solution of the LQ
+equation, accepted only with a closed loop of spectral radius below 1
 (so it *is* the stabilizing solution) and a residual at round-off.
 
 The existence conditions stay those of the full recursion: ``W`` and the top

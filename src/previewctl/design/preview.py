@@ -15,6 +15,7 @@ from .augmented import augmented_design
 from .controller import PreviewController
 from .solution import GainSolution, Infeasible
 from .structured import structured_hinf, structured_lq
+from .threads import small_blas
 
 __all__ = ["design_preview", "minimal_gamma"]
 
@@ -164,15 +165,24 @@ def design_preview(
     check_option("method", method, Method)
     g = check_gamma(gamma)
     prob = _problem(system, Q, R, horizon, form, Qx, preview_disturbance)
-    report = assumptions_of(prob)
-    report.raise_if_failed()
-    try:
-        sol = _solve(prob, g, method)
-    except Infeasible as exc:
-        if g is None:
-            raise DesignError(f"the LQ preview design does not exist: {exc.reason}") from None
-        raise _infeasible_gamma(prob, g, exc) from None
+    # small dense work on one BLAS thread (previewctl.design.threads); the augmented route's
+    # order grows with the horizon and keeps the default threads when it is large
+    order = _order(prob) if method == "augmented" else prob.N0
+    with small_blas(order):
+        report = assumptions_of(prob)
+        report.raise_if_failed()
+        try:
+            sol = _solve(prob, g, method)
+        except Infeasible as exc:
+            if g is None:
+                raise DesignError(f"the LQ preview design does not exist: {exc.reason}") from None
+            raise _infeasible_gamma(prob, g, exc) from None
     return PreviewController.from_solution(prob, sol, gamma=g, method=method, assumptions=report)
+
+
+def _order(prob: PreviewProblem) -> int:
+    """Order of the augmented system (6)."""
+    return prob.N0 + prob.L * prob.q
 
 
 def _infeasible_gamma(prob: PreviewProblem, gamma: float, exc: Infeasible) -> InfeasibleGammaError:
@@ -229,5 +239,6 @@ def minimal_gamma(
     if not 0.0 < rt < 1.0:
         raise ValueError(f"rtol must be in (0, 1), got {rtol!r}")
     prob = _problem(system, Q, R, horizon, form, Qx, preview_disturbance)
-    assumptions_of(prob).raise_if_failed()
-    return _bisect_gamma(prob, rt)
+    with small_blas(prob.N0):
+        assumptions_of(prob).raise_if_failed()
+        return _bisect_gamma(prob, rt)

@@ -273,7 +273,7 @@ class _Levels:
         for j in range(L):
             H = BcT @ X @ Bc + EcE
             Rb, Yx, Ys = H[iu, iu], H[iu, ix], H[iu, i_s]
-            RbI = _spd_inverse(Rb, Im)
+            RbI = 1.0 / Rb if m == 1 else _spd_inverse(Rb, Im)
             RbYx = RbI @ Yx  # = -K_x
             Ac = Phi - G @ RbYx
             # N_0 = Ac' X Psi + (Cz + Dz Kx)' Hs = Phi' X Psi + Cz' Hs + Kx' (G' X Psi + Dz' Hs)
@@ -318,19 +318,22 @@ class _Levels:
     def _converged(self, c: int, X: FloatArray, D: FloatArray) -> bool:
         lim = self.limit
         assert lim is not None
-        # cheap screen first: the bound is at least ||Delta||_F min(1, cond Z / sqrt(N0))
-        dX = X - lim.X
-        if float(np.vdot(dX, dX)) * lim.screen**2 > (LEVEL_RTOL * lim.x_norm) ** 2:
-            return False
         if c < self._next_check:
             return False
+        target = LEVEL_RTOL * lim.x_norm
+        # the levels approach the limit about as rho(A)^2 per level: after a failed look, do not
+        # look again before the bound can have reached the tolerance (a cost rule; stopping
+        # later than the first passing level is always allowed)
+        rate = -2.0 * math.log(min(max(lim.radius, 1e-3), 0.999))
+        # cheap screen first: the bound is at least ||Delta||_F min(1, cond Z / sqrt(N0))
+        dX = X - lim.X
+        screen = math.sqrt(float(np.vdot(dX, dX))) * lim.screen
+        if screen > target:
+            self._next_check = c + max(1, int(math.log(screen / target) / rate))
+            return False
         beta = level_bound(lim, X)
-        if beta > LEVEL_RTOL * lim.x_norm:
-            # the levels approach the limit about as rho(A)^2 per level: do not look again
-            # before the bound can have reached the tolerance (a cost rule; stopping later
-            # than the first passing level is always allowed)
-            rate = -2.0 * math.log(max(lim.radius, 1e-3))
-            self._next_check = c + max(1, int(math.log(beta / (LEVEL_RTOL * lim.x_norm)) / rate))
+        if beta > target:
+            self._next_check = c + max(1, int(math.log(beta / target) / rate))
             return False
         # Delta_c >= 0 (which the bound needs) holds when W_c > 0
         if float(np.linalg.eigvalsh(-0.5 * (D + D.T)).min()) <= 0.0:
@@ -386,11 +389,12 @@ def _assemble_converged(prob: PreviewProblem, lv: _Levels, g2: float, gains: boo
         K_slots[0] = -np.linalg.solve(Rb, G.T @ X @ Psi + Dz.T @ Hs)
         K_slots[1 : L - c] = -np.einsum("mn,jnq->jmq", RbG, P_cross[: L - 1 - c])
         # the tail: V_i for i = c-1 .. 0, then one power of A' for all of them
-        V = np.empty((c, N0, q))
-        Bm = np.eye(N0)
-        for i in range(c - 1, -1, -1):
-            V[i] = Bm @ lv.n0s[i]
-            Bm = Bm @ lv.Acs[i].T
+        # B_i = A_{c,c-1}' ... A_{c,i+1}' (B_{c-1} = I), one product each, then all V_i at once
+        Bs = np.empty((c, N0, N0))
+        Bs[c - 1] = np.eye(N0)
+        for i in range(c - 2, -1, -1):
+            np.matmul(Bs[i + 1], lv.Acs[i + 1].T, out=Bs[i])
+        V = np.einsum("inm,imq->inq", Bs, np.stack(lv.n0s[:c]))
         Vs = V[::-1].transpose(1, 0, 2).reshape(N0, c * q)  # i = c-1, ..., 0
         ATp = np.linalg.matrix_power(AT, L - 1 - c)
         tail_k = (-RbG @ ATp @ Vs).reshape(m, c, q).transpose(1, 0, 2)
