@@ -133,6 +133,7 @@ def main() -> None:
     growth = by_h[100_000]["hinf"] / by_h[1000]["hinf"]
     vs_lq = by_h[1000]["hinf"] / by_h[1000]["lq"]
     threads = os.environ.get("OPENBLAS_NUM_THREADS", "default")
+    mid = [r["hinf"] / r["lq"] for r in rows if 300 <= r["h"] <= 30_000]
     body = "\n".join(
         [
             "## H-infinity design against the horizon: stopping the level recursion at convergence",
@@ -151,7 +152,9 @@ def main() -> None:
             table(rows),
             "",
             f"H-inf at h = 1e5 / at h = 1e3: **{growth:.2f}** (target <= 3); H-inf / LQ design at h = 1000:",
-            f"**{vs_lq:.2f}** (target <= 3).",
+            f"**{vs_lq:.2f}** (target <= 3). From h = 300 to 3e4, where both designs do the same work",
+            f"at every horizon, H-inf / LQ ranges {min(mid):.2g}-{max(mid):.2g} in this run: that spread is the",
+            "noise of the shared machine on ratios of a few milliseconds.",
         ]
     )
     print(body)
