@@ -19,7 +19,7 @@ from _helpers import full_gain, random_system, rel_diff
 
 import previewctl as pc
 from previewctl.augmentation import build_problem
-from previewctl.design import preview
+from previewctl.design import preview, structured
 from previewctl.design.convergence import LEVEL_RTOL, powers_applied, stein_sum
 from previewctl.design.solution import Infeasible
 from previewctl.design.structured import _Levels, core_game, structured_hinf
@@ -163,3 +163,39 @@ def test_stein_sum_and_powers_against_plain_loops() -> None:
         powers_applied(A.T, N, count, out)
         ref = np.stack([np.linalg.matrix_power(A.T, k) @ N for k in range(count)])
         np.testing.assert_allclose(out, ref, rtol=1e-12, atol=1e-14)
+
+
+@pytest.mark.parametrize(
+    "patch",
+    [
+        ("w_tail_bound", lambda *a, **k: None),  # the W bound cannot be formed
+        ("w_tail_bound", lambda *a, **k: 1e30),  # W too close to the threshold to decide
+        ("certified_stable", lambda *a, **k: False),  # the closed loop cannot be certified
+    ],
+)
+def test_undecided_checks_run_every_level(servo: pc.DiscreteSystem, monkeypatch: pytest.MonkeyPatch, patch: tuple) -> None:
+    # when the shortened route cannot decide an existence condition, the full recursion decides:
+    # the result is then the full route's, bit for bit (second route: converge=False)
+    prob = build_problem(servo, Q=20.0, R=1.0, horizon=600, form="integral")
+    full = structured_hinf(prob, 27.36, converge=False)
+    monkeypatch.setattr(structured, patch[0], patch[1])
+    short = structured_hinf(prob, 27.36)
+    assert short.levels is None
+    assert np.array_equal(short.K, full.K) and np.array_equal(short.W, full.W)
+    # and an infeasible gamma still raises through the fallback
+    with pytest.raises(Infeasible):
+        structured_hinf(prob, 5.0)
+
+
+def test_just_below_minimal_gamma_both_routes_raise_the_same_condition(servo: pc.DiscreteSystem) -> None:
+    # 1e-4 below gamma_min both routes raise, naming the same condition (at long horizons the
+    # servo's gamma_min is set by the core game equation: W grows with the horizon)
+    kw = {"Q": 20.0, "R": 1.0, "horizon": 600, "form": "integral"}
+    g = pc.minimal_gamma(servo, rtol=1e-10, **kw)
+    prob = build_problem(servo, **kw)
+    conditions = []
+    for conv in (True, False):
+        with pytest.raises(Infeasible) as exc:
+            structured_hinf(prob, g * (1 - 1e-4), converge=conv)
+        conditions.append(exc.value.condition)
+    assert conditions[0] == conditions[1]
