@@ -74,8 +74,9 @@ _LAZY: dict[str, str] = {
 
 #: subpackages and modules loaded on first access (``pc.walking``, ``pc.plots``, ...)
 _SUBMODULES: frozenset[str] = frozenset({
-    "adaptive", "assumptions", "augmentation", "config", "design", "errors", "experiments", "metrics",
-    "model", "models", "nonlinear", "options", "plots", "reproduce", "runtime", "simulation", "walking",
+    "adaptive", "assumptions", "augmentation", "campaign", "config", "design", "errors", "experiments",
+    "metrics", "model", "models", "nonlinear", "options", "plots", "reproduce", "runtime", "simulation",
+    "walking",
 })
 
 

@@ -16,6 +16,7 @@ import numpy as np
 
 from ._version import __version__
 from .assumptions import check_assumptions
+from .campaign.cli import sweep
 from .config import (
     Config,
     ConfigError,
@@ -269,6 +270,7 @@ def simulate_cmd(config: Path, out_dir: Path) -> None:
 
 
 cli.add_command(walk)
+cli.add_command(sweep)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,0 +1,86 @@
+"""The checks of a campaign description's values and tables: each error names the dotted key.
+
+The campaign package sits below :mod:`previewctl.config` (layer 10 against
+11 in ``docs/architecture.md``), so it cannot import the configuration's
+checks; these are the few it needs, with the same messages
+(``design.horizon: expected a non-negative integer, got -3``) and the same
+error class, :class:`~previewctl.errors.ConfigError`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+from ..errors import ConfigError
+from ..options import choices, close_match, unknown
+
+__all__ = ["choice", "expected", "integer", "is_number", "number", "numbers", "required", "table"]
+
+
+def show(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def expected(key: str, what: str, value: Any) -> ConfigError:
+    return ConfigError(f"{key}: expected {what}, got {show(value)}")
+
+
+def is_number(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def number(key: str, value: Any, *, positive: bool = False, minimum: float | None = None) -> float:
+    """A finite number; ``positive`` (> 0) or at least ``minimum``."""
+    if not is_number(value):
+        raise expected(key, "a finite number", value)
+    if positive and not value > 0:
+        raise expected(key, "a positive number", value)
+    if minimum is not None and value < minimum:
+        raise expected(key, "a non-negative number" if minimum == 0 else f"a number >= {minimum:g}", value)
+    return float(value)
+
+
+def numbers(key: str, value: Any, *, least: int = 1) -> tuple[float, ...]:
+    """A list of at least ``least`` finite numbers."""
+    if not isinstance(value, list) or len(value) < least or not all(is_number(v) for v in value):
+        raise expected(key, f"a list of at least {least} finite number{'s' if least > 1 else ''}", value)
+    return tuple(float(v) for v in value)
+
+
+def integer(key: str, value: Any, *, minimum: int = 0) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        what = "a non-negative integer" if minimum == 0 else f"an integer >= {minimum}"
+        raise expected(key, what, value)
+    return value
+
+
+def choice(key: str, value: Any, allowed: Any) -> str:
+    """``value`` if it is one of ``allowed`` (a tuple of strings or an option alias), with did-you-mean."""
+    names: tuple[str, ...] = tuple(allowed) if isinstance(allowed, tuple | list) else choices(allowed)
+    if not isinstance(value, str) or value not in names:
+        close = close_match(value, names)
+        hint = f' (did you mean "{close}"?)' if close else ""
+        raise ConfigError(
+            f"{key}: expected one of " + ", ".join(f'"{c}"' for c in names) + f", got {show(value)}{hint}"
+        )
+    return value
+
+
+def table(name: str, raw: Any, allowed: Sequence[str], takes: str | None = None) -> dict[str, Any]:
+    """``raw`` if it is a table whose keys are all in ``allowed`` (an unknown key named, did-you-mean)."""
+    if not isinstance(raw, dict):
+        raise expected(name, f"a table [{name}]", raw)
+    for key in raw:
+        if key not in allowed:
+            message = unknown(f"key {name}.", key, allowed)
+            raise ConfigError(f"{message}; {takes or f'the {name} table'} takes: {', '.join(allowed)}")
+    return raw
+
+
+def required(name: str, raw: Mapping[str, Any], key: str, what: str) -> Any:
+    if key not in raw:
+        raise ConfigError(f"{name}.{key}: required ({what})")
+    return raw[key]

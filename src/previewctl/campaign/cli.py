@@ -1,0 +1,147 @@
+"""``previewctl sweep CAMPAIGN --out STORE`` and ``previewctl sweep report STORE``.
+
+``sweep CAMPAIGN`` runs the campaign on Dask (a LocalCluster on this machine's cores, or the
+cluster of ``--scheduler``), prints the progress (cases per second, time left) and writes
+``STORE/report.md``; a rerun resumes. ``sweep report STORE`` rebuilds the report from a store.
+A bad campaign file or store is a usage error (exit code 2, the message names the key); a
+scheduler that does not answer exits with code 1.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from ..errors import ConfigError
+
+__all__ = ["sweep"]
+
+
+class _RunByDefault(click.Group):
+    """A group whose first argument, when it is not a subcommand, is the campaign of ``run``."""
+
+    def parse_args(self, ctx: click.Context, args: list[str]) -> list[str]:
+        if args and args[0] not in self.commands and args[0] not in ("-h", "--help"):
+            args = ["run", *args]
+        return super().parse_args(ctx, args)
+
+
+@click.group("sweep", cls=_RunByDefault, invoke_without_command=False)
+def sweep() -> None:
+    """Robustness campaigns: previewctl sweep CAMPAIGN.toml --out STORE, or sweep report STORE.
+
+    A campaign (see docs/campaigns.md and examples/campaign_*.toml) draws plant variants,
+    runs each under every design it compares on Dask distributed, and writes one Parquet row
+    per case under STORE, then STORE/report.md. A rerun skips the cases already stored.
+    """
+
+
+@sweep.command("run")
+@click.argument("campaign", type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@click.option(
+    "--out",
+    "store",
+    required=True,
+    type=click.Path(file_okay=False, path_type=Path),
+    help="The store directory (created; a store of the same campaign is resumed).",
+)
+@click.option(
+    "--scheduler",
+    default=None,
+    metavar="tcp://HOST:PORT",
+    help="A running Dask scheduler; default: a LocalCluster on this machine's cores.",
+)
+@click.option(
+    "--workers",
+    type=click.IntRange(min=1),
+    default=None,
+    help="LocalCluster workers (default: the number of cores).",
+)
+@click.option(
+    "--task-size",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Cases per task (default: [execution] task_size, 256).",
+)
+@click.option("--fresh", is_flag=True, help="Delete the store's rows first and run every case.")
+@click.option("--no-report", is_flag=True, help="Do not write report.md and the figures.")
+@click.option(
+    "--timeout",
+    type=click.FloatRange(min=0.1),
+    default=10.0,
+    show_default=True,
+    help="Seconds to wait for --scheduler.",
+)
+def run_cmd(
+    campaign: Path,
+    store: Path,
+    scheduler: str | None,
+    workers: int | None,
+    task_size: int | None,
+    fresh: bool,
+    no_report: bool,
+    timeout: float,
+) -> None:
+    """Run CAMPAIGN (a TOML file) and write its rows and report under --out."""
+    from .execute import Progress, run_campaign
+    from .report import write_report
+    from .spec import load_campaign
+
+    try:
+        spec = load_campaign(campaign)
+    except ConfigError as exc:
+        raise click.BadParameter(str(exc), param_hint="CAMPAIGN") from None
+
+    def show(p: Progress) -> None:
+        click.echo(f"\r{p}", nl=False, err=True)
+
+    try:
+        result = run_campaign(
+            spec,
+            store,
+            scheduler=scheduler,
+            n_workers=workers,
+            task_size=task_size,
+            fresh=fresh,
+            progress=show,
+            timeout=timeout,
+        )
+    except ConfigError as exc:
+        raise click.UsageError(str(exc)) from None
+    except ConnectionError as exc:
+        click.echo(f"error: {exc}", err=True)
+        raise click.exceptions.Exit(1) from None
+    except KeyboardInterrupt:
+        click.echo(
+            f"\ninterrupted: the finished tasks are stored in {store}; rerun the same command to "
+            "finish the campaign",
+            err=True,
+        )
+        raise click.exceptions.Exit(130) from None
+    click.echo("", err=True)
+    click.echo(
+        f"{result.ran} cases run, {result.skipped} already stored, {result.total} in all"
+        + (f"; {result.cases_per_second:.1f} cases/s on {result.workers} workers" if result.ran else "")
+    )
+    if not no_report:
+        click.echo(f"wrote {write_report(store)}")
+
+
+@sweep.command("report")
+@click.argument("store", type=click.Path(exists=True, file_okay=False, path_type=Path))
+@click.option(
+    "--worst",
+    type=click.IntRange(min=0),
+    default=None,
+    help="Worst cases per metric and design to re-simulate (default: [metrics] worst).",
+)
+def report_cmd(store: Path, worst: int | None) -> None:
+    """Rebuild STORE/report.md, the worst cases' traces and the figures from the stored rows."""
+    from .report import write_report
+
+    try:
+        path = write_report(store, worst=worst)
+    except FileNotFoundError as exc:
+        raise click.BadParameter(str(exc), param_hint="STORE") from None
+    click.echo(f"wrote {path}")

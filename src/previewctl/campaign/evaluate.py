@@ -1,0 +1,230 @@
+"""Run a task: a block of cases, on one worker; return their rows as an Arrow table.
+
+A fixed design on the nominal model runs all its cases of the task in one
+:func:`~previewctl.simulation.simulate_batch` call (the batch kernel: the
+time loop outside, every plant advanced at once); a fixed design computed on
+each case's plant (``on = "plant"``) is designed per case and batched the
+same way; the adaptive controllers (APC, MRAC, self-tuning) run one
+:func:`~previewctl.simulate` per case (their laws are not batched). Each row
+has the case's parameters, design, seed, status, stability flag,
+divergence time and metrics (:func:`row_schema`).
+
+A case that cannot be run is a row too: ``status = "design_failed"`` (the
+design on the case's plant does not exist) or ``"failed"`` (the simulation
+raised), with the reason in ``error`` and NaN metrics; the task goes on.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from .._validation import FloatArray
+from ..design import PreviewController
+from ..errors import DesignError
+from ..simulation import PlantBatch, simulate, simulate_batch
+from .metrics import batch_metrics
+from .plan import Plan
+
+__all__ = ["STATUSES", "row_schema", "run_cases"]
+
+#: a case's outcome: ran to the end, diverged (flagged), no design on its plant, or the run raised
+STATUSES: tuple[str, ...] = ("ok", "diverged", "design_failed", "failed")
+
+
+def row_schema(plan: Plan) -> Any:
+    """The Arrow schema of the rows: identifiers, parameters, design, outcome, metrics, error."""
+    import pyarrow as pa
+
+    fields = [
+        pa.field("case_id", pa.int64()),
+        pa.field("variant", pa.int64()),
+        pa.field("design_index", pa.int32()),
+        pa.field("design", pa.string()),
+        pa.field("controller", pa.string()),
+        pa.field("seed", pa.int64()),
+        *(pa.field(c, pa.float64()) for c in plan.columns),
+        *(pa.field(f"design.{k}", pa.float64()) for k in plan.axis_keys),
+        pa.field("gamma", pa.float64()),
+        pa.field("status", pa.string()),
+        pa.field("stable", pa.bool_()),
+        pa.field("diverged_at", pa.int64()),
+        pa.field("divergence_time", pa.float64()),
+        *(pa.field(m, pa.float64()) for m in plan.spec.metrics),
+        pa.field("error", pa.string()),
+    ]
+    return pa.schema(fields, metadata={"previewctl.fingerprint": plan.spec.fingerprint})
+
+
+def _kwargs(plan: Plan) -> dict[str, Any]:
+    sat = plan.spec.saturation
+    return {
+        "u_min": sat.get("u_min"),
+        "u_max": sat.get("u_max"),
+        "divergence_bound": plan.spec.divergence_bound,
+    }
+
+
+class _Block:
+    """The outcome arrays of the cases of one design in a task, filled case by case or at once."""
+
+    def __init__(self, size: int, plan: Plan) -> None:
+        N, p, m = plan.steps, plan.nominal.p, plan.nominal.m
+        self.y = np.full((size, N, p), np.nan)
+        self.r = np.zeros((size, N, p))
+        self.u = np.full((size, N, m), np.nan)
+        self.status = ["ok"] * size
+        self.at = np.full(size, -1, dtype=np.int64)
+        self.error = [""] * size
+        self.gamma = np.full(size, np.nan)
+
+
+def _noise_arrays(plan: Plan, rows: list[dict[str, float]], variants: FloatArray) -> tuple[Any, Any]:
+    """Per-member noise arrays ``(size, N, .)`` drawn exactly as ``simulate`` draws each case's NoiseSpec."""
+    N, p, n = plan.steps, plan.nominal.p, plan.nominal.n
+    specs = [plan.noise(v, int(k)) for v, k in zip(rows, variants, strict=True)]
+    out: list[FloatArray | None] = [None, None]
+    for j, cols in ((0, p), (1, n)):
+        if any(s[j] is not None for s in specs):
+            draws = [s[j] for s in specs]
+            zero = np.zeros((N, cols))
+            out[j] = np.stack([zero if d is None else d.sample(N, cols, "noise") for d in draws])
+    return out[0], out[1]
+
+
+def _fixed(plan: Plan, index: int, rows: list[dict[str, float]], variants: FloatArray, blk: _Block) -> None:
+    """Fixed preview designs: one simulate_batch over the cases that have a design."""
+    d = plan.spec.designs[index]
+    plants = [plan.plant(v) for v in rows]
+    ctrls: list[PreviewController | None]
+    if d.on == "nominal":
+        ctrls = [plan.designs[index]] * len(rows)
+        blk.gamma[:] = np.nan if plan.gammas[index] is None else plan.gammas[index]
+    else:
+        ctrls = []
+        for i, sysm in enumerate(plants):
+            try:
+                from .plan import design_on
+
+                c, g = design_on(d, sysm)
+                ctrls.append(c)
+                blk.gamma[i] = np.nan if g is None else g
+            except (DesignError, ValueError) as exc:
+                ctrls.append(None)
+                blk.status[i], blk.error[i] = "design_failed", f"{type(exc).__name__}: {exc}"
+    ok = [i for i, c in enumerate(ctrls) if c is not None]
+    for i in range(len(rows)):
+        blk.r[i] = plan.reference(rows[i])
+    if not ok:
+        return
+    ny, nx = _noise_arrays(plan, [rows[i] for i in ok], variants[ok])
+    same_ref = not plan.spec.reference_uncertain
+    ref = blk.r[ok[0]] if same_ref else blk.r[ok]
+    batch = PlantBatch.from_systems([plants[i] for i in ok])
+    design: Any = ctrls[ok[0]] if d.on == "nominal" else [ctrls[i] for i in ok]
+    res = simulate_batch(batch, design, ref, steps=plan.steps, noise=ny, state_noise=nx, **_kwargs(plan))
+    blk.y[ok], blk.u[ok] = res.y, res.u
+    for j, i in enumerate(ok):
+        if res.diverged[j]:
+            blk.status[i], blk.at[i], blk.error[i] = "diverged", int(res.diverged_at[j]), res.reasons[j]
+
+
+def _adaptive(
+    plan: Plan, index: int, rows: list[dict[str, float]], variants: FloatArray, blk: _Block
+) -> None:
+    """Adaptive laws: one simulate per case, flagged on divergence."""
+    d = plan.spec.designs[index]
+    for i, (values, k) in enumerate(zip(rows, variants, strict=True)):
+        sysm = plan.plant(values)
+        blk.r[i] = plan.reference(values)
+        try:
+            if d.on == "nominal":
+                ctrl = plan.designs[index]
+                g = plan.gammas[index]
+            else:
+                from .plan import design_on
+
+                ctrl, g = design_on(d, sysm)
+            blk.gamma[i] = np.nan if g is None else g
+        except (DesignError, ValueError) as exc:
+            blk.status[i], blk.error[i] = "design_failed", f"{type(exc).__name__}: {exc}"
+            continue
+        ny, nx = plan.noise(values, int(k))
+        try:
+            res = simulate(
+                sysm,
+                ctrl,
+                blk.r[i],
+                steps=plan.steps,
+                noise=ny,
+                state_noise=nx,
+                on_divergence="flag",
+                **_kwargs(plan),
+            )
+        except (ValueError, ArithmeticError) as exc:
+            blk.status[i], blk.error[i] = "failed", f"{type(exc).__name__}: {exc}"
+            continue
+        rows_done = res.y.shape[0]
+        blk.y[i, :rows_done], blk.u[i, :rows_done] = res.y, res.u
+        if res.diverged:
+            blk.status[i], blk.at[i] = "diverged", int(res.diverged_at)  # type: ignore[arg-type]
+            blk.error[i] = "diverged"
+
+
+def run_cases(plan: Plan, case_ids: FloatArray, params: FloatArray) -> Any:
+    """The rows of the cases ``case_ids`` (their parameter rows ``params``) as a ``pyarrow.Table``.
+
+    The rows come out in the order of ``case_ids``; each depends only on its case (its variant's
+    parameters and seed and its design), not on the other cases of the task.
+    """
+    import pyarrow as pa
+
+    case_ids = np.asarray(case_ids, dtype=np.int64)
+    params = np.asarray(params, dtype=float).reshape(case_ids.size, len(plan.columns))
+    design_index, variant = np.divmod(case_ids, plan.variants)
+    spec = plan.spec
+    t = np.arange(plan.steps) * plan.dt
+    cols: dict[str, list[Any]] = {}
+    parts = []
+    for index in np.unique(design_index):
+        sel = np.flatnonzero(design_index == index)
+        rows = [plan.values(params[i]) for i in sel]
+        blk = _Block(sel.size, plan)
+        run = _fixed if spec.designs[index].kind == "preview" else _adaptive
+        run(plan, int(index), rows, variant[sel], blk)
+        with np.errstate(invalid="ignore", over="ignore"):
+            mets = batch_metrics(t, blk.y, blk.r, blk.u, spec.metrics, spec.settling_band)
+        bad = np.array([s != "ok" for s in blk.status])
+        for key in mets:
+            mets[key] = np.where(bad, np.nan, mets[key])
+        parts.append((sel, index, rows, blk, mets))
+    order = np.concatenate([p[0] for p in parts])
+    inverse = np.argsort(order, kind="stable")
+
+    def gather(values: list[Any]) -> list[Any]:
+        flat = [v for part in values for v in part]
+        return [flat[i] for i in inverse]
+
+    d = spec.designs
+    cols["case_id"] = case_ids.tolist()
+    cols["variant"] = variant.tolist()
+    cols["design_index"] = design_index.tolist()
+    cols["design"] = [d[i].label for i in design_index]
+    cols["controller"] = [d[i].kind for i in design_index]
+    cols["seed"] = [plan.seed_of(v) for v in variant]
+    for j, c in enumerate(plan.columns):
+        cols[c] = params[:, j].tolist()
+    for k in plan.axis_keys:
+        cols[f"design.{k}"] = [d[i].axes.get(k, np.nan) for i in design_index]
+    cols["gamma"] = gather([p[3].gamma.tolist() for p in parts])
+    status = gather([p[3].status for p in parts])
+    cols["status"] = status
+    cols["stable"] = [None if s in ("design_failed", "failed") else s == "ok" for s in status]
+    at = gather([p[3].at.tolist() for p in parts])
+    cols["diverged_at"] = at
+    cols["divergence_time"] = [a * plan.dt if a >= 0 else np.nan for a in at]
+    for m in spec.metrics:
+        cols[m] = gather([p[4][m].tolist() for p in parts])
+    cols["error"] = gather([p[3].error for p in parts])
+    return pa.Table.from_pydict(cols, schema=row_schema(plan))

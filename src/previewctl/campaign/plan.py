@@ -1,0 +1,263 @@
+"""A campaign laid out as cases: the variants, the designs, the seeds; the plant and signals of a case.
+
+A *variant* is one draw of the uncertain parameters (one point of the grid
+times one of ``samples`` draws); a *case* is a variant under one design.
+Cases are numbered design-major, ``case_id = design_index * variants +
+variant``, so that a task of consecutive cases runs one design on many
+plants (one call of the batch kernel for a fixed design). Every random
+number of a case comes from the campaign's seed and the case's variant
+alone -- the draw of the parameters from ``seed`` (:func:`.unit_points`),
+the noise from :meth:`Plan.seed_of` -- never from how the cases were split
+into tasks or from the number of workers.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+from dataclasses import dataclass
+from typing import Any, cast
+
+import numpy as np
+
+from .._validation import FloatArray
+from ..errors import ConfigError, DesignError
+from ..model import DiscreteSystem
+from ..models import helicopter, servomechanism
+from ..models.helicopter import HELICOPTER_PARAMETERS
+from ..options import Variant
+from ..simulation import NoiseSpec
+from .distributions import unit_points
+from .spec import POSITIVE, CampaignSpec, DesignSpec
+
+__all__ = ["Plan", "make_plan"]
+
+#: the noise seed of a variant is this plus one for the state noise (the output noise has the seed)
+STATE_NOISE_OFFSET = 2**32
+
+
+def _model(model: str, values: dict[str, float], variant: str) -> DiscreteSystem:
+    """The built-in model with the parameters ``values`` (``hold_scale``: the hold lasts ``scale dt``)."""
+    kw = dict(values)
+    scale = kw.pop("hold_scale", 1.0)
+    if model == "servo":
+        dt = kw.pop("dt", 0.2)
+        sysm = servomechanism(dt=dt * scale, **kw)
+    elif model == "helicopter":
+        dt = kw.pop("dt", 0.5)
+        sysm = helicopter(
+            variant=cast(Variant, variant),
+            dt=dt * scale,
+            params=dataclasses.replace(HELICOPTER_PARAMETERS, **kw),
+        )
+    else:
+        from ..walking.cart_table import cart_table
+
+        dt = kw.pop("dt", 0.005)
+        sysm = cart_table(dt=dt * scale, **kw)
+    if scale == 1.0:
+        return sysm
+    return DiscreteSystem(sysm.A, sysm.B, sysm.C, sysm.D, sysm.E, dt=dt)
+
+
+@dataclass(frozen=True, eq=False)
+class Plan:
+    """Everything a worker needs to run cases (sent to the workers once; the parameters go with each task).
+
+    Attributes
+    ----------
+    spec : CampaignSpec
+    nominal : DiscreteSystem
+        The design model.
+    designs : tuple
+        Per design: the design computed on the nominal model (``None`` for ``on = "plant"``).
+    gammas : tuple of float or None
+        The H-infinity level of each design (``"minimal"`` resolved on the nominal model).
+    columns : tuple of str
+        The uncertain parameters' column names, in the order of the parameter rows.
+    variants : int
+    steps : int
+    axis_keys : tuple of str
+        Every design axis (the ``design.<key>`` columns).
+    """
+
+    spec: CampaignSpec
+    nominal: DiscreteSystem
+    designs: tuple[Any, ...]
+    gammas: tuple[float | None, ...]
+    columns: tuple[str, ...]
+    variants: int
+    steps: int
+    axis_keys: tuple[str, ...]
+
+    @property
+    def cases(self) -> int:
+        return self.variants * len(self.spec.designs)
+
+    @property
+    def dt(self) -> float:
+        return float(self.nominal.dt)
+
+    def split(self, case_id: int) -> tuple[int, int]:
+        """``(design_index, variant)`` of a case."""
+        return divmod(int(case_id), self.variants)
+
+    def seed_of(self, variant: int) -> int:
+        """The noise seed of a variant: from the campaign's seed and the variant index only."""
+        ss = np.random.SeedSequence(entropy=self.spec.seed, spawn_key=(int(variant),))
+        return int(ss.generate_state(1)[0])
+
+    def values(self, row: FloatArray) -> dict[str, float]:
+        """A parameter row as ``{column: value}``."""
+        return {c: float(v) for c, v in zip(self.columns, row, strict=True)}
+
+    # -- one case -----------------------------------------------------------------------
+    def plant(self, values: dict[str, float]) -> DiscreteSystem:
+        """The true plant of a variant."""
+        ps = self.spec.plant
+        if ps.model != "matrices":
+            kw = dict(ps.fixed)
+            kw.update({k[len("plant.") :]: v for k, v in values.items() if k.startswith("plant.")})
+            return _model(ps.model, kw, ps.variant)
+        mats = {k: np.array(v, dtype=float) for k, v in ps.matrices.items()}
+        for p in ps.perturbations:
+            for i, j in p.entries:
+                delta = values[f"plant.{p.matrix}[{i},{j}]"]
+                mats[p.matrix][i, j] = (
+                    mats[p.matrix][i, j] * (1.0 + delta)
+                    if p.mode == "relative"
+                    else (mats[p.matrix][i, j] + delta)
+                )
+        make = DiscreteSystem.from_continuous if ps.continuous else DiscreteSystem
+        return make(mats["A"], mats["B"], mats["C"], mats.get("D"), mats.get("E"), dt=ps.fixed["dt"])
+
+    def reference(self, values: dict[str, float]) -> FloatArray:
+        """The reference ``(N, p)`` of a variant."""
+        ref = dict(self.spec.reference)
+        ref.update({k[len("reference.") :]: v for k, v in values.items() if k.startswith("reference.")})
+        t = np.arange(self.steps) * self.dt
+        p = self.nominal.p
+        if ref["kind"] == "step":
+            r = np.where(t >= ref["time"] - 1e-9 * self.dt, ref["value"], 0.0)
+        elif ref["kind"] == "ramp":
+            r = np.maximum(t - ref["time"], 0.0) * ref["slope"]
+        else:
+            idx = np.searchsorted(np.asarray(ref["times"]) - 1e-9 * self.dt, t, side="right") - 1
+            r = np.where(idx >= 0, np.asarray(ref["values"])[np.maximum(idx, 0)], 0.0)
+        return np.repeat(r[:, None], p, axis=1)
+
+    def noise(self, values: dict[str, float], variant: int) -> tuple[NoiseSpec | None, NoiseSpec | None]:
+        """The output and state noise of a variant (seeded from :meth:`seed_of`)."""
+        nz = dict(self.spec.noise)
+        nz.update({k[len("noise.") :]: v for k, v in values.items() if k.startswith("noise.")})
+        seed = self.seed_of(variant)
+        out = NoiseSpec(std=nz["std"], seed=seed) if nz.get("std") else None
+        state = (
+            NoiseSpec(std=nz["state_std"], seed=seed + STATE_NOISE_OFFSET) if nz.get("state_std") else None
+        )
+        return out, state
+
+    def design(self, index: int, system: DiscreteSystem) -> Any:
+        """Design ``index`` computed on ``system``: a :class:`~previewctl.DesignError` propagates."""
+        return design_on(self.spec.designs[index], system)[0]
+
+
+def design_on(d: DesignSpec, system: DiscreteSystem) -> tuple[Any, float | None]:
+    """The controller ``d`` describes, designed on ``system``, and its gamma (``"minimal"`` resolved)."""
+    from ..adaptive import design_apc, design_mrac, design_self_tuning
+    from ..design import design_preview, minimal_gamma
+
+    kw = dict(d.args)
+    margin = kw.pop("margin")
+    if kw.get("gamma") == "minimal":
+        kw["gamma"] = margin * minimal_gamma(
+            system, Q=kw["Q"], R=kw["R"], horizon=kw["horizon"], form=kw.get("form", "integral")
+        )
+    func: dict[str, Any] = {
+        "preview": design_preview,
+        "apc": design_apc,
+        "self_tuning": design_self_tuning,
+        "mrac": design_mrac,
+    }
+    return func[d.kind](system, **kw), kw.get("gamma")
+
+
+def parameter_table(spec: CampaignSpec) -> tuple[tuple[str, ...], FloatArray]:
+    """The uncertain parameters' columns and their values, one row per variant.
+
+    Variant ``v = g * samples + s`` is grid point ``g`` (the grid parameters' product, the first one
+    slowest) with draw ``s``; the draws are the same for every grid point.
+    """
+    unc = spec.uncertain
+    grid = {k: d for k, d in unc.items() if d.is_grid}
+    drawn = {k: d for k, d in unc.items() if not d.is_grid}
+    U = unit_points(spec.samples, len(drawn), spec.seed, spec.sampling)
+    draws = (
+        np.column_stack([d.ppf(U[:, j]) for j, d in enumerate(drawn.values())])
+        if drawn
+        else np.zeros((spec.samples, 0))
+    )
+    points = list(itertools.product(*(d.grid_values for d in grid.values()))) or [()]
+    rows = []
+    for point in points:
+        block = np.empty((spec.samples, len(unc)))
+        for j, key in enumerate(unc):
+            if key in grid:
+                block[:, j] = point[list(grid).index(key)]
+            else:
+                block[:, j] = draws[:, list(drawn).index(key)]
+        rows.append(block)
+    return tuple(unc), np.vstack(rows)
+
+
+def _check_drawn(spec: CampaignSpec, columns: tuple[str, ...], table: FloatArray) -> None:
+    """Every drawn plant is physical: a bad value names the parameter, the variant and the value."""
+    for j, col in enumerate(columns):
+        key = col.split(".", 1)[1]
+        if col.startswith("plant.") and key in POSITIVE:
+            bad = np.flatnonzero(~(table[:, j] > 0))
+            if bad.size:
+                raise ConfigError(
+                    f"{col}: variant {bad[0]} draws {table[bad[0], j]:g} ({bad.size} variants "
+                    f"in all), and the plant needs {key} > 0; bound the distribution"
+                )
+
+
+def make_plan(spec: CampaignSpec) -> tuple[Plan, FloatArray]:
+    """The plan of ``spec`` and its parameter table ``(variants, len(plan.columns))``.
+
+    The designs on the nominal model are computed here, once; one that fails is a
+    :class:`~previewctl.errors.ConfigError` naming the design (every case would fail).
+    """
+    columns, table = parameter_table(spec)
+    _check_drawn(spec, columns, table)
+    ps = spec.plant
+    try:
+        if ps.model == "matrices":
+            mats = ps.matrices
+            make = DiscreteSystem.from_continuous if ps.continuous else DiscreteSystem
+            nominal = make(mats["A"], mats["B"], mats["C"], mats.get("D"), mats.get("E"), dt=ps.fixed["dt"])
+        else:
+            nominal = _model(ps.model, {**ps.fixed, **ps.nominal, "hold_scale": 1.0}, ps.variant)
+    except ValueError as exc:
+        raise ConfigError(f"plant: the design model cannot be built: {exc}") from None
+    designs: list[Any] = []
+    gammas: list[float | None] = []
+    for d in spec.designs:
+        if d.on == "plant":
+            designs.append(None)
+            gammas.append(None)
+            continue
+        try:
+            ctrl, gamma = design_on(d, nominal)
+        except DesignError as exc:
+            raise ConfigError(f"design {d.label!r}: no design on the nominal model: {exc}") from None
+        except (ValueError, TypeError) as exc:
+            raise ConfigError(f"design {d.label!r}: {exc}") from None
+        designs.append(ctrl)
+        gammas.append(gamma)
+    duration = spec.duration if spec.duration is not None else 0.0
+    steps = spec.steps if spec.steps is not None else round(duration / nominal.dt) + 1
+    axis_keys = tuple(dict.fromkeys(k for d in spec.designs for k in d.axes))
+    plan = Plan(spec, nominal, tuple(designs), tuple(gammas), columns, table.shape[0], steps, axis_keys)
+    return plan, table
