@@ -24,13 +24,17 @@ from .._validation import FloatArray
 from ..design import PreviewController
 from ..errors import DesignError
 from ..simulation import PlantBatch, simulate, simulate_batch
+from ..simulation.batch import PER_MEMBER_MAX
 from .metrics import batch_metrics
 from .plan import Plan
 
 __all__ = ["STATUSES", "row_schema", "run_cases"]
 
-#: a case's outcome: ran to the end, diverged (flagged), no design on its plant, or the run raised
-STATUSES: tuple[str, ...] = ("ok", "diverged", "design_failed", "failed")
+#: a case's outcome: ran to the end and settled; ran to the end without settling (bounded, e.g. a limit
+#: cycle under saturation); diverged (flagged); no design on its plant; the run raised
+STATUSES: tuple[str, ...] = ("ok", "unsettled", "diverged", "design_failed", "failed")
+#: the tail of a run (this fraction of its samples) whose error decides "ok" against "unsettled"
+TAIL = 0.1
 
 
 def row_schema(plan: Plan) -> Any:
@@ -118,13 +122,17 @@ def _fixed(plan: Plan, index: int, rows: list[dict[str, float]], variants: Float
         blk.r[i] = plan.reference(rows[i])
     if not ok:
         return
-    ny, nx = _noise_arrays(plan, [rows[i] for i in ok], variants[ok])
+    # the batch kernel runs up to PER_MEMBER_MAX members one by one and more all at once: two
+    # algorithms, equal only to round-off. Padding a small group with copies of its first member
+    # sends every group through the same one, so that a case's row does not depend on the task size.
+    members = ok + [ok[0]] * max(0, PER_MEMBER_MAX + 1 - len(ok))
+    ny, nx = _noise_arrays(plan, [rows[i] for i in members], variants[members])
     same_ref = not plan.spec.reference_uncertain
-    ref = blk.r[ok[0]] if same_ref else blk.r[ok]
-    batch = PlantBatch.from_systems([plants[i] for i in ok])
-    design: Any = ctrls[ok[0]] if d.on == "nominal" else [ctrls[i] for i in ok]
+    ref = blk.r[ok[0]] if same_ref else blk.r[members]
+    batch = PlantBatch.from_systems([plants[i] for i in members])
+    design: Any = ctrls[ok[0]] if d.on == "nominal" else [ctrls[i] for i in members]
     res = simulate_batch(batch, design, ref, steps=plan.steps, noise=ny, state_noise=nx, **_kwargs(plan))
-    blk.y[ok], blk.u[ok] = res.y, res.u
+    blk.y[ok], blk.u[ok] = res.y[: len(ok)], res.u[: len(ok)]
     for j, i in enumerate(ok):
         if res.diverged[j]:
             blk.status[i], blk.at[i], blk.error[i] = "diverged", int(res.diverged_at[j]), res.reasons[j]
@@ -172,6 +180,20 @@ def _adaptive(
             blk.error[i] = "diverged"
 
 
+def _settled(blk: _Block, band: float) -> None:
+    """Mark "unsettled" the runs whose error over the last :data:`TAIL` of the samples leaves
+    ``band`` times the largest ``|r|`` of the run (a bounded run that does not track)."""
+    N = blk.y.shape[1]
+    k = N - max(1, int(np.ceil(TAIL * N)))
+    with np.errstate(invalid="ignore"):
+        tail = np.abs(blk.y[:, k:] - blk.r[:, k:]).max(axis=(1, 2))
+    scale = np.maximum(np.abs(blk.r).max(axis=(1, 2)), np.finfo(float).tiny)
+    for i, s in enumerate(blk.status):
+        if s == "ok" and not tail[i] <= band * scale[i]:
+            blk.status[i] = "unsettled"
+            blk.error[i] = f"max |e| over the last {N - k} samples is {tail[i]:.3g} > stable_band x max |r|"
+
+
 def run_cases(plan: Plan, case_ids: FloatArray, params: FloatArray) -> Any:
     """The rows of the cases ``case_ids`` (their parameter rows ``params``) as a ``pyarrow.Table``.
 
@@ -195,7 +217,8 @@ def run_cases(plan: Plan, case_ids: FloatArray, params: FloatArray) -> Any:
         run(plan, int(index), rows, variant[sel], blk)
         with np.errstate(invalid="ignore", over="ignore"):
             mets = batch_metrics(t, blk.y, blk.r, blk.u, spec.metrics, spec.settling_band)
-        bad = np.array([s != "ok" for s in blk.status])
+        _settled(blk, spec.stable_band)
+        bad = np.array([s not in ("ok", "unsettled") for s in blk.status])
         for key in mets:
             mets[key] = np.where(bad, np.nan, mets[key])
         parts.append((sel, index, rows, blk, mets))

@@ -116,7 +116,7 @@ def connect(scheduler: str | None, n_workers: int | None, processes: bool, timeo
             ) from None
     workers = n_workers or os.cpu_count() or 1
     cluster = LocalCluster(
-        n_workers=workers, threads_per_worker=1, processes=processes, dashboard_address=None, silence_logs=40
+        n_workers=workers, threads_per_worker=1, processes=processes, dashboard_address=":0", silence_logs=40
     )
     return Client(cluster), cluster
 
@@ -203,6 +203,13 @@ def run_campaign(
             own.close()
 
 
+def _warm_up() -> None:
+    """Import on a worker what a task uses (scipy, the kernels, pyarrow)."""
+    import pyarrow  # noqa: F401
+
+    from . import evaluate  # noqa: F401
+
+
 def _run(
     client: Any,
     plan: Plan,
@@ -216,6 +223,7 @@ def _run(
 
     workers = len(client.scheduler_info().get("workers", {}))
     [plan_f] = client.scatter([plan], broadcast=True, hash=False)
+    client.run(_warm_up)  # the imports of a fresh worker are start-up, not the tasks' time
     t0 = time.perf_counter()
     futures = [
         client.submit(

@@ -21,7 +21,7 @@ from .store import read_cases, write_atomic
 
 __all__ = ["QUANTILES", "ControllerSummary", "summarize", "write_report"]
 
-#: the quantiles of each metric the report gives (over the cases that stayed stable)
+#: the quantiles of each metric the report gives (over the cases that ran to the end: ok or unsettled)
 QUANTILES: tuple[float, ...] = (0.05, 0.5, 0.95)
 
 
@@ -32,10 +32,11 @@ class ControllerSummary:
     Attributes
     ----------
     design : str
-    cases, stable, diverged, failed : int
-        ``failed`` counts ``design_failed`` and ``failed`` rows.
+    cases, stable, unsettled, diverged, failed : int
+        ``stable`` counts the ``ok`` rows, ``failed`` the ``design_failed`` and ``failed`` ones.
     quantiles : dict of str to tuple of float
-        Per metric, the :data:`QUANTILES` and the maximum over the stable cases (NaN-free values).
+        Per metric, the :data:`QUANTILES` and the maximum over the cases that ran to the end
+        (``ok`` and ``unsettled``; the finite values).
     worst : dict of str to list of (case_id, value)
         Per metric, the largest values, worst first.
     """
@@ -43,6 +44,7 @@ class ControllerSummary:
     design: str
     cases: int
     stable: int
+    unsettled: int
     diverged: int
     failed: int
     quantiles: dict[str, tuple[float, ...]]
@@ -71,11 +73,12 @@ def summarize(store: str | Path, *, worst: int = 3) -> list[ControllerSummary]:
     for i in np.unique(index):
         sel = index == i
         ok = sel & (status == "ok")
+        ran = sel & ((status == "ok") | (status == "unsettled"))
         q: dict[str, tuple[float, ...]] = {}
         w: dict[str, list[tuple[int, float]]] = {}
         for m in names:
             v = np.array(cols[m], dtype=float)
-            good = ok & np.isfinite(v)
+            good = ran & np.isfinite(v)
             vals = v[good]
             q[m] = (
                 (*(float(x) for x in np.quantile(vals, QUANTILES)), float(vals.max()))
@@ -89,6 +92,7 @@ def summarize(store: str | Path, *, worst: int = 3) -> list[ControllerSummary]:
                 design=str(design[sel][0]),
                 cases=int(sel.sum()),
                 stable=int(ok.sum()),
+                unsettled=int((sel & (status == "unsettled")).sum()),
                 diverged=int((sel & (status == "diverged")).sum()),
                 failed=int((sel & ((status == "failed") | (status == "design_failed"))).sum()),
                 quantiles=q,
@@ -183,11 +187,15 @@ def _figures(store: Path, table: Any, names: list[str], runs: dict[tuple[str, st
     for ax, m in zip(axes[0], names, strict=True):
         v = np.array(cols[m], dtype=float)
         for lab in labels:
-            x = np.sort(v[(design == lab) & (status == "ok") & np.isfinite(v)])
+            ran = (status == "ok") | (status == "unsettled")
+            x = np.sort(v[(design == lab) & ran & np.isfinite(v)])
             if x.size:
                 ax.step(x, np.arange(1, x.size + 1) / x.size, where="post", label=lab)
+        finite = v[np.isfinite(v) & (v > 0)]
+        if finite.size and finite.max() > 100 * finite.min():
+            ax.set_xscale("log")  # heavy tails: decades on one axis
         ax.set_xlabel(m)
-        ax.set_ylabel("fraction of stable cases")
+        ax.set_ylabel("fraction of the cases run to the end")
         ax.grid(alpha=0.3)
     axes[0][0].legend(fontsize=8)
     fig.tight_layout()
@@ -201,8 +209,10 @@ def _figures(store: Path, table: Any, names: list[str], runs: dict[tuple[str, st
         for ax, lab in zip(axes[0], labels, strict=True):
             sel = design == lab
             good = sel & (status == "ok")
-            bad = sel & (status != "ok")
+            loose = sel & (status == "unsettled")
+            bad = sel & ~good & ~loose
             ax.scatter(px[good], py[good], s=8, c="tab:green", label="stable")
+            ax.scatter(px[loose], py[loose], s=10, c="tab:orange", label="unsettled")
             ax.scatter(px[bad], py[bad], s=14, c="tab:red", marker="x", label="diverged / failed")
             ax.set_title(lab, fontsize=9)
             ax.set_xlabel(params[0])
@@ -250,12 +260,16 @@ def write_report(store: str | Path, *, worst: int | None = None, figures: bool =
         "",
         "## Stability",
         "",
-        "| design | cases | stable | rate | diverged | failed |",
-        "|---|---|---|---|---|---|",
+        "A case is stable when its run stays within divergence_bound and its error over the last 10 % "
+        "of the samples stays within stable_band x max |r|; unsettled when it stays bounded only.",
+        "",
+        "| design | cases | stable | rate | unsettled | diverged | failed |",
+        "|---|---|---|---|---|---|---|",
     ]
     for s in summaries:
         lines.append(
-            f"| {s.design} | {s.cases} | {s.stable} | {100 * s.stability_rate:.1f} % | {s.diverged} | "
+            f"| {s.design} | {s.cases} | {s.stable} | {100 * s.stability_rate:.1f} % | {s.unsettled} | "
+            f"{s.diverged} | "
             f"{s.failed} |"
         )
     qs = " | ".join(f"q{int(100 * q)}" for q in QUANTILES)
@@ -264,7 +278,7 @@ def write_report(store: str | Path, *, worst: int | None = None, figures: bool =
             "",
             f"## {m}",
             "",
-            "Quantiles over the stable cases.",
+            "Quantiles over the cases run to the end (stable and unsettled).",
             "",
             f"| design | {qs} | max | worst cases (case_id: value) |",
             "|---|" + "---|" * (len(QUANTILES) + 2),

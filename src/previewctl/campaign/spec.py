@@ -145,7 +145,7 @@ REFERENCE_KEYS: dict[str, tuple[str, ...]] = {
     "ramp": ("kind", "slope", "time"),
     "setpoints": ("kind", "times", "values"),
 }
-SIMULATION_KEYS = ("duration", "steps", "divergence_bound")
+SIMULATION_KEYS = ("duration", "steps", "divergence_bound", "stable_band")
 NOISE_KEYS = ("std", "state_std")
 SATURATION_KEYS = ("u_min", "u_max")
 METRICS_KEYS = ("names", "worst", "settling_band")
@@ -236,6 +236,7 @@ class CampaignSpec:
     duration: float | None
     steps: int | None
     divergence_bound: float
+    stable_band: float
     noise: dict[str, Any]
     noise_uncertain: dict[str, Distribution]
     saturation: dict[str, Any]
@@ -623,6 +624,7 @@ def parse_campaign(raw: Mapping[str, Any]) -> CampaignSpec:
     duration = number("simulation.duration", sim["duration"], positive=True) if "duration" in sim else None
     steps = integer("simulation.steps", sim["steps"], minimum=2) if "steps" in sim else None
     bound = number("simulation.divergence_bound", sim.get("divergence_bound", 1e8), positive=True)
+    stable_band = number("simulation.stable_band", sim.get("stable_band", 0.1), positive=True)
     noise, noise_unc = _noise(raw.get("noise", {}))
     saturation = _saturation(raw.get("saturation", {}))
     met = table("metrics", raw.get("metrics", {}), METRICS_KEYS)
@@ -647,6 +649,7 @@ def parse_campaign(raw: Mapping[str, Any]) -> CampaignSpec:
         duration=duration,
         steps=steps,
         divergence_bound=bound,
+        stable_band=stable_band,
         noise=noise,
         noise_uncertain=noise_unc,
         saturation=saturation,

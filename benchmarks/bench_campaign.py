@@ -1,0 +1,156 @@
+"""Campaigns: cases per second on a Dask LocalCluster against plain loops in one process.
+
+The servomechanism of section 4.1 under its fixed H-infinity preview controller (``Q = 20,
+R = 1, h = 7``, gamma 10 % above the minimal one), 10240 plant variants (stiffness, load
+inertia and input gain from a Latin hypercube), a unit step at 2 s, 151 samples of 0.2 s,
+measurement noise 0.001; every case's plant is built, simulated and measured (IAE, overshoot,
+settling time, max |u|). Timed, in this process:
+
+* a plain loop over ``pc.simulate`` (one case after the other; a sample of 1000 cases);
+* the batch kernel alone: the same plants built and run by ``simulate_batch`` in blocks of
+  ``task_size`` (the baseline of the issue's target: no metrics, no table);
+* ``run_serial``: the campaign's own tasks (batch kernel, metrics, Arrow rows) in a loop, no Dask;
+
+and on a ``LocalCluster`` started by ``run_campaign`` (process workers, one thread each): 1 and
+2 workers, the tasks' wall time (the cluster's start-up is given apart). The per-task overhead
+is the slope of the wall time against the number of tasks: the same 2048 cases in tasks of 8
+and of 512 on one worker. Prints the numbers and writes its section of docs/benchmarks.md.
+Run: ``python benchmarks/bench_campaign.py`` (a few minutes; ``--quick`` for a smoke run that
+writes nothing).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import previewctl as pc
+from previewctl.campaign import make_plan, parse_campaign, run_campaign, run_serial
+from previewctl.simulation import NoiseSpec, PlantBatch, simulate_batch
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _report import machine, write_section
+
+
+def campaign(samples: int, task_size: int) -> dict[str, Any]:
+    return {
+        "campaign": {"name": "bench", "seed": 1, "samples": samples, "sampling": "lhs"},
+        "plant": {
+            "model": "servo",
+            "stiffness": {"dist": "uniform", "low": 0.8, "high": 2.0},
+            "inertia_load": {"dist": "lognormal", "median": 1.0, "sigma": 0.2},
+            "input_gain": {"dist": "uniform", "low": -1.3, "high": -0.7},
+        },
+        "design": [{"name": "hinf", "kind": "preview", "Q": 20, "R": 1, "horizon": 7, "gamma": "minimal"}],
+        "reference": {"kind": "step", "time": 2.0},
+        "simulation": {"duration": 30.0},
+        "noise": {"std": 0.001},
+        "metrics": {"names": ["iae", "overshoot_pct", "settling_time", "max_abs_u"]},
+        "execution": {"task_size": task_size},
+    }
+
+
+def plain_loop(spec: Any, count: int) -> float:
+    """Seconds per case of pc.simulate + pc.step_metrics, one case after the other."""
+    plan, params = make_plan(spec)
+    ctrl = plan.designs[0]
+    t0 = time.perf_counter()
+    for v in range(count):
+        values = plan.values(params[v])
+        res = pc.simulate(plan.plant(values), ctrl, plan.reference(values),
+                          noise=NoiseSpec(0.001, seed=plan.seed_of(v)))
+        pc.step_metrics(res.t, res.y[:, 0], reference=res.r[:, 0])
+    return (time.perf_counter() - t0) / count
+
+
+def batch_kernel(spec: Any, task_size: int) -> float:
+    """Seconds per case of building the plants and simulate_batch, in blocks of task_size."""
+    plan, params = make_plan(spec)
+    ctrl = plan.designs[0]
+    r = plan.reference({})
+    t0 = time.perf_counter()
+    for start in range(0, plan.variants, task_size):
+        idx = range(start, min(start + task_size, plan.variants))
+        plants = PlantBatch.from_systems([plan.plant(plan.values(params[v])) for v in idx])
+        noise = np.stack([NoiseSpec(0.001, seed=plan.seed_of(v)).sample(plan.steps, 1) for v in idx])
+        simulate_batch(plants, ctrl, r, noise=noise)
+    return (time.perf_counter() - t0) / plan.variants
+
+
+def dask_run(spec: Any, workers: int, task_size: int) -> tuple[float, float]:
+    """Seconds per case of run_campaign's tasks on a new LocalCluster, and the whole call's wall time."""
+    with tempfile.TemporaryDirectory() as store:
+        t0 = time.perf_counter()
+        run = run_campaign(spec, store, n_workers=workers, task_size=task_size)
+        total = time.perf_counter() - t0
+    return run.elapsed / run.ran, total
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="small runs, write nothing")
+    args = ap.parse_args()
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    cases, task, loop_cases, over_cases = (256, 64, 20, 64) if args.quick else (10240, 512, 1000, 2048)
+    spec = parse_campaign(campaign(cases, task))
+    run_serial(parse_campaign(campaign(16, 16)))  # warm up: imports, first calls
+    t_loop = plain_loop(spec, loop_cases)
+    t_batch = batch_kernel(spec, task)
+    t0 = time.perf_counter()
+    run_serial(spec)
+    t_serial = (time.perf_counter() - t0) / cases
+    t_w1, total_w1 = dask_run(spec, 1, task)
+    t_w2, total_w2 = dask_run(spec, 2, task)
+    small = parse_campaign(campaign(over_cases, 8))
+    t_small, _ = dask_run(small, 1, 8)
+    t_big, _ = dask_run(small, 1, 512 if not args.quick else 64)
+    n_small, n_big = -(-over_cases // 8), -(-over_cases // (512 if not args.quick else 64))
+    overhead = (t_small - t_big) * over_cases / (n_small - n_big)
+    rows = [
+        ("plain loop over `pc.simulate` + `step_metrics`", t_loop, 1),
+        (f"batch kernel alone (plants + `simulate_batch`, blocks of {task})", t_batch, 1),
+        ("`run_serial`: the campaign's tasks in this process, no Dask", t_serial, 1),
+        ("`run_campaign`, LocalCluster, 1 worker", t_w1, 1),
+        ("`run_campaign`, LocalCluster, 2 workers", t_w2, 2),
+    ]
+    lines = [
+        "## Campaigns: cases per second on Dask against one process",
+        "",
+        f"`benchmarks/bench_campaign.py`: {cases} servo cases (fixed H-infinity preview design, "
+        "3 uncertain parameters, 151 samples with noise; plant built, simulated and measured per case), "
+        f"tasks of {task} cases. {machine()}.",
+        "",
+        "| route | cases/s | per core | per core / batch kernel |",
+        "|---|---|---|---|",
+    ]
+    for name, t, cores in rows:
+        rate = 1.0 / t
+        lines.append(f"| {name} | {rate:.0f} | {rate / cores:.0f} | {(rate / cores) * t_batch:.2f} |")
+    lines += [
+        "",
+        f"- Per-task overhead (one worker; {over_cases} cases in tasks of 8 against tasks of "
+        f"{512 if not args.quick else 64}): {overhead * 1e3:.1f} ms per task, "
+        f"{overhead / task * 1e6:.0f} us per case at tasks of {task}.",
+        f"- Whole `run_campaign` calls, LocalCluster start-up and shut-down included: {total_w1:.1f} s "
+        f"(1 worker), {total_w2:.1f} s (2 workers).",
+        f"- Target of issue 13: the campaign's throughput per core at least 80 % of the batch kernel's in "
+        f"one process: {'met' if min(t_batch / t_w1, t_batch / t_w2 * 2) >= 0.8 else 'not met'} "
+        f"({100 * t_batch / t_w1:.0f} % with 1 worker, {100 * 2 * t_batch / t_w2:.0f} % per core with 2). "
+        "The campaign's task also computes the metrics and builds the Arrow rows, which the kernel "
+        "alone does not; the 2-worker figure depends on the load of the shared machine.",
+    ]
+    text = "\n".join(lines)
+    print(text)
+    if not args.quick:
+        print(f"wrote {write_section('campaign', text)}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,55 @@
+"""Shared by the campaign tests: small campaigns and a NaN-aware comparison of row tables."""
+
+from __future__ import annotations
+
+import copy
+from typing import Any
+
+import numpy as np
+
+#: a small servo campaign: two uncertain parameters, a fixed H-infinity design and APC, noise, saturation
+SERVO: dict[str, Any] = {
+    "campaign": {"name": "test-servo", "seed": 11, "samples": 12, "sampling": "lhs"},
+    "plant": {
+        "model": "servo",
+        "stiffness": {"dist": "uniform", "low": 0.9, "high": 2.0},
+        "inertia_load": {"dist": "lognormal", "median": 1.0, "sigma": 0.15},
+    },
+    "design": [
+        {"name": "hinf", "kind": "preview", "Q": 20, "R": 1, "horizon": 7, "gamma": "minimal", "margin": 1.2},
+        {"name": "apc", "kind": "apc", "Q": 20, "R": 1, "horizon": 7, "Gamma": 0.01},
+    ],
+    "reference": {"kind": "step", "time": 2.0},
+    "simulation": {"duration": 20.0},
+    "noise": {"std": 0.002},
+    "saturation": {"u_min": -4.0, "u_max": 4.0},
+    "metrics": {"names": ["iae", "ise", "itae", "iae_sum", "overshoot_pct", "undershoot_pct", "rise_time",
+                          "settling_time", "peak", "max_abs_error", "final_abs_error", "max_abs_u", "u_energy"],
+                "worst": 2},
+}
+
+
+def servo(**changes: Any) -> dict[str, Any]:
+    """A copy of :data:`SERVO` with tables updated (``campaign={"samples": 3}``); a new ``plant`` replaces it."""
+    raw = copy.deepcopy(SERVO)
+    for key, value in changes.items():
+        if isinstance(value, dict) and isinstance(raw.get(key), dict) and not (key == "plant" and ("model" in value or "A" in value)):
+            raw[key].update(value)
+        else:
+            raw[key] = value
+    return raw
+
+
+def same_rows(a: Any, b: Any) -> list[str]:
+    """The columns in which two row tables differ (bitwise; NaN equals NaN); empty when equal."""
+    if a.column_names != b.column_names or a.num_rows != b.num_rows:
+        return ["<shape or columns>"]
+    out = []
+    for name in a.column_names:
+        x, y = a.column(name).to_pylist(), b.column(name).to_pylist()
+        if isinstance(x[0], float):
+            if not np.array_equal(np.array(x, dtype=float), np.array(y, dtype=float), equal_nan=True):
+                out.append(name)
+        elif x != y:
+            out.append(name)
+    return out

@@ -1,0 +1,20 @@
+"""The campaign benchmark still runs (a smoke run that writes nothing; no timing asserted)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def test_bench_campaign_quick() -> None:
+    doc = ROOT / "docs" / "benchmarks.md"
+    before = doc.read_bytes()
+    proc = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_campaign.py"), "--quick"],
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    assert "| `run_campaign`, LocalCluster, 2 workers |" in proc.stdout
+    assert "Per-task overhead" in proc.stdout
+    assert doc.read_bytes() == before  # --quick writes nothing

@@ -1,0 +1,222 @@
+"""Campaigns on a real Dask LocalCluster: workers, resumption after interruptions, faults, the CLI."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from _campaign import same_rows, servo
+
+pytest.importorskip("distributed")
+pytest.importorskip("pyarrow")
+
+from distributed import Client, LocalCluster
+
+from previewctl.campaign import (
+    finished_cases,
+    parse_campaign,
+    read_cases,
+    run_campaign,
+    run_serial,
+    summarize,
+    write_report,
+)
+from previewctl.cli import main
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture(scope="module")
+def clients() -> dict[int, Client]:
+    """Two in-process clusters (thread workers: fast to start), of 1 and 2 workers."""
+    out, clusters = {}, []
+    for n in (1, 2):
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=False, dashboard_address=":0")
+        clusters.append(cluster)
+        out[n] = Client(cluster)
+    yield out
+    for c in out.values():
+        c.close()
+    for cl in clusters:
+        cl.close()
+
+
+def test_one_and_two_workers_and_any_task_size_give_the_same_table(clients: dict, tmp_path: Path) -> None:
+    # bitwise: the same rows as the serial route in this process (run_serial), whatever the split
+    spec = parse_campaign(servo(campaign={"samples": 9}))
+    expect = run_serial(spec)
+    tables = []
+    for n, size in ((1, 5), (2, 5), (2, 2), (2, 50)):
+        store = tmp_path / f"w{n}-t{size}"
+        run = run_campaign(spec, store, client=clients[n], task_size=size)
+        assert run.ran == 18 and run.skipped == 0 and run.workers == n
+        assert len(list((store / "cases").glob("part-*.parquet"))) == -(-18 // size)
+        tables.append(read_cases(store))
+    for t in tables:
+        assert same_rows(t, expect) == []
+
+
+def test_interrupted_run_keeps_finished_parts_and_resumes(clients: dict, tmp_path: Path) -> None:
+    # Ctrl-C reaches the driver while it waits for tasks: here the progress callback raises it after
+    # the second stored part. The store keeps those parts only; a rerun runs the rest, and the table
+    # equals an uninterrupted run's, with no row lost or duplicated
+    spec = parse_campaign(servo(campaign={"samples": 10}))
+    store = tmp_path / "s"
+    seen = []
+
+    def interrupt(p: object) -> None:
+        seen.append(p)
+        if len(seen) == 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_campaign(spec, store, client=clients[2], task_size=3, progress=interrupt)
+    stored = finished_cases(store)
+    assert stored.size == 6 and not list((store / "cases").glob(".tmp-*"))
+    again = run_campaign(spec, store, client=clients[2], task_size=4)
+    assert again.skipped == 6 and again.ran == 14
+    assert same_rows(read_cases(store), run_serial(spec)) == []
+    # a third run has nothing left to do
+    assert run_campaign(spec, store, client=clients[2]).ran == 0
+
+
+def test_a_store_of_another_campaign_is_refused(clients: dict, tmp_path: Path) -> None:
+    from previewctl.errors import ConfigError
+
+    run_campaign(parse_campaign(servo(campaign={"samples": 1})), tmp_path, client=clients[1])
+    other = parse_campaign(servo(campaign={"samples": 1, "seed": 12}))
+    with pytest.raises(ConfigError, match=r"the store holds another campaign .* --fresh"):
+        run_campaign(other, tmp_path, client=clients[1])
+    assert run_campaign(other, tmp_path, client=clients[1], fresh=True).ran == 2
+
+
+def test_a_scheduler_that_does_not_answer_fails_within_seconds(tmp_path: Path) -> None:
+    # port 9 (discard) on this machine has no Dask scheduler
+    t0 = time.perf_counter()
+    with pytest.raises(ConnectionError, match=r"no Dask scheduler answers at tcp://127.0.0.1:9 within 2 s"):
+        run_campaign(servo(campaign={"samples": 1}), tmp_path, scheduler="tcp://127.0.0.1:9", timeout=2.0)
+    assert time.perf_counter() - t0 < 15.0
+
+
+def test_report_tables_and_worst_cases(clients: dict, tmp_path: Path) -> None:
+    spec = parse_campaign(servo(campaign={"samples": 6}))
+    run_campaign(spec, tmp_path, client=clients[2], task_size=4)
+    path = write_report(tmp_path)
+    text = path.read_text()
+    assert "| hinf | 6 | 6 | 100.0 % | 0 | 0 | 0 |" in text and "## overshoot_pct" in text
+    for name in ("ecdf.png", "stability_map.png", "worst_cases.png"):
+        assert (tmp_path / "figures" / name).stat().st_size > 1000
+    rows = read_cases(tmp_path).to_pylist()
+    s = {x.design: x for x in summarize(tmp_path, worst=2)}
+    # the worst iae of hinf is the largest iae among its rows (an independent max over the table)
+    iae = [(r["iae"], r["case_id"]) for r in rows if r["design"] == "hinf"]
+    assert s["hinf"].worst["iae"][0] == (max(iae)[1], max(iae)[0])
+    assert s["hinf"].quantiles["iae"][-1] == max(iae)[0]
+    import pyarrow.parquet as pq
+
+    traces = pq.read_table(tmp_path / "worst" / "traces.parquet").to_pylist()
+    # the re-simulated worst case's trace gives back the stored metric (trapezoid of |e| over t)
+    worst = [t for t in traces if t["design"] == "hinf" and t["metric"] == "iae" and t["rank"] == 0]
+    tt = np.array([t["t"] for t in worst])
+    e = np.abs(np.array([t["y"] - t["r"] for t in worst]))
+    assert float(np.trapezoid(e, tt)) == pytest.approx(max(iae)[0], rel=1e-8)
+
+
+def _sweep(args: list[str], **kw: object) -> subprocess.Popen:
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
+    return subprocess.Popen([sys.executable, "-m", "previewctl", "sweep", *args], env=env, cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True, **kw)
+
+
+def _campaign_file(tmp_path: Path, samples: int) -> Path:
+    raw = servo(campaign={"samples": samples})
+    raw["design"] = [raw["design"][1]]  # APC: one simulate per case, slow enough to interrupt
+    path = tmp_path / "campaign.toml"
+    path.write_text(_toml(raw))
+    return path
+
+
+def _toml(raw: dict) -> str:
+    """A tiny TOML writer for the test campaigns (tables, arrays of tables, inline tables, numbers)."""
+    def value(v: object) -> str:
+        if isinstance(v, dict):
+            return "{ " + ", ".join(f"{k} = {value(x)}" for k, x in v.items()) + " }"
+        if isinstance(v, list):
+            return "[" + ", ".join(value(x) for x in v) + "]"
+        if isinstance(v, str):
+            return f'"{v}"'
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        return repr(v)
+
+    lines = []
+    for name, tab in raw.items():
+        items = tab if isinstance(tab, list) else [tab]
+        for item in items:
+            lines.append(f"[[{name}]]" if isinstance(tab, list) else f"[{name}]")
+            lines += [f"{k} = {value(v)}" for k, v in item.items()]
+    return "\n".join(lines) + "\n"
+
+
+def test_killed_driver_then_rerun_gives_the_uninterrupted_table(tmp_path: Path) -> None:
+    # the whole `previewctl sweep` process group (driver and its LocalCluster) is killed with SIGKILL
+    # once two parts are stored; the rerun completes the store, equal to the serial route's table
+    camp = _campaign_file(tmp_path, 60)
+    store = tmp_path / "store"
+    proc = _sweep([str(camp), "--out", str(store), "--workers", "1", "--task-size", "3", "--no-report"])
+    deadline = time.time() + 240
+    parts: list[Path] = []
+    while time.time() < deadline and proc.poll() is None:
+        parts = list((store / "cases").glob("part-*.parquet")) if store.exists() else []
+        if len(parts) >= 2:
+            break
+        time.sleep(0.05)
+    assert proc.poll() is None, f"the sweep ended before it could be interrupted: {proc.communicate()}"
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait(timeout=30)
+    stored = finished_cases(store)
+    assert 6 <= stored.size < 60
+    done = _sweep([str(camp), "--out", str(store), "--workers", "1", "--task-size", "7"])
+    out, err = done.communicate(timeout=300)
+    assert done.returncode == 0, err.decode()
+    assert f"{60 - stored.size} cases run, {stored.size} already stored, 60 in all" in out.decode()
+    from previewctl.campaign import load_campaign
+
+    assert same_rows(read_cases(store), run_serial(load_campaign(camp))) == []
+    assert (store / "report.md").is_file()
+
+
+def test_a_killed_worker_loses_no_row(tmp_path: Path) -> None:
+    # a process worker is killed while the campaign runs; Dask's nanny restarts it and the scheduler
+    # reruns its tasks: the store ends with every case exactly once
+    spec = parse_campaign(servo(campaign={"samples": 30}, design=[servo()["design"][1]]))
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster, \
+            Client(cluster) as client:
+        pids = client.run(os.getpid)
+        victim = sorted(pids.values())[0]
+        killed = []
+
+        def kill_once(p: object) -> None:
+            if not killed:
+                os.kill(victim, signal.SIGKILL)
+                killed.append(victim)
+
+        run = run_campaign(spec, tmp_path, client=client, task_size=2, progress=kill_once)
+    assert killed and run.ran == 30
+    ids = read_cases(tmp_path).column("case_id").to_numpy()
+    np.testing.assert_array_equal(np.sort(ids), np.arange(30))
+    assert same_rows(read_cases(tmp_path), run_serial(spec)) == []
+
+
+def test_cli_bad_campaign_is_a_usage_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[plant]\nmodel = "servo"\nstifness = 1.0\n')
+    assert main(["sweep", str(bad), "--out", str(tmp_path / "s")]) == 2
+    assert "unknown key plant.stifness (did you mean stiffness?)" in capsys.readouterr().err
+    assert main(["sweep", "report", str(tmp_path)]) == 2
