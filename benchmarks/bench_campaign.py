@@ -33,6 +33,7 @@ import numpy as np
 
 import previewctl as pc
 from previewctl.campaign import make_plan, parse_campaign, run_campaign, run_serial
+from previewctl.campaign.execute import _warm_up
 from previewctl.simulation import NoiseSpec, PlantBatch, simulate_batch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -84,13 +85,26 @@ def batch_kernel(spec: Any, task_size: int) -> float:
     return (time.perf_counter() - t0) / plan.variants
 
 
-def dask_run(spec: Any, workers: int, task_size: int) -> tuple[float, float]:
-    """Seconds per case of run_campaign's tasks on a new LocalCluster, and the whole call's wall time."""
-    with tempfile.TemporaryDirectory() as store:
-        t0 = time.perf_counter()
-        run = run_campaign(spec, store, n_workers=workers, task_size=task_size)
-        total = time.perf_counter() - t0
-    return run.elapsed / run.ran, total
+def _cpu() -> float:
+    return time.process_time()
+
+
+def dask_run(spec: Any, workers: int, task_size: int) -> tuple[float, float, float]:
+    """On a new LocalCluster of process workers: wall seconds per case of run_campaign's tasks, the
+    workers' CPU seconds per case (all their threads), and the cluster's start-up time."""
+    from distributed import Client, LocalCluster
+
+    t0 = time.perf_counter()
+    with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
+                      silence_logs=40) as cluster, Client(cluster) as client:
+        start = time.perf_counter() - t0
+        client.run(_warm_up)  # as run_campaign does: the imports are start-up, not the tasks' CPU
+        with tempfile.TemporaryDirectory() as store:
+            before = client.run(_cpu)
+            run = run_campaign(spec, store, client=client, task_size=task_size)
+            after = client.run(_cpu)
+    cpu = sum(after[w] - before[w] for w in after)
+    return run.elapsed / run.ran, cpu / run.ran, start
 
 
 def main() -> None:
@@ -101,24 +115,29 @@ def main() -> None:
     cases, task, loop_cases, over_cases = (256, 64, 20, 64) if args.quick else (10240, 512, 1000, 2048)
     spec = parse_campaign(campaign(cases, task))
     run_serial(parse_campaign(campaign(16, 16)))  # warm up: imports, first calls
+    c0 = time.process_time()
     t_loop = plain_loop(spec, loop_cases)
+    c_loop = (time.process_time() - c0) / loop_cases
+    c0 = time.process_time()
     t_batch = batch_kernel(spec, task)
-    t0 = time.perf_counter()
+    c_batch = (time.process_time() - c0) / cases
+    t0, c0 = time.perf_counter(), time.process_time()
     run_serial(spec)
-    t_serial = (time.perf_counter() - t0) / cases
-    t_w1, total_w1 = dask_run(spec, 1, task)
-    t_w2, total_w2 = dask_run(spec, 2, task)
+    t_serial, c_serial = (time.perf_counter() - t0) / cases, (time.process_time() - c0) / cases
+    t_w1, c_w1, start1 = dask_run(spec, 1, task)
+    t_w2, c_w2, start2 = dask_run(spec, 2, task)
+    big = 512 if not args.quick else 64
     small = parse_campaign(campaign(over_cases, 8))
-    t_small, _ = dask_run(small, 1, 8)
-    t_big, _ = dask_run(small, 1, 512 if not args.quick else 64)
-    n_small, n_big = -(-over_cases // 8), -(-over_cases // (512 if not args.quick else 64))
-    overhead = (t_small - t_big) * over_cases / (n_small - n_big)
+    _, c_small, _ = dask_run(small, 1, 8)
+    _, c_big, _ = dask_run(small, 1, big)
+    n_small, n_big = -(-over_cases // 8), -(-over_cases // big)
+    overhead = (c_small - c_big) * over_cases / (n_small - n_big)
     rows = [
-        ("plain loop over `pc.simulate` + `step_metrics`", t_loop, 1),
-        (f"batch kernel alone (plants + `simulate_batch`, blocks of {task})", t_batch, 1),
-        ("`run_serial`: the campaign's tasks in this process, no Dask", t_serial, 1),
-        ("`run_campaign`, LocalCluster, 1 worker", t_w1, 1),
-        ("`run_campaign`, LocalCluster, 2 workers", t_w2, 2),
+        ("plain loop over `pc.simulate` + `step_metrics`", t_loop, c_loop, 1),
+        (f"batch kernel alone (plants + `simulate_batch`, blocks of {task})", t_batch, c_batch, 1),
+        ("`run_serial`: the campaign's tasks in this process, no Dask", t_serial, c_serial, 1),
+        ("`run_campaign`, LocalCluster, 1 worker", t_w1, c_w1, 1),
+        ("`run_campaign`, LocalCluster, 2 workers", t_w2, c_w2, 2),
     ]
     lines = [
         "## Campaigns: cases per second on Dask against one process",
@@ -127,24 +146,27 @@ def main() -> None:
         "3 uncertain parameters, 151 samples with noise; plant built, simulated and measured per case), "
         f"tasks of {task} cases. {machine()}.",
         "",
-        "| route | cases/s | per core | per core / batch kernel |",
+        "Wall: cases per second of wall time (the machine's 2 cores are shared with other jobs, so "
+        "the 2-worker wall rate shows the load, not the scaling). CPU: cases per CPU-second of the "
+        "process(es) that ran the cases (the workers' processes, all their threads, for Dask), the "
+        "per-core throughput.",
+        "",
+        "| route | wall cases/s | CPU: cases per CPU-s | CPU / batch kernel |",
         "|---|---|---|---|",
     ]
-    for name, t, cores in rows:
-        rate = 1.0 / t
-        lines.append(f"| {name} | {rate:.0f} | {rate / cores:.0f} | {(rate / cores) * t_batch:.2f} |")
+    for name, t, c, _cores in rows:
+        lines.append(f"| {name} | {1.0 / t:.0f} | {1.0 / c:.0f} | {c_batch / c:.2f} |")
     lines += [
         "",
-        f"- Per-task overhead (one worker; {over_cases} cases in tasks of 8 against tasks of "
-        f"{512 if not args.quick else 64}): {overhead * 1e3:.1f} ms per task, "
-        f"{overhead / task * 1e6:.0f} us per case at tasks of {task}.",
-        f"- Whole `run_campaign` calls, LocalCluster start-up and shut-down included: {total_w1:.1f} s "
-        f"(1 worker), {total_w2:.1f} s (2 workers).",
-        f"- Target of issue 13: the campaign's throughput per core at least 80 % of the batch kernel's in "
-        f"one process: {'met' if min(t_batch / t_w1, t_batch / t_w2 * 2) >= 0.8 else 'not met'} "
-        f"({100 * t_batch / t_w1:.0f} % with 1 worker, {100 * 2 * t_batch / t_w2:.0f} % per core with 2). "
-        "The campaign's task also computes the metrics and builds the Arrow rows, which the kernel "
-        "alone does not; the 2-worker figure depends on the load of the shared machine.",
+        f"- Per-task overhead, in worker CPU (one worker; {over_cases} cases in tasks of 8 against tasks "
+        f"of {big}): {overhead * 1e3:.2f} ms per task, {overhead / task * 1e6:.1f} us per case at tasks "
+        f"of {task}.",
+        f"- LocalCluster start-up: {start1:.1f} s (1 worker), {start2:.1f} s (2 workers), not in the rates.",
+        f"- Target of issue 13, the campaign's throughput per core at least 80 % of `simulate_batch`'s on "
+        f"the same cases in one process: {'met' if min(c_batch / c_w1, c_batch / c_w2) >= 0.8 else 'not met'}"
+        f" ({100 * c_batch / c_w1:.0f} % with 1 worker, {100 * c_batch / c_w2:.0f} % with 2, in CPU "
+        "time). The campaign's tasks also compute the metrics and build the Arrow rows, which the "
+        "kernel alone does not.",
     ]
     text = "\n".join(lines)
     print(text)

@@ -220,3 +220,11 @@ def test_cli_bad_campaign_is_a_usage_error(tmp_path: Path, capsys: pytest.Captur
     assert main(["sweep", str(bad), "--out", str(tmp_path / "s")]) == 2
     assert "unknown key plant.stifness (did you mean stiffness?)" in capsys.readouterr().err
     assert main(["sweep", "report", str(tmp_path)]) == 2
+
+
+def test_cli_unreachable_scheduler_exits_1(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    camp = _campaign_file(tmp_path, 1)
+    code = main(["sweep", str(camp), "--out", str(tmp_path / "s"), "--scheduler", "tcp://127.0.0.1:9",
+                 "--timeout", "2"])
+    assert code == 1
+    assert "no Dask scheduler answers at tcp://127.0.0.1:9" in capsys.readouterr().err

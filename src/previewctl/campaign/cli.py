@@ -109,8 +109,8 @@ def run_cmd(
         )
     except ConfigError as exc:
         raise click.UsageError(str(exc)) from None
-    except ConnectionError as exc:
-        click.echo(f"error: {exc}", err=True)
+    except (ConnectionError, RuntimeError) as exc:  # no scheduler; tasks that failed (rows kept)
+        click.echo(f"\nerror: {exc}", err=True)
         raise click.exceptions.Exit(1) from None
     except KeyboardInterrupt:
         click.echo(

@@ -30,6 +30,7 @@ import numpy as np
 
 from .._validation import FloatArray
 from ..errors import ConfigError
+from ..options import choices
 from .checks import choice, integer, is_number, number, numbers, required, table
 
 __all__ = ["DISTRIBUTIONS", "Distribution", "Sampling", "parse_distribution", "unit_points"]
@@ -37,7 +38,7 @@ __all__ = ["DISTRIBUTIONS", "Distribution", "Sampling", "parse_distribution", "u
 DistName = Literal["uniform", "normal", "lognormal", "discrete", "grid"]
 #: how the random parameters are drawn: i.i.d. uniform points or a Latin hypercube
 Sampling = Literal["random", "lhs"]
-DISTRIBUTIONS: tuple[str, ...] = ("uniform", "normal", "lognormal", "discrete", "grid")
+DISTRIBUTIONS: tuple[str, ...] = choices(DistName)
 KEYS: dict[str, tuple[str, ...]] = {
     "uniform": ("dist", "low", "high"),
     "normal": ("dist", "mean", "std", "low", "high"),

@@ -26,7 +26,7 @@ from ..errors import DesignError
 from ..simulation import PlantBatch, simulate, simulate_batch
 from ..simulation.batch import PER_MEMBER_MAX
 from .metrics import batch_metrics
-from .plan import Plan
+from .plan import Plan, design_on
 
 __all__ = ["STATUSES", "row_schema", "run_cases"]
 
@@ -97,20 +97,30 @@ def _noise_arrays(plan: Plan, rows: list[dict[str, float]], variants: FloatArray
     return out[0], out[1]
 
 
+def _plant(plan: Plan, values: dict[str, float], blk: _Block, i: int) -> Any:
+    """The case's plant, or ``None`` with the case marked failed when it cannot be built."""
+    try:
+        return plan.plant(values)
+    except ValueError as exc:
+        blk.status[i], blk.error[i] = "failed", f"the plant cannot be built: {type(exc).__name__}: {exc}"
+        return None
+
+
 def _fixed(plan: Plan, index: int, rows: list[dict[str, float]], variants: FloatArray, blk: _Block) -> None:
     """Fixed preview designs: one simulate_batch over the cases that have a design."""
     d = plan.spec.designs[index]
-    plants = [plan.plant(v) for v in rows]
+    plants = [_plant(plan, v, blk, i) for i, v in enumerate(rows)]
     ctrls: list[PreviewController | None]
     if d.on == "nominal":
-        ctrls = [plan.designs[index]] * len(rows)
+        ctrls = [plan.designs[index] if p is not None else None for p in plants]
         blk.gamma[:] = np.nan if plan.gammas[index] is None else plan.gammas[index]
     else:
         ctrls = []
         for i, sysm in enumerate(plants):
+            if sysm is None:
+                ctrls.append(None)
+                continue
             try:
-                from .plan import design_on
-
                 c, g = design_on(d, sysm)
                 ctrls.append(c)
                 blk.gamma[i] = np.nan if g is None else g
@@ -144,15 +154,15 @@ def _adaptive(
     """Adaptive laws: one simulate per case, flagged on divergence."""
     d = plan.spec.designs[index]
     for i, (values, k) in enumerate(zip(rows, variants, strict=True)):
-        sysm = plan.plant(values)
         blk.r[i] = plan.reference(values)
+        sysm = _plant(plan, values, blk, i)
+        if sysm is None:
+            continue
         try:
             if d.on == "nominal":
                 ctrl = plan.designs[index]
                 g = plan.gammas[index]
             else:
-                from .plan import design_on
-
                 ctrl, g = design_on(d, sysm)
             blk.gamma[i] = np.nan if g is None else g
         except (DesignError, ValueError) as exc:

@@ -204,8 +204,9 @@ def run_campaign(
 
 
 def _warm_up() -> None:
-    """Import on a worker what a task uses (scipy, the kernels, pyarrow)."""
+    """Import on a worker what a task uses (pyarrow, the kernels, scipy.signal: 3 s on a loaded core)."""
     import pyarrow  # noqa: F401
+    import scipy.signal  # noqa: F401
 
     from . import evaluate  # noqa: F401
 

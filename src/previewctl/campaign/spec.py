@@ -70,7 +70,8 @@ __all__ = [
 DesignKind = Literal["preview", "apc", "self_tuning", "mrac"]
 #: the model a design is computed on: the nominal design model, or each case's true plant (an oracle)
 DesignOn = Literal["nominal", "plant"]
-PlantModel = Literal["servo", "helicopter", "cart_table", "matrices"]
+#: the built-in models a campaign's plant can name (else: matrices A, B, C)
+PlantModel = Literal["servo", "helicopter", "cart_table"]
 
 TABLES: tuple[str, ...] = (
     "campaign",
@@ -356,7 +357,7 @@ def _plant(raw: Any, nominal: Any) -> PlantSpec:
         raise ConfigError(
             'plant: give model = "servo", "helicopter" or "cart_table", or the matrices A, B, C and dt'
         )
-    model = choice("plant.model", raw["model"], ("servo", "helicopter", "cart_table"))
+    model = choice("plant.model", raw["model"], PlantModel)
     keys = MODEL_KEYS[model]
     extra = ("variant",) if model == "helicopter" else ()
     table("plant", raw, ("model", *extra, *keys), f'a model = "{model}" plant')
@@ -458,7 +459,7 @@ def _designs(raw: Any) -> tuple[DesignSpec, ...]:
         kind = choice(
             f"{key}.kind",
             required(key, item, "kind", "preview, apc, self_tuning or mrac"),
-            ("preview", "apc", "self_tuning", "mrac"),
+            DesignKind,
         )
         name = item.get("name", kind)
         if not isinstance(name, str) or not name:
@@ -470,7 +471,7 @@ def _designs(raw: Any) -> tuple[DesignSpec, ...]:
                 raise ConfigError(
                     f"{key}.{k}: a {kind} design does not take {k}; it takes " + ", ".join(allowed)
                 )
-        on = choice(f"{key}.on", item.get("on", "nominal"), ("nominal", "plant"))
+        on = choice(f"{key}.on", item.get("on", "nominal"), DesignOn)
         for k in (
             "Q",
             "R",
@@ -608,7 +609,7 @@ def parse_campaign(raw: Mapping[str, Any]) -> CampaignSpec:
     sampling: Sampling = choice(
         "campaign.sampling",
         camp.get("sampling", "random"),  # type: ignore[assignment]
-        ("random", "lhs"),
+        Sampling,
     )
     name = camp.get("name", "campaign")
     if not isinstance(name, str):
