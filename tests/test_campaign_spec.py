@@ -149,3 +149,17 @@ def test_the_examples_parse_and_plan(name: str) -> None:
     spec = load_campaign(EXAMPLES / name)
     plan, table = make_plan(spec)
     assert plan.cases == table.shape[0] * len(spec.designs) > 0
+
+
+@pytest.mark.parametrize("name", sorted(p.name for p in EXAMPLES.glob("campaign_*.toml")))
+def test_the_examples_run_small(name: str) -> None:
+    # the example with 2 draws per grid point, in this process: every case runs to the end
+    import tomllib
+
+    from previewctl.campaign import run_serial
+
+    raw = tomllib.loads((EXAMPLES / name).read_text())
+    raw["campaign"]["samples"] = 2
+    rows = run_serial(parse_campaign(raw)).to_pylist()
+    assert rows and all(r["status"] in ("ok", "unsettled") for r in rows), [r["error"] for r in rows]
+    assert all(np.isfinite(r["iae"]) for r in rows)
