@@ -228,3 +228,34 @@ def test_cli_unreachable_scheduler_exits_1(tmp_path: Path, capsys: pytest.Captur
                  "--timeout", "2"])
     assert code == 1
     assert "no Dask scheduler answers at tcp://127.0.0.1:9" in capsys.readouterr().err
+
+
+def test_ctrl_c_keeps_complete_parts_and_exits_130(tmp_path: Path) -> None:
+    # SIGINT to the driver (what Ctrl-C sends): it cancels the tasks, closes its LocalCluster, exits
+    # with 130 and says how to resume; the store holds complete parts only, and a rerun finishes it
+    camp = _campaign_file(tmp_path, 40)
+    store = tmp_path / "store"
+    proc = _sweep([str(camp), "--out", str(store), "--workers", "1", "--task-size", "3", "--no-report"])
+    try:
+        deadline = time.time() + 240
+        while time.time() < deadline and proc.poll() is None:
+            if store.exists() and len(list((store / "cases").glob("part-*.parquet"))) >= 1:
+                break
+            time.sleep(0.05)
+        assert proc.poll() is None, f"the sweep ended before it could be interrupted: {proc.communicate()}"
+        os.kill(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 130, err.decode()
+    assert "interrupted: the finished tasks are stored" in err.decode()
+    assert not list((store / "cases").glob(".tmp-*"))
+    stored = finished_cases(store)
+    assert 3 <= stored.size < 40
+    from previewctl.campaign import load_campaign
+
+    spec = load_campaign(camp)
+    run = run_campaign(spec, store, n_workers=1, processes=False, task_size=8)
+    assert run.skipped == stored.size and run.ran == 40 - stored.size
+    assert same_rows(read_cases(store), run_serial(spec)) == []
