@@ -19,15 +19,43 @@ from .errors import ShapeError
 FloatArray = NDArray[Any]
 
 
+def _show(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def real_array(name: str, value: Any, expected: str = "a real number or an array of them") -> FloatArray:
+    """``value`` as a float array, or a :class:`ShapeError` naming it, the expected and the actual value.
+
+    Refuses what numpy would take or half-take: strings (``'abc'``, even
+    ``'1.5'``), booleans, ``None``, ragged lists, and complex numbers (numpy
+    would drop the imaginary part with only a warning).
+    """
+    raw = np.asarray(value) if not isinstance(value, np.ndarray) else value
+    if raw.dtype.kind == "c":
+        if np.any(np.imag(raw) != 0):
+            first = complex(raw.flat[int(np.flatnonzero(np.imag(raw))[0])])
+            raise ShapeError(f"{name} must be real, got complex entries (e.g. {first}); "
+                             "pass the real matrix (a complex plant is not supported)")
+        raw = np.real(raw)
+    if raw.dtype.kind not in "iuf":
+        what = "booleans" if raw.dtype.kind == "b" else type(value).__name__
+        raise ShapeError(f"{name} must be {expected}, got {what} {_show(value)}")
+    return np.array(raw, dtype=float)
+
+
 def as_matrix(name: str, value: Any, *, vector_as: str = "column") -> FloatArray:
     """Return ``value`` as a finite 2-D float array.
 
     Scalars become 1 x 1 matrices; 1-D arrays become a column
-    (``vector_as="column"``) or a row (``vector_as="row"``).
+    (``vector_as="column"``) or a row (``vector_as="row"``). Strings,
+    booleans and complex entries are refused (:func:`real_array`).
     """
     try:
-        arr = np.array(value, dtype=float)
-    except (TypeError, ValueError) as exc:
+        arr = real_array(name, value, "a real numeric matrix")
+    except ValueError as exc:
+        if isinstance(exc, ShapeError):
+            raise
         raise ShapeError(f"{name} must be a real numeric matrix, got {type(value).__name__}") from exc
     if arr.ndim == 0:
         arr = arr.reshape(1, 1)
@@ -65,7 +93,13 @@ def weight_matrix(name: str, value: Any, size: int, *, definite: bool) -> FloatA
     otherwise positive semi-definiteness, both to a tolerance relative to the
     weight's own scale.
     """
-    arr = np.array(value, dtype=float)
+    try:
+        arr = real_array(name, value, "a number, a diagonal or a matrix of real numbers")
+    except ShapeError:
+        raise
+    except ValueError as exc:  # a ragged list
+        raise ShapeError(f"{name} must be a number, a diagonal or a matrix of real numbers, "
+                         f"got {_show(value)}") from exc
     if arr.ndim == 0:
         mat = float(arr) * np.eye(size)
     elif arr.ndim == 1:
@@ -110,13 +144,22 @@ def check_gamma(gamma: Any) -> float | None:
     """Return ``gamma`` as a positive finite float, or ``None`` for LQ."""
     if gamma is None:
         return None
+    if isinstance(gamma, (bool, np.bool_, str)):
+        raise ShapeError(f"gamma must be a positive number or None, got {gamma!r}")
     try:
         g = float(gamma)
     except (TypeError, ValueError) as exc:
         raise ShapeError(f"gamma must be a positive number or None, got {gamma!r}") from exc
     if not np.isfinite(g) or g <= 0.0:
         raise ShapeError(f"gamma must be a positive finite number or None (LQ), got {gamma!r}")
+    if g > GAMMA_MAX:
+        raise ShapeError(f"gamma = {g:g} is too large: above {GAMMA_MAX:g} gamma**2 overflows the design's "
+                         "arithmetic, and the H-infinity design has long become the LQ one: use gamma=None")
     return g
+
+
+#: the largest H-infinity level accepted: gamma**2 and its products with the weights stay finite
+GAMMA_MAX = 1e100
 
 
 def vector(name: str, value: Any, size: int) -> FloatArray:

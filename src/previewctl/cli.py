@@ -1,19 +1,26 @@
 """The ``previewctl`` command line.
 
-Exit codes: 0 success, 2 usage or configuration error, 1 design or
-simulation failure (the reason on stderr).
+Exit codes: 0 success, 2 usage or configuration error (including a file
+that cannot be read or written), 1 design or simulation failure (the reason
+on stderr), 130 interrupted (Ctrl-C), 143 terminated (SIGTERM). Every file
+is written atomically (:mod:`previewctl._atomic`); docs/reliability.md.
 """
 
 from __future__ import annotations
 
-import json
+import contextlib
+import os
+import signal
 import sys
+import threading
+import time
 from pathlib import Path
 from typing import Any, cast
 
 import click
 import numpy as np
 
+from . import _atomic
 from ._version import __version__
 from .assumptions import check_assumptions
 from .config import (
@@ -28,7 +35,7 @@ from .config import (
     metrics_dict,
 )
 from .design import design_preview, minimal_gamma
-from .errors import DesignError
+from .errors import DesignError, SizeLimitError
 from .models import SERVO_PAPER, servomechanism
 from .options import Form
 from .simulation import SimulationError, SimulationResult, simulate
@@ -85,8 +92,7 @@ def example(name: str, form_name: str, horizon: int, json_out: Path | None) -> N
         click.echo(f"\nminimal feasible gamma for h = {horizon}: {gmin:.6g}")
         out["minimal_gamma"] = gmin
     if json_out is not None:
-        json_out.parent.mkdir(parents=True, exist_ok=True)
-        json_out.write_text(json.dumps(out, indent=2))
+        _atomic.write_json(json_out, out)
         click.echo(f"gains written to {json_out}")
 
 
@@ -146,9 +152,13 @@ def _echo_gains(cfg: Config, des: UserDesign) -> None:
 
 
 def _write_json(path: Path, data: Any) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(data, indent=2, allow_nan=False) + "\n")
-    return path
+    return _atomic.write_json(path, data, allow_nan=False)
+
+
+def _inputs(config: Path, cfg: Config | None = None) -> list[Path]:
+    """The files a command reads: the config and a CSV reference it names."""
+    sim = None if cfg is None else cfg.simulation
+    return [config] + ([sim.reference_path] if sim is not None and sim.reference_path is not None else [])
 
 
 @cli.command("design")
@@ -166,6 +176,8 @@ def design_cmd(config: Path, json_out: Path | None) -> None:
     ...). Prints Kx, Ki, Kd, the closed-loop poles and the gamma used. See
     docs/cli.md and examples/*.toml.
     """
+    if json_out is not None:
+        _atomic.check_outputs([json_out], [config])
     cfg = _load(config)
     try:
         des = design_from_config(cfg)  # a DesignError propagates: exit code 1
@@ -176,6 +188,25 @@ def design_cmd(config: Path, json_out: Path | None) -> None:
         click.echo(f"minimal feasible gamma = {des.minimal_gamma:.6g}")
     if json_out is not None:
         click.echo(f"gains written to {_write_json(json_out, design_dict(cfg, des))}")
+
+
+#: runs of this many samples or more say on stderr that they are running and how long they took
+LONG_RUN = 200_000
+
+
+@contextlib.contextmanager
+def _long_run(steps: int) -> Any:
+    if steps < LONG_RUN:
+        yield
+        return
+    _say(f"simulating {steps} samples ...")
+    t0 = time.perf_counter()
+    yield
+    _say(f"simulated {steps} samples in {time.perf_counter() - t0:.1f} s")
+
+
+_SIMULATE_FILES = ("gains.json", "metrics.json", "simulation.csv", "response.png", "overview.png",
+                   "gains.png")
 
 
 def _figures(cfg: Config, des: UserDesign, runs: dict[str, SimulationResult], out_dir: Path,
@@ -229,7 +260,9 @@ def simulate_cmd(config: Path, out_dir: Path) -> None:
     each output, the IAE sum), OUT/simulation.csv, OUT/gains.json and the
     figures response.png, overview.png (and gains.png for adaptive designs).
     """
+    _atomic.check_outputs([out_dir / f for f in _SIMULATE_FILES], [config])
     cfg = _load(config)
+    _atomic.check_outputs([out_dir / f for f in _SIMULATE_FILES], _inputs(config, cfg))
     sim = cfg.simulation
     if sim is None:
         raise click.BadParameter(f"{config.name}: simulate needs a [reference] table (kind = \"step\", "
@@ -237,7 +270,8 @@ def simulate_cmd(config: Path, out_dir: Path) -> None:
     try:
         des = design_from_config(cfg)  # a DesignError propagates: exit code 1
         plant = cfg.model if sim.plant is None else sim.plant
-        res = simulate(plant, des.controller, sim.reference, **sim.keywords())  # SimulationError: exit 1
+        with _long_run(sim.steps):
+            res = simulate(plant, des.controller, sim.reference, **sim.keywords())  # SimulationError: exit 1
     except ConfigError as exc:
         raise click.BadParameter(f"{config.name}: {exc}", param_hint="CONFIG") from None
     except SimulationError as exc:
@@ -255,11 +289,15 @@ def simulate_cmd(config: Path, out_dir: Path) -> None:
         nominal = simulate(cfg.model, des.controller, sim.reference, **sim.keywords(), on_divergence="flag")
         runs = {"design model": nominal, "plant": res}
     metrics = metrics_dict(cfg, des, res)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    files = [_write_json(out_dir / "gains.json", design_dict(cfg, des)),
-             _write_json(out_dir / "metrics.json", metrics), out_dir / "simulation.csv"]
-    res.to_csv(files[-1])
-    files += _figures(cfg, des, runs, out_dir, config.stem)
+    # written into a staging folder and moved in together (docs/reliability.md)
+    if res.steps >= LONG_RUN:
+        _say(f"writing {res.steps} rows of simulation.csv and the figures ...")
+    with _atomic.staged_files(out_dir) as stage:
+        staged = [_write_json(stage / "gains.json", design_dict(cfg, des)),
+                  _write_json(stage / "metrics.json", metrics), stage / "simulation.csv"]
+        res.to_csv(staged[-1])
+        staged += _figures(cfg, des, runs, stage, config.stem)
+    files = [out_dir / p.name for p in staged]
     plant_name = {"design model": "the design model"}.get(metrics["plant"], f"a {metrics['plant']} plant")
     click.echo(f"{config.name}: {describe(cfg, des)}, on {plant_name}")
     click.echo(f"{res.steps} samples of {res.dt:g} s")
@@ -271,8 +309,84 @@ def simulate_cmd(config: Path, out_dir: Path) -> None:
 cli.add_command(walk)
 
 
+#: exit codes of an interrupted run: 128 + the signal number, as a shell reports it
+EXIT_INTERRUPTED = 130
+EXIT_TERMINATED = 143
+
+
+class _Terminated(SystemExit):
+    """SIGTERM, raised as an exception so that the writers' cleanup runs."""
+
+
+def _on_sigterm(signum: int, frame: Any) -> None:
+    raise _Terminated(EXIT_TERMINATED)
+
+
+def _os_error(exc: OSError) -> str:
+    """One line naming the file and the problem of an OSError."""
+    if isinstance(exc, _atomic.OutputError) or not exc.filename:
+        return str(exc)
+    name = exc.filename if exc.filename2 is None else f"{exc.filename} -> {exc.filename2}"
+    return f"{name}: {exc.strerror or exc}"
+
+
+def _say(message: str) -> None:
+    """A line on stderr that cannot itself fail (a closed stderr, a second Ctrl-C)."""
+    with contextlib.suppress(OSError, ValueError):
+        click.echo(message, err=True)
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Entry point: run the CLI and map errors to exit codes."""
+    """Entry point: run the CLI and map errors to exit codes (module docstring).
+
+    Ctrl-C (SIGINT) and SIGTERM end the run with one line on stderr and exit
+    codes 130 and 143, after the files being written are cleaned up
+    (docs/reliability.md).
+    """
+    saved = _handlers()
+    if _main_thread():
+        signal.signal(signal.SIGTERM, _on_sigterm)
+    try:
+        return _run(argv)
+    except KeyboardInterrupt:
+        _ignore_sigint()
+        _say("previewctl: interrupted")
+        return EXIT_INTERRUPTED
+    except _Terminated:
+        _ignore_sigint()
+        _say("previewctl: terminated")
+        return EXIT_TERMINATED
+    except BrokenPipeError:
+        # the reader of stdout went away (previewctl ... | head): nothing more to say
+        with contextlib.suppress(OSError):
+            sys.stdout = open(os.devnull, "w")  # noqa: SIM115 - replaces the closed pipe until exit
+        return 1
+    finally:
+        _restore(saved)
+
+
+def _handlers() -> dict[int, Any]:
+    if not _main_thread():
+        return {}
+    return {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+
+
+def _restore(saved: dict[int, Any]) -> None:
+    for signum, handler in saved.items():
+        if handler is not None:
+            signal.signal(signum, handler)
+
+
+def _main_thread() -> bool:
+    return threading.current_thread() is threading.main_thread()
+
+
+def _ignore_sigint() -> None:
+    if _main_thread():
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _run(argv: list[str] | None) -> int:
     try:
         # without standalone mode click returns (not raises) the code of a click.exceptions.Exit
         code = cli.main(args=argv, prog_name="previewctl", standalone_mode=False)
@@ -281,18 +395,28 @@ def main(argv: list[str] | None = None) -> int:
     except click.ClickException as exc:
         exc.show()
         return 2
-    except click.exceptions.Abort:
-        click.echo("aborted", err=True)
+    except click.exceptions.Abort as exc:
+        if isinstance(exc.__cause__, KeyboardInterrupt):
+            raise exc.__cause__ from None  # click turns Ctrl-C into Abort
+        _say("aborted")
         return 1
     except ConfigError as exc:
-        click.echo(f"Error: {exc}", err=True)
+        _say(f"Error: {exc}")
+        return 2
+    except SizeLimitError as exc:
+        _say(f"Error: {exc}")
         return 2
     except DesignError as exc:
-        click.echo(f"design failed: {exc}", err=True)
+        _say(f"design failed: {exc}")
         return 1
     except SimulationError as exc:
-        click.echo(f"simulation failed: {exc}", err=True)
+        _say(f"simulation failed: {exc}")
         return 1
+    except BrokenPipeError:
+        raise
+    except OSError as exc:
+        _say(f"Error: {_os_error(exc)}")
+        return 2
     return code if isinstance(code, int) else 0
 
 

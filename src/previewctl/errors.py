@@ -12,6 +12,7 @@ __all__ = [
     "DesignError",
     "InfeasibleGammaError",
     "ShapeError",
+    "SizeLimitError",
 ]
 
 
@@ -64,3 +65,15 @@ class InfeasibleGammaError(DesignError):
         self.gamma = gamma
         self.reason = reason
         self.minimal_gamma = minimal_gamma
+
+
+class SizeLimitError(ValueError, MemoryError):
+    """A call would need more memory than the documented limit (docs/reliability.md).
+
+    Raised before anything is allocated; the message gives the size asked
+    for, the estimated memory, the limit and what to do (a shorter run, the
+    structured method). The limit is the environment variable
+    ``PREVIEWCTL_MEMORY_LIMIT`` (default 2 GiB; ``"none"`` for no limit).
+    Also a :class:`MemoryError`, so code that handles running out of memory
+    handles this too.
+    """

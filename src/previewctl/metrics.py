@@ -70,9 +70,11 @@ class StepMetrics:
         the band, located by linear interpolation between the last sample
         outside and the next one (inside). If no sample is outside,
         :math:`t_\beta = t_0`. NaN if the last sample is outside the band
-        (the response never settles within the record). It can be negative
-        only if the response enters the band for good before the reference
-        steps (preview), and is then reported as is.
+        (the response never settles within the record), and NaN if the
+        response never moves (every sample equal: there is no transient to
+        settle). It can be negative only if the response enters the band
+        for good before the reference steps (preview), and is then reported
+        as is.
     settling_min : float or ndarray
         :math:`\min_{k \ge k_h} y_k`, the smallest sample once the response
         has risen, :math:`k_h` being the first sample with :math:`z_k \ge h`
@@ -95,7 +97,8 @@ class StepMetrics:
         definition; it is not measured from :math:`y_0`).
     peak_time : float or ndarray
         :math:`t_{k^*} - t_s` with :math:`k^*` the first sample at which
-        the peak is attained (a sample time, not interpolated).
+        the peak is attained (a sample time, not interpolated); NaN if the
+        response never moves (every sample equal: there is no peak).
     steady_state : float or ndarray
         :math:`y_\infty`: ``final_value`` if given, else the last sample of
         :math:`y` (MATLAB). A reference does not change it.
@@ -212,8 +215,12 @@ def step_metrics(
     StepMetrics
         Floats for a 1-D ``y``; arrays of shape ``(p,)`` for a 2-D ``y``.
         Fields that do not exist for the data (a response that never rises
-        to :math:`h`, or never settles in the record) are NaN, as in
-        MATLAB; all others are finite.
+        to :math:`h`, or never settles in the record; the settling and
+        peak times of a response that never moves) are NaN, as in MATLAB;
+        all others are finite, except that an error integral or sum whose
+        value exceeds the largest float (about 1.8e308, e.g. ISE of an
+        error of 1e160) is ``inf``, computed without a spurious overflow
+        on the way and without a warning.
 
     Raises
     ------
@@ -322,26 +329,33 @@ def _channel(
     risen = y[k_hi:] if k_hi is not None else None
 
     k_peak = int(np.argmax(np.abs(y)))
+    # a response that never moves has no transient: no settling instant and no peak time
+    still = _is_zero_step(float(np.ptp(y)), float(np.abs(y).max()))
     err = (r - y) if r is not None else (y_inf - y)
     abs_err = np.abs(err)
+    e_max = float(abs_err.max())
+    unit = abs_err / e_max if e_max > 0.0 else abs_err  # scaled: |e|^2 cannot overflow on the way
+    with np.errstate(over="ignore"):
+        ise = e_max * (e_max * _trapezoid(unit * unit, t))
+        ise_sum = e_max * (e_max * float((unit * unit).sum()))
     return {
         "rise_time": t_hi - t_lo,
-        "settling_time": _settling_instant(t, np.abs(z - z_inf), beta) - t_s,
+        "settling_time": np.nan if still else _settling_instant(t, np.abs(z - z_inf), beta) - t_s,
         "settling_min": float(risen.min()) if risen is not None else np.nan,
         "settling_max": float(risen.max()) if risen is not None else np.nan,
         "overshoot_pct": 100.0 * max(0.0, float(z.max()) - z_inf),
         "undershoot_pct": 100.0 * max(0.0, -float(z.min())),
         "peak": float(np.abs(y[k_peak])),
-        "peak_time": float(t[k_peak]) - t_s,
+        "peak_time": np.nan if still else float(t[k_peak]) - t_s,
         "steady_state": y_inf,
         "step_time": t_s,
         "step_size": delta,
-        "iae": _trapezoid(abs_err, t),
-        "ise": _trapezoid(err * err, t),
-        "itae": _trapezoid(np.abs(t - t_s) * abs_err, t),
-        "iae_sum": float(abs_err.sum()),
-        "ise_sum": float((err * err).sum()),
-        "itae_sum": float((np.abs(np.arange(t.size) - k_s) * abs_err).sum()),
+        "iae": e_max * _trapezoid(unit, t),
+        "ise": ise,
+        "itae": e_max * _trapezoid(np.abs(t - t_s) * unit, t),
+        "iae_sum": e_max * float(unit.sum()),
+        "ise_sum": ise_sum,
+        "itae_sum": e_max * float((np.abs(np.arange(t.size) - k_s) * unit).sum()),
     }
 
 

@@ -27,6 +27,8 @@ def _matrices(A: Any, B: Any, C: Any, D: Any, E: Any) -> tuple[FloatArray, ...]:
     a = as_matrix("A", A)
     n = a.shape[0]
     check_shape("A", a, (n, n), "A must be square")
+    if n == 0:
+        raise ShapeError("A must be at least 1 x 1 (a system needs n >= 1 states), got 0 x 0")
     b = as_matrix("B", B, vector_as="column")
     if b.shape[0] != n:
         raise ShapeError(f"B must have n = {n} rows (A is {n} x {n}), got {b.shape[0]} x {b.shape[1]}")
@@ -56,6 +58,8 @@ def _matrices(A: Any, B: Any, C: Any, D: Any, E: Any) -> tuple[FloatArray, ...]:
 
 
 def _check_dt(dt: Any) -> float:
+    if isinstance(dt, (bool, np.bool_, str)):
+        raise ShapeError(f"dt must be a positive sampling time in seconds (a number), got {dt!r}")
     try:
         value = float(dt)
     except (TypeError, ValueError) as exc:

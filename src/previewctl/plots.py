@@ -84,10 +84,9 @@ def _new_figure(rows: int, *, width: float = 8.0, row_height: float = 2.6) -> tu
 
 def save(fig: Figure, path: str | Path, *, dpi: int = 150) -> Path:
     """Save ``fig`` as PNG at ``path`` (parent folders created); returns the path."""
-    out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=dpi, format="png")
-    return out
+    from ._atomic import savefig  # written to a temporary name and renamed: never a partial PNG
+
+    return savefig(fig, Path(path), dpi=dpi, format="png")
 
 
 def _finish(fig: Figure, title: str | None, path: str | Path | None) -> Figure:

@@ -51,7 +51,7 @@ from typing import Any
 
 import numpy as np
 
-from .._validation import FloatArray
+from .._validation import FloatArray, real_array
 from ..errors import ShapeError
 from ..options import Law, check_option, choices
 
@@ -81,7 +81,7 @@ def adaptation_gain(Gamma: Any, size: int, mask: FloatArray, *, what: str) -> Fl
     the adapted block.
     """
     n_ad = int(mask.sum())
-    arr = np.array(Gamma, dtype=float)
+    arr = real_array("Gamma", Gamma, "a non-negative number, a diagonal or a square matrix")
     if arr.ndim == 0:
         g = _nonneg("Gamma", arr)
         full = np.zeros((size, size))
@@ -166,6 +166,9 @@ class AdaptationLaw:
         if proj is not None and proj <= 0.0:
             raise ShapeError(f"projection must be a positive radius or None, got {projection!r}")
         sig = _nonneg("sigma", sigma)
+        if sig is not None and sig >= 1.0:
+            raise ShapeError(f"sigma must be in [0, 1) (the leakage multiplies K - K0 by 1 - sigma every "
+                             f"sample), got {sigma!r}")
         dz = _nonneg("dead_zone", dead_zone)
         G = np.array(Gamma, dtype=float)
         G.setflags(write=False)

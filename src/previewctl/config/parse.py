@@ -56,6 +56,7 @@ from typing import Any, cast
 
 import numpy as np
 
+from .._atomic import read_text
 from .._validation import FloatArray, weight_matrix
 from ..errors import DesignError
 from ..model import DiscreteSystem
@@ -488,6 +489,9 @@ class SimulationSpec:
     plant : DiscreteSystem or NonlinearPlant or None
         The simulated plant; ``None`` is the design model.
     plant_spec : SystemSpec or None
+    reference_path : Path or None
+        The CSV file of a ``kind = "csv"`` reference (an input the CLI must
+        not write over).
     """
 
     reference: FloatArray
@@ -502,6 +506,7 @@ class SimulationSpec:
     u_max: FloatArray | None = None
     plant: DiscreteSystem | NonlinearPlant | None = None
     plant_spec: SystemSpec | None = None
+    reference_path: Path | None = None
 
     def keywords(self) -> dict[str, Any]:
         """The keyword arguments of :func:`~previewctl.simulate` besides plant, controller and reference."""
@@ -540,6 +545,8 @@ def parse_simulation(data: Mapping[str, Any], sysm: DiscreteSystem, base: Path) 
         plant = _build("plant", spec)
         _check_plant(plant, sysm)
         kw |= {"plant": plant, "plant_spec": spec}
+    if data["reference"].get("kind") == "csv":
+        kw["reference_path"] = base / str(data["reference"]["path"])
     return SimulationSpec(reference=r, reference_kind=data["reference"]["kind"], steps=steps, x0=x0, **kw)
 
 
@@ -649,9 +656,7 @@ def load_config(path: str | Path) -> Config:
     """
     p = Path(path)
     try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ConfigError(f"{p}: cannot read: {exc.strerror or exc}") from None
+        data = tomllib.loads(read_text(p))
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{p.name}: not valid TOML: {exc}") from None
     try:

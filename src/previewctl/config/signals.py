@@ -8,6 +8,7 @@ the sizes of the design model; used by :func:`previewctl.config.parse_config`.
 from __future__ import annotations
 
 import csv
+import io
 import math
 from collections.abc import Mapping
 from pathlib import Path
@@ -15,6 +16,8 @@ from typing import Any
 
 import numpy as np
 
+from .._atomic import read_text
+from .._limits import check_run
 from .._validation import FloatArray
 from ..model import DiscreteSystem
 from ..simulation import NoiseSpec
@@ -41,10 +44,15 @@ def steps_of(raw: Mapping[str, Any], dt: float, default: int | None) -> int:
     if "duration" in raw and "steps" in raw:
         raise ConfigError("simulation: give duration or steps, not both")
     if "steps" in raw:
-        return integer("simulation.steps", raw["steps"], minimum=2)
+        steps = integer("simulation.steps", raw["steps"], minimum=2)
+        # a lower bound of the run's memory (one state, input and output), before the signals are built
+        check_run(f"simulation.steps = {steps}", steps, n=1, m=1, p=1)
+        return steps
     if "duration" in raw:
         duration = number("simulation.duration", raw["duration"], positive=True)
-        return math.floor(duration / dt + 1e-9) + 1
+        steps = math.floor(duration / dt + 1e-9) + 1
+        check_run(f"simulation.duration = {duration:g} s at dt = {dt:g} s", steps, n=1, m=1, p=1)
+        return steps
     if default is None:
         raise ConfigError("simulation.duration: required (the length of the run in seconds), "
                           "or give simulation.steps")
@@ -60,27 +68,42 @@ def _values(key: str, raw: Any, p: int) -> FloatArray:
     return vector(key, array(key, raw), p, f"one per output, p = {p}")
 
 
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
 def _read_csv(path: Path, p: int) -> tuple[FloatArray, FloatArray]:
-    """Times and values ``(rows, p)`` of a reference CSV: ``t, r0, ..., r{p-1}``, a header line allowed."""
+    """Times and values ``(rows, p)`` of a reference CSV: ``t, r0, ..., r{p-1}``, a header line allowed.
+
+    The first line is a header only if none of its fields is a number
+    (``t,theta``); a first line with a number in it (``0,1x``) is data, and
+    a bad entry there is an error, not a header silently dropped.
+    """
     key = "reference.path"
     if not path.is_file():
         raise ConfigError(f"{key}: file not found: {path} (a path relative to the config file's folder)")
     rows: list[list[float]] = []
-    with path.open(newline="", encoding="utf-8") as fh:
-        for lineno, fields in enumerate(csv.reader(fh), start=1):
-            if not fields or all(not f.strip() for f in fields):
-                continue
-            try:
-                values = [float(f) for f in fields]
-            except ValueError:
-                if lineno == 1 and not rows:
-                    continue  # the header line
-                raise ConfigError(f"{key}: {path.name} line {lineno}: expected numbers, "
-                                  f"got {fields}") from None
-            if len(values) != p + 1:
-                raise ConfigError(f"{key}: {path.name} line {lineno}: expected {p + 1} columns (t and "
-                                  f"one per output, p = {p}), got {len(values)}")
-            rows.append(values)
+    text = read_text(path, key=key)
+    for lineno, fields in enumerate(csv.reader(io.StringIO(text, newline="")), start=1):
+        if not fields or all(not f.strip() for f in fields):
+            continue
+        try:
+            values = [float(f) for f in fields]
+        except ValueError:
+            if lineno == 1 and not any(_is_number(f) for f in fields):
+                continue  # the header line
+            bad = next(f for f in fields if not _is_number(f))
+            raise ConfigError(f"{key}: {path.name} line {lineno}: expected numbers, got {bad!r} in "
+                              f"{fields}" + (" (a header line may hold no number)" if lineno == 1 else "")
+                              ) from None
+        if len(values) != p + 1:
+            raise ConfigError(f"{key}: {path.name} line {lineno}: expected {p + 1} columns (t and "
+                              f"one per output, p = {p}), got {len(values)}")
+        rows.append(values)
     if not rows:
         raise ConfigError(f"{key}: {path.name} has no data rows")
     data = np.array(rows)

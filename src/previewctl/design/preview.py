@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from .._limits import augmented_design_bytes, check_memory, structured_design_bytes
 from .._validation import check_gamma, check_horizon
 from ..assumptions import assumptions_of
 from ..augmentation import PreviewProblem, build_problem
@@ -47,8 +48,15 @@ def _problem(
 
 
 def _solve(prob: PreviewProblem, gamma: float | None, method: Method) -> GainSolution:
+    h = prob.horizon
     if method == "augmented":
+        check_memory(f"design_preview(method='augmented', horizon={h})",
+                     augmented_design_bytes(prob.N0 + prob.L * prob.q),
+                     advice="use method='structured' (the default), whose memory grows only linearly in h")
         return augmented_design(prob, gamma)
+    check_memory(f"design_preview(horizon={h})",
+                 structured_design_bytes(prob.L - 1, N0=prob.N0, q=prob.q, m=prob.m),
+                 advice="use a shorter preview horizon")
     try:
         return structured_lq(prob) if gamma is None else structured_hinf(prob, gamma)
     except Infeasible as exc:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from .._atomic import savefig
 from ..simulation import SimulationResult
 
 __all__ = ["response_figure"]
@@ -52,6 +53,4 @@ def response_figure(
         ax.legend(loc="best", fontsize="x-small", ncol=2)
     axes[-1].set_xlabel("time [s]")
     fig.suptitle(title)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    return path
+    return savefig(fig, path, dpi=110)

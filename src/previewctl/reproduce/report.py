@@ -8,6 +8,7 @@ import math
 from pathlib import Path
 from typing import Any
 
+from .._atomic import open_atomic, staged_folder, write_text
 from .common import BenchmarkResult, MetricRow
 from .figures import response_figure
 
@@ -61,12 +62,23 @@ def summary_table(result: BenchmarkResult) -> str:
 
 
 def write_benchmark(result: BenchmarkResult, out: Path, notes: str) -> list[Path]:
-    """Write the files of one benchmark under ``out / result.name``."""
-    d = out / result.name
-    d.mkdir(parents=True, exist_ok=True)
+    """Write the files of one benchmark under ``out / result.name``, all of them or none.
+
+    They are written into ``out / (result.name + ".incomplete")`` and the
+    folder is renamed onto ``out / result.name`` once every file is complete
+    (:func:`previewctl._atomic.staged_folder`): an interrupted run leaves the
+    previous complete folder, or none, and a folder named ``*.incomplete``.
+    """
+    final = out / result.name
+    with staged_folder(final) as d:
+        files = _write_files(result, d, notes)
+    return [final / p.name for p in files]
+
+
+def _write_files(result: BenchmarkResult, d: Path, notes: str) -> list[Path]:
     rows = [r.as_dict() for r in result.rows]
-    (d / "metrics.json").write_text(json.dumps(rows, indent=2))
-    with (d / "metrics.csv").open("w", newline="") as fh:
+    write_text(d / "metrics.json", json.dumps(rows, indent=2))
+    with open_atomic(d / "metrics.csv", newline="") as fh:
         writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
         writer.writeheader()
         writer.writerows(rows)
@@ -92,7 +104,7 @@ def write_benchmark(result: BenchmarkResult, out: Path, notes: str) -> list[Path
         *[f"![{p.stem}]({p.name})" for p in figs],
         "",
     ]
-    (d / "report.md").write_text("\n".join(report))
+    write_text(d / "report.md", "\n".join(report))
     return [d / "metrics.json", d / "metrics.csv", d / "report.md", *figs]
 
 

@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from .._limits import check_run, samples_of
 from ..options import OnDivergence, check_option
 from ..runtime import RuntimeController, runtime_for
 from .kernels import fast_kernel, plain_loop
@@ -148,6 +149,9 @@ def simulate(
     _check_on_divergence(on_divergence)
     rt = runtime_for(controller)
     check_runtime(rt, dm)
+    # the memory the run needs, before allocating it (docs/reliability.md)
+    check_run("simulate", samples_of(steps, reference), n=dm.n, m=dm.m, p=dm.p, l=dm.l, horizon=rt.horizon,
+              extra=dm.m * getattr(controller, "regressor_size", 0))
     kw = {
         "steps": steps,
         "x0": x0,

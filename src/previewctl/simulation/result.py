@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from .._atomic import atomic_path
 from .._validation import FloatArray, readonly
 from .signals import Signals
 
@@ -99,7 +100,8 @@ class SimulationResult:
         Read back with ``np.loadtxt(path, delimiter=",", skiprows=1)``.
         """
         data = np.column_stack([self.t, self.x, self.y, self.u, self.r, self.e])
-        np.savetxt(path, data, delimiter=",", header=",".join(self.columns()), comments="", fmt="%.17g")
+        with atomic_path(path) as tmp:  # a temporary name renamed when complete (docs/reliability.md)
+            np.savetxt(tmp, data, delimiter=",", header=",".join(self.columns()), comments="", fmt="%.17g")
 
     def to_dict(self) -> dict[str, Any]:
         """The fields as a dict of arrays (copies), ``extra`` as a nested dict."""

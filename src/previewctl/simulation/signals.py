@@ -40,6 +40,12 @@ class NoiseSpec:
     std: Any
     seed: int | None
 
+    def __post_init__(self) -> None:
+        seed = self.seed
+        if seed is not None and (isinstance(seed, (bool, np.bool_))
+                                 or not isinstance(seed, (int, np.integer)) or seed < 0):
+            raise ValueError(f"NoiseSpec.seed must be a non-negative integer or None, got {seed!r}")
+
     def sample(self, rows: int, cols: int, name: str = "noise", *, members: int | None = None) -> FloatArray:
         """Draw ``(rows, cols)`` samples, or ``(members, rows, cols)`` when ``members`` is given."""
         std = np.asarray(self.std, dtype=float)

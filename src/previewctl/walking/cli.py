@@ -17,6 +17,7 @@ from pathlib import Path
 import click
 import numpy as np
 
+from .._atomic import atomic_path, check_outputs, staged_files
 from .config import ConfigError, WalkConfig, load_config
 from .generator import WalkResult
 from .plot import save_figures
@@ -30,7 +31,8 @@ def write_csv(result: WalkResult, path: str | Path) -> Path:
     """Write the trajectories of ``result`` as CSV with the columns :data:`CSV_COLUMNS`."""
     p = Path(path)
     table = np.column_stack([result.t, result.zmp_ref, result.zmp, result.com])
-    np.savetxt(p, table, delimiter=",", header=",".join(CSV_COLUMNS), comments="", fmt="%.12g")
+    with atomic_path(p) as tmp:  # a temporary name renamed when complete
+        np.savetxt(tmp, table, delimiter=",", header=",".join(CSV_COLUMNS), comments="", fmt="%.12g")
     return p
 
 
@@ -46,6 +48,8 @@ def walk(config: Path | None, out_dir: Path) -> None:
     straight walk with the defaults of Kajita et al. 2003 (zc = 0.814 m,
     5 ms, 1.6 s of preview, Q = 1, R = 1e-6).
     """
+    if config is not None:
+        check_outputs([out_dir / name for name in ("walk.csv", "walk_time.png", "walk_top.png")], [config])
     try:
         cfg = WalkConfig() if config is None else load_config(config)
     except ConfigError as exc:
@@ -53,9 +57,9 @@ def walk(config: Path | None, out_dir: Path) -> None:
     t0 = time.perf_counter()
     result = cfg.generate()  # a DesignError propagates: exit code 1
     elapsed = time.perf_counter() - t0
-    out_dir.mkdir(parents=True, exist_ok=True)
-    csv = write_csv(result, out_dir / "walk.csv")
-    figures = save_figures(result, out_dir)
+    with staged_files(out_dir) as stage:  # the three files appear together (docs/reliability.md)
+        staged = [write_csv(result, stage / "walk.csv"), *save_figures(result, stage)]
+    csv, *figures = (out_dir / p.name for p in staged)
     click.echo(repr(result))
     click.echo(f"designed and generated in {elapsed * 1e3:.1f} ms")
     for p in (csv, *figures):

@@ -49,6 +49,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from .._atomic import read_text
 from ..errors import ConfigError, DesignError
 from ..options import Side, Start, Transfer, check_option, unknown
 from .cart_table import GRAVITY, check_height, check_sampling
@@ -210,7 +211,7 @@ def load_config(path: str | Path) -> WalkConfig:
     """Read and check a TOML file (:func:`parse_config`); the message starts with the file name."""
     p = Path(path)
     try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
+        data = tomllib.loads(read_text(p))
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{p.name}: not valid TOML: {exc}") from None
     try:

@@ -40,6 +40,7 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.signal as ssig
 
+from .._limits import check_memory, walk_bytes
 from .._validation import FloatArray, readonly
 from ..design import PreviewController, design_preview
 from ..model import DiscreteSystem
@@ -416,6 +417,8 @@ def generate_walk(
     plant = model if z_true == z else cart_table(zc=z_true, dt=T, g=gv)
 
     N = math.floor(plan.duration / T + 1e-9) + 1
+    check_memory(f"generate_walk: {N} samples ({plan.duration:g} s at dt = {T:g} s)", walk_bytes(N),
+                 advice="plan fewer steps, or walk the plan in pieces")
     t = np.arange(N) * T
     ref = plan.zmp_reference(t)
     # the cart-table is invariant to translation: run from rest at the origin

@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from .._atomic import savefig
 from .generator import WalkResult
 
 if TYPE_CHECKING:
@@ -164,5 +165,5 @@ def save_figures(walk: WalkResult, directory: str | Path, *, dpi: int = 130) -> 
     out.mkdir(parents=True, exist_ok=True)
     paths = (out / "walk_time.png", out / "walk_top.png")
     for fig, path in zip((plot_timeseries(walk), plot_top_view(walk)), paths, strict=True):
-        fig.savefig(path, dpi=dpi)
+        savefig(fig, path, dpi=dpi)  # a temporary name renamed when complete
     return paths

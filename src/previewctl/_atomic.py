@@ -1,0 +1,284 @@
+"""Atomic file output: every file previewctl writes appears complete or not at all.
+
+A file is written to a hidden temporary name in its own folder
+(``.<name>.partial-<token><suffix>``), flushed to disk and renamed onto its
+final name with :func:`os.replace`, which is atomic on POSIX and Windows
+when both names are in one folder. An interrupted write (Ctrl-C, a kill, a
+full disk) leaves the previous file untouched and at most a ``.partial-``
+file, which the next write of the same name does not need and
+:func:`remove_partials` clears.
+
+A folder of results that belong together (one benchmark of ``previewctl
+reproduce``) is built under ``<name>.incomplete`` and swapped in whole by
+:func:`staged_folder`: the final name holds the previous complete set or the
+new complete set, never a mix (docs/reliability.md).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import secrets
+import shutil
+import signal
+import threading
+from collections.abc import Iterable, Iterator
+from pathlib import Path
+from typing import IO, Any
+
+from .errors import ConfigError
+
+__all__ = [
+    "OutputError",
+    "atomic_path",
+    "check_outputs",
+    "open_atomic",
+    "read_text",
+    "remove_partials",
+    "savefig",
+    "staged_files",
+    "staged_folder",
+    "write_bytes",
+    "write_json",
+    "write_text",
+]
+
+PARTIAL = ".partial-"
+INCOMPLETE = ".incomplete"
+PREVIOUS = ".previous"
+
+
+class OutputError(OSError):
+    """An output path that cannot be used: it would overwrite an input, or its folder cannot be written.
+
+    An :class:`OSError`, so that a caller catching file errors catches it; the
+    message names the path and the problem.
+    """
+
+
+def _temp_name(path: Path) -> Path:
+    return path.with_name(f".{path.stem}{PARTIAL}{secrets.token_hex(4)}{path.suffix}")
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | Path) -> Iterator[Path]:
+    """A temporary path beside ``path``; renamed onto ``path`` if the block completes, removed if not.
+
+    The parent folders are created. The temporary name keeps ``path``'s
+    suffix, so writers that infer the format from it (matplotlib, numpy)
+    still do. The file's data is flushed to disk (:func:`os.fsync`) before
+    the rename, so a crash cannot leave an empty file under the final name.
+    """
+    final = Path(path)
+    tmp = _temp_name(final)
+    try:
+        try:
+            final.parent.mkdir(parents=True, exist_ok=True)
+            yield tmp
+            if tmp.exists():
+                with open(tmp, "rb+") as fh:
+                    os.fsync(fh.fileno())
+            os.replace(tmp, final)
+        except OutputError:
+            raise
+        except OSError as exc:
+            # name the file the user asked for, not the temporary one
+            raise OutputError(f"{final}: cannot write: {exc.strerror or exc}") from exc
+    except BaseException:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise
+
+
+@contextlib.contextmanager
+def open_atomic(path: str | Path, mode: str = "w", *, encoding: str | None = "utf-8",
+                newline: str | None = None) -> Iterator[IO[Any]]:
+    """``open(path, mode)`` on a temporary name, renamed onto ``path`` when the block completes."""
+    if mode not in ("w", "wb"):
+        raise ValueError(f"mode must be 'w' or 'wb', got {mode!r}")
+    with atomic_path(path) as tmp:
+        if mode == "wb":
+            with open(tmp, "wb") as fh:
+                yield fh
+        else:
+            with open(tmp, "w", encoding=encoding, newline=newline) as fh:
+                yield fh
+
+
+def write_text(path: str | Path, text: str, *, encoding: str = "utf-8") -> Path:
+    """Write ``text`` to ``path`` atomically; returns the path."""
+    with open_atomic(path, "w", encoding=encoding) as fh:
+        fh.write(text)
+    return Path(path)
+
+
+def write_bytes(path: str | Path, data: bytes) -> Path:
+    """Write ``data`` to ``path`` atomically; returns the path."""
+    with open_atomic(path, "wb") as fh:
+        fh.write(data)
+    return Path(path)
+
+
+def write_json(path: str | Path, data: Any, **dumps: Any) -> Path:
+    """``json.dumps(data, **dumps)`` (indent 2 by default) plus a newline, written atomically.
+
+    The JSON is built in memory first: a value that cannot be serialized
+    raises before any file is touched.
+    """
+    dumps.setdefault("indent", 2)
+    return write_text(path, json.dumps(data, **dumps) + "\n")
+
+
+def savefig(fig: Any, path: str | Path, **kwargs: Any) -> Path:
+    """``fig.savefig`` to ``path`` atomically (the format from ``path``'s suffix unless given)."""
+    final = Path(path)
+    kwargs.setdefault("format", final.suffix.lstrip(".") or "png")
+    with atomic_path(final) as tmp:
+        fig.savefig(tmp, **kwargs)
+    return final
+
+
+def remove_partials(folder: str | Path) -> None:
+    """Remove the ``.partial-`` files an interrupted write left in ``folder`` (not recursive)."""
+    d = Path(folder)
+    if not d.is_dir():
+        return
+    for p in d.iterdir():
+        if p.name.startswith(".") and PARTIAL in p.name and p.is_file():
+            with contextlib.suppress(OSError):
+                p.unlink()
+
+
+@contextlib.contextmanager
+def staged_folder(final: str | Path) -> Iterator[Path]:
+    """Build a folder under ``<final>.incomplete`` and swap it onto ``final`` when the block completes.
+
+    The swap renames the old ``final`` (if any) to ``<final>.previous``, the
+    new folder to ``final``, and removes ``<final>.previous``. So ``final``
+    is always either absent, the previous complete folder or the new complete
+    one; an interrupted run leaves ``<final>.incomplete`` (clearly incomplete,
+    removed by the next run) and, if interrupted inside the two renames,
+    the previous result as ``<final>.previous``. On an exception the staging
+    folder is removed and ``final`` is untouched.
+    """
+    target = Path(final)
+    staging = target.with_name(target.name + INCOMPLETE)
+    previous = target.with_name(target.name + PREVIOUS)
+    with _naming(target):
+        if previous.exists() and not target.exists():
+            os.replace(previous, target)  # a run killed inside the swap: the previous result comes back
+        if staging.exists():
+            shutil.rmtree(staging)
+        staging.mkdir(parents=True)
+    try:
+        yield staging
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+    if previous.exists():
+        shutil.rmtree(previous)
+    with _signals_held():
+        if target.exists():
+            os.replace(target, previous)
+        os.replace(staging, target)
+    shutil.rmtree(previous, ignore_errors=True)
+
+
+@contextlib.contextmanager
+def _naming(path: Path) -> Iterator[None]:
+    """Turn an OSError of the block into an :class:`OutputError` naming ``path``."""
+    try:
+        yield
+    except OutputError:
+        raise
+    except OSError as exc:
+        raise OutputError(f"{path}: cannot write: {exc.strerror or exc}") from exc
+
+
+@contextlib.contextmanager
+def _signals_held() -> Iterator[None]:
+    """Hold SIGINT and SIGTERM back (POSIX, main thread) over a few renames that belong together."""
+    held = {signal.SIGINT, signal.SIGTERM}
+    if not hasattr(signal, "pthread_sigmask") or threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, held)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+@contextlib.contextmanager
+def staged_files(folder: str | Path) -> Iterator[Path]:
+    """Write a set of files into a hidden staging folder inside ``folder``, then move them in together.
+
+    For a folder that is not ours alone (``previewctl simulate --out DIR``):
+    the files are written under ``DIR/.previewctl-staging-<token>/`` and, when
+    the block completes, renamed into ``DIR`` one by one with SIGINT and
+    SIGTERM held back, so Ctrl-C cannot leave a mix of old and new files; an
+    exception removes the staging folder and leaves ``DIR`` as it was.
+    Only a hard kill inside those renames (microseconds) can mix them; each
+    file is complete either way.
+    """
+    d = Path(folder)
+    staging = d / f".previewctl-staging-{secrets.token_hex(4)}"
+    with _naming(d):
+        d.mkdir(parents=True, exist_ok=True)
+        staging.mkdir()
+    try:
+        yield staging
+        names = sorted(p.name for p in staging.iterdir())
+        with _signals_held():
+            for name in names:
+                os.replace(staging / name, d / name)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+
+
+def read_text(path: str | Path, *, key: str = "") -> str:
+    """The UTF-8 text of a file the user gave (a config, a CSV), or a :class:`ConfigError` in one line.
+
+    The message names the file (after ``key``, the config key that named it,
+    when given) and the problem: it cannot be read (missing, a folder, no
+    permission) or it is not UTF-8, with the offending byte, its line and
+    what to do. A UTF-8 byte-order mark is skipped.
+    """
+    p = Path(path)
+    where = f"{key}: " if key else ""
+    try:
+        raw = p.read_bytes()
+    except OSError as exc:
+        raise ConfigError(f"{where}{p}: cannot read: {exc.strerror or exc}") from None
+    try:
+        return raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = raw.count(b"\n", 0, exc.start) + 1
+        raise ConfigError(
+            f"{where}{p}: not UTF-8 text (byte 0x{raw[exc.start]:02x} on line {line}); "
+            "save the file as UTF-8"
+        ) from None
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    try:
+        return a.exists() and b.exists() and os.path.samefile(a, b)
+    except OSError:
+        return False
+
+
+def check_outputs(outputs: Iterable[str | Path], inputs: Iterable[str | Path]) -> None:
+    """Raise :class:`OutputError` if an output path is one of the inputs (the same file, by any name).
+
+    Parameters
+    ----------
+    outputs : paths the command will write
+    inputs : paths it reads (a config file, a CSV it names)
+    """
+    ins = [Path(p) for p in inputs]
+    for out in (Path(p) for p in outputs):
+        for src in ins:
+            if _same_file(out, src) or out.resolve() == src.resolve():
+                raise OutputError(f"{out}: refusing to write over the input file {src}; "
+                                  "choose another output path")

@@ -1,0 +1,169 @@
+"""Size guards: estimate the memory a call needs before allocating it, refuse past a limit.
+
+A run of ``duration = 1e12`` or a dense augmented Riccati solve at
+``h = 100000`` would ask for terabytes; numpy would then fail with a bare
+``MemoryError`` after minutes of swapping, or not fail at all until the
+machine does. The functions that allocate in proportion to a size the user
+chose (the samples of a run, the preview horizon) call :func:`check_memory`
+with an estimate first. Past the limit it raises :class:`SizeLimitError`,
+which says the size, the estimate, the limit and what to do.
+
+The limit is 2 GiB unless the environment variable
+``PREVIEWCTL_MEMORY_LIMIT`` says otherwise: a number of bytes or a size
+with a unit (``"500MB"``, ``"8GiB"``, ``"1.5 TB"``), or ``"none"`` for no
+limit (docs/reliability.md). It guards against a mistyped size; it is no
+promise that a call under it fits the machine.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+
+from .errors import SizeLimitError
+
+__all__ = [
+    "DEFAULT_LIMIT",
+    "ENV",
+    "RUN_ADVICE",
+    "augmented_design_bytes",
+    "check_memory",
+    "check_run",
+    "format_bytes",
+    "memory_limit",
+    "run_bytes",
+    "samples_of",
+    "structured_design_bytes",
+    "walk_bytes",
+]
+
+#: the environment variable that sets the limit
+ENV = "PREVIEWCTL_MEMORY_LIMIT"
+#: the limit when ``PREVIEWCTL_MEMORY_LIMIT`` is not set: 2 GiB
+DEFAULT_LIMIT = 2 * 1024**3
+
+_UNITS = {"": 1, "b": 1, "k": 1000, "kb": 1000, "m": 1000**2, "mb": 1000**2, "g": 1000**3, "gb": 1000**3,
+          "t": 1000**4, "tb": 1000**4, "kib": 1024, "mib": 1024**2, "gib": 1024**3, "tib": 1024**4}
+_SIZE = re.compile(r"^\s*([0-9]*\.?[0-9]+(?:e[+-]?[0-9]+)?)\s*([a-z]*)\s*$", re.IGNORECASE)
+
+
+def _parse(text: str) -> float | None:
+    if text.strip().lower() in ("none", "off", "unlimited", "inf"):
+        return None
+    match = _SIZE.match(text)
+    unit = match.group(2).lower() if match else ""
+    if match is None or unit not in _UNITS:
+        raise SizeLimitError(f"{ENV} = {text!r} is not a size: give bytes (2147483648), a size with a "
+                             "unit (500MB, 8GiB) or 'none'")
+    value = float(match.group(1)) * _UNITS[unit]
+    if value <= 0:
+        raise SizeLimitError(f"{ENV} = {text!r} must be positive (or 'none')")
+    return value
+
+
+def memory_limit() -> float | None:
+    """The limit in bytes (``None``: no limit), read from ``PREVIEWCTL_MEMORY_LIMIT`` on every call."""
+    raw = os.environ.get(ENV)
+    return DEFAULT_LIMIT if raw is None or not raw.strip() else _parse(raw)
+
+
+def format_bytes(n: float) -> str:
+    """``n`` bytes in binary units: ``'36.4 TiB'``."""
+    for unit in ("B", "KiB", "MiB", "GiB", "TiB", "PiB"):
+        if abs(n) < 1024 or unit == "PiB":
+            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.3g} {unit}"
+        n /= 1024
+    raise AssertionError("unreachable")  # pragma: no cover
+
+
+def check_memory(what: str, nbytes: float, *, advice: str) -> None:
+    """Raise :class:`SizeLimitError` if ``nbytes`` exceeds :func:`memory_limit`.
+
+    Parameters
+    ----------
+    what : str
+        The request in the user's terms: ``"simulate: 5000000001 samples"``.
+    nbytes : float
+        The estimate of the memory it needs.
+    advice : str
+        What to do instead (a shorter run, the structured method, ...).
+    """
+    limit = memory_limit()
+    if limit is not None and nbytes > limit:
+        raise SizeLimitError(
+            f"{what} needs about {format_bytes(nbytes)} of memory, over the limit of {format_bytes(limit)}; "
+            f"{advice} (or raise the limit: {ENV}=16GiB, or 'none')"
+        )
+
+
+# -- the estimates ------------------------------------------------------------------------
+_F8 = 8  # bytes per float64
+
+
+def run_bytes(steps: float, *, n: int, m: int, p: int, l: int = 0, horizon: int = 0, extra: int = 0) -> float:
+    """Memory of one simulated run of ``steps`` samples (engine, signals and result together).
+
+    Per sample the loop keeps the state, input, output, measured output,
+    reference and its preview padding, the disturbances and their padding,
+    the noises, the unpreviewed disturbances and the error, about
+    ``4n + 3m + 7p + 3l`` floats, plus ``extra`` (an adaptive controller's
+    recorded gains); the result copies most of them once more, hence a
+    factor of 2. ``tests/test_reliability_sizes.py`` checks the estimate
+    against the measured peak of a real run.
+    """
+    per_sample = 4 * n + 3 * m + 7 * p + 3 * l + extra + 2
+    return 2.0 * _F8 * (float(steps) + horizon) * per_sample
+
+
+def augmented_design_bytes(order: int) -> float:
+    """Memory of the dense augmented Riccati solve of order ``N`` (the augmented state's size).
+
+    scipy's ``solve_discrete_are`` works on a ``2N x 2N`` pencil with its
+    QZ factors (complex), about ``20 N^2`` floats in all.
+    """
+    return 20.0 * _F8 * float(order) ** 2
+
+
+def structured_design_bytes(horizon: int, *, N0: int, q: int, m: int) -> float:
+    """Memory of the structured recursion over ``L = h + 1`` preview slots.
+
+    It keeps, per slot, the closed-loop core matrix ``A_c,j`` (``N0 x N0``),
+    the cross terms and the gains: ``N0^2 + 3 N0 q + m q`` floats.
+    """
+    return float(_F8) * (horizon + 1) * (N0 * N0 + 3 * N0 * q + m * q)
+
+
+def walk_bytes(samples: float) -> float:
+    """Memory of a generated walk of ``samples`` samples: about 640 bytes (80 floats) per sample.
+
+    Measured (tracemalloc peak of :func:`previewctl.walking.generate_walk`,
+    602-613 bytes per sample for 20 to 160 steps; the cost is linear in the
+    samples) and rounded up.
+    """
+    return 640.0 * float(samples)
+
+
+#: what to do about a run that is too long
+RUN_ADVICE = ("simulate a shorter run, or the run in pieces (each piece's x0 = the previous piece's last "
+              "state)")
+
+
+def samples_of(steps: object, reference: object) -> int | None:
+    """The number of samples a run asks for: ``steps`` if it is an integer, else the reference's length."""
+    if isinstance(steps, int) and not isinstance(steps, bool):
+        return steps
+    if steps is None:
+        shape = getattr(reference, "shape", None)
+        if shape is None and isinstance(reference, (list, tuple)):
+            shape = (len(reference),)
+        if shape:
+            return int(shape[0])
+    return None  # left to the argument checks
+
+
+def check_run(what: str, samples: int | None, *, n: int, m: int, p: int, l: int = 0, horizon: int = 0,
+              extra: int = 0) -> None:
+    """:func:`check_memory` of a run of ``samples`` samples (:func:`run_bytes`); ``None`` skips."""
+    if samples is not None:
+        check_memory(f"{what}: {samples} samples", run_bytes(samples, n=n, m=m, p=p, l=l, horizon=horizon,
+                                                             extra=extra), advice=RUN_ADVICE)
