@@ -1,12 +1,13 @@
 """Atomic file output: every file previewctl writes appears complete or not at all.
 
 A file is written to a hidden temporary name in its own folder
-(``.<name>.partial-<token><suffix>``), flushed to disk and renamed onto its
-final name with :func:`os.replace`, which is atomic on POSIX and Windows
-when both names are in one folder. An interrupted write (Ctrl-C, a kill, a
-full disk) leaves the previous file untouched and at most a ``.partial-``
-file, which the next write of the same name does not need and
-:func:`remove_partials` clears.
+(``.<name>.partial-<token><suffix>``), flushed to disk (:func:`os.fsync`, a
+few milliseconds) and renamed onto its final name with :func:`os.replace`,
+which is atomic on POSIX and Windows when both names are in one folder. An
+interrupted write (Ctrl-C, an exception, a full disk) leaves the previous
+file untouched and removes the temporary one; only a hard kill (SIGKILL,
+power loss) can leave a hidden ``.partial-`` file behind, never a partial
+file under the final name.
 
 A folder of results that belong together (one benchmark of ``previewctl
 reproduce``) is built under ``<name>.incomplete`` and swapped in whole by
@@ -35,7 +36,6 @@ __all__ = [
     "check_outputs",
     "open_atomic",
     "read_text",
-    "remove_partials",
     "savefig",
     "staged_files",
     "staged_folder",
@@ -137,17 +137,6 @@ def savefig(fig: Any, path: str | Path, **kwargs: Any) -> Path:
     with atomic_path(final) as tmp:
         fig.savefig(tmp, **kwargs)
     return final
-
-
-def remove_partials(folder: str | Path) -> None:
-    """Remove the ``.partial-`` files an interrupted write left in ``folder`` (not recursive)."""
-    d = Path(folder)
-    if not d.is_dir():
-        return
-    for p in d.iterdir():
-        if p.name.startswith(".") and PARTIAL in p.name and p.is_file():
-            with contextlib.suppress(OSError):
-                p.unlink()
 
 
 @contextlib.contextmanager

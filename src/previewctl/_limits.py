@@ -118,17 +118,20 @@ def run_bytes(steps: float, *, n: int, m: int, p: int, l: int = 0, horizon: int 
 def augmented_design_bytes(order: int) -> float:
     """Memory of the dense augmented Riccati solve of order ``N`` (the augmented state's size).
 
-    scipy's ``solve_discrete_are`` works on a ``2N x 2N`` pencil with its
-    QZ factors (complex), about ``20 N^2`` floats in all.
+    The augmented system's dense matrices and scipy's ``solve_discrete_are``
+    on a ``2N x 2N`` pencil with its QZ factors: measured (tracemalloc peak,
+    the servo at h = 100 to 400, LQ and H-infinity alike) at 54 ``N^2``
+    floats, rounded up to 56.
     """
-    return 20.0 * _F8 * float(order) ** 2
+    return 56.0 * _F8 * float(order) ** 2
 
 
 def structured_design_bytes(horizon: int, *, N0: int, q: int, m: int) -> float:
     """Memory of the structured recursion over ``L = h + 1`` preview slots.
 
     It keeps, per slot, the closed-loop core matrix ``A_c,j`` (``N0 x N0``),
-    the cross terms and the gains: ``N0^2 + 3 N0 q + m q`` floats.
+    the cross terms and the gains: ``N0^2 + 3 N0 q + m q`` floats (the
+    H-infinity recursion; measured at 0.9 of this, the LQ one at 0.35).
     """
     return float(_F8) * (horizon + 1) * (N0 * N0 + 3 * N0 * q + m * q)
 
@@ -149,7 +152,10 @@ RUN_ADVICE = ("simulate a shorter run, or the run in pieces (each piece's x0 = t
 
 
 def samples_of(steps: object, reference: object) -> int | None:
-    """The number of samples a run asks for: ``steps`` if it is an integer, else the reference's length."""
+    """The number of samples a run asks for: ``steps`` if it is an integer, else the reference's length.
+
+    A 3-D reference is a batch's ``(size, N, p)``: its length is ``N``.
+    """
     if isinstance(steps, int) and not isinstance(steps, bool):
         return steps
     if steps is None:
@@ -157,13 +163,15 @@ def samples_of(steps: object, reference: object) -> int | None:
         if shape is None and isinstance(reference, (list, tuple)):
             shape = (len(reference),)
         if shape:
-            return int(shape[0])
+            return int(shape[1] if len(shape) == 3 else shape[0])
     return None  # left to the argument checks
 
 
 def check_run(what: str, samples: int | None, *, n: int, m: int, p: int, l: int = 0, horizon: int = 0,
-              extra: int = 0) -> None:
-    """:func:`check_memory` of a run of ``samples`` samples (:func:`run_bytes`); ``None`` skips."""
+              extra: int = 0, members: int = 1) -> None:
+    """:func:`check_memory` of ``members`` runs of ``samples`` samples (:func:`run_bytes`); ``None`` skips."""
     if samples is not None:
-        check_memory(f"{what}: {samples} samples", run_bytes(samples, n=n, m=m, p=p, l=l, horizon=horizon,
-                                                             extra=extra), advice=RUN_ADVICE)
+        size = f"{members} x {samples}" if members > 1 else f"{samples}"
+        check_memory(f"{what}: {size} samples", members * run_bytes(samples, n=n, m=m, p=p, l=l,
+                                                                    horizon=horizon, extra=extra),
+                     advice=RUN_ADVICE)

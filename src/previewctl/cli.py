@@ -14,6 +14,7 @@ import signal
 import sys
 import threading
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, cast
 
@@ -195,7 +196,8 @@ LONG_RUN = 200_000
 
 
 @contextlib.contextmanager
-def _long_run(steps: int) -> Any:
+def _long_run(steps: int) -> Iterator[None]:
+    """Say on stderr that a long run runs, and how long it took."""
     if steps < LONG_RUN:
         yield
         return

@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from .._limits import check_run, samples_of
 from .._validation import FloatArray, readonly
 from ..design.controller import PreviewController
 from ..runtime import PreviewRuntime
@@ -274,6 +275,8 @@ def simulate_batch(
         "u_max": u_max,
     }
     size = batch.size
+    check_run("simulate_batch", samples_of(steps, reference), n=batch.n, m=batch.m, p=batch.p, l=batch.l,
+              horizon=ctrls[0].horizon, members=size)  # before allocating (docs/reliability.md)
     sig = prepare_batch(size, (batch.n, batch.m, batch.p, batch.l), ctrls[0].horizon, reference, kw)
     N = sig.steps
     with np.errstate(over="ignore", invalid="ignore"):

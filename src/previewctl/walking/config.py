@@ -50,6 +50,7 @@ from pathlib import Path
 from typing import Any
 
 from .._atomic import read_text
+from .._limits import check_memory, walk_bytes
 from ..errors import ConfigError, DesignError
 from ..options import Side, Start, Transfer, check_option, unknown
 from .cart_table import GRAVITY, check_height, check_sampling
@@ -201,10 +202,21 @@ def parse_config(data: dict[str, Any]) -> WalkConfig:
                                                           footprint=footprint, transfer=transfer))
     else:
         walk = _table("walk", data.get("walk", {}), _SCHEMA["walk"])
+        _check_walk_size(walk.get("n_steps", 6), step_timing, dt)
         plan = _library("walk", lambda: straight_walk(timing=step_timing, footprint=footprint,
                                                       transfer=transfer, **walk))
     return WalkConfig(plan=plan, zc=z, zc_true=zc_true, g=g, dt=dt, preview=preview, Q=Q, R=R, gamma=gamma,
                       start=ctl.get("start", "rest"))
+
+
+def _check_walk_size(n_steps: Any, timing: StepTiming, dt: float) -> None:
+    """The memory of the walk of ``n_steps`` steps, before its plan is built (which alone takes
+    about 0.5 ms a step): the standing phases plus one single and one double support per step."""
+    if isinstance(n_steps, int) and not isinstance(n_steps, bool):
+        duration = timing.initial + timing.final + timing.double + n_steps * (timing.single + timing.double)
+        samples = math.floor(duration / dt) + 1
+        check_memory(f"walk.n_steps = {n_steps}: about {samples} samples ({duration:g} s at dt = {dt:g} s)",
+                     walk_bytes(samples), advice="plan fewer steps, or walk the plan in pieces")
 
 
 def load_config(path: str | Path) -> WalkConfig:
