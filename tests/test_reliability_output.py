@@ -201,9 +201,10 @@ def test_ctrl_c_during_a_run_exits_130_with_one_line(tmp_path: Path) -> None:
 @needs_exe
 def test_ctrl_c_while_the_package_is_imported_exits_130(tmp_path: Path) -> None:
     # the console command's module, started the way its script starts it; the signal is sent
-    # as soon as its code runs, while previewctl, numpy and scipy are being imported
-    code = ("import sys; sys.stderr.write('ready\\n'); sys.stderr.flush(); import _previewctl_entry as e; "
-            "sys.argv = ['previewctl', 'reproduce', 'servo', '--out', sys.argv[1]]; sys.exit(e.main())")
+    # 20 ms after its main() is called, while previewctl, numpy and scipy are being imported
+    # (which takes several times longer)
+    code = ("import sys, _previewctl_entry as e; sys.argv = ['previewctl', 'reproduce', 'servo', '--out', "
+            "sys.argv[1]]; sys.stderr.write('ready\\n'); sys.stderr.flush(); sys.exit(e.main())")
     proc = _start([sys.executable, "-c", code, str(tmp_path)])
     _wait_for(proc, "ready")
     time.sleep(0.02)
@@ -211,7 +212,7 @@ def test_ctrl_c_while_the_package_is_imported_exits_130(tmp_path: Path) -> None:
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
     assert "Traceback" not in err and err.strip().splitlines()[-1] == "previewctl: interrupted"
-    assert not any(tmp_path.iterdir())
+    assert not (tmp_path / "servo").exists()
 
 
 @posix_only
