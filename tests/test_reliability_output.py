@@ -273,3 +273,26 @@ def test_reproduce_killed_at_random_points_never_leaves_a_partial_file(tmp_path:
     assert sorted(p.name for p in out.iterdir()) == ["servo"]
     assert {p.name: p.read_bytes() for p in (out / "servo").iterdir()} == reference
     assert len(outcomes) == 5
+
+
+def test_staged_folder_replaces_a_file_in_the_way(tmp_path: Path) -> None:
+    (tmp_path / "servo").write_text("a file where the results go")
+    with _atomic.staged_folder(tmp_path / "servo") as d:
+        (d / "report.md").write_text("new")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["servo"]
+    assert (tmp_path / "servo" / "report.md").read_text() == "new"
+
+
+def test_a_run_killed_inside_the_swap_gets_its_previous_result_back(tmp_path: Path) -> None:
+    # what a SIGKILL between the two renames leaves: the previous result as servo.previous
+    (tmp_path / "servo.previous").mkdir()
+    (tmp_path / "servo.previous" / "report.md").write_text("previous")
+
+    def failed_build() -> None:
+        with _atomic.staged_folder(tmp_path / "servo"):
+            raise RuntimeError("the next run fails too")
+
+    with pytest.raises(RuntimeError):
+        failed_build()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["servo"]
+    assert (tmp_path / "servo" / "report.md").read_text() == "previous"

@@ -157,21 +157,29 @@ def staged_folder(final: str | Path) -> Iterator[Path]:
     with _naming(target):
         if previous.exists() and not target.exists():
             os.replace(previous, target)  # a run killed inside the swap: the previous result comes back
-        if staging.exists():
-            shutil.rmtree(staging)
+        _remove(staging)
         staging.mkdir(parents=True)
     try:
         yield staging
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
         raise
-    if previous.exists():
-        shutil.rmtree(previous)
-    with _signals_held():
-        if target.exists():
-            os.replace(target, previous)
-        os.replace(staging, target)
-    shutil.rmtree(previous, ignore_errors=True)
+    with _naming(target):
+        _remove(previous)
+        with _signals_held():
+            if target.exists():
+                os.replace(target, previous)
+            os.replace(staging, target)
+        with contextlib.suppress(OSError):
+            _remove(previous)
+
+
+def _remove(path: Path) -> None:
+    """Remove a folder or a file (what an earlier run, or the user, left under one of our names)."""
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path)
+    elif path.exists() or path.is_symlink():
+        path.unlink()
 
 
 @contextlib.contextmanager
