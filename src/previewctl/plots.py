@@ -168,7 +168,7 @@ def _new_figure(
 
 
 def save(fig: Figure, path: str | Path, *, dpi: int = 150) -> Path:
-    """Save ``fig`` as PNG at ``path`` (parent folders created).
+    """Save ``fig`` as PNG at ``path`` (parent folders created), atomically.
 
     Parameters
     ----------
@@ -181,10 +181,9 @@ def save(fig: Figure, path: str | Path, *, dpi: int = 150) -> Path:
     Path
         ``path``.
     """
-    out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=dpi, format="png")
-    return out
+    from ._atomic import savefig  # written to a temporary name and renamed: never a partial PNG
+
+    return savefig(fig, Path(path), dpi=dpi, format="png")
 
 
 def _finish(fig: Figure, title: str | None, path: str | Path | None) -> Figure:

@@ -26,6 +26,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from .._limits import check_run, samples_of
 from .._validation import FloatArray, readonly
 from ..design.controller import PreviewController
 from ..runtime import PreviewRuntime
@@ -278,6 +279,8 @@ def simulate_batch(
     ctrls = _designs(controller, batch)
     bound = check_bound(divergence_bound)
     size = batch.size
+    check_run("simulate_batch", samples_of(steps, reference), n=batch.n, m=batch.m, p=batch.p, l=batch.l,
+              horizon=ctrls[0].horizon, members=size)  # before allocating (docs/reliability.md)
     sig = prepare_batch(size, (batch.n, batch.m, batch.p, batch.l), ctrls[0].horizon, reference, exo)
     bound = resolve_bound(bound, sig)
     N = sig.steps

@@ -7,6 +7,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from .._limits import check_run, samples_of
 from ..interop import as_plant
 from ..options import OnDivergence, check_option
 from ..runtime import RuntimeController, runtime_for
@@ -162,6 +163,9 @@ def simulate(
     _check_on_divergence(on_divergence)
     rt = runtime_for(controller)
     check_runtime(rt, dm)
+    # the memory the run needs, before allocating it (docs/reliability.md)
+    check_run("simulate", samples_of(steps, reference), n=dm.n, m=dm.m, p=dm.p, l=dm.l, horizon=rt.horizon,
+              extra=dm.m * getattr(controller, "regressor_size", 0))
     sig = prepare(dm.sizes, rt.horizon, reference, exo)
     limit = resolve_bound(bound, sig)
     rt.reset()

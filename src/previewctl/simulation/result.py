@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from .._atomic import atomic_path
 from .._validation import FloatArray, readonly
 from .signals import Signals
 
@@ -125,7 +126,8 @@ class SimulationResult:
         """
         data = np.column_stack([self.t, self.x, self.y, self.u, self.r, self.e])
         header = ",".join(self.columns(outputs=outputs, inputs=inputs))
-        np.savetxt(path, data, delimiter=",", header=header, comments="", fmt="%.17g")
+        with atomic_path(path) as tmp:  # a temporary name renamed when complete (docs/reliability.md)
+            np.savetxt(tmp, data, delimiter=",", header=header, comments="", fmt="%.17g")
 
     def to_dict(self) -> dict[str, Any]:
         """The fields as a dict of arrays (copies), ``extra`` as a nested dict."""

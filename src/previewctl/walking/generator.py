@@ -39,6 +39,7 @@ from typing import Any
 
 import numpy as np
 
+from .._limits import check_memory, walk_bytes
 from .._validation import FloatArray, readonly
 from ..design import PreviewController, design_preview
 from ..model import DiscreteSystem
@@ -390,6 +391,8 @@ def generate_walk(
     plant = model if z_true == z else cart_table(zc=z_true, dt=T, g=gv)
 
     N = math.floor(plan.duration / T + 1e-9) + 1
+    check_memory(f"generate_walk: {N} samples ({plan.duration:g} s at dt = {T:g} s)", walk_bytes(N),
+                 advice="plan fewer steps, or walk the plan in pieces")
     t = np.arange(N) * T
     ref = plan.zmp_reference(t)
     # the cart-table is invariant to translation: run from rest at the origin

@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from .._atomic import savefig
 from .generator import WalkResult
 
 if TYPE_CHECKING:
@@ -219,5 +220,5 @@ def save_figures(walk: WalkResult, directory: str | Path, *, dpi: int = 130) -> 
     figures = (plot_timeseries(walk, fig=_figure((9.0, 7.5), managed=False)),
                plot_top_view(walk, pyplot=False))
     for fig, path in zip(figures, paths, strict=True):
-        fig.savefig(path, dpi=dpi)
+        savefig(fig, path, dpi=dpi)  # a temporary name renamed when complete
     return paths
