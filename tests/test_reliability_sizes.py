@@ -91,7 +91,11 @@ def test_the_run_estimate_bounds_the_measured_peak(kind: str) -> None:
             "mrac": pc.design_mrac(SERVO, Q=20, R=1, Gamma=0.01)}[kind]
     N = 50_000
     r = np.ones(N)
-    pc.simulate(SERVO, ctrl, r[:10_000])  # compile (numba, from 5000 samples) outside the measurement
+    # compile (numba) outside the measurement: the first compiled run of a process would otherwise count
+    # numba's import and cache load (simulation.kernels.tiering)
+    from previewctl.simulation.kernels import tiering
+
+    tiering.compile_now()
     res, peak = peak_of(lambda: pc.simulate(SERVO, ctrl, r))
     assert res.steps == N
     est = _limits.run_bytes(N, n=4, m=1, p=1, horizon=7, extra=getattr(ctrl, "regressor_size", 0))
