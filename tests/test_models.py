@@ -73,10 +73,12 @@ def test_helicopter_discrete_and_variants() -> None:
     A, B, C = pc.models.helicopter_continuous()
     ref = pc.DiscreteSystem.from_continuous(A, B, C, dt=0.5)
     np.testing.assert_array_equal(heli.A, ref.A)
-    # the variants differ only in the yaw row of the input matrix
+    # the variants with the moment arm differ from the printed matrix only in its yaw row,
+    # except "kyp-pitch" (k_yp in the pitch row) and "diagonal"; tests/test_helicopter_variants.py has them all
     Bs = {v: pc.models.helicopter_continuous(variant=v)[1] for v in pc.models.HELICOPTER_VARIANTS}  # type: ignore[arg-type]
     for v in Bs:
-        np.testing.assert_array_equal(Bs[v][:3], Bs["printed"][:3])
+        if not v.endswith("-no-l") and v not in ("kyp-pitch", "diagonal"):
+            np.testing.assert_array_equal(Bs[v][:3], Bs["printed"][:3])
     assert Bs["physical"][3, 0] == pytest.approx(HELI.k_yp / HELI.J_y)
     assert Bs["equations"][3, 0] == 0.0
     with pytest.raises(ValueError, match="variant must be one of"):

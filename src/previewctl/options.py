@@ -26,6 +26,7 @@ __all__ = [
     "AdaptiveKind",
     "Backend",
     "DesignName",
+    "Discretization",
     "Family",
     "Form",
     "GammaRule",
@@ -76,8 +77,14 @@ OnDivergence = Literal["raise", "flag"]
 Backend = Literal["auto", "numba", "numpy"]
 
 # -- models -----------------------------------------------------------------------------
-#: the helicopter's input matrix (docs/models.md)
-Variant = Literal["printed", "equations", "physical"]
+#: the helicopter's input matrix: the reading, and "-no-l" without the moment arm l (docs/models.md)
+Variant = Literal[
+    "printed", "equations", "physical", "swapped", "kyp-yaw", "kyp-pitch", "diagonal",
+    "printed-no-l", "equations-no-l", "physical-no-l", "swapped-no-l", "kyp-yaw-no-l", "kyp-pitch-no-l",
+    "diagonal-no-l",
+]
+#: a continuous model to a discrete one: zero-order hold, forward Euler, or A, B taken as they are
+Discretization = Literal["zoh", "euler", "raw"]
 #: the built-in models a configuration names (``[system] model = ...``)
 ModelName = Literal["servo", "helicopter"]
 

@@ -1,6 +1,7 @@
 """Ready-made plant models of the paper: the servomechanism (4.1) and the 2DOF helicopter (4.2)."""
 
 from .helicopter import (
+    HELICOPTER_DISCRETIZATIONS,
     HELICOPTER_PARAMETERS,
     HELICOPTER_VARIANTS,
     HelicopterParameters,
@@ -11,6 +12,7 @@ from .helicopter import (
 from .servo import SERVO_PAPER, PaperDesign, servomechanism
 
 __all__ = [
+    "HELICOPTER_DISCRETIZATIONS",
     "HELICOPTER_PARAMETERS",
     "HELICOPTER_VARIANTS",
     "SERVO_PAPER",

@@ -20,13 +20,35 @@ the printed model is the default and the other readings are named variants
    body yawing at psi' appears with the opposite sign); we keep the printed
    signs.
 
-Variants of the input matrix (rows: pitch, yaw accelerations):
+Variants of the input matrix (rows: pitch, yaw accelerations; columns: the
+pitch and yaw voltages; every row divided by its inertia, ``J_p`` and ``J_y``):
 
-``"printed"``   ``[[l k_pp, k_py] / J_p, [l k_yy, k_py] / J_y]`` (the appendix matrix)
-``"equations"`` ``[[l k_pp, k_py] / J_p, [0, l k_yy + k_py] / J_y]`` (linearized printed equations)
-``"physical"``  ``[[l k_pp, k_py] / J_p, [k_yp, l k_yy] / J_y]`` (each Table 4 constant used once,
-                as in the Quanser model: pitch torque ``K_pp V_p + K_py V_y``, yaw torque
-                ``K_yp V_p + K_yy V_y``)
+================  =================================  ===========================================
+``"printed"``     ``[[l k_pp, k_py], [l k_yy, k_py]]`` the appendix matrix (the default)
+``"equations"``   ``[[l k_pp, k_py], [0, l k_yy + k_py]]`` the printed equations of motion, linearized
+``"physical"``    ``[[l k_pp, k_py], [k_yp, l k_yy]]`` each Table 4 constant used once, as in the
+                                                       Quanser model (pitch torque ``K_pp V_p + K_py V_y``,
+                                                       yaw torque ``K_yp V_p + K_yy V_y``)
+``"swapped"``     ``[[l k_pp, k_py], [k_py, l k_yy]]`` the printed yaw row with its columns swapped
+``"kyp-yaw"``     ``[[l k_pp, k_py], [l k_yy, k_yp]]`` the printed matrix, the yaw row's ``k_py`` read
+                                                       as ``k_yp``
+``"kyp-pitch"``   ``[[l k_pp, k_yp], [l k_yy, k_py]]`` the printed matrix, the pitch row's ``k_py``
+                                                       read as ``k_yp``
+``"diagonal"``    ``[[l k_pp, 0], [0, l k_yy]]``       no cross-coupling of the voltages
+================  =================================  ===========================================
+
+Each has a ``"-no-l"`` twin (``"printed-no-l"``, ...) with the moment arm ``l``
+left out of the motor terms: Table 4's ``k_pp = 0.185 * 0.20962`` already
+reads as a torque constant (an arm of 0.185 m times a thrust constant), and
+``l = 0.0168`` m multiplying it again makes the pitch input gain tiny.
+
+The discretization (:func:`helicopter`'s ``discretization``) is a second,
+independent choice: the paper says "discretized with sample time 0.5 s" and
+prints only the continuous matrices. ``"zoh"`` (default) is the exact
+zero-order hold, ``"euler"`` the forward difference ``(I + T A, T B)``, and
+``"raw"`` takes the printed continuous ``A, B`` as the discrete model, as
+MATLAB's ``ss(A, B, C, D, 0.5)`` would (``docs/reproduction.md``: the reading
+that comes closest to the paper's classical-preview rows).
 """
 
 from __future__ import annotations
@@ -39,9 +61,10 @@ import numpy as np
 
 from ..model import DiscreteSystem
 from ..nonlinear import NonlinearPlant
-from ..options import Variant, check_option, choices
+from ..options import Discretization, Variant, check_option, choices
 
 __all__ = [
+    "HELICOPTER_DISCRETIZATIONS",
     "HELICOPTER_PARAMETERS",
     "HELICOPTER_VARIANTS",
     "HelicopterParameters",
@@ -51,6 +74,7 @@ __all__ = [
 ]
 
 HELICOPTER_VARIANTS: tuple[str, ...] = choices(Variant)
+HELICOPTER_DISCRETIZATIONS: tuple[str, ...] = choices(Discretization)
 
 
 @dataclass(frozen=True)
@@ -76,16 +100,21 @@ class HelicopterParameters:
         return self.J_y - self.J_p
 
     def input_matrix(self, variant: Variant) -> np.ndarray:
-        """The 2 x 2 map from ``[dv_p, dv_y]`` to ``[theta'', psi'']`` of ``variant``."""
+        """The 2 x 2 map from ``[dv_p, dv_y]`` to ``[theta'', psi'']`` of ``variant`` (module docstring)."""
         check_option("variant", variant, Variant)
-        pitch = np.array([self.l * self.k_pp, self.k_py]) / self.J_p
-        if variant == "printed":
-            yaw = np.array([self.l * self.k_yy, self.k_py])
-        elif variant == "equations":
-            yaw = np.array([0.0, self.l * self.k_yy + self.k_py])
-        else:
-            yaw = np.array([self.k_yp, self.l * self.k_yy])
-        return np.vstack([pitch, yaw / self.J_y])
+        base, arm = (variant[: -len("-no-l")], 1.0) if variant.endswith("-no-l") else (variant, self.l)
+        pp, yy = arm * self.k_pp, arm * self.k_yy
+        rows = {
+            "printed": ([pp, self.k_py], [yy, self.k_py]),
+            "equations": ([pp, self.k_py], [0.0, yy + self.k_py]),
+            "physical": ([pp, self.k_py], [self.k_yp, yy]),
+            "swapped": ([pp, self.k_py], [self.k_py, yy]),
+            "kyp-yaw": ([pp, self.k_py], [yy, self.k_yp]),
+            "kyp-pitch": ([pp, self.k_yp], [yy, self.k_py]),
+            "diagonal": ([pp, 0.0], [0.0, yy]),
+        }
+        pitch, yaw = rows[base]
+        return np.vstack([np.array(pitch) / self.J_p, np.array(yaw) / self.J_y])
 
     def equilibrium_voltages(self, variant: Variant) -> np.ndarray:
         """``[v_pe, v_ye]`` holding level flight (theta = 0, psi' = 0).
@@ -123,12 +152,28 @@ def helicopter(
     variant: Variant = "printed",
     dt: float = 0.5,
     params: HelicopterParameters = HELICOPTER_PARAMETERS,
+    discretization: Discretization = "zoh",
 ) -> DiscreteSystem:
-    """The 2DOF helicopter of section 4.2, discretized with a zero-order hold at ``dt``.
+    """The 2DOF helicopter of section 4.2 as a discrete-time plant.
 
     Outputs ``[theta, psi]`` (pitch, yaw), inputs ``[dv_p, dv_y]`` (deviations of
-    the pitch and yaw motor voltages from the equilibrium). ``variant`` selects the
-    reading of the input matrix (module docstring); the paper's is ``"printed"``.
+    the pitch and yaw motor voltages from the equilibrium).
+
+    Parameters
+    ----------
+    variant : str, optional
+        The reading of the input matrix (module docstring); the paper's is
+        ``"printed"``.
+    dt : float, optional
+        The sampling time, 0.5 s in the paper.
+    params : HelicopterParameters, optional
+        Table 4.
+    discretization : {"zoh", "euler", "raw"}, optional
+        ``"zoh"``: ``A_d = e^{A T}``, ``B_d = int_0^T e^{A s} ds B``
+        (:meth:`DiscreteSystem.from_continuous`); ``"euler"``:
+        ``A_d = I + T A``, ``B_d = T B``; ``"raw"``: ``A_d = A``, ``B_d = B``,
+        the printed continuous matrices read as a discrete model with sample
+        time ``dt`` (what ``ss(A, B, C, D, 0.5)`` does in MATLAB).
 
     Examples
     --------
@@ -136,9 +181,18 @@ def helicopter(
     >>> heli = pc.models.helicopter()
     >>> heli.n, heli.m, heli.p, heli.dt
     (4, 2, 2, 0.5)
+    >>> raw = pc.models.helicopter(variant="equations-no-l", discretization="raw")
+    >>> float(raw.A[0, 2]), float(raw.B[3, 1])  # the continuous A and B, entry for entry
+    (1.0, 0.2493)
     """
+    check_option("discretization", discretization, Discretization)
     A, B, C = helicopter_continuous(variant=variant, params=params)
-    return DiscreteSystem.from_continuous(A, B, C, dt=dt)
+    if discretization == "zoh":
+        return DiscreteSystem.from_continuous(A, B, C, dt=dt)
+    T = DiscreteSystem(A, B, C, dt=dt).dt  # the one check of dt
+    if discretization == "euler":
+        return DiscreteSystem(np.eye(4) + T * A, T * B, C, dt=T)
+    return DiscreteSystem(A, B, C, dt=T)
 
 
 def helicopter_nonlinear(
