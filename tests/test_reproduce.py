@@ -12,7 +12,9 @@ import numpy as np
 import pytest
 
 import previewctl as pc
-from previewctl.reproduce.helicopter import run_helicopter
+from previewctl.adaptive.gain_rule import gamma_by_rule
+from previewctl.reproduce import BenchmarkResult
+from previewctl.reproduce.helicopter import FITTED, FITTED_PLANT, classical_numbers, run_helicopter
 from previewctl.reproduce.servo import STEP_SAMPLE
 
 
@@ -61,10 +63,15 @@ def test_usage_error() -> None:
     assert proc.returncode == 2
 
 
-def test_helicopter_rows_and_plants(tmp_path: Path) -> None:
-    res = run_helicopter()
+@pytest.fixture(scope="module")
+def heli_result() -> BenchmarkResult:
+    return run_helicopter()
+
+
+def test_helicopter_rows_and_plants(heli_result: BenchmarkResult) -> None:
+    res = heli_result
     plants = {r.plant for r in res.rows}
-    assert plants == {"linear", "nonlinear", "linear-physical"}
+    assert plants == {"linear", "nonlinear", "linear-physical", FITTED_PLANT}
     assert {r.channel for r in res.rows} == {"theta", "psi"}
     # the linear preview row against an independent simulation with the recorded gamma
     heli = pc.models.helicopter()
@@ -79,3 +86,31 @@ def test_helicopter_rows_and_plants(tmp_path: Path) -> None:
     g0 = pc.minimal_gamma(heli, Q=20 * np.eye(2), R=np.eye(2), horizon=0)
     assert gamma == pytest.approx(res.choices["gamma_margin"] * g0, rel=1e-12)
     assert res.choices["gamma_margin"] == pytest.approx(27.36 / 24.5914, rel=1e-4)
+
+
+def test_helicopter_fitted_rows(heli_result: BenchmarkResult) -> None:
+    rows = [r for r in heli_result.rows if r.plant == FITTED_PLANT]
+    assert {r.design for r in rows} == {"adaptive", "preview", "apc", "self_tuning"}
+    # the classical row is the fit's own computation (tests/test_helicopter_fit.py checks that one by hand)
+    n = classical_numbers(FITTED.variant, FITTED.discretization, FITTED.q, FITTED.r)
+    for c, ch in enumerate(("theta", "psi")):
+        row = next(r for r in rows if r.design == "preview" and r.channel == ch)
+        assert row.iae == pytest.approx(n.iae[c], rel=1e-12)
+        assert row.settling_sample == pytest.approx(n.settling[c], rel=1e-12)
+        assert row.paper["iae"] == {"theta": 2.2628, "psi": 1.0922}[ch]  # Tables 2-3
+    # APC runs the paper's law with Gamma by the servo's rule, on the fitted plant
+    model = pc.models.helicopter(variant=FITTED.variant, discretization=FITTED.discretization)
+    Q, R = np.diag(FITTED.q), np.diag(FITTED.r)
+    r = np.zeros((120, 2))
+    r[10:] = [0.9, 0.5]
+    apc0 = pc.design_apc(model, Q=Q, R=R, horizon=10, Gamma=0.0, law="paper")
+    g = gamma_by_rule(apc0, pc.simulate(model, apc0, r))
+    choice = heli_result.choices[FITTED_PLANT]
+    assert choice["Gamma_apc"] == pytest.approx(g, rel=1e-12)
+    sim = pc.simulate(model, pc.design_apc(model, Q=Q, R=R, horizon=10, Gamma=g, law="paper"), r)
+    row = next(x for x in rows if x.design == "apc" and x.channel == "theta")
+    assert row.iae == pytest.approx(np.abs(sim.e[:, 0]).sum(), rel=1e-10)
+    # the self-tuning controller starts from the true plant: on it, it stays the classical design
+    st = next(x for x in rows if x.design == "self_tuning" and x.channel == "psi")
+    assert st.iae == pytest.approx(n.iae[1], rel=1e-3)
+    assert "3 free weights" in choice["fitted"] and "4 printed numbers" in choice["fitted"]

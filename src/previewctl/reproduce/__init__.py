@@ -21,7 +21,7 @@ __all__ = ["BENCHMARKS", "BenchmarkResult", "MetricRow", "reproduce"]
 
 BENCHMARKS: dict[str, tuple[Callable[..., BenchmarkResult], str, int]] = {
     "servo": (run_servo, SERVO_NOTES, 3),
-    "helicopter": (run_helicopter, HELICOPTER_NOTES, 9),
+    "helicopter": (run_helicopter, HELICOPTER_NOTES, 13),
 }
 
 

@@ -8,9 +8,9 @@ from ..simulation import SimulationResult
 
 __all__ = ["response_figure"]
 
-LABELS = {"adaptive": "adaptive control (no preview)", "preview": "classical H-inf preview",
-          "apc": "adaptive preview control"}
-COLORS = {"adaptive": "tab:green", "preview": "tab:blue", "apc": "tab:red"}
+LABELS = {"adaptive": "adaptive control (no preview)", "preview": "classical preview",
+          "apc": "adaptive preview control", "self_tuning": "self-tuning preview"}
+COLORS = {"adaptive": "tab:green", "preview": "tab:blue", "apc": "tab:red", "self_tuning": "tab:purple"}
 
 
 def response_figure(

@@ -54,4 +54,21 @@ HELICOPTER_NOTES = """
   equilibrium voltages (beyond the paper). A run whose state leaves |x| < 20 is reported as
   diverged (the helicopter flips over in pitch).
 - **IAE and times** follow the servo's conventions (sum over samples; sample indices).
+- **Fitted reading (plant `fitted-raw`).** Since the paper prints neither the weights nor which
+  reading of its model it simulated, `benchmarks/fit_helicopter.py` searched 14 readings of the
+  input matrix x 3 discretizations (ZOH, Euler, and "raw": the continuous A, B used as the discrete
+  model, as MATLAB's `ss(A, B, C, D, 0.5)` would) for the weights Q = diag(q_theta, q_psi),
+  R = diag(1, r_psi) of the LQ preview design that best match the classical row: **3 free weights
+  against 4 printed numbers** (theta and psi settling and IAE) and the two "-" overshoots. The
+  best reading and its weights are in the choices above; the table of every reading tried is in
+  docs/reproduction.md. What this shows: a raw reading of the appendix matrices with some weights
+  reproduces the classical row to about 1 %, which no ZOH or Euler reading does without overshoot.
+  What it does not show: that this is what the authors ran (one number more than free weights,
+  after a search over 42 plants, is weak evidence), nor anything about the APC and adaptive rows,
+  which were not fitted. On this plant APC runs the paper's law with Gamma by the servo's rule; the
+  choices give the range of Gamma in which APC beats the classical row on all four numbers, and
+  whether the rule's Gamma falls in it. The adaptive (MRAC) design cannot move on the nominal
+  plant: its model error is zero. The self-tuning controller starts from the true plant and stays
+  the classical design. On this plant x_3, x_4 are not rates: the raw model has
+  theta(k+1) = x_3(k), so Figure 3(b) of `fitted-raw` shows them settling at the commands.
 """
