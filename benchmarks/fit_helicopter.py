@@ -210,10 +210,12 @@ def main(argv: list[str] | None = None) -> int:
             h = fit(f.variant, f.discretization, "hinf", QUICK_GRID, starts=1, seeds=(f.logw,))[1]
             hinf.append(h)
             print(f"- {_describe(h)}", flush=True)
-    s = sensitivity(final)
-    print(f"\n## Sensitivity of the best fit\n\nlog10 weights perturbed uniformly by +-{s['half_width']} decade, "
-          f"{s['samples']:.0f} samples: {100 * s['under_10pct']:.1f} % stay under 10 % error, "
-          f"{100 * s['under_5pct']:.1f} % under 5 %; median {_pct(s['median'])} %, worst {_pct(s['worst'])} %.")
+    print("\n## Sensitivity of the best fit\n")
+    for half_width in (0.05, 0.1):
+        s = sensitivity(final, half_width=half_width)
+        print(f"log10 weights perturbed uniformly by +-{s['half_width']} decade, "
+              f"{s['samples']:.0f} samples: {100 * s['under_10pct']:.1f} % stay under 10 % error, "
+              f"{100 * s['under_5pct']:.1f} % under 5 %; median {_pct(s['median'])} %, worst {_pct(s['worst'])} %.")
     for i, name in enumerate(("q_theta", "q_psi", "r_psi")):
         for step in (-0.05, 0.05):
             w = final.logw.copy()
