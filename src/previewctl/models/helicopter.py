@@ -3,7 +3,7 @@
 The appendix gives the equations of motion, a linear model "about the level
 flight" and the parameters of Table 4. They do not agree with each other;
 the printed model is the default and the other readings are named variants
-(all three listed in ``docs/models.md``):
+(all listed in ``docs/models.md``):
 
 1. The B matrix uses ``k_py`` in both columns of both rows and puts
    ``l k_yy`` (the yaw motor's constant) in the *pitch*-voltage column of the
