@@ -30,6 +30,7 @@ __all__ = [
     "Family",
     "Form",
     "GammaRule",
+    "HelicopterDiscretization",
     "Implementation",
     "Initial",
     "Law",
@@ -79,8 +80,15 @@ OnDivergence = Literal["raise", "flag"]
 Backend = Literal["auto", "numba", "numpy"]
 
 # -- models -----------------------------------------------------------------------------
-#: the helicopter's input matrix (docs/models.md)
-Variant = Literal["printed", "equations", "physical"]
+#: the helicopter's input matrix: the reading, and "-no-l" without the moment arm l (docs/models.md)
+Variant = Literal[
+    "printed", "equations", "physical", "swapped", "kyp-yaw", "kyp-pitch", "diagonal",
+    "printed-no-l", "equations-no-l", "physical-no-l", "swapped-no-l", "kyp-yaw-no-l", "kyp-pitch-no-l",
+    "diagonal-no-l",
+]
+#: the helicopter's continuous model to a discrete one: zero-order hold, forward Euler, or A, B taken
+#: as they are (the appendix's readings, docs/models.md)
+HelicopterDiscretization = Literal["zoh", "euler", "raw"]
 #: the built-in models a configuration names (``[system] model = ...``)
 ModelName = Literal["servo", "helicopter"]
 
