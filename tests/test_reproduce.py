@@ -95,7 +95,7 @@ def test_helicopter_fitted_rows(heli_result: BenchmarkResult) -> None:
     n = classical_numbers(FITTED.variant, FITTED.discretization, FITTED.q, FITTED.r)
     for c, ch in enumerate(("theta", "psi")):
         row = next(r for r in rows if r.design == "preview" and r.channel == ch)
-        assert row.iae == pytest.approx(n.iae[c], rel=1e-12)
+        assert row.iae_sum == pytest.approx(n.iae[c], rel=1e-12)
         assert row.settling_sample == pytest.approx(n.settling[c], rel=1e-12)
         assert row.paper["iae"] == {"theta": 2.2628, "psi": 1.0922}[ch]  # Tables 2-3
     # APC runs the paper's law with Gamma by the servo's rule, on the fitted plant
@@ -103,14 +103,14 @@ def test_helicopter_fitted_rows(heli_result: BenchmarkResult) -> None:
     Q, R = np.diag(FITTED.q), np.diag(FITTED.r)
     r = np.zeros((120, 2))
     r[10:] = [0.9, 0.5]
-    apc0 = pc.design_apc(model, Q=Q, R=R, horizon=10, Gamma=0.0, law="paper")
+    apc0 = pc.design_apc(model, Q=Q, R=R, horizon=10, Gamma=0.0, law="paper", projection_fraction=1.0)
     g = gamma_by_rule(apc0, pc.simulate(model, apc0, r))
     choice = heli_result.choices[FITTED_PLANT]
     assert choice["Gamma_apc"] == pytest.approx(g, rel=1e-12)
-    sim = pc.simulate(model, pc.design_apc(model, Q=Q, R=R, horizon=10, Gamma=g, law="paper"), r)
+    sim = pc.simulate(model, pc.design_apc(model, Q=Q, R=R, horizon=10, Gamma=g, law="paper", projection_fraction=1.0), r)
     row = next(x for x in rows if x.design == "apc" and x.channel == "theta")
-    assert row.iae == pytest.approx(np.abs(sim.e[:, 0]).sum(), rel=1e-10)
+    assert row.iae_sum == pytest.approx(np.abs(sim.e[:, 0]).sum(), rel=1e-10)
     # the self-tuning controller starts from the true plant: on it, it stays the classical design
     st = next(x for x in rows if x.design == "self_tuning" and x.channel == "psi")
-    assert st.iae == pytest.approx(n.iae[1], rel=1e-3)
+    assert st.iae_sum == pytest.approx(n.iae[1], rel=1e-3)
     assert "3 free weights" in choice["fitted"] and "4 printed numbers" in choice["fitted"]

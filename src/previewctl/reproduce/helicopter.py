@@ -30,6 +30,9 @@ from ..simulation import SimulationResult, simulate
 from .common import BenchmarkResult, MetricRow, gamma_by_rule, metric_rows
 from .paper import PAPER_TABLES
 
+#: the fitted rows' APC: the paper's law (15), repaired, with the reproduction's other options
+PAPER_LAW_APC = {**PAPER_APC, "law": "paper"}
+
 __all__ = [
     "CLASSICAL_TARGETS",
     "COMMAND",
@@ -204,7 +207,7 @@ def _numbers(res: SimulationResult) -> ClassicalNumbers:
     rows = metric_rows("helicopter", "-", {"-": res}, ("theta", "psi"), STEP_SAMPLE)
     settle = [math.inf if x.settling_sample is None else x.settling_sample for x in rows]
     return ClassicalNumbers((rows[0].overshoot_pct, rows[1].overshoot_pct), (settle[0], settle[1]),
-                            (rows[0].iae, rows[1].iae), float(np.abs(res.u).max()), None, True)
+                            (rows[0].iae_sum, rows[1].iae_sum), float(np.abs(res.u).max()), None, True)
 
 
 _DISCRETIZATIONS = {"zoh": "zero-order hold at 0.5 s", "euler": "forward Euler at 0.5 s",
@@ -220,13 +223,13 @@ def _fitted(r: np.ndarray, tick: Callable[[str], None]) -> tuple[dict[str, Simul
     model = helicopter(variant=F.variant, discretization=F.discretization)
     Q, R = np.diag(F.q), np.diag(F.r)
     mrac0 = design_mrac(model, Q=Q, R=R, Gamma=0.0)
-    apc0 = design_apc(model, Q=Q, R=R, horizon=HORIZON, Gamma=0.0, law="paper")
+    apc0 = design_apc(model, Q=Q, R=R, horizon=HORIZON, Gamma=0.0, **PAPER_LAW_APC)
     g_mrac = gamma_by_rule(mrac0, simulate(model, mrac0, r))
     g_apc = gamma_by_rule(apc0, simulate(model, apc0, r))
     designs = {
         "adaptive": design_mrac(model, Q=Q, R=R, Gamma=g_mrac),
         "preview": design_preview(model, Q=Q, R=R, horizon=HORIZON),
-        "apc": design_apc(model, Q=Q, R=R, horizon=HORIZON, Gamma=g_apc, law="paper"),
+        "apc": design_apc(model, Q=Q, R=R, horizon=HORIZON, Gamma=g_apc, **PAPER_LAW_APC),
         "self_tuning": design_self_tuning(model, Q=Q, R=R, horizon=HORIZON),
     }
     runs = {}
@@ -237,7 +240,7 @@ def _fitted(r: np.ndarray, tick: Callable[[str], None]) -> tuple[dict[str, Simul
     # other than psi's IAE (which moves by fractions of a percent, docs/reproduction.md)
     classical = _numbers(runs["preview"])
     scan = [(float(g), _numbers(simulate(model, design_apc(model, Q=Q, R=R, horizon=HORIZON, Gamma=float(g),
-                                                           law="paper"), r, on_divergence="flag",
+                                                           **PAPER_LAW_APC), r, on_divergence="flag",
                                          divergence_bound=1e3))) for g in GAMMA_SCAN]
     wins = [g for g, a in scan if apc_wins(a, classical)]
     three = [g for g, a in scan if a.iae[0] < classical.iae[0] and a.settling[0] < classical.settling[0]
