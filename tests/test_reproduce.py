@@ -32,7 +32,8 @@ def test_servo_files(servo_out: Path) -> None:
     for name in ("metrics.json", "metrics.csv", "report.md", "figure2.png"):
         assert (servo_out / name).exists(), name
     rows = json.loads((servo_out / "metrics.json").read_text())
-    assert {r["design"] for r in rows} == {"adaptive", "preview", "apc"}
+    # the paper's three designs, and the self-tuning controller as a row beyond the paper
+    assert {r["design"] for r in rows} == {"adaptive", "preview", "apc", "self_tuning"}
     assert all(r["channel"] == "theta_L" for r in rows)
     with (servo_out / "metrics.csv").open() as fh:
         assert len(list(csv.DictReader(fh))) == len(rows)
@@ -56,6 +57,10 @@ def test_servo_preview_row_against_an_independent_run(servo_out: Path) -> None:
     assert row["peak_sample"] == int(np.argmax(res.y[:, 0]))
     # the paper's printed values beside ours
     assert row["paper_iae"] == 3.4556 and row["paper_overshoot_pct"] == 12.2
+    # the self-tuning row: on the nominal plant nothing is learned, so it is the fixed design's run
+    st = rows["self_tuning"]
+    assert st["iae_sum"] == pytest.approx(np.abs(res.e[:, 0]).sum(), rel=1e-9)
+    assert st["paper_iae"] is None
 
 
 def test_usage_error() -> None:

@@ -20,7 +20,7 @@ from .servo import run_servo
 __all__ = ["BENCHMARKS", "BenchmarkResult", "MetricRow", "reproduce"]
 
 BENCHMARKS: dict[str, tuple[Callable[..., BenchmarkResult], str, int]] = {
-    "servo": (run_servo, SERVO_NOTES, 3),
+    "servo": (run_servo, SERVO_NOTES, 4),
     "helicopter": (run_helicopter, HELICOPTER_NOTES, 13),
 }
 

@@ -12,6 +12,9 @@ __all__ = ["response_figure"]
 LABELS = {"adaptive": "adaptive control (no preview)", "preview": "classical preview",
           "apc": "adaptive preview control", "self_tuning": "self-tuning preview"}
 COLORS = {"adaptive": "tab:green", "preview": "tab:blue", "apc": "tab:red", "self_tuning": "tab:purple"}
+#: dashed where a curve may lie on another (the self-tuning controller on the nominal plant is the
+#: classical one)
+STYLES = {"self_tuning": "--"}
 
 
 def response_figure(
@@ -43,7 +46,8 @@ def response_figure(
         for name, res in runs.items():
             data = res.y[:, idx] if signal == "y" else res.x[:, idx]
             tag = LABELS.get(name, name) + (" (diverged)" if res.diverged else "")
-            ax.plot(res.t, data, color=COLORS.get(name), lw=1.6, label=tag, marker=".", ms=3)
+            ax.plot(res.t, data, color=COLORS.get(name), lw=1.6, label=tag, marker=".", ms=3,
+                    ls=STYLES.get(name, "-"))
         ax.set_ylabel(f"{label} [{unit}]")
         ax.grid(True, alpha=0.4)
     outside = {"loc": "upper left", "bbox_to_anchor": (1.01, 1.0), "borderaxespad": 0.0, "frameon": False}
@@ -54,7 +58,8 @@ def response_figure(
             for j in range(res.u.shape[1]):
                 channel = input_names[j] if input_names else f"u{j}"
                 ax.step(res.t, res.u[:, j], where="post", color=COLORS.get(name), lw=1.2,
-                        ls="-" if j == 0 else ":", label=f"{name} {channel}" if res.u.shape[1] > 1 else name)
+                        ls=STYLES.get(name, "-") if j == 0 else ":",
+                        label=f"{name} {channel}" if res.u.shape[1] > 1 else name)
         ax.set_ylabel(input_label)
         ax.grid(True, alpha=0.4)
         ax.legend(fontsize="x-small", **outside)

@@ -48,15 +48,15 @@ def _table(rows: list[MetricRow]) -> str:
 
 def summary_table(result: BenchmarkResult) -> str:
     """A short plain-text table for the terminal: ours against the paper's."""
-    lines = [f"{result.name}: design/channel   overshoot%   iae_sum   [paper]"]
+    lines = [f"{result.name}: design/channel     overshoot%   iae_sum   [paper]"]
     for r in result.rows:
         if r.plant not in ("linear",):
             continue
         p = r.paper
         if r.diverged_at is not None:
-            lines.append(f"  {r.design:9s} {r.channel:8s} diverged at {r.diverged_at:g} s")
+            lines.append(f"  {r.design:11s} {r.channel:8s} diverged at {r.diverged_at:g} s")
             continue
-        lines.append(f"  {r.design:9s} {r.channel:8s} {r.overshoot_pct:8.2f}  {r.iae_sum:9.4f}   "
+        lines.append(f"  {r.design:11s} {r.channel:8s} {r.overshoot_pct:8.2f}  {r.iae_sum:9.4f}   "
                      f"[{_fmt(p.get('overshoot_pct'))}, {_fmt(p.get('iae'))}]")
     return "\n".join(lines)
 

@@ -6,7 +6,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from ..adaptive import design_apc, design_mrac
+from ..adaptive import design_apc, design_mrac, design_self_tuning
 from ..adaptive.design import PAPER_APC
 from ..design import design_preview
 from ..models import SERVO_PAPER, servomechanism
@@ -48,6 +48,11 @@ def run_servo(progress: Callable[[str], None] | None = None) -> BenchmarkResult:
     runs["apc"] = simulate(servo, design_apc(servo, Q=P.Q, R=P.R, horizon=P.horizon, gamma=P.gamma,
                                              Gamma=g_apc, **PAPER_APC), r)
     tick("servo: adaptive preview")
+    # beyond the paper: the self-tuning preview controller with its defaults, on the same design;
+    # on the nominal plant it has nothing to learn and should stay the classical controller
+    runs["self_tuning"] = simulate(servo, design_self_tuning(servo, Q=P.Q, R=P.R, horizon=P.horizon,
+                                                             gamma=P.gamma), r)
+    tick("servo: self-tuning preview")
     rows = metric_rows("servo", "linear", runs, ("theta_L",), STEP_SAMPLE)
     choices = {
         "model": "ZOH at 0.2 s of two unit inertias, spring 1.25, input -1 on the motor "
