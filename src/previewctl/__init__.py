@@ -70,6 +70,7 @@ _LAZY: dict[str, str] = {
     "RuntimeController": "runtime",
     "runtime_for": "runtime",
     "ConfigError": "errors",
+    "PreviewStartWarning": "errors",
 }
 
 #: subpackages and modules loaded on first access (``pc.walking``, ``pc.plots``, ...)

@@ -11,6 +11,7 @@ __all__ = [
     "ConfigError",
     "DesignError",
     "InfeasibleGammaError",
+    "PreviewStartWarning",
     "ShapeError",
     "SizeLimitError",
 ]
@@ -77,3 +78,9 @@ class SizeLimitError(ValueError, MemoryError):
     Also a :class:`MemoryError`, so code that handles running out of memory
     handles this too.
     """
+
+
+class PreviewStartWarning(UserWarning):
+    """The reference (or previewed disturbance) moves inside the first preview window of a run
+    that starts the positional law from zero: ``u(0)`` then acts as if the whole window had just
+    jumped from zero (a jolt). ``simulate(..., start="rest")`` starts from rest instead."""

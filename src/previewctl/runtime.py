@@ -41,6 +41,7 @@ Drive the controller from your own loop: measure, pass the window
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -52,6 +53,7 @@ from .options import Implementation, Initial, check_option
 __all__ = [
     "IncrementalPreviewRuntime",
     "PreviewRuntime",
+    "RestStart",
     "RuntimeBase",
     "RuntimeController",
     "runtime_for",
@@ -206,7 +208,7 @@ class PreviewRuntime(RuntimeBase):
         """Zero the error sum: the controller is back before ``k = 0``."""
         self._esum = np.zeros(self.p)
 
-    def kernel_data(self) -> PreviewController | None:
+    def kernel_data(self) -> PreviewController | RestStart | None:
         """The design: a linear plant under it runs in the vectorized kernel."""
         return self.controller
 
@@ -268,6 +270,27 @@ class PreviewRuntime(RuntimeBase):
         return np.asarray(u, dtype=float)
 
 
+@dataclass(frozen=True)
+class RestStart:
+    """Kernel data of a fixed preview law started from rest (``u(-1) = 0``, ``x(-1) = 0``).
+
+    Its ``u(k)`` is the positional law's less the constant
+    ``c = sum_{i=1}^{h} K_d[i] r(i-1) + sum_{i=1}^{h} K_dist[i] d(i-1)``
+    (:class:`IncrementalPreviewRuntime` with ``initial="zero"``, whose step
+    by step form this is).
+    """
+
+    controller: PreviewController
+
+    def offset(self, r_first: FloatArray, d_first: FloatArray | None) -> FloatArray:
+        """``c`` from the first ``h`` samples ``r(0..h-1)`` (and ``d(0..h-1)``)."""
+        ctrl = self.controller
+        out = np.einsum("imp,ip->m", ctrl.Kd[1:], r_first)
+        if ctrl.Kdist is not None and d_first is not None:
+            out = out + np.einsum("iml,il->m", ctrl.Kdist[1:], d_first)
+        return np.asarray(out, dtype=float)
+
+
 # -- the incremental law -----------------------------------------------------
 class IncrementalPreviewRuntime(PreviewRuntime):
     """The same law in incremental form, ``u(k) = u(k-1) + du(k)``.
@@ -319,9 +342,10 @@ class IncrementalPreviewRuntime(PreviewRuntime):
         self.initial = initial
         self.reset()
 
-    def kernel_data(self) -> None:
-        """No vectorized kernel: the incremental law runs step by step."""
-        return None
+    def kernel_data(self) -> RestStart | None:
+        """``initial="zero"``: the positional law less its start offset (:class:`RestStart`), which
+        the vectorized fixed-law kernel runs; ``"positional"``: none (run step by step)."""
+        return RestStart(self.controller) if self.initial == "zero" else None
 
     def __repr__(self) -> str:
         return f"IncrementalPreviewRuntime({self.controller!r}, initial={self.initial!r})"
@@ -337,11 +361,7 @@ class IncrementalPreviewRuntime(PreviewRuntime):
 
     def _start_offset(self, rw: FloatArray, dw: FloatArray | None) -> FloatArray:
         """``sum_{i>=1} Kd[i] r(i-1) + Kdist[i] d(i-1)`` from the first windows."""
-        ctrl = self.controller
-        out = np.einsum("imp,ip->m", ctrl.Kd[1:], rw[:-1])
-        if ctrl.Kdist is not None and dw is not None:
-            out += np.einsum("iml,il->m", ctrl.Kdist[1:], dw[:-1])
-        return np.asarray(out, dtype=float)
+        return RestStart(self.controller).offset(rw[:-1], None if dw is None else dw[:-1])
 
     def step(
         self,

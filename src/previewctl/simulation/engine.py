@@ -3,14 +3,16 @@
 from __future__ import annotations
 
 import math
+import warnings
 from typing import Any, Literal
 
 import numpy as np
 
 from .._limits import check_run, samples_of
+from ..errors import PreviewStartWarning
 from ..interop import as_plant
-from ..options import OnDivergence, check_option
-from ..runtime import RuntimeController, runtime_for
+from ..options import OnDivergence, Start, check_option
+from ..runtime import IncrementalPreviewRuntime, PreviewRuntime, RuntimeController, runtime_for
 from .kernels import fast_kernel, loop_radius, plain_loop
 from .plants import Dims, Plant, dims
 from .result import SimulationResult, divergence_error, instability_error, make_result
@@ -40,6 +42,37 @@ def check_runtime(rt: RuntimeController, dm: Dims) -> None:
         raise ValueError(f"the controller was designed for dt = {dt:g}, the plant samples at {dm.dt:g}")
 
 
+def _started(rt: Any, start: str) -> Any:
+    """The runtime that starts the law as asked (``"rest"``: the incremental form from zero)."""
+    if start == "positional":
+        return rt
+    if type(rt) is not PreviewRuntime:
+        raise ValueError(
+            f'start="rest" is for a fixed preview design (a PreviewController), got {type(rt).__name__}; '
+            "an adaptive or custom runtime starts as its own step defines"
+        )
+    return IncrementalPreviewRuntime(rt.controller, initial="zero")
+
+
+def _warn_if_the_window_moves(rt: Any, sig: Any) -> None:
+    """:class:`PreviewStartWarning` when the positional law's first window is not constant."""
+    if type(rt) is not PreviewRuntime or rt.horizon == 0:
+        return
+    h1 = rt.horizon + 1
+    first = sig.r_pad[:h1]
+    moves = bool(np.any(first != first[0]))
+    if not moves and rt.controller.Kdist is not None and sig.d_pad.shape[1]:
+        d = sig.d_pad[:h1]
+        moves = bool(np.any(d != d[0]))
+    if moves:
+        warnings.warn(
+            "the reference moves inside the first preview window: the positional law starts as if the "
+            "whole window had just jumped from zero (a jump of u(0)); pass start='rest' to start from rest",
+            PreviewStartWarning,
+            stacklevel=3,
+        )
+
+
 def _check_on_divergence(on_divergence: str) -> None:
     check_option("on_divergence", on_divergence, OnDivergence)
 
@@ -61,6 +94,7 @@ def simulate(
     divergence_bound: float | Literal["auto"] = "auto",
     on_divergence: OnDivergence = "raise",
     fast: bool = True,
+    start: Start = "positional",
 ) -> SimulationResult:
     """Simulate ``plant`` in closed loop with ``controller`` tracking ``reference``.
 
@@ -118,6 +152,20 @@ def simulate(
         Raise :class:`SimulationError` when the run diverges or the loop is
         unstable, or return the run (up to the divergence) with
         ``diverged``, ``diverged_at``, ``unstable`` and ``reason`` set.
+    start : {"positional", "rest"}
+        How a fixed preview law starts. ``"positional"`` (default): the
+        positional law of eq (2) from zero initial conditions; when the
+        reference (or a previewed disturbance) moves inside the first
+        preview window, ``u(0)`` acts as if the whole window had just jumped
+        from zero, and a :class:`~previewctl.errors.PreviewStartWarning` says
+        so. ``"rest"``: the plant at rest before ``k = 0`` (``u(-1) = 0``,
+        ``x(-1) = 0``) reacting to what it sees from ``k = 0``: the velocity
+        form of the error system summed from rest
+        (:class:`~previewctl.runtime.IncrementalPreviewRuntime` with
+        ``initial="zero"``), i.e. the positional ``u(k)`` less the constant
+        ``sum_{i=1}^{h} K_d[i] r(i-1) (+ K_dist[i] d(i-1))``, as
+        :func:`previewctl.walking.generate_walk` starts a walk. Only for a
+        fixed design (a ``PreviewController`` or its ``PreviewRuntime``).
     fast : bool
         Let :func:`~previewctl.simulation.kernels.fast_kernel` pick a faster
         kernel for the runtime's law when there is one: for a
@@ -161,13 +209,16 @@ def simulate(
     dm = dims(plant)
     bound = check_bound(divergence_bound)
     _check_on_divergence(on_divergence)
-    rt = runtime_for(controller)
+    check_option("start", start, Start)
+    rt = _started(runtime_for(controller), start)
     check_runtime(rt, dm)
     # the memory the run needs, before allocating it (docs/reliability.md)
     check_run("simulate", samples_of(steps, reference), n=dm.n, m=dm.m, p=dm.p, l=dm.l, horizon=rt.horizon,
               extra=dm.m * getattr(controller, "regressor_size", 0))
     sig = prepare(dm.sizes, rt.horizon, reference, exo)
     limit = resolve_bound(bound, sig)
+    if start == "positional":
+        _warn_if_the_window_moves(rt, sig)
     rt.reset()
     kernel = fast_kernel(rt, plant, sig) if fast else None
     with np.errstate(over="ignore", invalid="ignore"):

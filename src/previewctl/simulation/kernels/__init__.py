@@ -37,6 +37,7 @@ from typing import Any
 from ...adaptive.controller import AdaptiveController
 from ...design.controller import PreviewController
 from ...model import DiscreteSystem
+from ...runtime import RestStart
 from ..result import Trace
 from ..signals import Signals
 from . import tiering
@@ -87,6 +88,17 @@ def _fixed(data: PreviewController, plant: Any, sig: Signals) -> Kernel | None:
 
 
 @_kernel_for.register
+def _rest(data: RestStart, plant: Any, sig: Signals) -> Kernel | None:
+    if not isinstance(plant, DiscreteSystem):
+        return None
+    from .linear import simulate_linear
+
+    h = data.controller.horizon
+    c = data.offset(sig.r_pad[:h], sig.d_pad[:h] if sig.d_pad.shape[1] else None)
+    return lambda bound: simulate_linear(plant, data.controller, sig, bound, offset=c)
+
+
+@_kernel_for.register
 def _adaptive(data: AdaptiveController, plant: Any, sig: Signals) -> Kernel | None:
     if not isinstance(plant, DiscreteSystem) or sig.steps < FAST_ADAPTIVE_MIN_STEPS:
         return None
@@ -107,6 +119,8 @@ def loop_radius(rt: Any, plant: Any) -> float | None:
     """
     data_of = getattr(rt, "kernel_data", None)
     data = data_of() if callable(data_of) else None
+    if isinstance(data, RestStart):
+        data = data.controller  # the same loop, started otherwise
     if not isinstance(data, PreviewController) or not isinstance(plant, DiscreteSystem):
         return None
     from .linear import Mats, closed_loop_radius

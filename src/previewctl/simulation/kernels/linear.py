@@ -252,11 +252,23 @@ def _rows(Z: FloatArray, U: FloatArray, mats: Mats, exo: Exo, n: int, bound: flo
     return Trace(X[0, :k], U[:k], Y[0, :k], YM[0, :k], {}, stop, reasons[0])
 
 
-def simulate_linear(plant: DiscreteSystem, ctrl: PreviewController, sig: Signals, bound: float) -> Trace:
-    """The loop of one linear plant under a fixed design, vectorized (module docstring)."""
+def simulate_linear(
+    plant: DiscreteSystem,
+    ctrl: PreviewController,
+    sig: Signals,
+    bound: float,
+    offset: FloatArray | None = None,
+) -> Trace:
+    """The loop of one linear plant under a fixed design, vectorized (module docstring).
+
+    ``offset`` (m,) is subtracted from the law's output at every sample (a start from rest,
+    :class:`~previewctl.runtime.RestStart`).
+    """
     ff = preview_sum(ctrl.Kd, sig.r_pad, sig.steps)
     if ctrl.Kdist is not None:
         ff += preview_sum(ctrl.Kdist, sig.d_pad, sig.steps)
+    if offset is not None:
+        ff -= offset
     mats, exo = Mats.of(plant), Exo.of(sig)
     Ki = None if ctrl.Ki is None else ctrl.Ki[None]
     loop = fold(mats, ctrl.Kx[None], Ki, ff[None], exo, 1)
