@@ -26,3 +26,15 @@ def full_gain(ctrl: pc.PreviewController) -> np.ndarray:
 def rel_diff(a: np.ndarray, b: np.ndarray) -> float:
     """Largest entry of |a - b| relative to the largest entry of |b|."""
     return float(np.abs(a - b).max() / max(np.abs(b).max(), 1e-300))
+
+
+def interactive_signals() -> None:
+    """``preexec_fn`` of a subprocess that must see Ctrl-C as a terminal user's command does.
+
+    A shell starts background jobs with SIGINT ignored, and Python keeps an ignored SIGINT
+    ignored: a test suite run in the background (as CI may be) would otherwise send SIGINT into
+    the void. Restore the default before the child starts, as an interactive shell would.
+    """
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_DFL)

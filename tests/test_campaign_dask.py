@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from _campaign import same_rows, servo
+from _helpers import interactive_signals
 
 pytest.importorskip("distributed")
 pytest.importorskip("pyarrow")
@@ -131,7 +132,8 @@ def test_report_tables_and_worst_cases(clients: dict, tmp_path: Path) -> None:
 def _sweep(args: list[str], **kw: object) -> subprocess.Popen:
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
     return subprocess.Popen([sys.executable, "-m", "previewctl", "sweep", *args], env=env, cwd=ROOT,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True, **kw)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True,
+                            preexec_fn=interactive_signals, **kw)
 
 
 def _campaign_file(tmp_path: Path, samples: int) -> Path:

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _helpers import interactive_signals
 
 from previewctl import _atomic
 from previewctl.cli import main
@@ -167,7 +168,7 @@ def test_simulate_refuses_to_write_over_its_csv_reference(tmp_path: Path,
 # -- Ctrl-C and SIGTERM, real signals to the real command ------------------------------------
 def _start(args: list[str], **kw: object) -> subprocess.Popen[str]:
     return subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV,
-                            **kw)  # type: ignore[call-overload]
+                            preexec_fn=interactive_signals, **kw)  # type: ignore[call-overload]
 
 
 def _wait_for(proc: subprocess.Popen[str], line: str, timeout: float = 60.0) -> None:
