@@ -193,6 +193,10 @@ def test_simulate_example_metrics_are_the_librarys(runs: dict[str, Any], name: s
 
     metrics = json.loads((out / "metrics.json").read_text())
     assert len(metrics["channels"]) == res.y.shape[1]
+    # the stability the library run reports (the radius only for a fixed design on a linear plant)
+    assert metrics["unstable"] is res.unstable is False
+    assert metrics["closed_loop_radius"] == (None if res.closed_loop_radius is None
+                                             else pytest.approx(res.closed_loop_radius, rel=1e-12))
     iae = 0.0
     for j, written in enumerate(metrics["channels"]):
         m = pc.step_metrics(res.t, res.y[:, j], reference=res.r[:, j])

@@ -230,4 +230,7 @@ def metrics_dict(cfg: Config, des: UserDesign, res: SimulationResult) -> dict[st
         "iae_total": float(sum(c["iae"] or 0.0 for c in channels)),
         "u_peak": np.max(np.abs(res.u), axis=0).tolist(),
         "saturated_fraction": None if u_min is None and u_max is None else float(np.mean(at_limit)),
+        # the loop's spectral radius when known before the run (a fixed design on a linear plant)
+        "closed_loop_radius": res.closed_loop_radius,
+        "unstable": res.unstable,
     }
