@@ -30,7 +30,7 @@ LAYERS: dict[str, int] = {
     "options": 0,
     "_version": 0,
     "_lti": 0,
-    "model": 1,
+    "system": 1,
     "nonlinear": 1,
     "interop": 2,
     "augmentation": 2,

@@ -26,8 +26,8 @@ from .assumptions import check_assumptions
 from .design import PreviewController, design_preview, minimal_gamma
 from .errors import DesignError, InfeasibleGammaError, ShapeError
 from .metrics import StepMetrics, step_metrics
-from .model import DiscreteSystem
 from .simulation import SimulationError, SimulationResult, simulate
+from .system import DiscreteSystem
 
 __all__ = [
     "AdaptiveController",
@@ -76,7 +76,7 @@ _LAZY: dict[str, str] = {
 #: subpackages and modules loaded on first access (``pc.walking``, ``pc.plots``, ...)
 _SUBMODULES: frozenset[str] = frozenset({
     "adaptive", "assumptions", "augmentation", "campaign", "config", "design", "errors", "experiments",
-    "metrics", "model", "models", "nonlinear", "options", "plots", "reproduce", "runtime", "simulation",
+    "metrics", "models", "nonlinear", "options", "plots", "reproduce", "runtime", "simulation", "system",
     "walking",
 })
 

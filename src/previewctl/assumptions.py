@@ -57,8 +57,8 @@ import scipy.linalg as sla
 from ._validation import FloatArray, check_horizon
 from .augmentation import PreviewProblem, build_problem
 from .errors import DesignError
-from .model import DiscreteSystem
 from .options import Form
+from .system import DiscreteSystem
 
 __all__ = ["CIRCLE_BAND", "RANK_TOL", "AssumptionCheck", "AssumptionReport", "check_assumptions"]
 

@@ -48,8 +48,8 @@ import numpy as np
 
 from ._validation import FloatArray, sqrt_psd, weight_matrix
 from .errors import DesignError
-from .model import DiscreteSystem
 from .options import Form, check_option
+from .system import DiscreteSystem
 
 __all__ = ["AugmentedSystem", "Form", "PreviewProblem", "build_problem"]
 

@@ -39,9 +39,9 @@ from typing import Any
 import numpy as np
 
 from ._lti import is_lti
-from .model import DiscreteSystem
 from .nonlinear import NonlinearPlant
 from .options import Discretization
+from .system import DiscreteSystem
 
 __all__ = [
     "ClosedLoop",

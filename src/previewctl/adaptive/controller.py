@@ -24,8 +24,8 @@ import numpy as np
 from .._validation import FloatArray, readonly, vector, window
 from ..design.controller import PreviewController
 from ..errors import DesignError
-from ..model import DiscreteSystem
 from ..runtime import RuntimeBase
+from ..system import DiscreteSystem
 from .error_models import ErrorModel, ModelFollowing, NominalClosedLoop, ServoTracking
 from .laws import AdaptationLaw
 

@@ -50,7 +50,7 @@ from typing import Any
 import numpy as np
 
 from .._validation import FloatArray, readonly
-from ..model import DiscreteSystem
+from ..system import DiscreteSystem
 
 __all__ = ["ParameterEstimator", "Parametrization", "RegularizedRLS", "lookahead_error"]
 

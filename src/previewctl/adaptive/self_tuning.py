@@ -70,9 +70,9 @@ from .._validation import FloatArray, vector, window
 from ..design.controller import PreviewController
 from ..design.preview import _as_system, design_preview, minimal_gamma
 from ..errors import DesignError, InfeasibleGammaError
-from ..model import DiscreteSystem
 from ..options import GammaRule, check_option
 from ..runtime import RuntimeBase
+from ..system import DiscreteSystem
 from .estimation import (
     ParameterEstimator,
     Parametrization,

@@ -22,11 +22,11 @@ import numpy as np
 
 from .._validation import FloatArray
 from ..errors import ConfigError, DesignError
-from ..model import DiscreteSystem
 from ..models import helicopter, servomechanism
 from ..models.helicopter import HELICOPTER_PARAMETERS
 from ..options import Variant
 from ..simulation import NoiseSpec
+from ..system import DiscreteSystem
 from .distributions import unit_points
 from .spec import POSITIVE, CampaignSpec, DesignSpec
 

@@ -62,7 +62,6 @@ from .._atomic import read_text
 from .._validation import FloatArray, weight_matrix
 from ..errors import DesignError
 from ..interop import transfer_system
-from ..model import DiscreteSystem
 from ..models import HelicopterParameters, helicopter, helicopter_nonlinear, servomechanism
 from ..models.helicopter import HELICOPTER_PARAMETERS
 from ..options import (
@@ -78,6 +77,7 @@ from ..options import (
     Variant,
 )
 from ..simulation import NoiseSpec, NonlinearPlant
+from ..system import DiscreteSystem
 from .checks import (
     ConfigError,
     Shape,

@@ -19,8 +19,8 @@ import numpy as np
 from .._atomic import read_text
 from .._limits import check_run
 from .._validation import FloatArray
-from ..model import DiscreteSystem
 from ..simulation import NoiseSpec
+from ..system import DiscreteSystem
 from .checks import ConfigError, array, choice, expected, integer, number, required, table, vector
 
 __all__ = ["disturbance_series", "noise_specs", "reference_samples", "saturation_limits", "steps_of"]

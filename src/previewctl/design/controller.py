@@ -11,7 +11,7 @@ from .._validation import FloatArray, readonly, readonly_or_none
 from ..assumptions import AssumptionReport
 from ..augmentation import PreviewProblem
 from ..interop import ClosedLoop, as_system, closed_loop_systems, controller_system
-from ..model import DiscreteSystem
+from ..system import DiscreteSystem
 from .solution import GainSolution
 
 __all__ = ["PreviewController"]

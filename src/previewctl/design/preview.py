@@ -11,9 +11,9 @@ from ..assumptions import assumptions_of
 from ..augmentation import PreviewProblem, build_problem
 from ..errors import DesignError, InfeasibleGammaError
 from ..interop import as_system
-from ..model import DiscreteSystem
 from ..options import Form, Method, check_option
-from .augmented import augmented_design
+from ..system import DiscreteSystem
+from .augmented_riccati import augmented_design
 from .controller import PreviewController
 from .solution import GainSolution, Infeasible
 from .structured import structured_hinf, structured_lq

@@ -68,10 +68,10 @@ from ..adaptive.design import PAPER_APC
 from ..adaptive.gain_rule import gamma_by_rule
 from ..design import PreviewController, design_preview
 from ..metrics import step_metrics
-from ..model import DiscreteSystem
 from ..models import SERVO_PAPER, servomechanism
 from ..options import DesignName, Family, check_option, choices
 from ..simulation import SimulationResult, simulate
+from ..system import DiscreteSystem
 
 __all__ = [
     "ADAPTIVE",

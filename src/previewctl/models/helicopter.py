@@ -59,9 +59,9 @@ from typing import Any
 
 import numpy as np
 
-from ..model import DiscreteSystem
 from ..nonlinear import NonlinearPlant
 from ..options import HelicopterDiscretization, Variant, check_option, choices
+from ..system import DiscreteSystem
 
 __all__ = [
     "HELICOPTER_DISCRETIZATIONS",

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..model import DiscreteSystem
+from ..system import DiscreteSystem
 
 __all__ = ["SERVO_PAPER", "PaperDesign", "servomechanism"]
 

@@ -19,8 +19,8 @@ import numpy as np
 
 from .._validation import FloatArray
 from ..errors import ShapeError
-from ..model import DiscreteSystem
 from ..nonlinear import NonlinearPlant
+from ..system import DiscreteSystem
 from .signals import array
 
 __all__ = ["NonlinearPlant", "Plant", "PlantBatch"]

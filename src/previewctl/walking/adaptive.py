@@ -62,9 +62,9 @@ from ..adaptive.design import AUTO_PROJECTION_FRACTION
 from ..adaptive.error_models import NominalClosedLoop
 from ..adaptive.gain_rule import gamma_from_energy
 from ..design import PreviewController
-from ..model import DiscreteSystem
 from ..options import Adapt, Law, Reference, Start, check_option
 from ..simulation import simulate
+from ..system import DiscreteSystem
 from .cart_table import GRAVITY, cart_table, check_height, check_sampling
 from .footsteps import Footstep, FootstepPlan
 from .generator import (

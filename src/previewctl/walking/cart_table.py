@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from ..model import DiscreteSystem
+from ..system import DiscreteSystem
 
 __all__ = ["GRAVITY", "cart_table", "check_height", "check_sampling"]
 

@@ -42,10 +42,10 @@ import numpy as np
 from .._limits import check_memory, walk_bytes
 from .._validation import FloatArray, readonly
 from ..design import PreviewController, design_preview
-from ..model import DiscreteSystem
 from ..options import Method, Start, check_option, choices
 from ..simulation.kernels.linear import preview_sum
 from ..simulation.kernels.recursion import chunked
+from ..system import DiscreteSystem
 from .cart_table import GRAVITY, cart_table, check_height, check_sampling
 from .footsteps import Footstep, FootstepPlan
 

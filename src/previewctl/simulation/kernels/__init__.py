@@ -36,8 +36,8 @@ from typing import Any
 
 from ...adaptive.controller import AdaptiveController
 from ...design.controller import PreviewController
-from ...model import DiscreteSystem
 from ...runtime import RestStart
+from ...system import DiscreteSystem
 from ..result import Trace
 from ..signals import Signals
 from . import tiering

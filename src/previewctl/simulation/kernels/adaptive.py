@@ -90,8 +90,8 @@ import numpy as np
 
 from ..._validation import FloatArray
 from ...adaptive.controller import AdaptiveController
-from ...model import DiscreteSystem
 from ...options import Backend, check_option, choices
+from ...system import DiscreteSystem
 from ..signals import Exogenous, check_bound, prepare, resolve_bound
 from . import _adaptive_compiled, _adaptive_numpy
 from ._adaptive_compiled import (

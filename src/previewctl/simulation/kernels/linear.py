@@ -26,7 +26,7 @@ import numpy as np
 
 from ..._validation import FloatArray
 from ...design.controller import PreviewController
-from ...model import DiscreteSystem
+from ...system import DiscreteSystem
 from ..result import Trace
 from ..signals import Signals
 from . import recursion
