@@ -25,23 +25,22 @@ def test_bench_import_quick() -> None:
     assert "| `import previewctl` |" in proc.stdout
 
 
-def test_bench_runtime_step_quick() -> None:
+def _quick_run_writes_nothing(script: str, timeout: float) -> str:
+    """Run ``script --quick``; check it succeeds and leaves docs/benchmarks.md as it was; its stdout."""
     doc = BENCH.parent / "docs" / "benchmarks.md"
     before = doc.read_bytes()
-    proc = subprocess.run(
-        [sys.executable, str(BENCH / "bench_runtime_step.py"), "--quick"], capture_output=True, text=True, timeout=300
-    )
+    proc = subprocess.run([sys.executable, str(BENCH / script), "--quick"], capture_output=True, text=True,
+                          timeout=timeout)
     assert proc.returncode == 0, proc.stderr
-    assert "| cart-table, h = 320: APC tracking |" in proc.stdout
     assert doc.read_bytes() == before  # --quick writes nothing
+    return proc.stdout
+
+
+def test_bench_runtime_step_quick() -> None:
+    out = _quick_run_writes_nothing("bench_runtime_step.py", 300)
+    assert "| cart-table, h = 320: APC tracking |" in out
 
 
 def test_bench_cold_start_quick() -> None:
-    doc = BENCH.parent / "docs" / "benchmarks.md"
-    before = doc.read_bytes()
-    proc = subprocess.run(
-        [sys.executable, str(BENCH / "bench_cold_start.py"), "--quick"], capture_output=True, text=True, timeout=600
-    )
-    assert proc.returncode == 0, proc.stderr
-    assert "| 5000 | cold |" in proc.stdout and "| 5000 | warm |" in proc.stdout
-    assert doc.read_bytes() == before  # --quick writes nothing
+    out = _quick_run_writes_nothing("bench_cold_start.py", 600)
+    assert "| 5000 | cold |" in out and "| 5000 | warm |" in out

@@ -65,11 +65,16 @@ def fast_kernel(rt: Any, plant: Any, sig: Signals) -> Kernel | None:
     sig : Signals
         The checked signals of the run.
     """
-    data_of = getattr(rt, "kernel_data", None)
-    data = data_of() if callable(data_of) else None
+    data = kernel_data(rt)
     if data is None:
         return None
     return _kernel_for(data, plant, sig)
+
+
+def kernel_data(rt: Any) -> object | None:
+    """``rt.kernel_data()``, or ``None`` for a runtime without it."""
+    data_of = getattr(rt, "kernel_data", None)
+    return data_of() if callable(data_of) else None
 
 
 @functools.singledispatch
@@ -117,8 +122,7 @@ def loop_radius(rt: Any, plant: Any) -> float | None:
     kernel data on a ``DiscreteSystem``); ``None`` otherwise (adaptive,
     self-tuning, incremental runtimes, nonlinear plants).
     """
-    data_of = getattr(rt, "kernel_data", None)
-    data = data_of() if callable(data_of) else None
+    data = kernel_data(rt)
     if isinstance(data, RestStart):
         data = data.controller  # the same loop, started otherwise
     if not isinstance(data, PreviewController) or not isinstance(plant, DiscreteSystem):

@@ -23,6 +23,7 @@ after installation. No numba import happens unless the compiled route wins.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import importlib.util
 import os
@@ -69,16 +70,22 @@ def _cache_dirs() -> list[Path]:
     return [_MODULE.parent / "__pycache__", user]
 
 
-def index_path(folder: Path) -> Path | None:
-    """numba's index file of ``loop`` in ``folder``: ``<module>.loop-<first line>.py<XY>.nbi``."""
+@functools.cache
+def _loop_line() -> int | None:
+    """The line numba names ``loop``'s cache after: its decorator's (read once per process)."""
     try:
         text = _MODULE.read_text()
     except OSError:
         return None
     match = re.search(r"^def loop\(", text, re.M)
-    if match is None:
+    return None if match is None else text.count("\n", 0, match.start())
+
+
+def index_path(folder: Path) -> Path | None:
+    """numba's index file of ``loop`` in ``folder``: ``<module>.loop-<first line>.py<XY>.nbi``."""
+    line = _loop_line()
+    if line is None:
         return None
-    line = text.count("\n", 0, match.start())  # the decorator's line: numba counts from it
     return folder / f"{_MODULE.stem}.loop-{line}.py{sys.version_info.major}{sys.version_info.minor}.nbi"
 
 
