@@ -4,7 +4,7 @@ Cases (the designs of issue 4):
 
 * the servomechanism of section 4.1, h = 7: APC with the tracking reference model
   (``design_apc(servo, Q=20, R=1, horizon=7, gamma=27.36, Gamma=0.01)``), APC with the
-  nominal reference model (the same, ``reference="nominal"``) and MRAC
+  nominal reference model (the same, ``error_model="nominal"``) and MRAC
   (``design_mrac(servo, Q=20, R=1, Gamma=1.0)``), each on the servo with its input gain
   0.7 times the design's, under a square-wave reference, so that the gains move;
 * the cart-table model of biped walking, h = 320 (dt = 5 ms, zc = 0.814 m, 1.6 s of preview):
@@ -89,7 +89,7 @@ def cases() -> list[dict[str, Any]]:
     return [
         {"name": "servo, APC tracking", "plant": weak, "design": pc.design_apc(servo, **apc), "ref": square,
          "servo": True},
-        {"name": "servo, APC nominal", "plant": weak, "design": pc.design_apc(servo, **apc, reference="nominal"),
+        {"name": "servo, APC nominal", "plant": weak, "design": pc.design_apc(servo, **apc, error_model="nominal"),
          "ref": square, "servo": True},
         {"name": "servo, MRAC", "plant": weak, "design": pc.design_mrac(servo, Q=20, R=1, Gamma=1.0), "ref": square,
          "servo": True},

@@ -71,7 +71,7 @@ def cases() -> list[dict[str, Any]]:
         {"name": "servo, h = 7: APC tracking", "fixed": pc.design_preview(servo, **sd),
          "adaptive": pc.design_apc(servo, **sd, Gamma=0.01)},
         {"name": "servo, h = 7: APC nominal", "fixed": pc.design_preview(servo, **sd),
-         "adaptive": pc.design_apc(servo, **sd, Gamma=0.01, reference="nominal")},
+         "adaptive": pc.design_apc(servo, **sd, Gamma=0.01, error_model="nominal")},
         {"name": "servo: MRAC", "fixed": pc.design_preview(servo, Q=20, R=1, horizon=0),
          "adaptive": pc.design_mrac(servo, Q=20, R=1, Gamma=1.0)},
         {"name": "cart-table, h = 320: APC tracking", "fixed": pc.design_preview(cart, **cd),

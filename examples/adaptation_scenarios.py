@@ -167,7 +167,7 @@ Written by `examples/adaptation_scenarios.py` (the scenario runner is
     'tracking' (the ideal servo, model error [y - r; dx]), only the 8 preview gains adapt,
     within a ball of their own size (`projection_fraction=1`; the library's safe default
     is a 2 % ball, docs/adaptive.md section 3b);
-  - `apc_nominal`: `pc.design_apc(reference='nominal', adapt='all')`: model following of
+  - `apc_nominal`: `pc.design_apc(error_model='nominal', adapt='all')`: model following of
     the nominal preview loop, all 13 gains adapt.
 
   All adaptive designs use the normalized law, no projection, sigma or dead zone.

@@ -7,9 +7,9 @@ nominal servo (Q = 20, R = 1, h = 7, gamma = 27.36) track the 4000-sample square
 * ``fixed``: ``design_preview`` of the nominal servo;
 * ``oracle``: ``design_preview`` of the true plant (the fixed design a user would make
   knowing the plant);
-* ``apc paper``: ``design_apc(..., law="paper", reference="tracking", projection_fraction=1)``
+* ``apc paper``: ``design_apc(..., law="paper", error_model="tracking", projection_fraction=1)``
   (the paper's reading);
-* ``apc robust``: ``design_apc(..., law="normalized", reference="nominal", adapt="all",
+* ``apc robust``: ``design_apc(..., law="normalized", error_model="nominal", adapt="all",
   sigma=0.01)``;
 * ``st``: ``design_self_tuning`` with its defaults (unstructured ``[A B]`` estimate);
 * ``st param``: ``design_self_tuning`` estimating (stiffness, inertia_load, input_gain)
@@ -77,8 +77,8 @@ VARIANTS: dict[str, dict[str, float] | None] = {
 QUICK_VARIANTS = ("nominal", "stiffness x2", "input gain drifting x1 -> x0.5")
 CONTROLLERS = ("fixed", "oracle", "apc paper", "apc robust", "st", "st param")
 APC_SETTINGS: dict[str, dict[str, Any]] = {
-    "apc paper": {"law": "paper", "reference": "tracking", "projection_fraction": 1.0},
-    "apc robust": {"law": "normalized", "reference": "nominal", "adapt": "all", "sigma": 0.01},
+    "apc paper": {"law": "paper", "error_model": "tracking", "projection_fraction": 1.0},
+    "apc robust": {"law": "normalized", "error_model": "nominal", "adapt": "all", "sigma": 0.01},
 }
 
 
@@ -399,9 +399,9 @@ def document(rows: Sequence[Row], variants: Sequence[str], gammas: dict[str, flo
         " (H-infinity, integral form).",
         f"- Reference: the square wave 0/1 of period 200 samples, {N} samples (dt = 0.2 s, {N * 0.2:g} s).",
         "- Controllers: `fixed` = `design_preview` of the nominal servo; `oracle` = `design_preview` of",
-        '  the true plant; `apc paper` = `design_apc(..., law="paper", reference="tracking", '
+        '  the true plant; `apc paper` = `design_apc(..., law="paper", error_model="tracking", '
         'projection_fraction=1)`;',
-        '  `apc robust` = `design_apc(..., law="normalized", reference="nominal", adapt="all",',
+        '  `apc robust` = `design_apc(..., law="normalized", error_model="nominal", adapt="all",',
         "  sigma=0.01)`; `st` = `design_self_tuning` with its defaults (unstructured [A B] estimate,",
         "  forgetting 0.995, redesign check every 10 samples, window 100, lookahead 20, margin 0.25);",
         "  `st param` = the same estimating (stiffness, inertia_load, input_gain) through a",

@@ -46,10 +46,10 @@ PLAN = walking.straight_walk(6, stride=0.3, width=0.2)
 CONTROLLERS: tuple[tuple[str, float | None, dict[str, Any] | None], ...] = (
     ("LQ", None, None),
     (f"H-inf, gamma {GAMMA_HINF:g}", GAMMA_HINF, None),
-    ("APC nominal, all", None, {"reference": "nominal", "adapt": "all"}),
-    ("APC nominal, preview", None, {"reference": "nominal", "adapt": "preview"}),
-    ("APC tracking, preview", None, {"reference": "tracking", "adapt": "preview"}),
-    ("APC tracking, all", None, {"reference": "tracking", "adapt": "all"}),
+    ("APC nominal, all", None, {"error_model": "nominal", "adapt": "all"}),
+    ("APC nominal, preview", None, {"error_model": "nominal", "adapt": "preview"}),
+    ("APC tracking, preview", None, {"error_model": "tracking", "adapt": "preview"}),
+    ("APC tracking, all", None, {"error_model": "tracking", "adapt": "all"}),
 )
 
 
@@ -124,12 +124,12 @@ def tables(results: dict[tuple[str, float], dict[str, Any]]) -> list[str]:
 
 def sensitivity() -> list[str]:
     """The tracking model with Gamma scaled down from the rule (a check, not a choice)."""
-    rule = walking.generate_adaptive_walk(PLAN, zc=ZC, reference="tracking", adapt="preview").Gamma
+    rule = walking.generate_adaptive_walk(PLAN, zc=ZC, error_model="tracking", adapt="preview").Gamma
     lines = ["**Sensitivity check (not used to choose Gamma): APC tracking, preview, Gamma = factor x rule**",
              "", "| factor | zc_true / zc | max ZMP error, mm | min margin, mm |", "|---:|---:|---:|---:|"]
     for factor in (0.0, 0.01, 0.1, 1.0):
         for ratio in (1.0, 1.25):
-            w = walking.generate_adaptive_walk(PLAN, zc=ZC, zc_true=ratio * ZC, reference="tracking",
+            w = walking.generate_adaptive_walk(PLAN, zc=ZC, zc_true=ratio * ZC, error_model="tracking",
                                                adapt="preview", Gamma=tuple(factor * rule))
             lines.append(f"| {factor:g} | {ratio:g} | {1e3 * w.max_tracking_error:.1f} | "
                          f"{1e3 * w.min_margin:.1f} |")

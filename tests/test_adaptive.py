@@ -19,15 +19,15 @@ def step_reference(n: int = N_STEP, k0: int = K0_STEP) -> np.ndarray:
 
 
 # -- Gamma = 0 is the fixed controller ------------------------------------------------------
-@pytest.mark.parametrize("reference", ["tracking", "nominal"])
+@pytest.mark.parametrize("error_model", ["tracking", "nominal"])
 @pytest.mark.parametrize("gamma", [None, 27.36])
 def test_apc_with_zero_gamma_is_the_fixed_preview_controller(
-    servo: pc.DiscreteSystem, reference: str, gamma: float | None
+    servo: pc.DiscreteSystem, error_model: str, gamma: float | None
 ) -> None:
     # second route: the fixed controller's positional law in PreviewRuntime (the plain loop)
     r = step_reference()
     fixed = pc.design_preview(servo, Q=20, R=1, horizon=7, gamma=gamma)
-    apc = pc.design_apc(servo, Q=20, R=1, horizon=7, gamma=gamma, Gamma=0, reference=reference)  # type: ignore[arg-type]
+    apc = pc.design_apc(servo, Q=20, R=1, horizon=7, gamma=gamma, Gamma=0, error_model=error_model)  # type: ignore[arg-type]
     a = pc.simulate(servo, apc, r)
     b = pc.simulate(servo, fixed, r, fast=False)
     np.testing.assert_allclose(a.u, b.u, rtol=0, atol=1e-12)
@@ -38,7 +38,7 @@ def test_apc_with_zero_gamma_is_the_fixed_preview_controller(
 def test_apc_plain_form_with_zero_gamma(servo: pc.DiscreteSystem) -> None:
     r = step_reference()
     fixed = pc.design_preview(servo, Q=20, R=1, horizon=7, form="plain")
-    apc = pc.design_apc(servo, Q=20, R=1, horizon=7, form="plain", Gamma=0, reference="nominal")
+    apc = pc.design_apc(servo, Q=20, R=1, horizon=7, form="plain", Gamma=0, error_model="nominal")
     np.testing.assert_allclose(pc.simulate(servo, apc, r).u, pc.simulate(servo, fixed, r, fast=False).u, atol=1e-12)
 
 
@@ -112,7 +112,7 @@ def test_apc_nominal_reference_on_matched_mismatch(servo: pc.DiscreteSystem) -> 
     # the nominal preview closed loop as the reference model: with an input gain of 0.7 and all
     # gains adapted, the model error vanishes and the certificate never increases
     true = servo.with_matrices(B=0.7 * servo.B)
-    apc = pc.design_apc(servo, Q=20, R=1, horizon=7, Gamma=0.2, reference="nominal", adapt="all").with_plant(true)
+    apc = pc.design_apc(servo, Q=20, R=1, horizon=7, Gamma=0.2, error_model="nominal", adapt="all").with_plant(true)
     np.testing.assert_allclose(apc.ideal_gains, apc.K0 / 0.7, rtol=1e-10)
     r = np.sign(np.sin(np.arange(6000) * 2 * np.pi / 300))
     res = pc.simulate(true, apc, r)
@@ -126,7 +126,7 @@ def test_apc_nominal_reference_on_matched_mismatch(servo: pc.DiscreteSystem) -> 
 
 def test_apc_nominal_on_the_nominal_plant_does_not_adapt(servo: pc.DiscreteSystem) -> None:
     # why the nominal closed loop cannot be the paper's reference model: zero model error
-    apc = pc.design_apc(servo, Q=20, R=1, horizon=7, gamma=27.36, Gamma=10.0, reference="nominal")
+    apc = pc.design_apc(servo, Q=20, R=1, horizon=7, gamma=27.36, Gamma=10.0, error_model="nominal")
     res = pc.simulate(servo, apc, step_reference())
     assert np.abs(res.gains - apc.K0).max() < 1e-12
     assert np.abs(res.ePe).max() < 1e-20
@@ -230,12 +230,28 @@ def test_non_schur_reference_model(servo: pc.DiscreteSystem) -> None:
 
 
 def test_bad_apc_options(servo: pc.DiscreteSystem) -> None:
-    with pytest.raises(pc.DesignError, match=r"reference='tracking' .* needs form='integral'"):
+    with pytest.raises(pc.DesignError, match=r"error_model='tracking' .* needs form='integral'"):
         pc.design_apc(servo, Q=20, R=1, horizon=7, Gamma=1.0, form="plain")
     with pytest.raises(ValueError, match=r"adapt must be one of \('preview', 'all'\)"):
         pc.design_apc(servo, Q=20, R=1, horizon=7, Gamma=1.0, adapt="gains")  # type: ignore[arg-type]
-    with pytest.raises(ValueError, match=r"reference must be one of"):
-        pc.design_apc(servo, Q=20, R=1, horizon=7, Gamma=1.0, reference="ideal")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match=r"error_model must be one of \('tracking', 'nominal'\), got 'ideal'"):
+        pc.design_apc(servo, Q=20, R=1, horizon=7, Gamma=1.0, error_model="ideal")  # type: ignore[arg-type]
+
+
+def test_the_former_reference_keyword_still_works_with_a_warning(servo: pc.DiscreteSystem) -> None:
+    # design_apc(reference=...) was renamed error_model= (a reference is the signal): the old
+    # keyword gives the same controller as the new one (second route: the new keyword)
+    new = pc.design_apc(servo, Q=20, R=1, horizon=7, Gamma=0.1, error_model="nominal")
+    with pytest.warns(DeprecationWarning, match=r"design_apc\(reference=\.\.\.\) is now design_apc\(error_model"):
+        old = pc.design_apc(servo, Q=20, R=1, horizon=7, Gamma=0.1, reference="nominal")
+    assert old.error_model == new.error_model == "nominal"
+    np.testing.assert_array_equal(old.K0, new.K0)
+    np.testing.assert_array_equal(old.A_m, new.A_m)
+    with pytest.warns(DeprecationWarning, match="AdaptiveController.reference is now"):
+        assert new.reference == "nominal"
+    with pytest.raises(ValueError, match=r"error_model='nominal' and its former name reference='tracking'"), \
+            pytest.warns(DeprecationWarning):
+        pc.design_apc(servo, Q=20, R=1, horizon=7, Gamma=0.1, error_model="nominal", reference="tracking")
 
 
 def test_runtime_rejects_bad_windows(servo: pc.DiscreteSystem) -> None:
@@ -266,9 +282,9 @@ def test_auto_projection_keeps_the_tracking_apc_bounded(servo: pc.DiscreteSystem
         assert abs(res.e[-1, 0]) < 1e-3
     # all gains adapted towards the nominal loop keeps the Lyapunov argument: no projection by default;
     # preview gains only (the default adapt) get the ball with either model
-    nominal_all = pc.design_apc(servo, Q=20, R=1, horizon=7, Gamma=0.1, reference="nominal", adapt="all")
+    nominal_all = pc.design_apc(servo, Q=20, R=1, horizon=7, Gamma=0.1, error_model="nominal", adapt="all")
     assert nominal_all.law.projection is None
-    assert pc.design_apc(servo, Q=20, R=1, horizon=7, Gamma=0.1, reference="nominal").law.projection is not None
+    assert pc.design_apc(servo, Q=20, R=1, horizon=7, Gamma=0.1, error_model="nominal").law.projection is not None
 
 
 def test_user_loop_updating_x_in_place(servo: pc.DiscreteSystem) -> None:

@@ -166,12 +166,12 @@ def _cases() -> dict[str, Callable[[], Case]]:
             stiff, pc.design_apc(s, **apc7, Gamma=0.01, adapt="all", dead_zone=1e-3, projection=2.0), square(500, 150), {}),
         "apc-tracking-dense-gamma": lambda: (stiff, pc.design_apc(s, **apc7, Gamma=dense, projection=1.0), square(500, 150), {}),
         "apc-nominal-ideal": lambda: (
-            b7, pc.design_apc(s, **apc7, Gamma=0.2, reference="nominal", adapt="all").with_plant(b7), square(500, 150), {}),
+            b7, pc.design_apc(s, **apc7, Gamma=0.2, error_model="nominal", adapt="all").with_plant(b7), square(500, 150), {}),
         "apc-nominal-plain-form": lambda: (
-            b7, pc.design_apc(s, **apc7, Gamma=0.2, reference="nominal", form="plain", adapt="all").with_plant(b7),
+            b7, pc.design_apc(s, **apc7, Gamma=0.2, error_model="nominal", form="plain", adapt="all").with_plant(b7),
             square(500, 150), {}),
         "apc-nominal-paper-sigma": lambda: (
-            b7, pc.design_apc(s, **apc7, Gamma=0.01, reference="nominal", law="paper", sigma=1e-3), square(500, 150), {}),
+            b7, pc.design_apc(s, **apc7, Gamma=0.01, error_model="nominal", law="paper", sigma=1e-3), square(500, 150), {}),
         "apc-saturation-disturbances-noise": lambda: (
             stiff, pc.design_apc(s, **apc7, Gamma=0.01), square(500, 150),
             {"u_min": -0.8, "u_max": 0.8, "input_disturbance": 0.05, "state_disturbance": np.array([0, 0, 1e-3, 0]),
@@ -179,14 +179,14 @@ def _cases() -> dict[str, Callable[[], Case]]:
         "apc-disturbance-preview-tracking": lambda: (
             sE, pc.design_apc(sE, **apc7, Gamma=0.01, preview_disturbance=True), square(500, 150), {"disturbance": d}),
         "apc-disturbance-preview-nominal": lambda: (
-            sE7, pc.design_apc(sE, **apc7, Gamma=0.1, preview_disturbance=True, reference="nominal", adapt="all").with_plant(sE7),
+            sE7, pc.design_apc(sE, **apc7, Gamma=0.1, preview_disturbance=True, error_model="nominal", adapt="all").with_plant(sE7),
             square(500, 150), {"disturbance": d}),
         "apc-plant-with-D": lambda: (stiff.with_matrices(D=0.05), pc.design_apc(s, **apc7, Gamma=0.01), square(500, 150), {}),
         "apc-gamma-zero": lambda: (stiff, pc.design_apc(s, **apc7, Gamma=0.0), square(500, 150), {}),
         "mimo-mrac": lambda: (mm_t, pc.design_mrac(mm, Q=10 * np.eye(2), R=np.eye(2), Gamma=1.0).with_plant(mm_t), r2, {}),
         "mimo-apc-tracking": lambda: (mm_t, pc.design_apc(mm, Q=10 * np.eye(2), R=np.eye(2), horizon=5, Gamma=0.01), r2, {}),
         "mimo-apc-nominal": lambda: (
-            mm_t, pc.design_apc(mm, Q=10 * np.eye(2), R=np.eye(2), horizon=5, Gamma=0.05, reference="nominal",
+            mm_t, pc.design_apc(mm, Q=10 * np.eye(2), R=np.eye(2), horizon=5, Gamma=0.05, error_model="nominal",
                                 adapt="all").with_plant(mm_t), r2, {}),
         "cart-table-h320": lambda: (cart_table(0.9), pc.design_apc(cart_table(), Q=1, R=1e-6, horizon=320, Gamma=0.01), walk, {}),
         # divergence: a wrong-signed input gain (|x| > 1e8), a small bound, and the non-finite checks

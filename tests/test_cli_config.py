@@ -375,6 +375,21 @@ def test_csv_reference_linear_and_its_errors(tmp_path: Path) -> None:
         parse_config(_with(reference={"kind": "csv", "path": "back.csv"}), base_dir=tmp_path)
 
 
+def test_the_former_adaptive_reference_key_is_read_with_a_warning() -> None:
+    # [adaptive] reference was renamed error_model: the old key gives the same spec as the new one
+    apc = {"kind": "apc", "Gamma": 0.1}
+    new = parse_config(_with(adaptive=apc | {"error_model": "nominal"}))
+    with pytest.warns(FutureWarning, match=r"adaptive.reference is now adaptive.error_model"):
+        old = parse_config(_with(adaptive=apc | {"reference": "nominal"}))
+    assert old.adaptive is not None and new.adaptive is not None
+    assert old.adaptive.error_model == new.adaptive.error_model == "nominal"
+    assert parse_config(_with(adaptive=apc)).adaptive.error_model == "tracking"  # type: ignore[union-attr]
+    with pytest.raises(ConfigError, match=r"adaptive.reference: the former name of adaptive.error_model"):
+        parse_config(_with(adaptive=apc | {"reference": "nominal", "error_model": "nominal"}))
+    with pytest.raises(ConfigError, match=r'adaptive.error_model: expected one of "tracking", "nominal"'):
+        parse_config(_with(adaptive=apc | {"error_model": "ideal"}))
+
+
 # -- the entry point in process: exit codes of the failures after the parse ----------------------
 def _servo_config(tmp_path: Path, extra: str) -> Path:
     path = tmp_path / "servo.toml"

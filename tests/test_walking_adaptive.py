@@ -35,7 +35,7 @@ def plan() -> walking.FootstepPlan:
 @pytest.fixture(scope="module")
 def mismatched(plan: walking.FootstepPlan) -> dict[str, walking.AdaptiveWalkResult]:
     """CoM 10 % higher than modelled: nominal model, all gains; without adaptation and by the rule."""
-    kw = {"zc": ZC, "zc_true": 1.1 * ZC, "reference": "nominal", "adapt": "all"}
+    kw = {"zc": ZC, "zc_true": 1.1 * ZC, "error_model": "nominal", "adapt": "all"}
     return {
         "fixed": walking.generate_adaptive_walk(plan, Gamma=0.0, **kw),
         "rule": walking.generate_adaptive_walk(plan, **kw),
@@ -48,11 +48,11 @@ def rel(a: np.ndarray, b: np.ndarray) -> float:
 
 # -- Gamma = 0 is the fixed walk -------------------------------------------------------
 @pytest.mark.parametrize("start", ["rest", "positional"])
-@pytest.mark.parametrize("reference", ["nominal", "tracking"])
-def test_gamma_zero_reproduces_the_fixed_walk(plan: walking.FootstepPlan, start: Any, reference: Any) -> None:
+@pytest.mark.parametrize("error_model", ["nominal", "tracking"])
+def test_gamma_zero_reproduces_the_fixed_walk(plan: walking.FootstepPlan, start: Any, error_model: Any) -> None:
     fixed = walking.generate_walk(plan, zc=ZC, zc_true=1.1 * ZC, start=start)
     w = walking.generate_adaptive_walk(plan, zc=ZC, zc_true=1.1 * ZC, Gamma=0.0, start=start,
-                                       reference=reference)
+                                       error_model=error_model)
     assert w.start == start and w.zc_true == fixed.zc_true
     for key in ("com", "com_vel", "com_acc", "zmp", "jerk"):
         assert rel(getattr(w, key), getattr(fixed, key)) < 1e-9, key
@@ -70,7 +70,7 @@ def test_the_start_from_rest_is_an_initial_error_sum(plan: walking.FootstepPlan)
     s0 = rest_offset(fixed.controller, r)
     assert s0.shape == (1,) and s0[0] != 0.0  # the reference moves within the first window
     model = walking.cart_table(zc=ZC, dt=DT)
-    apc = pc.design_apc(model, Q=1.0, R=1e-6, horizon=fixed.horizon, Gamma=0.0, reference="nominal")
+    apc = pc.design_apc(model, Q=1.0, R=1e-6, horizon=fixed.horizon, Gamma=0.0, error_model="nominal")
     a = pc.simulate(model, RestStartRuntime(apc, s0), r)
     b = pc.simulate(model, pc.runtime.runtime_for(fixed.controller, implementation="incremental",
                                                   initial="zero"), r)
@@ -97,7 +97,7 @@ def test_gamma_rule(plan: walking.FootstepPlan) -> None:
     np.testing.assert_allclose(adaptive_gamma_rule(model, ctrl, r, adapt="preview", start="positional"),
                                ref_rule, rtol=1e-10)
     # adapt="all": max_k zeta(k)' Gamma zeta(k) = 1 on the nominal walk, zeta the whole regressor
-    w = walking.generate_adaptive_walk(plan, zc=ZC, reference="nominal", adapt="all")
+    w = walking.generate_adaptive_walk(plan, zc=ZC, error_model="nominal", adapt="all")
     assert np.all(w.Gamma > 0) and w.Gamma[0] < w.Gamma[1]  # x travels 0.6 m, y sways 0.1 m
     s0 = rest_offset(ctrl, r[:, 1])
     res = pc.simulate(model, RestStartRuntime(w.designs[1], s0), r[:, 1])  # nominal: the gains stay K0
@@ -111,7 +111,7 @@ def test_gamma_rule(plan: walking.FootstepPlan) -> None:
 # -- adaptation on a mismatched robot ----------------------------------------------------
 def test_nominal_model_error_decreases_with_adaptation(mismatched: dict[str, walking.AdaptiveWalkResult]) -> None:
     fixed, ad = mismatched["fixed"], mismatched["rule"]
-    assert ad.reference == "nominal" and ad.adapt == "all"
+    assert ad.error_model == "nominal" and ad.adapt == "all"
     # the mismatch excites the model error; the adaptation lowers it on both axes, total and peak
     # (by 1-2 %: a CoM-height error is not matched, the gains can remove only the part of it
     # that the input explains; docs/walking.md)
@@ -131,16 +131,16 @@ def test_nominal_robot_gives_no_model_error_and_no_adaptation(plan: walking.Foot
     assert rel(w.com, fixed.com) < 1e-9
 
 
-@pytest.mark.parametrize(("reference", "adapt"), [("nominal", "all"), ("tracking", "preview")])
-def test_the_adaptive_walk_stays_finite(plan: walking.FootstepPlan, reference: Any, adapt: Any) -> None:
-    w = walking.generate_adaptive_walk(plan, zc=ZC, zc_true=1.25 * ZC, reference=reference, adapt=adapt)
+@pytest.mark.parametrize(("error_model", "adapt"), [("nominal", "all"), ("tracking", "preview")])
+def test_the_adaptive_walk_stays_finite(plan: walking.FootstepPlan, error_model: Any, adapt: Any) -> None:
+    w = walking.generate_adaptive_walk(plan, zc=ZC, zc_true=1.25 * ZC, error_model=error_model, adapt=adapt)
     N = len(w.t)
     assert w.gains.shape == (N, 2, w.designs[0].regressor_size) and w.ePe.shape == (N, 2)
     for key in ("zmp", "com", "com_vel", "com_acc", "jerk", "margin", "gains", "ePe"):
         assert np.all(np.isfinite(getattr(w, key))), key
     # the CoM still comes to rest above the final midpoint (integral action)
     assert w.com_final_error < 5e-3
-    assert np.isfinite(w.max_tracking_error) and "APC reference" in repr(w)
+    assert np.isfinite(w.max_tracking_error) and "APC error_model" in repr(w)
 
 
 def test_result_is_frozen_and_read_only(mismatched: dict[str, walking.AdaptiveWalkResult]) -> None:
@@ -164,7 +164,7 @@ def test_result_is_frozen_and_read_only(mismatched: dict[str, walking.AdaptiveWa
         ({"Gamma": (0.1, 0.2, 0.3)}, r"pair \(x, y\)"),
         ({"Gamma": "auto"}, "Gamma must be 'rule'"),
         ({"Gamma": float("nan")}, "Gamma must be a non-negative finite"),
-        ({"reference": "model"}, "reference must be one of"),
+        ({"error_model": "model"}, "error_model must be one of"),
         ({"adapt": "feedback"}, "adapt must be one of"),
         ({"law": "gradient"}, "law must be one of"),
         ({"start": "now"}, "start must be one of"),

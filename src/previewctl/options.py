@@ -27,6 +27,7 @@ __all__ = [
     "Backend",
     "DesignName",
     "Discretization",
+    "ErrorModelName",
     "Family",
     "Form",
     "GammaRule",
@@ -63,7 +64,9 @@ Law = Literal["paper", "normalized"]
 #: the adapted gains: the preview gains only, or all of them
 Adapt = Literal["preview", "all"]
 #: APC's error model: the ideal servo ("tracking") or the nominal preview closed loop
-Reference = Literal["tracking", "nominal"]
+ErrorModelName = Literal["tracking", "nominal"]
+#: the former name of :data:`ErrorModelName` (``design_apc(reference=...)`` in 0.1), kept as an alias
+Reference = ErrorModelName
 #: the adaptive designs of a configuration
 AdaptiveKind = Literal["apc", "mrac", "self_tuning"]
 #: what the self-tuning controller does when gamma is infeasible for an estimate

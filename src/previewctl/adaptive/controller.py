@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -50,8 +51,9 @@ class AdaptiveController:
         The layout of the regressor: ``x``, ``r`` (MRAC); ``x``, ``s`` (the
         error sum, integral form), ``r`` (the window r(k..k+h), flattened
         sample by sample), ``d`` (APC).
-    reference : {"model", "nominal", "tracking"}
-        The model error used (:mod:`previewctl.adaptive.error_models`).
+    error_model : {"model", "nominal", "tracking"}
+        The model error used (:mod:`previewctl.adaptive.error_models`):
+        MRAC's reference model, or APC's ``error_model`` keyword.
     A_m, B_bar, P : ndarray
         The matched error dynamics and the solution of eq (13),
         ``A_m' P A_m - P + L'L = -Q``.
@@ -73,7 +75,7 @@ class AdaptiveController:
     law: AdaptationLaw
     K0: FloatArray
     blocks: tuple[tuple[str, int, int], ...]
-    reference: str
+    error_model: str
     A_m: FloatArray
     B_bar: FloatArray
     P: FloatArray
@@ -97,8 +99,8 @@ class AdaptiveController:
 
     def __repr__(self) -> str:
         return (
-            f"AdaptiveController(kind={self.kind!r}, law={self.law.kind!r}, reference={self.reference!r}, "
-            f"horizon={self.horizon}, regressor={self.regressor_size})"
+            f"AdaptiveController(kind={self.kind!r}, law={self.law.kind!r}, "
+            f"error_model={self.error_model!r}, horizon={self.horizon}, regressor={self.regressor_size})"
         )
 
     # -- pieces ---------------------------------------------------------
@@ -143,12 +145,20 @@ class AdaptiveController:
             [self.regressor(res.x[k], s[k], r[idx[k]], None if d is None else d[idx[k]]) for k in range(N)]
         )
 
-    def error_model(self) -> ErrorModel:
-        if self.reference == "model":
+    @property
+    def reference(self) -> str:
+        """The former name of :attr:`error_model` (deprecated: ``reference`` is the signal)."""
+        warnings.warn("AdaptiveController.reference is now AdaptiveController.error_model",
+                      DeprecationWarning, stacklevel=2)
+        return self.error_model
+
+    def error_dynamics(self) -> ErrorModel:
+        """The model error's dynamics (:mod:`previewctl.adaptive.error_models`) of :attr:`error_model`."""
+        if self.error_model == "model":
             assert self.A_ref is not None and self.B_ref is not None
             return ModelFollowing(self.A_ref, self.B_ref)
         sysm = self.system
-        if self.reference == "nominal":
+        if self.error_model == "nominal":
             return NominalClosedLoop(sysm.A, sysm.B, sysm.C, sysm.E, self.K0, self.regressor, self.integral)
         return ServoTracking(sysm.n, sysm.p)
 
@@ -166,7 +176,7 @@ class AdaptiveController:
         matched (in the range of ``B_t``); otherwise :class:`DesignError`.
         With it the runtime records the Lyapunov function (24).
         """
-        if self.reference == "tracking":
+        if self.error_model == "tracking":
             raise DesignError(
                 "the tracking reference model has no ideal gains (perfect tracking is not reachable "
                 "by a gain); the Lyapunov function (24) is not defined for it, E'PE is recorded"
@@ -196,7 +206,7 @@ class AdaptiveController:
     def _ideal_target(self, plant: DiscreteSystem) -> FloatArray:
         """The matrix ``B_t K*`` must equal, from the matching conditions."""
         sysm = self.system
-        if self.reference == "model":
+        if self.error_model == "model":
             assert self.A_ref is not None and self.B_ref is not None
             return np.hstack([self.A_ref - plant.A, self.B_ref])
         if not np.allclose(plant.C, sysm.C):
@@ -243,7 +253,7 @@ class AdaptiveRuntime(RuntimeBase):
         # normalized: (Bbar'P Bbar)^-1 Bbar'P ; paper: Bbar' P A_m
         self._Mn = np.linalg.solve(BPB, BtP)
         self._Mp = BtP @ Am
-        self._model = design.error_model()
+        self._model = design.error_dynamics()
         law = design.law
         # what every step asks, decided once
         self._normalized = law.kind == "normalized" and law.active

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import warnings
 from typing import Any, Literal
 
 import numpy as np
@@ -13,7 +14,7 @@ from ..augmentation import build_problem
 from ..design.preview import _as_system, design_preview
 from ..design.riccati import solve_dare
 from ..errors import DesignError, ShapeError
-from ..options import Adapt, Form, Law, Method, Reference, check_option
+from ..options import Adapt, ErrorModelName, Form, Law, Method, check_option
 from .controller import AdaptiveController
 from .laws import AdaptationLaw, adaptation_gain
 
@@ -140,7 +141,7 @@ def design_mrac(
     rule = _law(law, Gamma, n + p, mask, "the regressor [x; r]", step=step, projection=projection,
                 sigma=sigma, dead_zone=dead_zone)
     return AdaptiveController(
-        kind="mrac", law=rule, K0=readonly(K0), blocks=blocks, reference="model", A_m=readonly(A_m),
+        kind="mrac", law=rule, K0=readonly(K0), blocks=blocks, error_model="model", A_m=readonly(A_m),
         B_bar=readonly(B), P=readonly(P), lyapunov_Q=readonly(Ql), lyapunov_LL=readonly(LL), system=sysm,
         horizon=0, integral=False, A_ref=readonly(A_m), B_ref=readonly(B_m),
     )
@@ -151,7 +152,7 @@ def design_mrac(
 #: preview gains adapted within a ball of their own nominal size (``projection_fraction=1``, this
 #: library's default before the safe one). Passed explicitly, so those numbers do not move with
 #: the defaults of :func:`design_apc`.
-PAPER_APC: dict[str, Any] = {"law": "normalized", "reference": "tracking", "adapt": "preview",
+PAPER_APC: dict[str, Any] = {"law": "normalized", "error_model": "tracking", "adapt": "preview",
                              "projection": "auto", "projection_fraction": 1.0}
 
 #: ``projection="auto"``: the adapted gains stay within this fraction of their own nominal size
@@ -179,7 +180,7 @@ def design_apc(
     form: Form = "integral",
     law: Law = "normalized",
     adapt: Adapt = "preview",
-    reference: Reference = "tracking",
+    error_model: ErrorModelName = "tracking",
     Qx: Any = None,
     preview_disturbance: bool = False,
     lyapunov_Q: Any = None,
@@ -190,6 +191,7 @@ def design_apc(
     sigma: float = 0.0,
     dead_zone: float = 0.0,
     method: Method = "structured",
+    reference: ErrorModelName | None = None,
 ) -> AdaptiveController:
     """Adaptive Preview Control: a preview controller whose gains adapt online.
 
@@ -200,14 +202,14 @@ def design_apc(
     the preview gains (``adapt="preview"``) or all of them (``"all"``) are
     adapted by the same laws as MRAC.
 
-    The reference model (docs/adaptive.md): ``reference="tracking"``
-    (default, integral form) is the ideal servo of the paper's Fig. 1, "the
-    plant output follows Phi(r)": the model error is the error system's
-    state ``[y - r; x(k) - x(k-1)]``, with ``A_m`` its nominal closed loop.
-    ``reference="nominal"`` is the nominal preview closed loop (Theorem 3.1
-    read literally, ``B_m = B Kp*`` with the preview gains); on the nominal
-    plant it gives a zero model error and APC equals the fixed preview
-    controller.
+    The error model (docs/adaptive.md; the paper's "reference model"):
+    ``error_model="tracking"`` (default, integral form) is the ideal servo
+    of the paper's Fig. 1, "the plant output follows Phi(r)": the model
+    error is the error system's state ``[y - r; x(k) - x(k-1)]``, with
+    ``A_m`` its nominal closed loop. ``error_model="nominal"`` is the
+    nominal preview closed loop (Theorem 3.1 read literally,
+    ``B_m = B Kp*`` with the preview gains); on the nominal plant it gives
+    a zero model error and APC equals the fixed preview controller.
 
     Parameters are those of :func:`~previewctl.design_preview` and of
     :func:`design_mrac`; ``Gamma`` is a scalar, or a matrix of the
@@ -228,11 +230,15 @@ def design_apc(
     2.6 % (``Gamma`` from 1e-4 to 1e6), against 2.35x with ``c = 1``.
     ``projection_fraction=1.0`` is the ball of the gains' own size (this
     library's earlier default, which ``previewctl reproduce`` keeps for the
-    paper's rows). With ``reference="nominal", adapt="all"`` "auto" means
+    paper's rows). With ``error_model="nominal", adapt="all"`` "auto" means
     no projection: the matched-case Lyapunov argument (24) holds and the
     ideal gains may lie far from ``K0``. A number sets the radius ``M``
     itself (in the ``Gamma^+`` norm, so it scales with ``sqrt(Gamma)``);
     ``None`` disables the projection.
+
+    ``reference=`` is the former name of ``error_model=`` (deprecated: a
+    ``reference`` is the signal of :func:`~previewctl.simulate`); it still
+    works, with a :class:`DeprecationWarning`.
 
     Examples
     --------
@@ -245,13 +251,20 @@ def design_apc(
     >>> res.gains.shape
     (300, 1, 13)
     """
-    check_option("reference", reference, Reference)
+    if reference is not None:
+        warnings.warn("design_apc(reference=...) is now design_apc(error_model=...): a reference is "
+                      "the signal the plant follows", DeprecationWarning, stacklevel=2)
+        if error_model != "tracking" and error_model != reference:
+            raise ValueError(f"design_apc got error_model={error_model!r} and its former name "
+                             f"reference={reference!r}; give error_model only")
+        error_model = reference
+    check_option("error_model", error_model, ErrorModelName)
     check_option("adapt", adapt, Adapt)
     sysm = _as_system(system)
-    if reference == "tracking" and form != "integral":
+    if error_model == "tracking" and form != "integral":
         raise DesignError(
-            "reference='tracking' is the ideal servo of the error system and needs form='integral'; "
-            "use reference='nominal' with the plain form"
+            "error_model='tracking' is the ideal servo of the error system and needs form='integral'; "
+            "use error_model='nominal' with the plain form"
         )
     ctrl = design_preview(
         sysm, Q=Q, R=R, horizon=horizon, gamma=gamma, form=form, method=method, Qx=Qx,
@@ -276,7 +289,7 @@ def design_apc(
         if adapt == "all" or name in ("r", "d"):
             mask[i:j] = True
     A, B, C = sysm.A, sysm.B, sysm.C
-    if reference == "nominal":
+    if error_model == "nominal":
         if integral:
             assert ctrl.Ki is not None
             Acl = A + B @ ctrl.Kx
@@ -303,13 +316,13 @@ def design_apc(
         size = float(np.sqrt(max(probe.parameter_norm2(K0a), 0.0)))
         # all gains adapted towards the nominal loop: the matched-case Lyapunov argument holds and a
         # ball would stop the gains short of the ideal ones (no projection, as before)
-        lyapunov = reference == "nominal" and adapt == "all"
+        lyapunov = error_model == "nominal" and adapt == "all"
         radius = c * size if size > 0.0 and not lyapunov else None
     else:
         radius = projection
     rule = AdaptationLaw.build(law, G_full, step=step, projection=radius, sigma=sigma, dead_zone=dead_zone)
     return AdaptiveController(
-        kind="apc", law=rule, K0=readonly(K0), blocks=tuple(blocks), reference=reference, A_m=readonly(A_m),
-        B_bar=readonly(B_bar), P=readonly(P), lyapunov_Q=readonly(Ql), lyapunov_LL=readonly(LL), system=sysm,
-        horizon=h, integral=integral, preview=ctrl,
+        kind="apc", law=rule, K0=readonly(K0), blocks=tuple(blocks), error_model=error_model,
+        A_m=readonly(A_m), B_bar=readonly(B_bar), P=readonly(P), lyapunov_Q=readonly(Ql),
+        lyapunov_LL=readonly(LL), system=sysm, horizon=h, integral=integral, preview=ctrl,
     )

@@ -7,13 +7,13 @@ pair ``(A_m, Bbar)`` of the matched error dynamics
 ``ModelFollowing``  (MRAC, Theorem 3.1)
     The reference model (12) ``x_m(k+1) = A_m x_m(k) + B_m r(k)``;
     ``E = x - x_m``, ``Bbar = B``.
-``NominalClosedLoop``  (APC, ``reference="nominal"``)
+``NominalClosedLoop``  (APC, ``error_model="nominal"``)
     The nominal preview closed loop (design model, initial gains) run beside
     the plant on the same preview window: ``E = [x - x_m; s - s_m]`` with
     ``s`` the error sum (integral form) or ``E = x - x_m`` (plain form). With
     the positional law ``u = Kx x + Ki s + sum Kd[i] r(k+i)``:
     ``A_m = [[A + B Kx, B Ki], [C (A + B Kx), I + C B Ki]]``, ``Bbar = [B; C B]``.
-``ServoTracking``  (APC, ``reference="tracking"``, the default)
+``ServoTracking``  (APC, ``error_model="tracking"``, the default)
     The ideal servo of Fig. 1: the plant output follows the previewed
     reference exactly and the plant is at rest on it, so the model state of
     the error system (Katayama et al. 1985) is ``X_m = 0`` and the model error

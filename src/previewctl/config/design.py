@@ -123,7 +123,7 @@ def _adaptive_dict(ctrl: AdaptiveController) -> dict[str, Any]:
     return {
         "kind": ctrl.kind,
         "law": ctrl.law.kind,
-        "reference": ctrl.reference,
+        "error_model": ctrl.error_model,
         "Gamma_diagonal" if diagonal else "Gamma": np.diag(G).tolist() if diagonal else G.tolist(),
         "step": ctrl.law.step,
         "projection": ctrl.law.projection,

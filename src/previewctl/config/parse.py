@@ -51,6 +51,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import tomllib
+import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -68,12 +69,12 @@ from ..options import (
     Adapt,
     AdaptiveKind,
     Discretization,
+    ErrorModelName,
     Form,
     GammaRule,
     Law,
     Method,
     ModelName,
-    Reference,
     Variant,
 )
 from ..simulation import NoiseSpec, NonlinearPlant
@@ -146,8 +147,8 @@ PREVIEW_ONLY: tuple[str, ...] = ("form", "horizon", "gamma", "margin", "method",
 SELF_TUNING_KEYS: tuple[str, ...] = ("forgetting", "prior_weight", "redesign_every", "window", "lookahead",
                                      "margin", "tolerance", "gamma_rule")
 #: the keys of the direct laws (apc, mrac), not used by the self-tuning controller
-DIRECT_KEYS: tuple[str, ...] = ("Gamma", "law", "reference", "adapt", "projection", "projection_fraction",
-                                "sigma", "dead_zone", "step")
+DIRECT_KEYS: tuple[str, ...] = ("Gamma", "law", "error_model", "adapt", "projection", "projection_fraction",
+                                "sigma", "dead_zone", "step", "reference")
 ADAPTIVE_KEYS: tuple[str, ...] = ("kind", *DIRECT_KEYS, *SELF_TUNING_KEYS)
 
 
@@ -445,14 +446,15 @@ class AdaptiveSpec:
     """The ``[adaptive]`` table: :func:`~previewctl.design_apc` or :func:`~previewctl.design_mrac`.
 
     ``projection`` is a radius, ``"auto"`` (APC's default) or ``None``;
-    ``reference``, ``adapt`` and ``projection_fraction`` (the size of the
-    "auto" ball) are APC's (``None`` for MRAC).
+    ``error_model``, ``adapt`` and ``projection_fraction`` (the size of the
+    "auto" ball) are APC's (``None`` for MRAC). The key ``reference`` is the
+    former name of ``error_model`` (accepted with a :class:`FutureWarning`).
     """
 
     kind: AdaptiveKind
     Gamma: FloatArray
     law: Law = "normalized"
-    reference: Reference | None = None
+    error_model: ErrorModelName | None = None
     adapt: Adapt | None = None
     projection: float | str | None = None
     projection_fraction: float | None = None
@@ -468,10 +470,23 @@ class AdaptiveSpec:
         kw: dict[str, Any] = {"Gamma": self.Gamma, "law": self.law, "projection": self.projection,
                               "sigma": self.sigma, "dead_zone": self.dead_zone, "step": self.step}
         if self.kind == "apc":
-            kw |= {"reference": self.reference, "adapt": self.adapt}
+            kw |= {"error_model": self.error_model, "adapt": self.adapt}
             if self.projection_fraction is not None:
                 kw["projection_fraction"] = self.projection_fraction
         return kw
+
+
+def _error_model(a: dict[str, Any]) -> ErrorModelName:
+    """``adaptive.error_model`` (default "tracking"), or its former name ``adaptive.reference``."""
+    if "reference" in a:
+        if "error_model" in a:
+            raise ConfigError("adaptive.reference: the former name of adaptive.error_model; "
+                              "give error_model only")
+        warnings.warn('adaptive.reference is now adaptive.error_model (a [reference] is the signal); '
+                      'rename the key', FutureWarning, stacklevel=2)
+        return cast(ErrorModelName, choice("adaptive.reference", a["reference"], ErrorModelName))
+    value = a.get("error_model", "tracking")
+    return cast(ErrorModelName, choice("adaptive.error_model", value, ErrorModelName))
 
 
 def parse_adaptive(raw: Any) -> AdaptiveSpec:
@@ -486,7 +501,7 @@ def parse_adaptive(raw: Any) -> AdaptiveSpec:
             raise ConfigError(f'adaptive.{key}: only used with kind = "self_tuning"')
     Gamma = array("adaptive.Gamma", required("adaptive", a, "Gamma", "the adaptation gain"))
     if kind == "mrac":
-        for key in ("reference", "adapt", "projection_fraction"):
+        for key in ("error_model", "reference", "adapt", "projection_fraction"):
             if key in a:
                 raise ConfigError(f'adaptive.{key}: only used with kind = "apc"')
     raw_projection = a.get("projection", "auto" if kind == "apc" else "none")
@@ -505,8 +520,7 @@ def parse_adaptive(raw: Any) -> AdaptiveSpec:
         raise expected("adaptive.step", "a number in (0, 2) for the normalized law", step)
     return AdaptiveSpec(
         kind=kind, Gamma=Gamma, law=law,
-        reference=cast(Reference, choice("adaptive.reference", a.get("reference", "tracking"), Reference))
-        if kind == "apc" else None,
+        error_model=_error_model(a) if kind == "apc" else None,
         adapt=cast(Adapt, choice("adaptive.adapt", a.get("adapt", "preview"), Adapt))
         if kind == "apc" else None,
         projection=projection,
@@ -714,9 +728,9 @@ takes: form, Q, R, horizon, gamma, margin, method, Qx, preview_disturbance
     adaptive = parse_adaptive(data["adaptive"]) if "adaptive" in data else None
     mrac = adaptive is not None and adaptive.kind == "mrac"
     design = parse_design(data["design"], built, mrac=mrac)
-    if adaptive is not None and adaptive.reference == "tracking" and design.form != "integral":
-        raise ConfigError('adaptive.reference: "tracking" (the default) needs design.form = "integral"; '
-                          'use reference = "nominal" with the plain form')
+    if adaptive is not None and adaptive.error_model == "tracking" and design.form != "integral":
+        raise ConfigError('adaptive.error_model: "tracking" (the default) needs design.form = "integral"; '
+                          'use error_model = "nominal" with the plain form')
     simulation = None
     if "reference" in data:
         simulation = parse_simulation(data, built, Path(base_dir))

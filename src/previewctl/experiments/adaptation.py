@@ -17,12 +17,12 @@ run on plants that differ from that model:
     nominal LQ closed loop.
 ``"apc"``
     :func:`~previewctl.design_apc` with the reproduction's options
-    (:data:`~previewctl.adaptive.design.PAPER_APC`): ``reference="tracking"``
+    (:data:`~previewctl.adaptive.design.PAPER_APC`): ``error_model="tracking"``
     (the ideal servo, model error ``[y - r; dx]``), ``adapt="preview"``, the
     preview gains in a ball of their own size (``projection_fraction=1``;
     the library's safe default is 0.02, ``docs/adaptive.md`` section 3b).
 ``"apc_nominal"``
-    :func:`~previewctl.design_apc` with ``reference="nominal"`` and
+    :func:`~previewctl.design_apc` with ``error_model="nominal"`` and
     ``adapt="all"``: model following of the nominal preview closed loop.
 
 Scenario families (:class:`Scenario`): the spring stiffness ``k`` and the
@@ -238,7 +238,7 @@ def _design(name: DesignName, setup: StudySetup, Gamma: float) -> Controller:
                           **{**PAPER_APC, "step": s.step})
     return design_apc(
         model, Q=s.Q, R=s.R, horizon=s.horizon, gamma=s.gamma, Gamma=Gamma, step=s.step,
-        reference="nominal", adapt="all",
+        error_model="nominal", adapt="all",
     )
 
 

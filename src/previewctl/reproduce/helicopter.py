@@ -256,7 +256,7 @@ def _fitted(r: np.ndarray, tick: Callable[[str], None]) -> tuple[dict[str, Simul
                   "over 14 readings x 3 discretizations (benchmarks/fit_helicopter.py)",
         "fit_error": f"{F.error:.4f} (worst relative error of the four numbers)",
         "preview": "LQ preview (gamma = infinity), the synthesis of the fit",
-        "apc": "law='paper', reference='tracking', adapt='preview', on the same LQ design",
+        "apc": "law='paper', error_model='tracking', adapt='preview', on the same LQ design",
         "Gamma_adaptive": g_mrac, "Gamma_apc": g_apc,
         "Gamma_apc_rule_wins": apc_wins(runs["apc"], runs["preview"]),
         "Gamma_window_apc_wins": f"{window} (of {len(GAMMA_SCAN)} log-spaced Gammas in [1e-4, 1], "

@@ -50,6 +50,7 @@ Conventions, chosen so that an adaptive walk is comparable with the fixed one:
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
@@ -62,7 +63,7 @@ from ..adaptive.design import AUTO_PROJECTION_FRACTION
 from ..adaptive.error_models import NominalClosedLoop
 from ..adaptive.gain_rule import gamma_from_energy
 from ..design import PreviewController
-from ..options import Adapt, Law, Reference, Start, check_option
+from ..options import Adapt, ErrorModelName, Law, Start, check_option
 from ..simulation import simulate
 from ..system import DiscreteSystem
 from .cart_table import GRAVITY, cart_table, check_height, check_sampling
@@ -111,7 +112,7 @@ def rest_offset(ctrl: PreviewController, reference: Any) -> FloatArray:
 class RestStartRuntime(AdaptiveRuntime):
     """:class:`~previewctl.adaptive.AdaptiveRuntime` whose error sums start at ``s(-1) = s0``.
 
-    The plant's error sum and, for ``reference="nominal"``, the reference
+    The plant's error sum and, for ``error_model="nominal"``, the reference
     model's start at ``s0`` after every :meth:`reset`, so the nominal model
     is the nominal walk started from rest and the model error is zero on the
     nominal plant. With ``Gamma = 0`` the law is the incremental preview law
@@ -197,7 +198,7 @@ class AdaptiveWalkResult(WalkResult):
     ePe : ndarray, (N, 2)
         ``E(k)' P E(k)`` of each axis: the model error of the reference
         model (``docs/adaptive.md``).
-    reference, adapt, law : str
+    error_model, adapt, law : str
         As given to :func:`generate_adaptive_walk`.
     """
 
@@ -205,9 +206,16 @@ class AdaptiveWalkResult(WalkResult):
     Gamma: FloatArray
     gains: FloatArray
     ePe: FloatArray
-    reference: str
+    error_model: str
     adapt: str
     law: str
+
+    @property
+    def reference(self) -> str:
+        """The former name of :attr:`error_model` (deprecated)."""
+        warnings.warn("AdaptiveWalkResult.reference is now AdaptiveWalkResult.error_model",
+                      DeprecationWarning, stacklevel=2)
+        return self.error_model
 
     @property
     def K0(self) -> FloatArray:
@@ -228,7 +236,7 @@ class AdaptiveWalkResult(WalkResult):
     def __repr__(self) -> str:
         return (
             f"AdaptiveWalkResult({len(self.plan.footsteps)} footsteps, {self.t[-1]:g} s at dt={self.dt:g}, "
-            f"APC reference={self.reference!r} adapt={self.adapt!r} law={self.law!r}, "
+            f"APC error_model={self.error_model!r} adapt={self.adapt!r} law={self.law!r}, "
             f"Gamma=({self.Gamma[0]:.3g}, {self.Gamma[1]:.3g}), zc={self.zc:g}, zc_true={self.zc_true:g}, "
             f"h={self.horizon}, max ZMP error {self.max_tracking_error:.3g} m, "
             f"min margin {self.min_margin:.3g} m)"
@@ -279,7 +287,7 @@ def generate_adaptive_walk(
     gamma: float | None = None,
     g: float = GRAVITY,
     Gamma: float | Sequence[float] | Literal["rule"] = "rule",
-    reference: Reference = "nominal",
+    error_model: ErrorModelName = "nominal",
     adapt: Adapt = "all",
     law: Law = "normalized",
     projection: float | Literal["auto"] | None = "auto",
@@ -288,6 +296,7 @@ def generate_adaptive_walk(
     dead_zone: float = 0.0,
     step: float = 1.0,
     start: Start = "rest",
+    reference: ErrorModelName | None = None,
 ) -> AdaptiveWalkResult:
     """Generate a walk with the Adaptive Preview Controller against a CoM-height mismatch.
 
@@ -312,8 +321,8 @@ def generate_adaptive_walk(
         Adaptation gain, ``Gamma I`` on the adapted entries: ``"rule"``
         (default, per axis, module docstring), one value for both axes, or a
         pair (x, y). ``0`` gives the fixed servo.
-    reference : {"nominal", "tracking"}
-        The reference model of :func:`~previewctl.design_apc`: ``"nominal"``
+    error_model : {"nominal", "tracking"}
+        The error model of :func:`~previewctl.design_apc`: ``"nominal"``
         (default) follows the nominal preview walk (model following),
         ``"tracking"`` the ideal servo ``p = p_ref``.
     adapt : {"all", "preview"}
@@ -335,7 +344,7 @@ def generate_adaptive_walk(
     ------
     ValueError
         A bad plan or parameter (``zc_true <= 0``, a negative ``Gamma``, an
-        unknown ``reference``, ``adapt``, ``law`` or ``start``); the message
+        unknown ``error_model``, ``adapt``, ``law`` or ``start``); the message
         names it.
     DesignError
         The preview design does not exist.
@@ -352,7 +361,14 @@ def generate_adaptive_walk(
     """
     plan = _as_plan(footsteps)
     check_option("start", start, Start)
-    check_option("reference", reference, Reference)
+    if reference is not None:
+        warnings.warn("generate_adaptive_walk(reference=...) is now error_model=...",
+                      DeprecationWarning, stacklevel=2)
+        if error_model != "nominal" and error_model != reference:
+            raise ValueError(f"generate_adaptive_walk got error_model={error_model!r} and its former "
+                             f"name reference={reference!r}; give error_model only")
+        error_model = reference
+    check_option("error_model", error_model, ErrorModelName)
     check_option("adapt", adapt, Adapt)
     check_option("law", law, Law)
     gammas = _check_gamma(Gamma)
@@ -364,7 +380,7 @@ def generate_adaptive_walk(
     plant = model if z_true == z else cart_table(zc=z_true, dt=T, g=gv)
     opts: dict[str, Any] = {
         "Q": Q, "R": R, "horizon": h, "gamma": gamma, "form": "integral", "law": law, "adapt": adapt,
-        "reference": reference, "projection": projection, "projection_fraction": projection_fraction,
+        "error_model": error_model, "projection": projection, "projection_fraction": projection_fraction,
         "sigma": sigma, "dead_zone": dead_zone,
         "step": step,
     }
@@ -407,7 +423,7 @@ def generate_adaptive_walk(
         Gamma=readonly(np.asarray(gammas, dtype=float)),
         gains=readonly(gains),
         ePe=readonly(epe),
-        reference=reference,
+        error_model=error_model,
         adapt=adapt,
         law=law,
     )

@@ -166,7 +166,7 @@ def law_data(design: AdaptiveController, ld: int, bound: float, stride: int, rec
     codes = {"x": B_X, "s": B_S, "r": B_R0 if design.kind == "mrac" else B_RW, "d": B_DW}
     blocks = np.array([[codes[b], i, j] for b, i, j in design.blocks], dtype=np.int64)
     n, m, nz = sysm.n, sysm.m, design.regressor_size
-    model = MODELS[design.reference]
+    model = MODELS[design.error_model]
     ideal = design.ideal_gains is not None
     empty = np.zeros((0, 0))
     A_ref, B_ref = (design.A_ref, design.B_ref) if model == 0 else (empty, empty)
