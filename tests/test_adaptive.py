@@ -250,7 +250,7 @@ def test_the_former_reference_keyword_still_works_with_a_warning(servo: pc.Discr
     with pytest.warns(DeprecationWarning, match="AdaptiveController.reference is now"):
         assert new.reference == "nominal"
     with pytest.raises(ValueError, match=r"error_model='nominal' and its former name reference='tracking'"), \
-            pytest.warns(DeprecationWarning):
+            pytest.warns(DeprecationWarning, match="is now design_apc"):
         pc.design_apc(servo, Q=20, R=1, horizon=7, Gamma=0.1, error_model="nominal", reference="tracking")
 
 
