@@ -242,8 +242,9 @@ def test_the_former_reference_keyword_still_works_with_a_warning(servo: pc.Discr
     # design_apc(reference=...) was renamed error_model= (a reference is the signal): the old
     # keyword gives the same controller as the new one (second route: the new keyword)
     new = pc.design_apc(servo, Q=20, R=1, horizon=7, Gamma=0.1, error_model="nominal")
-    with pytest.warns(DeprecationWarning, match=r"design_apc\(reference=\.\.\.\) is now design_apc\(error_model"):
+    with pytest.warns(DeprecationWarning, match=r"design_apc\(reference=\.\.\.\) is now design_apc\(error_model") as rec:
         old = pc.design_apc(servo, Q=20, R=1, horizon=7, Gamma=0.1, reference="nominal")
+    assert rec[0].filename == __file__  # the warning points at the caller's line
     assert old.error_model == new.error_model == "nominal"
     np.testing.assert_array_equal(old.K0, new.K0)
     np.testing.assert_array_equal(old.A_m, new.A_m)

@@ -24,7 +24,8 @@ import secrets
 import shutil
 import signal
 import threading
-from collections.abc import Iterable, Iterator
+import tomllib
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import IO, Any
 
@@ -256,6 +257,23 @@ def read_text(path: str | Path, *, key: str = "") -> str:
             f"{where}{p}: not UTF-8 text (byte 0x{raw[exc.start]:02x} on line {line}); "
             "save the file as UTF-8"
         ) from None
+
+
+def load_toml(path: str | Path, parse: Callable[[dict[str, Any]], Any]) -> Any:
+    """``parse`` of a TOML file's tables; every :class:`ConfigError` starts with the file's name.
+
+    The file is read by :func:`read_text` (missing, unreadable or not UTF-8:
+    one line that says so) and must be valid TOML.
+    """
+    p = Path(path)
+    try:
+        data = tomllib.loads(read_text(p))
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{p.name}: not valid TOML: {exc}") from None
+    try:
+        return parse(data)
+    except ConfigError as exc:
+        raise ConfigError(f"{p.name}: {exc}") from None
 
 
 def _same_file(a: Path, b: Path) -> bool:

@@ -18,6 +18,7 @@ This module is layer 0: it imports nothing from previewctl.
 from __future__ import annotations
 
 import difflib
+import warnings
 from collections.abc import Sequence
 from typing import Any, Literal, get_args
 
@@ -152,3 +153,22 @@ def check_option(name: str, value: object, alias: Any) -> str:
     close = close_match(value, allowed)
     hint = f" (did you mean {close!r}?)" if close else ""
     raise ValueError(f"{name} must be one of {allowed}, got {value!r}{hint}")
+
+
+def renamed_keyword(function: str, old: str, new: str, old_value: Any, new_value: Any, default: Any,
+                    why: str = "") -> Any:
+    """The value of keyword ``new`` of ``function``, given under its former name ``old`` or not.
+
+    ``old_value`` is ``None`` when the former name was not used: ``new_value``
+    is returned. Otherwise a :class:`DeprecationWarning` (pointing at the
+    caller of ``function``) and ``old_value``; both names with different
+    values (``new_value`` not its ``default``) are a :class:`ValueError`.
+    """
+    if old_value is None:
+        return new_value
+    message = f"{function}({old}=...) is now {function}({new}=...){why}"
+    warnings.warn(message, DeprecationWarning, stacklevel=3)
+    if new_value != default and new_value != old_value:
+        raise ValueError(f"{function} got {new}={new_value!r} and its former name {old}={old_value!r}; "
+                         f"give {new} only")
+    return old_value

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import warnings
 from typing import Any, Literal
 
 import numpy as np
@@ -14,7 +13,7 @@ from ..augmentation import build_problem
 from ..design.preview import _as_system, design_preview
 from ..design.riccati import solve_dare
 from ..errors import DesignError, ShapeError
-from ..options import Adapt, ErrorModelName, Form, Law, Method, check_option
+from ..options import Adapt, ErrorModelName, Form, Law, Method, check_option, renamed_keyword
 from .controller import AdaptiveController
 from .laws import AdaptationLaw, adaptation_gain
 
@@ -251,13 +250,8 @@ def design_apc(
     >>> res.gains.shape
     (300, 1, 13)
     """
-    if reference is not None:
-        warnings.warn("design_apc(reference=...) is now design_apc(error_model=...): a reference is "
-                      "the signal the plant follows", DeprecationWarning, stacklevel=2)
-        if error_model != "tracking" and error_model != reference:
-            raise ValueError(f"design_apc got error_model={error_model!r} and its former name "
-                             f"reference={reference!r}; give error_model only")
-        error_model = reference
+    error_model = renamed_keyword("design_apc", "reference", "error_model", reference, error_model,
+                                  "tracking", ": a reference is the signal the plant follows")
     check_option("error_model", error_model, ErrorModelName)
     check_option("adapt", adapt, Adapt)
     sysm = _as_system(system)

@@ -50,7 +50,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -59,7 +58,7 @@ from typing import Any, cast
 
 import numpy as np
 
-from .._atomic import read_text
+from .._atomic import load_toml
 from .._validation import FloatArray, weight_matrix
 from ..errors import DesignError
 from ..interop import transfer_system
@@ -748,12 +747,5 @@ def load_config(path: str | Path) -> Config:
     Relative paths in the file (a CSV reference) are taken from the file's folder.
     """
     p = Path(path)
-    try:
-        data = tomllib.loads(read_text(p))
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{p.name}: not valid TOML: {exc}") from None
-    try:
-        cfg = parse_config(data, base_dir=p.parent)
-    except ConfigError as exc:
-        raise ConfigError(f"{p.name}: {exc}") from None
+    cfg = load_toml(p, lambda data: parse_config(data, base_dir=p.parent))
     return dataclasses.replace(cfg, source=p)

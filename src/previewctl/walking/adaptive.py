@@ -63,7 +63,7 @@ from ..adaptive.design import AUTO_PROJECTION_FRACTION
 from ..adaptive.error_models import NominalClosedLoop
 from ..adaptive.gain_rule import gamma_from_energy
 from ..design import PreviewController
-from ..options import Adapt, ErrorModelName, Law, Start, check_option
+from ..options import Adapt, ErrorModelName, Law, Start, check_option, renamed_keyword
 from ..simulation import simulate
 from ..system import DiscreteSystem
 from .cart_table import GRAVITY, cart_table, check_height, check_sampling
@@ -361,13 +361,8 @@ def generate_adaptive_walk(
     """
     plan = _as_plan(footsteps)
     check_option("start", start, Start)
-    if reference is not None:
-        warnings.warn("generate_adaptive_walk(reference=...) is now error_model=...",
-                      DeprecationWarning, stacklevel=2)
-        if error_model != "nominal" and error_model != reference:
-            raise ValueError(f"generate_adaptive_walk got error_model={error_model!r} and its former "
-                             f"name reference={reference!r}; give error_model only")
-        error_model = reference
+    error_model = renamed_keyword("generate_adaptive_walk", "reference", "error_model", reference,
+                                  error_model, "nominal")
     check_option("error_model", error_model, ErrorModelName)
     check_option("adapt", adapt, Adapt)
     check_option("law", law, Law)

@@ -44,12 +44,11 @@ Unknown tables and keys are rejected with a message that names them.
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .._atomic import read_text
+from .._atomic import load_toml
 from .._limits import check_memory, walk_bytes
 from ..errors import ConfigError, DesignError
 from ..options import Side, Start, Transfer, check_option, unknown
@@ -221,12 +220,5 @@ def _check_walk_size(n_steps: Any, timing: StepTiming, dt: float) -> None:
 
 def load_config(path: str | Path) -> WalkConfig:
     """Read and check a TOML file (:func:`parse_config`); the message starts with the file name."""
-    p = Path(path)
-    try:
-        data = tomllib.loads(read_text(p))
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{p.name}: not valid TOML: {exc}") from None
-    try:
-        return parse_config(data)
-    except ConfigError as exc:
-        raise ConfigError(f"{p.name}: {exc}") from None
+    result: WalkConfig = load_toml(path, parse_config)
+    return result
