@@ -57,6 +57,11 @@ def test_the_positional_start_warns_when_the_first_window_moves() -> None:
         warnings.simplefilter("error", PreviewStartWarning)
         pc.simulate(SERVO, CTRL, np.r_[np.zeros(25), np.ones(100)])  # moves after the first window
         pc.simulate(SERVO, CTRL, RAMP, start="rest")
+        # asked for by name, the positional start is the user's choice: no warning, the same run
+        chosen = pc.simulate(SERVO, CTRL, RAMP, start="positional")
+    with pytest.warns(PreviewStartWarning, match="start='positional' to keep this start"):
+        default = pc.simulate(SERVO, CTRL, RAMP)
+    np.testing.assert_array_equal(chosen.u, default.u)
 
 
 def test_rest_needs_a_fixed_design() -> None:

@@ -166,7 +166,7 @@ def classical_numbers(
         ctrl = design_preview(model, Q=Q, R=R, horizon=HORIZON, gamma=gamma)
     except (ValueError, np.linalg.LinAlgError):
         return _FAILED
-    res = simulate(model, ctrl, _command(), on_divergence="flag", divergence_bound=1e3)
+    res = simulate(model, ctrl, _command(), on_divergence="flag", divergence_bound=1e3, start="positional")
     return dataclasses.replace(_numbers(res), gamma=gamma)
 
 
@@ -234,7 +234,7 @@ def _fitted(r: np.ndarray, tick: Callable[[str], None]) -> tuple[dict[str, Simul
     }
     runs = {}
     for name, ctrl in designs.items():
-        runs[name] = simulate(model, ctrl, r, on_divergence="flag", divergence_bound=1e3)
+        runs[name] = simulate(model, ctrl, r, on_divergence="flag", divergence_bound=1e3, start="positional")
         tick(f"helicopter: {name} on the {FITTED_PLANT} plant")
     # where in Gamma APC (paper's law) beats the classical row on all four numbers, and on the three
     # other than psi's IAE (which moves by fractions of a percent, docs/reproduction.md)
@@ -296,8 +296,10 @@ def run_helicopter(progress: Callable[[str], None] | None = None) -> BenchmarkRe
             runs[plant_name] = {}
             for name, ctrl in designs.items():
                 # the nonlinear helicopter can flip over; a run whose state leaves
-                # |x| < 20 (rad, rad/s) is reported as diverged, not integrated further
-                runs[plant_name][name] = simulate(plant, ctrl, r, on_divergence="flag", divergence_bound=20.0)
+                # |x| < 20 (rad, rad/s) is reported as diverged, not integrated further; the
+                # paper's positional law (2) from zero, chosen, so no PreviewStartWarning
+                runs[plant_name][name] = simulate(plant, ctrl, r, on_divergence="flag", divergence_bound=20.0,
+                                                  start="positional")
                 tick(f"helicopter: {name} on the {plant_name} plant")
             rows += metric_rows("helicopter", plant_name, runs[plant_name], ("theta", "psi"), STEP_SAMPLE)
     fitted_runs, choices[FITTED_PLANT] = _fitted(r, tick)

@@ -67,7 +67,8 @@ def _warn_if_the_window_moves(rt: Any, sig: Any) -> None:
     if moves:
         warnings.warn(
             "the reference moves inside the first preview window: the positional law starts as if the "
-            "whole window had just jumped from zero (a jump of u(0)); pass start='rest' to start from rest",
+            "whole window had just jumped from zero (a jump of u(0)); pass start='rest' to start from rest, "
+            "or start='positional' to keep this start without the warning",
             PreviewStartWarning,
             stacklevel=3,
         )
@@ -94,7 +95,7 @@ def simulate(
     divergence_bound: float | Literal["auto"] = "auto",
     on_divergence: OnDivergence = "raise",
     fast: bool = True,
-    start: Start = "positional",
+    start: Start | None = None,
 ) -> SimulationResult:
     """Simulate ``plant`` in closed loop with ``controller`` tracking ``reference``.
 
@@ -152,15 +153,16 @@ def simulate(
         Raise :class:`SimulationError` when the run diverges or the loop is
         unstable, or return the run (up to the divergence) with
         ``diverged``, ``diverged_at``, ``unstable`` and ``reason`` set.
-    start : {"positional", "rest"}
-        How a fixed preview law starts. ``"positional"`` (default): the
+    start : {"positional", "rest"}, optional
+        How a fixed preview law starts. ``"positional"`` (the default): the
         positional law of eq (2) from zero initial conditions; when the
         reference (or a previewed disturbance) moves inside the first
         preview window, ``u(0)`` acts as if the whole window had just jumped
-        from zero, and a :class:`~previewctl.errors.PreviewStartWarning` says
-        so. ``"rest"``: the plant at rest before ``k = 0`` (``u(-1) = 0``,
-        ``x(-1) = 0``) reacting to what it sees from ``k = 0``: the velocity
-        form of the error system summed from rest
+        from zero, and, unless ``start="positional"`` was asked for, a
+        :class:`~previewctl.errors.PreviewStartWarning` says so. ``"rest"``:
+        the plant at rest before ``k = 0`` (``u(-1) = 0``, ``x(-1) = 0``)
+        reacting to what it sees from ``k = 0``: the velocity form of the
+        error system summed from rest
         (:class:`~previewctl.runtime.IncrementalPreviewRuntime` with
         ``initial="zero"``), i.e. the positional ``u(k)`` less the constant
         ``sum_{i=1}^{h} K_d[i] r(i-1) (+ K_dist[i] d(i-1))``, as
@@ -209,15 +211,16 @@ def simulate(
     dm = dims(plant)
     bound = check_bound(divergence_bound)
     _check_on_divergence(on_divergence)
-    check_option("start", start, Start)
-    rt = _started(runtime_for(controller), start)
+    chosen = start is not None
+    law_start = check_option("start", "positional" if start is None else start, Start)
+    rt = _started(runtime_for(controller), law_start)
     check_runtime(rt, dm)
     # the memory the run needs, before allocating it (docs/reliability.md)
     check_run("simulate", samples_of(steps, reference), n=dm.n, m=dm.m, p=dm.p, l=dm.l, horizon=rt.horizon,
               extra=dm.m * getattr(controller, "regressor_size", 0))
     sig = prepare(dm.sizes, rt.horizon, reference, exo)
     limit = resolve_bound(bound, sig)
-    if start == "positional":
+    if not chosen:
         _warn_if_the_window_moves(rt, sig)
     rt.reset()
     kernel = fast_kernel(rt, plant, sig) if fast else None
