@@ -390,6 +390,24 @@ def test_the_former_adaptive_reference_key_is_read_with_a_warning() -> None:
         parse_config(_with(adaptive=apc | {"error_model": "ideal"}))
 
 
+def test_the_start_of_the_law_is_a_simulation_key() -> None:
+    # simulation.start is simulate(start=...): the run equals the Python call with the same start
+    ramp = {"kind": "ramp", "slope": 0.5, "start": 0.0, "stop": 2.0}
+    cfg = parse_config(_with(reference=ramp, simulation={"duration": 20.0, "start": "rest"}))
+    assert cfg.simulation is not None and cfg.simulation.keywords()["start"] == "rest"
+    ctrl = pc.design_preview(cfg.model, Q=20, R=1, horizon=7)
+    res = pc.simulate(cfg.model, ctrl, cfg.simulation.reference, **cfg.simulation.keywords())
+    direct = pc.simulate(cfg.model, ctrl, cfg.simulation.reference, start="rest")
+    np.testing.assert_array_equal(res.u, direct.u)
+    unset = parse_config(_with(reference=ramp, simulation={"duration": 20.0})).simulation
+    assert unset is not None and unset.keywords()["start"] is None
+    with pytest.raises(ConfigError, match=r'simulation.start: expected one of "rest", "positional"'):
+        parse_config(_with(reference=ramp, simulation={"duration": 20.0, "start": "still"}))
+    with pytest.raises(ConfigError, match=r'simulation.start: "rest" is for a fixed preview design'):
+        parse_config(_with(reference=ramp, simulation={"duration": 20.0, "start": "rest"},
+                           adaptive={"kind": "apc", "Gamma": 0.1}))
+
+
 # -- the entry point in process: exit codes of the failures after the parse ----------------------
 def _servo_config(tmp_path: Path, extra: str) -> Path:
     path = tmp_path / "servo.toml"

@@ -74,6 +74,7 @@ from ..options import (
     Law,
     Method,
     ModelName,
+    Start,
     Variant,
 )
 from ..simulation import NoiseSpec, NonlinearPlant
@@ -575,6 +576,9 @@ class SimulationSpec:
     reference_path : Path or None
         The CSV file of a ``kind = "csv"`` reference (an input the CLI must
         not write over).
+    start : {"positional", "rest"} or None
+        ``simulation.start``: how a fixed preview law starts
+        (:func:`~previewctl.simulate`'s ``start``); ``None`` when not given.
     """
 
     reference: FloatArray
@@ -590,12 +594,14 @@ class SimulationSpec:
     plant: DiscreteSystem | NonlinearPlant | None = None
     plant_spec: SystemSpec | None = None
     reference_path: Path | None = None
+    start: Start | None = None
 
     def keywords(self) -> dict[str, Any]:
         """The keyword arguments of :func:`~previewctl.simulate` besides plant, controller and reference."""
         return {"steps": self.steps, "x0": self.x0, "disturbance": self.disturbance,
                 "input_disturbance": self.input_disturbance, "noise": self.noise,
-                "state_noise": self.state_noise, "u_min": self.u_min, "u_max": self.u_max}
+                "state_noise": self.state_noise, "u_min": self.u_min, "u_max": self.u_max,
+                "start": self.start}
 
 
 def _check_plant(plant: DiscreteSystem | NonlinearPlant, sysm: DiscreteSystem) -> None:
@@ -616,6 +622,8 @@ def parse_simulation(data: Mapping[str, Any], sysm: DiscreteSystem, base: Path) 
     x0 = vector("simulation.x0", array("simulation.x0", sim["x0"]), sysm.n,
                 f"one per state, n = {sysm.n}") if "x0" in sim else None
     kw: dict[str, Any] = {}
+    if "start" in sim:
+        kw["start"] = cast(Start, choice("simulation.start", sim["start"], Start))
     if "disturbance" in data:
         kind, series = disturbance_series(data["disturbance"], sysm, steps)
         kw["disturbance" if kind == "previewed" else "input_disturbance"] = series
@@ -733,6 +741,9 @@ takes: form, Q, R, horizon, gamma, margin, method, Qx, preview_disturbance
     simulation = None
     if "reference" in data:
         simulation = parse_simulation(data, built, Path(base_dir))
+        if simulation.start == "rest" and adaptive is not None:
+            raise ConfigError('simulation.start: "rest" is for a fixed preview design; an adaptive one '
+                              'starts as its law defines (remove the key, or start = "positional")')
     else:
         extra = [name for name in SIMULATION_TABLES if name in data]
         if extra:

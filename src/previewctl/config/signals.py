@@ -32,7 +32,7 @@ REFERENCE_KEYS: dict[str, tuple[str, ...]] = {
     "csv": ("kind", "path", "interpolation"),
 }
 INTERPOLATIONS: tuple[str, ...] = ("hold", "linear")
-SIMULATION_KEYS: tuple[str, ...] = ("duration", "steps", "x0")
+SIMULATION_KEYS: tuple[str, ...] = ("duration", "steps", "x0", "start")
 DISTURBANCE_KEYS: tuple[str, ...] = ("kind", "value", "time")
 DISTURBANCE_KINDS: tuple[str, ...] = ("input", "previewed")
 NOISE_KEYS: tuple[str, ...] = ("std", "seed", "state_std")
