@@ -408,6 +408,19 @@ def test_the_start_of_the_law_is_a_simulation_key() -> None:
                            adaptive={"kind": "apc", "Gamma": 0.1}))
 
 
+def test_the_helicopter_discretization_is_a_system_key() -> None:
+    # second route: pc.models.helicopter with the same keywords
+    for method in ("zoh", "euler", "raw"):
+        cfg = parse_config({"system": {"model": "helicopter", "variant": "equations-no-l", "discretization": method},
+                            "design": {"Q": 1, "R": 1, "horizon": 4}})
+        ref = pc.models.helicopter(variant="equations-no-l", discretization=method)
+        np.testing.assert_array_equal(cfg.model.A, ref.A)
+        np.testing.assert_array_equal(cfg.model.B, ref.B)
+    with pytest.raises(ConfigError, match=r'system.discretization: expected one of "zoh", "euler", "raw"'):
+        parse_config({"system": {"model": "helicopter", "discretization": "tustin"},
+                      "design": {"Q": 1, "R": 1, "horizon": 4}})
+
+
 # -- the entry point in process: exit codes of the failures after the parse ----------------------
 def _servo_config(tmp_path: Path, extra: str) -> Path:
     path = tmp_path / "servo.toml"

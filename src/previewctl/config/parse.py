@@ -9,7 +9,7 @@ every key; the examples in ``examples/`` show most of them.
 .. code-block:: toml
 
     [system]                # a built-in model with its keywords ...
-    model = "servo"         # or "helicopter" (keys variant, dt and Table 4's parameters)
+    model = "servo"         # or "helicopter" (keys variant, dt, discretization and Table 4's parameters)
     stiffness = 1.25
     # A = [[...]]           # ... or matrices A, B, C (D, E optional), dt, continuous = true for ZOH
     # num = [1.0]           # ... or a SISO transfer function: num, den (or zeros, poles, gain), dt,
@@ -71,6 +71,7 @@ from ..options import (
     ErrorModelName,
     Form,
     GammaRule,
+    HelicopterDiscretization,
     Law,
     Method,
     ModelName,
@@ -125,7 +126,7 @@ TRANSFER: tuple[str, ...] = ("num", "den", "zeros", "poles", "gain")
 NAMES: tuple[str, ...] = ("outputs", "inputs")
 SERVO_KEYS: tuple[str, ...] = ("dt", "stiffness", "inertia_motor", "inertia_load", "input_gain")
 HELICOPTER_KEYS: tuple[str, ...] = (
-    "variant", "dt", *(f.name for f in dataclasses.fields(HelicopterParameters)),
+    "variant", "dt", "discretization", *(f.name for f in dataclasses.fields(HelicopterParameters)),
 )
 #: default channel names of the built-in models (the paper's symbols)
 MODEL_CHANNELS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
@@ -203,9 +204,11 @@ class SystemSpec:
         if self.model == "helicopter":
             kw = dict(self.parameters)
             variant, dt = kw.pop("variant", "printed"), kw.pop("dt", 0.5)
+            method = kw.pop("discretization", "zoh")
             params = dataclasses.replace(HELICOPTER_PARAMETERS, **kw)
-            build = helicopter_nonlinear if self.nonlinear else helicopter
-            return build(variant=variant, dt=dt, params=params)
+            if self.nonlinear:  # integrated in continuous time: the discretization is the linear model's
+                return helicopter_nonlinear(variant=variant, dt=dt, params=params)
+            return helicopter(variant=variant, dt=dt, params=params, discretization=method)
         mats, dt = self.matrices, self.dt
         if dt is None:
             raise ValueError("a system given by matrices needs dt")
@@ -240,6 +243,8 @@ def _model_parameter(name: str, key: str, value: Any) -> Any:
     where = f"{name}.{key}"
     if key == "variant":
         return choice(where, value, Variant)
+    if key == "discretization":
+        return choice(where, value, HelicopterDiscretization)
     if key in ("dt", "stiffness", "inertia_motor", "inertia_load", "J_p", "J_y"):
         return number(where, value, positive=True)
     value = number(where, value)
