@@ -14,8 +14,11 @@ gamma = 27.36``, integral form), the 4000-sample square wave 0/1 of period 200:
 * a user's loop (``rt = runtime_for(st); rt.step(x, y, r_window)``, ``x+ = A x + B u``) on the
   nominal plant and on a plant whose input gain drifts from -1 to -0.5 over the run with the
   safeguards off (redesigns at most checks), against the same loop with the fixed runtime;
-* one redesign, ``st.redesign(system)`` (a ``design_preview`` call), against the sample
-  period 0.2 s.
+* one redesign as the runtime makes it (the fast path, ``previewctl.design.preview._fast_design``:
+  no input validation, the existence certificate instead of the separate rank tests, Newton's
+  method warm-started from the last design's Riccati solution) on a sequence of nearby
+  estimates, and ``st.redesign(system)`` (a whole ``design_preview`` call, cold) for
+  reference, against the sample period 0.2 s.
 
 Redesigns are counted from what the runs did (``res.redesign == 1``), not assumed. Prints the
 numbers and writes its section of docs/benchmarks.md. Run:
@@ -27,7 +30,9 @@ from __future__ import annotations
 
 import argparse
 import os
+import statistics
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -37,11 +42,28 @@ import previewctl as pc
 from previewctl.runtime import IncrementalPreviewRuntime, runtime_for
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _report import machine, median_time, write_section
+from _report import machine, write_section
 
 TARGET = 1e4  # servo samples per second with a redesign every 10 samples (the issue)
 DESIGN = {"Q": 20, "R": 1, "horizon": 7, "gamma": 27.36}
 FORCED = {"margin": 0.0, "tolerance": 0.0}
+
+
+def median_time(fn: Any, *, repeat: int, budget: float = 5.0) -> float:
+    """Median CPU time (``time.process_time``) of ``fn`` over up to ``repeat`` runs within ``budget`` s.
+
+    CPU time, not wall time: on a shared, loaded machine the wall time of a Python loop counts the
+    waits for a core; the CPU time counts the work (still inflated by contention, so read the ratios).
+    """
+    times: list[float] = []
+    start = time.process_time()
+    for _ in range(max(repeat, 1)):
+        t0 = time.process_time()
+        fn()
+        times.append(time.process_time() - t0)
+        if time.process_time() - start > budget:
+            break
+    return statistics.median(times)
 
 
 def square(N: int) -> np.ndarray:
@@ -142,10 +164,23 @@ def run(N: int, repeat: int) -> dict[str, Any]:
     def one() -> object:
         return st.redesign(systems[next(i) % len(systems)])
 
-    out["redesign"] = median_time(one, repeat=max(3 * repeat, 3), budget=5.0)
+    out["redesign_public"] = median_time(one, repeat=max(3 * repeat, 3), budget=5.0)
+    # the runtime's redesign: consecutive estimates 1.4 % apart in the input gain (a redesign
+    # every 10 samples sees estimates that moved less), each warm-started from the previous one
+    rt = st.runtime()
+    nearby = [pc.models.servomechanism(input_gain=-0.7 - 0.01 * j) for j in range(3)]
+    rt._design(nearby[0], DESIGN["gamma"])
+    j = iter(range(10**9))
+
+    def fast() -> object:
+        return rt._design(nearby[next(j) % len(nearby)], DESIGN["gamma"])
+
+    out["redesign"] = median_time(fast, repeat=max(60 * repeat, 3), budget=5.0)
     print(
-        f"one redesign (st.redesign = design_preview): {1e3 * out['redesign']:.2f} ms "
-        f"= {out['redesign'] / 0.2:.2%} of the 0.2 s sample period"
+        f"one redesign (the runtime's fast path, warm): {1e3 * out['redesign']:.3f} ms "
+        f"= {out['redesign'] / 0.2:.2%} of the 0.2 s sample period; "
+        f"st.redesign = design_preview: {1e3 * out['redesign_public']:.2f} ms "
+        f"({out['redesign_public'] / out['redesign']:.1f}x)"
     )
     # a redesign every 10 samples: the no-redesign loop plus a tenth of a redesign per sample
     step = 1.0 / out["sim"][0]["rate"]
@@ -207,7 +242,7 @@ def main() -> None:
             "",
             "`benchmarks/bench_self_tuning.py`: the servo of section 4.1, `design_self_tuning(servo, Q=20,",
             "R=1, horizon=7, gamma=27.36)` (integral form, velocity law), the 4000-sample square wave 0/1",
-            "of period 200, medians of repeated runs with `OPENBLAS_NUM_THREADS=1`, setup included. The",
+            "of period 200, medians of the CPU time of repeated runs with `OPENBLAS_NUM_THREADS=1`, setup included. The",
             "self-tuning runtime has no compiled kernel: `pc.simulate` runs it in its plain loop, and the",
             "reference point is the fixed controller's plain loop in the same process,",
             "`pc.simulate(servo, IncrementalPreviewRuntime(ctrl), r, fast=False)` (the same velocity-form",
@@ -220,10 +255,16 @@ def main() -> None:
             "",
             table(out),
             "",
-            f"One redesign, `st.redesign(system)` (a `design_preview` call, H-infinity, h = 7): "
-            f"{1e3 * out['redesign']:.2f} ms, {out['redesign'] / 0.2:.1%} of the 0.2 s sample period. In the "
-            f"drifting user loop with the safeguards off, each redesign added {marginal} to the run "
-            "(against the same loop on the nominal plant, whose checks stop at the first safeguard): the design and the candidate's prediction test.",
+            f"One redesign as the runtime makes it (H-infinity, h = 7; the fast path "
+            f"`previewctl.design.preview._fast_design`: no input validation, the existence certificate "
+            f"instead of the separate rank tests, Newton's method warm-started from the last design, on "
+            f"estimates 1.4 % apart): {1e3 * out['redesign']:.3f} ms, {out['redesign'] / 0.2:.2%} of the "
+            f"0.2 s sample period; a whole cold `design_preview` call (`st.redesign(system)`, the public "
+            f"route with the unit-free rank tests): {1e3 * out['redesign_public']:.2f} ms "
+            f"({out['redesign_public'] / out['redesign']:.1f}x). The two give the same gains "
+            f"(tests/test_self_tuning_fast.py, to 1e-10). In the drifting user loop with the safeguards "
+            f"off, each redesign added {marginal} to the run (against the same loop on the nominal plant, "
+            "whose checks stop at the first safeguard): the design and the candidate's prediction test.",
             "",
             f"Target of the issue: at least {TARGET:.0e} servo samples per second with a redesign every 10",
             f"samples. Estimated from the no-redesign loop plus a tenth of a redesign per sample: "
@@ -244,9 +285,10 @@ def main() -> None:
             "Reading: real time is not the issue (a redesign takes a few ms against a 200 ms sample",
             "period, and a whole step with a redesign stays far below it); throughput for studies is.",
             "The samples/s of the no-redesign loop are set by the per-sample Python work, and the",
-            "redesign rate by `design_preview`; the ratio to the fixed plain loop shows the price of",
-            "the estimator and the records. Rates vary by up to 2x from run to run on this shared",
-            "machine; the ratios within one run are steadier.",
+            "redesign rate by the fast redesign and the candidate's prediction test; the ratio to the",
+            "fixed plain loop shows the price of the estimator and the records. Rates vary by up to 2x",
+            "from run to run on this shared machine (and more under the load given above); the ratios",
+            "within one run are steadier.",
         ]
     )
     print(f"written to {write_section('self-tuning', body)}")

@@ -248,6 +248,9 @@ def test_lookahead_error_is_zero_for_the_true_model() -> None:
         ({"margin": 1.0}, "margin must be a number in"),
         ({"gamma_rule": "maybe"}, "gamma_rule must be one of"),
         ({"held_rows": [7]}, "held_rows must be state indices"),
+        ({"early_check": 0.0}, "early_check must be a significance level in"),
+        ({"early_check": 1.5}, "early_check must be a significance level in"),
+        ({"early_check": True}, "early_check must be a significance level in"),
     ],
 )
 def test_bad_settings_are_named(kw: dict, match: str) -> None:

@@ -153,30 +153,42 @@ def _osborne(
     """
     n = W.shape[0]
     x, xn, g = np.zeros(n), 0.0, 0.0
+    WT = W.T
+    lo, hi = -_MAX_LOG2_SCALE, _MAX_LOG2_SCALE
     with np.errstate(divide="ignore"):
         lb, lc = np.log2(b2), np.log2(c2)  # -inf for a zero row of B / column of C
-    node = bool(np.any(b2 > 0.0) and np.any(c2 > 0.0))
-    for _ in range(_BALANCE_SWEEPS):
-        # in log2, each product formed as 2^(exponent - its max): no overflow at any scale
-        lbn = lb + 2.0 * (xn + g - x)  # squared balanced entries of b ...
-        lcn = lc + 2.0 * (g - xn + x)  # ... and of c
-        col2 = _log2_sum_rows(W.T, -2.0 * x) + 2.0 * x  # column norms^2 of the A part
-        row2 = _log2_sum_rows(W, 2.0 * x) - 2.0 * x
-        col2, row2 = np.logaddexp2(col2, lcn), np.logaddexp2(row2, lbn)
-        live = np.isfinite(col2) & np.isfinite(row2)
-        lr = np.zeros(n)
-        lr[live] = row2[live] - col2[live]
-        lrn = lgn = 0.0
-        if node:
-            sb, sc = _log2_sum(lbn), _log2_sum(lcn)
-            lrn = sc - sb
-            lgn = float(np.log2(2.0 * size2)) - float(np.logaddexp2(sb, sc)) if size2 > 0.0 else 0.0
-        if max(np.abs(lr).max(initial=0.0), abs(lrn), abs(lgn)) < 0.1:
-            break
-        x = np.clip(x + 0.125 * lr, -_MAX_LOG2_SCALE, _MAX_LOG2_SCALE)
-        xn = float(np.clip(xn + 0.125 * lrn, -_MAX_LOG2_SCALE, _MAX_LOG2_SCALE))
-        g = float(np.clip(g + 0.25 * lgn, -_MAX_LOG2_SCALE, _MAX_LOG2_SCALE))
+        node = bool(np.any(b2 > 0.0) and np.any(c2 > 0.0))
+        log2_size = float(np.log2(2.0 * size2)) if size2 > 0.0 else 0.0
+        for _ in range(_BALANCE_SWEEPS):
+            # in log2, each product formed as 2^(exponent - its max): no overflow at any scale
+            lbn = lb + 2.0 * (xn + g - x)  # squared balanced entries of b ...
+            lcn = lc + 2.0 * (g - xn + x)  # ... and of c
+            col2 = _log2_rows(WT, -2.0 * x) + 2.0 * x  # column norms^2 of the A part
+            row2 = _log2_rows(W, 2.0 * x) - 2.0 * x
+            col2, row2 = np.logaddexp2(col2, lcn), np.logaddexp2(row2, lbn)
+            live = np.isfinite(col2) & np.isfinite(row2)
+            if live.all():
+                lr = row2 - col2
+            else:
+                lr = np.zeros(n)
+                lr[live] = row2[live] - col2[live]
+            lrn = lgn = 0.0
+            if node:
+                sb, sc = _log2_sum(lbn), _log2_sum(lcn)
+                lrn = sc - sb
+                lgn = log2_size - float(np.logaddexp2(sb, sc)) if size2 > 0.0 else 0.0
+            if max(float(np.abs(lr).max(initial=0.0)), abs(lrn), abs(lgn)) < 0.1:
+                break
+            x = np.minimum(np.maximum(x + 0.125 * lr, lo), hi)
+            xn = min(max(xn + 0.125 * lrn, lo), hi)
+            g = min(max(g + 0.25 * lgn, lo), hi)
     return x, xn, g
+
+
+def _log2_rows(W: FloatArray, v: FloatArray) -> FloatArray:
+    """:func:`_log2_sum_rows` inside the caller's ``np.errstate(divide="ignore")``."""
+    top = float(v.max(initial=0.0))
+    return np.asarray(np.log2(W @ np.exp2(v - top)) + top)
 
 
 def _log2_sum(v: FloatArray) -> float:
@@ -375,13 +387,17 @@ def _fmt(vals: FloatArray) -> str:
     return ", ".join(seen)
 
 
-def _h1(A: FloatArray, B: FloatArray, C: FloatArray, eigs: FloatArray) -> AssumptionCheck:
+def _h1(
+    A: FloatArray, B: FloatArray, C: FloatArray, eigs: FloatArray, bal: _Balanced | None = None
+) -> AssumptionCheck:
     cand = _upper_half(eigs)
     cand = cand[np.abs(cand) >= 1.0 - CIRCLE_BAND]
     radius = np.abs(cand)
     # on or outside the circle: the eigenvalue itself; just inside: the nearest point of |z| >= 1
     points = np.where(radius >= 1.0, cand, cand / np.where(radius > 0.0, radius, 1.0))
-    bal = _balance(A, B, C)
+    if not points.size:
+        return AssumptionCheck("H1", True, "(A, B) is stabilizable")  # nothing to test: A is stable
+    bal = _balance(A, B, C) if bal is None else bal
     margins = _pbh_margins(bal.A.T, bal.B.T, bal.nu, points)  # uncontrollable modes
     failed = margins <= RANK_TOL
     if np.any(failed):
@@ -427,7 +443,7 @@ def _h2(prob: PreviewProblem, eigs_A: FloatArray) -> AssumptionCheck:
     return AssumptionCheck("H2", True, "full column rank on the unit circle for the weighted output")
 
 
-def _zero_at_one_margins(sysm: DiscreteSystem) -> tuple[FloatArray, float]:
+def _zero_at_one_margins(sysm: DiscreteSystem, bal: _Balanced | None = None) -> tuple[FloatArray, float]:
     """The singular values of the balanced ``[A - I, B; C, D]`` and its Frobenius norm.
 
     The system is balanced as for H1; then ``B`` and ``C`` are scaled by a
@@ -440,7 +456,7 @@ def _zero_at_one_margins(sysm: DiscreteSystem) -> tuple[FloatArray, float]:
         # D couples the inputs and outputs: keep them whole (no column dropped), scale as a block
         bal = _Balanced(A, B, C, float(np.linalg.norm(A)) or 1.0)
     else:
-        bal = _balance(A, B, C)
+        bal = _balance(A, B, C) if bal is None else bal
         D = np.zeros((bal.C.shape[0], bal.B.shape[1]))
     X = bal.A - np.eye(n)
     kappa = (float(np.linalg.norm(X)) or 1.0) / bal.nu
@@ -453,9 +469,9 @@ def _zero_at_one_margins(sysm: DiscreteSystem) -> tuple[FloatArray, float]:
     return s, float(np.linalg.norm(M))
 
 
-def _zero_at_one(sysm: DiscreteSystem) -> AssumptionCheck:
+def _zero_at_one(sysm: DiscreteSystem, bal: _Balanced | None = None) -> AssumptionCheck:
     n, p = sysm.n, sysm.p
-    s, size = _zero_at_one_margins(sysm)
+    s, size = _zero_at_one_margins(sysm, bal)
     rank = int((s > RANK_TOL * size).sum()) if size > 0.0 else 0
     if rank < n + p:
         why = (
@@ -477,9 +493,11 @@ def assumptions_of(prob: PreviewProblem) -> AssumptionReport:
     """The assumption report for an already built design problem."""
     sysm = prob.system
     eigs = np.linalg.eigvals(sysm.A) if sysm.n else np.zeros(0, dtype=complex)
-    checks = [_h1(sysm.A, sysm.B, sysm.C, eigs)]
+    # H1 and the zero at z = 1 balance the same (A, B, C): once
+    bal = _balance(sysm.A, sysm.B, sysm.C) if prob.form == "integral" else None
+    checks = [_h1(sysm.A, sysm.B, sysm.C, eigs, bal)]
     if prob.form == "integral":
-        checks.append(_zero_at_one(sysm))
+        checks.append(_zero_at_one(sysm, bal))
     if all(c.holds for c in checks):
         checks.append(_h2(prob, eigs))
     else:

@@ -48,11 +48,16 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from scipy import special
+from scipy.linalg import lapack
 
 from .._validation import FloatArray, readonly
 from ..system import DiscreteSystem
 
-__all__ = ["ParameterEstimator", "Parametrization", "RegularizedRLS", "lookahead_error"]
+__all__ = ["ParameterEstimator", "Parametrization", "RegularizedRLS", "f_test", "lookahead_error"]
+
+
+_posv = lapack.dposv
 
 
 def _check_forgetting(forgetting: Any) -> float:
@@ -83,31 +88,40 @@ class RegularizedRLS:
         self.H0 = readonly(prior)
         self.held = tuple(int(i) for i in held)
         self._G0 = self.theta0 @ self.H0
+        # H and G as the two blocks of one matrix [H; G]: one update of three operations
+        self._M0 = (1.0 - self.forgetting) * np.vstack([self.H0, self._G0])
+        self._held_idx = list(self.held)
         self.reset()
 
     def reset(self) -> None:
-        self.H = np.array(self.H0, copy=True)
-        self.G = np.array(self._G0, copy=True)
+        r = self.H0.shape[0]
+        self._M = np.vstack([self.H0, self._G0])
+        self.H = self._M[:r]
+        self.G = self._M[r:]
+        self._z = np.empty(self._M.shape[0])
         self.samples = 0
 
     def update(self, phi: FloatArray, target: FloatArray) -> None:
         """Add one sample: ``target ~ Theta phi``."""
-        lam = self.forgetting
         # H = lam H + (1 - lam) H0 + phi phi',  G = lam G + (1 - lam) Theta0 H0 + target phi'
-        self.H *= lam
-        self.H += (1.0 - lam) * self.H0
-        self.H += np.outer(phi, phi)
-        self.G *= lam
-        self.G += (1.0 - lam) * self._G0
-        self.G += np.outer(target, phi)
+        r = phi.shape[0]
+        z = self._z
+        z[:r] = phi
+        z[r:] = target
+        M = self._M
+        M *= self.forgetting
+        M += self._M0
+        M += np.multiply.outer(z, phi)
         self.samples += 1
 
     def estimate(self) -> FloatArray:
         """``Theta = G H^-1``, held rows at the prior."""
-        theta = np.linalg.solve(self.H, self.G.T).T
+        # H is symmetric positive definite (H >= H0 > 0): Cholesky, LAPACK posv
+        sol, info = _posv(self.H, self.G.T)[1:]
+        theta = sol.T if info == 0 else np.linalg.solve(self.H, self.G.T).T
         if self.held:
-            theta[list(self.held)] = self.theta0[list(self.held)]
-        return theta
+            theta[self._held_idx] = self.theta0[self._held_idx]
+        return np.ascontiguousarray(theta)
 
 
 @dataclass(frozen=True, eq=False)
@@ -280,12 +294,79 @@ def lookahead_error(
     S = T - steps
     if S < 1:
         return math.nan
-    Z = X[:S].T
+    # in scaled states (x / scale): A_s = diag(1/s) A diag(s), the input terms divided by s
+    inv = 1.0 / scale
+    AsT = (A * scale[None, :] * inv[:, None]).T
+    drive = (U @ B.T if W is None else U @ B.T + W) * inv  # (T - 1, n), the scaled B u (+ E d)
+    Xs = X * inv
+    Z = Xs[:S]  # rows are the predictions from each start
     total = 0.0
     for j in range(steps):
-        Z = A @ Z + B @ U[j : j + S].T
-        if W is not None:
-            Z = Z + W[j : j + S].T
-        err = (Z - X[j + 1 : j + 1 + S].T) / scale[:, None]
-        total += float(np.sum(err * err))
+        Z = Z @ AsT
+        Z += drive[j : j + S]
+        err = Z - Xs[j + 1 : j + 1 + S]
+        total += float(np.vdot(err, err))
     return total
+
+
+def f_test(
+    force: FloatArray, phi: FloatArray, target: FloatArray, rows: Sequence[int], lag: int = 2
+) -> float:
+    """p-value of "the model in force is the plant": an F-test on its errors with lagged instruments.
+
+    The one-step errors of the model in force, ``e(t) = target(t) - Theta_f
+    phi(t)``, are regressed on the regressors ``lag`` samples earlier, ``z(t) =
+    phi(t - lag)``; for each tested state ``i`` let ``RSS_0,i = sum e_i^2`` and
+    ``RSS_1,i`` the residual sum of squares of that regression (``N`` samples,
+    ``r`` instruments). The statistic
+
+    .. math::
+
+        F = \\frac{1}{k r} \\sum_i \\frac{RSS_{0,i} - RSS_{1,i}}{s_i^2}, \\qquad
+        s_i^2 = \\frac{RSS_{1,i}}{N - r},
+
+    over the ``k`` tested states, is distributed as ``F(k r, k (N - r))`` when the
+    model in force is the plant and the errors are white and Gaussian
+    (exactly for one state; the variances are estimated per state). The
+    instruments are what makes the test valid under measurement noise: with
+    noise ``v`` on the measured state the errors of the true model are
+    ``v(t+1) - A v(t)``, correlated with ``phi(t)`` (errors in variables: the
+    reason a least-squares fit always beats the true model on noisy data) but
+    not with ``phi(t - 2)``; and their lag-one correlation only makes the test
+    conservative. A plant that differs from the model in force makes ``e(t)`` a
+    function of the state, which the earlier state predicts.
+
+    Parameters
+    ----------
+    force : ndarray, (n, n + m)
+        ``[A B]`` of the model in force.
+    phi : ndarray, (N, n + m)
+        Regressors ``[x(t); u(t)]``, oldest first.
+    target : ndarray, (N, n)
+        ``x(t + 1)`` minus the known terms ``E d(t)``.
+    rows : sequence of int
+        The states tested.
+    lag : int
+        The instruments' delay (2: free of white measurement noise).
+
+    Returns
+    -------
+    float
+        The p-value (small: the model in force mispredicts in a way the past
+        data explain); NaN when there are no more samples than instruments.
+    """
+    Z = phi[: phi.shape[0] - lag]
+    E = (target - phi @ force.T)[lag:][:, list(rows)]
+    N, r = Z.shape
+    k = E.shape[1]
+    if k == 0 or r >= N:
+        return math.nan
+    coef, *_ = np.linalg.lstsq(Z, E, rcond=None)
+    R1 = E - Z @ coef
+    rss0 = np.einsum("ti,ti->i", E, E)
+    rss1 = np.einsum("ti,ti->i", R1, R1)
+    # a state the model in force predicts exactly (no noise) gets the variance of round-off, not zero
+    floor = 1e-16 * np.einsum("ti,ti->i", target[:, list(rows)], target[:, list(rows)]) + 1e-300
+    s2 = np.maximum(rss1, floor) / (N - r)
+    stat = float(np.sum((rss0 - rss1) / s2)) / (k * r)
+    return float(special.fdtrc(k * r, k * (N - r), max(stat, 0.0)))

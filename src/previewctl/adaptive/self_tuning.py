@@ -39,9 +39,27 @@ describes well):
   Multi-step prediction rejects the least-squares bias that measurement noise
   on the state causes (errors in variables), which a one-step test would
   accept;
-- **a design that exists**: the estimate must pass the design's assumption
-  checks (stabilizable, no zero at ``z = 1`` ...) and its Riccati existence
-  checks; otherwise the last good gains stay in force. For an H-infinity
+- **early, to restore stability**: before the window is full (from
+  ``lookahead + n + m + 1`` samples on), the two tests above run on the
+  samples so far, an F-test with delayed instruments
+  (:func:`~previewctl.adaptive.estimation.f_test`) must reject "the model in
+  force is the plant" at the level ``early_check`` (default 0.01; ``None``
+  waits for the full window), and the gains in force must not stabilize the
+  estimate (core closed loop of spectral radius >= 1). The instruments
+  ``phi(t - 2)`` are free of the measurement noise in the errors, so noise
+  alone passes the test at most at that rate; a plant the design
+  destabilizes is caught within a few dozen samples, and a stable mismatch
+  waits for the full window (an estimate from a few excited samples among
+  many noisy ones is worse than the nominal design there);
+- **a design that exists**: the estimate must pass the design's existence
+  checks; otherwise the last good gains stay in force. A redesign takes the
+  fast path (:func:`~previewctl.design.preview._fast_design`): the existence
+  certificate of the Riccati solution (a residual at round-off and a stable
+  closed loop make it the stabilizing solution, which implies the
+  assumptions) instead of the separate rank tests, Newton's method
+  warm-started from the design in force; the same gains as
+  :func:`~previewctl.design_preview` on the estimate, and when the fast path
+  fails the checked route decides (with its assumption checks and errors). For an H-infinity
   design whose ``gamma`` is infeasible on the estimate, ``gamma_rule="margin"``
   (default) redesigns at the same margin over the estimate's minimal gamma
   as ``gamma`` has over the design model's; ``"keep"`` skips the redesign;
@@ -67,8 +85,10 @@ from typing import Any, Literal, get_args
 import numpy as np
 
 from .._validation import FloatArray, vector, window
+from ..augmentation import PreviewProblem, build_problem
 from ..design.controller import PreviewController
-from ..design.preview import _as_system, design_preview, minimal_gamma
+from ..design.preview import _as_system, _core, _fast_design, _rebuild, design_preview, minimal_gamma
+from ..design.solution import spectral_radius
 from ..errors import DesignError, InfeasibleGammaError
 from ..options import GammaRule, check_option
 from ..runtime import RuntimeBase
@@ -78,6 +98,7 @@ from .estimation import (
     Parametrization,
     RegularizedRLS,
     _check_forgetting,
+    f_test,
     lookahead_error,
 )
 
@@ -99,7 +120,9 @@ REDESIGN_CODES: dict[int, str] = {
     3: "skipped: the estimate does not predict the recent data better by the margin",
     4: "skipped: no design exists for the estimate (assumptions or Riccati checks failed)",
     5: "skipped: gamma is infeasible for the estimate (gamma_rule='keep' or no feasible level)",
-    6: "skipped: not enough data yet (fewer samples than the window)",
+    6: "skipped: not enough data yet (fewer samples than the window, or than the early check needs)",
+    7: "skipped: early check (window not full): no significant mismatch of the model in force (F-test)",
+    8: "skipped: early check (window not full): the gains in force stabilize the estimate",
 }
 
 
@@ -120,7 +143,7 @@ class SelfTuningController:
         ``None``: the unstructured ``[A B]`` is estimated.
     held_rows : tuple of int
         Rows of ``[A B]`` held at the design model (unstructured estimate).
-    forgetting, prior_weight, redesign_every, window, lookahead, margin, tolerance
+    forgetting, prior_weight, redesign_every, window, lookahead, margin, tolerance, early_check
         The estimator and the safeguards (:func:`design_self_tuning`).
     gamma_rule : {"margin", "keep"}
     gamma_margin : float or None
@@ -148,6 +171,7 @@ class SelfTuningController:
     tolerance: float
     gamma_rule: str
     gamma_margin: float | None
+    early_check: float | None = 0.01
 
     @property
     def m(self) -> int:
@@ -209,6 +233,7 @@ def design_self_tuning(
     margin: float = 0.25,
     tolerance: float = 1e-6,
     gamma_rule: GammaRule = "margin",
+    early_check: float | None = 0.01,
 ) -> SelfTuningController:
     """A self-tuning (certainty-equivalence) preview controller.
 
@@ -247,6 +272,14 @@ def design_self_tuning(
         the window's signal energy before any redesign.
     gamma_rule : {"margin", "keep"}
         What to do when ``gamma`` is infeasible for an estimate.
+    early_check : float in (0, 1) or None
+        Before the window is full, the checks run on the samples so far (from
+        ``lookahead + n + m + 1`` of them) with two more safeguards: an F-test
+        (:func:`~previewctl.adaptive.estimation.f_test`) of "the model in force
+        is the plant" must reject at this significance level, and the gains in
+        force must not stabilize the estimate (an early redesign restores
+        stability; a stable mismatch waits for the full window). ``None``: no
+        check before the window is full.
 
     Returns
     -------
@@ -285,6 +318,13 @@ def design_self_tuning(
     marg = _fraction("margin", margin)
     if isinstance(tolerance, bool) or not isinstance(tolerance, (int, float)) or not tolerance >= 0:
         raise ValueError(f"tolerance must be a non-negative number, got {tolerance!r}")
+    if early_check is not None:
+        real = isinstance(early_check, (int, float, np.floating)) and not isinstance(early_check, bool)
+        if not (real and 0.0 < float(early_check) < 1.0):
+            raise ValueError(
+                f"early_check must be a significance level in (0, 1) or None, got {early_check!r}"
+            )
+        early_check = float(early_check)
     rows = tuple(int(i) for i in np.atleast_1d(np.asarray(held_rows, dtype=int))) if len(held_rows) else ()
     if any(not 0 <= i < sysm.n for i in rows):
         raise ValueError(f"held_rows must be state indices in 0..{sysm.n - 1}, got {list(rows)}")
@@ -306,6 +346,7 @@ def design_self_tuning(
         Qx=Qx, preview_disturbance=preview_disturbance, method=method, model=model, held_rows=rows,
         forgetting=lam, prior_weight=float(prior_weight), redesign_every=every, window=win, lookahead=ahead,
         margin=marg, tolerance=float(tolerance), gamma_rule=gamma_rule, gamma_margin=g_margin,
+        early_check=early_check,
     )
 
 
@@ -365,11 +406,24 @@ class SelfTuningRuntime(RuntimeBase):
                 self._theta0, forgetting=design.forgetting,
                 prior=design.prior_weight * np.eye(sysm.n + sysm.m), held=design.held_rows,
             )
+            self._test_rows = [i for i in range(sysm.n) if i not in design.held_rows]
         else:
             th0 = np.where(design.model.theta0 != 0.0, design.model.theta0, 1.0)
             self._est = ParameterEstimator(
                 design.model, forgetting=design.forgetting, prior=design.prior_weight * np.diag(1.0 / th0**2)
             )
+            self._test_rows = list(range(sysm.n))
+        # the early check needs lookahead + (n + m) + 1 transitions: at least n + m + 2 starts for
+        # the multi-step test and more one-step residuals than parameters per state for the F-test
+        self._early_min = design.lookahead + sysm.n + sysm.m + 1
+        # the design model's problem, rebuilt for each estimate (the fast redesign path, and the core
+        # closed loop of the early check)
+        self._template: PreviewProblem = build_problem(
+            sysm, Q=design.Q, R=design.R, horizon=design.horizon, form=design.form,  # type: ignore[arg-type]
+            Qx=design.Qx, preview_disturbance=design.preview_disturbance,
+        )
+        self._fast = design.method == "structured"
+        self._zero_n = np.zeros(sysm.n)
         self.reset()
 
     def __repr__(self) -> str:
@@ -378,18 +432,25 @@ class SelfTuningRuntime(RuntimeBase):
     # -- state ------------------------------------------------------------------
     def reset(self) -> None:
         d = self.design
+        n, m = self.n, self.m
         self._est.reset()
+        # warm start of the next redesign's Riccati solve (the LQ core solution of the design in force;
+        # for H-infinity the core game solution, known after the first redesign)
+        self._warm: FloatArray | None = np.asarray(d.initial.P) if d.gamma is None else None
         self._set_controller(d.initial, self._theta0.copy(), d.gamma)
         W = d.window + 1
-        self._X = np.zeros((W, self.n))
-        self._U = np.zeros((W, self.m))
-        self._Ed = np.zeros((W, self.n))
+        # a ring of the last W transitions [x(k-1), u(k-1), E d(k-1)], stored twice so that the
+        # newest W rows are always the contiguous slice [pos, pos + W)
+        self._W = W
+        self._buf = np.zeros((2 * W, 2 * n + m))
+        self._pos = 0
         self._filled = 0
         self._k = 0
-        self._x_prev = np.zeros(self.n)
+        self._phi = np.zeros(n + m)
+        self._x_prev = np.zeros(n)
         self._r_prev = np.zeros(self.p)
         self._d_prev = np.zeros(self.l)
-        self._u_last = np.zeros(self.m)
+        self._u_last = np.zeros(m)
         self._esum = np.zeros(self.p)
         self._rec: dict[str, Any] = {}
         self._failed: tuple[FloatArray, int] | None = None
@@ -398,9 +459,16 @@ class SelfTuningRuntime(RuntimeBase):
 
     def _set_controller(self, ctrl: PreviewController, ab: FloatArray, gamma: float | None) -> None:
         self.controller = ctrl
-        self._A_f, self._B_f = ab[:, : self.n].copy(), ab[:, self.n :].copy()
+        n, p = self.n, self.p
+        self._AB_f = np.array(ab, dtype=float)
+        self._A_f, self._B_f = self._AB_f[:, :n], self._AB_f[:, n:]
         self._gamma_f = math.nan if gamma is None else float(gamma)
         self._gains = _gains_row(ctrl)
+        # the law as one product: [Kx, Ki, Kd[0..h]] (integral) or [Kx, Kd[0..h]] (plain), row-major
+        h1 = self.horizon + 1
+        kd = np.ascontiguousarray(np.asarray(ctrl.Kd).transpose(1, 0, 2).reshape(self.m, h1 * p))
+        self._Kd_flat = kd
+        self._K_law = np.hstack([ctrl.Kx, ctrl.Ki, kd]) if ctrl.Ki is not None else np.hstack([ctrl.Kx, kd])
         # what the gains were designed on: [A B], or theta for a parametrization
         est = self._est
         self._model_params = est.theta.copy() if isinstance(est, ParameterEstimator) else ab.copy()
@@ -423,22 +491,36 @@ class SelfTuningRuntime(RuntimeBase):
                     f"this controller previews the disturbance: pass d_window of shape ({h1}, {self.l})"
                 )
             dw = None if d_window is None else window("d_window", d_window, h1, self.l)
-        sysm = self.design.system
-        ed = sysm.E @ self._d_prev if self.l else np.zeros(self.n)
         code = 0
-        pred_err = np.zeros(self.n)
         if self._k > 0:
-            phi = np.concatenate([self._x_prev, self._u_last])
-            target = xv - ed
-            pred_err = target - (self._A_f @ self._x_prev + self._B_f @ self._u_last)
+            n = self.n
+            phi = self._phi
+            phi[:n] = self._x_prev
+            phi[n:] = self._u_last
+            if self.l:
+                ed = self.design.system.E @ self._d_prev
+                target = xv - ed
+            else:
+                ed, target = self._zero_n, xv
+            pred_err = target - self._AB_f @ phi
             self._est.update(phi, target)
-            self._push(self._x_prev, self._u_last, ed)
+            # push the transition into the ring (twice: rows pos and pos + W)
+            buf, pos, W = self._buf, self._pos, self._W
+            buf[pos, : phi.shape[0]] = phi
+            buf[pos, phi.shape[0] :] = ed
+            buf[pos + W] = buf[pos]
+            self._pos = pos + 1 if pos + 1 < W else 0
+            if self._filled < W:
+                self._filled += 1
             if self._k % self.design.redesign_every == 0:
                 code = self._consider(xv)
+        else:
+            pred_err = self._zero_n
         u = self._law(xv, yv, rw, dw)
-        est = self._est.theta.copy() if isinstance(self._est, ParameterEstimator) else self._est.estimate()
+        # the estimate is added by record() when asked for (the estimator does not change before the
+        # next step, so it is the same value; a user's loop that never records does not pay for it)
         self._rec = {
-            "estimate": est, "model_in_force": self._model_params, "gains": self._gains,
+            "model_in_force": self._model_params, "gains": self._gains,
             "gamma": self._gamma_f, "redesign": float(code), "prediction_error": pred_err,
         }
         self._x_prev = xv.copy()
@@ -450,60 +532,77 @@ class SelfTuningRuntime(RuntimeBase):
         return u
 
     def record(self) -> dict[str, Any]:
-        return dict(self._rec)
+        rec = self._rec
+        if rec and "estimate" not in rec:
+            est = self._est
+            rec["estimate"] = est.theta.copy() if isinstance(est, ParameterEstimator) else est.estimate()
+        return dict(rec)
 
     def _law(self, xv: FloatArray, yv: FloatArray, rw: FloatArray, dw: FloatArray | None) -> FloatArray:
         ctrl = self.controller
+        rflat = rw.ravel()
         if not self._integral:
-            u = ctrl.Kx @ xv + np.einsum("imp,ip->m", ctrl.Kd, rw)
+            u = self._K_law @ np.concatenate((xv, rflat))
             if ctrl.Kdist is not None and dw is not None:
                 u = u + np.einsum("iml,il->m", ctrl.Kdist, dw)
             return np.asarray(u, dtype=float)
-        assert ctrl.Ki is not None
+        p = self.p
         if self._k == 0:
             # u(-1) = sum_{i>=1} Kd[i] r(i-1) (+ Kdist): the positional law's value, no start bump
-            self._u_last = np.einsum("imp,ip->m", ctrl.Kd[1:], rw[:-1])
+            self._u_last = self._Kd_flat[:, p:] @ rflat[:-p]
             if ctrl.Kdist is not None and dw is not None:
                 self._u_last = self._u_last + np.einsum("iml,il->m", ctrl.Kdist[1:], dw[:-1])
         # du = Kx (x(k) - x(k-1)) + Ki e(k) + sum_i Kd[i] (r(k+i) - r(k+i-1)) (+ Kdist terms)
-        dr = rw - np.vstack([self._r_prev[None, :], rw[:-1]])
         e = yv - rw[0]
         self._esum = self._esum + e
-        du = ctrl.Kx @ (xv - self._x_prev) + ctrl.Ki @ e + np.einsum("imp,ip->m", ctrl.Kd, dr)
+        dr = rflat - np.concatenate((self._r_prev, rflat[:-p]))
+        du = self._K_law @ np.concatenate((xv - self._x_prev, e, dr))
         if ctrl.Kdist is not None and dw is not None:
             dd = dw - np.vstack([self._d_prev[None, :], dw[:-1]])
             du = du + np.einsum("iml,il->m", ctrl.Kdist, dd)
         return np.asarray(self._u_last + du, dtype=float)
 
     # -- learning and redesign ----------------------------------------------------------
-    def _push(self, x_prev: FloatArray, u_prev: FloatArray, ed: FloatArray) -> None:
-        # rows are x(k-W..k-1) and the inputs after them; the newest last
-        self._X[:-1] = self._X[1:]
-        self._U[:-1] = self._U[1:]
-        self._Ed[:-1] = self._Ed[1:]
-        self._X[-1], self._U[-1], self._Ed[-1] = x_prev, u_prev, ed
-        self._filled = min(self._filled + 1, self._X.shape[0])
-
     def _consider(self, x_now: FloatArray) -> int:
         d = self.design
         k = self._k
+        n, m = self.n, self.m
         if isinstance(self._est, ParameterEstimator):
             self._est.relinearize()
-        if self._filled < self._X.shape[0]:
-            return self._note(k, 6, f"{self._filled} of {self._X.shape[0]} samples")
-        X = np.vstack([self._X[1:], x_now[None, :]])  # x(k-W+1 .. k)
-        U, Ed = self._U[1:], self._Ed[1:]
-        Wd = Ed if self.l else None
+        W, pos, filled = self._W, self._pos, self._filled
+        early = filled < W
+        if early:
+            if d.early_check is None or filled < self._early_min:
+                return self._note(k, 6, f"{filled} of {W} samples")
+            rows = self._buf[pos + W - filled : pos + W]  # every transition so far, the oldest first
+        else:
+            rows = self._buf[pos + 1 : pos + W]  # the last `window` transitions
+        X = np.vstack([rows[:, :n], x_now[None, :]])  # the states they connect
+        U = rows[:, n : n + m]
+        Wd = rows[:, n + m :] if self.l else None
         scale = np.sqrt(np.mean(X * X, axis=0)) + 1e-12 * (1.0 + float(np.abs(X).max()))
         energy = float(np.sum((X / scale) ** 2)) * d.lookahead
         j_force = lookahead_error(self._A_f, self._B_f, X, U, Wd, d.lookahead, scale)
         if not j_force > d.tolerance * energy:
             return self._note(k, 2, f"error {j_force:.3g} <= {d.tolerance:g} x energy {energy:.3g}")
         ab = self._est.estimate()
-        A_c, B_c = ab[:, : self.n], ab[:, self.n :]
+        A_c, B_c = ab[:, :n], ab[:, n:]
         j_cand = lookahead_error(A_c, B_c, X, U, Wd, d.lookahead, scale)
         if not j_cand < (1.0 - d.margin) * j_force:
             return self._note(k, 3, f"estimate {j_cand:.3g} vs in force {j_force:.3g}")
+        detail = f"estimate {j_cand:.3g} vs in force {j_force:.3g}"
+        if early:
+            target = X[1:] - Wd if Wd is not None else X[1:]
+            pval = f_test(self._AB_f, rows[:, : n + m], target, self._test_rows)
+            assert d.early_check is not None
+            if not pval < d.early_check:
+                return self._note(k, 7, f"F-test p = {pval:.3g} >= {d.early_check:g} on {filled} samples")
+            # an early redesign is for restoring stability: the gains in force on the estimate
+            Phi, G = _core(d.form, A_c, B_c, d.system.C)
+            rho = spectral_radius(Phi + G @ np.asarray(self.controller.K_core))
+            if rho < 1.0:
+                return self._note(k, 8, f"the gains in force stabilize the estimate (radius {rho:.4g})")
+            detail += f"; early, on {filled} samples (F-test p = {pval:.3g}, radius in force {rho:.4g})"
         failed = self._failed
         if failed is not None and np.abs(ab - failed[0]).max() <= 1e-3 * float(np.abs(failed[0]).max()):
             # the same estimate as the last one no design exists for: do not redo the failing design
@@ -511,8 +610,16 @@ class SelfTuningRuntime(RuntimeBase):
         code = self._redesign(ab, A_c, B_c)
         if code in (4, 5):
             self._failed = (ab, code)
-        detail = f"estimate {j_cand:.3g} vs in force {j_force:.3g}" if code == 1 else self._why
-        return self._note(k, code, detail)
+        return self._note(k, code, detail if code == 1 else self._why)
+
+    def _design(self, cand: DiscreteSystem, gamma: float | None) -> PreviewController:
+        """The design on ``cand``: the fast path (:func:`~previewctl.design.preview._fast_design`, warm)."""
+        if not self._fast:
+            return self.design.redesign(cand, gamma)
+        ctrl, warm = _fast_design(_rebuild(self._template, cand), gamma, self._warm)
+        if warm is not None:
+            self._warm = warm
+        return ctrl
 
     def _redesign(self, ab: FloatArray, A_c: FloatArray, B_c: FloatArray) -> int:
         """Design on the estimate and put it in force (1), or say why not (4, 5; ``self._why``)."""
@@ -525,7 +632,7 @@ class SelfTuningRuntime(RuntimeBase):
             return 4
         gamma = d.gamma
         try:
-            ctrl = d.redesign(cand)
+            ctrl = self._design(cand, gamma)
         except InfeasibleGammaError as exc:
             if d.gamma_rule == "keep" or d.gamma_margin is None:
                 self._why = str(exc)
@@ -534,7 +641,7 @@ class SelfTuningRuntime(RuntimeBase):
                 form = d.form
                 gmin = minimal_gamma(cand, Q=d.Q, R=d.R, horizon=d.horizon, form=form, rtol=1e-4)  # type: ignore[arg-type]
                 gamma = d.gamma_margin * gmin
-                ctrl = d.redesign(cand, gamma)
+                ctrl = self._design(cand, gamma)
             except DesignError as exc2:
                 self._why = str(exc2)
                 return 5

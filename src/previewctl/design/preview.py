@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Any
 
+import numpy as np
+
 from .._limits import augmented_design_bytes, check_memory, structured_design_bytes
-from .._validation import check_gamma, check_horizon
-from ..assumptions import assumptions_of
+from .._validation import FloatArray, check_gamma, check_horizon
+from ..assumptions import AssumptionCheck, AssumptionReport, assumptions_of
 from ..augmentation import PreviewProblem, build_problem
 from ..errors import DesignError, InfeasibleGammaError
 from ..interop import as_system
@@ -167,6 +170,11 @@ def design_preview(
     check_option("method", method, Method)
     g = check_gamma(gamma)
     prob = _problem(system, Q, R, horizon, form, Qx, preview_disturbance)
+    return _checked_design(prob, g, method)
+
+
+def _checked_design(prob: PreviewProblem, g: float | None, method: Method) -> PreviewController:
+    """:func:`design_preview` on a built problem: the assumption checks, the solve, the errors."""
     # small dense work on one BLAS thread (previewctl.design.threads); the augmented route's
     # order grows with the horizon and keeps the default threads when it is large
     order = _order(prob) if method == "augmented" else prob.N0
@@ -180,6 +188,74 @@ def design_preview(
                 raise DesignError(f"the LQ preview design does not exist: {exc.reason}") from None
             raise _infeasible_gamma(prob, g, exc) from None
     return PreviewController.from_solution(prob, sol, gamma=g, method=method, assumptions=report)
+
+
+# -- the fast redesign path (a self-tuning controller's re-estimates) ----------------------------
+def _rebuild(template: PreviewProblem, system: DiscreteSystem) -> PreviewProblem:
+    """``template`` (built by :func:`build_problem`) for another ``(A, B)`` with the same ``C, D, E``.
+
+    Only the core ``Phi, G`` depend on ``(A, B)``; the weights, ``Psi`` (``C`` and
+    ``E``), ``Cz, Dz, Hs`` and ``L`` are the template's (the weights were validated
+    when it was built).
+    """
+    Phi, G = _core(template.form, system.A, system.B, system.C)
+    return dataclasses.replace(template, system=system, Phi=Phi, G=G)
+
+
+def _core(form: str, A: FloatArray, B: FloatArray, C: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """The core ``(Phi, G)`` of ``form`` for the plant ``(A, B, C)`` (as :func:`build_problem`)."""
+    if form == "plain":
+        return A.copy(), B.copy()
+    # Phi = [[I, C A], [0, A]], G = [C B; B]
+    n, p = A.shape[0], C.shape[0]
+    Phi = np.zeros((p + n, p + n))
+    Phi[:p, :p] = np.eye(p)
+    Phi[:p, p:] = C @ A
+    Phi[p:, p:] = A
+    return Phi, np.vstack([C @ B, B])
+
+
+def _certified_report(form: str, horizon: int) -> AssumptionReport:
+    """The report of a fast redesign: the assumptions as implied by the certified solution."""
+    why = "implied by the certified stabilizing solution (fast redesign: not tested separately)"
+    names = ["H1"] + (["no zero at z=1"] if form == "integral" else []) + ["H2"]
+    checks = [AssumptionCheck(name, True, why) for name in names]
+    checks.append(AssumptionCheck("H3", True, f"preview length h = {horizon} >= 0"))
+    return AssumptionReport(form, tuple(checks))
+
+
+def _fast_design(
+    prob: PreviewProblem, gamma: float | None, warm: FloatArray | None = None
+) -> tuple[PreviewController, FloatArray | None]:
+    """The structured design of ``prob`` for a redesign loop: ``(controller, warm start of the next)``.
+
+    What it skips against :func:`design_preview`: the validation of the public
+    inputs (``prob`` is a :func:`_rebuild` of a validated problem) and the
+    unit-free rank tests of :func:`~previewctl.assumptions.assumptions_of`, which
+    the existence certificate makes redundant when the design succeeds: a core
+    Riccati solution with a relative residual at ``RESIDUAL_TOL`` and a Schur-stable
+    closed loop is the stabilizing solution, which exists only if ``(Phi, G)`` is
+    stabilizable (H1, and no zero at z = 1 in the integral form) and the weighted
+    output sees every mode on the unit circle (H2). The H-infinity existence
+    conditions (``X_0`` stabilizing, ``W > 0``, the preview closed loop stable) are
+    checked exactly as in :func:`design_preview`. ``warm`` (the core solution of a
+    nearby problem: ``P_core`` for LQ, ``game_X`` for H-infinity) starts Newton's
+    method there (:func:`~previewctl.design.riccati.warm_dare`), the same solution
+    at a fraction of the cost. When anything fails, :func:`design_preview`'s own
+    route decides (assumption checks, augmented fallback, the same errors), so a
+    failure raises what :func:`design_preview` raises.
+    """
+    with small_blas(prob.N0):
+        try:
+            sol = structured_lq(prob, warm=warm) if gamma is None else structured_hinf(prob, gamma, warm=warm)
+        except Infeasible:
+            sol = None
+    if sol is None:
+        return _checked_design(prob, gamma, "structured"), None
+    ctrl = PreviewController.from_solution(
+        prob, sol, gamma=gamma, method="structured", assumptions=_certified_report(prob.form, prob.horizon)
+    )
+    return ctrl, (sol.P_core if gamma is None else sol.game_X)
 
 
 def _order(prob: PreviewProblem) -> int:

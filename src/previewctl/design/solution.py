@@ -76,6 +76,9 @@ class GainSolution:
     levels: int | None = None
     """Structured H-infinity only: the levels the recursion ran before the LQ limit
     took over (see :mod:`previewctl.design.convergence`); ``None`` when it ran all."""
+    game_X: FloatArray | None = None
+    """Structured H-infinity only: ``X_0``, the stabilizing solution of the core game
+    equation (the warm start of a nearby redesign)."""
 
     @property
     def K(self) -> FloatArray:

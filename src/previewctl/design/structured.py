@@ -89,7 +89,7 @@ from .convergence import (
     stein_sum,
     w_tail_bound,
 )
-from .riccati import RESIDUAL_TOL, RiccatiSolution, solve_dare
+from .riccati import RESIDUAL_TOL, RiccatiSolution, solve_dare, warm_dare
 from .solution import (
     DEFINITE_TOL,
     STABILITY_MARGIN,
@@ -104,10 +104,18 @@ __all__ = ["structured_hinf", "structured_lq"]
 _posv = lapack.dposv
 
 
-def structured_lq(prob: PreviewProblem) -> GainSolution:
-    """LQ preview gains from the plant-sized DARE and the recursion above."""
+def structured_lq(prob: PreviewProblem, *, warm: FloatArray | None = None) -> GainSolution:
+    """LQ preview gains from the plant-sized DARE and the recursion above.
+
+    ``warm``: a solution of a nearby core equation to start Newton's method
+    from (:func:`~previewctl.design.riccati.warm_dare`; the same solution, the
+    same checks, a fraction of the cost).
+    """
     Phi, G, Psi, Cz, Dz, Hs, L = prob.Phi, prob.G, prob.Psi, prob.Cz, prob.Dz, prob.Hs, prob.L
-    sol = solve_dare(Phi, G, Cz.T @ Cz, Dz.T @ Dz, Cz.T @ Dz)
+    if warm is None:
+        sol = solve_dare(Phi, G, Cz.T @ Cz, Dz.T @ Dz, Cz.T @ Dz)
+    else:
+        sol = warm_dare(Phi, G, Cz.T @ Cz, Dz.T @ Dz, Cz.T @ Dz, warm)
     if sol is None or sol.residual > RESIDUAL_TOL:
         raise Infeasible(
             "the LQ Riccati equation of the core has no stabilizing solution", "riccati"
@@ -155,15 +163,22 @@ def structured_lq(prob: PreviewProblem) -> GainSolution:
     )
 
 
-def core_game(prob: PreviewProblem, gamma: float) -> RiccatiSolution:
-    """Stabilizing solution of the plant-sized game equation; raises Infeasible."""
+def core_game(prob: PreviewProblem, gamma: float, warm: FloatArray | None = None) -> RiccatiSolution:
+    """Stabilizing solution of the plant-sized game equation; raises Infeasible.
+
+    ``warm``: the solution of a nearby game equation to start Newton's method from
+    (:func:`~previewctl.design.riccati.warm_dare`).
+    """
     Phi, G, Psi, Cz, Dz, Hs = prob.Phi, prob.G, prob.Psi, prob.Cz, prob.Dz, prob.Hs
     m, q = G.shape[1], Psi.shape[1]
     Bg = np.hstack([G, Psi])
     Dg = np.hstack([Dz, Hs])
     Rg = Dg.T @ Dg
     Rg[m:, m:] -= gamma**2 * np.eye(q)
-    sol = solve_dare(Phi, Bg, Cz.T @ Cz, Rg, Cz.T @ Dg)
+    if warm is None:
+        sol = solve_dare(Phi, Bg, Cz.T @ Cz, Rg, Cz.T @ Dg)
+    else:
+        sol = warm_dare(Phi, Bg, Cz.T @ Cz, Rg, Cz.T @ Dg, warm)
     if sol is None or sol.residual > RESIDUAL_TOL:
         raise Infeasible(
             "the game Riccati equation (8) has no stabilizing solution at this gamma", "riccati"
@@ -178,18 +193,24 @@ def core_game(prob: PreviewProblem, gamma: float) -> RiccatiSolution:
 
 
 def structured_hinf(
-    prob: PreviewProblem, gamma: float, *, gains: bool = True, converge: bool = True
+    prob: PreviewProblem,
+    gamma: float,
+    *,
+    gains: bool = True,
+    converge: bool = True,
+    warm: FloatArray | None = None,
 ) -> GainSolution:
     """H-infinity preview gains by the level recursion of the module docstring.
 
     With ``converge=True`` the recursion stops at the first level allowed by
     the test of :mod:`previewctl.design.convergence` and finishes with the LQ
     block recursion and a closed-form tail; ``converge=False`` runs all ``L``
-    levels (the reference of the tests).
+    levels (the reference of the tests). ``warm``: the core game solution ``X_0``
+    of a nearby problem (``GainSolution.game_X``), to start Newton's method from.
     """
     Phi, G, Psi, Hs, L = prob.Phi, prob.G, prob.Psi, prob.Hs, prob.L
     m, N0, q = G.shape[1], Phi.shape[0], Psi.shape[1]
-    sol0 = core_game(prob, gamma)
+    sol0 = core_game(prob, gamma, warm)
     X0 = sol0.X
     g2 = gamma**2
     if L == 0:
@@ -209,6 +230,7 @@ def structured_hinf(
             closed_loop_poles=np.linalg.eigvals(Ac),
             game_radius=sol0.radius,
             residual=sol0.residual,
+            game_X=X0,
         )
     lv = _Levels(prob, X0, g2, converge)
     if lv.limit is not None:
@@ -225,6 +247,7 @@ def structured_hinf(
                 game_radius=sol0.radius,
                 residual=sol0.residual,
                 levels=lv.stop,
+                game_X=X0,
             )
         # the shortened checks could not decide: run every level
         lv = _Levels(prob, X0, g2, converge=False)
@@ -442,4 +465,5 @@ def _assemble_full(
         closed_loop_poles=np.linalg.eigvals(Acs[L - 1]),
         game_radius=sol0.radius,
         residual=sol0.residual,
+        game_X=sol0.X,
     )
