@@ -13,6 +13,8 @@ from pathlib import Path
 import numpy as np
 import scipy
 
+from previewctl._atomic import write_text
+
 DOC = Path(__file__).resolve().parent.parent / "docs" / "benchmarks.md"
 
 HEADER = """# Benchmarks
@@ -54,12 +56,16 @@ def median_time(fn: Callable[[], object], *, repeat: int, budget: float = 5.0) -
 
 
 def write_section(name: str, body: str, doc: Path = DOC) -> Path:
-    """Replace (or append) the section ``name`` of ``doc`` with ``body``."""
+    """Replace (or append) the section ``name`` of ``doc`` with ``body``, atomically.
+
+    The new text is written to a temporary file beside ``doc`` and renamed onto it
+    (:func:`previewctl._atomic.write_text`), so an interrupted run leaves the previous
+    file whole (never a half-written one).
+    """
     start, end = f"<!-- bench:{name}:start -->", f"<!-- bench:{name}:end -->"
     text = doc.read_text() if doc.exists() else HEADER
     block = f"{start}\n{body.rstrip()}\n{end}"
     pattern = re.compile(re.escape(start) + ".*?" + re.escape(end), re.S)
     text = pattern.sub(lambda _: block, text) if pattern.search(text) else text.rstrip() + "\n\n" + block + "\n"
-    doc.parent.mkdir(parents=True, exist_ok=True)
-    doc.write_text(text)
+    write_text(doc, text)
     return doc
