@@ -9,6 +9,11 @@ design (APC with the tracking and the nominal error model, MRAC), on the servome
 process (medians of the per-step time over repeated runs of 2000 steps), so the ratio
 ``adaptive / fixed`` is what to read on a noisy machine. Target (issue 10): at most 3.
 
+The fixed runtime's own overhead (issue 14) is measured in the same rounds against two
+baselines written here: the hand-written numpy step of the same law
+(``s = s + (y - r[0]); u = Kx @ x + Ki @ s + Kd2 @ r.ravel()``, no checks), and, when numba
+is installed, the same loop compiled (``@njit``) and called once a sample from Python.
+
 Run: ``python benchmarks/bench_runtime_step.py`` (about half a minute; ``--quick`` for a
 smoke run that writes nothing). Writes its section of docs/benchmarks.md.
 """
@@ -62,6 +67,90 @@ def per_step(design: Any, steps: int) -> float:
     return (dt - (time.perf_counter() - t1)) / steps
 
 
+def _time_loop(step: Any, A: Any, B: Any, C: Any, r: Any, n: int, h1: int, steps: int) -> float:
+    x = np.zeros(n)
+    t0 = time.perf_counter()
+    for k in range(steps):
+        u = step(x, C @ x, r[k : k + h1])
+        x = A @ x + B @ u
+    dt = time.perf_counter() - t0
+    t1 = time.perf_counter()
+    for _ in range(steps):
+        x2 = A @ x + B @ u
+        C @ x2
+    return (dt - (time.perf_counter() - t1)) / steps
+
+
+def hand_step(design: Any) -> Any:
+    """The law of eq (2) written out in numpy for this design: no checks, no object."""
+    Kx = np.array(design.Kx)
+    m, h1, p = design.Kd.shape[1], design.Kd.shape[0], design.Kd.shape[2]
+    Kd2 = np.ascontiguousarray(np.transpose(design.Kd, (1, 0, 2)).reshape(m, h1 * p))
+    Ki = None if design.Ki is None else np.array(design.Ki)
+    s = np.zeros(p)
+
+    def step(x: Any, y: Any, rw: Any) -> Any:
+        nonlocal s
+        if Ki is None:
+            return Kx @ x + Kd2 @ rw.ravel()
+        s = s + (y - rw[0])
+        return Kx @ x + Ki @ s + Kd2 @ rw.ravel()
+
+    return step
+
+
+def compiled_step(design: Any) -> Any | None:
+    """The same law compiled with numba (``@njit``), called from Python; ``None`` without numba."""
+    try:
+        from numba import njit
+    except ImportError:
+        return None
+    Kx = np.array(design.Kx)
+    m, h1, p = design.Kd.shape[1], design.Kd.shape[0], design.Kd.shape[2]
+    Kd2 = np.ascontiguousarray(np.transpose(design.Kd, (1, 0, 2)).reshape(m, h1 * p))
+    Ki = np.zeros((m, p)) if design.Ki is None else np.array(design.Ki)
+    s = np.zeros(p)
+
+    @njit(cache=False)
+    def law(Kx: Any, Kd2: Any, Ki: Any, s: Any, x: Any, y: Any, rw: Any) -> Any:  # pragma: no cover
+        m, n = Kx.shape
+        p = rw.shape[1]
+        for j in range(p):
+            s[j] += y[j] - rw[0, j]
+        u = np.zeros(m)
+        for a in range(m):
+            acc = 0.0
+            for b in range(n):
+                acc += Kx[a, b] * x[b]
+            for j in range(p):
+                acc += Ki[a, j] * s[j]
+            for i in range(rw.shape[0]):
+                for j in range(p):
+                    acc += Kd2[a, i * p + j] * rw[i, j]
+            u[a] = acc
+        return u
+
+    def step(x: Any, y: Any, rw: Any) -> Any:
+        return law(Kx, Kd2, Ki, s, x, y, rw)
+
+    step(np.zeros(Kx.shape[1]), np.zeros(p), np.zeros((h1, p)))  # compile outside the timing
+    return step
+
+
+def overhead(design: Any, steps: int) -> dict[str, float]:
+    """Seconds per step: the fixed runtime, the hand-written numpy step and the compiled step."""
+    sysm = design.system
+    rt = runtime_for(design)
+    h1 = rt.horizon + 1
+    r = np.sign(np.sin(np.arange(steps + h1) * 2 * np.pi / 200))[:, None] * np.ones(sysm.p)
+    out = {"runtime": _time_loop(rt.step, sysm.A, sysm.B, sysm.C, r, sysm.n, h1, steps),
+           "numpy": _time_loop(hand_step(design), sysm.A, sysm.B, sysm.C, r, sysm.n, h1, steps)}
+    comp = compiled_step(design)
+    if comp is not None:
+        out["compiled"] = _time_loop(comp, sysm.A, sysm.B, sysm.C, r, sysm.n, h1, steps)
+    return out
+
+
 def cases() -> list[dict[str, Any]]:
     servo = pc.models.servomechanism()
     cart = cart_table()
@@ -72,7 +161,7 @@ def cases() -> list[dict[str, Any]]:
          "adaptive": pc.design_apc(servo, **sd, Gamma=0.01)},
         {"name": "servo, h = 7: APC nominal", "fixed": pc.design_preview(servo, **sd),
          "adaptive": pc.design_apc(servo, **sd, Gamma=0.01, reference="nominal")},
-        {"name": "servo: MRAC", "fixed": pc.design_preview(servo, Q=20, R=1, horizon=0),
+        {"name": "servo, h = 0: MRAC", "fixed": pc.design_preview(servo, Q=20, R=1, horizon=0),
          "adaptive": pc.design_mrac(servo, Q=20, R=1, Gamma=1.0)},
         {"name": "cart-table, h = 320: APC tracking", "fixed": pc.design_preview(cart, **cd),
          "adaptive": pc.design_apc(cart, **cd, Gamma=0.01)},
@@ -81,11 +170,22 @@ def cases() -> list[dict[str, Any]]:
 
 def measure(c: dict[str, Any], steps: int, repeat: int) -> dict[str, Any]:
     fixed, adaptive = [], []
-    for _ in range(repeat):  # alternate, so both see the same machine
+    over: dict[str, list[float]] = {}
+    for _ in range(repeat):  # alternate, so all see the same machine
         fixed.append(per_step(c["fixed"], steps))
         adaptive.append(per_step(c["adaptive"], steps))
+        for key, val in overhead(c["fixed"], steps).items():
+            over.setdefault(key, []).append(val)
     f, a = statistics.median(fixed), statistics.median(adaptive)
-    return {"name": c["name"], "fixed": f, "adaptive": a, "ratio": a / f}
+    o = {key: statistics.median(v) for key, v in over.items()}
+    return {"name": c["name"], "fixed": f, "adaptive": a, "ratio": a / f, **{f"o_{k}": v for k, v in o.items()}}
+
+
+def _overhead_row(r: dict[str, Any]) -> str:
+    comp = r.get("o_compiled")
+    ctext = f"{comp * 1e6:.2f} us | {r['o_runtime'] / comp:.2f}" if comp else "- | -"
+    return (f"| {r['name'].split(':')[0]} | {r['o_runtime'] * 1e6:.2f} us | {r['o_numpy'] * 1e6:.2f} us | "
+            f"{r['o_runtime'] / r['o_numpy']:.2f} | {ctext} |")
 
 
 def main() -> None:
@@ -99,6 +199,14 @@ def main() -> None:
         r = rows[-1]
         print(f"| {r['name']} | {r['fixed'] * 1e6:.1f} us | {r['adaptive'] * 1e6:.1f} us | {r['ratio']:.2f} |",
               flush=True)
+    over_rows = []
+    seen = set()
+    for r in rows:  # one row per fixed design (the servo's APC cases share theirs)
+        key = r["name"].split(":")[0]
+        if key not in seen:
+            seen.add(key)
+            over_rows.append(_overhead_row(r))
+    print("\n".join(over_rows))
     if args.quick:
         return
     worst = max(r["ratio"] for r in rows)
@@ -120,9 +228,34 @@ def main() -> None:
         "",
         f"Target of issue 10: at most {TARGET:g}x the fixed step: worst ratio {worst:.2f}, "
         f"**{'met' if worst <= TARGET else 'not met'}**. (Before this issue: 24 us on the servo and 89 us on "
-        "the cart-table, where a scalar Gamma was stored as a dense 325 x 325 matrix and scanned twice a step.)",
+        "the cart-table, where a scalar Gamma was stored as a dense 325 x 325 matrix and scanned twice a step.) "
+        "Since issue 14 the fixed step is about 3x faster (the next section), so this ratio reads against a "
+        "faster baseline than when the target was set.",
     ]
     print(f"written to {write_section('runtime-step', chr(10).join(lines))}")
+    worst_np = max(r["o_runtime"] / r["o_numpy"] for r in rows)
+    over = [
+        "## The fixed runtime's step against a hand-written numpy step and a compiled one",
+        "",
+        "`benchmarks/bench_runtime_step.py`, the same rounds as above: `PreviewRuntime.step(x, y, r_window)` "
+        "(float64 arrays of the right shapes, the fast path; other inputs go through the full checks) against "
+        "the same law written out in numpy in the script (`s = s + (y - r[0]); u = Kx @ x + Ki @ s + "
+        "Kd2 @ r.ravel()`, no checks) and the same loop compiled with numba and called from Python, each in a "
+        "Python loop around the design model, the plant's products subtracted, medians of 9 runs of 2000 steps. "
+        "The runtime validates its inputs (shape and dtype checks, the full conversion only for other inputs) "
+        "and computes `[u(k); s(k)] = M [x(k); r(k..k+h); s(k-1); y(k)]` as one matrix-vector product over a "
+        "preallocated vector.",
+        "",
+        f"Machine: {machine()}.",
+        "",
+        "| design | runtime step | numpy step | runtime / numpy | compiled step | runtime / compiled |",
+        "|---|---:|---:|---:|---:|---:|",
+        *over_rows,
+        "",
+        f"Issue 14 (a step was 5.5 us against 3.8 us by hand, 1.45x): worst runtime / numpy ratio now "
+        f"{worst_np:.2f}.",
+    ]
+    print(f"written to {write_section('runtime-step-overhead', chr(10).join(over))}")
 
 
 if __name__ == "__main__":

@@ -173,6 +173,70 @@ def test_disturbance_window_required_and_checked(with_dist: pc.PreviewController
         rt.step(x, y, rw, np.zeros((H + 1, 2)))
 
 
+# -- the step's fast path and its full checks ---------------------------------
+def test_long_horizon_positional_law_matches_eq2_by_hand(servo: pc.DiscreteSystem) -> None:
+    # h = 2100 takes the step's second route (the error sum updated before the product,
+    # PreviewRuntime._FOLD_MAX); the reference is eq (2) term by term, as above
+    from previewctl import runtime
+
+    h = 2100
+    ctrl = pc.design_preview(servo, Q=20, R=1, horizon=h)
+    rt = PreviewRuntime(ctrl)
+    assert not rt._fold and (rt.m + rt.p) * (rt.n + h + 3) > runtime._FOLD_MAX
+    rng = np.random.default_rng(7)
+    r = rng.standard_normal((10 + h, 1))
+    data = [(rng.standard_normal(4), rng.standard_normal(1), r[k : k + h + 1], None) for k in range(10)]
+    got = _run(rt, data)
+    np.testing.assert_allclose(got, _positional_by_hand(ctrl, data), rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["integral", "plain", "with_dist"])
+def test_other_array_types_give_the_float_arrays_result(name: str, request: pytest.FixtureRequest) -> None:
+    # lists, integers, float32 and strided views go through the full checks (converted to float64
+    # exactly: the data are small integers), so the result equals the float64 fast path bit for bit
+    ctrl = request.getfixturevalue(name)
+    l = 0 if ctrl.Kdist is None else 1
+    rng = np.random.default_rng(5)
+    x, y = rng.integers(-5, 5, 4), rng.integers(-5, 5, 1)
+    big = rng.integers(-5, 5, (2 * (H + 1), 3))
+    rw, dw = big[::2, :1], big[::2, 1:2]  # strided, not contiguous
+    as_float = (x.astype(float), y.astype(float), np.ascontiguousarray(rw, dtype=float),
+                np.ascontiguousarray(dw, dtype=float) if l else None)
+    expected = PreviewRuntime(ctrl).step(*as_float)
+    for conv in (lambda a: a.tolist(), lambda a: a, lambda a: a.astype(np.float32), lambda a: a.astype(float)):
+        rt = PreviewRuntime(ctrl)
+        got = rt.step(conv(x), conv(y), conv(rw), conv(dw) if l else None)
+        np.testing.assert_array_equal(got, expected)
+
+
+def test_returned_input_is_not_the_runtimes_memory(integral: pc.PreviewController) -> None:
+    # the step reuses its buffers: what it returns must be the caller's own array
+    data = _data(6, 6, 4, 1, 0)
+    ref = _run(PreviewRuntime(integral), data)
+    rt = PreviewRuntime(integral)
+    got = []
+    for x, y, rw, _ in data:
+        u = rt.step(x, y, rw)
+        got.append(u.copy())
+        u[...] = 1e9  # the caller scribbles on the result
+    np.testing.assert_array_equal(np.array(got), ref)
+    assert not np.shares_memory(rt.step(*data[0][:3]), rt._v)
+
+
+def test_non_numbers_are_refused_by_name(integral: pc.PreviewController) -> None:
+    rt = PreviewRuntime(integral)
+    x, y, rw = np.zeros(4), np.zeros(1), np.zeros((H + 1, 1))
+    with pytest.raises(ValueError, match=r"x must be a real vector, got NoneType None"):
+        rt.step(None, y, rw)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match=r"y must be a real vector, got str"):
+        rt.step(x, "1.0", rw)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match=r"r_window must be real, got complex entries"):
+        rt.step(x, y, rw + 1j)
+    with pytest.raises(ValueError, match=r"x must be a real vector, got booleans"):
+        rt.step(np.ones(4, dtype=bool), y, rw)
+    np.testing.assert_array_equal(rt.error_sum, np.zeros(1))  # a rejected step changes nothing
+
+
 # -- positional versus incremental -------------------------------------------
 @pytest.mark.parametrize("name", ["integral", "with_dist"])
 def test_incremental_with_positional_start_equals_positional(

@@ -46,7 +46,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from ._validation import FloatArray, vector, window
+from ._validation import FloatArray, real_array, vector, window
 from .design.controller import PreviewController
 from .options import Implementation, Initial, check_option
 
@@ -59,6 +59,10 @@ __all__ = [
     "runtime_for",
 ]
 
+_F8 = np.dtype(float)
+#: the largest product (rows x columns) of :class:`PreviewRuntime`'s step in which the error sum is
+#: updated too (its ``p`` extra rows then cost less than a separate update)
+_FOLD_MAX = 4096
 
 
 @runtime_checkable
@@ -195,7 +199,51 @@ class PreviewRuntime(RuntimeBase):
         self.p = int(ctrl.Kd.shape[2])
         self.l = 0 if ctrl.Kdist is None else int(ctrl.Kdist.shape[2])
         self.dt = float(ctrl.system.dt)
-        self._esum = np.zeros(self.p)
+        self._build_step()
+
+    def _build_step(self) -> None:
+        """The law as one matrix-vector product over a preallocated input vector.
+
+        ``v = [x(k); r(k..k+h); d(k..k+h); s; y(k)]`` (the windows row by row,
+        ``s`` and ``y`` in the integral form only). While it is small, the
+        error sum is updated inside the same product:
+        ``s(k) = s(k-1) + y(k) - r(k)`` and
+        ``u(k) = Kx x + (Kd[0] - Ki) r(k) + ... + Ki s(k-1) + Ki y(k)``, so
+        ``[u(k); s(k)] = M v`` with ``s = s(k-1)`` in ``v``. Past that size the
+        ``p`` extra rows would cost more than the update, which is then done
+        first and ``u(k) = M v`` with ``s = s(k)``.
+        """
+        ctrl, n, m, p, l, h1 = self.controller, self.n, self.m, self.p, self.l, self.horizon + 1
+        # Kd[i][:, j] multiplies r(k+i)_j, entry i*p + j of the flattened window
+        Kd = np.asarray(ctrl.Kd, dtype=float).transpose(1, 0, 2).reshape(m, h1 * p)
+        blocks = [np.asarray(ctrl.Kx, dtype=float), Kd]
+        if l:
+            blocks.append(np.asarray(ctrl.Kdist, dtype=float).transpose(1, 0, 2).reshape(m, h1 * l))
+        width = n + h1 * (p + l)  # x and the windows
+        integral = ctrl.Ki is not None
+        self._fold = integral and (m + p) * (width + 2 * p) <= _FOLD_MAX
+        if self._fold:
+            Ki = np.asarray(ctrl.Ki, dtype=float)
+            top = np.hstack([*blocks, Ki, Ki])
+            top[:, n : n + p] -= Ki  # -Ki r(k): the e(k) of s(k)
+            rows = np.zeros((p, width + 2 * p))
+            eye = np.eye(p)
+            rows[:, n : n + p] = -eye  # s(k) = -r(k) + s(k-1) + y(k)
+            rows[:, width : width + p] = eye
+            rows[:, width + p :] = eye
+            M = np.vstack([top, rows])
+        elif integral:
+            M = np.hstack([*blocks, np.asarray(ctrl.Ki, dtype=float)])
+        else:
+            M = np.hstack(blocks)
+        self._M = np.ascontiguousarray(M)
+        self._v = np.zeros(self._M.shape[1])
+        self._vx = self._v[:n]
+        self._vr = self._v[n : n + h1 * p].reshape(h1, p)
+        self._vd = self._v[n + h1 * p : width].reshape(h1, l)
+        self._esum = self._v[width : width + p] if integral else np.zeros(p)
+        self._vy = self._v[width + p : width + 2 * p]
+        self._shapes = ((n,), (p,), (h1, p), (h1, l))
 
     def __repr__(self) -> str:
         return f"PreviewRuntime({self.controller!r})"
@@ -206,7 +254,7 @@ class PreviewRuntime(RuntimeBase):
 
     def reset(self) -> None:
         """Zero the error sum: the controller is back before ``k = 0``."""
-        self._esum = np.zeros(self.p)
+        self._esum[...] = 0.0
 
     def kernel_data(self) -> PreviewController | RestStart | None:
         """The design: a linear plant under it runs in the vectorized kernel."""
@@ -215,17 +263,18 @@ class PreviewRuntime(RuntimeBase):
     def _inputs(
         self, x: Any, y: Any, r_window: Any, d_window: Any
     ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray | None]:
+        """The full checks (the slow path of :meth:`step`): real numbers of the right shapes, as floats."""
         h1 = self.horizon + 1
-        xv = vector("x", x, self.n)
-        yv = vector("y", y, self.p)
-        rw = window("r_window", r_window, h1, self.p)
+        xv = vector("x", real_array("x", x, "a real vector"), self.n)
+        yv = vector("y", real_array("y", y, "a real vector"), self.p)
+        rw = window("r_window", real_array("r_window", r_window, "a real array"), h1, self.p)
         if self.l == 0:
             return xv, yv, rw, None
         if d_window is None:
             raise ValueError(
                 f"this controller previews the disturbance: pass d_window of shape ({h1}, {self.l})"
             )
-        return xv, yv, rw, window("d_window", d_window, h1, self.l)
+        return xv, yv, rw, window("d_window", real_array("d_window", d_window, "a real array"), h1, self.l)
 
     def feedforward(self, r_window: FloatArray, d_window: FloatArray | None) -> FloatArray:
         """The preview terms ``sum_i Kd[i] r(k+i) + sum_i Kdist[i] d(k+i)``."""
@@ -260,14 +309,30 @@ class PreviewRuntime(RuntimeBase):
         -------
         ndarray, (m,)
         """
-        xv, yv, rw, dw = self._inputs(x, y, r_window, d_window)
-        ctrl = self.controller
-        u = ctrl.Kx @ xv + self.feedforward(rw, dw)
-        if ctrl.Ki is not None:
+        xs, ys, rs, ds = self._shapes
+        try:  # fast path: float64 arrays of the right shapes need no conversion
+            ok = (x.dtype is _F8 and y.dtype is _F8 and r_window.dtype is _F8
+                  and x.shape == xs and y.shape == ys and r_window.shape == rs)
+            if ok and self.l:
+                ok = d_window.dtype is _F8 and d_window.shape == ds  # type: ignore[union-attr]
+        except AttributeError:  # not an array (a list, a scalar, None): the full checks say what is wrong
+            ok = False
+        if not ok:
+            x, y, r_window, d_window = self._inputs(x, y, r_window, d_window)
+        self._vx[...] = x
+        self._vr[...] = r_window
+        if self.l:
+            self._vd[...] = d_window
+        if self._fold:
+            # [u(k); s(k)] = M [x; r; d; s(k-1); y]   (eq (2), s(k) = s(k-1) + e(k))
+            self._vy[...] = y
+            out = self._M.dot(self._v)
+            self._esum[...] = out[self.m :]
+            return out[: self.m]
+        if self.controller.Ki is not None:
             # s(k) = s(k-1) + e(k), the sum of eq (2) includes e(k)
-            self._esum = self._esum + (yv - rw[0])
-            u = u + ctrl.Ki @ self._esum
-        return np.asarray(u, dtype=float)
+            np.add(self._esum, np.subtract(y, r_window[0]), out=self._esum)
+        return self._M.dot(self._v)
 
 
 @dataclass(frozen=True)
