@@ -186,6 +186,34 @@ def test_divergence_is_flagged_per_member(size: int, ctrl: pc.PreviewController)
     assert int(res.diverged_at[0]) == -1
 
 
+def test_bound_close_to_the_signals_is_searched_exactly(ctrl: pc.PreviewController) -> None:
+    # the batch's quick test (sum over the run of |x(k)|^2 <= bound^2) is only sufficient: with the
+    # bound just above the largest state it fails for every member, and the exact per-sample search
+    # must find that none exceeds it (reference: simulate with the same bound, member by member)
+    plants = _servos(12, seed=8)
+    free = simulate_batch(plants, ctrl, _step(), divergence_bound=np.inf)
+    bound = 1.01 * float(np.abs(free.x).max())
+    res = simulate_batch(plants, ctrl, _step(), divergence_bound=bound)
+    assert float(np.sum(free.x[0] ** 2)) > bound**2  # the quick test alone would have flagged them
+    assert not res.diverged.any()
+    tight = 0.9 * bound  # below the largest state: some member crosses it
+    res_t = simulate_batch(plants, ctrl, _step(), divergence_bound=tight)
+    for i, plant in enumerate(plants):
+        ref = simulate(plant, ctrl, _step(), divergence_bound=tight, on_divergence="flag", fast=False)
+        assert int(res_t.diverged_at[i]) == (-1 if ref.diverged_at is None else ref.diverged_at)
+    assert res_t.diverged.any()
+
+
+def test_together_plain_form_without_exogenous_inputs() -> None:
+    # the one-loop route with nothing added to the state (plain form, no disturbances: c = 0)
+    servo = pc.models.servomechanism()
+    design = pc.design_preview(servo, Q=20, R=1, horizon=H, form="plain")
+    plants = _servos(12, seed=4)
+    res = simulate_batch(plants, design, _step())
+    for i in (0, 5, 11):
+        _assert_member_equals(res, i, simulate(plants[i], design, _step(), fast=False))
+
+
 def test_overflow_without_warnings() -> None:
     # bound = inf: only non-finite values count; x = 10^k overflows float64 at k = 309
     plants = PlantBatch(np.array([[[0.5]], [[10.0]]] * 6), [[1.0]], [[1.0]], dt=0.1)

@@ -195,9 +195,11 @@ def _one_by_one(
 def _divergence(X: FloatArray, U: FloatArray, Y: FloatArray, bound: float) -> tuple[FloatArray, list[str]]:
     """:func:`~.linear.first_bad` on time-major rows, searched only in the members that may be bad."""
     size = X.shape[2]
-    amax = np.maximum(X.max(axis=(0, 1)), -X.min(axis=(0, 1)))
-    # a sum that overflows only sends a good member to the exact search below
-    ok = (amax <= bound) & np.isfinite(U.sum(axis=(0, 1))) & np.isfinite(Y.sum(axis=(0, 1)))
+    # sum_k |x(k)|^2 <= bound^2 bounds every entry (one pass over X); NaN, inf and a sum that
+    # overflows, like a member close to the bound, only send it to the exact search below
+    sq = np.einsum("nib,nib->ib", X, X).sum(axis=0)
+    ok = np.isfinite(sq) & (sq <= bound * bound)
+    ok &= np.isfinite(U.sum(axis=(0, 1))) & np.isfinite(Y.sum(axis=(0, 1)))
     first, reasons = np.full(size, -1), [""] * size
     suspects = np.flatnonzero(~ok)
     if suspects.size:

@@ -10,7 +10,11 @@ arrays; :mod:`.batch` hands them out as member-major views.
 
 from __future__ import annotations
 
+import contextlib
+import importlib
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -22,6 +26,14 @@ __all__: list[str] = []
 #: one step of every member: out[i, b] = sum_j M[i, j, b] z[j, b] (measured faster than a
 #: product and a sum over j, and than a stacked matmul on (member, i, j))
 _STEP = "ijb,jb->ib"
+
+
+def _einsum() -> Callable[..., Any]:
+    """numpy's C einsum without its Python front end (a few microseconds a call), else ``np.einsum``."""
+    for where in ("numpy._core._multiarray_umath", "numpy.core.multiarray"):  # numpy 2, numpy 1
+        with contextlib.suppress(ImportError, AttributeError):
+            return importlib.import_module(where).c_einsum
+    return np.einsum  # pragma: no cover
 
 
 def time_major(a: FloatArray) -> FloatArray:
@@ -50,29 +62,50 @@ def _apply(M: FloatArray, V: FloatArray) -> FloatArray:
     return out
 
 
-def _folded(loop: Loop) -> tuple[FloatArray, FloatArray]:
-    """No saturation: ``z+ = A_cl z + B_z v(k) + c(k)``, then ``u = K_u z + v`` over all rows at once.
+def _folded(loop: Loop, C: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    r"""No saturation: ``z``, ``u`` and ``C x`` of every step from one product per step.
 
-    ``B_z v(k)`` is formed step by step: as one ``(N, nz, size)`` array it
-    would be fresh memory, which costs more to touch on the machines
-    measured than the product per step.
+    The rows ``R[k] = [v(k); z(k); u(k-1); C x(k-1)]`` hold the input beside
+    the state, so that a step is one elementwise product-and-sum over
+    ``(channel, member)`` slices,
+
+    .. math::
+
+        \begin{bmatrix} z(k+1) \\ u(k) \\ C x(k) \end{bmatrix} =
+        \begin{bmatrix} B_z & A_{cl} \\ I & K_u \\ 0 & [C\ 0] \end{bmatrix}
+        \begin{bmatrix} v(k) \\ z(k) \end{bmatrix} + \begin{bmatrix} c(k) \\ 0 \\ 0 \end{bmatrix},
+        \qquad A_{cl} = A_z + B_z K_u,
+
+    written straight into the next row (the outputs are made while the step's
+    data are in cache, not in passes over the whole run afterwards); ``c(k)``
+    is added only on the channels where it is not zero (the error sum's
+    ``-r(k)``). Returns time-major views ``(N, ., size)`` of ``z``, ``u``, ``C x``.
     """
     size, nz, m = loop.Bz.shape
     N = loop.v.shape[1]
-    # A_cl = Az + Bz Ku
-    At, Bt = time_major(loop.Az + loop.Bz @ loop.Ku), time_major(loop.Bz)
-    vt, ct = time_major(loop.v), time_major(loop.c)
-    Z = np.empty((N + 1, nz, size))
-    Z[0] = loop.z0.T
-    tb = np.empty((nz, size))
+    n, p = C.shape[2], C.shape[1]
+    Cb = np.broadcast_to(C, (size, p, n))
+    G = np.zeros((size, nz + m + p, m + nz))
+    G[:, :nz, :m] = loop.Bz
+    G[:, :nz, m:] = loop.Az + loop.Bz @ loop.Ku
+    G[:, nz : nz + m, :m] = np.eye(m)
+    G[:, nz : nz + m, m:] = loop.Ku
+    G[:, nz + m :, m : m + n] = Cb
+    Gt = time_major(G)
+    R = np.empty((N + 1, m + nz + m + p, size))
+    R[:N, :m] = time_major(loop.v)
+    R[0, m : m + nz] = loop.z0.T
+    ct = time_major(loop.c)
+    live = np.flatnonzero(np.any(ct != 0.0, axis=(0, 2)))
+    lo, hi = (int(live[0]), int(live[-1]) + 1) if live.size else (0, 0)
+    cs = np.ascontiguousarray(ct[:, lo:hi])
+    step = _einsum()
     for k in range(N):
-        nxt = Z[k + 1]
-        np.einsum(_STEP, At, Z[k], out=nxt)
-        for j in range(m):
-            np.multiply(Bt[:, j], vt[k, j], out=tb)
-            nxt += tb
-        nxt += ct[k]
-    return Z[:N], _apply(time_major(loop.Ku), Z[:N]) + vt
+        nxt = R[k + 1, m:]
+        step(_STEP, Gt, R[k, : m + nz], out=nxt)
+        if hi:
+            nxt[lo:hi] += cs[k]
+    return R[:N, m : m + nz], R[1:, m + nz : m + nz + m], R[1:, m + nz + m :]
 
 
 def _clipped(loop: Loop, lo: FloatArray, hi: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -100,9 +133,14 @@ def _clipped(loop: Loop, lo: FloatArray, hi: FloatArray) -> tuple[FloatArray, Fl
 
 def run(loop: Loop, mats: Mats, exo: Exo, lo: FloatArray, hi: FloatArray, clip: bool) -> Rows:
     """``u = sat(Ku z + v(k))``, ``z+ = Az z + Bz u + c(k)`` for all members, then the outputs."""
-    Z, U = _clipped(loop, lo, hi) if clip else _folded(loop)
-    X = Z[:, : mats.A.shape[1]]
-    Cx = _apply(time_major(mats.C), X)
+    n = mats.A.shape[1]
+    if clip:
+        Z, U = _clipped(loop, lo, hi)
+        X = Z[:, :n]
+        Cx = _apply(time_major(mats.C), X)
+    else:
+        Z, U, Cx = _folded(loop, mats.C)
+        X = Z[:, :n]
     ny = None if exo.noise_y is None else time_major(exo.noise_y)
     if not np.any(mats.D != 0.0):
         return Rows(X, U, Cx, Cx if ny is None else Cx + ny)
