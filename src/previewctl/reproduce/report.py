@@ -10,7 +10,7 @@ from typing import Any
 
 from .._atomic import open_atomic, staged_folder, write_text
 from .common import BenchmarkResult, MetricRow
-from .figures import response_figure
+from .figures import Canvases, response_figure
 
 __all__ = ["summary_table", "write_benchmark"]
 
@@ -110,6 +110,7 @@ def _write_files(result: BenchmarkResult, d: Path, notes: str) -> list[Path]:
 
 
 def _figures(result: BenchmarkResult, d: Path) -> list[Path]:
+    canvases = Canvases()  # the plants' figures of one layout share one figure, drawn again
     if result.name == "servo":
         runs = result.runs["linear"]
         return [response_figure(runs, [(0, "load angle theta_L", "rad")], d / "figure2.png",
@@ -119,10 +120,10 @@ def _figures(result: BenchmarkResult, d: Path) -> list[Path]:
         tag = "" if plant == "linear" else f"_{plant}"
         figs.append(response_figure(runs, [(0, "pitch theta", "rad"), (1, "yaw psi", "rad")],
                                     d / f"figure3a{tag}.png", input_label="control u [V]",
-                                    input_names=("dv_p", "dv_y"),
+                                    input_names=("dv_p", "dv_y"), canvases=canvases,
                                     title=f"Figure 3(a): 2DOF helicopter, {plant} plant (h = 10)"))
         figs.append(response_figure(runs, [(2, "pitch rate", "rad/s"), (3, "yaw rate", "rad/s")],
-                                    d / f"figure3b{tag}.png", signal="x", show_input=False,
+                                    d / f"figure3b{tag}.png", signal="x", show_input=False, canvases=canvases,
                                     title=f"Figure 3(b): 2DOF helicopter rates, {plant} plant"))
     return figs
 
