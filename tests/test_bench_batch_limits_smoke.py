@@ -28,3 +28,16 @@ def test_bench_batch_quick() -> None:
     for row in rows:
         diff = float(row.split("|")[9])
         assert diff < 1e-10, row
+
+
+def test_limits_quick() -> None:
+    out = _quick("limits.py", 300)
+    assert "peak (GEMM, 1 thread):" in out
+    rows = [line for line in out.splitlines() if line.startswith("| ")]
+    names = [row.split("|")[1].strip() for row in rows]
+    for start in ("LQ design", "H-infinity design", "fixed `simulate`", "`simulate_batch`", "adaptive `simulate`",
+                  "`PreviewRuntime.step`"):
+        assert any(name.startswith(start) for name in names), (start, names)
+    for row in rows:
+        # no path can beat the measured peak: x from peak >= 1 (a failed count or timing would show here)
+        assert float(row.split("|")[5]) >= 1.0, row
