@@ -223,6 +223,23 @@ def test_returned_input_is_not_the_runtimes_memory(integral: pc.PreviewControlle
     assert not np.shares_memory(rt.step(*data[0][:3]), rt._v)
 
 
+@pytest.mark.parametrize("how", ["pickle", "deepcopy", "copy"])
+def test_copied_runtime_continues_like_the_original(integral: pc.PreviewController, how: str) -> None:
+    # the step writes into views of one buffer: a copy must get its own buffer and views, and carry
+    # the error sum; reference: the original runtime run on without interruption
+    import copy
+    import pickle
+
+    data = _data(8, 20, 4, 1, 0)
+    ref = _run(PreviewRuntime(integral), data)
+    rt = PreviewRuntime(integral)
+    first = _run(rt, data[:10])
+    dup = {"pickle": lambda r: pickle.loads(pickle.dumps(r)), "deepcopy": copy.deepcopy, "copy": copy.copy}[how](rt)
+    rest = _run(dup, data[10:])
+    np.testing.assert_array_equal(np.vstack([first, rest]), ref)
+    np.testing.assert_array_equal(_run(rt, data[10:]), rest)  # the original is not disturbed by the copy
+
+
 def test_non_numbers_are_refused_by_name(integral: pc.PreviewController) -> None:
     rt = PreviewRuntime(integral)
     x, y, rw = np.zeros(4), np.zeros(1), np.zeros((H + 1, 1))

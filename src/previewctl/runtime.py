@@ -245,6 +245,21 @@ class PreviewRuntime(RuntimeBase):
         self._vy = self._v[width + p : width + 2 * p]
         self._shapes = ((n,), (p,), (h1, p), (h1, l))
 
+    #: the step's buffer and its views: rebuilt, not copied, by pickle and copy (a copied view would
+    #: no longer be a view of the copied buffer)
+    _BUFFERS = ("_M", "_v", "_vx", "_vr", "_vd", "_vy", "_fold", "_shapes")
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = {k: v for k, v in self.__dict__.items() if k not in self._BUFFERS}
+        state["_esum"] = self._esum.copy()
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        esum = state.pop("_esum")
+        self.__dict__.update(state)
+        self._build_step()
+        self._esum[...] = esum
+
     def __repr__(self) -> str:
         return f"PreviewRuntime({self.controller!r})"
 
