@@ -167,7 +167,10 @@ def main() -> None:
         f"it was 0.65, 1.51e7 against 2.33e7 plant-steps/s on the servo): worst ratio {worst:.2f}, "
         f"**{'met' if worst >= TARGET else 'not met'}**. The step of `simulate_batch` is one product "
         "over `[v(k); z(k)]` per sample (the input beside the state, the folded closed loop), the error "
-        "sum's reference added on its channel only, and its divergence test one pass over x.",
+        "sum's reference added on its channel only, and its divergence test one pass over x. The margin is "
+        "thin: over the runs made for issue 14 on this loaded machine the worst ratio ranged from 0.93 to "
+        "1.07 (the loop is at numpy's pace for an elementwise product per step; `simulate_batch` also "
+        "computes every member's closed-loop radius, about a tenth of its time).",
     ]
     print(f"written to {write_section('batch-vs-numpy', chr(10).join(lines))}")
 

@@ -168,7 +168,10 @@ def main() -> None:
         f"1000 x 1000 float64 GEMM) and **matvec** {mv:.3g} flop/s (an 8 x 8 matrix-vector product "
         "called from Python, the pace of one small product per Python step). *x from peak* is the peak "
         "rate over the achieved one: the gap left if the work were done at the hardware's pace; the "
-        "matvec column is the gap to the best a loop of small numpy products can do.",
+        "matvec column is the gap to the best a loop of one small numpy product per step can do (below 1: "
+        "the path is vectorized past that pace). The design rows are far from both: their work is "
+        "small (n = 4) and the time is fixed cost (checks, the DARE's refinement, object construction), "
+        "which is where the next gain is.",
         "",
         f"Machine: {machine()}.",
         "",
