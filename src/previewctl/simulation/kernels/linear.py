@@ -104,7 +104,16 @@ def preview_sum(gains: FloatArray, padded: FloatArray, steps: int, method: str =
     (``O(N log N)`` instead of ``O(N h)``, round-off of the order of the
     largest term: the walking generator at h = 3000).
     """
-    import scipy.signal as ssig  # deferred: scipy.signal is a slow import
+    if method == "direct":
+        # scipy.signal.correlate's direct 1-D route is numpy's, the same sums (bit for bit): without
+        # the import of scipy.signal (0.3 s, seconds on a loaded machine) for every first simulate
+        def corr(a: FloatArray, g: FloatArray) -> FloatArray:
+            return np.correlate(a, g, mode="valid")
+    else:
+        import scipy.signal as ssig  # deferred: scipy.signal is a slow import
+
+        def corr(a: FloatArray, g: FloatArray) -> FloatArray:
+            return ssig.correlate(a, g, mode="valid", method=method)
 
     m, q = gains.shape[1], gains.shape[2]
     out = np.zeros((steps, m))
@@ -112,7 +121,7 @@ def preview_sum(gains: FloatArray, padded: FloatArray, steps: int, method: str =
         for b in range(q):
             g = gains[:, a, b]
             if np.any(g != 0.0):
-                out[:, a] += ssig.correlate(padded[:, b], g, mode="valid", method=method)
+                out[:, a] += corr(padded[:, b], g)
     return out
 
 
