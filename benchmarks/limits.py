@@ -23,7 +23,7 @@ fixed ``simulate``          ``N (2 n_z^2 + 2 (h+1) m p + 2 p n)``, ``n_z = n + p
                             closed loop, the preview sum and the output
 ``simulate_batch``          ``S N (2 n^2 + 2 n m + 2 p n + 2 m n_z + 2 p)``: ``A x, B u, C x``,
                             the law and the error sum, per member and sample
-adaptive ``simulate``       ``N (2 n_z^2 + 6 m (n + (h+1) p + p))``: the plant and the law
+adaptive compiled kernel    ``N (2 n_z^2 + 6 m (n + (h+1) p + p))``: the plant and the law
                             with its gradient update (the regressor's norm, ``u``, the gains)
 ``PreviewRuntime.step``     ``2 m (n + (h+1) p + p)``: the law of eq (2) once
 ==========================  ===============================================================
@@ -49,6 +49,7 @@ from threadpoolctl import threadpool_limits
 import previewctl as pc
 from previewctl.runtime import PreviewRuntime
 from previewctl.simulation import PlantBatch, simulate_batch
+from previewctl.simulation.kernels.adaptive import simulate_adaptive_linear
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _report import machine, write_section
@@ -120,9 +121,15 @@ def paths(quick: bool) -> list[dict[str, Any]]:
                 "run": lambda: simulate_batch(plants, ctrl, rb)})
     apc = pc.design_apc(servo, **SERVO, horizon=h, gamma=GAMMA, Gamma=0.01)
     slow = pc.models.servomechanism(input_gain=-0.7)  # the mismatch of bench_adaptive: the gains move
-    out.append({"path": f"adaptive `simulate` (APC), servo h = {h}, {N} steps",
+    try:
+        import numba  # noqa: F401
+
+        backend = "numba"
+    except ImportError:  # pragma: no cover - the [fast] extra is not installed
+        backend = "numpy"
+    out.append({"path": f"adaptive kernel ({backend}, APC), servo h = {h}, {N} steps",
                 "flops": N * (2.0 * nz * nz + 6.0 * m * (n + (h + 1) * p + p)),
-                "run": lambda: pc.simulate(slow, apc, r)})
+                "run": lambda: simulate_adaptive_linear(slow, apc, r, backend=backend)})
     rt = PreviewRuntime(ctrl)
     x, y, rw = np.zeros(n), np.zeros(p), np.ones((h + 1, p))
     calls = 200 if quick else 20_000

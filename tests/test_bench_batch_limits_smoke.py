@@ -35,7 +35,7 @@ def test_limits_quick() -> None:
     assert "peak (GEMM, 1 thread):" in out
     rows = [line for line in out.splitlines() if line.startswith("| ")]
     names = [row.split("|")[1].strip() for row in rows]
-    for start in ("LQ design", "H-infinity design", "fixed `simulate`", "`simulate_batch`", "adaptive `simulate`",
+    for start in ("LQ design", "H-infinity design", "fixed `simulate`", "`simulate_batch`", "adaptive kernel",
                   "`PreviewRuntime.step`"):
         assert any(name.startswith(start) for name in names), (start, names)
     for row in rows:
