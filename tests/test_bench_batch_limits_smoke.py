@@ -1,0 +1,43 @@
+"""benchmarks/bench_batch.py and benchmarks/limits.py still run (smoke runs that write nothing; no timing asserted)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+BENCH = Path(__file__).resolve().parent.parent / "benchmarks"
+
+
+def _quick(script: str, timeout: float) -> str:
+    """Run ``script --quick``; check it succeeds and leaves docs/benchmarks.md as it was; its stdout."""
+    doc = BENCH.parent / "docs" / "benchmarks.md"
+    before = doc.read_bytes()
+    proc = subprocess.run([sys.executable, str(BENCH / script), "--quick"], capture_output=True, text=True,
+                          timeout=timeout)
+    assert proc.returncode == 0, proc.stderr
+    assert doc.read_bytes() == before  # --quick writes nothing
+    return proc.stdout
+
+
+def test_bench_batch_quick() -> None:
+    out = _quick("bench_batch.py", 300)
+    # both cases ran, and the baseline loop agreed with simulate_batch (diff column, round-off only)
+    rows = [line for line in out.splitlines() if line.startswith("| servo mismatch") or line.startswith("| cart")]
+    assert len(rows) == 2
+    for row in rows:
+        diff = float(row.split("|")[9])
+        assert diff < 1e-10, row
+
+
+def test_limits_quick() -> None:
+    out = _quick("limits.py", 300)
+    assert "peak (GEMM, 1 thread):" in out
+    rows = [line for line in out.splitlines() if line.startswith("| ")]
+    names = [row.split("|")[1].strip() for row in rows]
+    for start in ("LQ design", "H-infinity design", "fixed `simulate`", "`simulate_batch`", "adaptive kernel",
+                  "`PreviewRuntime.step`"):
+        assert any(name.startswith(start) for name in names), (start, names)
+    for row in rows:
+        # no path can beat the measured peak: x from peak >= 1 (a failed count or timing would show here)
+        assert float(row.split("|")[5]) >= 1.0, row
