@@ -419,7 +419,8 @@ def test_to_csv_round_trip(tmp_path: Path, servo: pc.DiscreteSystem, integral: p
     path = tmp_path / "run.csv"
     res.to_csv(path)
     header = path.read_text().splitlines()[0]
-    assert header == "t,x0,x1,x2,x3,y0,u0,r0,e0"
+    # the servo's channel names (pc.models.servomechanism carries them; an unnamed plant: x0, y0, ...)
+    assert header == "t,x_theta_M,x_theta_L,x_w_M,x_w_L,y_theta_L,u_u,r_theta_L,e_theta_L"
     back = np.loadtxt(path, delimiter=",", skiprows=1)
     np.testing.assert_array_equal(back, np.column_stack([res.t, res.x, res.y, res.u, res.r, res.e]))
 

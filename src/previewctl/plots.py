@@ -17,6 +17,12 @@ Where the figure comes from, as matplotlib users expect:
 
 Legends sit outside the axes, on the right, so they never cover data.
 
+The axes are labelled with the channel names and units the model carries
+(``DiscreteSystem(..., outputs=["theta_L"], units={"theta_L": "rad"})``;
+the built-in models have theirs), which :func:`~previewctl.simulate` passes
+to its result: ``theta_L [rad]`` rather than ``y``. ``output_labels`` and
+``input_labels`` override them.
+
 Time axes are in seconds (``k dt``). Outputs are drawn as lines (sampled
 continuous signals), control inputs as stairs (held over each sample, the
 zero-order hold the plant sees).
@@ -229,6 +235,24 @@ def _label(labels: Labels, symbol: str, channel: int, count: int, kind: str) -> 
     return labels[channel]
 
 
+def _run_labels(runs: dict[str, SimulationResult], key: str, given: Labels) -> Labels:
+    """``given``, or the first run's channel names with their units (``None`` when it has none)."""
+    if given is not None:
+        return given
+    first = next(iter(runs.values()))
+    labels = [first.label(key, c) for c in range(getattr(first, key).shape[1])]
+    return None if any(lbl is None for lbl in labels) else [str(lbl) for lbl in labels]
+
+
+def _design_names(designs: Any, attr: str, given: Labels) -> Labels:
+    """``given``, or the channel names of the first design's model (``None`` when it has none)."""
+    if given is not None:
+        return given
+    first = next(iter(designs.values())) if isinstance(designs, Mapping) and designs else designs
+    names = getattr(getattr(first, "system", None), attr, None)
+    return list(names) if names is not None else None
+
+
 def _colors(runs: Mapping[str, SimulationResult]) -> dict[str, str]:
     return {name: f"C{i % 10}" for i, name in enumerate(runs)}
 
@@ -367,7 +391,9 @@ def plot_response(
         Output channels to draw (all by default).
     output_labels : sequence of str, optional
         Axis label of every output channel with its unit, e.g.
-        ``["theta_L [rad]"]`` (default ``y`` or ``y0, y1, ...``).
+        ``["theta_L [rad]"]``. Default: the first run's output names with
+        their units (:meth:`~previewctl.SimulationResult.label`, from the
+        model's ``outputs=`` and ``units=``), else ``y`` or ``y0, y1, ...``.
     reference : bool
         Draw the reference (dashed black; a run whose reference differs from
         the first run's gets its own dashed line in its colour).
@@ -411,6 +437,7 @@ def plot_response(
     runs = _as_runs(results)
     chans = _channels("y", runs, channels)
     p = next(iter(runs.values())).y.shape[1]
+    output_labels = _run_labels(runs, "y", output_labels)
     spec = [("y", c, _label(output_labels, "y", c, p, "output")) for c in chans]
     return _panels(runs, spec, reference=reference, title=title, path=path, ax=ax, fig=fig)
 
@@ -434,7 +461,8 @@ def plot_control(
     results, channels, title, path, ax, fig
         As in :func:`plot_response`.
     input_labels : sequence of str, optional
-        Each input with its unit (default ``u`` or ``u0, u1, ...``).
+        Each input with its unit (default: the first run's input names and
+        units, else ``u`` or ``u0, u1, ...``).
     u_min, u_max : float or sequence of float, optional
         Saturation limits (a number or one per input, as
         :func:`~previewctl.simulate` takes them), drawn as dashed lines.
@@ -462,6 +490,7 @@ def plot_control(
     runs = _as_runs(results)
     chans = _channels("u", runs, channels)
     m = next(iter(runs.values())).u.shape[1]
+    input_labels = _run_labels(runs, "u", input_labels)
     spec = [("u", c, _label(input_labels, "u", c, m, "input")) for c in chans]
     return _panels(runs, spec, reference=False, title=title, path=path, ax=ax, fig=fig,
                    limits=(u_min, u_max))
@@ -496,6 +525,7 @@ def plot_error(
     runs = _as_runs(results)
     chans = _channels("e", runs, channels)
     p = next(iter(runs.values())).e.shape[1]
+    output_labels = _run_labels(runs, "y", output_labels)
     spec = [("e", c, _error_label(output_labels, c, p)) for c in chans]
     return _panels(runs, spec, reference=False, title=title, path=path, ax=ax, fig=fig)
 
@@ -535,6 +565,8 @@ def plot_overview(
     runs = _as_runs(results)
     first = next(iter(runs.values()))
     p, m = _channels("y", runs, None), _channels("u", runs, None)
+    output_labels = _run_labels(runs, "y", output_labels)
+    input_labels = _run_labels(runs, "u", input_labels)
     spec = [("y", c, _label(output_labels, "y", c, len(p), "output")) for c in p]
     spec += [("e", c, _error_label(output_labels, c, len(p))) for c in p]
     spec += [("u", c, _label(input_labels, "u", c, first.u.shape[1], "input")) for c in m]
@@ -586,7 +618,8 @@ def plot_gains(
         regressor (``x``, ``s``, ``r``, ``d``) has moved from its initial
         gains, one line per input: ``||K_j,block(k) - K_j,block(0)||``.
     input_labels : sequence of str, optional
-        Names of the inputs for those lines (default ``u0, u1, ...``).
+        Names of the inputs for those lines (default: the first run's input
+        names, else ``u0, u1, ...``).
     title : str, optional
     path : str or Path, optional
     ax, fig
@@ -609,6 +642,8 @@ def plot_gains(
             "controllers (a fixed design records nothing)"
         )
     v_key = lyapunov if lyapunov is not None and all(lyapunov in r.extra for r in runs.values()) else None
+    input_labels = input_labels if input_labels is not None else (
+        list(next(iter(runs.values())).input_names or ()) or None)
     fig, axes = _new_figure(len(runs) + int(v_key is not None), ax=ax, fig=fig, path=path)
     blocks = getattr(design, "blocks", None)
     for a, (name, res) in zip(axes, runs.items(), strict=False):
@@ -720,7 +755,8 @@ def plot_preview_gains(
         See :func:`preview_gains`; a dict overlays several (e.g. an APC's
         initial and adapted gains).
     output_labels, input_labels : sequence of str, optional
-        Channel names (default ``y0..``, ``u0..``).
+        Channel names (default: the first design's model's names, else
+        ``y0..``, ``u0..``).
     dt : float, optional
         The sampling time of an array of gains (a design carries its own);
         without one the axis is in samples.
@@ -739,6 +775,8 @@ def plot_preview_gains(
     ['theta -> dv_p', 'psi -> dv_p', 'theta -> dv_y', 'psi -> dv_y']
     >>> plt.close(fig)
     """
+    output_labels = _design_names(designs, "output_names", output_labels)
+    input_labels = _design_names(designs, "input_names", input_labels)
     items = designs.items() if isinstance(designs, Mapping) else [("", designs)]
     gains = {str(name): preview_gains(d) for name, d in items}
     shapes = {g.shape[1:] for g, _ in gains.values()}

@@ -10,7 +10,10 @@ signal ``d`` in R^l (Takaba 2003; the paper's eq (1)).
 
 from __future__ import annotations
 
+import re
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from types import MappingProxyType
 from typing import Any
 
 import numpy as np
@@ -21,7 +24,80 @@ from ._validation import FloatArray, as_matrix, check_shape, readonly
 from .errors import ShapeError
 from .options import Discretization, check_option
 
-__all__ = ["DiscreteSystem"]
+__all__ = ["DiscreteSystem", "axis_label"]
+
+#: the channel groups: keyword (python-control's ``states``, ``inputs``, ``outputs``, and the
+#: previewed disturbances), the size attribute and python-control's generic name prefix
+GROUPS: tuple[tuple[str, str, str], ...] = (
+    ("states", "n", "x"), ("inputs", "m", "u"), ("outputs", "p", "y"), ("disturbances", "l", "d"),
+)
+
+#: a name accepted for a group: a sequence of strings, or one string for a one-channel group
+Names = Sequence[str] | str | None
+
+
+def _check_names(key: str, value: Any, size: int) -> tuple[str, ...] | None:
+    """``value`` as a tuple of ``size`` distinct non-empty strings (``None`` stays ``None``)."""
+    if value is None:
+        return None
+    names = [value] if isinstance(value, str) else value
+    if not isinstance(names, Sequence) or isinstance(names, bytes):
+        raise TypeError(f"{key} must be a list of {size} strings (one name per channel), "
+                        f"got {type(value).__name__} {value!r}")
+    names = list(names)
+    bad = [v for v in names if not isinstance(v, str)]
+    if bad:
+        raise TypeError(f"{key} must be strings, got {type(bad[0]).__name__} {bad[0]!r} in {names!r}")
+    if len(names) != size:
+        raise ShapeError(f"{key} must have {size} names (one per channel), got {len(names)}: {names!r}")
+    blank = [i for i, v in enumerate(names) if not v.strip()]
+    if blank:
+        raise ValueError(f"{key}[{blank[0]}] is an empty name; every channel needs a non-empty name")
+    seen: dict[str, int] = {}
+    for i, v in enumerate(names):
+        if v in seen:
+            raise ValueError(f"{key} must be distinct: {v!r} is both {key}[{seen[v]}] and {key}[{i}]")
+        seen[v] = i
+    return tuple(names)
+
+
+def _generic(names: Sequence[str], prefixes: str) -> bool:
+    """All of ``names`` are python-control's generic ones (``u[0]``, ``y[1]``, ...): no real names."""
+    pattern = re.compile(rf"[{prefixes}]\[\d+\]")
+    return all(pattern.fullmatch(v) for v in names)
+
+
+def _labels(names: Mapping[str, Any], sizes: Mapping[str, int]) -> list[str]:
+    """Every channel label of the groups ``names`` (``None``: the generic ones) of ``sizes``."""
+    out: list[str] = []
+    for key, _, prefix in GROUPS:
+        given = names.get(key)
+        out += list([given] if isinstance(given, str) else given) if given is not None else [
+            f"{prefix}[{i}]" for i in range(sizes[key])]
+    return out
+
+
+def axis_label(name: str, unit: str | None) -> str:
+    """``"name [unit]"``, or ``name`` alone without a unit: the axis labels of the figures.
+
+    Parameters
+    ----------
+    name : str
+        The channel's name.
+    unit : str or None
+        Its unit (``""`` or ``None``: none).
+
+    Returns
+    -------
+    str
+
+    Examples
+    --------
+    >>> from previewctl.system import axis_label
+    >>> axis_label("theta_L", "rad"), axis_label("u", "")
+    ('theta_L [rad]', 'u')
+    """
+    return f"{name} [{unit}]" if unit else name
 
 
 def _matrices(A: Any, B: Any, C: Any, D: Any, E: Any) -> tuple[FloatArray, ...]:
@@ -89,8 +165,40 @@ class DiscreteSystem:
         means the plant has no disturbance input (``l = 0``).
     dt : float
         Sampling time in seconds.
+    states, inputs, outputs : sequence of str, optional
+        Channel names, as python-control's ``ct.ss(..., states=[...],
+        inputs=[...], outputs=[...])`` takes them: one distinct non-empty
+        string per state, control input and output (a single string for a
+        one-channel group). ``None`` (default): unnamed, read as
+        python-control's generic ``x[i]``, ``u[i]``, ``y[i]``.
+    disturbances : sequence of str, optional
+        Names of the previewed disturbances ``d`` (the columns of ``E``;
+        generic ``d[i]``).
+    units : mapping of str to str, optional
+        The unit of a channel, by its name: ``{"theta_L": "rad", "u": "V"}``.
+        A name has one unit in every group it appears in (a state ``theta``
+        that is also the output ``theta``); channels left out have none.
+        The keys must be channel labels (given names, or the generic ones of
+        an unnamed group). python-control models carry no units.
 
-    The matrices are stored as read-only float arrays; the object is frozen.
+    Attributes
+    ----------
+    A, B, C, D, E : ndarray
+        The matrices, read-only float arrays.
+    dt : float
+    state_names, input_names, output_names, disturbance_names : tuple of str or None
+        The names given (``None``: the group is unnamed).
+    units : mapping of str to str
+        Read-only; empty without units.
+
+    Notes
+    -----
+    The object is frozen. Equality and hashing are by identity (two
+    systems with equal matrices are distinct objects), so names and units
+    never change how a system compares; they are descriptive, carried to
+    python-control (:meth:`to_control`), to the results of
+    :func:`~previewctl.simulate` (CSV headers and figure labels) and through
+    :meth:`with_matrices`. The ``repr`` shows the names when there are any.
 
     Examples
     --------
@@ -98,6 +206,11 @@ class DiscreteSystem:
     >>> sys = pc.DiscreteSystem([[1.0, 0.1], [0.0, 1.0]], [0.005, 0.1], [1.0, 0.0], dt=0.1)
     >>> sys.n, sys.m, sys.p, sys.l
     (2, 1, 1, 0)
+    >>> cart = pc.DiscreteSystem([[1.0, 0.1], [0.0, 1.0]], [0.005, 0.1], [1.0, 0.0], dt=0.1,
+    ...                          states=["pos", "vel"], inputs=["force"], outputs=["pos"],
+    ...                          units={"pos": "m", "vel": "m/s", "force": "N"})
+    >>> cart.output_labels, cart.units["pos"]
+    (['pos'], 'm')
     """
 
     A: FloatArray
@@ -106,9 +219,16 @@ class DiscreteSystem:
     D: FloatArray
     E: FloatArray
     dt: float
+    state_names: tuple[str, ...] | None
+    input_names: tuple[str, ...] | None
+    output_names: tuple[str, ...] | None
+    disturbance_names: tuple[str, ...] | None
+    units: Mapping[str, str]
 
     def __init__(
-        self, A: Any, B: Any, C: Any, D: Any = None, E: Any = None, *, dt: float
+        self, A: Any, B: Any, C: Any, D: Any = None, E: Any = None, *, dt: float,
+        states: Names = None, inputs: Names = None, outputs: Names = None, disturbances: Names = None,
+        units: Mapping[str, str] | None = None,
     ) -> None:
         a, b, c, d, e = _matrices(A, B, C, D, E)
         object.__setattr__(self, "A", readonly(a))
@@ -117,6 +237,39 @@ class DiscreteSystem:
         object.__setattr__(self, "D", readonly(d))
         object.__setattr__(self, "E", readonly(e))
         object.__setattr__(self, "dt", _check_dt(dt))
+        given = {"states": states, "inputs": inputs, "outputs": outputs, "disturbances": disturbances}
+        sizes = {"n": a.shape[0], "m": b.shape[1], "p": c.shape[0], "l": e.shape[1]}
+        for key, size, _ in GROUPS:
+            attr = f"{key[:-1]}_names"
+            object.__setattr__(self, attr, _check_names(key, given[key], sizes[size]))
+        object.__setattr__(self, "units", MappingProxyType(self._check_units(units)))
+
+    def __getstate__(self) -> dict[str, Any]:  # pickling (Dask campaigns): the units as a plain dict
+        return {**self.__dict__, "units": dict(self.units)}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        for key, value in state.items():
+            if key in ("A", "B", "C", "D", "E"):
+                value = readonly(value)
+            object.__setattr__(self, key, MappingProxyType(dict(value)) if key == "units" else value)
+
+    def _check_units(self, units: Any) -> dict[str, str]:
+        if units is None:
+            return {}
+        if not isinstance(units, Mapping):
+            raise TypeError(f"units must be a mapping of channel name to unit, e.g. {{'y': 'm'}}, "
+                            f"got {type(units).__name__} {units!r}")
+        labels = [*self.state_labels, *self.input_labels, *self.output_labels, *self.disturbance_labels]
+        out: dict[str, str] = {}
+        for name, unit in units.items():
+            if name not in labels:
+                raise ValueError(f"units: {name!r} is not a channel of the system; the channels are "
+                                 + ", ".join(dict.fromkeys(labels)))
+            if not isinstance(unit, str):
+                raise TypeError(f"units[{name!r}] must be a string (e.g. 'rad'), got "
+                                f"{type(unit).__name__} {unit!r}")
+            out[name] = unit
+        return out
 
     # -- sizes -----------------------------------------------------------
     @property
@@ -139,13 +292,93 @@ class DiscreteSystem:
         """Number of (previewed) disturbance inputs, the columns of ``E``."""
         return int(self.E.shape[1])
 
+    # -- names -----------------------------------------------------------
+    @property
+    def state_labels(self) -> list[str]:
+        """The state names, or python-control's generic ``x[i]`` (its ``state_labels``)."""
+        return list(self.state_names) if self.state_names else [f"x[{i}]" for i in range(self.n)]
+
+    @property
+    def input_labels(self) -> list[str]:
+        """The control input names, or ``u[i]`` (python-control's ``input_labels``)."""
+        return list(self.input_names) if self.input_names else [f"u[{i}]" for i in range(self.m)]
+
+    @property
+    def output_labels(self) -> list[str]:
+        """The output names, or ``y[i]`` (python-control's ``output_labels``)."""
+        return list(self.output_names) if self.output_names else [f"y[{i}]" for i in range(self.p)]
+
+    @property
+    def disturbance_labels(self) -> list[str]:
+        """The names of the previewed disturbances, or ``d[i]``."""
+        return list(self.disturbance_names) if self.disturbance_names else [f"d[{i}]" for i in range(self.l)]
+
+    def names(self) -> dict[str, Any]:
+        """The names and units as keywords of the constructor (``states=``, ..., ``units=``).
+
+        Returns
+        -------
+        dict
+            ``{"states": ..., "inputs": ..., "outputs": ..., "disturbances": ..., "units": ...}``;
+            ``None`` for an unnamed group.
+        """
+        return {"states": self.state_names, "inputs": self.input_names, "outputs": self.output_names,
+                "disturbances": self.disturbance_names, "units": dict(self.units) or None}
+
+    def with_names(
+        self, *, states: Names = None, inputs: Names = None, outputs: Names = None,
+        disturbances: Names = None, units: Mapping[str, str] | None = None,
+    ) -> DiscreteSystem:
+        """A copy with the given names (and units) set; the groups not given keep theirs.
+
+        Parameters
+        ----------
+        states, inputs, outputs, disturbances : sequence of str, optional
+            As in the constructor.
+        units : mapping of str to str, optional
+            Merged over the current units.
+
+        Returns
+        -------
+        DiscreteSystem
+            The same matrices (shared, read-only) and ``dt``.
+
+        Raises
+        ------
+        ShapeError, TypeError, ValueError
+            As the constructor: a wrong number of names, a name that is not a
+            string, a repeated name, a unit for no channel.
+
+        Examples
+        --------
+        >>> import previewctl as pc
+        >>> servo = pc.models.servomechanism().with_names(inputs=["torque"], units={"torque": "N m"})
+        >>> servo.input_labels, servo.units["torque"], servo.units["theta_L"]
+        (['torque'], 'N m', 'rad')
+        """
+        kw = self.names()
+        for key, value in (("states", states), ("inputs", inputs), ("outputs", outputs),
+                           ("disturbances", disturbances)):
+            if value is not None:
+                kw[key] = value
+        # the units of names that are gone (a renamed group) go with them; the new ones are checked
+        keep = set(_labels(kw, {"states": self.n, "inputs": self.m, "outputs": self.p,
+                                "disturbances": self.l}))
+        kw["units"] = {k: v for k, v in (kw["units"] or {}).items() if k in keep} | dict(units or {})
+        return DiscreteSystem(self.A, self.B, self.C, self.D, self.E if self.l else None, dt=self.dt, **kw)
+
     def __repr__(self) -> str:
-        return f"DiscreteSystem(n={self.n}, m={self.m}, p={self.p}, l={self.l}, dt={self.dt:g})"
+        text = f"DiscreteSystem(n={self.n}, m={self.m}, p={self.p}, l={self.l}, dt={self.dt:g}"
+        for key, _, _ in GROUPS:
+            names = getattr(self, f"{key[:-1]}_names")
+            if names is not None:
+                text += f", {key}={list(names)!r}"
+        return text + ")"
 
     # -- constructors ----------------------------------------------------
     @classmethod
     def from_continuous(
-        cls, A: Any, B: Any, C: Any, D: Any = None, E: Any = None, *, dt: float
+        cls, A: Any, B: Any, C: Any, D: Any = None, E: Any = None, *, dt: float, **names: Any
     ) -> DiscreteSystem:
         """Discretize ``x' = A x + B u + E d`` with a zero-order hold.
 
@@ -157,7 +390,27 @@ class DiscreteSystem:
 
         computed exactly from the exponential of the block matrix
         ``[[A, B, E], [0, 0, 0]] T`` (Van Loan 1978). ``C`` and ``D`` are
-        unchanged.
+        unchanged. The sampled state is the continuous one at the sampling
+        instants, so the names keep their meaning.
+
+        Parameters
+        ----------
+        A, B, C, D, E : array_like
+            The continuous-time matrices, shaped as in the constructor.
+        dt : float
+            Sampling time in seconds.
+        **names
+            ``states``, ``inputs``, ``outputs``, ``disturbances``, ``units``,
+            as in the constructor.
+
+        Returns
+        -------
+        DiscreteSystem
+
+        Raises
+        ------
+        ShapeError
+            Inconsistent shapes, or a ``dt`` that is not a positive number.
 
         Examples
         --------
@@ -176,7 +429,7 @@ class DiscreteSystem:
         block[:n, n + m :] = e
         phi = sla.expm(block * t)
         ad, bd, ed = phi[:n, :n], phi[:n, n : n + m], phi[:n, n + m :]
-        return cls(ad, bd, c, d, ed if l else None, dt=t)
+        return cls(ad, bd, c, d, ed if l else None, dt=t, **names)
 
     @classmethod
     def from_control(
@@ -186,6 +439,11 @@ class DiscreteSystem:
         dt: float | None = None,
         disturbance_inputs: list[int] | tuple[int, ...] | None = None,
         method: Discretization = "zoh",
+        states: Names = None,
+        inputs: Names = None,
+        outputs: Names = None,
+        disturbances: Names = None,
+        units: Mapping[str, str] | None = None,
     ) -> DiscreteSystem:
         """Build from a python-control or scipy.signal LTI model.
 
@@ -217,6 +475,16 @@ class DiscreteSystem:
             inputs held by a DAC, :meth:`from_continuous`) or one of
             :func:`scipy.signal.cont2discrete`'s methods (``"tustin"`` is
             ``"bilinear"``); ignored for a discrete ``ss``.
+        states, inputs, outputs, disturbances : sequence of str, optional
+            Channel names, over those of ``ss``. By default a python-control
+            model's ``state_labels``, ``input_labels`` and ``output_labels``
+            are kept (its inputs split into ``inputs`` and ``disturbances``
+            by ``disturbance_inputs``); its generic names (``x[0]``,
+            ``u[0]``, ``y[0]``, ...) and a transfer function's states (the
+            realization is previewctl's) count as no names. scipy.signal
+            models have none.
+        units : mapping of str to str, optional
+            Units by channel name (see the class); an LTI model has none.
 
         Returns
         -------
@@ -228,6 +496,8 @@ class DiscreteSystem:
             ``ss`` is not an LTI model, a continuous one has no ``dt``, the
             ``dt`` disagrees with a discrete one's, or a disturbance input
             has a feedthrough.
+        ValueError, TypeError
+            Bad names or units (see the class).
 
         Examples
         --------
@@ -237,13 +507,19 @@ class DiscreteSystem:
         >>> sys = pc.DiscreteSystem.from_control(motor, dt=0.01)   # zero-order hold
         >>> sys.n, sys.m, sys.p, sys.dt
         (2, 1, 1, 0.01)
+        >>> named = ct.tf([1], [0.5, 1, 0], inputs="v", outputs="theta")
+        >>> pc.DiscreteSystem.from_control(named, dt=0.01, units={"theta": "rad", "v": "V"}).output_labels
+        ['theta']
         """
+        given = {"states": states, "inputs": inputs, "outputs": outputs, "disturbances": disturbances}
         if isinstance(ss, DiscreteSystem):
             if disturbance_inputs:
                 raise ShapeError("disturbance_inputs is for a python-control or scipy model; a "
                                  "DiscreteSystem already has its E (use with_matrices to change it)")
             if dt is not None and not np.isclose(float(dt), ss.dt):
                 raise ShapeError(f"dt={dt} disagrees with the DiscreteSystem's sampling time {ss.dt}")
+            if any(v is not None for v in given.values()) or units:
+                return ss.with_names(units=units, **given)
             return ss
         check_option("method", method, Discretization)
         data = lti_data(ss, dt=dt, method=method)
@@ -253,6 +529,9 @@ class DiscreteSystem:
         if any(i not in cols for i in dist):
             raise ShapeError(f"disturbance_inputs {dist} out of range for {b.shape[1]} inputs")
         ctrl_cols = [i for i in cols if i not in dist]
+        found = _foreign_names(ss, ctrl_cols, dist)
+        kw: dict[str, Any] = {k: v if v is not None else found[k] for k, v in given.items()}
+        kw["units"] = units
         bu, du = b[:, ctrl_cols], d[:, ctrl_cols]
         if dist and np.any(d[:, dist] != 0.0):
             raise ShapeError("disturbance inputs with a direct feedthrough (D columns) are not supported")
@@ -264,35 +543,79 @@ class DiscreteSystem:
                     f"({method!r}): DiscreteSystem.from_control(sys, dt=...)"
                 )
             if method == "zoh":
-                return cls.from_continuous(a, bu, c, du, e, dt=dt)
+                return cls.from_continuous(a, bu, c, du, e, dt=dt, **kw)
             t = _check_dt(dt)
             ad, bd, cd, dd = discretize(a, b, c, d, t, method)
             if dist and np.any(dd[:, dist] != 0.0):
                 raise ShapeError(f"method={method!r} gives the disturbance inputs a feedthrough; use 'zoh'")
-            return cls(ad, bd[:, ctrl_cols], cd, dd[:, ctrl_cols], bd[:, dist] if dist else None, dt=t)
+            return cls(ad, bd[:, ctrl_cols], cd, dd[:, ctrl_cols], bd[:, dist] if dist else None, dt=t,
+                       **kw)
         if data.dt is True:  # discrete, sampling time unspecified
             if dt is None:
                 raise ShapeError(f"the {data.kind} has an unspecified sampling time (dt=True); pass dt=")
-            return cls(a, bu, c, du, e, dt=dt)
+            return cls(a, bu, c, du, e, dt=dt, **kw)
         if dt is not None and not np.isclose(float(dt), float(data.dt)):
             raise ShapeError(f"dt={dt} disagrees with the {data.kind}'s sampling time {data.dt}")
-        return cls(a, bu, c, du, e, dt=float(data.dt))
+        return cls(a, bu, c, du, e, dt=float(data.dt), **kw)
 
     def to_control(self) -> Any:
-        """Return a discrete python-control ``StateSpace``.
+        """Return a discrete python-control ``StateSpace`` with this system's names.
 
-        Its inputs are ``u`` followed, when ``E`` is present, by ``d``
-        (named ``u[i]`` and ``d[i]``).
+        Its inputs are ``u`` followed, when ``E`` is present, by ``d``;
+        ``input_labels``, ``output_labels`` and ``state_labels`` are the names
+        (python-control's generic ``u[i]``, ``y[i]``, ``x[i]`` and ``d[i]``
+        for unnamed groups), so ``DiscreteSystem.from_control(ss,
+        disturbance_inputs=range(m, m + l))`` gives the names back. python-control
+        has no units: they stay here.
+
+        Returns
+        -------
+        control.StateSpace
+
+        Examples
+        --------
+        >>> import previewctl as pc
+        >>> ss = pc.models.servomechanism().to_control()
+        >>> ss.input_labels, ss.output_labels, ss.state_labels
+        (['u'], ['theta_L'], ['theta_M', 'theta_L', 'w_M', 'w_L'])
         """
         import control
 
         b = np.hstack([self.B, self.E])
         d = np.hstack([self.D, np.zeros((self.p, self.l))])
-        names = [f"u[{i}]" for i in range(self.m)] + [f"d[{i}]" for i in range(self.l)]
-        return control.ss(self.A, b, self.C, d, self.dt, inputs=names)
+        return control.ss(self.A, b, self.C, d, self.dt, inputs=self.input_labels + self.disturbance_labels,
+                          outputs=self.output_labels, states=self.state_labels)
 
     def with_matrices(self, **changes: Any) -> DiscreteSystem:
-        """A copy with some of ``A, B, C, D, E, dt`` replaced."""
+        """A copy with some of ``A, B, C, D, E, dt`` replaced.
+
+        The names and units of every group whose size is unchanged are kept
+        (a new ``A`` of another size drops the state names, with their units).
+
+        Parameters
+        ----------
+        **changes : array_like or float
+            New ``A``, ``B``, ``C``, ``D``, ``E`` or ``dt``.
+
+        Returns
+        -------
+        DiscreteSystem
+
+        Raises
+        ------
+        TypeError
+            A keyword that is not one of the matrices or ``dt``.
+        ShapeError
+            The new matrices do not fit together.
+
+        Examples
+        --------
+        >>> import previewctl as pc
+        >>> servo = pc.models.servomechanism()
+        >>> weaker = servo.with_matrices(B=0.7 * servo.B)
+        >>> weaker.output_labels, weaker.units["theta_L"]
+        (['theta_L'], 'rad')
+        """
         kw: dict[str, Any] = {k: getattr(self, k) for k in ("A", "B", "C", "D", "E")}
         if self.l == 0:
             kw["E"] = None
@@ -301,4 +624,33 @@ class DiscreteSystem:
         if unknown:
             raise TypeError(f"unknown matrices {sorted(unknown)}; expected A, B, C, D, E or dt")
         kw.update(changes)
-        return DiscreteSystem(kw["A"], kw["B"], kw["C"], kw["D"], kw["E"], dt=dt)
+        bare = DiscreteSystem(kw["A"], kw["B"], kw["C"], kw["D"], kw["E"], dt=dt)
+        names = self.names()
+        sizes = {"states": (self.n, bare.n), "inputs": (self.m, bare.m), "outputs": (self.p, bare.p),
+                 "disturbances": (self.l, bare.l)}
+        for key, (old, new) in sizes.items():
+            if old != new:
+                names[key] = None
+        keep = set(_labels(names, {k: new for k, (_, new) in sizes.items()}))
+        names["units"] = {k: v for k, v in (names["units"] or {}).items() if k in keep}
+        if not any(names.values()):
+            return bare
+        return DiscreteSystem(bare.A, bare.B, bare.C, bare.D, bare.E if bare.l else None, dt=bare.dt, **names)
+
+
+def _foreign_names(ss: Any, ctrl_cols: list[int], dist: list[int]) -> dict[str, tuple[str, ...] | None]:
+    """The channel names of a python-control model (``None`` for generic ones, and for scipy's)."""
+    out: dict[str, tuple[str, ...] | None] = dict.fromkeys(("states", "inputs", "outputs", "disturbances"))
+    ins, outs = getattr(ss, "input_labels", None), getattr(ss, "output_labels", None)
+    if ins is None or outs is None:  # scipy.signal: no names
+        return out
+    from ._lti import is_transfer_function
+
+    groups = {"inputs": ([ins[i] for i in ctrl_cols], "u"), "disturbances": ([ins[i] for i in dist], "ud"),
+              "outputs": (list(outs), "y")}
+    if not is_transfer_function(ss):  # a transfer function's states are previewctl's realization
+        groups["states"] = (list(getattr(ss, "state_labels", [])), "x")
+    for key, (names, prefixes) in groups.items():
+        if names and not _generic(names, prefixes):
+            out[key] = tuple(names)
+    return out

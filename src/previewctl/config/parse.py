@@ -14,6 +14,8 @@ every key; the examples in ``examples/`` show most of them.
     # A = [[...]]           # ... or matrices A, B, C (D, E optional), dt, continuous = true for ZOH
     # num = [1.0]           # ... or a SISO transfer function: num, den (or zeros, poles, gain), dt,
     # den = [0.5, 1.0, 0.0] #     continuous = true (sampled by discretization = "zoh", "tustin", ...)
+    # outputs = ["position"]  # optional channel names (also inputs, states) and their units:
+    # units = { position = "m" }  # the model carries them to the CSV headers and the figures
 
     [design]
     form = "integral"       # or "plain"
@@ -77,7 +79,7 @@ from ..options import (
     Variant,
 )
 from ..simulation import NoiseSpec, NonlinearPlant
-from ..system import DiscreteSystem
+from ..system import DiscreteSystem, axis_label
 from .checks import (
     ConfigError,
     Shape,
@@ -121,21 +123,12 @@ SIMULATION_TABLES: tuple[str, ...] = ("simulation", "disturbance", "noise", "sat
 MATRICES: tuple[str, ...] = ("A", "B", "C", "D", "E")
 #: a SISO transfer function: num/den (descending powers) or zeros/poles/gain
 TRANSFER: tuple[str, ...] = ("num", "den", "zeros", "poles", "gain")
-NAMES: tuple[str, ...] = ("outputs", "inputs")
+#: the channel names and units of a [system] table (DiscreteSystem's states=, inputs=, outputs=, units=)
+NAMES: tuple[str, ...] = ("outputs", "inputs", "states", "units")
 SERVO_KEYS: tuple[str, ...] = ("dt", "stiffness", "inertia_motor", "inertia_load", "input_gain")
 HELICOPTER_KEYS: tuple[str, ...] = (
     "variant", "dt", *(f.name for f in dataclasses.fields(HelicopterParameters)),
 )
-#: default channel names of the built-in models (the paper's symbols)
-MODEL_CHANNELS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
-    "servo": (("theta_L",), ("u",)),
-    "helicopter": (("theta", "psi"), ("dv_p", "dv_y")),
-}
-#: their units (docs/models.md); the servo's input is normalized (b = -1, J_M = 1), so it has none
-MODEL_UNITS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
-    "servo": (("rad",), ("",)),
-    "helicopter": (("rad", "rad"), ("V", "V")),
-}
 
 DESIGN_KEYS: tuple[str, ...] = ("form", "Q", "R", "horizon", "gamma", "margin", "method", "Qx",
                                 "preview_disturbance")
@@ -175,8 +168,13 @@ class SystemSpec:
         How a continuous transfer function is sampled (:class:`~previewctl.options.Discretization`).
     nonlinear : bool
         The helicopter's nonlinear equations of motion (``[plant]`` only).
-    outputs, inputs : tuple of str or None
-        Channel names for the metrics and the figures.
+    outputs, inputs, states : tuple of str or None
+        Channel names (``None``: the built-in model's, or none), given to the
+        model (:meth:`~previewctl.DiscreteSystem.with_names`): the metrics,
+        the CSV headers and the figures use them.
+    units : dict of str to str or None
+        Units by channel name (``units = { position = "m" }``), over the
+        built-in model's.
     """
 
     model: str | None
@@ -189,14 +187,29 @@ class SystemSpec:
     inputs: tuple[str, ...] | None = None
     transfer: dict[str, Any] = field(default_factory=dict)
     discretization: Discretization = "zoh"
+    states: tuple[str, ...] | None = None
+    units: dict[str, str] | None = None
 
     def build(self) -> DiscreteSystem | NonlinearPlant:
         """Build the plant: a built-in model, or a :class:`~previewctl.DiscreteSystem` of the matrices.
 
         :func:`~previewctl.models.servomechanism`, :func:`~previewctl.models.helicopter` (or
-        :func:`~previewctl.models.helicopter_nonlinear`) with the keywords; the library's
-        ``ValueError`` (a :class:`~previewctl.ShapeError`) propagates.
+        :func:`~previewctl.models.helicopter_nonlinear`) with the keywords, named by
+        ``outputs``, ``inputs``, ``states`` and ``units``; the library's ``ValueError`` (a
+        :class:`~previewctl.ShapeError`) propagates.
         """
+        return self.named(self.bare())
+
+    def named(self, model: DiscreteSystem | NonlinearPlant) -> DiscreteSystem | NonlinearPlant:
+        """``model`` with this table's names and units (a nonlinear plant has none)."""
+        given = (self.states, self.inputs, self.outputs, self.units)
+        if not isinstance(model, DiscreteSystem) or all(g is None for g in given):
+            return model
+        return model.with_names(states=self.states, inputs=self.inputs, outputs=self.outputs,
+                                units=self.units)
+
+    def bare(self) -> DiscreteSystem | NonlinearPlant:
+        """The model without the names of the table (a built-in model keeps its own)."""
         if self.model == "servo":
             return servomechanism(**self.parameters)
         if self.model == "helicopter":
@@ -323,13 +336,17 @@ def parse_system(name: str, raw: Any, *, plant: bool = False) -> SystemSpec:
     nonlinear = boolean(f"{name}.nonlinear", raw.get("nonlinear", False))
     if nonlinear and kind != "helicopter":
         raise ConfigError(f"{name}.nonlinear: only model = \"helicopter\" has nonlinear equations of motion")
-    outputs = strings(f"{name}.outputs", raw["outputs"]) if "outputs" in raw else None
-    inputs = strings(f"{name}.inputs", raw["inputs"]) if "inputs" in raw else None
+    names: dict[str, Any] = {key: strings(f"{name}.{key}", raw[key])
+                             for key in ("outputs", "inputs", "states") if key in raw}
+    if "units" in raw:
+        units = raw["units"]
+        if not isinstance(units, dict) or not all(isinstance(v, str) for v in units.values()):
+            raise expected(f"{name}.units", 'a table of channel name = "unit" (units = { y = "m" })', units)
+        names["units"] = dict(units)
     if kind not in ("matrices", "transfer"):
         skip = ("model", "nonlinear", *NAMES)
         params = {k: _model_parameter(name, k, v) for k, v in raw.items() if k not in skip}
-        return SystemSpec(model=kind, parameters=params, matrices={}, nonlinear=nonlinear, outputs=outputs,
-                          inputs=inputs)
+        return SystemSpec(model=kind, parameters=params, matrices={}, nonlinear=nonlinear, **names)
     dt = number(f"{name}.dt", required(name, raw, "dt", "the sampling time in seconds"), positive=True)
     continuous = boolean(f"{name}.continuous", raw.get("continuous", False))
     if kind == "transfer":
@@ -339,11 +356,10 @@ def parse_system(name: str, raw: Any, *, plant: bool = False) -> SystemSpec:
         method = cast(Discretization, choice(f"{name}.discretization", raw.get("discretization", "zoh"),
                                              Discretization))
         return SystemSpec(model=None, parameters={}, matrices={}, transfer=_transfer(name, raw), dt=dt,
-                          continuous=continuous, discretization=method, outputs=outputs, inputs=inputs)
+                          continuous=continuous, discretization=method, **names)
     return SystemSpec(
         model=None, parameters={}, matrices=_matrices(name, raw), dt=dt,
-        continuous=boolean(f"{name}.continuous", raw.get("continuous", False)), outputs=outputs,
-        inputs=inputs,
+        continuous=boolean(f"{name}.continuous", raw.get("continuous", False)), **names,
     )
 
 
@@ -358,13 +374,23 @@ def _plant_table(system: dict[str, Any], plant: Any) -> dict[str, Any]:
     return plant
 
 
-def _build(name: str, spec: SystemSpec) -> DiscreteSystem | NonlinearPlant:
+def _build(name: str, spec: SystemSpec, *, bare: bool = False) -> DiscreteSystem | NonlinearPlant:
     try:
-        return spec.build()
+        return spec.bare() if bare else spec.build()
     except DesignError:  # pragma: no cover - building designs nothing
         raise
     except ValueError as exc:
         raise ConfigError(f"{name}: {exc}") from None
+
+
+def _name(spec: SystemSpec, model: DiscreteSystem) -> DiscreteSystem:
+    """The design model with the [system] table's names (their sizes are checked by then)."""
+    try:
+        named = spec.named(model)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"system.{exc}") from None  # the message starts with the key
+    assert isinstance(named, DiscreteSystem)
+    return named
 
 
 # -- the design -----------------------------------------------------------------------
@@ -650,24 +676,25 @@ class Config:
     source: Path | None = None
 
     def labels(self) -> tuple[list[str], list[str]]:
-        """Axis labels of the outputs and inputs: the channel names, with the built-in model's units."""
-        units = MODEL_UNITS.get(self.system.model or "") if self.system.outputs is None else None
+        """Axis labels of the outputs and inputs: the channel names, with the model's units."""
+        model = self.model
 
-        def show(names: tuple[str, ...], us: tuple[str, ...] | None) -> list[str]:
-            return [f"{n} [{u}]" if us and u else n for n, u in zip(names, us or ("",) * len(names),
-                                                                    strict=True)]
-        return show(self.outputs, units[0] if units else None), show(self.inputs, units[1] if units else None)
+        def show(names: tuple[str, ...], own: list[str]) -> list[str]:
+            return [axis_label(n, model.units.get(label)) for n, label in zip(names, own, strict=True)]
+        return show(self.outputs, model.output_labels), show(self.inputs, model.input_labels)
 
 
 def _channel_names(spec: SystemSpec, sysm: DiscreteSystem) -> tuple[tuple[str, ...], tuple[str, ...]]:
-    default = MODEL_CHANNELS.get(spec.model or "", (tuple(f"y{i}" for i in range(sysm.p)),
-                                                    tuple(f"u{i}" for i in range(sysm.m))))
+    """The output and input names: the table's, the (built-in) model's, or ``y0..``, ``u0..``."""
     out = []
     for key, given, size, what in (("outputs", spec.outputs, sysm.p, "p"),
-                                   ("inputs", spec.inputs, sysm.m, "m")):
+                                   ("inputs", spec.inputs, sysm.m, "m"),
+                                   ("states", spec.states, sysm.n, "n")):
         if given is not None and len(given) != size:
             raise expected(f"system.{key}", f"{size} names ({what} = {size})", list(given))
-        out.append(given if given is not None else default[0 if key == "outputs" else 1])
+        own = getattr(sysm, f"{key[:-1]}_names")
+        default = tuple(f"{ {'outputs': 'y', 'inputs': 'u', 'states': 'x'}[key]}{i}" for i in range(size))
+        out.append(given if given is not None else own if own is not None else default)
     return out[0], out[1]
 
 
@@ -707,10 +734,11 @@ takes: form, Q, R, horizon, gamma, margin, method, Qx, preview_disturbance
         if name not in data:
             raise ConfigError(f"[{name}]: required table is missing")
     spec = parse_system("system", data["system"])
-    built = _build("system", spec)
+    built = _build("system", spec, bare=True)
     if not isinstance(built, DiscreteSystem):  # pragma: no cover - [system] takes no nonlinear key
         raise ConfigError("system: the design model must be linear")
     outputs, inputs = _channel_names(spec, built)
+    built = _name(spec, built)
     adaptive = parse_adaptive(data["adaptive"]) if "adaptive" in data else None
     mrac = adaptive is not None and adaptive.kind == "mrac"
     design = parse_design(data["design"], built, mrac=mrac)

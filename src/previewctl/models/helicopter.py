@@ -73,13 +73,40 @@ __all__ = [
     "helicopter_nonlinear",
 ]
 
+#: the helicopter's channel names and units (appendix A; the inputs are voltage deviations)
+CHANNELS: dict[str, Any] = {
+    "states": ("theta", "psi", "theta_dot", "psi_dot"),
+    "inputs": ("dv_p", "dv_y"),
+    "outputs": ("theta", "psi"),
+    "units": {"theta": "rad", "psi": "rad", "theta_dot": "rad/s", "psi_dot": "rad/s",
+              "dv_p": "V", "dv_y": "V"},
+}
+
 HELICOPTER_VARIANTS: tuple[str, ...] = choices(Variant)
 HELICOPTER_DISCRETIZATIONS: tuple[str, ...] = choices(HelicopterDiscretization)
 
 
 @dataclass(frozen=True)
 class HelicopterParameters:
-    """Table 4 of the paper (SI units)."""
+    """Table 4 of the paper (SI units).
+
+    Attributes
+    ----------
+    k_pp, k_yy : float
+        Thrust constants of the pitch and yaw motors times the arm 0.185 m, N/V.
+    k_yp, k_py : float
+        Cross torque constants (pitch voltage to yaw torque, yaw voltage to pitch torque), N m/V.
+    J_p, J_y : float
+        Pitch and yaw inertias, kg m^2 (``J_y = J_p + J_shaft``).
+    c_p, c_y : float
+        Viscous friction of pitch and yaw, kg m^2/s.
+    m : float
+        Mass, kg.
+    l, h, R_c : float
+        Moment arm of the motors, height and offset of the centre of mass, m.
+    g : float
+        Gravity, m/s^2.
+    """
 
     k_pp: float = 0.185 * 0.20962  # N/V
     k_yy: float = 0.185 * 0.050271  # N/V
@@ -132,7 +159,33 @@ HELICOPTER_PARAMETERS = HelicopterParameters()
 def helicopter_continuous(
     *, variant: Variant = "printed", params: HelicopterParameters = HELICOPTER_PARAMETERS
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The linear model of appendix A: ``x = [theta, psi, theta', psi']``, ``u = [dv_p, dv_y]``."""
+    """The linear model of appendix A: ``x = [theta, psi, theta', psi']``, ``u = [dv_p, dv_y]``.
+
+    Parameters
+    ----------
+    variant : str, optional
+        The reading of the input matrix (module docstring).
+    params : HelicopterParameters, optional
+        Table 4.
+
+    Returns
+    -------
+    (A, B, C) : tuple of ndarray, (4, 4), (4, 2), (2, 4)
+        The continuous-time matrices of ``x' = A x + B u``, ``y = C x``
+        (``y = [theta, psi]``).
+
+    Raises
+    ------
+    ValueError
+        An unknown ``variant``.
+
+    Examples
+    --------
+    >>> from previewctl.models import helicopter_continuous
+    >>> A, B, C = helicopter_continuous()
+    >>> A.shape, B.shape, C.tolist()
+    ((4, 4), (4, 2), [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0]])
+    """
     P = params
     A = np.array(
         [
@@ -175,6 +228,18 @@ def helicopter(
         the printed continuous matrices read as a discrete model with sample
         time ``dt`` (what ``ss(A, B, C, D, 0.5)`` does in MATLAB).
 
+    Returns
+    -------
+    DiscreteSystem
+        ``n = 4``, ``m = p = 2``, named ``states = [theta, psi, theta_dot,
+        psi_dot]`` (rad, rad/s), ``outputs = [theta, psi]``,
+        ``inputs = [dv_p, dv_y]`` (V).
+
+    Raises
+    ------
+    ValueError
+        An unknown ``variant`` or ``discretization``, or ``dt`` not positive.
+
     Examples
     --------
     >>> import previewctl as pc
@@ -188,11 +253,11 @@ def helicopter(
     check_option("discretization", discretization, HelicopterDiscretization)
     A, B, C = helicopter_continuous(variant=variant, params=params)
     if discretization == "zoh":
-        return DiscreteSystem.from_continuous(A, B, C, dt=dt)
+        return DiscreteSystem.from_continuous(A, B, C, dt=dt, **CHANNELS)
     T = DiscreteSystem(A, B, C, dt=dt).dt  # the one check of dt
     if discretization == "euler":
-        return DiscreteSystem(np.eye(4) + T * A, T * B, C, dt=T)
-    return DiscreteSystem(A, B, C, dt=T)
+        return DiscreteSystem(np.eye(4) + T * A, T * B, C, dt=T, **CHANNELS)
+    return DiscreteSystem(A, B, C, dt=T, **CHANNELS)
 
 
 def helicopter_nonlinear(
@@ -217,6 +282,29 @@ def helicopter_nonlinear(
     ``v = v_e + u``: the controller's ``u`` is the deviation from the equilibrium
     voltages, as in the linear model. Linearized at the equilibrium this plant is
     :func:`helicopter_continuous` of the same variant (tested).
+
+    Parameters
+    ----------
+    variant : str, optional
+        The input map (module docstring).
+    dt : float, optional
+        The sampling time of the controller that drives it, s.
+    params : HelicopterParameters, optional
+        Table 4.
+    **solver
+        Options of :class:`~previewctl.NonlinearPlant` (the ODE solver's).
+
+    Returns
+    -------
+    NonlinearPlant
+        State ``[theta, psi, theta', psi']``, input the voltage deviations
+        ``[dv_p, dv_y]``, output ``[theta, psi]``; :func:`~previewctl.simulate`
+        labels its runs with the design model's names.
+
+    Raises
+    ------
+    ValueError
+        An unknown ``variant``, or bad solver options.
     """
     P = params
     Bt = P.input_matrix(variant) * np.array([[P.J_p], [P.J_y]])  # torques per volt

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -10,10 +11,28 @@ from ..system import DiscreteSystem
 
 __all__ = ["SERVO_PAPER", "PaperDesign", "servomechanism"]
 
+#: the servo's channel names and units (the input is normalized by ``b = -1``, ``J_M = 1``: no unit)
+CHANNELS: dict[str, Any] = {
+    "states": ("theta_M", "theta_L", "w_M", "w_L"),
+    "inputs": ("u",),
+    "outputs": ("theta_L",),
+    "units": {"theta_M": "rad", "theta_L": "rad", "w_M": "rad/s", "w_L": "rad/s"},
+}
+
 
 @dataclass(frozen=True)
 class PaperDesign:
-    """Design parameters printed in the paper for a benchmark."""
+    """Design parameters printed in the paper for a benchmark.
+
+    Attributes
+    ----------
+    Q, R : float
+        The weights of the tracking error and of the control.
+    gamma : float
+        The H-infinity level of eq (7).
+    horizon : int
+        The preview length ``h``.
+    """
 
     Q: float
     R: float
@@ -48,6 +67,29 @@ def servomechanism(
     A and B of section 4.1 to their four decimals (checked in
     ``tests/test_models.py``); the keywords give mismatched plants.
 
+    Parameters
+    ----------
+    dt : float
+        Sampling time in s.
+    stiffness : float
+        The spring constant ``k``.
+    inertia_motor, inertia_load : float
+        ``J_M`` and ``J_L``.
+    input_gain : float
+        ``b``.
+
+    Returns
+    -------
+    DiscreteSystem
+        ``n = 4``, ``m = p = 1``; named ``states = [theta_M, theta_L, w_M,
+        w_L]`` (rad, rad/s), ``outputs = [theta_L]``, ``inputs = [u]`` (no
+        unit: the model is normalized).
+
+    Raises
+    ------
+    ShapeError
+        ``dt`` not a positive number.
+
     Examples
     --------
     >>> import previewctl as pc
@@ -66,4 +108,4 @@ def servomechanism(
     )
     B = np.array([[0.0], [0.0], [input_gain / jm], [0.0]])
     C = np.array([[0.0, 1.0, 0.0, 0.0]])
-    return DiscreteSystem.from_continuous(A, B, C, dt=dt)
+    return DiscreteSystem.from_continuous(A, B, C, dt=dt, **CHANNELS)

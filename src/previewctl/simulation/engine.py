@@ -15,7 +15,7 @@ from ..options import OnDivergence, Start, check_option
 from ..runtime import IncrementalPreviewRuntime, PreviewRuntime, RuntimeController, runtime_for
 from .kernels import fast_kernel, loop_radius, plain_loop
 from .plants import Dims, Plant, dims
-from .result import SimulationResult, divergence_error, instability_error, make_result
+from .result import SimulationResult, channel_names, divergence_error, instability_error, make_result
 from .signals import Exogenous, check_bound, prepare, resolve_bound
 
 __all__ = ["simulate"]
@@ -223,7 +223,7 @@ def simulate(
     kernel = fast_kernel(rt, plant, sig) if fast else None
     with np.errstate(over="ignore", invalid="ignore"):
         trace = plain_loop(plant, rt, sig, limit) if kernel is None else kernel(limit)
-    res = make_result(trace, sig, dm.dt, loop_radius(rt, plant))
+    res = make_result(trace, sig, dm.dt, loop_radius(rt, plant), channel_names(plant, controller))
     if on_divergence == "raise":
         if trace.diverged_at is not None:
             raise divergence_error(trace, res, dm.dt)

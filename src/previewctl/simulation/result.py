@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any
 
 import numpy as np
@@ -71,6 +73,14 @@ class SimulationResult:
         (a run too short to blow up is still unstable).
     reason : str
         Why the run diverged or is unstable (``""`` when neither).
+    state_names, input_names, output_names : tuple of str or None
+        The channel names of the run (:attr:`~previewctl.DiscreteSystem.output_names`, ...):
+        per group, the controller's design model's when it has them, else
+        the simulated plant's (a :class:`~previewctl.DiscreteSystem`);
+        ``None`` for an unnamed group. :meth:`columns` and the figures of
+        :mod:`previewctl.plots` use them.
+    units : mapping of str to str
+        The units of the channels by name, from the same model(s).
     """
 
     t: FloatArray
@@ -88,6 +98,18 @@ class SimulationResult:
     closed_loop_radius: float | None = None
     unstable: bool = False
     reason: str = ""
+    # set by simulate (make_result), not constructor arguments: a run is named by its models
+    state_names: tuple[str, ...] | None = field(default=None, init=False)
+    input_names: tuple[str, ...] | None = field(default=None, init=False)
+    output_names: tuple[str, ...] | None = field(default=None, init=False)
+    units: Mapping[str, str] = field(default_factory=dict, init=False)
+
+    def __getstate__(self) -> dict[str, Any]:  # pickling: the units as a plain dict
+        return {**self.__dict__, "units": dict(self.units)}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        for key, value in state.items():
+            object.__setattr__(self, key, MappingProxyType(dict(value)) if key == "units" else value)
 
     def __getattr__(self, name: str) -> Any:
         # only called for missing attributes: expose the controller's records
@@ -104,12 +126,33 @@ class SimulationResult:
         return int(self.t.shape[0])
 
     def columns(self, *, outputs: Any = None, inputs: Any = None) -> list[str]:
-        """CSV header: ``t, x0.., y0.., u0.., r0.., e0..``.
+        """CSV header: ``t, x0.., y0.., u0.., r0.., e0..``, or with the channel names.
 
-        With channel names (``outputs``, ``inputs``): ``t, x0.., y_<out>..,
-        u_<in>.., r_<out>.., e_<out>..``.
+        A named group's columns are ``<key>_<name>``: ``t, x_theta_M, ...,
+        y_theta_L, u_u, r_theta_L, e_theta_L`` for the servo (``r`` and ``e``
+        take the output names).
+
+        Parameters
+        ----------
+        outputs, inputs : sequence of str, optional
+            Names over the run's own (:attr:`output_names`, :attr:`input_names`).
+
+        Returns
+        -------
+        list of str
+
+        Raises
+        ------
+        ValueError
+            ``outputs`` or ``inputs`` without one name per channel.
         """
-        names = ["t"] + [f"x{i}" for i in range(self.x.shape[1])]
+        outputs = self.output_names if outputs is None else outputs
+        inputs = self.input_names if inputs is None else inputs
+        states = self.state_names
+        if states is not None and len(states) != self.x.shape[1]:
+            states = None
+        names = ["t"] + ([f"x{i}" for i in range(self.x.shape[1])] if states is None
+                         else [f"x_{g}" for g in states])
         labels = {"y": outputs, "u": inputs, "r": outputs, "e": outputs}
         for key in ("y", "u", "r", "e"):
             size, given = getattr(self, key).shape[1], labels[key]
@@ -119,10 +162,43 @@ class SimulationResult:
             names += [f"{key}{i}" for i in range(size)] if given is None else [f"{key}_{g}" for g in given]
         return names
 
+    def label(self, key: str, channel: int) -> str | None:
+        """The axis label of channel ``channel`` of ``key`` (``"y"``, ``"u"``, ``"x"``), or ``None`` unnamed.
+
+        ``"theta_L [rad]"``: the name with its unit (:func:`~previewctl.system.axis_label`).
+
+        Parameters
+        ----------
+        key : {"y", "e", "r", "u", "x"}
+            Outputs (``e`` and ``r`` are in the outputs' units), inputs or states.
+        channel : int
+
+        Returns
+        -------
+        str or None
+        """
+        group = {"y": self.output_names, "e": self.output_names, "r": self.output_names,
+                 "u": self.input_names, "x": self.state_names}[key]
+        if group is None or not 0 <= channel < len(group):
+            return None
+        unit = self.units.get(group[channel])
+        return f"{group[channel]} [{unit}]" if unit else group[channel]
+
     def to_csv(self, path: str | Path, *, outputs: Any = None, inputs: Any = None) -> None:
         """Write the columns of :meth:`columns` to ``path`` (comma separated, one header line).
 
         Read back with ``np.loadtxt(path, delimiter=",", skiprows=1)``.
+
+        Parameters
+        ----------
+        path : str or Path
+            Written atomically (a temporary name renamed when complete).
+        outputs, inputs : sequence of str, optional
+            As in :meth:`columns`.
+
+        Returns
+        -------
+        None
         """
         data = np.column_stack([self.t, self.x, self.y, self.u, self.r, self.e])
         header = ",".join(self.columns(outputs=outputs, inputs=inputs))
@@ -142,6 +218,10 @@ class SimulationResult:
             closed_loop_radius=self.closed_loop_radius,
             unstable=self.unstable,
             reason=self.reason,
+            state_names=self.state_names,
+            input_names=self.input_names,
+            output_names=self.output_names,
+            units=dict(self.units),
         )
         return out
 
@@ -159,14 +239,42 @@ class Trace:
     reason: str = ""
 
 
-def make_result(trace: Trace, sig: Signals, dt: float, radius: float | None = None) -> SimulationResult:
+def channel_names(plant: Any, controller: Any) -> dict[str, Any]:
+    """The names of a run (:class:`SimulationResult`'s ``state_names``, ... and ``units``).
+
+    Per group, the design model's (``controller.system``, or its runtime's
+    design's) when it is named and of the plant's size, else the plant's
+    (a named :class:`~previewctl.DiscreteSystem`).
+    """
+    from ..system import DiscreteSystem
+
+    design = getattr(controller, "system", None)
+    if design is None:
+        design = getattr(getattr(controller, "controller", None), "system", None)
+    models = [m for m in (design, plant) if isinstance(m, DiscreteSystem)]
+    out: dict[str, Any] = {"state_names": None, "input_names": None, "output_names": None}
+    units: dict[str, str] = {}
+    sizes = {"state_names": "n", "input_names": "m", "output_names": "p"}
+    for key, size in sizes.items():
+        for model in models:
+            names = getattr(model, key)
+            if names is not None and getattr(model, size) == getattr(plant, size, None):
+                out[key] = names
+                units |= {n: model.units[n] for n in names if n in model.units and n not in units}
+                break
+    return out | {"units": units}
+
+
+def make_result(
+    trace: Trace, sig: Signals, dt: float, radius: float | None = None, names: dict[str, Any] | None = None
+) -> SimulationResult:
     k = trace.x.shape[0]
     r = sig.r[:k]
     growing = radius is not None and radius > 1.0 + RADIUS_TOL
     reason = trace.reason if trace.diverged_at is not None else ""
     if radius is not None and growing and not reason:
         reason = radius_reason(radius)
-    return SimulationResult(
+    res = SimulationResult(
         t=readonly(np.arange(k) * dt),
         x=readonly(trace.x),
         y=readonly(trace.y),
@@ -183,6 +291,9 @@ def make_result(trace: Trace, sig: Signals, dt: float, radius: float | None = No
         unstable=trace.diverged_at is not None or growing,
         reason=reason,
     )
+    for key, value in (names or {}).items():
+        object.__setattr__(res, key, MappingProxyType(dict(value)) if key == "units" else value)
+    return res
 
 
 def radius_reason(radius: float) -> str:

@@ -37,6 +37,14 @@ from ..system import DiscreteSystem
 
 __all__ = ["GRAVITY", "cart_table", "check_height", "check_sampling"]
 
+#: the channel names and units of one axis
+CHANNELS: dict[str, Any] = {
+    "states": ("c", "c_dot", "c_ddot"),
+    "inputs": ("jerk",),
+    "outputs": ("zmp",),
+    "units": {"c": "m", "c_dot": "m/s", "c_ddot": "m/s^2", "jerk": "m/s^3", "zmp": "m"},
+}
+
 #: standard gravity in m/s^2 (the default ``g``)
 GRAVITY = 9.80665
 
@@ -84,6 +92,8 @@ def cart_table(*, zc: float, dt: float, g: float = GRAVITY) -> DiscreteSystem:
     DiscreteSystem
         State ``[c, c', c'']``, input the jerk ``c'''``, output the ZMP
         ``p = c - (zc/g) c''``; the matrices of the module docstring.
+        Named ``states = [c, c_dot, c_ddot]`` (m, m/s, m/s^2),
+        ``inputs = [jerk]`` (m/s^3), ``outputs = [zmp]`` (m).
 
     Raises
     ------
@@ -104,4 +114,4 @@ def cart_table(*, zc: float, dt: float, g: float = GRAVITY) -> DiscreteSystem:
     B = np.array([[T**3 / 6.0], [T * T / 2.0], [T]])
     # ZMP of the cart on the table: p = c - (zc / g) c''   (Kajita 2003)
     C = np.array([[1.0, 0.0, -z / gv]])
-    return DiscreteSystem(A, B, C, dt=T)
+    return DiscreteSystem(A, B, C, dt=T, **CHANNELS)
