@@ -87,7 +87,18 @@ _MAX_LOG2_SCALE = 250.0  # each index within 2^+-250 (1e+-75): the log2 sums sta
 
 @dataclass(frozen=True)
 class AssumptionCheck:
-    """One assumption: its name, whether it holds, and a readable detail."""
+    """One assumption: its name, whether it holds, and a readable detail.
+
+    Attributes
+    ----------
+    name : str
+        ``"H1"``, ``"H2"``, ``"H3"``, ``"no zero at z=1"``, ...
+    holds : bool
+    detail : str
+        What was checked (a rank, an eigenvalue).
+    remedy : str
+        What to change when it fails (``""`` when it holds).
+    """
 
     name: str
     holds: bool
@@ -97,7 +108,14 @@ class AssumptionCheck:
 
 @dataclass(frozen=True)
 class AssumptionReport:
-    """The result of :func:`check_assumptions`, one line per assumption."""
+    """The result of :func:`check_assumptions`, one line per assumption.
+
+    Attributes
+    ----------
+    form : str
+        The design form checked (``"integral"`` or ``"plain"``).
+    checks : tuple of AssumptionCheck
+    """
 
     form: str
     checks: tuple[AssumptionCheck, ...]
@@ -498,6 +516,38 @@ def check_assumptions(
     Qx: object = None,
 ) -> AssumptionReport:
     """Check H1-H3 (and, for the integral form, no zero at z = 1).
+
+    The assumptions of the paper's preview design (eq (1)-(6)): H1, ``(A, B)``
+    stabilizable; H2, the weighted output has no invariant zeros on the unit
+    circle (full column rank of the Rosenbrock matrix there); H3, a preview
+    length ``h >= 0``; and, for the integral form (the error system of
+    Katayama et al. 1985), no transmission zero at ``z = 1``.
+
+    Parameters
+    ----------
+    system : DiscreteSystem
+        The design model, eq (1) (a python-control or scipy.signal model:
+        convert it first, ``DiscreteSystem.from_control(G)``).
+    Q, R : float or array_like
+        The weights of :func:`~previewctl.design_preview`.
+    horizon : int
+        The preview length ``h``.
+    form : {"integral", "plain"}
+        The design form whose assumptions are checked.
+    Qx : float or array_like (n, n), optional
+        Extra state weight, as in :func:`~previewctl.design_preview`.
+
+    Returns
+    -------
+    AssumptionReport
+        ``report.ok`` when every assumption holds; ``report.failed`` the
+        others, each with a remedy. A problem that cannot even be set up
+        (e.g. the form's requirements) is one failed check named ``"form"``.
+
+    Raises
+    ------
+    ValueError
+        A negative ``horizon``.
 
     Examples
     --------

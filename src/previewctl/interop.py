@@ -62,8 +62,15 @@ def as_system(system: Any, *, what: str = "system") -> DiscreteSystem:
 
     Parameters
     ----------
-    system : DiscreteSystem, control.StateSpace, control.TransferFunction, scipy.signal.dlti
-        The model.
+    system : DiscreteSystem or discrete-time LTI model
+        The model: a :class:`~previewctl.DiscreteSystem`, or a discrete-time
+        python-control ``StateSpace`` or ``TransferFunction`` or scipy.signal
+        ``dlti`` (``StateSpace``, ``TransferFunction``, ``ZerosPolesGain``)
+        with a numeric ``dt``, converted by
+        :meth:`~previewctl.DiscreteSystem.from_control` (names kept;
+        :func:`~previewctl.interop.as_system`). A continuous-time model, or
+        one with ``dt=True``, raises :class:`~previewctl.ShapeError`: sample it
+        first, ``DiscreteSystem.from_control(G, dt=...)``.
     what : str
         Its name in the error messages.
 
@@ -269,6 +276,11 @@ def controller_system(
     -------
     control.StateSpace
         States: the error sum ``s`` (integral form), then the delay lines.
+
+    Raises
+    ------
+    ValueError
+        Gains of inconsistent shapes.
 
     Examples
     --------

@@ -763,6 +763,16 @@ def plot_preview_gains(
     title, path, ax, fig
         As in :func:`plot_response`; ``ax`` needs ``m p`` axes.
 
+    Returns
+    -------
+    matplotlib.figure.Figure
+
+    Raises
+    ------
+    ValueError
+        Designs of different sizes, labels that do not fit, an MRAC design
+        (no preview gains) or ``ax`` with the wrong number of axes.
+
     Examples
     --------
     >>> import matplotlib.pyplot as plt

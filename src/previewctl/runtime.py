@@ -412,6 +412,18 @@ def runtime_for(
     initial : {"positional", "zero"}
         ``u(-1)`` of the incremental implementation.
 
+    Returns
+    -------
+    RuntimeController
+        A fresh runtime (reset, ready for ``k = 0``), or ``controller`` itself.
+
+    Raises
+    ------
+    TypeError
+        ``controller`` is none of these.
+    ValueError
+        An unknown ``implementation`` or ``initial``.
+
     Examples
     --------
     >>> import previewctl as pc

@@ -72,8 +72,15 @@ def design_mrac(
 
     Parameters
     ----------
-    system : DiscreteSystem or control.StateSpace
-        The design model.
+    system : DiscreteSystem or discrete-time LTI model
+        The design model, eq (1): a :class:`~previewctl.DiscreteSystem`, or a discrete-time
+        python-control ``StateSpace`` or ``TransferFunction`` or scipy.signal
+        ``dlti`` (``StateSpace``, ``TransferFunction``, ``ZerosPolesGain``)
+        with a numeric ``dt``, converted by
+        :meth:`~previewctl.DiscreteSystem.from_control` (names kept;
+        :func:`~previewctl.interop.as_system`). A continuous-time model, or
+        one with ``dt=True``, raises :class:`~previewctl.ShapeError`: sample it
+        first, ``DiscreteSystem.from_control(G, dt=...)``.
     Q, R : float or array_like
         Weights of the nominal design: ``Kx*`` is the LQ state feedback for
         the state weight ``C'QC + Qx`` and the control weight ``R``; ``Kr*``
@@ -92,6 +99,20 @@ def design_mrac(
         ``Q`` (default I) and ``L`` (default 0) of eq (13).
     step, projection, sigma, dead_zone
         See :class:`~previewctl.adaptive.laws.AdaptationLaw`.
+
+    Returns
+    -------
+    AdaptiveController
+        ``preview is None``; its runs record ``gains`` (``(N, m, n + p)``).
+
+    Raises
+    ------
+    DesignError
+        The nominal LQ design does not exist, or the reference model is not
+        Schur stable.
+    ValueError
+        Bad adaptation settings or a reference model of the wrong size,
+        naming the argument.
 
     Examples
     --------
@@ -233,6 +254,50 @@ def design_apc(
     ideal gains may lie far from ``K0``. A number sets the radius ``M``
     itself (in the ``Gamma^+`` norm, so it scales with ``sqrt(Gamma)``);
     ``None`` disables the projection.
+
+    Parameters
+    ----------
+    system : DiscreteSystem or discrete-time LTI model
+        The design model, eq (1): a :class:`~previewctl.DiscreteSystem`, or a discrete-time
+        python-control ``StateSpace`` or ``TransferFunction`` or scipy.signal
+        ``dlti`` (``StateSpace``, ``TransferFunction``, ``ZerosPolesGain``)
+        with a numeric ``dt``, converted by
+        :meth:`~previewctl.DiscreteSystem.from_control` (names kept;
+        :func:`~previewctl.interop.as_system`). A continuous-time model, or
+        one with ``dt=True``, raises :class:`~previewctl.ShapeError`: sample it
+        first, ``DiscreteSystem.from_control(G, dt=...)``.
+    Q, R, horizon, gamma, form, Qx, preview_disturbance, method
+        The preview design, as in :func:`~previewctl.design_preview`
+        (``gamma``: LQ when ``None``, else the H-infinity level of eq (7)).
+    Gamma : float or array_like
+        Adaptation gain (eq (15)): a scalar, or a matrix of the regressor's
+        size or of the adapted block's; ``0`` gives the fixed preview
+        controller.
+    law : {"normalized", "paper"}
+        The update law (:mod:`previewctl.adaptive.laws`).
+    adapt : {"preview", "all"}
+        Adapt the preview gains only, or every gain.
+    lyapunov_Q, L : array_like, optional
+        ``Q`` (default I) and ``L`` (default 0) of the Lyapunov equation (13).
+    step, sigma, dead_zone
+        See :class:`~previewctl.adaptive.laws.AdaptationLaw`.
+    projection, projection_fraction
+        The projection of the adapted gains, above.
+
+    Returns
+    -------
+    AdaptiveController
+        Simulated by :func:`~previewctl.simulate`; its runs record ``gains``
+        (``res.gains``, ``(N, m, nz)``).
+
+    Raises
+    ------
+    DesignError
+        The preview design does not exist (an assumption fails, or an
+        infeasible ``gamma``: :class:`~previewctl.InfeasibleGammaError`).
+    ValueError
+        Bad adaptation settings (a ``Gamma`` of the wrong size or not
+        positive semi-definite, an unknown option), naming the argument.
 
     Examples
     --------

@@ -219,8 +219,16 @@ def design_self_tuning(
 
     Parameters
     ----------
-    system : DiscreteSystem or control.StateSpace
-        The design model: the first design and the estimator's prior.
+    system : DiscreteSystem or discrete-time LTI model
+        The design model, eq (1), the first design and the estimator's
+        prior: a :class:`~previewctl.DiscreteSystem`, or a discrete-time
+        python-control ``StateSpace`` or ``TransferFunction`` or scipy.signal
+        ``dlti`` (``StateSpace``, ``TransferFunction``, ``ZerosPolesGain``)
+        with a numeric ``dt``, converted by
+        :meth:`~previewctl.DiscreteSystem.from_control` (names kept;
+        :func:`~previewctl.interop.as_system`). A continuous-time model, or
+        one with ``dt=True``, raises :class:`~previewctl.ShapeError`: sample it
+        first, ``DiscreteSystem.from_control(G, dt=...)``.
     Q, R, horizon, gamma, form, Qx, preview_disturbance, method
         As in :func:`~previewctl.design_preview`; every redesign uses them.
     model : Parametrization, optional
@@ -551,6 +559,24 @@ class SelfTuningRuntime(RuntimeBase):
 
 
 def redesign_log(res: Any) -> list[tuple[int, str]]:
-    """``(k, reason)`` of every redesign check along a run (``res.redesign`` decoded)."""
+    """``(k, reason)`` of every redesign check along a run (``res.redesign`` decoded).
+
+    Parameters
+    ----------
+    res : SimulationResult
+        A run of a :func:`~previewctl.design_self_tuning` controller (it
+        records ``redesign``, one code per sample).
+
+    Returns
+    -------
+    list of (int, str)
+        The samples ``k`` where a redesign was checked, each with its
+        outcome (:data:`REDESIGN_CODES`: a redesign, or why none was made).
+
+    Raises
+    ------
+    AttributeError
+        ``res`` has no ``redesign`` record (not a self-tuning run).
+    """
     codes = np.asarray(res.redesign, dtype=int)
     return [(int(k), REDESIGN_CODES[int(codes[k])]) for k in np.flatnonzero(codes)]

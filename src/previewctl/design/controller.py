@@ -177,6 +177,28 @@ class PreviewController:
         previewed reference ``r(k+h)`` to ``[y; u; e]``, ``.loop`` the loop
         broken at the plant input for ``control.margin``/``control.bode``.
 
+        Parameters
+        ----------
+        plant : DiscreteSystem or discrete-time LTI model, optional
+            The plant the loop is closed around (default: the design model):
+            a :class:`~previewctl.DiscreteSystem`, or a discrete-time
+            python-control ``StateSpace`` or ``TransferFunction`` or scipy.signal
+            ``dlti`` (``StateSpace``, ``TransferFunction``, ``ZerosPolesGain``)
+            with a numeric ``dt``, converted by
+            :meth:`~previewctl.DiscreteSystem.from_control` (names kept;
+            :func:`~previewctl.interop.as_system`). A continuous-time model, or
+            one with ``dt=True``, raises :class:`~previewctl.ShapeError`: sample it
+            first, ``DiscreteSystem.from_control(G, dt=...)``.
+
+        Returns
+        -------
+        ClosedLoop
+
+        Raises
+        ------
+        ValueError
+            ``plant`` does not fit the controller's sizes (or is continuous).
+
         Examples
         --------
         >>> import control as ct

@@ -113,8 +113,15 @@ def design_preview(
 
     Parameters
     ----------
-    system : DiscreteSystem or control.StateSpace
-        The design model, eq (1).
+    system : DiscreteSystem or discrete-time LTI model
+        The design model, eq (1): a :class:`~previewctl.DiscreteSystem`, or a discrete-time
+        python-control ``StateSpace`` or ``TransferFunction`` or scipy.signal
+        ``dlti`` (``StateSpace``, ``TransferFunction``, ``ZerosPolesGain``)
+        with a numeric ``dt``, converted by
+        :meth:`~previewctl.DiscreteSystem.from_control` (names kept;
+        :func:`~previewctl.interop.as_system`). A continuous-time model, or
+        one with ``dt=True``, raises :class:`~previewctl.ShapeError`: sample it
+        first, ``DiscreteSystem.from_control(G, dt=...)``.
     Q : float or array_like (p, p)
         Weight of the tracking error ``y - r``.
     R : float or array_like (m, m)
@@ -155,6 +162,11 @@ def design_preview(
     InfeasibleGammaError
         ``gamma`` is below the achievable level; the message gives the
         minimal feasible gamma.
+    ShapeError
+        Weights of the wrong size, a negative ``horizon``, or a
+        continuous-time ``system``.
+    TypeError
+        ``system`` is not a model.
 
     Examples
     --------
@@ -226,6 +238,37 @@ def minimal_gamma(
     gamma`` with the structured existence test until the bracket is within
     ``rtol`` and returns its feasible end, so ``design_preview(...,
     gamma=minimal_gamma(...))`` succeeds.
+
+    Parameters
+    ----------
+    system : DiscreteSystem or discrete-time LTI model
+        The design model, eq (1): a :class:`~previewctl.DiscreteSystem`, or a discrete-time
+        python-control ``StateSpace`` or ``TransferFunction`` or scipy.signal
+        ``dlti`` (``StateSpace``, ``TransferFunction``, ``ZerosPolesGain``)
+        with a numeric ``dt``, converted by
+        :meth:`~previewctl.DiscreteSystem.from_control` (names kept;
+        :func:`~previewctl.interop.as_system`). A continuous-time model, or
+        one with ``dt=True``, raises :class:`~previewctl.ShapeError`: sample it
+        first, ``DiscreteSystem.from_control(G, dt=...)``.
+    Q, R, horizon, form, Qx, preview_disturbance
+        As in :func:`design_preview`.
+    rtol : float
+        Relative width of the final bracket ``[lo, hi]`` of gamma.
+
+    Returns
+    -------
+    float
+        The feasible end ``hi`` of the bracket: the game Riccati equation (8)
+        has a stabilizing solution with ``W > 0`` at it, and ``hi / lo <= 1 +
+        rtol`` with ``lo`` infeasible.
+
+    Raises
+    ------
+    DesignError
+        The LQ design itself does not exist (an assumption fails), or no
+        gamma up to 1e12 is feasible.
+    ShapeError
+        As :func:`design_preview`.
 
     Examples
     --------

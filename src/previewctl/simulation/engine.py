@@ -104,8 +104,16 @@ def simulate(
 
     Parameters
     ----------
-    plant : DiscreteSystem or NonlinearPlant
-        May differ from the controller's design model (plant mismatch).
+    plant : DiscreteSystem, NonlinearPlant or LTI model
+        May differ from the controller's design model (plant mismatch). A
+        python-control ``StateSpace`` or ``TransferFunction`` or a
+        scipy.signal ``lti``/``dlti`` is converted by
+        :meth:`~previewctl.DiscreteSystem.from_control`: a discrete one as it
+        is, a continuous one sampled with a zero-order hold at the
+        controller's ``dt`` (exact for the held input;
+        :func:`~previewctl.interop.as_plant`). The run is labelled with the
+        channel names of the design model, else of the plant
+        (:class:`SimulationResult`).
     controller : PreviewController or RuntimeController
         A design is wrapped by :func:`~previewctl.runtime.runtime_for`.
     reference : array_like, (N,) or (N, p)

@@ -432,6 +432,17 @@ def straight_walk(
     timing, footprint, transfer
         As in :class:`FootstepPlan` (defaults ``StepTiming()``, ``Footprint()``).
 
+    Returns
+    -------
+    FootstepPlan
+        The two standing feet, then the ``n_steps`` steps.
+
+    Raises
+    ------
+    ValueError
+        ``n_steps`` not an integer >= 1, a ``stride``, ``width`` or ``first``
+        that is not valid (naming it).
+
     Examples
     --------
     >>> from previewctl.walking import straight_walk

@@ -58,6 +58,23 @@ STARTS: tuple[str, ...] = choices(Start)
 def preview_horizon(preview: Any, dt: float) -> int:
     """The preview length in samples, ``h = round(preview / dt)``; ``preview >= 0`` in s.
 
+    Parameters
+    ----------
+    preview : float
+        The preview time in s, ``>= 0``.
+    dt : float
+        The sampling time in s.
+
+    Returns
+    -------
+    int
+        ``h``, rounded to the nearest sample.
+
+    Raises
+    ------
+    ValueError
+        ``preview`` negative, not finite or not a number.
+
     Examples
     --------
     >>> from previewctl.walking import preview_horizon
@@ -228,6 +245,12 @@ def design_walk_controller(
     method : {"structured", "augmented"}
         As in :func:`~previewctl.design_preview`.
 
+    Returns
+    -------
+    PreviewController
+        On the cart-table model of :func:`cart_table` (named ``c, c_dot,
+        c_ddot``, ``jerk``, ``zmp``), ``horizon = round(preview / dt)``.
+
     Raises
     ------
     ValueError
@@ -279,6 +302,27 @@ def closed_loop(
     revealed at ``k = 0``. The positional form instead acts as if the whole
     window ``r(1..h)`` had just jumped from zero, a jolt at ``k = 0`` when the
     reference moves within the first preview window.
+
+    Parameters
+    ----------
+    plant : DiscreteSystem
+        A SISO plant (the cart-table of one axis).
+    ctrl : PreviewController
+        An integral-form design for ``plant``.
+    reference : ndarray, (N, q)
+        ``q`` references (the x and y ZMP references), run at once.
+    start : {"rest", "positional"}
+        How the law starts (above).
+
+    Returns
+    -------
+    (ndarray (N, n, q), ndarray (N, q))
+        The states ``x(k)`` and the inputs ``u(k)`` of every column.
+
+    Raises
+    ------
+    ValueError
+        A plain-form controller (it needs the integral form's ``Ki``).
     """
     A, B, C = plant.A, plant.B, plant.C
     Kx, Ki = ctrl.Kx, ctrl.Ki
