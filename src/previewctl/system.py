@@ -237,12 +237,21 @@ class DiscreteSystem:
         object.__setattr__(self, "D", readonly(d))
         object.__setattr__(self, "E", readonly(e))
         object.__setattr__(self, "dt", _check_dt(dt))
-        given = {"states": states, "inputs": inputs, "outputs": outputs, "disturbances": disturbances}
-        sizes = {"n": a.shape[0], "m": b.shape[1], "p": c.shape[0], "l": e.shape[1]}
+        self._set_names(states=states, inputs=inputs, outputs=outputs, disturbances=disturbances, units=units)
+
+    def _set_names(self, **names: Any) -> None:
+        """Check and set the names and units (only on an object that has not escaped yet)."""
         for key, size, _ in GROUPS:
-            attr = f"{key[:-1]}_names"
-            object.__setattr__(self, attr, _check_names(key, given[key], sizes[size]))
-        object.__setattr__(self, "units", MappingProxyType(self._check_units(units)))
+            object.__setattr__(self, f"{key[:-1]}_names", _check_names(key, names[key], getattr(self, size)))
+        object.__setattr__(self, "units", MappingProxyType(self._check_units(names["units"])))
+
+    def _renamed(self, names: dict[str, Any]) -> DiscreteSystem:
+        """A copy sharing the (read-only) matrices, with ``names`` (the constructor's keywords)."""
+        new = object.__new__(DiscreteSystem)
+        for key in ("A", "B", "C", "D", "E", "dt"):
+            object.__setattr__(new, key, getattr(self, key))
+        new._set_names(**names)
+        return new
 
     def __getstate__(self) -> dict[str, Any]:  # pickling (Dask campaigns): the units as a plain dict
         return {**self.__dict__, "units": dict(self.units)}
@@ -365,7 +374,7 @@ class DiscreteSystem:
         keep = set(_labels(kw, {"states": self.n, "inputs": self.m, "outputs": self.p,
                                 "disturbances": self.l}))
         kw["units"] = {k: v for k, v in (kw["units"] or {}).items() if k in keep} | dict(units or {})
-        return DiscreteSystem(self.A, self.B, self.C, self.D, self.E if self.l else None, dt=self.dt, **kw)
+        return self._renamed(kw)
 
     def __repr__(self) -> str:
         text = f"DiscreteSystem(n={self.n}, m={self.m}, p={self.p}, l={self.l}, dt={self.dt:g}"
@@ -378,7 +387,9 @@ class DiscreteSystem:
     # -- constructors ----------------------------------------------------
     @classmethod
     def from_continuous(
-        cls, A: Any, B: Any, C: Any, D: Any = None, E: Any = None, *, dt: float, **names: Any
+        cls, A: Any, B: Any, C: Any, D: Any = None, E: Any = None, *, dt: float,
+        states: Names = None, inputs: Names = None, outputs: Names = None, disturbances: Names = None,
+        units: Mapping[str, str] | None = None,
     ) -> DiscreteSystem:
         """Discretize ``x' = A x + B u + E d`` with a zero-order hold.
 
@@ -399,9 +410,8 @@ class DiscreteSystem:
             The continuous-time matrices, shaped as in the constructor.
         dt : float
             Sampling time in seconds.
-        **names
-            ``states``, ``inputs``, ``outputs``, ``disturbances``, ``units``,
-            as in the constructor.
+        states, inputs, outputs, disturbances, units
+            Names and units, as in the constructor.
 
         Returns
         -------
@@ -429,7 +439,8 @@ class DiscreteSystem:
         block[:n, n + m :] = e
         phi = sla.expm(block * t)
         ad, bd, ed = phi[:n, :n], phi[:n, n : n + m], phi[:n, n + m :]
-        return cls(ad, bd, c, d, ed if l else None, dt=t, **names)
+        return cls(ad, bd, c, d, ed if l else None, dt=t, states=states, inputs=inputs, outputs=outputs,
+                   disturbances=disturbances, units=units)
 
     @classmethod
     def from_control(
@@ -635,7 +646,7 @@ class DiscreteSystem:
         names["units"] = {k: v for k, v in (names["units"] or {}).items() if k in keep}
         if not any(names.values()):
             return bare
-        return DiscreteSystem(bare.A, bare.B, bare.C, bare.D, bare.E if bare.l else None, dt=bare.dt, **names)
+        return bare._renamed(names)
 
 
 def _foreign_names(ss: Any, ctrl_cols: list[int], dist: list[int]) -> dict[str, tuple[str, ...] | None]:
