@@ -189,7 +189,8 @@ def test_closed_loop_with_previewed_disturbance() -> None:
     rng = np.random.default_rng(12)
     r, d = rng.standard_normal(N), rng.standard_normal(N)
     cl = ctrl.closed_loop(plant)
-    assert cl.system.input_labels == ["r_ahead[0]", "d_ahead[0]"]
+    # the servo's output name; the disturbance added here has none (tests/test_names.py)
+    assert cl.system.input_labels == ["r_ahead_theta_L", "d_ahead[0]"]
     # inputs r(k+h), d(k+h): simulate sees r(k) = r_ahead(k-h), zero before k = h, given h samples past N
     r_sim, d_sim = np.r_[np.zeros(h), r], np.r_[np.zeros(h), d]
     resp = ct.forced_response(cl.system, T=np.arange(N) * servo.dt, U=np.vstack([r, d]))

@@ -164,6 +164,20 @@ def test_the_models_carry_their_physical_names_and_units() -> None:
     assert [ct_.units[k] for k in ("c", "c_dot", "c_ddot", "jerk", "zmp")] == ["m", "m/s", "m/s^2", "m/s^3", "m"]
 
 
+def test_closed_loop_signals_carry_the_plants_names() -> None:
+    servo = pc.models.servomechanism()
+    cl = pc.design_preview(servo, Q=20, R=1, horizon=7).closed_loop()
+    assert cl.system.input_labels == ["r_ahead_theta_L"]
+    assert cl.system.output_labels == ["theta_L", "u", "e_theta_L"]
+    assert (cl.loop.input_labels, cl.loop.output_labels) == (["u_in_u"], ["-u"])
+    # python-control indexes the signals by these names
+    assert cl.system.output_index == {"theta_L": 0, "u": 1, "e_theta_L": 2}
+    # an output and an input of the same name: python-control's generic names instead
+    same = pc.DiscreteSystem(A2, B2, C2, dt=0.1, inputs=["a"], outputs=["a"])
+    cl2 = pc.design_preview(same, Q=1, R=1, horizon=2).closed_loop()
+    assert cl2.system.output_labels == ["y[0]", "u[0]", "e[0]"] and cl2.system.input_labels == ["r_ahead_a"]
+
+
 # -- simulation results, CSV and figures -------------------------------------------------------------
 @pytest.fixture(scope="module")
 def servo_run() -> pc.SimulationResult:

@@ -317,10 +317,14 @@ class ClosedLoop:
         From ``r_ahead`` (``r(k+h)``, ``p`` inputs; then ``d_ahead`` or ``d``
         when the plant has a disturbance input) to ``[y; u; e]`` (``e = y - r``):
         ``control.step_response(cl.system)`` is :func:`~previewctl.simulate`
-        with the reference delayed by ``horizon`` samples.
+        with the reference delayed by ``horizon`` samples. Its signals carry
+        the plant's channel names: outputs ``theta_L, u, e_theta_L`` and input
+        ``r_ahead_theta_L`` for the servo; ``y[0], u[0], e[0]`` and
+        ``r_ahead[0]`` for an unnamed plant.
     loop : control.StateSpace
-        The loop broken at the plant input, ``L = -K P`` (``m`` inputs, ``m``
-        outputs) in python-control's negative-feedback convention, so
+        The loop broken at the plant input, ``L = -K P`` (``m`` inputs
+        ``u_in_<name>``, ``m`` outputs ``-<name>``) in python-control's
+        negative-feedback convention, so
         ``control.margin(cl.loop)`` gives the margins at the plant input (SISO)
         and ``I + L`` is the return difference.
     horizon : int
@@ -396,9 +400,11 @@ def closed_loop_systems(
     r_now = R if h == 0 else Z[cols["wr"].start : cols["wr"].start + p]
     y = C @ X + D @ u
     out = np.vstack([y, u, y - r_now])
-    names_in = [f"r_ahead[{i}]" for i in range(p)] + [f"{'d_ahead' if lc else 'd'}[{i}]" for i in range(l)]
-    names_out = ([f"y[{i}]" for i in range(p)] + [f"u[{i}]" for i in range(m)]
-                 + [f"e[{i}]" for i in range(p)])
+    ys, us, ds = plant.output_names, plant.input_names, plant.disturbance_names
+    names_in = (_signals("r_ahead", p, ys) + _signals("d_ahead" if lc else "d", l, ds))
+    names_out = _signals("y", p, ys, bare=True) + _signals("u", m, us, bare=True) + _signals("e", p, ys)
+    if len(set(names_out)) < len(names_out):  # an output and an input of the same name: the generic ones
+        names_out = _signals("y", p, None) + _signals("u", m, None) + _signals("e", p, None)
     system = control.ss(nxt[:, :nX], nxt[:, nX:], out[:, :nX], out[:, nX:], plant.dt,
                         inputs=names_in, outputs=names_out, name="preview_closed_loop")
     # broken at the plant input: u_in drives the plant, the controller's u_c is the output (w = 0);
@@ -423,6 +429,14 @@ def closed_loop_systems(
     nb = np.vstack(rows)
     k = len(keep)
     loop = control.ss(nb[:, :k], nb[:, k:], -uc[:, :k], -uc[:, k:], plant.dt,
-                      inputs=[f"u_in[{i}]" for i in range(m)], outputs=[f"-u[{i}]" for i in range(m)],
+                      inputs=_signals("u_in", m, us),
+                      outputs=[f"-{u}" for u in _signals("u", m, us, bare=True)],
                       name="loop_at_plant_input")
     return ClosedLoop(system=system, loop=loop, horizon=h)
+
+
+def _signals(prefix: str, size: int, names: tuple[str, ...] | None, *, bare: bool = False) -> list[str]:
+    """python-control's ``prefix[i]`` for unnamed channels; ``prefix_name`` (or ``name``) for named ones."""
+    if names is None:
+        return [f"{prefix}[{i}]" for i in range(size)]
+    return list(names) if bare else [f"{prefix}_{n}" for n in names]
