@@ -40,6 +40,8 @@ def test_names_units_and_labels() -> None:
     assert dict(model.units) == {"pos": "m", "vel": "m/s", "force": "N"}
     with pytest.raises(TypeError):
         model.units["pos"] = "km"  # type: ignore[index]
+    assert _cart(states=np.array(["p", "v"])).state_names == ("p", "v")  # numpy strings become str
+    assert type(_cart(states=np.array(["p", "v"])).state_names[0]) is str
     bare = _cart()
     # unnamed groups read as python-control's generic names
     assert (bare.state_names, bare.input_names, bare.output_names) == (None, None, None)

@@ -41,7 +41,7 @@ def _check_names(key: str, value: Any, size: int) -> tuple[str, ...] | None:
     if value is None:
         return None
     names = [value] if isinstance(value, str) else value
-    if not isinstance(names, Sequence) or isinstance(names, bytes):
+    if not isinstance(names, Sequence | np.ndarray) or isinstance(names, bytes):
         raise TypeError(f"{key} must be a list of {size} strings (one name per channel), "
                         f"got {type(value).__name__} {value!r}")
     names = list(names)
@@ -58,7 +58,7 @@ def _check_names(key: str, value: Any, size: int) -> tuple[str, ...] | None:
         if v in seen:
             raise ValueError(f"{key} must be distinct: {v!r} is both {key}[{seen[v]}] and {key}[{i}]")
         seen[v] = i
-    return tuple(names)
+    return tuple(str(v) for v in names)  # numpy's str_ as plain str
 
 
 def _generic(names: Sequence[str], prefixes: str) -> bool:
