@@ -15,7 +15,7 @@ from ..options import OnDivergence, Start, check_option
 from ..runtime import IncrementalPreviewRuntime, PreviewRuntime, RuntimeController, runtime_for
 from .kernels import fast_kernel, loop_radius, plain_loop
 from .plants import Dims, Plant, dims
-from .result import SimulationResult, divergence_error, instability_error, make_result
+from .result import SimulationResult, channel_names, divergence_error, instability_error, make_result
 from .signals import Exogenous, check_bound, prepare, resolve_bound
 
 __all__ = ["simulate"]
@@ -105,8 +105,16 @@ def simulate(
 
     Parameters
     ----------
-    plant : DiscreteSystem or NonlinearPlant
-        May differ from the controller's design model (plant mismatch).
+    plant : DiscreteSystem, NonlinearPlant or LTI model
+        May differ from the controller's design model (plant mismatch). A
+        python-control ``StateSpace`` or ``TransferFunction`` or a
+        scipy.signal ``lti``/``dlti`` is converted by
+        :meth:`~previewctl.DiscreteSystem.from_control`: a discrete one as it
+        is, a continuous one sampled with a zero-order hold at the
+        controller's ``dt`` (exact for the held input;
+        :func:`~previewctl.interop.as_plant`). The run is labelled with the
+        channel names of the design model, else of the plant
+        (:class:`SimulationResult`).
     controller : PreviewController or RuntimeController
         A design is wrapped by :func:`~previewctl.runtime.runtime_for`.
     reference : array_like, (N,) or (N, p)
@@ -226,7 +234,7 @@ def simulate(
     kernel = fast_kernel(rt, plant, sig) if fast else None
     with np.errstate(over="ignore", invalid="ignore"):
         trace = plain_loop(plant, rt, sig, limit) if kernel is None else kernel(limit)
-    res = make_result(trace, sig, dm.dt, loop_radius(rt, plant))
+    res = make_result(trace, sig, dm.dt, loop_radius(rt, plant), channel_names(plant, controller))
     if on_divergence == "raise":
         if trace.diverged_at is not None:
             raise divergence_error(trace, res, dm.dt)
