@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import control
 import numpy as np
 import pytest
@@ -334,3 +336,41 @@ def test_simulate_rejects_an_adaptive_design_for_another_plant(servo: pc.Discret
     heli = pc.models.helicopter()
     with pytest.raises(ValueError, match=r"the controller has m = 1 inputs, the plant m = 2"):
         pc.simulate(heli, apc, np.ones((50, 2)))
+
+
+# -- the lean step: the usual case written out, the same numbers as the general step ------------
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda s: pc.design_apc(s, Q=20, R=1, horizon=7, gamma=27.36, Gamma=0.05),
+        lambda s: pc.design_apc(s, Q=20, R=1, horizon=7, Gamma=0.05, error_model="nominal", adapt="all",
+                                sigma=1e-3),
+        lambda s: pc.design_apc(s, Q=20, R=1, horizon=5, Gamma=5.0, projection=0.05),  # the ball binds
+        lambda s: pc.design_mrac(s, Q=20, R=1, Gamma=1.0),
+    ],
+    ids=["apc-tracking", "apc-nominal-sigma", "apc-projected", "mrac"],
+)
+def test_the_lean_step_equals_the_general_step(servo: pc.DiscreteSystem, make: Any) -> None:
+    # second route: the same runtime fed lists, which take the general step (the full checks and
+    # AdaptationLaw.increment); float64 arrays take the lean one. Same arithmetic, so equal exactly.
+    design = make(servo)
+    true = pc.models.servomechanism(input_gain=-0.8)  # the nominal input gain is -1
+    h1 = design.horizon + 1
+    r = np.r_[np.zeros(10), np.ones(150), 0.5 * np.ones(100)]
+    R = np.array([r[min(k + i, len(r) - 1)] for k in range(len(r)) for i in range(h1)]).reshape(len(r), h1, 1)
+    runs = []
+    for as_list in (False, True):
+        rt = design.runtime()
+        assert rt._lean
+        x, us, Ks = np.zeros(4), [], []
+        for k in range(len(r)):
+            y = true.C @ x
+            u = rt.step(x.tolist(), y.tolist(), R[k].tolist()) if as_list else rt.step(x, y, R[k])
+            us.append(u)
+            Ks.append(rt.gains)
+            x = true.A @ x + true.B @ u
+        runs.append((np.array(us), np.array(Ks)))
+    (u_lean, K_lean), (u_gen, K_gen) = runs
+    assert np.abs(K_gen - K_gen[0]).max() > 1e-6  # the gains moved: the update is exercised
+    np.testing.assert_array_equal(u_lean, u_gen)
+    np.testing.assert_array_equal(K_lean, K_gen)

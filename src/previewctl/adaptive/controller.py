@@ -30,6 +30,8 @@ from ..system import DiscreteSystem
 from .error_models import ErrorModel, ModelFollowing, NominalClosedLoop, ServoTracking
 from .laws import AdaptationLaw
 
+_F8 = np.dtype(float)
+
 __all__ = ["AdaptiveController", "AdaptiveRuntime"]
 
 Regressor = Callable[[FloatArray, FloatArray, FloatArray, "FloatArray | None"], FloatArray]
@@ -260,7 +262,30 @@ class AdaptiveRuntime(RuntimeBase):
         self._paper = law.kind == "paper" and law.active
         self._sized = law.dead_zone > 0.0  # the error size matters only with a dead zone
         self._ideal = design.ideal_gains is not None
+        self._build_lean()
         self.reset()
+
+    def _build_lean(self) -> None:
+        """The lean step's data: the usual case (normalized law or none, diagonal Gamma, no dead zone).
+
+        Its regressor is written into one of two preallocated vectors (the
+        other holds ``zeta(k-1)``), and the update of the normalized law is
+        written out for a diagonal ``Gamma``: the same arithmetic as
+        :meth:`AdaptationLaw.increment`, without its general cases.
+        """
+        d, law = self.design, self.design.law
+        self._lean = (
+            law.kind == "normalized" or not law.active
+        ) and law._diag is not None and not self._sized and not self._ideal
+        nz, h1 = d.regressor_size, self.horizon + 1
+        self._zbuf = (np.zeros(nz), np.zeros(nz))
+        self._flip = 0
+        self._slots = {name: slice(i, j) for name, i, j in d.blocks}
+        self._r_all = d.kind != "mrac"  # APC: the window r(k..k+h); MRAC: r(k)
+        self._gdiag = law._diag
+        self._proj = law.projection
+        self._pdiag = law._pdiag
+        self._shapes = ((self.n,), (self.p,), (h1, self.p), (h1, self.l))
 
     def __repr__(self) -> str:
         return f"AdaptiveRuntime({self.design!r})"
@@ -296,6 +321,17 @@ class AdaptiveRuntime(RuntimeBase):
         self, x: Any, y: Any, r_window: Any, d_window: Any = None
     ) -> FloatArray:
         """One sample of the adaptive law; returns ``u(k)``."""
+        if self._lean:
+            xs, ys, rs, ds = self._shapes
+            try:  # float64 arrays of the right shapes: the lean step (the full checks otherwise)
+                ok = (x.dtype is _F8 and y.dtype is _F8 and r_window.dtype is _F8
+                      and x.shape == xs and y.shape == ys and r_window.shape == rs)
+                if ok and self.l:
+                    ok = d_window.dtype is _F8 and d_window.shape == ds
+            except AttributeError:
+                ok = False
+            if ok:
+                return self._lean_step(x, y, r_window, d_window)
         d = self.design
         law = d.law
         xv = vector("x", x, self.n)
@@ -329,6 +365,44 @@ class AdaptiveRuntime(RuntimeBase):
             self.K = law.increment(K=self.K, K0=d.K0, direction=self._Mp @ E, zeta=zeta, error_size=size)
         self._model.advance(rw, dw)
         self._E_prev, self._z_prev = E, zeta
+        return u
+
+    def _lean_step(self, x: FloatArray, y: FloatArray, rw: FloatArray, dw: FloatArray | None) -> FloatArray:
+        """:meth:`step` for the usual case (``_build_lean``); the same numbers as the general step."""
+        d = self.design
+        slots = self._slots
+        if d.integral:
+            self._s = self._s + (y - rw[0])
+        z = self._zbuf[self._flip]
+        self._flip ^= 1
+        z[slots["x"]] = x
+        if d.integral:
+            z[slots["s"]] = self._s
+        z[slots["r"]] = rw.reshape(-1) if self._r_all else rw[0]
+        if dw is not None and "d" in slots:
+            z[slots["d"]] = dw.reshape(-1)
+        E = self._model.error(x, y, rw, self._s)
+        z_prev, E_prev = self._z_prev, self._E_prev
+        if self._normalized and E_prev is not None and z_prev is not None:
+            # eps(k) = E(k) - A_m E(k-1); K(k) = K(k-1) - mu (Mn eps) (Gamma z(k-1))' / (1 + z'Gamma z),
+            # in AdaptationLaw.increment's order of operations (the same rounding)
+            Gz = self._gdiag * z_prev
+            law = d.law
+            scale = law.step / (1.0 + float(z_prev.dot(Gz)))
+            K_old = self.K
+            K = K_old - scale * np.multiply.outer(self._Mn.dot(E - d.A_m.dot(E_prev)), Gz)
+            if law.sigma:
+                K -= law.sigma * (K_old - d.K0)
+            if self._proj is not None:
+                D = K - d.K0
+                size = math.sqrt(max(float(((D * D).dot(self._pdiag)).sum()), 0.0))
+                if size > self._proj:
+                    K = d.K0 + D * (self._proj / size)
+            self.K = K
+        u: FloatArray = self.K.dot(z)
+        self._last = (E, self.K)
+        self._model.advance(rw, dw)
+        self._E_prev, self._z_prev = E, z
         return u
 
     def _record(self, E: FloatArray, K: FloatArray) -> None:
