@@ -106,15 +106,17 @@ def case(name: str, systems: list[pc.DiscreteSystem], ctrl: pc.PreviewController
     loops = numpy_loops(plants, ctrl, r)
     res = simulate_batch(plants, ctrl, r)
     diffs = {key: agreement(res, fn()) for key, fn in loops.items()}
-    times: dict[str, list[float]] = {"batch": [], **{key: [] for key in loops}}
+    times: dict[str, list[float]] = {"batch": [], "radius": [], **{key: [] for key in loops}}
     for _ in range(repeat):  # alternate, so all see the same machine
         times["batch"].append(_cpu(lambda: simulate_batch(plants, ctrl, r)))
+        fresh = simulate_batch(plants, ctrl, r)
+        times["radius"].append(_cpu(lambda fresh=fresh: fresh.closed_loop_radius))  # computed when asked
         for key, fn in loops.items():
             times[key].append(_cpu(fn))
     med = {key: statistics.median(v) for key, v in times.items()}
     base = min(loops, key=lambda key: med[key])
     row = {"name": name, "size": plants.size, "N": r.shape[0], "h": ctrl.horizon, "batch": med["batch"],
-           "base": base, "numpy": med[base], "other": med[next(k for k in loops if k != base)],
+           "base": base, "numpy": med[base], "radius": med["radius"], "other": med[next(k for k in loops if k != base)],
            "diff": diffs[base], "diverged": int(np.sum(res.diverged))}
     row["ratio"] = row["numpy"] / row["batch"]
     steps = row["size"] * row["N"]
@@ -148,20 +150,21 @@ def main() -> None:
         "(servos with stiffness in [1.0, 1.5] and inertias in [0.8, 1.2]; cart-tables with zc in "
         "[0.7, 0.93]), against the loop a numpy user writes for many plants at once: one sample per "
         "Python step, `einsum` over `(channel, member)` arrays for `C x`, `A x` and `B u`, the preview "
-        "sum as one product, x, u, y stored; no divergence checks and no closed-loop radius (which "
-        "`simulate_batch` computes too). The faster of its time-major and member-major layouts is the "
+        "sum as one product, x, u, y stored; no divergence checks and no closed-loop radius "
+        "(`simulate_batch` checks divergence; its members' closed-loop radius, `unstable` and `reasons` "
+        "are computed when first asked for: the column *radius when asked*). The faster of its time-major and member-major layouts is the "
         f"baseline. CPU time, medians of {repeat} alternated runs; *diff* is max |a - b| / max(max |b|, 1) "
         "over x, u, y of the members that did not diverge.",
         "",
         f"Machine: {machine()}.",
         "",
         "| case | members x steps | `simulate_batch` | plant-steps/s | numpy loop (layout) | plant-steps/s | "
-        "ratio | other layout | diff | diverged |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "ratio | radius when asked | other layout | diff | diverged |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
         *(f"| {r['name']} | {r['size']} x {r['N']} | {r['batch'] * 1e3:.1f} ms | "
           f"{r['size'] * r['N'] / r['batch']:.3g} | {r['numpy'] * 1e3:.1f} ms ({r['base']}) | "
-          f"{r['size'] * r['N'] / r['numpy']:.3g} | {r['ratio']:.2f} | {r['other'] * 1e3:.1f} ms | "
-          f"{r['diff']:.1e} | {r['diverged']} |" for r in rows),
+          f"{r['size'] * r['N'] / r['numpy']:.3g} | {r['ratio']:.2f} | {r['radius'] * 1e3:.1f} ms | "
+          f"{r['other'] * 1e3:.1f} ms | {r['diff']:.1e} | {r['diverged']} |" for r in rows),
         "",
         f"Target of issue 14: `simulate_batch` at least the plain vectorized numpy loop (ratio >= {TARGET:g}; "
         f"it was 0.65, 1.51e7 against 2.33e7 plant-steps/s on the servo): worst ratio {worst:.2f}, "
@@ -169,8 +172,9 @@ def main() -> None:
         "over `[v(k); z(k)]` per sample (the input beside the state, the folded closed loop), the error "
         "sum's reference added on its channel only, and its divergence test one pass over x. The margin is "
         "thin: over the runs made for issue 14 on this loaded machine the worst ratio ranged from 0.93 to "
-        "1.07 (the loop is at numpy's pace for an elementwise product per step; `simulate_batch` also "
-        "computes every member's closed-loop radius, about a tenth of its time).",
+        "1.07 while the radius was computed with every run (the loop is at numpy's pace for an "
+        "elementwise product per step); the radius, about a tenth of a servo batch, is now computed "
+        "when first asked for.",
     ]
     print(f"written to {write_section('batch-vs-numpy', chr(10).join(lines))}")
 

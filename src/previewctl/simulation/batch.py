@@ -20,8 +20,9 @@ Examples
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import numpy as np
@@ -70,6 +71,15 @@ class BatchResult:
     unstable : ndarray of bool, (size,)
         ``diverged`` or ``closed_loop_radius > 1``: a member whose run was too
         short to blow up is still unstable.
+
+    run_reasons : tuple of str
+        Why each member diverged (``""`` if it did not), from the run alone.
+    loop : (Mats, Kx, Ki)
+        The members' plants and gains, for the closed-loop radius.
+
+    ``closed_loop_radius``, ``unstable`` and ``reasons`` are computed when
+    first asked for (one eigenvalue problem per member, about a tenth of a
+    servo batch's time), then kept.
     """
 
     t: FloatArray
@@ -83,9 +93,24 @@ class BatchResult:
     dt: float
     diverged: FloatArray
     diverged_at: FloatArray
-    reasons: tuple[str, ...]
-    closed_loop_radius: FloatArray
-    unstable: FloatArray
+    run_reasons: tuple[str, ...]
+    loop: tuple[Mats, FloatArray, FloatArray | None] = field(repr=False)
+
+    @functools.cached_property
+    def closed_loop_radius(self) -> FloatArray:
+        mats, Kx, Ki = self.loop
+        return readonly(closed_loop_radius(mats, Kx, Ki, self.size))
+
+    @functools.cached_property
+    def unstable(self) -> FloatArray:
+        return readonly(np.asarray(self.diverged, dtype=bool) | (self.closed_loop_radius > 1.0 + RADIUS_TOL),
+                        dtype=bool)
+
+    @functools.cached_property
+    def reasons(self) -> tuple[str, ...]:
+        growing = self.closed_loop_radius > 1.0 + RADIUS_TOL
+        return tuple(why or (radius_reason(float(rho)) if grow else "") for why, rho, grow in zip(
+            self.run_reasons, self.closed_loop_radius, growing, strict=True))
 
     @property
     def size(self) -> int:
@@ -298,10 +323,6 @@ def simulate_batch(
         r = np.broadcast_to(time_major(sig.r), (N, batch.p, size))
         E = Y - r
     Kx, Ki = _gains(ctrls)
-    radius = closed_loop_radius(Mats(batch.A, batch.B, batch.C, batch.D, batch.E), Kx, Ki, size)
-    growing = radius > 1.0 + RADIUS_TOL
-    reasons = [why or (radius_reason(float(rho)) if grow else "") for why, rho, grow in zip(
-        reasons, radius, growing, strict=True)]
     d = np.zeros((size, N, batch.l)) if sig.d is None else np.broadcast_to(sig.d, (size, N, batch.l))
     return BatchResult(
         t=readonly(np.arange(N) * batch.dt),
@@ -315,7 +336,6 @@ def simulate_batch(
         dt=batch.dt,
         diverged=readonly(first >= 0, dtype=bool),
         diverged_at=readonly(first, dtype=int),
-        reasons=tuple(reasons),
-        closed_loop_radius=readonly(radius),
-        unstable=readonly((first >= 0) | growing, dtype=bool),
+        run_reasons=tuple(reasons),
+        loop=(Mats(batch.A, batch.B, batch.C, batch.D, batch.E), Kx, Ki),
     )
