@@ -163,3 +163,37 @@ def test_the_examples_run_small(name: str) -> None:
     rows = run_serial(parse_campaign(raw)).to_pylist()
     assert rows and all(r["status"] in ("ok", "unsettled") for r in rows), [r["error"] for r in rows]
     assert all(np.isfinite(r["iae"]) for r in rows)
+
+
+@pytest.mark.parametrize(
+    ("value", "kw", "what"),
+    [
+        ("fast", {"positive": True}, "a positive number"),
+        (-1.0, {"positive": True}, "a positive number"),
+        (float("nan"), {"minimum": 0}, "a non-negative number"),
+        (-0.5, {"minimum": 0}, "a non-negative number"),
+        (True, {"minimum": 2}, "a number >= 2"),
+        ("x", {}, "a finite number"),
+    ],
+)
+def test_one_number_message_for_configs_and_campaigns(value: object, kw: dict, what: str) -> None:
+    # one checker (previewctl._checks.number) behind both routes; the message names the key, the whole
+    # expectation (whichever part the value fails) and the value given
+    from previewctl import _checks
+    from previewctl.config import checks as config_checks
+
+    assert config_checks.number is _checks.number
+    with pytest.raises(ConfigError, match=rf"^simulation.duration: expected {what}, got {value!r}"):
+        _checks.number("simulation.duration", value, **kw)
+
+
+def test_a_string_for_a_positive_number_reads_the_same_in_both_routes() -> None:
+    # before the checks were shared the campaign said "a finite number" here and the config "a positive number"
+    from previewctl.config import parse_config
+
+    config = {"system": {"model": "servo"}, "design": {"Q": 20, "R": 1, "horizon": 7},
+              "reference": {"kind": "step", "value": 1.0}, "simulation": {"duration": "long"}}
+    with pytest.raises(ConfigError, match=r"^simulation.duration: expected a positive number, got 'long'$"):
+        parse_campaign(servo(simulation={"duration": "long"}))
+    with pytest.raises(ConfigError, match=r"simulation.duration: expected a positive number, got 'long'$"):
+        parse_config(config)

@@ -25,6 +25,7 @@ ROOT = Path(__file__).resolve().parent.parent / "src" / "previewctl"
 LAYERS: dict[str, int] = {
     "errors": 0,
     "_validation": 0,
+    "_checks": 0,
     "_atomic": 0,
     "_limits": 0,
     "options": 0,

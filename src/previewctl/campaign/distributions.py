@@ -28,10 +28,10 @@ from typing import Any, Literal
 
 import numpy as np
 
+from .._checks import choice, integer, is_number, number, numbers, required, table
 from .._validation import FloatArray
 from ..errors import ConfigError
 from ..options import choices
-from .checks import choice, integer, is_number, number, numbers, required, table
 
 __all__ = ["DISTRIBUTIONS", "Distribution", "Sampling", "parse_distribution", "unit_points"]
 

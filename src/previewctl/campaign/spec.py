@@ -50,10 +50,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
+from .._checks import boolean, choice, expected, integer, is_number, number, numbers, required, table
 from ..errors import ConfigError
 from ..models.helicopter import HelicopterParameters
 from ..options import Variant
-from .checks import choice, expected, integer, is_number, number, numbers, required, table
 from .distributions import Distribution, Sampling, parse_distribution
 from .metrics import METRICS
 
@@ -313,9 +313,7 @@ def _matrices_plant(raw: dict[str, Any]) -> PlantSpec:
                 'or give model = "servo", "helicopter" or "cart_table")'
             )
     dt = number("plant.dt", required("plant", raw, "dt", "the sampling time in s"), positive=True)
-    continuous = raw.get("continuous", False)
-    if not isinstance(continuous, bool):
-        raise expected("plant.continuous", "true or false", continuous)
+    continuous = boolean("plant.continuous", raw.get("continuous", False))
     perts, uncertain = [], {}
     items = raw.get("perturbation", [])
     if isinstance(items, dict):

@@ -3,19 +3,31 @@
 Shared by the configurations of :mod:`previewctl.config`. A value is checked
 where it is read, with the dotted key (``design.horizon``) that the message
 starts with: ``design.horizon: expected a non-negative integer, got -3``.
+The checks a campaign description uses too live in :mod:`previewctl._checks`
+(re-exported here); the array checks below are the configurations' own.
 """
 
 from __future__ import annotations
 
-import math
-from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
 
+from .._checks import (
+    boolean,
+    choice,
+    expected,
+    integer,
+    is_number,
+    number,
+    numbers,
+    required,
+    show,
+    table,
+)
 from .._validation import FloatArray
 from ..errors import ConfigError
-from ..options import choices, close_match, unknown
+from ..options import unknown
 
 __all__ = [
     "ConfigError",
@@ -27,62 +39,14 @@ __all__ = [
     "integer",
     "is_number",
     "number",
+    "numbers",
     "required",
+    "show",
     "strings",
     "table",
     "unknown",
     "vector",
 ]
-
-
-# -- values ---------------------------------------------------------------------------
-def show(value: Any) -> str:
-    text = repr(value)
-    return text if len(text) <= 60 else text[:57] + "..."
-
-
-def expected(key: str, what: str, value: Any) -> ConfigError:
-    return ConfigError(f"{key}: expected {what}, got {show(value)}")
-
-
-def is_number(value: Any) -> bool:
-    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
-
-
-def number(key: str, value: Any, *, minimum: float | None = None, positive: bool = False) -> float:
-    """A finite number; ``positive`` (> 0) or at least ``minimum``."""
-    if positive and not (is_number(value) and value > 0):
-        raise expected(key, "a positive number", value)
-    if minimum is not None and not (is_number(value) and value >= minimum):
-        what = "a non-negative number" if minimum == 0 else f"a number >= {minimum:g}"
-        raise expected(key, what, value)
-    if not is_number(value):
-        raise expected(key, "a finite number", value)
-    return float(value)
-
-
-def integer(key: str, value: Any, *, minimum: int = 0) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-        what = "a non-negative integer" if minimum == 0 else f"an integer >= {minimum}"
-        raise expected(key, what, value)
-    return value
-
-
-def choice(key: str, value: Any, allowed: Any) -> str:
-    """``value`` if it is one of ``allowed``: a tuple of strings or an alias of :mod:`previewctl.options`."""
-    names: tuple[str, ...] = tuple(allowed) if isinstance(allowed, tuple | list) else choices(allowed)
-    if not isinstance(value, str) or value not in names:
-        close = close_match(value, names)
-        hint = f' (did you mean "{close}"?)' if close else ""
-        raise ConfigError(f"{key}: expected one of " + ", ".join(f'"{c}"' for c in names)
-                          + f", got {show(value)}{hint}")
-    return value
-
-
-def boolean(key: str, value: Any) -> bool:
-    if not isinstance(value, bool):
-        raise expected(key, "true or false", value)
-    return value
 
 
 def strings(key: str, value: Any) -> tuple[str, ...]:
@@ -127,22 +91,3 @@ class Shape:
 
     def __repr__(self) -> str:
         return "shape " + " x ".join(str(s) for s in self.arr.shape) if self.arr.ndim else "a number"
-
-
-# -- tables ---------------------------------------------------------------------------
-def table(name: str, raw: Any, allowed: Sequence[str], takes: str | None = None) -> dict[str, Any]:
-    """Check that ``raw`` is a table whose keys are all in ``allowed``."""
-    if not isinstance(raw, dict):
-        raise expected(name, f"a table [{name}]", raw)
-    for key in raw:
-        if key not in allowed:
-            message = unknown(f"key {name}.", key, allowed)
-            raise ConfigError(f"{message}; {takes or f'the {name} table'} takes: {', '.join(allowed)}")
-    return raw
-
-
-def required(name: str, raw: Mapping[str, Any], key: str, what: str) -> Any:
-    if key not in raw:
-        raise ConfigError(f"{name}.{key}: required ({what})")
-    return raw[key]
-

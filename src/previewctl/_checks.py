@@ -1,10 +1,11 @@
-"""The checks of a campaign description's values and tables: each error names the dotted key.
+"""The checks of a description's values and tables (TOML configurations and campaigns).
 
-The campaign package sits below :mod:`previewctl.config` (layer 10 against
-11 in ``docs/architecture.md``), so it cannot import the configuration's
-checks; these are the few it needs, with the same messages
-(``design.horizon: expected a non-negative integer, got -3``) and the same
-error class, :class:`~previewctl.errors.ConfigError`.
+Shared by :mod:`previewctl.config` (layer 11) and :mod:`previewctl.campaign`
+(layer 10), so it sits at layer 0 with the other input checks. A value is
+checked where it is read, with the dotted key (``design.horizon``) the
+message starts with; each message names the key, what was expected and the
+value given: ``design.horizon: expected a non-negative integer, got -3``.
+The error is a :class:`~previewctl.errors.ConfigError`.
 """
 
 from __future__ import annotations
@@ -13,33 +14,59 @@ import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from ..errors import ConfigError
-from ..options import choices, close_match, unknown
+from .errors import ConfigError
+from .options import choices, close_match, unknown
 
-__all__ = ["choice", "expected", "integer", "is_number", "number", "numbers", "required", "table"]
+__all__ = [
+    "boolean",
+    "choice",
+    "expected",
+    "integer",
+    "is_number",
+    "number",
+    "numbers",
+    "required",
+    "show",
+    "table",
+]
 
 
+# -- values ---------------------------------------------------------------------------
 def show(value: Any) -> str:
+    """``repr(value)``, cut to 60 characters."""
     text = repr(value)
     return text if len(text) <= 60 else text[:57] + "..."
 
 
 def expected(key: str, what: str, value: Any) -> ConfigError:
+    """The error ``key: expected <what>, got <value>``."""
     return ConfigError(f"{key}: expected {what}, got {show(value)}")
 
 
 def is_number(value: Any) -> bool:
+    """A finite ``int`` or ``float`` (not a ``bool``)."""
     return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
 
 
-def number(key: str, value: Any, *, positive: bool = False, minimum: float | None = None) -> float:
-    """A finite number; ``positive`` (> 0) or at least ``minimum``."""
-    if not is_number(value):
-        raise expected(key, "a finite number", value)
-    if positive and not value > 0:
-        raise expected(key, "a positive number", value)
-    if minimum is not None and value < minimum:
-        raise expected(key, "a non-negative number" if minimum == 0 else f"a number >= {minimum:g}", value)
+def number(key: str, value: Any, *, minimum: float | None = None, positive: bool = False) -> float:
+    """A finite number; ``positive`` (> 0) or at least ``minimum``.
+
+    The message names the whole expectation, whichever part ``value`` fails:
+    ``"x"`` and ``-1`` for a positive key both give ``expected a positive
+    number``; ``a finite number`` when there is no bound.
+    """
+    if positive:
+        what = "a positive number"
+    elif minimum is not None:
+        what = "a non-negative number" if minimum == 0 else f"a number >= {minimum:g}"
+    else:
+        what = "a finite number"
+    if (
+        not is_number(value)
+        or (positive and not value > 0)
+        or (minimum is not None and not value >= minimum)
+    ):
+        raise expected(key, what, value)
     return float(value)
 
 
@@ -51,9 +78,17 @@ def numbers(key: str, value: Any, *, least: int = 1) -> tuple[float, ...]:
 
 
 def integer(key: str, value: Any, *, minimum: int = 0) -> int:
+    """An ``int`` (not a ``bool``) of at least ``minimum``."""
     if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
         what = "a non-negative integer" if minimum == 0 else f"an integer >= {minimum}"
         raise expected(key, what, value)
+    return value
+
+
+def boolean(key: str, value: Any) -> bool:
+    """``true`` or ``false``."""
+    if not isinstance(value, bool):
+        raise expected(key, "true or false", value)
     return value
 
 
@@ -69,6 +104,7 @@ def choice(key: str, value: Any, allowed: Any) -> str:
     return value
 
 
+# -- tables ---------------------------------------------------------------------------
 def table(name: str, raw: Any, allowed: Sequence[str], takes: str | None = None) -> dict[str, Any]:
     """``raw`` if it is a table whose keys are all in ``allowed`` (an unknown key named, did-you-mean)."""
     if not isinstance(raw, dict):
@@ -81,6 +117,7 @@ def table(name: str, raw: Any, allowed: Sequence[str], takes: str | None = None)
 
 
 def required(name: str, raw: Mapping[str, Any], key: str, what: str) -> Any:
+    """``raw[key]``, or the error ``name.key: required (what)``."""
     if key not in raw:
         raise ConfigError(f"{name}.{key}: required ({what})")
     return raw[key]
