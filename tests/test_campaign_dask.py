@@ -110,11 +110,16 @@ def test_report_tables_and_worst_cases(clients: dict, tmp_path: Path) -> None:
     run_campaign(spec, tmp_path, client=clients[2], task_size=4)
     path = write_report(tmp_path)
     text = path.read_text()
-    assert "| hinf | 6 | 6 | 100.0 % | 0 | 0 | 0 |" in text and "## overshoot_pct" in text
-    for name in ("ecdf.png", "stability_map.png", "worst_cases.png"):
-        assert (tmp_path / "figures" / name).stat().st_size > 1000
     rows = read_cases(tmp_path).to_pylist()
     s = {x.design: x for x in summarize(tmp_path, worst=2)}
+    # the stability table: counts per status, and the largest closed-loop radius (an independent max
+    # over the rows' column; "-" for APC, whose loop has no fixed radius)
+    rho = max(r["closed_loop_radius"] for r in rows if r["design"] == "hinf")
+    assert s["hinf"].max_radius == rho < 1 and s["hinf"].unstable == 0 and np.isnan(s["apc"].max_radius)
+    assert f"| hinf | 6 | 6 | 100.0 % | 0 | 0 | 0 | 0 | {rho:.4g} |" in text and "## overshoot_pct" in text
+    assert "| apc | 6 | 6 | 100.0 % | 0 | 0 | 0 | 0 | - |" in text
+    for name in ("ecdf.png", "stability_map.png", "worst_cases.png"):
+        assert (tmp_path / "figures" / name).stat().st_size > 1000
     # the worst iae of hinf is the largest iae among its rows (an independent max over the table)
     iae = [(r["iae"], r["case_id"]) for r in rows if r["design"] == "hinf"]
     assert s["hinf"].worst["iae"][0] == (max(iae)[1], max(iae)[0])

@@ -62,7 +62,10 @@ def sweep() -> None:
     "--task-size",
     type=click.IntRange(min=1),
     default=None,
-    help="Cases per task (default: [execution] task_size, 256).",
+    help=(
+        'Cases per task (default: [execution] task_size; "auto": 1024 cases of a fixed design, '
+        "about 20000 samples of an adaptive one)."
+    ),
 )
 @click.option("--fresh", is_flag=True, help="Delete the store's rows first and run every case.")
 @click.option("--no-report", is_flag=True, help="Do not write report.md and the figures.")

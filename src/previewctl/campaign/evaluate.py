@@ -2,16 +2,24 @@
 
 A fixed design on the nominal model runs all its cases of the task in one
 :func:`~previewctl.simulation.simulate_batch` call (the batch kernel: the
-time loop outside, every plant advanced at once); a fixed design computed on
-each case's plant (``on = "plant"``) is designed per case and batched the
-same way; the adaptive controllers (APC, MRAC, self-tuning) run one
-:func:`~previewctl.simulate` per case (their laws are not batched). Each row
-has the case's parameters, design, seed, status, stability flag,
-divergence time and metrics (:func:`row_schema`).
+time loop outside, every plant advanced at once, the design shared); a fixed
+design computed on each case's plant (``on = "plant"``) is designed per case
+and batched the same way; the adaptive controllers (APC, MRAC, self-tuning)
+run one :func:`~previewctl.simulate` per case (their laws are not batched).
+Each row has the case's parameters, design, seed, status, stability flags
+(``stable``, ``unstable`` and the closed loop's spectral radius
+``closed_loop_radius``, as :class:`~previewctl.simulation.BatchResult`
+reports them), divergence time and metrics (:func:`row_schema`).
 
 A case that cannot be run is a row too: ``status = "design_failed"`` (the
 design on the case's plant does not exist) or ``"failed"`` (the simulation
 raised), with the reason in ``error`` and NaN metrics; the task goes on.
+
+The divergence test is the library's (``divergence_bound = "auto"``: 1e8
+times the largest magnitude of the case's own reference, disturbance and
+noise), per case: a batch checks its members against the largest of their
+bounds and then each member against its own, so that a row does not depend
+on the other cases of its task.
 """
 
 from __future__ import annotations
@@ -25,14 +33,20 @@ from ..design import PreviewController
 from ..errors import DesignError
 from ..simulation import PlantBatch, simulate, simulate_batch
 from ..simulation.batch import PER_MEMBER_MAX
+from ..simulation.kernels.linear import REASONS
+from ..simulation.signals import AUTO_BOUND_FACTOR
 from .metrics import batch_metrics
 from .plan import Plan, design_on
 
 __all__ = ["STATUSES", "row_schema", "run_cases"]
 
 #: a case's outcome: ran to the end and settled; ran to the end without settling (bounded, e.g. a limit
-#: cycle under saturation); diverged (flagged); no design on its plant; the run raised
-STATUSES: tuple[str, ...] = ("ok", "unsettled", "diverged", "design_failed", "failed")
+#: cycle under saturation); ran to the end within the bound although its closed loop is unstable
+#: (``closed_loop_radius > 1``: too short a run to blow up); diverged (flagged); no design on its
+#: plant; the run raised
+STATUSES: tuple[str, ...] = ("ok", "unsettled", "unstable", "diverged", "design_failed", "failed")
+#: the statuses of a run that reached its last sample: their metrics are kept
+RAN: tuple[str, ...] = ("ok", "unsettled", "unstable")
 #: the tail of a run (this fraction of its samples) whose error decides "ok" against "unsettled"
 TAIL = 0.1
 
@@ -53,21 +67,14 @@ def row_schema(plan: Plan) -> Any:
         pa.field("gamma", pa.float64()),
         pa.field("status", pa.string()),
         pa.field("stable", pa.bool_()),
+        pa.field("unstable", pa.bool_()),
+        pa.field("closed_loop_radius", pa.float64()),
         pa.field("diverged_at", pa.int64()),
         pa.field("divergence_time", pa.float64()),
         *(pa.field(m, pa.float64()) for m in plan.spec.metrics),
         pa.field("error", pa.string()),
     ]
     return pa.schema(fields, metadata={"previewctl.fingerprint": plan.spec.fingerprint})
-
-
-def _kwargs(plan: Plan) -> dict[str, Any]:
-    sat = plan.spec.saturation
-    return {
-        "u_min": sat.get("u_min"),
-        "u_max": sat.get("u_max"),
-        "divergence_bound": plan.spec.divergence_bound,
-    }
 
 
 class _Block:
@@ -82,12 +89,15 @@ class _Block:
         self.at = np.full(size, -1, dtype=np.int64)
         self.error = [""] * size
         self.gamma = np.full(size, np.nan)
+        self.radius = np.full(size, np.nan)
 
 
-def _noise_arrays(plan: Plan, rows: list[dict[str, float]], variants: FloatArray) -> tuple[Any, Any]:
+def _noise_arrays(
+    plan: Plan, rows: list[dict[str, float]], variants: FloatArray, seeds: list[int]
+) -> tuple[Any, Any]:
     """Per-member noise arrays ``(size, N, .)`` drawn exactly as ``simulate`` draws each case's NoiseSpec."""
     N, p, n = plan.steps, plan.nominal.p, plan.nominal.n
-    specs = [plan.noise(v, int(k)) for v, k in zip(rows, variants, strict=True)]
+    specs = [plan.noise(v, int(k), s) for v, k, s in zip(rows, variants, seeds, strict=True)]
     out: list[FloatArray | None] = [None, None]
     for j, cols in ((0, p), (1, n)):
         if any(s[j] is not None for s in specs):
@@ -95,6 +105,36 @@ def _noise_arrays(plan: Plan, rows: list[dict[str, float]], variants: FloatArray
             zero = np.zeros((N, cols))
             out[j] = np.stack([zero if d is None else d.sample(N, cols, "noise") for d in draws])
     return out[0], out[1]
+
+
+def _disturbances(plan: Plan, rows: list[dict[str, float]]) -> dict[str, FloatArray]:
+    """The members' disturbance keyword: one series for all, or ``(size, N, .)`` when it is uncertain."""
+    if not plan.spec.disturbance:
+        return {}
+    if not plan.spec.disturbance_uncertain:
+        return plan.disturbance(rows[0])
+    per = [plan.disturbance(v) for v in rows]
+    return {key: np.stack([d[key] for d in per]) for key in per[0]}
+
+
+def _peak(a: FloatArray | None, size: int) -> FloatArray:
+    """``max |a|`` of each member of ``a`` (shared 2-D, or 3-D per member; zero for ``None``)."""
+    if a is None:
+        return np.zeros(size)
+    if a.ndim == 2:
+        return np.full(size, float(np.abs(a).max()) if a.size else 0.0)
+    return np.abs(a).reshape(a.shape[0], -1).max(axis=1) if a.size else np.zeros(size)
+
+
+def _bounds(plan: Plan, size: int, signals: list[FloatArray | None]) -> FloatArray:
+    """Each member's divergence bound: the given number, or as ``simulate``'s ``"auto"``
+    (:data:`~previewctl.simulation.signals.AUTO_BOUND_FACTOR` times the largest magnitude of the
+    member's own signals; 1 when they are all zero)."""
+    bound = plan.spec.divergence_bound
+    if bound != "auto":
+        return np.full(size, float(bound))
+    big = np.max([_peak(a, size) for a in signals], axis=0)
+    return AUTO_BOUND_FACTOR * np.where((big > 0) & np.isfinite(big), big, 1.0)
 
 
 def _plant(plan: Plan, values: dict[str, float], blk: _Block, i: int) -> Any:
@@ -106,7 +146,9 @@ def _plant(plan: Plan, values: dict[str, float], blk: _Block, i: int) -> Any:
         return None
 
 
-def _fixed(plan: Plan, index: int, rows: list[dict[str, float]], variants: FloatArray, blk: _Block) -> None:
+def _fixed(
+    plan: Plan, index: int, rows: list[dict[str, float]], variants: FloatArray, seeds: list[int], blk: _Block
+) -> None:
     """Fixed preview designs: one simulate_batch over the cases that have a design."""
     d = plan.spec.designs[index]
     plants = [_plant(plan, v, blk, i) for i, v in enumerate(rows)]
@@ -128,28 +170,71 @@ def _fixed(plan: Plan, index: int, rows: list[dict[str, float]], variants: Float
                 ctrls.append(None)
                 blk.status[i], blk.error[i] = "design_failed", f"{type(exc).__name__}: {exc}"
     ok = [i for i, c in enumerate(ctrls) if c is not None]
-    for i in range(len(rows)):
-        blk.r[i] = plan.reference(rows[i])
+    same_ref = not plan.spec.reference_uncertain
+    if same_ref:
+        blk.r[:] = plan.reference(rows[0])  # one reference for every case: built once
+    else:
+        for i in range(len(rows)):
+            blk.r[i] = plan.reference(rows[i])
     if not ok:
         return
     # the batch kernel runs up to PER_MEMBER_MAX members one by one and more all at once: two
     # algorithms, equal only to round-off. Padding a small group with copies of its first member
     # sends every group through the same one, so that a case's row does not depend on the task size.
     members = ok + [ok[0]] * max(0, PER_MEMBER_MAX + 1 - len(ok))
-    ny, nx = _noise_arrays(plan, [rows[i] for i in members], variants[members])
-    same_ref = not plan.spec.reference_uncertain
+    ny, nx = _noise_arrays(plan, [rows[i] for i in members], variants[members], [seeds[i] for i in members])
+    dist = _disturbances(plan, [rows[i] for i in members])
     ref = blk.r[ok[0]] if same_ref else blk.r[members]
+    bounds = _bounds(plan, len(members), [ref if same_ref else blk.r[members], ny, nx, *dist.values()])
     batch = PlantBatch.from_systems([plants[i] for i in members])
     design: Any = ctrls[ok[0]] if d.on == "nominal" else [ctrls[i] for i in members]
-    res = simulate_batch(batch, design, ref, steps=plan.steps, noise=ny, state_noise=nx, **_kwargs(plan))
+    sat = plan.spec.saturation
+    res = simulate_batch(
+        batch,
+        design,
+        ref,
+        steps=plan.steps,
+        noise=ny,
+        state_noise=nx,
+        u_min=sat.get("u_min"),
+        u_max=sat.get("u_max"),
+        divergence_bound=float(bounds.max()),
+        **dist,
+    )
+    first, reasons = _own_bounds(res, bounds)
     blk.y[ok], blk.u[ok] = res.y[: len(ok)], res.u[: len(ok)]
+    blk.radius[ok] = res.closed_loop_radius[: len(ok)]
     for j, i in enumerate(ok):
-        if res.diverged[j]:
-            blk.status[i], blk.at[i], blk.error[i] = "diverged", int(res.diverged_at[j]), res.reasons[j]
+        if first[j] >= 0:
+            blk.status[i], blk.at[i], blk.error[i] = "diverged", int(first[j]), reasons[j]
+            blk.y[i, first[j] :] = np.nan
+            blk.u[i, first[j] :] = np.nan
+        elif res.unstable[j]:
+            blk.status[i], blk.error[i] = "unstable", res.reasons[j]
+
+
+def _own_bounds(res: Any, bounds: FloatArray) -> tuple[FloatArray, list[str]]:
+    """Each member's first bad sample against its own bound (-1: none) and why.
+
+    The batch ran against the largest bound, so a member's rows up to its first bad sample there are
+    all valid; below it, the first sample whose ``max |x|`` exceeds the member's own bound (the
+    test of ``simulate``'s ``first_bad``) comes first when there is one.
+    """
+    first = np.asarray(res.diverged_at).copy()
+    reasons = list(res.reasons)
+    lower = np.flatnonzero(bounds < bounds.max())
+    if lower.size:
+        with np.errstate(invalid="ignore"):
+            over = np.abs(res.x[lower]).max(axis=2) > bounds[lower, None]
+        for j, row in zip(lower, over, strict=True):
+            if row.any() and (first[j] < 0 or row.argmax() < first[j]):
+                first[j] = int(row.argmax())
+                reasons[j] = REASONS[1].format(bound=bounds[j])
+    return first, reasons
 
 
 def _adaptive(
-    plan: Plan, index: int, rows: list[dict[str, float]], variants: FloatArray, blk: _Block
+    plan: Plan, index: int, rows: list[dict[str, float]], variants: FloatArray, seeds: list[int], blk: _Block
 ) -> None:
     """Adaptive laws: one simulate per case, flagged on divergence."""
     d = plan.spec.designs[index]
@@ -168,26 +253,22 @@ def _adaptive(
         except (DesignError, ValueError) as exc:
             blk.status[i], blk.error[i] = "design_failed", f"{type(exc).__name__}: {exc}"
             continue
-        ny, nx = plan.noise(values, int(k))
         try:
             res = simulate(
-                sysm,
-                ctrl,
-                blk.r[i],
-                steps=plan.steps,
-                noise=ny,
-                state_noise=nx,
-                on_divergence="flag",
-                **_kwargs(plan),
+                sysm, ctrl, blk.r[i], on_divergence="flag", **plan.exogenous(values, int(k), seeds[i])
             )
         except (ValueError, ArithmeticError) as exc:
             blk.status[i], blk.error[i] = "failed", f"{type(exc).__name__}: {exc}"
             continue
         rows_done = res.y.shape[0]
         blk.y[i, :rows_done], blk.u[i, :rows_done] = res.y, res.u
+        if res.closed_loop_radius is not None:
+            blk.radius[i] = res.closed_loop_radius
         if res.diverged:
             blk.status[i], blk.at[i] = "diverged", int(res.diverged_at)  # type: ignore[arg-type]
-            blk.error[i] = "diverged"
+            blk.error[i] = res.reason or "diverged"
+        elif res.unstable:
+            blk.status[i], blk.error[i] = "unstable", res.reason
 
 
 def _settled(blk: _Block, band: float) -> None:
@@ -218,17 +299,18 @@ def run_cases(plan: Plan, case_ids: FloatArray, params: FloatArray) -> Any:
     spec = plan.spec
     t = np.arange(plan.steps) * plan.dt
     cols: dict[str, list[Any]] = {}
+    seeds = [plan.seed_of(v) for v in variant]  # once per case: the noise and the seed column
     parts = []
     for index in np.unique(design_index):
         sel = np.flatnonzero(design_index == index)
         rows = [plan.values(params[i]) for i in sel]
         blk = _Block(sel.size, plan)
         run = _fixed if spec.designs[index].kind == "preview" else _adaptive
-        run(plan, int(index), rows, variant[sel], blk)
+        run(plan, int(index), rows, variant[sel], [seeds[i] for i in sel], blk)
         with np.errstate(invalid="ignore", over="ignore"):
             mets = batch_metrics(t, blk.y, blk.r, blk.u, spec.metrics, spec.settling_band)
         _settled(blk, spec.stable_band)
-        bad = np.array([s not in ("ok", "unsettled") for s in blk.status])
+        bad = np.array([s not in RAN for s in blk.status])
         for key in mets:
             mets[key] = np.where(bad, np.nan, mets[key])
         parts.append((sel, index, rows, blk, mets))
@@ -245,7 +327,7 @@ def run_cases(plan: Plan, case_ids: FloatArray, params: FloatArray) -> Any:
     cols["design_index"] = design_index.tolist()
     cols["design"] = [d[i].label for i in design_index]
     cols["controller"] = [d[i].kind for i in design_index]
-    cols["seed"] = [plan.seed_of(v) for v in variant]
+    cols["seed"] = seeds
     for j, c in enumerate(plan.columns):
         cols[c] = params[:, j].tolist()
     for k in plan.axis_keys:
@@ -253,7 +335,11 @@ def run_cases(plan: Plan, case_ids: FloatArray, params: FloatArray) -> Any:
     cols["gamma"] = gather([p[3].gamma.tolist() for p in parts])
     status = gather([p[3].status for p in parts])
     cols["status"] = status
-    cols["stable"] = [None if s in ("design_failed", "failed") else s == "ok" for s in status]
+    ran = [s not in ("design_failed", "failed") for s in status]
+    cols["stable"] = [s == "ok" if r else None for s, r in zip(status, ran, strict=True)]
+    grows = ("unstable", "diverged")
+    cols["unstable"] = [s in grows if r else None for s, r in zip(status, ran, strict=True)]
+    cols["closed_loop_radius"] = gather([p[3].radius.tolist() for p in parts])
     at = gather([p[3].at.tolist() for p in parts])
     cols["diverged_at"] = at
     cols["divergence_time"] = [a * plan.dt if a >= 0 else np.nan for a in at]

@@ -1,7 +1,9 @@
 """Run a campaign on Dask distributed: a LocalCluster by default, any cluster by address.
 
 The driver (this process) lays the campaign out (:func:`~.plan.make_plan`), reads which cases
-the store already holds, cuts the missing ones into tasks of ``task_size`` consecutive cases,
+the store already holds, cuts the missing ones into tasks of consecutive cases of one design
+(``task_size``, by default :meth:`~.plan.Plan.task_size`: 1024 cases of a fixed design, about
+20000 samples of an adaptive one),
 sends the plan to every worker once and the parameters with each task, and writes each task's
 rows as a Parquet part as soon as it finishes. The same code runs on a ``LocalCluster`` it
 starts itself (``n_workers`` processes, one thread each) and on an existing cluster given by
@@ -29,7 +31,17 @@ from .plan import Plan, make_plan
 from .spec import CampaignSpec, load_campaign, parse_campaign
 from .store import finished_cases, open_store, write_part
 
-__all__ = ["CampaignRun", "Progress", "run_campaign", "run_serial", "tasks_of"]
+__all__ = ["CampaignRun", "Progress", "plan_tasks", "run_campaign", "run_serial", "tasks_of"]
+
+#: the Dask settings of the LocalCluster a campaign starts: no statistical profiler on the workers (it
+#: samples their stacks every 10 ms, CPU the cases pay for), and glibc's own malloc thresholds
+#: instead of Dask's MALLOC_TRIM_THRESHOLD_=65536, which hands every freed block over 64 kB back to
+#: the system: the batch kernel's arrays (MBs per task) then cost page faults each time, 8 % of a
+#: task's CPU on the servo benchmark (docs/campaigns.md says how to set the same on a cluster)
+LOCAL_CLUSTER_CONFIG: dict[str, Any] = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
+}
 
 
 @dataclass(frozen=True)
@@ -93,6 +105,18 @@ def tasks_of(todo: FloatArray, task_size: int) -> list[FloatArray]:
     return [todo[i : i + task_size] for i in range(0, todo.size, task_size)]
 
 
+def plan_tasks(plan: Plan, todo: FloatArray, task_size: int | None = None) -> list[FloatArray]:
+    """``todo`` cut into tasks: blocks of ``task_size`` (any design), or per design of its
+    :meth:`~.plan.Plan.task_size` (``[execution] task_size``, or by the design's kind)."""
+    if task_size is not None:
+        return tasks_of(todo, task_size)
+    index = todo // plan.variants
+    out: list[FloatArray] = []
+    for d in range(len(plan.spec.designs)):
+        out += tasks_of(todo[index == d], plan.task_size(d))
+    return out
+
+
 def _spec(campaign: CampaignSpec | Mapping[str, Any] | str | Path) -> CampaignSpec:
     if isinstance(campaign, CampaignSpec):
         return campaign
@@ -114,10 +138,17 @@ def connect(scheduler: str | None, n_workers: int | None, processes: bool, timeo
                 "check the address (tcp://host:8786) and that the scheduler runs, or leave --scheduler out "
                 "for a LocalCluster on this machine"
             ) from None
+    import dask
+
     workers = n_workers or os.cpu_count() or 1
-    cluster = LocalCluster(
-        n_workers=workers, threads_per_worker=1, processes=processes, dashboard_address=":0", silence_logs=40
-    )
+    with dask.config.set(LOCAL_CLUSTER_CONFIG):
+        cluster = LocalCluster(
+            n_workers=workers,
+            threads_per_worker=1,
+            processes=processes,
+            dashboard_address=":0",
+            silence_logs=40,
+        )
     return Client(cluster), cluster
 
 
@@ -152,7 +183,8 @@ def run_campaign(
     processes : bool
         LocalCluster workers as processes (default) or threads in this process.
     task_size : int, optional
-        Cases per task (default ``[execution] task_size``, 256).
+        Cases per task (default ``[execution] task_size``; ``"auto"`` there: per design,
+        :meth:`~.plan.Plan.task_size`).
     fresh : bool
         Delete the store's rows first and run every case.
     progress : callable, optional
@@ -188,7 +220,7 @@ def run_campaign(
     root = open_store(store, info, fresh=fresh)
     done = finished_cases(root)
     todo = np.setdiff1d(np.arange(plan.cases, dtype=np.int64), done)
-    tasks = tasks_of(todo, task_size or spec.task_size)
+    tasks = plan_tasks(plan, todo, task_size)
     if not tasks:
         return CampaignRun(root, plan.cases, int(done.size), 0, 0, 0.0, 0)
     own = None
@@ -275,5 +307,5 @@ def run_serial(
 
     spec = _spec(campaign)
     plan, params = make_plan(spec)
-    tasks = tasks_of(np.arange(plan.cases, dtype=np.int64), task_size or spec.task_size)
+    tasks = plan_tasks(plan, np.arange(plan.cases, dtype=np.int64), task_size)
     return pa.concat_tables([run_cases(plan, ids, params[ids % plan.variants]) for ids in tasks])

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import math
 from dataclasses import dataclass
 from typing import Any, cast
 
@@ -34,6 +35,14 @@ __all__ = ["Plan", "make_plan"]
 
 #: the noise seed of a variant is this plus one for the state noise (the output noise has the seed)
 STATE_NOISE_OFFSET = 2**32
+#: ``[execution] task_size = "auto"``: the cases per task of a fixed preview design. Its cases run in one
+#: batch-kernel call, and a task costs about 8 ms on a Dask worker besides its cases (0.2 ms each on
+#: the servo): 2 to 4 % at this size, 14 % at 256 (docs/benchmarks.md)
+FIXED_TASK_CASES = 1024
+#: ``task_size = "auto"`` for the adaptive designs (one simulate per case, 0.1-0.5 ms a sample): about
+#: this many samples per task, a few seconds, so that progress, load balance and a rerun after a lost
+#: worker stay fine-grained
+ADAPTIVE_TASK_SAMPLES = 20_000
 
 
 def _model(model: str, values: dict[str, float], variant: str) -> DiscreteSystem:
@@ -107,6 +116,15 @@ class Plan:
         ss = np.random.SeedSequence(entropy=self.spec.seed, spawn_key=(int(variant),))
         return int(ss.generate_state(1)[0])
 
+    def task_size(self, index: int) -> int:
+        """Cases per task of design ``index``: ``[execution] task_size``, or by its kind for ``"auto"``
+        (:data:`FIXED_TASK_CASES`; :data:`ADAPTIVE_TASK_SAMPLES` samples for the adaptive kinds)."""
+        if self.spec.task_size is not None:
+            return self.spec.task_size
+        if self.spec.designs[index].kind == "preview":
+            return FIXED_TASK_CASES
+        return max(1, ADAPTIVE_TASK_SAMPLES // self.steps)
+
     def values(self, row: FloatArray) -> dict[str, float]:
         """A parameter row as ``{column: value}``."""
         return {c: float(v) for c, v in zip(self.columns, row, strict=True)}
@@ -146,16 +164,49 @@ class Plan:
             r = np.where(idx >= 0, np.asarray(ref["values"])[np.maximum(idx, 0)], 0.0)
         return np.repeat(r[:, None], p, axis=1)
 
-    def noise(self, values: dict[str, float], variant: int) -> tuple[NoiseSpec | None, NoiseSpec | None]:
-        """The output and state noise of a variant (seeded from :meth:`seed_of`)."""
+    def noise(
+        self, values: dict[str, float], variant: int, seed: int | None = None
+    ) -> tuple[NoiseSpec | None, NoiseSpec | None]:
+        """The output and state noise of a variant (seeded from :meth:`seed_of`, or ``seed`` if given)."""
         nz = dict(self.spec.noise)
         nz.update({k[len("noise.") :]: v for k, v in values.items() if k.startswith("noise.")})
-        seed = self.seed_of(variant)
+        seed = self.seed_of(variant) if seed is None else seed
         out = NoiseSpec(std=nz["std"], seed=seed) if nz.get("std") else None
         state = (
             NoiseSpec(std=nz["state_std"], seed=seed + STATE_NOISE_OFFSET) if nz.get("state_std") else None
         )
         return out, state
+
+    def disturbance(self, values: dict[str, float]) -> dict[str, FloatArray]:
+        """The ``[disturbance]`` of a variant as the keyword of ``simulate`` it goes to.
+
+        A step of ``value`` from the first sample at or after ``time`` (as a ``previewctl simulate``
+        configuration's): ``{"input_disturbance": (N, m)}`` for ``kind = "input"``,
+        ``{"disturbance": (N, l)}`` through ``E`` for ``"previewed"``; ``{}`` without the table.
+        """
+        if not self.spec.disturbance:
+            return {}
+        dist = dict(self.spec.disturbance)
+        dist.update({k[len("disturbance.") :]: v for k, v in values.items() if k.startswith("disturbance.")})
+        size = self.nominal.m if dist["kind"] == "input" else self.nominal.l
+        series = np.zeros((self.steps, size))
+        series[max(0, math.ceil(dist["time"] / self.dt - 1e-9)) :] = dist["value"]
+        return {"input_disturbance" if dist["kind"] == "input" else "disturbance": series}
+
+    def exogenous(self, values: dict[str, float], variant: int, seed: int | None = None) -> dict[str, Any]:
+        """The keywords of ``simulate`` for a case besides the plant, controller and reference: the
+        steps, noise, disturbance, saturation and divergence bound."""
+        ny, nx = self.noise(values, variant, seed)
+        sat = self.spec.saturation
+        return {
+            "steps": self.steps,
+            "noise": ny,
+            "state_noise": nx,
+            **self.disturbance(values),
+            "u_min": sat.get("u_min"),
+            "u_max": sat.get("u_max"),
+            "divergence_bound": self.spec.divergence_bound,
+        }
 
     def design(self, index: int, system: DiscreteSystem) -> Any:
         """Design ``index`` computed on ``system``: a :class:`~previewctl.DesignError` propagates."""
@@ -223,6 +274,28 @@ def _check_drawn(spec: CampaignSpec, columns: tuple[str, ...], table: FloatArray
                 )
 
 
+def _check_disturbance(spec: CampaignSpec, nominal: DiscreteSystem) -> None:
+    """The ``[disturbance]`` fits the plant: ``value`` a number or one per input (per column of ``E``)."""
+    dist = spec.disturbance
+    if not dist:
+        return
+    if dist["kind"] == "previewed" and nominal.l == 0:
+        raise ConfigError(
+            'disturbance.kind: "previewed" enters through E, and the plant has none '
+            '(give plant.E, or use kind = "input")'
+        )
+    size, what = (
+        (nominal.m, f"one per input, m = {nominal.m}")
+        if dist["kind"] == "input"
+        else (nominal.l, f"one per column of E, l = {nominal.l}")
+    )
+    value = dist.get("value")
+    if isinstance(value, tuple) and len(value) != size:
+        raise ConfigError(
+            f"disturbance.value: expected a number or a list of {size} numbers ({what}), got {list(value)}"
+        )
+
+
 def make_plan(spec: CampaignSpec) -> tuple[Plan, FloatArray]:
     """The plan of ``spec`` and its parameter table ``(variants, len(plan.columns))``.
 
@@ -241,6 +314,7 @@ def make_plan(spec: CampaignSpec) -> tuple[Plan, FloatArray]:
             nominal = _model(ps.model, {**ps.fixed, **ps.nominal, "hold_scale": 1.0}, ps.variant)
     except ValueError as exc:
         raise ConfigError(f"plant: the design model cannot be built: {exc}") from None
+    _check_disturbance(spec, nominal)
     designs: list[Any] = []
     gammas: list[float | None] = []
     for d in spec.designs:

@@ -39,6 +39,12 @@ class ControllerSummary:
         (``ok`` and ``unsettled``; the finite values).
     worst : dict of str to list of (case_id, value)
         Per metric, the largest values, worst first.
+    unstable : int
+        The ``unstable`` rows: run to the end within the bound, but the closed loop's spectral radius
+        exceeds 1 (:attr:`~previewctl.simulation.BatchResult.unstable` without a divergence).
+    max_radius : float
+        The largest ``closed_loop_radius`` of the design's cases (NaN when none is known: the
+        adaptive designs, whose loop is not a fixed linear one).
     """
 
     design: str
@@ -49,6 +55,8 @@ class ControllerSummary:
     failed: int
     quantiles: dict[str, tuple[float, ...]]
     worst: dict[str, list[tuple[int, float]]]
+    unstable: int = 0
+    max_radius: float = float("nan")
 
     @property
     def stability_rate(self) -> float:
@@ -69,6 +77,7 @@ def summarize(store: str | Path, *, worst: int = 3) -> list[ControllerSummary]:
     index = np.array(cols["design_index"])
     status = np.array(cols["status"], dtype=object)
     case = np.array(cols["case_id"])
+    radius = np.array(cols["closed_loop_radius"], dtype=float)
     out = []
     for i in np.unique(index):
         sel = index == i
@@ -97,6 +106,8 @@ def summarize(store: str | Path, *, worst: int = 3) -> list[ControllerSummary]:
                 failed=int((sel & ((status == "failed") | (status == "design_failed"))).sum()),
                 quantiles=q,
                 worst=w,
+                unstable=int((sel & (status == "unstable")).sum()),
+                max_radius=float(np.nanmax(radius[sel])) if np.isfinite(radius[sel]).any() else np.nan,
             )
         )
     return out
@@ -114,20 +125,8 @@ def _resimulate(plan: Any, case_id: int, params: FloatArray) -> Any:
     values = plan.values(params)
     sysm = plan.plant(values)
     ctrl = plan.designs[d_index] if plan.designs[d_index] is not None else plan.design(d_index, sysm)
-    ny, nx = plan.noise(values, variant)
-    sat = plan.spec.saturation
-    return simulate(
-        sysm,
-        ctrl,
-        plan.reference(values),
-        steps=plan.steps,
-        noise=ny,
-        state_noise=nx,
-        u_min=sat.get("u_min"),
-        u_max=sat.get("u_max"),
-        divergence_bound=plan.spec.divergence_bound,
-        on_divergence="flag",
-    )
+    exo = plan.exogenous(values, variant)
+    return simulate(sysm, ctrl, plan.reference(values), on_divergence="flag", **exo)
 
 
 def _traces(store: Path, summaries: list[ControllerSummary]) -> dict[tuple[str, str], list[Any]]:
@@ -213,7 +212,7 @@ def _figures(store: Path, table: Any, names: list[str], runs: dict[tuple[str, st
             bad = sel & ~good & ~loose
             ax.scatter(px[good], py[good], s=8, c="tab:green", label="stable")
             ax.scatter(px[loose], py[loose], s=10, c="tab:orange", label="unsettled")
-            ax.scatter(px[bad], py[bad], s=14, c="tab:red", marker="x", label="diverged / failed")
+            ax.scatter(px[bad], py[bad], s=14, c="tab:red", marker="x", label="diverged / unstable / failed")
             ax.set_title(lab, fontsize=9)
             ax.set_xlabel(params[0])
             ax.set_ylabel(params[1])
@@ -260,17 +259,19 @@ def write_report(store: str | Path, *, worst: int | None = None, figures: bool =
         "",
         "## Stability",
         "",
-        "A case is stable when its run stays within divergence_bound and its error over the last 10 % "
-        "of the samples stays within stable_band x max |r|; unsettled when it stays bounded only.",
+        "A case is stable when its run stays within divergence_bound, its closed loop's spectral radius "
+        "(known for a fixed design) is at most 1 and its error over the last 10 % of the samples stays "
+        "within stable_band x max |r|; unsettled when it stays bounded only; unstable when it stays "
+        "within the bound although the radius exceeds 1 (a run too short to blow up). max radius: the "
+        "largest closed-loop spectral radius of the design's cases (- for the adaptive designs).",
         "",
-        "| design | cases | stable | rate | unsettled | diverged | failed |",
-        "|---|---|---|---|---|---|---|",
+        "| design | cases | stable | rate | unsettled | unstable | diverged | failed | max radius |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for s in summaries:
         lines.append(
             f"| {s.design} | {s.cases} | {s.stable} | {100 * s.stability_rate:.1f} % | {s.unsettled} | "
-            f"{s.diverged} | "
-            f"{s.failed} |"
+            f"{s.unstable} | {s.diverged} | {s.failed} | {_fmt(s.max_radius)} |"
         )
     qs = " | ".join(f"q{int(100 * q)}" for q in QUANTILES)
     for m in names:

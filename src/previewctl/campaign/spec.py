@@ -80,6 +80,7 @@ TABLES: tuple[str, ...] = (
     "design",
     "reference",
     "simulation",
+    "disturbance",
     "noise",
     "saturation",
     "metrics",
@@ -147,6 +148,14 @@ REFERENCE_KEYS: dict[str, tuple[str, ...]] = {
     "setpoints": ("kind", "times", "values"),
 }
 SIMULATION_KEYS = ("duration", "steps", "divergence_bound", "stable_band")
+#: the keys of [disturbance], as in a ``previewctl simulate`` configuration: a step of ``value`` from
+#: ``time`` on, at the plant input (``kind = "input"``, one per input) or through E (``"previewed"``)
+DISTURBANCE_KEYS = ("kind", "value", "time")
+DISTURBANCE_KINDS: tuple[str, ...] = ("input", "previewed")
+#: the version of the rows' columns, hashed into the fingerprint: a store of rows of another version is
+#: another campaign (version 2: the disturbance, closed_loop_radius and unstable columns, the "unstable"
+#: status, divergence_bound = "auto" by default)
+ROWS_VERSION = 2
 NOISE_KEYS = ("std", "state_std")
 SATURATION_KEYS = ("u_min", "u_max")
 METRICS_KEYS = ("names", "worst", "settling_band")
@@ -236,7 +245,7 @@ class CampaignSpec:
     reference_uncertain: dict[str, Distribution]
     duration: float | None
     steps: int | None
-    divergence_bound: float
+    divergence_bound: float | Literal["auto"]
     stable_band: float
     noise: dict[str, Any]
     noise_uncertain: dict[str, Distribution]
@@ -244,8 +253,10 @@ class CampaignSpec:
     metrics: tuple[str, ...]
     worst: int
     settling_band: float
-    task_size: int
+    task_size: int | None
     raw: dict[str, Any]
+    disturbance: dict[str, Any] = dataclasses.field(default_factory=dict)
+    disturbance_uncertain: dict[str, Distribution] = dataclasses.field(default_factory=dict)
 
     @property
     def fingerprint(self) -> str:
@@ -253,6 +264,7 @@ class CampaignSpec:
         keep = {k: v for k, v in self.raw.items() if k != "execution"}
         if "metrics" in keep:
             keep["metrics"] = {k: v for k, v in keep["metrics"].items() if k != "worst"}
+        keep["previewctl.rows"] = ROWS_VERSION
         text = json.dumps(keep, sort_keys=True, default=str)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
@@ -261,6 +273,7 @@ class CampaignSpec:
         """Every drawn or gridded parameter by its column name (``plant.``, ``reference.``, ``noise.``)."""
         out = {f"plant.{k}": d for k, d in self.plant.uncertain.items()}
         out.update({f"reference.{k}": d for k, d in self.reference_uncertain.items()})
+        out.update({f"disturbance.{k}": d for k, d in self.disturbance_uncertain.items()})
         out.update({f"noise.{k}": d for k, d in self.noise_uncertain.items()})
         return out
 
@@ -552,6 +565,45 @@ def _reference(raw: Any) -> tuple[dict[str, Any], dict[str, Distribution]]:
     return fixed, uncertain
 
 
+def _disturbance(raw: Any) -> tuple[dict[str, Any], dict[str, Distribution]]:
+    """``[disturbance]``: the keys and meaning of a ``previewctl simulate`` configuration's; a scalar
+    ``value`` and the ``time`` may be distributions (``disturbance.value``, ``disturbance.time``)."""
+    table("disturbance", raw, DISTURBANCE_KEYS)
+    kind = choice("disturbance.kind", raw.get("kind", "input"), DISTURBANCE_KINDS)
+    what = "the step, one per input" if kind == "input" else "the step, one per column of E"
+    value = required("disturbance", raw, "value", what)
+    fixed: dict[str, Any] = {"kind": kind}
+    uncertain: dict[str, Distribution] = {}
+    if isinstance(value, list):
+        fixed["value"] = numbers("disturbance.value", value)
+    else:
+        parsed = parse_distribution("disturbance.value", value)
+        if isinstance(parsed, Distribution):
+            uncertain["value"] = parsed
+        else:
+            fixed["value"] = parsed
+    time = parse_distribution("disturbance.time", raw.get("time", 0.0))
+    if isinstance(time, Distribution):
+        if time.support[0] < 0:
+            raise ConfigError(
+                f"disturbance.time: a time must stay >= 0; the {time.name} distribution reaches "
+                f"{time.support[0]:g}"
+            )
+        uncertain["time"] = time
+    else:
+        fixed["time"] = number("disturbance.time", time, minimum=0)
+    return fixed, uncertain
+
+
+def _bound(raw: Any) -> float | Literal["auto"]:
+    """``simulation.divergence_bound``: ``"auto"`` (the library's rule) or a positive number."""
+    if raw == "auto":
+        return "auto"
+    if not is_number(raw) or not raw > 0:
+        raise expected("simulation.divergence_bound", '"auto" or a positive number', raw)
+    return float(raw)
+
+
 def _noise(raw: Any) -> tuple[dict[str, Any], dict[str, Distribution]]:
     table("noise", raw, NOISE_KEYS)
     fixed, uncertain = {}, {}
@@ -622,8 +674,9 @@ def parse_campaign(raw: Mapping[str, Any]) -> CampaignSpec:
         raise ConfigError("simulation: give exactly one of duration (s) and steps")
     duration = number("simulation.duration", sim["duration"], positive=True) if "duration" in sim else None
     steps = integer("simulation.steps", sim["steps"], minimum=2) if "steps" in sim else None
-    bound = number("simulation.divergence_bound", sim.get("divergence_bound", 1e8), positive=True)
+    bound = _bound(sim.get("divergence_bound", "auto"))
     stable_band = number("simulation.stable_band", sim.get("stable_band", 0.1), positive=True)
+    dist, dist_unc = _disturbance(raw["disturbance"]) if "disturbance" in raw else ({}, {})
     noise, noise_unc = _noise(raw.get("noise", {}))
     saturation = _saturation(raw.get("saturation", {}))
     met = table("metrics", raw.get("metrics", {}), METRICS_KEYS)
@@ -655,11 +708,22 @@ def parse_campaign(raw: Mapping[str, Any]) -> CampaignSpec:
         metrics=tuple(dict.fromkeys(names)),
         worst=integer("metrics.worst", met.get("worst", 3)),
         settling_band=band,
-        task_size=integer("execution.task_size", ex.get("task_size", 256), minimum=1),
+        task_size=_task_size(ex.get("task_size", "auto")),
         raw=raw,
+        disturbance=dist,
+        disturbance_uncertain=dist_unc,
     )
     _check_physical(spec)
     return spec
+
+
+def _task_size(raw: Any) -> int | None:
+    """``execution.task_size``: cases per task, or ``"auto"`` (``None``: by design kind, see ``plan``)."""
+    if raw == "auto":
+        return None
+    if isinstance(raw, bool) or not isinstance(raw, int) or raw < 1:
+        raise expected("execution.task_size", '"auto" or an integer >= 1', raw)
+    return raw
 
 
 def _check_physical(spec: CampaignSpec) -> None:
