@@ -4,17 +4,20 @@ The servomechanism of section 4.1 under its fixed H-infinity preview controller 
 R = 1, h = 7``, gamma 10 % above the minimal one), 10240 plant variants (stiffness, load
 inertia and input gain from a Latin hypercube), a unit step at 2 s, 151 samples of 0.2 s,
 measurement noise 0.001; every case's plant is built, simulated and measured (IAE, overshoot,
-settling time, max |u|). Timed, in this process:
+settling time, max |u|), in tasks of the campaign's default size (``task_size = "auto"``: 1024
+cases of a fixed design). Timed, in this process:
 
 * a plain loop over ``pc.simulate`` (one case after the other; a sample of 1000 cases);
 * the batch kernel alone: the same plants built and run by ``simulate_batch`` in blocks of
   ``task_size`` (the baseline of the issue's target: no metrics, no table);
 * ``run_serial``: the campaign's own tasks (batch kernel, metrics, Arrow rows) in a loop, no Dask;
 
-and on a ``LocalCluster`` started by ``run_campaign`` (process workers, one thread each): 1 and
-2 workers, the tasks' wall time (the cluster's start-up is given apart). The per-task overhead
-is the slope of the wall time against the number of tasks: the same 2048 cases in tasks of 8
-and of 512 on one worker. Prints the numbers and writes its section of docs/benchmarks.md.
+and on a ``LocalCluster`` with the settings ``run_campaign`` starts its own with
+(``execute.LOCAL_CLUSTER_CONFIG``; process workers, one thread each): 1 and 2 workers, the
+tasks' wall time and the workers' CPU time (the cluster's start-up is given apart); then 1
+worker with Dask's default worker settings, to show what those settings change. The per-task
+overhead is the slope of the workers' CPU time against the number of tasks: the same 2048 cases
+in tasks of 8 and of 1024 on one worker. Prints the numbers and writes its section of docs/benchmarks.md.
 Run: ``python benchmarks/bench_campaign.py`` (a few minutes; ``--quick`` for a smoke run that
 writes nothing).
 """
@@ -33,14 +36,15 @@ import numpy as np
 
 import previewctl as pc
 from previewctl.campaign import make_plan, parse_campaign, run_campaign, run_serial
-from previewctl.campaign.execute import _warm_up
+from previewctl.campaign.execute import LOCAL_CLUSTER_CONFIG, _warm_up
+from previewctl.campaign.plan import FIXED_TASK_CASES
 from previewctl.simulation import NoiseSpec, PlantBatch, simulate_batch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _report import machine, write_section
 
 
-def campaign(samples: int, task_size: int) -> dict[str, Any]:
+def campaign(samples: int, task_size: int | str) -> dict[str, Any]:
     return {
         "campaign": {"name": "bench", "seed": 1, "samples": samples, "sampling": "lhs"},
         "plant": {
@@ -58,45 +62,50 @@ def campaign(samples: int, task_size: int) -> dict[str, Any]:
     }
 
 
-def plain_loop(spec: Any, count: int) -> float:
-    """Seconds per case of pc.simulate + pc.step_metrics, one case after the other."""
+def plain_loop(spec: Any, count: int) -> tuple[float, float]:
+    """Wall and CPU seconds per case of pc.simulate + pc.step_metrics, one case after the other (the
+    plan, drawn and designed once, not timed)."""
     plan, params = make_plan(spec)
     ctrl = plan.designs[0]
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for v in range(count):
         values = plan.values(params[v])
         res = pc.simulate(plan.plant(values), ctrl, plan.reference(values),
-                          noise=NoiseSpec(0.001, seed=plan.seed_of(v)))
+                          noise=NoiseSpec(0.001, seed=plan.seed_of(v)), on_divergence="flag")
         pc.step_metrics(res.t, res.y[:, 0], reference=res.r[:, 0])
-    return (time.perf_counter() - t0) / count
+    return (time.perf_counter() - t0) / count, (time.process_time() - c0) / count
 
 
-def batch_kernel(spec: Any, task_size: int) -> float:
-    """Seconds per case of building the plants and simulate_batch, in blocks of task_size."""
+def batch_kernel(spec: Any, task_size: int) -> tuple[float, float]:
+    """Wall and CPU seconds per case of building the plants and simulate_batch, in blocks of
+    task_size (the plan not timed)."""
     plan, params = make_plan(spec)
     ctrl = plan.designs[0]
     r = plan.reference({})
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for start in range(0, plan.variants, task_size):
         idx = range(start, min(start + task_size, plan.variants))
         plants = PlantBatch.from_systems([plan.plant(plan.values(params[v])) for v in idx])
         noise = np.stack([NoiseSpec(0.001, seed=plan.seed_of(v)).sample(plan.steps, 1) for v in idx])
         simulate_batch(plants, ctrl, r, noise=noise)
-    return (time.perf_counter() - t0) / plan.variants
+    return (time.perf_counter() - t0) / plan.variants, (time.process_time() - c0) / plan.variants
 
 
 def _cpu() -> float:
     return time.process_time()
 
 
-def dask_run(spec: Any, workers: int, task_size: int) -> tuple[float, float, float]:
-    """On a new LocalCluster of process workers: wall seconds per case of run_campaign's tasks, the
-    workers' CPU seconds per case (all their threads), and the cluster's start-up time."""
+def dask_run(spec: Any, workers: int, task_size: int, *, defaults: bool = False) -> tuple[float, float, float]:
+    """On a new LocalCluster of process workers (the campaign's settings, or Dask's ``defaults``):
+    wall seconds per case of run_campaign's tasks, the workers' CPU seconds per case (all their
+    threads), and the cluster's start-up time."""
+    import dask
     from distributed import Client, LocalCluster
 
     t0 = time.perf_counter()
-    with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
-                      silence_logs=40) as cluster, Client(cluster) as client:
+    with dask.config.set({} if defaults else LOCAL_CLUSTER_CONFIG), LocalCluster(
+            n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
+            silence_logs=40) as cluster, Client(cluster) as client:
         start = time.perf_counter() - t0
         client.run(_warm_up)  # as run_campaign does: the imports are start-up, not the tasks' CPU
         with tempfile.TemporaryDirectory() as store:
@@ -112,24 +121,27 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="small runs, write nothing")
     args = ap.parse_args()
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-    cases, task, loop_cases, over_cases = (256, 64, 20, 64) if args.quick else (10240, 512, 1000, 2048)
-    spec = parse_campaign(campaign(cases, task))
+    cases, loop_cases, over_cases = (256, 20, 64) if args.quick else (10240, 1000, 2048)
+    task = FIXED_TASK_CASES if not args.quick else 64
+    spec = parse_campaign(campaign(cases, "auto" if not args.quick else task))
     run_serial(parse_campaign(campaign(16, 16)))  # warm up: imports, first calls
-    c0 = time.process_time()
-    t_loop = plain_loop(spec, loop_cases)
-    c_loop = (time.process_time() - c0) / loop_cases
-    c0 = time.process_time()
-    t_batch = batch_kernel(spec, task)
-    c_batch = (time.process_time() - c0) / cases
+    t_loop, c_loop = plain_loop(spec, loop_cases)
+    t_batch, c_batch = batch_kernel(spec, task)
     t0, c0 = time.perf_counter(), time.process_time()
-    run_serial(spec)
+    run_serial(spec)  # the plan included, as a user's call
     t_serial, c_serial = (time.perf_counter() - t0) / cases, (time.process_time() - c0) / cases
     t_w1, c_w1, start1 = dask_run(spec, 1, task)
     t_w2, c_w2, start2 = dask_run(spec, 2, task)
-    big = 512 if not args.quick else 64
+    big = task
     small = parse_campaign(campaign(over_cases, 8))
     _, c_small, _ = dask_run(small, 1, 8)
     _, c_big, _ = dask_run(small, 1, big)
+    # last: a nanny started with Dask's defaults leaves MALLOC_TRIM_THRESHOLD_ in this process's
+    # environment, where the next clusters' workers would inherit it
+    saved = os.environ.get("MALLOC_TRIM_THRESHOLD_")
+    t_def, c_def, _ = dask_run(spec, 1, task, defaults=True)
+    if saved is None:
+        os.environ.pop("MALLOC_TRIM_THRESHOLD_", None)
     n_small, n_big = -(-over_cases // 8), -(-over_cases // big)
     overhead = (c_small - c_big) * over_cases / (n_small - n_big)
     rows = [
@@ -138,18 +150,22 @@ def main() -> None:
         ("`run_serial`: the campaign's tasks in this process, no Dask", t_serial, c_serial, 1),
         ("`run_campaign`, LocalCluster, 1 worker", t_w1, c_w1, 1),
         ("`run_campaign`, LocalCluster, 2 workers", t_w2, c_w2, 2),
+        ("the same, 1 worker with Dask's default worker settings (profiler, MALLOC_TRIM_THRESHOLD_)",
+         t_def, c_def, 1),
     ]
     lines = [
         "## Campaigns: cases per second on Dask against one process",
         "",
         f"`benchmarks/bench_campaign.py`: {cases} servo cases (fixed H-infinity preview design, "
         "3 uncertain parameters, 151 samples with noise; plant built, simulated and measured per case), "
-        f"tasks of {task} cases. {machine()}.",
+        f"tasks of {task} cases (the default, `task_size = \"auto\"`). {machine()}.",
         "",
         "Wall: cases per second of wall time (the machine's 2 cores are shared with other jobs, so "
         "the 2-worker wall rate shows the load, not the scaling). CPU: cases per CPU-second of the "
         "process(es) that ran the cases (the workers' processes, all their threads, for Dask), the "
-        "per-core throughput.",
+        "per-core throughput. The LocalCluster runs with the campaign's settings (no statistical "
+        "profiler on the workers, glibc's malloc thresholds instead of Dask's MALLOC_TRIM_THRESHOLD_"
+        "=65536; docs/campaigns.md); the last row with Dask's defaults.",
         "",
         "| route | wall cases/s | CPU: cases per CPU-s | CPU / batch kernel |",
         "|---|---|---|---|",

@@ -7,6 +7,9 @@ from typing import Any
 
 import numpy as np
 
+import previewctl as pc
+from previewctl.simulation import NoiseSpec
+
 #: a small servo campaign: two uncertain parameters, a fixed H-infinity design and APC, noise, saturation
 SERVO: dict[str, Any] = {
     "campaign": {"name": "test-servo", "seed": 11, "samples": 12, "sampling": "lhs"},
@@ -53,3 +56,21 @@ def same_rows(a: Any, b: Any) -> list[str]:
         elif x != y:
             out.append(name)
     return out
+
+
+def servo_designs() -> dict[str, Any]:
+    """The designs of :data:`SERVO`, computed here on the nominal servo by the public functions."""
+    nominal = pc.models.servomechanism()
+    gamma = 1.2 * pc.minimal_gamma(nominal, Q=20, R=1, horizon=7)
+    return {"hinf": pc.design_preview(nominal, Q=20, R=1, horizon=7, gamma=gamma),
+            "apc": pc.design_apc(nominal, Q=20, R=1, horizon=7, Gamma=0.01)}
+
+
+def direct(row: dict[str, Any], design: Any, *, steps: int = 101, noise: float = 0.002, u_lim: float = 4.0,
+           **signals: Any) -> pc.SimulationResult:
+    """The case of ``row`` (of a :data:`SERVO`-like campaign: a unit step at 2 s, dt = 0.2) rebuilt from
+    its parameters and seed alone, run by pc.simulate (``signals``: a disturbance, say)."""
+    plant = pc.models.servomechanism(stiffness=row["plant.stiffness"], inertia_load=row["plant.inertia_load"])
+    r = np.where(np.arange(steps) * 0.2 >= 2.0, 1.0, 0.0)  # the step of [reference] at 2 s
+    return pc.simulate(plant, design, r, noise=NoiseSpec(noise, seed=row["seed"]), u_min=-u_lim, u_max=u_lim,
+                       on_divergence="flag", **signals)

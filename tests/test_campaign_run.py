@@ -4,21 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from _campaign import SERVO, same_rows, servo
+from _campaign import SERVO, direct, same_rows, servo
 
 import previewctl as pc
 from previewctl.campaign import batch_metrics, parse_campaign, run_serial
-from previewctl.simulation import NoiseSpec
 
 METRIC_NAMES = SERVO["metrics"]["names"]
-
-
-def _direct(row: dict, design: object, *, noise: float, u_lim: float, steps: int) -> pc.SimulationResult:
-    """The case of ``row`` rebuilt from its parameters and seed alone, run by pc.simulate."""
-    plant = pc.models.servomechanism(stiffness=row["plant.stiffness"], inertia_load=row["plant.inertia_load"])
-    r = np.where(np.arange(steps) * 0.2 >= 2.0, 1.0, 0.0)  # the step of [reference] at 2 s
-    return pc.simulate(plant, design, r, noise=NoiseSpec(noise, seed=row["seed"]), u_min=-u_lim, u_max=u_lim,
-                       on_divergence="flag")
 
 
 def test_every_row_equals_a_direct_simulate_of_its_case() -> None:
@@ -34,7 +25,7 @@ def test_every_row_equals_a_direct_simulate_of_its_case() -> None:
     for row in rows:
         assert row["gamma"] == (pytest.approx(gamma, rel=1e-12) if row["design"] == "hinf" else None) or (
             row["design"] == "apc" and np.isnan(row["gamma"]))
-        res = _direct(row, designs[row["design"]], noise=0.002, u_lim=4.0, steps=101)
+        res = direct(row, designs[row["design"]])
         m = pc.step_metrics(res.t, res.y[:, 0], reference=res.r[:, 0])
         expect = {
             "iae": m.iae, "ise": m.ise, "itae": m.itae, "iae_sum": m.iae_sum, "overshoot_pct": m.overshoot_pct,
@@ -121,7 +112,7 @@ def test_adaptive_kinds_equal_their_direct_run(design: dict) -> None:
     else:
         ctrl = pc.design_self_tuning(nominal, Q=20, R=1, horizon=7, gamma=27.36, **opts)
     for row in rows:
-        res = _direct(row, ctrl, noise=0.002, u_lim=4.0, steps=101)
+        res = direct(row, ctrl)
         m = pc.step_metrics(res.t, res.y[:, 0], reference=res.r[:, 0])
         assert row["status"] == "ok"
         assert row["iae"] == pytest.approx(m.iae, rel=1e-12)

@@ -5,13 +5,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from _campaign import same_rows, servo
+from _campaign import direct, same_rows, servo, servo_designs
 
 import previewctl as pc
 from previewctl.campaign import make_plan, parse_campaign, run_serial
 from previewctl.campaign.execute import plan_tasks
 from previewctl.errors import ConfigError
-from previewctl.simulation import NoiseSpec
 
 LQ = {"name": "lq", "kind": "preview", "Q": 20, "R": 1, "horizon": 7}
 #: springs 5x stiffer than the design model's (1.25): the nominal LQ loop is unstable (radius 1.21)
@@ -39,18 +38,13 @@ def test_an_input_disturbance_with_uncertain_size_and_time_equals_a_direct_simul
                 disturbance={"kind": "input", "value": {"dist": "uniform", "low": -0.3, "high": 0.3},
                              "time": {"dist": "uniform", "low": 8.0, "high": 12.0}})
     rows = run_serial(parse_campaign(raw), task_size=4).to_pylist()
-    nominal = pc.models.servomechanism()
-    gamma = 1.2 * pc.minimal_gamma(nominal, Q=20, R=1, horizon=7)
-    designs = {"hinf": pc.design_preview(nominal, Q=20, R=1, horizon=7, gamma=gamma),
-               "apc": pc.design_apc(nominal, Q=20, R=1, horizon=7, Gamma=0.01)}
+    designs = servo_designs()
     assert len(rows) == 12
     for row in rows:
-        plant = pc.models.servomechanism(stiffness=row["plant.stiffness"], inertia_load=row["plant.inertia_load"])
         k0 = int(np.ceil(row["disturbance.time"] / 0.2 - 1e-9))
         w = np.zeros((101, 1))
         w[k0:] = row["disturbance.value"]
-        res = pc.simulate(plant, designs[row["design"]], _step(101, 2.0), input_disturbance=w,
-                          noise=NoiseSpec(0.002, seed=row["seed"]), u_min=-4.0, u_max=4.0, on_divergence="flag")
+        res = direct(row, designs[row["design"]], input_disturbance=w)
         m = pc.step_metrics(res.t, res.y[:, 0], reference=res.r[:, 0])
         assert row["status"] in ("ok", "unsettled")
         assert row["iae"] == pytest.approx(m.iae, rel=1e-8)
@@ -172,13 +166,10 @@ def test_stable_rows_carry_the_radius_of_their_loop_and_adaptive_rows_none() -> 
     # adaptive APC's loop is not a fixed linear one, so its radius is unknown (NaN), and it is unstable
     # only when it diverges
     rows = run_serial(parse_campaign(servo(campaign={"samples": 4}))).to_pylist()
-    nominal = pc.models.servomechanism()
-    gamma = 1.2 * pc.minimal_gamma(nominal, Q=20, R=1, horizon=7)
-    hinf = pc.design_preview(nominal, Q=20, R=1, horizon=7, gamma=gamma)
+    hinf = servo_designs()["hinf"]
     for row in rows:
         if row["design"] == "hinf":
-            plant = pc.models.servomechanism(stiffness=row["plant.stiffness"], inertia_load=row["plant.inertia_load"])
-            res = pc.simulate(plant, hinf, _step(101, 2.0), on_divergence="flag")
+            res = direct(row, hinf)
             assert row["closed_loop_radius"] == pytest.approx(res.closed_loop_radius, rel=1e-12)
             assert row["closed_loop_radius"] < 1 and row["unstable"] is False
         else:

@@ -40,6 +40,7 @@ use most of them.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import inspect
 import itertools
@@ -258,9 +259,10 @@ class CampaignSpec:
     disturbance: dict[str, Any] = dataclasses.field(default_factory=dict)
     disturbance_uncertain: dict[str, Distribution] = dataclasses.field(default_factory=dict)
 
-    @property
+    @functools.cached_property
     def fingerprint(self) -> str:
-        """A hash of what decides the cases' results (not ``[execution]`` or the report's ``worst``)."""
+        """A hash of what decides the cases' results (not ``[execution]`` or the report's ``worst``);
+        computed once (every task's rows carry it)."""
         keep = {k: v for k, v in self.raw.items() if k != "execution"}
         if "metrics" in keep:
             keep["metrics"] = {k: v for k, v in keep["metrics"].items() if k != "worst"}

@@ -29,7 +29,7 @@ from .._validation import FloatArray
 from ..errors import ConfigError
 from ..options import unknown
 
-__all__ = [
+__all__ = [  # the shared checks re-exported, for the configuration modules, and the array checks
     "ConfigError",
     "Shape",
     "array",
