@@ -15,9 +15,10 @@ cases of a fixed design). Timed, in this process:
 and on a ``LocalCluster`` with the settings ``run_campaign`` starts its own with
 (``execute.LOCAL_CLUSTER_CONFIG``; process workers, one thread each): 1 and 2 workers, the
 tasks' wall time and the workers' CPU time (the cluster's start-up is given apart); then 1
-worker with Dask's default worker settings, to show what those settings change. The per-task
-overhead is the slope of the workers' CPU time against the number of tasks: the same 2048 cases
-in tasks of 8 and of 1024 on one worker. Prints the numbers and writes its section of docs/benchmarks.md.
+worker with Dask's default worker settings, to show what those settings change. Three rounds of
+all of them, each route's CPU time against the batch kernel's of its round (the load of the
+shared machine drifts), medians reported. The per-task overhead is the slope of the workers' CPU
+time against the number of tasks: the same 2048 cases in tasks of 8 and of 1024 on one worker. Prints the numbers and writes its section of docs/benchmarks.md.
 Run: ``python benchmarks/bench_campaign.py`` (a few minutes; ``--quick`` for a smoke run that
 writes nothing).
 """
@@ -116,43 +117,67 @@ def dask_run(spec: Any, workers: int, task_size: int, *, defaults: bool = False)
     return run.elapsed / run.ran, cpu / run.ran, start
 
 
+def _defaults_run(spec: Any, task: int) -> tuple[float, float, float]:
+    """dask_run with Dask's default worker settings; a nanny started so leaves MALLOC_TRIM_THRESHOLD_
+    in this process's environment, where the next clusters' workers would inherit it: removed again."""
+    saved = os.environ.get("MALLOC_TRIM_THRESHOLD_")
+    try:
+        return dask_run(spec, 1, task, defaults=True)
+    finally:
+        if saved is None:
+            os.environ.pop("MALLOC_TRIM_THRESHOLD_", None)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="small runs, write nothing")
     args = ap.parse_args()
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-    cases, loop_cases, over_cases = (256, 20, 64) if args.quick else (10240, 1000, 2048)
+    cases, loop_cases, over_cases, rounds = (256, 20, 64, 1) if args.quick else (10240, 1000, 2048, 3)
     task = FIXED_TASK_CASES if not args.quick else 64
     spec = parse_campaign(campaign(cases, "auto" if not args.quick else task))
     run_serial(parse_campaign(campaign(16, 16)))  # warm up: imports, first calls
     t_loop, c_loop = plain_loop(spec, loop_cases)
-    t_batch, c_batch = batch_kernel(spec, task)
-    t0, c0 = time.perf_counter(), time.process_time()
-    run_serial(spec)  # the plan included, as a user's call
-    t_serial, c_serial = (time.perf_counter() - t0) / cases, (time.process_time() - c0) / cases
-    t_w1, c_w1, start1 = dask_run(spec, 1, task)
-    t_w2, c_w2, start2 = dask_run(spec, 2, task)
-    big = task
+    names = ["batch", "serial", "w1", "w2", "defaults"]
+    wall: dict[str, list[float]] = {k: [] for k in names}
+    cpu: dict[str, list[float]] = {k: [] for k in names}
+    ratio: dict[str, list[float]] = {k: [] for k in names}
+    starts: dict[int, list[float]] = {1: [], 2: []}
+    # rounds of every route, each against the batch kernel timed before and after it in the same
+    # round: the load of the shared machine drifts over minutes, a round's ratios see the same load
+    for _ in range(rounds):
+        t_b, c_b = batch_kernel(spec, task)
+        t0, c0 = time.perf_counter(), time.process_time()
+        run_serial(spec)  # the plan included, as a user's call
+        got = {"serial": ((time.perf_counter() - t0) / cases, (time.process_time() - c0) / cases)}
+        t, c, st = dask_run(spec, 1, task)
+        got["w1"] = (t, c)
+        starts[1].append(st)
+        t, c, st = dask_run(spec, 2, task)
+        got["w2"] = (t, c)
+        starts[2].append(st)
+        t, c, _ = _defaults_run(spec, task)
+        got["defaults"] = (t, c)
+        t_b2, c_b2 = batch_kernel(spec, task)
+        got["batch"] = ((t_b + t_b2) / 2, (c_b + c_b2) / 2)
+        for k, (t, c) in got.items():
+            wall[k].append(t)
+            cpu[k].append(c)
+            ratio[k].append(got["batch"][1] / c)
+    med = {k: (float(np.median(wall[k])), float(np.median(cpu[k])), float(np.median(ratio[k]))) for k in names}
+    c_batch = med["batch"][1]
     small = parse_campaign(campaign(over_cases, 8))
     _, c_small, _ = dask_run(small, 1, 8)
-    _, c_big, _ = dask_run(small, 1, big)
-    # last: a nanny started with Dask's defaults leaves MALLOC_TRIM_THRESHOLD_ in this process's
-    # environment, where the next clusters' workers would inherit it
-    saved = os.environ.get("MALLOC_TRIM_THRESHOLD_")
-    t_def, c_def, _ = dask_run(spec, 1, task, defaults=True)
-    if saved is None:
-        os.environ.pop("MALLOC_TRIM_THRESHOLD_", None)
-    n_small, n_big = -(-over_cases // 8), -(-over_cases // big)
+    _, c_big, _ = dask_run(small, 1, task)
+    n_small, n_big = -(-over_cases // 8), -(-over_cases // task)
     overhead = (c_small - c_big) * over_cases / (n_small - n_big)
-    rows = [
-        ("plain loop over `pc.simulate` + `step_metrics`", t_loop, c_loop, 1),
-        (f"batch kernel alone (plants + `simulate_batch`, blocks of {task})", t_batch, c_batch, 1),
-        ("`run_serial`: the campaign's tasks in this process, no Dask", t_serial, c_serial, 1),
-        ("`run_campaign`, LocalCluster, 1 worker", t_w1, c_w1, 1),
-        ("`run_campaign`, LocalCluster, 2 workers", t_w2, c_w2, 2),
-        ("the same, 1 worker with Dask's default worker settings (profiler, MALLOC_TRIM_THRESHOLD_)",
-         t_def, c_def, 1),
-    ]
+    labels = {
+        "batch": f"batch kernel alone (plants + `simulate_batch`, blocks of {task})",
+        "serial": "`run_serial`: the campaign's tasks in this process, no Dask",
+        "w1": "`run_campaign`, LocalCluster, 1 worker",
+        "w2": "`run_campaign`, LocalCluster, 2 workers",
+        "defaults": "the same, 1 worker with Dask's default worker settings (profiler, MALLOC_TRIM_THRESHOLD_)",
+    }
     lines = [
         "## Campaigns: cases per second on Dask against one process",
         "",
@@ -165,24 +190,32 @@ def main() -> None:
         "process(es) that ran the cases (the workers' processes, all their threads, for Dask), the "
         "per-core throughput. The LocalCluster runs with the campaign's settings (no statistical "
         "profiler on the workers, glibc's malloc thresholds instead of Dask's MALLOC_TRIM_THRESHOLD_"
-        "=65536; docs/campaigns.md); the last row with Dask's defaults.",
+        "=65536; docs/campaigns.md); the last row with Dask's defaults. "
+        f"Medians of {rounds} rounds; in each round every route runs once and its CPU time is "
+        "divided into the batch kernel's of the same round (timed before and after the others): "
+        "the last column is the median of those ratios, with their range.",
         "",
-        "| route | wall cases/s | CPU: cases per CPU-s | CPU / batch kernel |",
+        "| route | wall cases/s | CPU: cases per CPU-s | CPU / batch kernel (range) |",
         "|---|---|---|---|",
+        f"| plain loop over `pc.simulate` + `step_metrics` (round 1) | {1.0 / t_loop:.0f} | {1.0 / c_loop:.0f} "
+        f"| {cpu['batch'][0] / c_loop:.2f} |",
     ]
-    for name, t, c, _cores in rows:
-        lines.append(f"| {name} | {1.0 / t:.0f} | {1.0 / c:.0f} | {c_batch / c:.2f} |")
+    for k in names:
+        t, c, r = med[k]
+        lines.append(f"| {labels[k]} | {1.0 / t:.0f} | {1.0 / c:.0f} | {r:.2f} "
+                     f"({min(ratio[k]):.2f}-{max(ratio[k]):.2f}) |")
+    r1, r2 = med["w1"][2], med["w2"][2]
     lines += [
         "",
         f"- Per-task overhead, in worker CPU (one worker; {over_cases} cases in tasks of 8 against tasks "
-        f"of {big}): {overhead * 1e3:.2f} ms per task, {overhead / task * 1e6:.1f} us per case at tasks "
-        f"of {task}.",
-        f"- LocalCluster start-up: {start1:.1f} s (1 worker), {start2:.1f} s (2 workers), not in the rates.",
+        f"of {task}): {overhead * 1e3:.2f} ms per task, {overhead / task * 1e6:.1f} us per case at tasks "
+        f"of {task}, {100 * overhead / task / c_batch:.1f} % of a case's CPU time.",
+        f"- LocalCluster start-up: {np.median(starts[1]):.1f} s (1 worker), {np.median(starts[2]):.1f} s "
+        "(2 workers), not in the rates.",
         f"- Target of issue 13, the campaign's throughput per core at least 80 % of `simulate_batch`'s on "
-        f"the same cases in one process: {'met' if min(c_batch / c_w1, c_batch / c_w2) >= 0.8 else 'not met'}"
-        f" ({100 * c_batch / c_w1:.0f} % with 1 worker, {100 * c_batch / c_w2:.0f} % with 2, in CPU "
-        "time). The campaign's tasks also compute the metrics and build the Arrow rows, which the "
-        "kernel alone does not.",
+        f"the same cases in one process: {'met' if min(r1, r2) >= 0.8 else 'not met'} ({100 * r1:.0f} % with "
+        f"1 worker, {100 * r2:.0f} % with 2, medians in CPU time). The campaign's tasks also compute the "
+        "metrics and build the Arrow rows, which the kernel alone does not.",
     ]
     text = "\n".join(lines)
     print(text)
