@@ -88,7 +88,8 @@ def batch_kernel(spec: Any, task_size: int) -> tuple[float, float]:
         idx = range(start, min(start + task_size, plan.variants))
         plants = PlantBatch.from_systems([plan.plant(plan.values(params[v])) for v in idx])
         noise = np.stack([NoiseSpec(0.001, seed=plan.seed_of(v)).sample(plan.steps, 1) for v in idx])
-        simulate_batch(plants, ctrl, r, noise=noise)
+        # the radius too: a campaign row carries it (BatchResult computes it when asked for)
+        _ = simulate_batch(plants, ctrl, r, noise=noise).closed_loop_radius
     return (time.perf_counter() - t0) / plan.variants, (time.process_time() - c0) / plan.variants
 
 

@@ -1,4 +1,5 @@
-"""The numpydoc sections of the public API (issue 12: every public function with Parameters and Returns),
+"""The numpydoc sections of the public API (issue 12: every public function with Parameters, Returns and
+Examples; the examples run as doctests),
 and the one description of the models the design entries accept, checked against what they do accept.
 
 The sections are read from the headings (a title line over a line of dashes, numpydoc's layout), so the
@@ -58,12 +59,13 @@ def test_the_public_api_is_found() -> None:
 
 
 @pytest.mark.parametrize("name", sorted(FUNCTIONS))
-def test_every_public_function_has_parameters_and_returns(name: str) -> None:
+def test_every_public_function_has_parameters_returns_and_examples(name: str) -> None:
     func = FUNCTIONS[name]
     found = sections(inspect.getdoc(func))
     if inspect.signature(func).parameters:
         assert "Parameters" in found, f"{name}: no Parameters section"
     assert found & {"Returns", "Yields"}, f"{name}: no Returns section"
+    assert "Examples" in found, f"{name}: no Examples section"
 
 
 def test_sections_reads_numpydoc_headings() -> None:

@@ -356,6 +356,16 @@ def closed_loop_systems(
     ------
     ValueError
         The gains do not fit the plant's sizes.
+
+    Examples
+    --------
+    >>> import previewctl as pc
+    >>> from previewctl.interop import closed_loop_systems
+    >>> servo = pc.models.servomechanism()
+    >>> ctrl = pc.design_preview(servo, Q=20, R=1, horizon=7, gamma=27.36)
+    >>> cl = closed_loop_systems(ctrl.Kx, ctrl.Ki, ctrl.Kd, ctrl.Kdist, servo)
+    >>> cl.system.ninputs, cl.system.noutputs
+    (1, 3)
     """
     import control
 

@@ -102,6 +102,13 @@ def new_figure(*, figsize: tuple[float, float], managed: bool) -> Figure:
     ------
     ImportError
         matplotlib is not installed.
+
+    Examples
+    --------
+    >>> from previewctl import plots
+    >>> fig = plots.new_figure(figsize=(4.0, 3.0), managed=False)  # Agg canvas, no pyplot
+    >>> [float(v) for v in fig.get_size_inches()]
+    [4.0, 3.0]
     """
     try:
         from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -147,6 +154,13 @@ def target_axes(
     ------
     ValueError
         ``ax`` has not one entry per panel, or both ``ax`` and ``fig`` are given.
+
+    Examples
+    --------
+    >>> from previewctl import plots
+    >>> fig, axes = plots.target_axes(2, path="/dev/null")  # a new two-panel figure, off pyplot
+    >>> len(axes), axes[0].figure is fig
+    (2, True)
     """
     if ax is not None and fig is not None:
         raise ValueError("give ax= or fig=, not both")
@@ -186,6 +200,15 @@ def save(fig: Figure, path: str | Path, *, dpi: int = 150) -> Path:
     -------
     Path
         ``path``.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> from previewctl import plots
+    >>> fig = plots.new_figure(figsize=(2.0, 2.0), managed=False)
+    >>> out = plots.save(fig, pathlib.Path(tempfile.mkdtemp()) / "empty.png")
+    >>> out.suffix, out.stat().st_size > 0
+    ('.png', True)
     """
     from ._atomic import savefig  # written to a temporary name and renamed: never a partial PNG
 
@@ -521,6 +544,17 @@ def plot_error(
     ------
     ValueError
         Labels or channels that do not fit the outputs.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import previewctl as pc
+    >>> from previewctl import plots
+    >>> servo = pc.models.servomechanism()
+    >>> res = pc.simulate(servo, pc.design_preview(servo, Q=20, R=1, horizon=7), np.ones(50))
+    >>> fig = plots.plot_error(res, path="/dev/null")
+    >>> fig.axes[0].get_ylabel()
+    'error y - r: theta_L [rad]'
     """
     runs = _as_runs(results)
     chans = _channels("e", runs, channels)
@@ -561,6 +595,17 @@ def plot_overview(
     Returns
     -------
     matplotlib.figure.Figure
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import previewctl as pc
+    >>> from previewctl import plots
+    >>> servo = pc.models.servomechanism()
+    >>> res = pc.simulate(servo, pc.design_preview(servo, Q=20, R=1, horizon=7), np.ones(50))
+    >>> fig = plots.plot_overview({"h = 7": res}, path="/dev/null")
+    >>> len(fig.axes)  # output, input, error
+    3
     """
     runs = _as_runs(results)
     first = next(iter(runs.values()))
@@ -633,6 +678,18 @@ def plot_gains(
     ------
     ValueError
         A run has no ``extra[key]`` (a fixed controller records nothing).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import previewctl as pc
+    >>> from previewctl import plots
+    >>> servo = pc.models.servomechanism()
+    >>> apc = pc.design_apc(servo, Q=20, R=1, horizon=7, gamma=27.36, Gamma=0.01)
+    >>> res = pc.simulate(pc.models.servomechanism(input_gain=-0.8), apc, np.ones(100))
+    >>> fig = plots.plot_gains({"APC": res}, path="/dev/null")
+    >>> len(fig.axes) >= 1
+    True
     """
     runs = _as_runs(results)
     missing = [name or "the result" for name, r in runs.items() if key not in r.extra]
@@ -858,6 +915,19 @@ def plot_batch(
         ``result`` is not a :class:`~previewctl.simulation.BatchResult`.
     ValueError
         A bad ``key`` or ``channel``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import previewctl as pc
+    >>> from previewctl import plots
+    >>> servo = pc.models.servomechanism()
+    >>> from previewctl.simulation import PlantBatch, simulate_batch
+    >>> plants = PlantBatch.from_systems([pc.models.servomechanism(stiffness=k) for k in (1.0, 1.25, 1.5)])
+    >>> res = simulate_batch(plants, pc.design_preview(servo, Q=20, R=1, horizon=7), np.ones(100))
+    >>> fig = plots.plot_batch(res, path="/dev/null")
+    >>> len(fig.axes[0].lines) >= 3  # one line per member
+    True
     """
     if not isinstance(result, BatchResult):
         raise TypeError(f"result must be a BatchResult, got {type(result).__name__}")

@@ -684,6 +684,18 @@ def redesign_log(res: Any) -> list[tuple[int, str]]:
     ------
     AttributeError
         ``res`` has no ``redesign`` record (not a self-tuning run).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import previewctl as pc
+    >>> servo = pc.models.servomechanism()
+    >>> st = pc.design_self_tuning(servo, Q=20, R=1, horizon=7, gamma=27.36)
+    >>> r = np.tile(np.r_[np.zeros(100), np.ones(100)], 3)
+    >>> res = pc.simulate(pc.models.servomechanism(input_gain=-0.7), st, r)
+    >>> log = pc.adaptive.redesign_log(res)
+    >>> log[0][0], any(reason.startswith("redesigned") for _, reason in log)
+    (10, True)
     """
     codes = np.asarray(res.redesign, dtype=int)
     return [(int(k), REDESIGN_CODES[int(codes[k])]) for k in np.flatnonzero(codes)]

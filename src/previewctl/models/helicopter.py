@@ -305,6 +305,18 @@ def helicopter_nonlinear(
     ------
     ValueError
         An unknown ``variant``, or bad solver options.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import previewctl as pc
+    >>> plant = pc.models.helicopter_nonlinear()
+    >>> plant.n, plant.m, plant.p, plant.dt
+    (4, 2, 2, 0.5)
+    >>> ctrl = pc.design_preview(pc.models.helicopter(), Q=1, R=1, horizon=4)
+    >>> res = pc.simulate(plant, ctrl, np.tile([0.1, 0.2], (40, 1)), start="positional")
+    >>> res.y.shape, bool(abs(res.y[-1, 1] - 0.2) < 0.01)  # yaw at its set-point after 20 s
+    ((40, 2), True)
     """
     P = params
     Bt = P.input_matrix(variant) * np.array([[P.J_p], [P.J_y]])  # torques per volt

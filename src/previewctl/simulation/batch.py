@@ -300,6 +300,17 @@ def simulate_batch(
         design that does not fit the plants.
     TypeError
         A controller that is not a fixed design.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import previewctl as pc
+    >>> from previewctl.simulation import simulate_batch
+    >>> ctrl = pc.design_preview(pc.models.servomechanism(), Q=20, R=1, horizon=7)
+    >>> plants = [pc.models.servomechanism(inertia_load=j) for j in (0.5, 1.0, 2.0)]
+    >>> res = simulate_batch(plants, ctrl, np.ones(300))
+    >>> res.y.shape, res.unstable.tolist()  # the nominal design does not hold half or twice the load
+    ((3, 300, 1), [True, False, True])
     """
     exo = Exogenous.of(locals())  # the exogenous keywords, one bundle
     batch = plants if isinstance(plants, PlantBatch) else PlantBatch.from_systems(plants)

@@ -323,6 +323,17 @@ def closed_loop(
     ------
     ValueError
         A plain-form controller (it needs the integral form's ``Ki``).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from previewctl import walking
+    >>> cart = walking.cart_table(zc=0.814, dt=0.005)
+    >>> ctrl = walking.design_walk_controller(zc=0.814)
+    >>> zmp = np.r_[np.zeros(100), 0.1 * np.ones(900)][:, None]  # one axis, a 0.1 m shift
+    >>> X, U = walking.closed_loop(cart, ctrl, zmp)
+    >>> X.shape, U.shape, bool(abs(X[-1, 0, 0] - 0.1) < 1e-3)
+    ((1000, 3, 1), (1000, 1), True)
     """
     A, B, C = plant.A, plant.B, plant.C
     Kx, Ki = ctrl.Kx, ctrl.Ki

@@ -345,6 +345,17 @@ def simulate_adaptive_linear(
         ``gains, ePe`` (and ``lyapunov, lyapunov_parameter, condition14_ok``
         with ideal gains), ``diverged_at`` (``None`` or the step) and
         ``reason``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import previewctl as pc
+    >>> from previewctl.simulation import simulate_adaptive_linear
+    >>> servo = pc.models.servomechanism()
+    >>> apc = pc.design_apc(servo, Q=20, R=1, horizon=7, gamma=27.36, Gamma=0.01)
+    >>> out = simulate_adaptive_linear(servo, apc, np.r_[np.zeros(25), np.ones(275)], backend="numpy")
+    >>> out["gains"].shape, out["diverged_at"]
+    ((300, 1, 13), None)
     """
     exo = Exogenous.of(locals())  # the exogenous keywords, one bundle
     # simulate's own checks
