@@ -80,11 +80,13 @@ ENTRIES: dict[str, Callable[..., Any]] = {
     "design_mrac": lambda s: pc.design_mrac(s, Q=1, R=1, Gamma=0.01),
     "design_self_tuning": lambda s: pc.design_self_tuning(s, Q=1, R=1, horizon=3),
     "minimal_gamma": lambda s: pc.minimal_gamma(s, Q=1, R=1, horizon=3),
+    "check_assumptions": lambda s: pc.check_assumptions(s, Q=1, R=1, horizon=3),
     "closed_loop": lambda s: pc.design_preview(pc.DiscreteSystem([[0.5]], [[1.0]], [[1.0]], dt=0.1),
                                                Q=1, R=1, horizon=3).closed_loop(s),
 }
 DOCS = {"design_preview": pc.design_preview, "design_apc": pc.design_apc, "design_mrac": pc.design_mrac,
         "design_self_tuning": pc.design_self_tuning, "minimal_gamma": pc.minimal_gamma,
+        "check_assumptions": pc.check_assumptions,
         "closed_loop": pc.PreviewController.closed_loop}
 
 

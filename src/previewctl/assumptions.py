@@ -50,6 +50,7 @@ matter, made on data that no longer carries the units of the state:
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import scipy.linalg as sla
@@ -57,6 +58,7 @@ import scipy.linalg as sla
 from ._validation import FloatArray, check_horizon
 from .augmentation import PreviewProblem, build_problem
 from .errors import DesignError
+from .interop import as_system
 from .options import Form
 from .system import DiscreteSystem
 
@@ -525,7 +527,7 @@ def assumptions_of(prob: PreviewProblem) -> AssumptionReport:
 
 
 def check_assumptions(
-    system: DiscreteSystem,
+    system: Any,
     *,
     Q: object = 1.0,
     R: object = 1.0,
@@ -543,9 +545,15 @@ def check_assumptions(
 
     Parameters
     ----------
-    system : DiscreteSystem
-        The design model, eq (1) (a python-control or scipy.signal model:
-        convert it first, ``DiscreteSystem.from_control(G)``).
+    system : DiscreteSystem or discrete-time LTI model
+        The design model, eq (1): a :class:`~previewctl.DiscreteSystem`, or a discrete-time
+        python-control ``StateSpace`` or ``TransferFunction`` or scipy.signal
+        ``dlti`` (``StateSpace``, ``TransferFunction``, ``ZerosPolesGain``)
+        with a numeric ``dt``, converted by
+        :meth:`~previewctl.DiscreteSystem.from_control` (names kept;
+        :func:`~previewctl.interop.as_system`). A continuous-time model, or
+        one with ``dt=True``, raises :class:`~previewctl.ShapeError`: sample it
+        first, ``DiscreteSystem.from_control(G, dt=...)``.
     Q, R : float or array_like
         The weights of :func:`~previewctl.design_preview`.
     horizon : int
@@ -578,6 +586,7 @@ def check_assumptions(
       [ok  ] H3              preview length h = 7 >= 0
     """
     h = check_horizon(horizon)
+    system = as_system(system)
     try:
         prob = build_problem(system, Q=Q, R=R, horizon=h, form=form, Qx=Qx)
     except DesignError as exc:
