@@ -289,3 +289,20 @@ def test_cli_simulation_csv_has_the_tomls_names(tmp_path: Path) -> None:
     assert proc.returncode == 0, proc.stderr
     header = (out / "simulation.csv").read_text().splitlines()[0]
     assert header == "t,x_position,x_velocity,y_position,u_force,r_position,e_position"
+
+
+def test_a_batch_carries_the_design_model_s_names() -> None:
+    # the same names as simulate gives one member's run (second route: pc.simulate)
+    from previewctl.simulation import simulate_batch
+
+    servo = pc.models.servomechanism()
+    ctrl = pc.design_preview(servo, Q=20, R=1, horizon=7)
+    r = np.ones(60)
+    batch = simulate_batch([pc.models.servomechanism(stiffness=k) for k in (1.0, 1.5)], ctrl, r)
+    one = pc.simulate(pc.models.servomechanism(stiffness=1.5), ctrl, r)
+    member = batch.member(1)
+    assert member.output_names == one.output_names == ("theta_L",)
+    assert member.state_names == one.state_names and dict(member.units) == dict(one.units)
+    assert batch.label("y", 0) == "theta_L [rad]"
+    fig = plots.plot_batch(batch, path="/dev/null")
+    assert fig.axes[0].get_ylabel() == "theta_L [rad]"

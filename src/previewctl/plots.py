@@ -901,7 +901,8 @@ def plot_batch(
     max_lines : int
         Draw at most this many members (evenly picked); the envelope uses all.
     label : str, optional
-        Axis label with the unit (default ``y0``, ``u0``, ``e0``).
+        Axis label with the unit (default: the channel's name and unit, as
+        the design model carries them, else ``y0``, ``u0``, ``e0``).
     title, path, ax, fig
         As in :func:`plot_response`. Diverged members are counted in the legend.
 
@@ -956,7 +957,8 @@ def plot_batch(
     n_div = int(np.count_nonzero(result.diverged))
     if n_div:
         ax.plot([], [], " ", label=f"{n_div} diverged (cut where they diverge)")
-    ax.set_ylabel(label or f"{key}{channel}")
+    named = result.label(key, channel)
+    ax.set_ylabel(label or (f"error y - r: {named}" if key == "e" and named else named) or f"{key}{channel}")
     ax.set_xlim(0.0, float(t[-1]) if t.size > 1 else 1.0)
     _legend(ax)
     return _finish(fig, title, path)

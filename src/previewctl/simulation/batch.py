@@ -36,7 +36,7 @@ from .kernels import batch as batch_loop
 from .kernels.batch import time_major
 from .kernels.linear import Exo, Mats, closed_loop_radius, first_bad, fold, preview_sum_batch, simulate_linear
 from .plants import Dims, PlantBatch
-from .result import RADIUS_TOL, SimulationResult, radius_reason
+from .result import RADIUS_TOL, SimulationResult, channel_names, named, radius_reason
 from .signals import BatchSignals, Exogenous, check_bound, prepare_batch, resolve_bound, saturated
 
 __all__ = ["BatchResult", "simulate_batch"]
@@ -74,6 +74,11 @@ class BatchResult:
 
     run_reasons : tuple of str
         Why each member diverged (``""`` if it did not), from the run alone.
+    names : dict
+        The channel names and units of the members (``state_names``,
+        ``input_names``, ``output_names``, ``units``: the design model's, as
+        :func:`~previewctl.simulate` names its runs); :meth:`member` carries
+        them.
     loop : (Mats, Kx, Ki)
         The members' plants and gains, for the closed-loop radius.
 
@@ -95,6 +100,7 @@ class BatchResult:
     diverged_at: FloatArray
     run_reasons: tuple[str, ...]
     loop: tuple[Mats, FloatArray, FloatArray | None] = field(repr=False)
+    names: dict[str, Any] = field(default_factory=dict, repr=False)
 
     @functools.cached_property
     def closed_loop_radius(self) -> FloatArray:
@@ -134,7 +140,7 @@ class BatchResult:
         k = self.steps if at < 0 else at
         keys = ("x", "y", "u", "r", "e", "y_measured", "d")
         rows = {key: readonly(getattr(self, key)[i, :k]) for key in keys}
-        return SimulationResult(
+        return named(SimulationResult(
             t=readonly(self.t[:k]),
             dt=self.dt,
             extra={},
@@ -144,7 +150,11 @@ class BatchResult:
             unstable=bool(self.unstable[i]),
             reason=self.reasons[i],
             **rows,
-        )
+        ), self.names)
+
+    def label(self, key: str, channel: int) -> str | None:
+        """The axis label of a channel (``"theta_L [rad]"``), or ``None``: :meth:`SimulationResult.label`."""
+        return self.member(0).label(key, channel) if self.size else None
 
 
 def _designs(controller: Any, batch: PlantBatch) -> list[PreviewController]:
@@ -349,4 +359,5 @@ def simulate_batch(
         diverged_at=readonly(first, dtype=int),
         run_reasons=tuple(reasons),
         loop=(Mats(batch.A, batch.B, batch.C, batch.D, batch.E), Kx, Ki),
+        names=channel_names(ctrls[0].system, ctrls[0]),
     )

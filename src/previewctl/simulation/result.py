@@ -291,6 +291,11 @@ def make_result(
         unstable=trace.diverged_at is not None or growing,
         reason=reason,
     )
+    return named(res, names)
+
+
+def named(res: SimulationResult, names: dict[str, Any] | None) -> SimulationResult:
+    """``res`` with the channel names of :func:`channel_names` (its init-free fields, set once)."""
     for key, value in (names or {}).items():
         object.__setattr__(res, key, MappingProxyType(dict(value)) if key == "units" else value)
     return res
