@@ -113,11 +113,12 @@ def test_report_tables_and_worst_cases(clients: dict, tmp_path: Path) -> None:
     rows = read_cases(tmp_path).to_pylist()
     s = {x.design: x for x in summarize(tmp_path, worst=2)}
     # the stability table: counts per status, and the largest closed-loop radius (an independent max
-    # over the rows' column; "-" for APC, whose loop has no fixed radius)
+    # over the rows' column; APC adapts only its preview gains, so its loop has its LQ design's radius)
     rho = max(r["closed_loop_radius"] for r in rows if r["design"] == "hinf")
-    assert s["hinf"].max_radius == rho < 1 and s["hinf"].unstable == 0 and np.isnan(s["apc"].max_radius)
+    rho_apc = max(r["closed_loop_radius"] for r in rows if r["design"] == "apc")
+    assert s["hinf"].max_radius == rho < 1 and s["hinf"].unstable == 0 and s["apc"].max_radius == rho_apc < 1
     assert f"| hinf | 6 | 6 | 100.0 % | 0 | 0 | 0 | 0 | {rho:.4g} |" in text and "## overshoot_pct" in text
-    assert "| apc | 6 | 6 | 100.0 % | 0 | 0 | 0 | 0 | - |" in text
+    assert f"| apc | 6 | 6 | 100.0 % | 0 | 0 | 0 | 0 | {rho_apc:.4g} |" in text
     for name in ("ecdf.png", "stability_map.png", "worst_cases.png"):
         assert (tmp_path / "figures" / name).stat().st_size > 1000
     # the worst iae of hinf is the largest iae among its rows (an independent max over the table)

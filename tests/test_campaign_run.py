@@ -38,8 +38,12 @@ def test_every_row_equals_a_direct_simulate_of_its_case() -> None:
             tol = {"rise_time": 1e-7, "settling_time": 1e-7}.get(key, 0.0)
             assert row[key] == pytest.approx(value, rel=1e-8, abs=tol, nan_ok=True), (row["case_id"], key)
         # stable: the error over the last 10 % of the 101 samples (11) within 0.1 x max |r| = 0.1
+        # unstable: the radius of the loop above 1 (known for the fixed design and for APC, whose
+        # feedback gains do not adapt), from the direct run
         settled = bool(np.abs(res.e[-11:]).max() <= 0.1)
-        assert row["stable"] is settled and row["status"] == ("ok" if settled else "unsettled")
+        status = "unstable" if res.unstable else ("ok" if settled else "unsettled")
+        assert row["stable"] is (status == "ok") and row["status"] == status
+        assert row["unstable"] is bool(res.unstable)
         assert row["diverged_at"] == -1 and np.isnan(row["divergence_time"])
     assert sum(r["stable"] for r in rows) >= 20  # most of these plants are tracked
 

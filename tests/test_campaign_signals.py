@@ -46,7 +46,9 @@ def test_an_input_disturbance_with_uncertain_size_and_time_equals_a_direct_simul
         w[k0:] = row["disturbance.value"]
         res = direct(row, designs[row["design"]], input_disturbance=w)
         m = pc.step_metrics(res.t, res.y[:, 0], reference=res.r[:, 0])
-        assert row["status"] in ("ok", "unsettled")
+        # ran to the end; "unstable" where the loop's radius (known for the fixed design and for APC,
+        # whose feedback does not adapt) exceeds 1, as the direct run says
+        assert row["status"] in (("unstable",) if res.unstable else ("ok", "unsettled"))
         assert row["iae"] == pytest.approx(m.iae, rel=1e-8)
         assert row["max_abs_u"] == pytest.approx(np.abs(res.u).max(), rel=1e-8)
     # the disturbance changes the runs: without it the same cases give other IAEs
@@ -161,19 +163,25 @@ def test_an_unstable_loop_too_short_to_blow_up_is_unstable_not_stable() -> None:
         assert np.isfinite(row["iae"])  # the run reached its end: its metrics are kept
 
 
-def test_stable_rows_carry_the_radius_of_their_loop_and_adaptive_rows_none() -> None:
-    # the fixed design's rows: the spectral radius pc.simulate computes for the case's loop (< 1); the
-    # adaptive APC's loop is not a fixed linear one, so its radius is unknown (NaN), and it is unstable
-    # only when it diverges
-    rows = run_serial(parse_campaign(servo(campaign={"samples": 4}))).to_pylist()
-    hinf = servo_designs()["hinf"]
+def test_rows_carry_the_radius_of_their_loop() -> None:
+    # the spectral radius pc.simulate computes for the case's loop: the fixed design's, and APC's, whose
+    # feedback gains do not adapt (adapt="preview": the loop of its LQ design); an adaptive law that
+    # moves the feedback has no fixed loop (NaN), and is unstable only when it diverges
+    raw = servo(campaign={"samples": 4})
+    raw["design"].append({"name": "apc_all", "kind": "apc", "Q": 20, "R": 1, "horizon": 7, "Gamma": 0.01,
+                          "options": {"adapt": "all", "error_model": "nominal"}})
+    rows = run_serial(parse_campaign(raw)).to_pylist()
+    designs = servo_designs()
     for row in rows:
-        if row["design"] == "hinf":
-            res = direct(row, hinf)
+        if row["design"] in designs:
+            res = direct(row, designs[row["design"]])
             assert row["closed_loop_radius"] == pytest.approx(res.closed_loop_radius, rel=1e-12)
-            assert row["closed_loop_radius"] < 1 and row["unstable"] is False
+            assert row["unstable"] is bool(res.unstable)
+            if row["design"] == "hinf":
+                assert row["closed_loop_radius"] < 1 and row["unstable"] is False
         else:
             assert np.isnan(row["closed_loop_radius"]) and row["unstable"] is (row["status"] == "diverged")
+    assert {r["design"] for r in rows} == {"hinf", "apc", "apc_all"}
 
 
 # -- tasks ---------------------------------------------------------------------------------------

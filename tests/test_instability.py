@@ -98,12 +98,35 @@ def test_batch_reports_each_members_radius() -> None:
 
 
 def test_runs_without_a_known_radius_report_none() -> None:
-    # adaptive and incremental runtimes: the loop is time-varying or has another state; no radius
-    apc = pc.design_apc(SERVO, **DESIGN, Gamma=0.01)
+    # laws that adapt the feedback and incremental runtimes: the loop is time-varying or has
+    # another state; no radius
+    apc = pc.design_apc(SERVO, **DESIGN, Gamma=0.01, adapt="all", error_model="nominal")
     res = pc.simulate(SERVO, apc, STEP)
     assert res.closed_loop_radius is None and not res.unstable
+    mrac = pc.design_mrac(SERVO, Q=20, R=1, Gamma=0.01)
+    assert pc.simulate(SERVO, mrac, STEP).closed_loop_radius is None
     inc = pc.runtime.IncrementalPreviewRuntime(pc.design_preview(SERVO, **DESIGN))
     assert pc.simulate(SERVO, inc, STEP).closed_loop_radius is None
+
+
+@pytest.mark.parametrize("form", ["integral", "plain"])
+def test_apc_adapting_the_preview_gains_has_the_fixed_design_s_radius(form: str) -> None:
+    # adapt="preview": the feedback gains never move, so the loop's own dynamics are the fixed
+    # design's (second route: the fixed design's radius, and by hand for the integral form)
+    model = "tracking" if form == "integral" else "nominal"
+    heavy = pc.models.servomechanism(inertia_load=0.5)
+    for plant in (SERVO, heavy):
+        apc = pc.design_apc(SERVO, **DESIGN, form=form, Gamma=0.05, error_model=model)
+        fixed = pc.design_preview(SERVO, **DESIGN, form=form)
+        a = pc.simulate(plant, apc, STEP, on_divergence="flag")
+        f = pc.simulate(plant, fixed, STEP, on_divergence="flag")
+        assert a.closed_loop_radius == pytest.approx(f.closed_loop_radius, rel=1e-12)
+        if form == "integral":
+            assert a.closed_loop_radius == pytest.approx(hand_radius(plant, fixed), rel=1e-9)
+        assert a.unstable == f.unstable
+    # unstable on half the load inertia (radius 1.065): reported like the fixed loop's, raised by default
+    with pytest.raises(pc.SimulationError):
+        pc.simulate(heavy, pc.design_apc(SERVO, **DESIGN, Gamma=0.05), STEP)
 
 
 def test_cli_simulate_exits_1_on_an_unstable_loop(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -106,6 +106,24 @@ class AdaptiveController:
         )
 
     # -- pieces ---------------------------------------------------------
+    def fixed_feedback(self) -> tuple[FloatArray, FloatArray | None] | None:
+        """``(Kx, Ki)`` when the law never moves the feedback gains, else ``None``.
+
+        With ``adapt="preview"`` (APC's default) the columns of ``x`` and of the
+        error sum ``s`` have a zero ``Gamma``, so every law (leakage and
+        projection included: they act on ``K - K0``, zero there) keeps them at
+        ``K0``'s: the loop's own dynamics are the fixed design's, and its
+        spectral radius is known before the run; the adapted preview gains
+        only drive it (``Ki`` is ``None`` without an error sum).
+        """
+        adapted = np.any(self.law.Gamma != 0.0, axis=0)
+        cols = {name: (i, j) for name, i, j in self.blocks}
+        if any(adapted[i:j].any() for name, (i, j) in cols.items() if name in ("x", "s")):
+            return None
+        i, j = cols["x"]
+        Ki = None if "s" not in cols else self.K0[:, cols["s"][0] : cols["s"][1]]
+        return self.K0[:, i:j], Ki
+
     def block(self, K: FloatArray, name: str) -> FloatArray:
         """The columns of a gain ``K`` (m, nz) that act on block ``name``."""
         for b, i, j in self.blocks:

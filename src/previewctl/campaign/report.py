@@ -44,7 +44,8 @@ class ControllerSummary:
         exceeds 1 (:attr:`~previewctl.simulation.BatchResult.unstable` without a divergence).
     max_radius : float
         The largest ``closed_loop_radius`` of the design's cases (NaN when none is known: the
-        adaptive designs, whose loop is not a fixed linear one).
+        adaptive designs whose feedback gains move, MRAC, APC with ``adapt="all"`` and the
+        self-tuning controller; APC's default ``adapt="preview"`` keeps its design's loop).
     """
 
     design: str
@@ -260,10 +261,11 @@ def write_report(store: str | Path, *, worst: int | None = None, figures: bool =
         "## Stability",
         "",
         "A case is stable when its run stays within divergence_bound, its closed loop's spectral radius "
-        "(known for a fixed design) is at most 1 and its error over the last 10 % of the samples stays "
-        "within stable_band x max |r|; unsettled when it stays bounded only; unstable when it stays "
-        "within the bound although the radius exceeds 1 (a run too short to blow up). max radius: the "
-        "largest closed-loop spectral radius of the design's cases (- for the adaptive designs).",
+        "(known for a fixed design, and for APC adapting only its preview gains) is at most 1 and its "
+        "error over the last 10 % of the samples stays within stable_band x max |r|; unsettled when it "
+        "stays bounded only; unstable when it stays within the bound although the radius exceeds 1 (a "
+        "run too short to blow up). max radius: the largest closed-loop spectral radius of the design's "
+        "cases (- where the feedback gains adapt).",
         "",
         "| design | cases | stable | rate | unsettled | unstable | diverged | failed | max radius |",
         "|---|---|---|---|---|---|---|---|---|",

@@ -118,16 +118,26 @@ def _adaptive(data: AdaptiveController, plant: Any, sig: Signals) -> Kernel | No
 def loop_radius(rt: Any, plant: Any) -> float | None:
     """The spectral radius of ``rt``'s closed loop with ``plant`` when it is known before the run.
 
-    Known for a fixed linear law on a linear plant (a ``PreviewController``
-    kernel data on a ``DiscreteSystem``); ``None`` otherwise (adaptive,
-    self-tuning, incremental runtimes, nonlinear plants).
+    Known on a linear plant (a ``DiscreteSystem``) for a fixed linear law (a
+    ``PreviewController`` kernel data) and for an adaptive law that never
+    moves its feedback gains (:meth:`AdaptiveController.fixed_feedback`:
+    APC with ``adapt="preview"``); ``None`` otherwise (adaptive laws that
+    adapt the feedback, self-tuning, incremental runtimes, nonlinear plants).
     """
     data = kernel_data(rt)
     if isinstance(data, RestStart):
         data = data.controller  # the same loop, started otherwise
-    if not isinstance(data, PreviewController) or not isinstance(plant, DiscreteSystem):
+    if not isinstance(plant, DiscreteSystem):
+        return None
+    if isinstance(data, PreviewController):
+        gains: tuple[Any, Any] | None = (data.Kx, data.Ki)
+    elif isinstance(data, AdaptiveController):
+        gains = data.fixed_feedback()
+    else:
+        gains = None
+    if gains is None:
         return None
     from .linear import Mats, closed_loop_radius
 
-    Ki = None if data.Ki is None else data.Ki[None]
-    return float(closed_loop_radius(Mats.of(plant), data.Kx[None], Ki, 1)[0])
+    Kx, Ki = gains
+    return float(closed_loop_radius(Mats.of(plant), Kx[None], None if Ki is None else Ki[None], 1)[0])
