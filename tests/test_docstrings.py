@@ -116,3 +116,23 @@ def test_simulate_says_how_it_samples_a_continuous_plant() -> None:
     a = pc.simulate(ct.tf([1.0], [1.0, 1.0]), ctrl, np.ones(20), start="rest")
     b = pc.simulate(sampled, ctrl, np.ones(20), start="rest")
     np.testing.assert_allclose(a.y, b.y, rtol=0, atol=1e-14)
+
+
+def test_the_shared_fragment_is_filled_in_at_the_docstring_s_indentation() -> None:
+    from previewctl._docs import ACCEPTED_MODELS, accepts_models
+
+    def f() -> None:
+        """Title.
+
+        Parameters
+        ----------
+        system : model
+            The model:
+            {accepted models}
+        """
+
+    doc = inspect.getdoc(accepts_models(f)) or ""
+    assert "{accepted models}" not in doc and " ".join(doc.split()).endswith(" ".join(ACCEPTED_MODELS.split()))
+    assert all(line.startswith("    ") for line in doc.split("The model:\n")[1].splitlines())
+    with pytest.raises(ValueError, match=r"no '\{accepted models\}' line"):
+        accepts_models(lambda: None)

@@ -55,6 +55,7 @@ from typing import Any
 import numpy as np
 import scipy.linalg as sla
 
+from ._docs import accepts_models
 from ._validation import FloatArray, check_horizon
 from .augmentation import PreviewProblem, build_problem
 from .errors import DesignError
@@ -526,6 +527,7 @@ def assumptions_of(prob: PreviewProblem) -> AssumptionReport:
     return AssumptionReport(prob.form, tuple(checks))
 
 
+@accepts_models
 def check_assumptions(
     system: Any,
     *,
@@ -546,14 +548,8 @@ def check_assumptions(
     Parameters
     ----------
     system : DiscreteSystem or discrete-time LTI model
-        The design model, eq (1): a :class:`~previewctl.DiscreteSystem`, or a discrete-time
-        python-control ``StateSpace`` or ``TransferFunction`` or scipy.signal
-        ``dlti`` (``StateSpace``, ``TransferFunction``, ``ZerosPolesGain``)
-        with a numeric ``dt``, converted by
-        :meth:`~previewctl.DiscreteSystem.from_control` (names kept;
-        :func:`~previewctl.interop.as_system`). A continuous-time model, or
-        one with ``dt=True``, raises :class:`~previewctl.ShapeError`: sample it
-        first, ``DiscreteSystem.from_control(G, dt=...)``.
+        The design model, eq (1):
+        {accepted models}
     Q, R : float or array_like
         The weights of :func:`~previewctl.design_preview`.
     horizon : int

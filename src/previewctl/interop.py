@@ -38,6 +38,7 @@ from typing import Any
 
 import numpy as np
 
+from ._docs import accepts_models
 from ._lti import is_lti
 from .nonlinear import NonlinearPlant
 from .options import Discretization
@@ -53,6 +54,7 @@ __all__ = [
 ]
 
 
+@accepts_models
 def as_system(system: Any, *, what: str = "system") -> DiscreteSystem:
     """The design model: a :class:`~previewctl.DiscreteSystem`, or a discrete LTI model converted.
 
@@ -63,14 +65,8 @@ def as_system(system: Any, *, what: str = "system") -> DiscreteSystem:
     Parameters
     ----------
     system : DiscreteSystem or discrete-time LTI model
-        The model: a :class:`~previewctl.DiscreteSystem`, or a discrete-time
-        python-control ``StateSpace`` or ``TransferFunction`` or scipy.signal
-        ``dlti`` (``StateSpace``, ``TransferFunction``, ``ZerosPolesGain``)
-        with a numeric ``dt``, converted by
-        :meth:`~previewctl.DiscreteSystem.from_control` (names kept;
-        :func:`~previewctl.interop.as_system`). A continuous-time model, or
-        one with ``dt=True``, raises :class:`~previewctl.ShapeError`: sample it
-        first, ``DiscreteSystem.from_control(G, dt=...)``.
+        The model:
+        {accepted models}
     what : str
         Its name in the error messages.
 

@@ -8,6 +8,7 @@ from typing import Any, Literal
 import numpy as np
 import scipy.linalg as sla
 
+from .._docs import accepts_models
 from .._validation import FloatArray, as_matrix, check_shape, readonly, weight_matrix
 from ..augmentation import build_problem
 from ..design.preview import _as_system, design_preview
@@ -46,6 +47,7 @@ def _law(law: str, Gamma: Any, size: int, mask: FloatArray, what: str, **kw: Any
     return AdaptationLaw.build(law, G, **kw)
 
 
+@accepts_models
 def design_mrac(
     system: Any,
     *,
@@ -73,14 +75,8 @@ def design_mrac(
     Parameters
     ----------
     system : DiscreteSystem or discrete-time LTI model
-        The design model, eq (1): a :class:`~previewctl.DiscreteSystem`, or a discrete-time
-        python-control ``StateSpace`` or ``TransferFunction`` or scipy.signal
-        ``dlti`` (``StateSpace``, ``TransferFunction``, ``ZerosPolesGain``)
-        with a numeric ``dt``, converted by
-        :meth:`~previewctl.DiscreteSystem.from_control` (names kept;
-        :func:`~previewctl.interop.as_system`). A continuous-time model, or
-        one with ``dt=True``, raises :class:`~previewctl.ShapeError`: sample it
-        first, ``DiscreteSystem.from_control(G, dt=...)``.
+        The design model, eq (1):
+        {accepted models}
     Q, R : float or array_like
         Weights of the nominal design: ``Kx*`` is the LQ state feedback for
         the state weight ``C'QC + Qx`` and the control weight ``R``; ``Kr*``
@@ -189,6 +185,7 @@ def _fraction(value: Any) -> float:
     return c
 
 
+@accepts_models
 def design_apc(
     system: Any,
     *,
@@ -259,14 +256,8 @@ def design_apc(
     Parameters
     ----------
     system : DiscreteSystem or discrete-time LTI model
-        The design model, eq (1): a :class:`~previewctl.DiscreteSystem`, or a discrete-time
-        python-control ``StateSpace`` or ``TransferFunction`` or scipy.signal
-        ``dlti`` (``StateSpace``, ``TransferFunction``, ``ZerosPolesGain``)
-        with a numeric ``dt``, converted by
-        :meth:`~previewctl.DiscreteSystem.from_control` (names kept;
-        :func:`~previewctl.interop.as_system`). A continuous-time model, or
-        one with ``dt=True``, raises :class:`~previewctl.ShapeError`: sample it
-        first, ``DiscreteSystem.from_control(G, dt=...)``.
+        The design model, eq (1):
+        {accepted models}
     Q, R, horizon, gamma, form, Qx, preview_disturbance, method
         The preview design, as in :func:`~previewctl.design_preview`
         (``gamma``: LQ when ``None``, else the H-infinity level of eq (7)).

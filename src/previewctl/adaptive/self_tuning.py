@@ -84,6 +84,7 @@ from typing import Any, Literal, get_args
 
 import numpy as np
 
+from .._docs import accepts_models
 from .._validation import FloatArray, vector, window
 from ..augmentation import PreviewProblem, build_problem
 from ..design.controller import PreviewController
@@ -212,6 +213,7 @@ def _fraction(name: str, value: Any) -> float:
     return v
 
 
+@accepts_models
 def design_self_tuning(
     system: Any,
     *,
@@ -246,14 +248,8 @@ def design_self_tuning(
     ----------
     system : DiscreteSystem or discrete-time LTI model
         The design model, eq (1), the first design and the estimator's
-        prior: a :class:`~previewctl.DiscreteSystem`, or a discrete-time
-        python-control ``StateSpace`` or ``TransferFunction`` or scipy.signal
-        ``dlti`` (``StateSpace``, ``TransferFunction``, ``ZerosPolesGain``)
-        with a numeric ``dt``, converted by
-        :meth:`~previewctl.DiscreteSystem.from_control` (names kept;
-        :func:`~previewctl.interop.as_system`). A continuous-time model, or
-        one with ``dt=True``, raises :class:`~previewctl.ShapeError`: sample it
-        first, ``DiscreteSystem.from_control(G, dt=...)``.
+        prior:
+        {accepted models}
     Q, R, horizon, gamma, form, Qx, preview_disturbance, method
         As in :func:`~previewctl.design_preview`; every redesign uses them.
     model : Parametrization, optional

@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from .._docs import accepts_models
 from .._validation import FloatArray, readonly, readonly_or_none
 from ..assumptions import AssumptionReport
 from ..augmentation import PreviewProblem
@@ -170,6 +171,7 @@ class PreviewController:
         """
         return controller_system(self.Kx, self.Ki, self.Kd, self.Kdist, self.system.dt)
 
+    @accepts_models
     def closed_loop(self, plant: Any = None) -> ClosedLoop:
         """The loop with ``plant`` (the design model by default) as python-control systems.
 
@@ -181,14 +183,7 @@ class PreviewController:
         ----------
         plant : DiscreteSystem or discrete-time LTI model, optional
             The plant the loop is closed around (default: the design model):
-            a :class:`~previewctl.DiscreteSystem`, or a discrete-time
-            python-control ``StateSpace`` or ``TransferFunction`` or scipy.signal
-            ``dlti`` (``StateSpace``, ``TransferFunction``, ``ZerosPolesGain``)
-            with a numeric ``dt``, converted by
-            :meth:`~previewctl.DiscreteSystem.from_control` (names kept;
-            :func:`~previewctl.interop.as_system`). A continuous-time model, or
-            one with ``dt=True``, raises :class:`~previewctl.ShapeError`: sample it
-            first, ``DiscreteSystem.from_control(G, dt=...)``.
+            {accepted models}
 
         Returns
         -------

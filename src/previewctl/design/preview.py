@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from .._docs import accepts_models
 from .._limits import augmented_design_bytes, check_memory, structured_design_bytes
 from .._validation import FloatArray, check_gamma, check_horizon
 from ..assumptions import AssumptionCheck, AssumptionReport, assumptions_of
@@ -100,6 +101,7 @@ def _bisect_gamma(prob: PreviewProblem, rtol: float, gamma_max: float = 1e12) ->
     return hi
 
 
+@accepts_models
 def design_preview(
     system: Any,
     *,
@@ -117,14 +119,8 @@ def design_preview(
     Parameters
     ----------
     system : DiscreteSystem or discrete-time LTI model
-        The design model, eq (1): a :class:`~previewctl.DiscreteSystem`, or a discrete-time
-        python-control ``StateSpace`` or ``TransferFunction`` or scipy.signal
-        ``dlti`` (``StateSpace``, ``TransferFunction``, ``ZerosPolesGain``)
-        with a numeric ``dt``, converted by
-        :meth:`~previewctl.DiscreteSystem.from_control` (names kept;
-        :func:`~previewctl.interop.as_system`). A continuous-time model, or
-        one with ``dt=True``, raises :class:`~previewctl.ShapeError`: sample it
-        first, ``DiscreteSystem.from_control(G, dt=...)``.
+        The design model, eq (1):
+        {accepted models}
     Q : float or array_like (p, p)
         Weight of the tracking error ``y - r``.
     R : float or array_like (m, m)
@@ -296,6 +292,7 @@ def _infeasible_gamma(prob: PreviewProblem, gamma: float, exc: Infeasible) -> In
     )
 
 
+@accepts_models
 def minimal_gamma(
     system: Any,
     *,
@@ -318,14 +315,8 @@ def minimal_gamma(
     Parameters
     ----------
     system : DiscreteSystem or discrete-time LTI model
-        The design model, eq (1): a :class:`~previewctl.DiscreteSystem`, or a discrete-time
-        python-control ``StateSpace`` or ``TransferFunction`` or scipy.signal
-        ``dlti`` (``StateSpace``, ``TransferFunction``, ``ZerosPolesGain``)
-        with a numeric ``dt``, converted by
-        :meth:`~previewctl.DiscreteSystem.from_control` (names kept;
-        :func:`~previewctl.interop.as_system`). A continuous-time model, or
-        one with ``dt=True``, raises :class:`~previewctl.ShapeError`: sample it
-        first, ``DiscreteSystem.from_control(G, dt=...)``.
+        The design model, eq (1):
+        {accepted models}
     Q, R, horizon, form, Qx, preview_disturbance
         As in :func:`design_preview`.
     rtol : float
