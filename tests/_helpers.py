@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 
 import previewctl as pc
@@ -38,3 +42,17 @@ def interactive_signals() -> None:
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+BENCH = Path(__file__).resolve().parent.parent / "benchmarks"
+
+
+def quick_run_writes_nothing(script: str, timeout: float) -> str:
+    """Run ``benchmarks/script --quick``; check it succeeds and leaves docs/benchmarks.md as it was; its stdout."""
+    doc = BENCH.parent / "docs" / "benchmarks.md"
+    before = doc.read_bytes()
+    proc = subprocess.run([sys.executable, str(BENCH / script), "--quick"], capture_output=True, text=True,
+                          timeout=timeout)
+    assert proc.returncode == 0, proc.stderr
+    assert doc.read_bytes() == before  # --quick writes nothing
+    return proc.stdout

@@ -2,26 +2,15 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from pathlib import Path
+
+from _helpers import quick_run_writes_nothing
 
 BENCH = Path(__file__).resolve().parent.parent / "benchmarks"
 
 
-def _quick(script: str, timeout: float) -> str:
-    """Run ``script --quick``; check it succeeds and leaves docs/benchmarks.md as it was; its stdout."""
-    doc = BENCH.parent / "docs" / "benchmarks.md"
-    before = doc.read_bytes()
-    proc = subprocess.run([sys.executable, str(BENCH / script), "--quick"], capture_output=True, text=True,
-                          timeout=timeout)
-    assert proc.returncode == 0, proc.stderr
-    assert doc.read_bytes() == before  # --quick writes nothing
-    return proc.stdout
-
-
 def test_bench_batch_quick() -> None:
-    out = _quick("bench_batch.py", 300)
+    out = quick_run_writes_nothing("bench_batch.py", 300)
     # both cases ran, and the baseline loop agreed with simulate_batch (diff column, round-off only)
     rows = [line for line in out.splitlines() if line.startswith("| servo mismatch") or line.startswith("| cart")]
     assert len(rows) == 2
@@ -31,7 +20,7 @@ def test_bench_batch_quick() -> None:
 
 
 def test_limits_quick() -> None:
-    out = _quick("limits.py", 300)
+    out = quick_run_writes_nothing("limits.py", 300)
     assert "peak (GEMM, 1 thread):" in out
     rows = [line for line in out.splitlines() if line.startswith("| ")]
     names = [row.split("|")[1].strip() for row in rows]

@@ -6,6 +6,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from _helpers import quick_run_writes_nothing
+
 BENCH = Path(__file__).resolve().parent.parent / "benchmarks"
 
 
@@ -25,22 +27,11 @@ def test_bench_import_quick() -> None:
     assert "| `import previewctl` |" in proc.stdout
 
 
-def _quick_run_writes_nothing(script: str, timeout: float) -> str:
-    """Run ``script --quick``; check it succeeds and leaves docs/benchmarks.md as it was; its stdout."""
-    doc = BENCH.parent / "docs" / "benchmarks.md"
-    before = doc.read_bytes()
-    proc = subprocess.run([sys.executable, str(BENCH / script), "--quick"], capture_output=True, text=True,
-                          timeout=timeout)
-    assert proc.returncode == 0, proc.stderr
-    assert doc.read_bytes() == before  # --quick writes nothing
-    return proc.stdout
-
-
 def test_bench_runtime_step_quick() -> None:
-    out = _quick_run_writes_nothing("bench_runtime_step.py", 300)
+    out = quick_run_writes_nothing("bench_runtime_step.py", 300)
     assert "| cart-table, h = 320: APC tracking |" in out
 
 
 def test_bench_cold_start_quick() -> None:
-    out = _quick_run_writes_nothing("bench_cold_start.py", 600)
+    out = quick_run_writes_nothing("bench_cold_start.py", 600)
     assert "| 5000 | cold |" in out and "| 5000 | warm |" in out
