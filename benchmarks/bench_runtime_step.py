@@ -45,9 +45,15 @@ def cart_table(zc: float = 0.814, g: float = 9.81, dt: float = 0.005) -> pc.Disc
     return pc.DiscreteSystem(A, B, np.array([[1.0, 0.0, -zc / g]]), dt=dt)
 
 
-def per_step(design: Any, steps: int) -> float:
-    """Seconds per ``step`` call over ``steps`` samples of a closed loop on the design model."""
+def per_step(design: Any, steps: int, compiled: bool = False) -> float:
+    """Seconds per ``step`` call over ``steps`` samples of a closed loop on the design model.
+
+    ``compiled``: the adaptive runtime's compiled step (``rt.compile()``, before the loop; NaN when
+    it does not apply or numba is missing).
+    """
     rt = runtime_for(design)
+    if compiled and not rt.compile():
+        return float("nan")
     sysm = design.system
     h1 = rt.horizon + 1
     r = np.sign(np.sin(np.arange(steps + h1) * 2 * np.pi / 200))[:, None] * np.ones(sysm.p)
@@ -169,16 +175,24 @@ def cases() -> list[dict[str, Any]]:
 
 
 def measure(c: dict[str, Any], steps: int, repeat: int) -> dict[str, Any]:
-    fixed, adaptive = [], []
+    fixed, adaptive, comp = [], [], []
     over: dict[str, list[float]] = {}
     for _ in range(repeat):  # alternate, so all see the same machine
         fixed.append(per_step(c["fixed"], steps))
         adaptive.append(per_step(c["adaptive"], steps))
+        comp.append(per_step(c["adaptive"], steps, compiled=True))
         for key, val in overhead(c["fixed"], steps).items():
             over.setdefault(key, []).append(val)
-    f, a = statistics.median(fixed), statistics.median(adaptive)
+    f, a, cc = statistics.median(fixed), statistics.median(adaptive), statistics.median(comp)
     o = {key: statistics.median(v) for key, v in over.items()}
-    return {"name": c["name"], "fixed": f, "adaptive": a, "ratio": a / f, **{f"o_{k}": v for k, v in o.items()}}
+    return {"name": c["name"], "fixed": f, "adaptive": a, "ratio": a / f, "compiled": cc, "c_ratio": cc / f,
+            **{f"o_{k}": v for k, v in o.items()}}
+
+
+def _compiled_cells(r: dict[str, Any]) -> str:
+    if not np.isfinite(r["compiled"]):
+        return "- | -"
+    return f"{r['compiled'] * 1e6:.1f} us | {r['c_ratio']:.2f}"
 
 
 def _overhead_row(r: dict[str, Any]) -> str:
@@ -197,8 +211,8 @@ def main() -> None:
     for c in cases():
         rows.append(measure(c, steps, repeat))
         r = rows[-1]
-        print(f"| {r['name']} | {r['fixed'] * 1e6:.1f} us | {r['adaptive'] * 1e6:.1f} us | {r['ratio']:.2f} |",
-              flush=True)
+        print(f"| {r['name']} | {r['fixed'] * 1e6:.1f} us | {r['adaptive'] * 1e6:.1f} us | {r['ratio']:.2f} | "
+              f"{_compiled_cells(r)} |", flush=True)
     over_rows = []
     seen = set()
     for r in rows:  # one row per fixed design (the servo's APC cases share theirs)
@@ -210,6 +224,8 @@ def main() -> None:
     if args.quick:
         return
     worst = max(r["ratio"] for r in rows)
+    usual = [r for r in rows if np.isfinite(r["compiled"])]
+    worst_c = max((r["c_ratio"] for r in usual), default=float("nan"))
     lines = [
         "## A runtime step from a user's loop: adaptive against fixed",
         "",
@@ -217,17 +233,20 @@ def main() -> None:
         "sample in a Python loop (the plant's own products subtracted), the fixed preview runtime and the "
         "adaptive one on the same design timed alternately, medians of 9 runs of 2000 steps. Default options "
         "(normalized law, Gamma = 0.01 I, projection \"auto\"); the MRAC row's fixed baseline is the h = 0 design "
-        "it starts from. The record of a step (`rt.record()`) is built only when asked for.",
+        "it starts from. The record of a step (`rt.record()`) is built only when asked for. *compiled*: the same "
+        "runtime after `rt.compile()` (numba, called once before the loop; the usual case: normalized law, "
+        "diagonal Gamma, APC's tracking error model or MRAC's; `-` where it does not apply).",
         "",
         f"Machine: {machine()}.",
         "",
-        "| case | fixed step | adaptive step | ratio |",
-        "|---|---:|---:|---:|",
-        *(f"| {r['name']} | {r['fixed'] * 1e6:.1f} us | {r['adaptive'] * 1e6:.1f} us | {r['ratio']:.2f} |"
-          for r in rows),
+        "| case | fixed step | adaptive step | ratio | compiled adaptive step | ratio |",
+        "|---|---:|---:|---:|---:|---:|",
+        *(f"| {r['name']} | {r['fixed'] * 1e6:.1f} us | {r['adaptive'] * 1e6:.1f} us | {r['ratio']:.2f} | "
+          f"{_compiled_cells(r)} |" for r in rows),
         "",
-        f"Target of issue 10: at most {TARGET:g}x the fixed step: worst ratio {worst:.2f}, "
-        f"**{'met' if worst <= TARGET else 'not met'}**. (Before this issue: 24 us on the servo and 89 us on "
+        f"Target of issue 10: at most {TARGET:g}x the fixed step. The numpy step: worst ratio {worst:.2f}, "
+        f"**{'met' if worst <= TARGET else 'not met'}**; the compiled step (where it applies): worst "
+        f"{worst_c:.2f}, **{'met' if worst_c <= TARGET else 'not met'}**. (Before this issue: 24 us on the servo and 89 us on "
         "the cart-table, where a scalar Gamma was stored as a dense 325 x 325 matrix and scanned twice a step.) "
         "Since issue 14 the fixed step is about 3x faster (the next section), so this ratio reads against a "
         "faster baseline than when the target was set.",

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 from typing import Any
 
 import control
@@ -374,3 +375,57 @@ def test_the_lean_step_equals_the_general_step(servo: pc.DiscreteSystem, make: A
     assert np.abs(K_gen - K_gen[0]).max() > 1e-6  # the gains moved: the update is exercised
     np.testing.assert_array_equal(u_lean, u_gen)
     np.testing.assert_array_equal(K_lean, K_gen)
+
+
+needs_numba = pytest.mark.skipif(importlib.util.find_spec("numba") is None, reason="numba is not installed")
+
+
+@needs_numba
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda s: pc.design_apc(s, Q=20, R=1, horizon=7, gamma=27.36, Gamma=0.05),
+        lambda s: pc.design_apc(s, Q=20, R=1, horizon=5, Gamma=5.0, projection=0.05, sigma=1e-3),
+        lambda s: pc.design_apc(s, Q=20, R=1, horizon=7, gamma=27.36, Gamma=0.05, error_model="nominal",
+                                adapt="all"),
+        lambda s: pc.design_apc(s, Q=20, R=1, horizon=7, form="plain", Gamma=0.05, error_model="nominal"),
+        lambda s: pc.design_mrac(s, Q=20, R=1, Gamma=1.0),
+    ],
+    ids=["apc-tracking", "apc-projected-leaky", "apc-nominal", "apc-plain", "mrac"],
+)
+def test_the_compiled_step_agrees_with_the_numpy_step(servo: pc.DiscreteSystem, make: Any) -> None:
+    # second route: the same runtime without compile() (the numpy lean step, itself equal to the general
+    # step); other summation order, so equal to round-off. Mid-run, one sample through the general step
+    # (lists) and a reset: the compiled runtime carries on from the same state
+    design = make(servo)
+    true = pc.models.servomechanism(input_gain=-0.8)
+    h1 = design.horizon + 1
+    r = np.r_[np.zeros(10), np.ones(150), 0.5 * np.ones(100)]
+    R = np.array([r[min(k + i, len(r) - 1)] for k in range(len(r)) for i in range(h1)]).reshape(len(r), h1, 1)
+    runs = []
+    for compiled in (False, True):
+        rt = design.runtime()
+        if compiled:
+            assert rt.compile()
+        rows = []
+        for _ in range(2):  # the second run after reset()
+            rt.reset()
+            x = np.zeros(4)
+            for k in range(len(r)):
+                y = true.C @ x
+                u = rt.step(x.tolist(), y.tolist(), R[k].tolist()) if k == 100 else rt.step(x, y, R[k])
+                rows.append(np.r_[u, rt.gains.ravel(), rt.record()["ePe"]])
+                x = true.A @ x + true.B @ u
+        runs.append(np.array(rows))
+    numpy_run, compiled_run = runs
+    assert np.abs(numpy_run[:, 1:-1] - numpy_run[0, 1:-1]).max() > 1e-3  # the gains moved
+    np.testing.assert_allclose(compiled_run, numpy_run, rtol=0, atol=1e-11 * np.abs(numpy_run).max())
+
+
+def test_compile_declines_what_it_does_not_cover(servo: pc.DiscreteSystem) -> None:
+    # the paper's law and disturbance preview keep the numpy step (compile() says False)
+    paper = pc.design_apc(servo, Q=20, R=1, horizon=7, Gamma=0.01, law="paper").runtime()
+    assert paper.compile() is False
+    sE = pc.DiscreteSystem(servo.A, servo.B, servo.C, E=servo.B, dt=servo.dt)
+    dist = pc.design_apc(sE, Q=20, R=1, horizon=7, Gamma=0.01, preview_disturbance=True).runtime()
+    assert dist.compile() is False

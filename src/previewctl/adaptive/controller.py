@@ -280,6 +280,11 @@ class AdaptiveRuntime(RuntimeBase):
         self._paper = law.kind == "paper" and law.active
         self._sized = law.dead_zone > 0.0  # the error size matters only with a dead zone
         self._ideal = design.ideal_gains is not None
+        self._E_prev: FloatArray | None = None
+        self._z_prev: FloatArray | None = None
+        self._V_prev: float | None = None
+        self._rec: dict[str, Any] = {}
+        self._last: tuple[FloatArray, FloatArray] | None = None
         self._build_lean()
         self.reset()
 
@@ -304,6 +309,99 @@ class AdaptiveRuntime(RuntimeBase):
         self._proj = law.projection
         self._pdiag = law._pdiag
         self._shapes = ((self.n,), (self.p,), (h1, self.p), (h1, self.l))
+        self._cstep: Any = None
+
+    def compile(self) -> bool:
+        """Run the lean step compiled with numba from now on; ``True`` when it is in use.
+
+        For the usual case of the lean step (the normalized law with a diagonal
+        ``Gamma``, no dead zone) with APC's error models (``error_model="tracking"``,
+        the default, or ``"nominal"``) or MRAC's reference model, without
+        disturbance preview:
+        a step from your own loop then costs about one function call
+        (``benchmarks/bench_runtime_step.py``) instead of some twenty small
+        numpy operations. The numbers agree with the numpy step to round-off.
+        It compiles now, in this call: seconds the first time on a machine
+        (numba caches the result on disk), a fraction of a second later; so
+        call it before a real-time loop, not inside it. ``False`` (and the
+        numpy step stays) without numba or for another case.
+
+        Returns
+        -------
+        bool
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> import previewctl as pc
+        >>> servo = pc.models.servomechanism()
+        >>> rt = pc.design_apc(servo, Q=20, R=1, horizon=7, gamma=27.36, Gamma=0.01).runtime()
+        >>> on = rt.compile()  # False without numba
+        >>> u = rt.step(np.zeros(4), np.zeros(1), np.ones((8, 1)))
+        >>> u.shape
+        (1,)
+        """
+        from ._step_compiled import MODEL, NOMINAL, TRACKING, compiled_step
+
+        d = self.design
+        kind = {"tracking": TRACKING, "model": MODEL, "nominal": NOMINAL}.get(d.error_model)
+        if not self._lean or kind is None or "d" in self._slots:
+            return False
+        if kind == MODEL and not (np.array_equal(d.A_m, self._model.A_m)):  # type: ignore[attr-defined]
+            return False
+        fn = compiled_step()
+        if fn is None:
+            return False
+        nz, nE = d.regressor_size, d.A_m.shape[0]
+        self._ckind = kind
+        self._zb, self._zpb = np.zeros(nz), np.zeros(nz)
+        self._Eb, self._Epb = np.zeros(nE), np.zeros(nE)
+        self._Knew = np.zeros_like(d.K0)
+        sl = self._slots
+        s_slot = sl.get("s", slice(0, 0))
+        self._cslots = np.array([sl["x"].start, sl["x"].stop, s_slot.start, s_slot.stop,
+                                 sl["r"].start, sl["r"].stop], dtype=float)
+        law = d.law
+        self._cpdiag = np.zeros(nz) if law._pdiag is None else np.ascontiguousarray(law._pdiag)
+        self._cgdiag = np.ascontiguousarray(law._diag)
+        self._cBm = (np.ascontiguousarray(self._model.B_m) if kind == MODEL  # type: ignore[attr-defined]
+                     else np.zeros((self.n, self.p)))
+        sysm = d.system
+        self._cplant = (sysm.A, sysm.B, sysm.C, np.zeros(nz))  # the nominal loop's plant, its scratch
+        # compile (or load numba's cache) now, on scratch arrays of the same types, so that no step
+        # of the loop pays for it
+        nE_, m = nE, self.m
+        fn(kind, d.integral, True, np.zeros(self.n), np.zeros(self.p), np.zeros((self.horizon + 1) * self.p),
+           d.K0.copy(), d.K0, np.zeros(self.p), np.zeros(nz), np.zeros(nz), np.zeros(nE_), np.zeros(nE_),
+           np.zeros(self.n), d.A_m, self._cBm, self._Mn, self._cgdiag, self._cpdiag, 1.0, 1.0, 0.0,
+           self._cslots, self._r_all, np.zeros_like(d.K0), np.zeros(m), np.zeros(self.p), *self._cplant)
+        self._cstep = fn
+        return True
+
+    def __getstate__(self) -> dict[str, Any]:
+        # a copy or a pickle runs the numpy step (a compiled function is this process's), until compile()
+        return {**self.__dict__, "_cstep": None}
+
+    def _compiled_step(self, x: FloatArray, y: FloatArray, rw: FloatArray) -> FloatArray:
+        """The lean step through the compiled :func:`~previewctl.adaptive._step_compiled.step`."""
+        d = self.design
+        law = d.law
+        update = self._normalized and self._E_prev is not None and self._z_prev is not None
+        if update and self._E_prev is not self._Epb:  # the previous step was the general one
+            self._Epb[...] = self._E_prev
+            self._zpb[...] = self._z_prev
+        model = self._model
+        state = model.x_prev if self._ckind == 2 else model.x_m  # type: ignore[attr-defined]
+        s_m = model.s_m if self._ckind == 1 else self._s  # type: ignore[attr-defined]
+        u = np.empty(self.m)
+        self._cstep(self._ckind, d.integral, update, np.ascontiguousarray(x), np.ascontiguousarray(y),
+                    rw.reshape(-1), self.K, d.K0, self._s, self._zb, self._zpb, self._Eb, self._Epb, state,
+                    d.A_m, self._cBm, self._Mn, self._cgdiag, self._cpdiag,
+                    -1.0 if self._proj is None else float(self._proj), float(law.step), float(law.sigma),
+                    self._cslots, self._r_all, self._Knew, u, s_m, *self._cplant)
+        self._E_prev, self._z_prev = self._Epb, self._zpb
+        self._last = (self._Eb, self.K)
+        return u
 
     def __repr__(self) -> str:
         return f"AdaptiveRuntime({self.design!r})"
@@ -312,11 +410,11 @@ class AdaptiveRuntime(RuntimeBase):
         self.K = np.array(self.design.K0, dtype=float, copy=True)
         self._model.reset()
         self._s = np.zeros(self.p)
-        self._E_prev: FloatArray | None = None
-        self._z_prev: FloatArray | None = None
-        self._V_prev: float | None = None
-        self._rec: dict[str, Any] = {}
-        self._last: tuple[FloatArray, FloatArray] | None = None
+        self._E_prev = None
+        self._z_prev = None
+        self._V_prev = None
+        self._rec = {}
+        self._last = None
 
     @property
     def gains(self) -> FloatArray:
@@ -387,6 +485,8 @@ class AdaptiveRuntime(RuntimeBase):
 
     def _lean_step(self, x: FloatArray, y: FloatArray, rw: FloatArray, dw: FloatArray | None) -> FloatArray:
         """:meth:`step` for the usual case (``_build_lean``); the same numbers as the general step."""
+        if self._cstep is not None:
+            return self._compiled_step(x, y, rw)
         d = self.design
         slots = self._slots
         if d.integral:
