@@ -117,40 +117,35 @@ def step(
     if kind == TRACKING:
         for i in range(n):
             state[i] = x[i]
-    elif kind == NOMINAL:
-        # x_m(k+1) = A x_m + B K0 zeta_m, zeta_m = [x_m; s_m; r(k..k+h)]: the nominal preview loop
-        for i in range(n):
-            z_m[x0 + i] = state[i]
-        if integral:
-            for i in range(p):
-                z_m[s0 + i] = s_m[i]
-        for i in range(width):
-            z_m[r0 + i] = rw[i]
-        u_m = np.empty(m)
-        for a in range(m):
-            acc = 0.0
-            for j in range(nz):
-                acc += K0[a, j] * z_m[j]
-            u_m[a] = acc
-        nxt = np.empty(n)
-        for i in range(n):
-            acc = 0.0
-            for j in range(n):
-                acc += A[i, j] * state[j]
-            for a in range(m):
-                acc += B[i, a] * u_m[a]
-            nxt[i] = acc
-        for i in range(n):
-            state[i] = nxt[i]
     else:
-        # x_m(k+1) = A_m x_m(k) + B_m r(k)   (12)
+        # x_m(k+1) = M x_m + N v: the nominal preview loop (A, B and v = K0 zeta_m, zeta_m = [x_m; s_m;
+        # r(k..k+h)]) or the reference model (12) (A_m, B_m and v = r(k))
+        nominal = kind == NOMINAL
+        if nominal:
+            for i in range(n):
+                z_m[x0 + i] = state[i]
+            if integral:
+                for i in range(p):
+                    z_m[s0 + i] = s_m[i]
+            for i in range(width):
+                z_m[r0 + i] = rw[i]
+            v = np.empty(m)
+            for a in range(m):
+                acc = 0.0
+                for j in range(nz):
+                    acc += K0[a, j] * z_m[j]
+                v[a] = acc
+        else:
+            v = np.empty(p)
+            for j in range(p):
+                v[j] = rw[j]
         nxt = np.empty(n)
         for i in range(n):
             acc = 0.0
             for j in range(n):
-                acc += A_m[i, j] * state[j]
-            for j in range(p):
-                acc += B_m[i, j] * rw[j]
+                acc += (A[i, j] if nominal else A_m[i, j]) * state[j]
+            for j in range(v.shape[0]):
+                acc += (B[i, j] if nominal else B_m[i, j]) * v[j]
             nxt[i] = acc
         for i in range(n):
             state[i] = nxt[i]

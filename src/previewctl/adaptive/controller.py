@@ -106,6 +106,11 @@ class AdaptiveController:
         )
 
     # -- pieces ---------------------------------------------------------
+    @property
+    def adapted(self) -> FloatArray:
+        """The regressor entries the law adapts (a non-zero column of ``Gamma``), ``(nz,)`` bools."""
+        return np.asarray(np.any(self.law.Gamma != 0.0, axis=0))
+
     def fixed_feedback(self) -> tuple[FloatArray, FloatArray | None] | None:
         """``(Kx, Ki)`` when the law never moves the feedback gains, else ``None``.
 
@@ -116,13 +121,11 @@ class AdaptiveController:
         spectral radius is known before the run; the adapted preview gains
         only drive it (``Ki`` is ``None`` without an error sum).
         """
-        adapted = np.any(self.law.Gamma != 0.0, axis=0)
-        cols = {name: (i, j) for name, i, j in self.blocks}
-        if any(adapted[i:j].any() for name, (i, j) in cols.items() if name in ("x", "s")):
+        adapted = self.adapted
+        names = {name for name, _, _ in self.blocks}
+        if any(self.block(adapted, name).any() for name in ("x", "s") if name in names):
             return None
-        i, j = cols["x"]
-        Ki = None if "s" not in cols else self.K0[:, cols["s"][0] : cols["s"][1]]
-        return self.K0[:, i:j], Ki
+        return self.block(self.K0, "x"), self.block(self.K0, "s") if "s" in names else None
 
     def block(self, K: FloatArray, name: str) -> FloatArray:
         """The columns of a gain ``K`` (m, nz) that act on block ``name``."""
@@ -214,7 +217,7 @@ class AdaptiveController:
                 f"the plant mismatch is not matched (residual {miss:.3g} outside the range of B): "
                 "no ideal gains exist, so the Lyapunov function (24) cannot be evaluated"
             )
-        mask = np.any(self.law.Gamma != 0.0, axis=0)
+        mask = self.adapted
         fixed_miss = float(np.abs((K_ideal - self.K0)[:, ~mask]).max()) if (~mask).any() else 0.0
         if fixed_miss > 1e-9 * max(float(np.abs(self.K0).max()), 1.0):
             raise DesignError(
@@ -370,11 +373,10 @@ class AdaptiveRuntime(RuntimeBase):
         self._cplant = (sysm.A, sysm.B, sysm.C, np.zeros(nz))  # the nominal loop's plant, its scratch
         # compile (or load numba's cache) now, on scratch arrays of the same types, so that no step
         # of the loop pays for it
-        nE_, m = nE, self.m
         fn(kind, d.integral, True, np.zeros(self.n), np.zeros(self.p), np.zeros((self.horizon + 1) * self.p),
-           d.K0.copy(), d.K0, np.zeros(self.p), np.zeros(nz), np.zeros(nz), np.zeros(nE_), np.zeros(nE_),
+           d.K0.copy(), d.K0, np.zeros(self.p), np.zeros(nz), np.zeros(nz), np.zeros(nE), np.zeros(nE),
            np.zeros(self.n), d.A_m, self._cBm, self._Mn, self._cgdiag, self._cpdiag, 1.0, 1.0, 0.0,
-           self._cslots, self._r_all, np.zeros_like(d.K0), np.zeros(m), np.zeros(self.p), *self._cplant)
+           self._cslots, self._r_all, np.zeros_like(d.K0), np.zeros(self.m), np.zeros(self.p), *self._cplant)
         self._cstep = fn
         return True
 

@@ -36,7 +36,7 @@ from .kernels import batch as batch_loop
 from .kernels.batch import time_major
 from .kernels.linear import Exo, Mats, closed_loop_radius, first_bad, fold, preview_sum_batch, simulate_linear
 from .plants import Dims, PlantBatch
-from .result import RADIUS_TOL, SimulationResult, channel_names, named, radius_reason
+from .result import RADIUS_TOL, SimulationResult, channel_label, channel_names, named, radius_reason
 from .signals import BatchSignals, Exogenous, check_bound, prepare_batch, resolve_bound, saturated
 
 __all__ = ["BatchResult", "simulate_batch"]
@@ -154,7 +154,7 @@ class BatchResult:
 
     def label(self, key: str, channel: int) -> str | None:
         """The axis label of a channel (``"theta_L [rad]"``), or ``None``: :meth:`SimulationResult.label`."""
-        return self.member(0).label(key, channel) if self.size else None
+        return channel_label(self.names, key, channel)
 
 
 def _designs(controller: Any, batch: PlantBatch) -> list[PreviewController]:

@@ -177,12 +177,9 @@ class SimulationResult:
         -------
         str or None
         """
-        group = {"y": self.output_names, "e": self.output_names, "r": self.output_names,
-                 "u": self.input_names, "x": self.state_names}[key]
-        if group is None or not 0 <= channel < len(group):
-            return None
-        unit = self.units.get(group[channel])
-        return f"{group[channel]} [{unit}]" if unit else group[channel]
+        names = {"state_names": self.state_names, "input_names": self.input_names,
+                 "output_names": self.output_names, "units": self.units}
+        return channel_label(names, key, channel)
 
     def to_csv(self, path: str | Path, *, outputs: Any = None, inputs: Any = None) -> None:
         """Write the columns of :meth:`columns` to ``path`` (comma separated, one header line).
@@ -237,6 +234,16 @@ class Trace:
     extra: dict[str, FloatArray]
     diverged_at: int | None = None
     reason: str = ""
+
+
+def channel_label(names: Mapping[str, Any], key: str, channel: int) -> str | None:
+    """``"theta_L [rad]"``: channel ``channel`` of ``key`` by the names of :func:`channel_names` (or None)."""
+    group = names.get({"y": "output_names", "e": "output_names", "r": "output_names",
+                       "u": "input_names", "x": "state_names"}[key])
+    if group is None or not 0 <= channel < len(group):
+        return None
+    unit = names.get("units", {}).get(group[channel])
+    return f"{group[channel]} [{unit}]" if unit else str(group[channel])
 
 
 def channel_names(plant: Any, controller: Any) -> dict[str, Any]:
