@@ -88,8 +88,18 @@ from .._docs import accepts_models
 from .._validation import FloatArray, vector, window
 from ..augmentation import PreviewProblem, build_problem
 from ..design.controller import PreviewController
-from ..design.preview import _as_system, _core, _fast_design, _rebuild, design_preview, minimal_gamma
-from ..design.solution import spectral_radius
+from ..design.preview import (
+    CompiledGains,
+    _as_system,
+    _compiled_gains,
+    _core,
+    _fast_design,
+    _rebuild,
+    design_preview,
+    minimal_gamma,
+)
+from ..design.solution import Infeasible, spectral_radius
+from ..design.structured import core_game
 from ..errors import DesignError, InfeasibleGammaError
 from ..options import GammaRule, check_option
 from ..runtime import RuntimeBase
@@ -374,11 +384,17 @@ def _check_parametrization(model: Parametrization, sysm: DiscreteSystem) -> None
         )
 
 
-def _gains_row(ctrl: PreviewController) -> FloatArray:
-    parts = [ctrl.Kx] + ([ctrl.Ki] if ctrl.Ki is not None else []) + [np.hstack(list(ctrl.Kd))]
-    if ctrl.Kdist is not None:
-        parts.append(np.hstack(list(ctrl.Kdist)))
+def _row(Kx: FloatArray, Ki: FloatArray | None, Kd: FloatArray, Kdist: FloatArray | None) -> FloatArray:
+    """The gains ``[Kx, Ki, Kd[0..h], Kdist[0..h]]`` flattened (``Ki``, ``Kdist`` when present)."""
+    parts = [Kx] + ([Ki] if Ki is not None else []) + [np.hstack(list(Kd))]
+    if Kdist is not None:
+        parts.append(np.hstack(list(Kdist)))
     return np.hstack(parts)
+
+
+def _gains_row(ctrl: PreviewController) -> FloatArray:
+    """:func:`_row` of a controller: what ``res.gains`` records."""
+    return _row(ctrl.Kx, ctrl.Ki, np.asarray(ctrl.Kd), ctrl.Kdist)
 
 
 class SelfTuningRuntime(RuntimeBase):
@@ -427,7 +443,19 @@ class SelfTuningRuntime(RuntimeBase):
             Qx=design.Qx, preview_disturbance=design.preview_disturbance,
         )
         self._fast = design.method == "structured"
+        self._compiled = False
+        self._controller: PreviewController | None = None
+        self._pending: CompiledGains | None = None
+        # the warm start of the first redesign's Riccati solve: the design model's core solution (LQ), or
+        # its core game solution X_0 (H-infinity)
+        self._warm0: FloatArray | None = np.asarray(design.initial.P)
+        if design.gamma is not None:
+            try:
+                self._warm0 = core_game(self._template, design.gamma).X
+            except Infeasible:  # cannot happen for a design that exists; then the first redesign is cold
+                self._warm0 = None
         self._zero_n = np.zeros(sysm.n)
+        self._no_w = np.zeros((0, sysm.n))  # the compiled prediction test's "no known terms"
         self.reset()
 
     def __repr__(self) -> str:
@@ -438,9 +466,8 @@ class SelfTuningRuntime(RuntimeBase):
         d = self.design
         n, m = self.n, self.m
         self._est.reset()
-        # warm start of the next redesign's Riccati solve (the LQ core solution of the design in force;
-        # for H-infinity the core game solution, known after the first redesign)
-        self._warm: FloatArray | None = np.asarray(d.initial.P) if d.gamma is None else None
+        # warm start of the next redesign's Riccati solve (the core solution of the design in force)
+        self._warm: FloatArray | None = self._warm0
         self._set_controller(d.initial, self._theta0.copy(), d.gamma)
         W = d.window + 1
         # a ring of the last W transitions [x(k-1), u(k-1), E d(k-1)], stored twice so that the
@@ -461,21 +488,107 @@ class SelfTuningRuntime(RuntimeBase):
         self._why = ""
         self.log: list[tuple[int, int, str]] = []
 
-    def _set_controller(self, ctrl: PreviewController, ab: FloatArray, gamma: float | None) -> None:
-        self.controller = ctrl
+    @property
+    def controller(self) -> PreviewController:
+        """The design in force (built on first access after a compiled redesign)."""
+        if self._controller is None:
+            assert self._pending is not None
+            self._controller = self._pending.controller()
+            self._pending = None
+        return self._controller
+
+    def _set_controller(
+        self, ctrl: PreviewController | CompiledGains, ab: FloatArray, gamma: float | None
+    ) -> None:
+        """Put a design in force: a controller, or a compiled redesign (controller built on demand)."""
+        if isinstance(ctrl, CompiledGains):
+            self._controller, self._pending = None, ctrl
+        else:
+            self._controller, self._pending = ctrl, None
         n, p = self.n, self.p
         self._AB_f = np.array(ab, dtype=float)
         self._A_f, self._B_f = self._AB_f[:, :n], self._AB_f[:, n:]
         self._gamma_f = math.nan if gamma is None else float(gamma)
-        self._gains = _gains_row(ctrl)
+        Kx, Ki, Kd, Kdist = ctrl.Kx, ctrl.Ki, np.asarray(ctrl.Kd), ctrl.Kdist
+        self._Kdist = Kdist
+        self._K_core = np.hstack([Ki, Kx]) if Ki is not None else np.asarray(Kx)
+        self._gains = _row(Kx, Ki, Kd, Kdist)
         # the law as one product: [Kx, Ki, Kd[0..h]] (integral) or [Kx, Kd[0..h]] (plain), row-major
         h1 = self.horizon + 1
-        kd = np.ascontiguousarray(np.asarray(ctrl.Kd).transpose(1, 0, 2).reshape(self.m, h1 * p))
+        kd = np.ascontiguousarray(Kd.transpose(1, 0, 2).reshape(self.m, h1 * p))
         self._Kd_flat = kd
-        self._K_law = np.hstack([ctrl.Kx, ctrl.Ki, kd]) if ctrl.Ki is not None else np.hstack([ctrl.Kx, kd])
+        self._K_law = np.hstack([Kx, Ki, kd]) if Ki is not None else np.hstack([Kx, kd])
         # what the gains were designed on: [A B], or theta for a parametrization
         est = self._est
         self._model_params = est.theta.copy() if isinstance(est, ParameterEstimator) else ab.copy()
+
+    def compile(self) -> bool:
+        """Make the redesigns and the prediction tests compiled with numba from now on; ``True`` when in use.
+
+        A redesign then runs :func:`previewctl.design._compiled.redesign` (Newton's
+        method warm-started from the design in force and the structured
+        recursions, in loops: some 0.1 ms where the numpy fast path takes 1-2 ms
+        on the servo) and the safeguards' prediction test
+        :func:`previewctl.adaptive._estimation_compiled.lookahead_error`. The
+        compiled design is accepted only when it is certain (its Riccati residual
+        at round-off, every existence condition with a safety band); otherwise
+        the numpy route decides, so which redesigns happen and the gains they give
+        are the numpy route's, to round-off (tested). The :attr:`controller` of a
+        compiled redesign is built when first asked for.
+
+        It compiles now, in this call: about half a minute the first time on a
+        machine (numba caches the result on disk), about a second later; so call
+        it before a real-time loop, not inside it. ``False`` (and everything stays
+        numpy) without numba or with ``method="augmented"``.
+
+        Returns
+        -------
+        bool
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> import previewctl as pc
+        >>> servo = pc.models.servomechanism()
+        >>> rt = pc.design_self_tuning(servo, Q=20, R=1, horizon=7).runtime()
+        >>> on = rt.compile()  # False without numba
+        >>> u = rt.step(np.zeros(4), np.zeros(1), np.ones((8, 1)))
+        >>> u.shape
+        (1,)
+        """
+        if not self._fast:
+            return False
+        from ..design import _compiled
+        from . import _estimation_compiled
+
+        if not (_compiled.HAVE_NUMBA and _estimation_compiled.HAVE_NUMBA):
+            return False
+        # compile (or load from numba's cache) now, on the design model, not in the first redesign
+        t = self._template
+        A, B = self._theta0[:, : self.n], self._theta0[:, self.n :]
+        _compiled_gains(t, A, B, self.design.gamma, self._warm0 if self._warm0 is not None else np.eye(t.N0))
+        X = np.zeros((3, self.n))
+        U, Wd = np.zeros((2, self.m)), np.zeros((0, self.n))
+        _estimation_compiled.lookahead_error(A, B, X, U, Wd, 1, np.ones(self.n))
+        self._compiled = True
+        return True
+
+    def kernel_data(self) -> SelfTuningController:
+        """The design: ``simulate`` then runs this runtime compiled when that pays (:meth:`compile`)."""
+        return self.design
+
+    def _lookahead(
+        self, A: FloatArray, B: FloatArray, X: FloatArray, U: FloatArray, Wd: FloatArray | None,
+        scale: FloatArray,
+    ) -> float:
+        """The prediction test (:func:`~previewctl.adaptive.estimation.lookahead_error`; compiled after
+        :meth:`compile`)."""
+        steps = self.design.lookahead
+        if not self._compiled:
+            return lookahead_error(A, B, X, U, Wd, steps, scale)
+        from ._estimation_compiled import lookahead_error as compiled
+
+        return float(compiled(A, B, X, U, self._no_w if Wd is None else Wd, steps, scale))
 
     def applied(self, u: FloatArray) -> None:
         """The input the plant received at the last step (after saturation): the estimator learns it."""
@@ -543,27 +656,27 @@ class SelfTuningRuntime(RuntimeBase):
         return dict(rec)
 
     def _law(self, xv: FloatArray, yv: FloatArray, rw: FloatArray, dw: FloatArray | None) -> FloatArray:
-        ctrl = self.controller
+        Kdist = self._Kdist
         rflat = rw.ravel()
         if not self._integral:
             u = self._K_law @ np.concatenate((xv, rflat))
-            if ctrl.Kdist is not None and dw is not None:
-                u = u + np.einsum("iml,il->m", ctrl.Kdist, dw)
+            if Kdist is not None and dw is not None:
+                u = u + np.einsum("iml,il->m", Kdist, dw)
             return np.asarray(u, dtype=float)
         p = self.p
         if self._k == 0:
             # u(-1) = sum_{i>=1} Kd[i] r(i-1) (+ Kdist): the positional law's value, no start bump
             self._u_last = self._Kd_flat[:, p:] @ rflat[:-p]
-            if ctrl.Kdist is not None and dw is not None:
-                self._u_last = self._u_last + np.einsum("iml,il->m", ctrl.Kdist[1:], dw[:-1])
+            if Kdist is not None and dw is not None:
+                self._u_last = self._u_last + np.einsum("iml,il->m", Kdist[1:], dw[:-1])
         # du = Kx (x(k) - x(k-1)) + Ki e(k) + sum_i Kd[i] (r(k+i) - r(k+i-1)) (+ Kdist terms)
         e = yv - rw[0]
         self._esum = self._esum + e
         dr = rflat - np.concatenate((self._r_prev, rflat[:-p]))
         du = self._K_law @ np.concatenate((xv - self._x_prev, e, dr))
-        if ctrl.Kdist is not None and dw is not None:
+        if Kdist is not None and dw is not None:
             dd = dw - np.vstack([self._d_prev[None, :], dw[:-1]])
-            du = du + np.einsum("iml,il->m", ctrl.Kdist, dd)
+            du = du + np.einsum("iml,il->m", Kdist, dd)
         return np.asarray(self._u_last + du, dtype=float)
 
     # -- learning and redesign ----------------------------------------------------------
@@ -586,12 +699,12 @@ class SelfTuningRuntime(RuntimeBase):
         Wd = rows[:, n + m :] if self.l else None
         scale = np.sqrt(np.mean(X * X, axis=0)) + 1e-12 * (1.0 + float(np.abs(X).max()))
         energy = float(np.sum((X / scale) ** 2)) * d.lookahead
-        j_force = lookahead_error(self._A_f, self._B_f, X, U, Wd, d.lookahead, scale)
+        j_force = self._lookahead(self._A_f, self._B_f, X, U, Wd, scale)
         if not j_force > d.tolerance * energy:
             return self._note(k, 2, f"error {j_force:.3g} <= {d.tolerance:g} x energy {energy:.3g}")
         ab = self._est.estimate()
         A_c, B_c = ab[:, :n], ab[:, n:]
-        j_cand = lookahead_error(A_c, B_c, X, U, Wd, d.lookahead, scale)
+        j_cand = self._lookahead(A_c, B_c, X, U, Wd, scale)
         if not j_cand < (1.0 - d.margin) * j_force:
             return self._note(k, 3, f"estimate {j_cand:.3g} vs in force {j_force:.3g}")
         detail = f"estimate {j_cand:.3g} vs in force {j_force:.3g}"
@@ -603,7 +716,7 @@ class SelfTuningRuntime(RuntimeBase):
                 return self._note(k, 7, f"F-test p = {pval:.3g} >= {d.early_check:g} on {filled} samples")
             # an early redesign is for restoring stability: the gains in force on the estimate
             Phi, G = _core(d.form, A_c, B_c, d.system.C)
-            rho = spectral_radius(Phi + G @ np.asarray(self.controller.K_core))
+            rho = spectral_radius(Phi + G @ self._K_core)
             if rho < 1.0:
                 return self._note(k, 8, f"the gains in force stabilize the estimate (radius {rho:.4g})")
             detail += f"; early, on {filled} samples (F-test p = {pval:.3g}, radius in force {rho:.4g})"
@@ -629,6 +742,13 @@ class SelfTuningRuntime(RuntimeBase):
         """Design on the estimate and put it in force (1), or say why not (4, 5; ``self._why``)."""
         d = self.design
         sysm = d.system
+        if self._compiled and np.all(np.isfinite(ab)):
+            fast = _compiled_gains(self._template, A_c, B_c, d.gamma, self._warm)
+            if fast is not None:  # else the numpy route below decides
+                self._warm = fast.warm
+                self._set_controller(fast, ab, d.gamma)
+                self._failed = None
+                return 1
         try:
             cand = DiscreteSystem(A_c, B_c, sysm.C, sysm.D, sysm.E, dt=sysm.dt)
         except ValueError as exc:

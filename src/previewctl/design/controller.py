@@ -18,6 +18,33 @@ from .solution import GainSolution
 __all__ = ["PreviewController"]
 
 
+def named_gains(
+    prob: PreviewProblem, K_core: FloatArray, K_slots: FloatArray
+) -> tuple[FloatArray, FloatArray | None, FloatArray, FloatArray | None]:
+    """``(Kx, Ki, Kd, Kdist)`` of eq (2) from the law on the augmented state of ``prob``'s form.
+
+    Plain form: ``u = K_core x + sum_j K_slots[j] [r(k+j); d(k+j)]``. Integral form:
+    ``du = Ki e + Kx dx + sum_j K_slots[j] [dr(k+j+1); dd(k+j)]``, summed over time, so
+    ``Kd[0] = 0`` and the disturbance gains end one sample earlier.
+    """
+    sysm, h, p = prob.system, prob.horizon, prob.system.p
+    m = sysm.m
+    l = sysm.l if prob.preview_disturbance else 0
+    Kd = np.zeros((h + 1, m, p))
+    Kdist = np.zeros((h + 1, m, l)) if l else None
+    if prob.form == "plain":
+        Kx, Ki = K_core, None
+        Kd[:] = K_slots[:, :, :p]
+        if Kdist is not None:
+            Kdist[:] = K_slots[:, :, p:]
+    else:
+        Ki, Kx = K_core[:, :p], K_core[:, p:]
+        Kd[1:] = K_slots[:, :, :p]
+        if Kdist is not None:
+            Kdist[:h] = K_slots[:, :, p:]
+    return Kx, Ki, Kd, Kdist
+
+
 @dataclass(frozen=True, eq=False, repr=False)
 class PreviewController:
     """A preview controller in the positional form of the paper's eq (2).
@@ -106,22 +133,8 @@ class PreviewController:
         assumptions: AssumptionReport,
     ) -> PreviewController:
         """Name the gains of ``sol`` after eq (2) for the problem's form."""
-        sysm, h, p = prob.system, prob.horizon, prob.system.p
-        m = sysm.m
-        l = sysm.l if prob.preview_disturbance else 0
-        Kd = np.zeros((h + 1, m, p))
-        Kdist = np.zeros((h + 1, m, l)) if l else None
-        if prob.form == "plain":
-            Kx, Ki = sol.K_core, None
-            Kd[:] = sol.K_slots[:, :, :p]
-            if Kdist is not None:
-                Kdist[:] = sol.K_slots[:, :, p:]
-        else:
-            # du = Ki e + Kx dx + sum_j Ks[j] [dr(k+j+1); dd(k+j)], summed over time
-            Ki, Kx = sol.K_core[:, :p], sol.K_core[:, p:]
-            Kd[1:] = sol.K_slots[:, :, :p]
-            if Kdist is not None:
-                Kdist[:h] = sol.K_slots[:, :, p:]
+        sysm, h = prob.system, prob.horizon
+        Kx, Ki, Kd, Kdist = named_gains(prob, sol.K_core, sol.K_slots)
         return cls(
             Kx=readonly(Kx),
             Ki=readonly_or_none(Ki),

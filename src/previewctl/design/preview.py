@@ -18,7 +18,8 @@ from ..interop import as_system
 from ..options import Form, Method, check_option
 from ..system import DiscreteSystem
 from .augmented_riccati import augmented_design
-from .controller import PreviewController
+from .controller import PreviewController, named_gains
+from .riccati import WARM_TOL
 from .solution import GainSolution, Infeasible
 from .structured import structured_hinf, structured_lq
 from .threads import small_blas
@@ -264,6 +265,80 @@ def _fast_design(
         prob, sol, gamma=gamma, method="structured", assumptions=_certified_report(prob.form, prob.horizon)
     )
     return ctrl, (sol.P_core if gamma is None else sol.game_X)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class CompiledGains:
+    """A redesign by the compiled kernel (:mod:`previewctl.design._compiled`): gains now, the rest on demand.
+
+    ``Kx, Ki, Kd, Kdist`` are what a runtime needs for its law; :meth:`controller`
+    builds the :class:`PreviewController` (its system, assumption report and poles)
+    only when someone asks for it.
+    """
+
+    prob: PreviewProblem
+    A: FloatArray
+    B: FloatArray
+    gamma: float | None
+    Kx: FloatArray
+    Ki: FloatArray | None
+    Kd: FloatArray
+    Kdist: FloatArray | None
+    solution: tuple[Any, ...]
+    warm: FloatArray
+
+    def controller(self) -> PreviewController:
+        """The :class:`PreviewController` of this design (what :func:`_fast_design` returns)."""
+        K_core, K_slots, P_core, P_cross, W, residual, game_X, A_cl = self.solution
+        tpl = self.prob.system
+        system = DiscreteSystem(self.A, self.B, tpl.C, tpl.D, tpl.E, dt=tpl.dt)
+        prob = _rebuild(self.prob, system)
+        sol = GainSolution(
+            K_core=K_core, K_slots=K_slots, P_core=P_core, P_cross=P_cross,
+            W=None if self.gamma is None else W, closed_loop_poles=np.linalg.eigvals(A_cl),
+            game_radius=None, residual=residual, game_X=None if self.gamma is None else game_X,
+        )
+        return PreviewController.from_solution(
+            prob, sol, gamma=self.gamma, method="structured",
+            assumptions=_certified_report(prob.form, prob.horizon),
+        )
+
+
+def _compiled_gains(
+    template: PreviewProblem, A: FloatArray, B: FloatArray, gamma: float | None, warm: FloatArray | None
+) -> CompiledGains | None:
+    """:func:`_fast_design` of ``template`` rebuilt for ``(A, B)``, compiled; ``None`` if the kernel declines.
+
+    The kernel (:func:`previewctl.design._compiled.redesign`) makes the same
+    design as the numpy route when Newton's method from ``warm`` reaches
+    round-off and every existence condition holds with its safety band; in every
+    other case (and without a warm start) it declines, and the caller runs
+    :func:`_fast_design`, which decides as :func:`design_preview` does.
+    """
+    from . import _compiled
+
+    if warm is None:
+        return None
+    Phi, G = _core(template.form, A, B, template.system.C)
+
+    def own(M: FloatArray) -> FloatArray:  # writable C-ordered float64: the kernel's one signature
+        return np.array(M, dtype=float, order="C")
+
+    try:
+        out = _compiled.redesign(
+            own(Phi), own(G), own(template.Psi), own(template.Cz), own(template.Dz), own(template.Hs),
+            template.L, -1.0 if gamma is None else float(gamma), own(warm), 8, WARM_TOL,
+        )
+    except ZeroDivisionError:  # a singular solve: the numpy route decides
+        return None
+    status, K_core, K_slots, P_core, P_cross, W, residual, X_next, A_cl = out
+    if status != _compiled.OK:
+        return None
+    Kx, Ki, Kd, Kdist = named_gains(template, K_core, K_slots)
+    return CompiledGains(
+        prob=template, A=A, B=B, gamma=gamma, Kx=Kx, Ki=Ki, Kd=Kd, Kdist=Kdist,
+        solution=(K_core, K_slots, P_core, P_cross, W, residual, X_next, A_cl), warm=X_next,
+    )
 
 
 def _order(prob: PreviewProblem) -> int:

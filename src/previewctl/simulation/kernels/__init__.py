@@ -18,6 +18,10 @@ is one interface between a runtime controller and the kernels:
                                             (the law folded into a linear recursion)
   :class:`~previewctl.AdaptiveController`   :mod:`.adaptive` (numba :mod:`._adaptive_compiled`,
                                             numpy twin :mod:`._adaptive_numpy`)
+  ``SelfTuningController``                  :func:`plain_loop` with the runtime's compiled
+                                            redesign and prediction test
+                                            (``SelfTuningRuntime.compile``) when
+                                            :func:`.tiering.use_compiled_self_tuning`
   ========================================  ==========================================
 
   :mod:`.batch` runs many linear plants under fixed laws at once
@@ -35,6 +39,7 @@ from collections.abc import Callable
 from typing import Any
 
 from ...adaptive.controller import AdaptiveController
+from ...adaptive.self_tuning import SelfTuningController
 from ...design.controller import PreviewController
 from ...runtime import RestStart
 from ...system import DiscreteSystem
@@ -68,7 +73,7 @@ def fast_kernel(rt: Any, plant: Any, sig: Signals) -> Kernel | None:
     data = kernel_data(rt)
     if data is None:
         return None
-    return _kernel_for(data, plant, sig)
+    return _kernel_for(data, plant, sig, rt)
 
 
 def kernel_data(rt: Any) -> object | None:
@@ -78,13 +83,13 @@ def kernel_data(rt: Any) -> object | None:
 
 
 @functools.singledispatch
-def _kernel_for(data: object, plant: Any, sig: Signals) -> Kernel | None:
+def _kernel_for(data: object, plant: Any, sig: Signals, rt: Any) -> Kernel | None:
     """No kernel registered for this kind of law: the plain loop runs it."""
     return None
 
 
 @_kernel_for.register
-def _fixed(data: PreviewController, plant: Any, sig: Signals) -> Kernel | None:
+def _fixed(data: PreviewController, plant: Any, sig: Signals, rt: Any) -> Kernel | None:
     if not isinstance(plant, DiscreteSystem):
         return None
     from .linear import simulate_linear
@@ -93,7 +98,7 @@ def _fixed(data: PreviewController, plant: Any, sig: Signals) -> Kernel | None:
 
 
 @_kernel_for.register
-def _rest(data: RestStart, plant: Any, sig: Signals) -> Kernel | None:
+def _rest(data: RestStart, plant: Any, sig: Signals, rt: Any) -> Kernel | None:
     if not isinstance(plant, DiscreteSystem):
         return None
     from .linear import simulate_linear
@@ -104,7 +109,7 @@ def _rest(data: RestStart, plant: Any, sig: Signals) -> Kernel | None:
 
 
 @_kernel_for.register
-def _adaptive(data: AdaptiveController, plant: Any, sig: Signals) -> Kernel | None:
+def _adaptive(data: AdaptiveController, plant: Any, sig: Signals, rt: Any) -> Kernel | None:
     if not isinstance(plant, DiscreteSystem) or sig.steps < FAST_ADAPTIVE_MIN_STEPS:
         return None
     # compile (or load numba's cache) only when it pays for this run (:mod:`.tiering`)
@@ -113,6 +118,15 @@ def _adaptive(data: AdaptiveController, plant: Any, sig: Signals) -> Kernel | No
     from .adaptive import adaptive_trace
 
     return lambda bound: Trace(**adaptive_trace(plant, data, sig, bound))
+
+
+@_kernel_for.register
+def _self_tuning(data: SelfTuningController, plant: Any, sig: Signals, rt: Any) -> Kernel | None:
+    # the plain loop, with the runtime's redesign and prediction test compiled when that pays for
+    # the run (:func:`.tiering.use_compiled_self_tuning`: never a cold compilation)
+    if not tiering.use_compiled_self_tuning(sig.steps) or not rt.compile():
+        return None
+    return lambda bound: plain_loop(plant, rt, sig, bound)
 
 
 def loop_radius(rt: Any, plant: Any) -> float | None:

@@ -6,6 +6,7 @@ is the reference the vectorized paths are tested against.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -21,11 +22,18 @@ __all__ = ["plain_loop"]
 
 def state_problem(x: FloatArray, bound: float) -> str:
     """Why ``x`` counts as diverged (``""`` if it does not)."""
+    # one reduction in the usual case (the max of |x| is NaN or inf when an entry is)
+    big = float(np.abs(x).max(initial=0.0))
+    if math.isfinite(big) and big <= bound:
+        return ""
     if not np.all(np.isfinite(x)):
         return "the state is not finite"
-    if float(np.max(np.abs(x))) > bound:
-        return f"|x| exceeded divergence_bound = {bound:g}"
-    return ""
+    return f"|x| exceeded divergence_bound = {bound:g}"
+
+
+def _finite(v: FloatArray) -> bool:
+    """All entries finite: one dot product in the usual case, the entrywise test when it overflows."""
+    return math.isfinite(float(v @ v)) or bool(np.all(np.isfinite(v)))
 
 
 def stack_records(records: list[dict[str, Any]]) -> dict[str, FloatArray]:
@@ -51,6 +59,8 @@ def plain_loop(plant: Plant, rt: RuntimeController, sig: Signals, bound: float) 
     use_d = sig.d.shape[1] > 0
     applied = getattr(rt, "applied", None)
     x, u_prev = sig.x0.copy(), np.zeros(m)
+    lo, hi = sig.u_lo, sig.u_hi
+    saturates = bool(np.isfinite(lo).any() or np.isfinite(hi).any())
     stop, reason = None, ""
     for k in range(N):
         reason = state_problem(x, bound)
@@ -62,15 +72,15 @@ def plain_loop(plant: Plant, rt: RuntimeController, sig: Signals, bound: float) 
         uc = np.asarray(rt.step(x + sig.noise_x[k], ym, sig.r_pad[k : k + h1], d_win), dtype=float)
         if uc.shape != (m,):
             raise ValueError(f"the controller's step must return shape ({m},), got {uc.shape}")
-        if not np.all(np.isfinite(uc)):
+        if not _finite(uc):
             stop, reason = k, "the controller returned a non-finite u"
             break
-        u = np.clip(uc, sig.u_lo, sig.u_hi)
+        u = np.minimum(np.maximum(uc, lo), hi) if saturates else uc
         if applied is not None:
             applied(u)
         up = u + sig.w_u[k]
         y = output(x, up)
-        if not np.all(np.isfinite(y)):
+        if not _finite(y):
             stop, reason = k, "the output is not finite"
             break
         X[k], U[k], Y[k], YM[k] = x, u, y, ym

@@ -31,7 +31,9 @@ import re
 import sys
 from pathlib import Path
 
-__all__ = ["COMPILE_SECONDS", "compile_now", "estimated_costs", "use_compiled"]
+__all__ = [
+    "COMPILE_SECONDS", "compile_now", "estimated_costs", "use_compiled", "use_compiled_self_tuning",
+]
 
 PLAIN_BASE = 40e-6  # s per sample of the plain adaptive loop (servo, h = 7: 40-75 us)
 PLAIN_PER_ENTRY = 0.15e-6  # s per sample and regressor entry (cart-table, h = 320: about 90 us)
@@ -54,51 +56,51 @@ def _compiled_in_process() -> bool:
     return bool(mod is not None and mod.HAVE_NUMBA and getattr(mod.loop, "signatures", None))
 
 
-def _cache_dirs() -> list[Path]:
-    """Where numba may keep the kernel's cache, in its own order of preference.
+def _cache_dirs(module: Path = _MODULE) -> list[Path]:
+    """Where numba may keep a kernel's cache, in its own order of preference.
 
     ``NUMBA_CACHE_DIR`` when set (numba then uses only it), else ``__pycache__`` beside the
     module, else the user-wide cache; outside the tree numba names the folder after the source
     folder and the SHA-1 of its path (``numba.core.caching._CacheLocator``).
     """
-    source_dir = str(_MODULE.parent.resolve())
+    source_dir = str(module.parent.resolve())
     sub = "_".join([os.path.basename(source_dir), hashlib.sha1(source_dir.encode()).hexdigest()])
     chosen = os.environ.get("NUMBA_CACHE_DIR")
     if chosen:
         return [Path(chosen) / sub]
     user = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "numba" / sub
-    return [_MODULE.parent / "__pycache__", user]
+    return [module.parent / "__pycache__", user]
 
 
 @functools.cache
-def _loop_line() -> int | None:
-    """The line numba names ``loop``'s cache after: its decorator's (read once per process)."""
+def _def_line(module: Path, name: str) -> int | None:
+    """The line numba names ``name``'s cache after: its (one-line) decorator's, read once per process."""
     try:
-        text = _MODULE.read_text()
+        text = module.read_text()
     except OSError:
         return None
-    match = re.search(r"^def loop\(", text, re.M)
+    match = re.search(rf"^def {name}\(", text, re.M)
     return None if match is None else text.count("\n", 0, match.start())
 
 
-def index_path(folder: Path) -> Path | None:
-    """numba's index file of ``loop`` in ``folder``: ``<module>.loop-<first line>.py<XY>.nbi``."""
-    line = _loop_line()
+def index_path(folder: Path, module: Path = _MODULE, name: str = "loop") -> Path | None:
+    """numba's index file of ``name`` in ``folder``: ``<module>.<name>-<first line>.py<XY>.nbi``."""
+    line = _def_line(module, name)
     if line is None:
         return None
-    return folder / f"{_MODULE.stem}.loop-{line}.py{sys.version_info.major}{sys.version_info.minor}.nbi"
+    return folder / f"{module.stem}.{name}-{line}.py{sys.version_info.major}{sys.version_info.minor}.nbi"
 
 
-def _cached_on_disk() -> bool:
-    """A numba cache index of ``loop`` for the current source exists (checked without importing numba).
+def _cached_on_disk(module: Path = _MODULE, name: str = "loop") -> bool:
+    """A numba cache index of ``name`` for the current source exists (checked without importing numba).
 
     numba stores the source's modification time in the index; an index older than the source
     is stale and counts as absent.
     """
     try:
-        mtime = _MODULE.stat().st_mtime
-        for folder in _cache_dirs():
-            index = index_path(folder)
+        mtime = module.stat().st_mtime
+        for folder in _cache_dirs(module):
+            index = index_path(folder, module, name)
             if index is not None and index.exists() and index.stat().st_mtime >= mtime:
                 return True
     except OSError:
@@ -128,8 +130,40 @@ def use_compiled(steps: int, regressor_size: int) -> bool:
     return False
 
 
+#: the compiled pieces of the self-tuning runtime (:meth:`SelfTuningRuntime.compile`): the redesign
+#: and the prediction test, each with its numba cache
+SELF_TUNING_KERNELS: tuple[tuple[Path, str], ...] = (
+    (_MODULE.parent.parent.parent / "design" / "_compiled.py", "redesign"),
+    (_MODULE.parent.parent.parent / "adaptive" / "_estimation_compiled.py", "lookahead_error"),
+)
+SELF_TUNING_SAVING = 20e-6  # s per sample the compiled pieces save (servo, h = 7: 8-90 us)
+SELF_TUNING_LOAD = 1.0  # s to import numba and load the compiled pieces from numba's cache
+
+
+def _self_tuning_in_process() -> bool:
+    mod = sys.modules.get("previewctl.design._compiled")
+    return bool(mod is not None and mod.HAVE_NUMBA and getattr(mod.redesign, "signatures", None))
+
+
+def use_compiled_self_tuning(steps: int) -> bool:
+    """Whether ``simulate`` should compile a self-tuning runtime for a run of ``steps`` samples.
+
+    Yes when the compiled pieces are in this process already (someone called
+    :meth:`~previewctl.adaptive.SelfTuningRuntime.compile`), or when numba's cache holds them and
+    the run is long enough to pay for loading them (:data:`SELF_TUNING_LOAD` against
+    :data:`SELF_TUNING_SAVING` per sample). Never a cold compilation (about half a minute):
+    that is the user's call, once, by ``rt.compile()`` or :func:`compile_now`.
+    """
+    if not _numba_available():
+        return False
+    if _self_tuning_in_process():
+        return True
+    cached = all(_cached_on_disk(module, name) for module, name in SELF_TUNING_KERNELS)
+    return cached and steps * SELF_TUNING_SAVING > SELF_TUNING_LOAD
+
+
 def compile_now() -> bool:
-    """Compile the adaptive kernel (and write numba's cache) now; ``False`` without numba.
+    """Compile the adaptive kernel and the self-tuning pieces (numba caches them); ``False`` without numba.
 
     Later runs in this process, and first runs of later processes (from the
     cache), then take the compiled route whenever it is the cheaper one.
@@ -140,9 +174,12 @@ def compile_now() -> bool:
 
     from ... import models
     from ...adaptive.design import design_apc
+    from ...adaptive.self_tuning import design_self_tuning
     from .adaptive import simulate_adaptive_linear
 
     servo = models.servomechanism()
     design = design_apc(servo, Q=1.0, R=1.0, horizon=1, Gamma=0.01)
     simulate_adaptive_linear(servo, design, np.ones(2), backend="numba")
+    for gamma in (None, 30.0):  # the LQ and H-infinity redesigns share the kernel; compile both paths
+        design_self_tuning(servo, Q=1.0, R=1.0, horizon=1, gamma=gamma).runtime().compile()
     return True
