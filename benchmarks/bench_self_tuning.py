@@ -1,28 +1,32 @@
 """Self-tuning preview control: samples per second of the loop and the cost of a redesign.
 
 The servomechanism of section 4.1 with the design of the study (``Q = 20, R = 1, h = 7,
-gamma = 27.36``, integral form), the 4000-sample square wave 0/1 of period 200:
+gamma = 27.36``, integral form), the 4000-sample square wave 0/1 of period 200, each case in
+two variants: *numpy* (the runtime as constructed) and *compiled* (after
+``rt.compile()``: the redesign and the prediction test compiled with numba; ``pc.simulate``
+takes that route by itself once the pieces are in the process):
 
-* ``pc.simulate`` (plain loop: the self-tuning runtime has no compiled kernel) of
-  ``design_self_tuning(servo, ...)`` on the nominal plant (no redesign), on the servo with
-  0.7 times its input gain (a few redesigns), and with the safeguards off
-  (``margin=0.0, tolerance=0.0``) on that plant with noise 0.01 on y and x (a redesign
-  whenever the estimate predicts the window better at all), each against the fixed
+* ``pc.simulate`` (plain loop) of ``design_self_tuning(servo, ...)`` on the nominal plant (no
+  redesign), on the servo with 0.7 times its input gain (a few redesigns), and with the
+  safeguards off (``margin=0.0, tolerance=0.0``) on that plant with noise 0.01 on y and x (a
+  redesign whenever the estimate predicts the window better at all), each against the fixed
   controller's plain Python loop in the same process,
   ``pc.simulate(servo, IncrementalPreviewRuntime(ctrl), r, fast=False)`` (the same
   velocity-form law, step by step);
 * a user's loop (``rt = runtime_for(st); rt.step(x, y, r_window)``, ``x+ = A x + B u``) on the
   nominal plant and on a plant whose input gain drifts from -1 to -0.5 over the run with the
   safeguards off (redesigns at most checks), against the same loop with the fixed runtime;
-* one redesign as the runtime makes it (the fast path, ``previewctl.design.preview._fast_design``:
-  no input validation, the existence certificate instead of the separate rank tests, Newton's
-  method warm-started from the last design's Riccati solution) on a sequence of nearby
-  estimates, and ``st.redesign(system)`` (a whole ``design_preview`` call, cold) for
-  reference, against the sample period 0.2 s.
+* one redesign as the runtime makes it, on a sequence of nearby estimates, each warm-started
+  from the previous one: the numpy fast path
+  (``previewctl.design.preview._fast_design``: no input validation, the existence certificate
+  instead of the separate rank tests, Newton's method warm-started from the last design's
+  Riccati solution), the compiled kernel (``previewctl.design._compiled.redesign`` through
+  ``_compiled_gains``), and ``st.redesign(system)`` (a whole ``design_preview`` call, cold)
+  for reference, against the sample period 0.2 s.
 
 Redesigns are counted from what the runs did (``res.redesign == 1``), not assumed. Prints the
 numbers and writes its section of docs/benchmarks.md. Run:
-``python benchmarks/bench_self_tuning.py`` (about a minute; ``--quick`` for a smoke run that
+``python benchmarks/bench_self_tuning.py`` (about two minutes; ``--quick`` for a smoke run that
 writes nothing).
 """
 
@@ -39,6 +43,7 @@ from typing import Any
 import numpy as np
 
 import previewctl as pc
+from previewctl.design.preview import _compiled_gains
 from previewctl.runtime import IncrementalPreviewRuntime, runtime_for
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -75,7 +80,7 @@ def noise(N: int) -> dict[str, np.ndarray]:
     return {"noise": 0.01 * rng.standard_normal((N, 1)), "state_noise": 0.01 * rng.standard_normal((N, 4))}
 
 
-def user_loop(design: Any, r: np.ndarray, drift: bool) -> tuple[int, int]:
+def user_loop(design: Any, r: np.ndarray, drift: bool, compiled: bool = False) -> tuple[int, int]:
     """A user's loop; the input gain drifts from -1 to -0.5 if ``drift``. Returns (redesigns, checks)."""
     servo = pc.models.servomechanism()
     A, B, C = servo.A, servo.B, servo.C
@@ -86,6 +91,8 @@ def user_loop(design: Any, r: np.ndarray, drift: bool) -> tuple[int, int]:
         if not isinstance(design, pc.PreviewController)
         else IncrementalPreviewRuntime(design)
     )
+    if compiled:
+        assert rt.compile(), "numba is needed for the compiled variant"
     rt.reset()
     x = np.zeros(4)
     for k in range(N):
@@ -104,6 +111,8 @@ def run(N: int, repeat: int) -> dict[str, Any]:
     st = pc.design_self_tuning(servo, **DESIGN)
     st_forced = pc.design_self_tuning(servo, **DESIGN, **FORCED)
     out: dict[str, Any] = {"N": N, "sim": [], "user": []}
+    # the compiled pieces, compiled (or loaded from numba's cache) before any timing
+    assert st.runtime().compile(), "numba is needed for the compiled variants"
 
     def fixed_sim() -> object:
         return pc.simulate(servo, IncrementalPreviewRuntime(ctrl), r, fast=False)
@@ -115,28 +124,24 @@ def run(N: int, repeat: int) -> dict[str, Any]:
         ("input gain x0.7, noise 0.01, margin=0, tolerance=0", weak, st_forced, nz),
     ]
     for name, plant, design, kw in sim_cases:
-        res = pc.simulate(plant, design, r, **kw)
-        codes = np.asarray(res.redesign, dtype=int)
+        row: dict[str, Any] = {"name": name}
+        for variant, fast in (("numpy", False), ("compiled", True)):
+            # fast=False: the plain loop with the runtime as constructed (numpy); fast=True: simulate
+            # compiles the runtime (the pieces are in this process)
+            res = pc.simulate(plant, design, r, fast=fast, **kw)
+            codes = np.asarray(res.redesign, dtype=int)
 
-        def sim(plant: Any = plant, design: Any = design, kw: Any = kw) -> object:
-            return pc.simulate(plant, design, r, **kw)
+            def sim(plant: Any = plant, design: Any = design, kw: Any = kw, fast: bool = fast) -> object:
+                return pc.simulate(plant, design, r, fast=fast, **kw)
 
-        rate = N / median_time(sim, repeat=repeat, budget=15.0)
-        out["sim"].append(
-            {
-                "name": name,
-                "rate": rate,
-                "redesigns": int((codes == 1).sum()),
-                "checks": int((codes != 0).sum()),
-                "ratio": rate / out["fixed_sim"],
-            }
-        )
+            row[variant] = N / median_time(sim, repeat=repeat, budget=15.0)
+            row["redesigns"], row["checks"] = int((codes == 1).sum()), int((codes != 0).sum())
+        out["sim"].append(row)
         print(
-            f"simulate  {name:<52} {rate:8.4g} samples/s  x{rate / out['fixed_sim']:.2f} of fixed  "
-            f"{out['sim'][-1]['redesigns']} redesigns / {out['sim'][-1]['checks']} checks",
+            f"simulate  {name:<52} numpy {row['numpy']:8.4g}/s  compiled {row['compiled']:8.4g}/s  "
+            f"(fixed {out['fixed_sim']:.4g}/s)  {row['redesigns']} redesigns / {row['checks']} checks",
             flush=True,
         )
-    print(f"simulate  {'fixed, IncrementalPreviewRuntime, fast=False':<52} {out['fixed_sim']:8.4g} samples/s")
 
     user_cases = [
         ("fixed runtime, nominal plant", ctrl, False),
@@ -144,17 +149,23 @@ def run(N: int, repeat: int) -> dict[str, Any]:
         ("self-tuning, drifting input gain, margin=0, tolerance=0", st_forced, True),
     ]
     for name, design, drift in user_cases:
-        red, checks = user_loop(design, r, drift)
+        row = {"name": name}
+        variants = (("numpy", False),) if isinstance(design, pc.PreviewController) else (
+            ("numpy", False), ("compiled", True))
+        for variant, compiled in variants:
+            red, checks = user_loop(design, r, drift, compiled)
 
-        def loop(design: Any = design, drift: bool = drift) -> object:
-            return user_loop(design, r, drift)
+            def loop(design: Any = design, drift: bool = drift, compiled: bool = compiled) -> object:
+                return user_loop(design, r, drift, compiled)
 
-        t = median_time(loop, repeat=repeat, budget=15.0)
-        out["user"].append(
-            {"name": name, "us": 1e6 * t / N, "rate": N / t, "redesigns": red, "checks": checks}
-        )
+            t = median_time(loop, repeat=repeat, budget=15.0)
+            row[variant] = {"us": 1e6 * t / N, "rate": N / t}
+            row["redesigns"], row["checks"] = red, checks
+        out["user"].append(row)
         print(
-            f"user loop {name:<52} {1e6 * t / N:7.1f} us/step  {N / t:8.4g} samples/s  {red} redesigns",
+            f"user loop {name:<52} "
+            + "  ".join(f"{v} {row[v]['us']:6.1f} us/step {row[v]['rate']:8.4g}/s" for v, _ in variants)
+            + f"  {row['redesigns']} redesigns",
             flush=True,
         )
 
@@ -165,10 +176,10 @@ def run(N: int, repeat: int) -> dict[str, Any]:
         return st.redesign(systems[next(i) % len(systems)])
 
     out["redesign_public"] = median_time(one, repeat=max(3 * repeat, 3), budget=5.0)
-    # the runtime's redesign: consecutive estimates 1.4 % apart in the input gain (a redesign
-    # every 10 samples sees estimates that moved less), each warm-started from the previous one
+    # the runtime's redesign: consecutive estimates 0.5 % apart in the input gain (a redesign every
+    # 10 samples sees estimates that moved less), each warm-started from the previous one
     rt = st.runtime()
-    nearby = [pc.models.servomechanism(input_gain=-0.7 - 0.01 * j) for j in range(3)]
+    nearby = [pc.models.servomechanism(input_gain=-0.9 - 0.005 * j) for j in range(3)]
     rt._design(nearby[0], DESIGN["gamma"])
     j = iter(range(10**9))
 
@@ -176,22 +187,38 @@ def run(N: int, repeat: int) -> dict[str, Any]:
         return rt._design(nearby[next(j) % len(nearby)], DESIGN["gamma"])
 
     out["redesign"] = median_time(fast, repeat=max(60 * repeat, 3), budget=5.0)
+    template, warm = rt._template, rt._warm
+    state = {"warm": warm}
+    jc = iter(range(10**9))
+
+    def compiled() -> object:
+        est = nearby[next(jc) % len(nearby)]
+        got = _compiled_gains(template, est.A, est.B, DESIGN["gamma"], state["warm"])
+        assert got is not None, "the compiled kernel declined a nearby estimate"
+        state["warm"] = got.warm
+        return got
+
+    out["redesign_compiled"] = median_time(compiled, repeat=max(300 * repeat, 3), budget=5.0)
     print(
-        f"one redesign (the runtime's fast path, warm): {1e3 * out['redesign']:.3f} ms "
-        f"= {out['redesign'] / 0.2:.2%} of the 0.2 s sample period; "
-        f"st.redesign = design_preview: {1e3 * out['redesign_public']:.2f} ms "
-        f"({out['redesign_public'] / out['redesign']:.1f}x)"
+        f"one redesign: numpy fast path {1e3 * out['redesign']:.3f} ms, compiled "
+        f"{1e3 * out['redesign_compiled']:.3f} ms ({out['redesign'] / out['redesign_compiled']:.1f}x), "
+        f"st.redesign = design_preview {1e3 * out['redesign_public']:.2f} ms; sample period 200 ms"
     )
-    # a redesign every 10 samples: the no-redesign loop plus a tenth of a redesign per sample
-    step = 1.0 / out["sim"][0]["rate"]
-    out["every10"] = 1.0 / (step + out["redesign"] / 10.0)
-    forced = out["user"][2]
-    base = out["user"][1]
-    out["marginal"] = (
-        ((forced["us"] - base["us"]) * N / 1e6 / forced["redesigns"]) if forced["redesigns"] else None
-    )
+    # a redesign every 10 samples: the compiled no-redesign loop plus a tenth of a compiled redesign
+    # and of the candidate's prediction test (measured as the marginal cost below)
+    nominal, forced = out["user"][1], out["user"][2]
+    for variant in ("numpy", "compiled"):
+        red = forced["redesigns"]
+        out[f"marginal_{variant}"] = (
+            (forced[variant]["us"] - nominal[variant]["us"]) * N / 1e6 / red if red else None
+        )
+        m = out[f"marginal_{variant}"]
+        out[f"every10_{variant}"] = (
+            1.0 / (nominal[variant]["us"] / 1e6 + m / 10.0) if m is not None else None
+        )
     print(
-        f"estimated rate with a redesign every 10 samples: {out['every10']:.3g} samples/s (target {TARGET:.0e})"
+        f"estimated user-loop rate with a redesign every 10 samples: numpy {out['every10_numpy']:.3g}/s, "
+        f"compiled {out['every10_compiled']:.3g}/s (target {TARGET:.0e})"
     )
     return out
 
@@ -202,24 +229,30 @@ def _g(v: float) -> str:
 
 def table(out: dict[str, Any]) -> str:
     N = out["N"]
+    fixed = out["fixed_sim"]
     lines = [
-        "| `pc.simulate` on the servo | samples/s | ratio to the fixed plain loop | redesigns | checks |",
-        "|---|---:|---:|---:|---:|",
-        f"| fixed controller, `IncrementalPreviewRuntime`, `fast=False` | {_g(out['fixed_sim'])} | 1 | - | - |",
+        "| `pc.simulate` on the servo | numpy: samples/s | compiled: samples/s | compiled / fixed | "
+        "redesigns | checks |",
+        "|---|---:|---:|---:|---:|---:|",
+        f"| fixed controller, `IncrementalPreviewRuntime`, `fast=False` | {_g(fixed)} | - | 1 | - | - |",
     ]
     for s in out["sim"]:
         lines.append(
-            f"| self-tuning, {s['name']} | {_g(s['rate'])} | {s['ratio']:.2f} | {s['redesigns']} "
-            f"| {s['checks']} |"
+            f"| self-tuning, {s['name']} | {_g(s['numpy'])} | {_g(s['compiled'])} | "
+            f"{s['compiled'] / fixed:.2f} | {s['redesigns']} | {s['checks']} |"
         )
     lines += [
         "",
-        f"| user loop ({N} samples) | us per step | samples/s | redesigns | checks |",
-        "|---|---:|---:|---:|---:|",
+        f"| user loop ({N} samples) | numpy: us per step | compiled: us per step | compiled: samples/s "
+        "| redesigns | checks |",
+        "|---|---:|---:|---:|---:|---:|",
     ]
     for u in out["user"]:
+        c = u.get("compiled")
+        c_us = f"{c['us']:.1f}" if c else "-"
+        rate = _g(c["rate"]) if c else f"{_g(u['numpy']['rate'])} (numpy)"
         lines.append(
-            f"| {u['name']} | {u['us']:.1f} | {_g(u['rate'])} | {u['redesigns']} | {u['checks'] or '-'} |"
+            f"| {u['name']} | {u['numpy']['us']:.1f} | {c_us} | {rate} | {u['redesigns']} | {u['checks'] or '-'} |"
         )
     return "\n".join(lines)
 
@@ -234,17 +267,21 @@ def main() -> None:
         return
     out = run(4000, repeat=5)
     forced = out["user"][2]
-    met = out["every10"] >= TARGET
-    marginal = "n/a" if out["marginal"] is None else f"{1e3 * out['marginal']:.2f} ms"
+    every = out["every10_compiled"]
+    met = every is not None and every >= TARGET
+    mc, mn = out["marginal_compiled"], out["marginal_numpy"]
     body = "\n".join(
         [
             "## Self-tuning preview control: samples per second and the cost of a redesign",
             "",
             "`benchmarks/bench_self_tuning.py`: the servo of section 4.1, `design_self_tuning(servo, Q=20,",
             "R=1, horizon=7, gamma=27.36)` (integral form, velocity law), the 4000-sample square wave 0/1",
-            "of period 200, medians of the CPU time of repeated runs with `OPENBLAS_NUM_THREADS=1`, setup included. The",
-            "self-tuning runtime has no compiled kernel: `pc.simulate` runs it in its plain loop, and the",
-            "reference point is the fixed controller's plain loop in the same process,",
+            "of period 200, medians of the CPU time of repeated runs with `OPENBLAS_NUM_THREADS=1`, setup",
+            "included. *numpy*: the runtime as constructed; *compiled*: after `rt.compile()` (the redesign",
+            "and the prediction test compiled with numba; `pc.simulate` compiles the runtime itself once",
+            "the pieces are in the process, or from numba's cache for runs long enough to pay for",
+            "loading it). `pc.simulate` runs the self-tuning runtime in its plain loop; the reference",
+            "point is the fixed controller's plain loop in the same process,",
             "`pc.simulate(servo, IncrementalPreviewRuntime(ctrl), r, fast=False)` (the same velocity-form",
             "law, step by step). *redesigns*: samples with `res.redesign == 1` in the run (what the",
             "controller actually did); *checks*: samples with any redesign check (every 10 samples once",
@@ -255,40 +292,35 @@ def main() -> None:
             "",
             table(out),
             "",
-            f"One redesign as the runtime makes it (H-infinity, h = 7; the fast path "
-            f"`previewctl.design.preview._fast_design`: no input validation, the existence certificate "
-            f"instead of the separate rank tests, Newton's method warm-started from the last design, on "
-            f"estimates 1.4 % apart): {1e3 * out['redesign']:.3f} ms, {out['redesign'] / 0.2:.2%} of the "
-            f"0.2 s sample period; a whole cold `design_preview` call (`st.redesign(system)`, the public "
-            f"route with the unit-free rank tests): {1e3 * out['redesign_public']:.2f} ms "
-            f"({out['redesign_public'] / out['redesign']:.1f}x). The two give the same gains "
-            f"(tests/test_self_tuning_fast.py, to 1e-10). In the drifting user loop with the safeguards "
-            f"off, each redesign added {marginal} to the run (against the same loop on the nominal plant, "
-            "whose checks stop at the first safeguard): the design and the candidate's prediction test.",
+            f"One redesign as the runtime makes it (H-infinity, h = 7, on estimates 0.5 % apart, each "
+            f"warm-started from the previous one): the compiled kernel "
+            f"{1e3 * out['redesign_compiled']:.3f} ms, the numpy fast path "
+            f"{1e3 * out['redesign']:.3f} ms ({out['redesign'] / out['redesign_compiled']:.1f}x the "
+            f"compiled), a whole cold `design_preview` call (`st.redesign(system)`, the public route with "
+            f"the unit-free rank tests) {1e3 * out['redesign_public']:.2f} ms; the sample period is "
+            f"200 ms. The three give the same gains (tests/test_self_tuning_fast.py and "
+            f"tests/test_self_tuning_compiled.py, to 1e-10), and compiled and numpy runs make the same "
+            f"redesign decisions. In the drifting user loop with the safeguards off, each redesign added "
+            f"{'n/a' if mc is None else f'{1e3 * mc:.2f} ms'} compiled and "
+            f"{'n/a' if mn is None else f'{1e3 * mn:.2f} ms'} numpy to the run (against the same loop on "
+            "the nominal plant, whose checks stop at the first safeguard): the design, the candidate's "
+            "prediction test and putting the gains in force.",
             "",
             f"Target of the issue: at least {TARGET:.0e} servo samples per second with a redesign every 10",
-            f"samples. Estimated from the no-redesign loop plus a tenth of a redesign per sample: "
-            f"{out['every10']:.3g} samples/s; measured with redesigns at {forced['redesigns']} of the "
-            f"{forced['checks']} checks (drifting plant, user loop): {forced['rate']:.3g} samples/s. "
-            + ("**Met.**" if met else "**Not met**: ")
-            + (
-                ""
-                if met
-                else f"without redesigns the self-tuning loop runs at {out['sim'][0]['rate']:.3g} samples/s "
-                f"({'above' if out['sim'][0]['rate'] >= TARGET else 'already below'} the target; the estimator "
-                f"update, the window bookkeeping, the checks and the records in Python, about "
-                f"{1e6 / out['sim'][0]['rate']:.0f} us a sample), and one redesign every 10 samples adds "
-                f"{1e5 * out['redesign']:.0f} us a sample on top: the design alone caps the rate at "
-                f"{10 / out['redesign']:.3g} samples/s."
-            ),
+            f"samples. User loop, compiled: measured with redesigns at {forced['redesigns']} of the "
+            f"{forced['checks']} checks (one every {out['N'] / max(forced['redesigns'], 1):.0f} samples, "
+            f"drifting plant): {forced['compiled']['rate']:.3g} samples/s; estimated for one every 10 "
+            f"(the nominal loop plus a tenth of the marginal cost of a redesign): "
+            f"{'n/a' if every is None else f'{every:.3g}'} samples/s "
+            f"(numpy: {out['every10_numpy']:.3g}). " + ("**Met.**" if met else "**Not met.**"),
             "",
-            "Reading: real time is not the issue (a redesign takes a few ms against a 200 ms sample",
-            "period, and a whole step with a redesign stays far below it); throughput for studies is.",
-            "The samples/s of the no-redesign loop are set by the per-sample Python work, and the",
-            "redesign rate by the fast redesign and the candidate's prediction test; the ratio to the",
-            "fixed plain loop shows the price of the estimator and the records. Rates vary by up to 2x",
-            "from run to run on this shared machine (and more under the load given above); the ratios",
-            "within one run are steadier.",
+            "Reading: real time is not the issue (a redesign takes well under a millisecond compiled,",
+            "a few numpy, against a 200 ms sample period); throughput for studies is. With the compiled",
+            "pieces the redesigns cost little, and the samples/s are set by the per-sample Python work",
+            "(the estimator update, the window bookkeeping and the law: the numpy step) and, in",
+            "`pc.simulate`, by the plain loop and the records. Rates vary by up to 2x from run to run",
+            "on this shared machine (and more under the load given above); the ratios within one run",
+            "are steadier.",
         ]
     )
     print(f"written to {write_section('self-tuning', body)}")

@@ -23,7 +23,7 @@ import pytest
 import scipy.linalg as sla
 
 import previewctl as pc
-from previewctl.adaptive import _estimation_compiled as est_c
+from previewctl.adaptive import _self_tuning_compiled as est_c
 from previewctl.adaptive.estimation import lookahead_error
 from previewctl.adaptive.self_tuning import _gains_row
 from previewctl.augmentation import build_problem
@@ -251,3 +251,61 @@ def test_the_cache_index_paths_are_numbas_own() -> None:
         index = fn._cache._cache_file._index_path
         assert str(index) in {str(tiering.index_path(d, module, name)) for d in tiering._cache_dirs(module)}
         assert tiering._cached_on_disk(module, name)
+
+
+def _sim_pair(plant: pc.DiscreteSystem, design: pc.adaptive.SelfTuningController, **kw: object) -> tuple:
+    """The same simulate run with the numpy runtime and with a compiled one."""
+    rt = design.runtime()
+    assert rt.compile()
+    return pc.simulate(plant, design, SQUARE, fast=False, **kw), pc.simulate(plant, rt, SQUARE, **kw), rt
+
+
+def test_compiled_step_learns_the_applied_input_under_saturation() -> None:
+    # simulate hands the runtime the saturated input (applied); the compiled step learns from it too
+    weak = pc.models.servomechanism(input_gain=-0.5)
+    st = pc.design_self_tuning(SERVO, **DESIGN)
+    ref, got, rt = _sim_pair(weak, st, u_max=2.0)
+    assert rt._lean is not None  # type: ignore[attr-defined]
+    assert (np.abs(ref.u) >= 2.0 - 1e-12).any()  # the input did saturate
+    np.testing.assert_array_equal(got.redesign, ref.redesign)
+    np.testing.assert_allclose(got.u, ref.u, rtol=0, atol=1e-9 * np.abs(ref.u).max())
+    np.testing.assert_allclose(got.estimate, ref.estimate, rtol=0, atol=1e-9 * np.abs(ref.estimate).max())
+    np.testing.assert_allclose(got.prediction_error, ref.prediction_error, rtol=0, atol=1e-10)
+
+
+def test_compiled_step_in_the_plain_form_and_after_reset() -> None:
+    stiff = pc.models.servomechanism(stiffness=2.0)
+    st = pc.design_self_tuning(SERVO, Q=20, R=1, horizon=7, form="plain", margin=0.0, tolerance=0.0)
+    ref, got, rt = _sim_pair(stiff, st, on_divergence="flag")
+    assert (ref.redesign == 1).any()
+    np.testing.assert_array_equal(got.redesign, ref.redesign)
+    np.testing.assert_allclose(got.u, ref.u, rtol=0, atol=1e-9 * np.abs(ref.u).max())
+    again = pc.simulate(stiff, rt, SQUARE, on_divergence="flag")  # simulate resets the runtime
+    np.testing.assert_array_equal(again.u, got.u)
+
+
+def test_compiled_pieces_with_a_parametrization_or_a_disturbance_keep_the_numpy_step() -> None:
+    model = pc.adaptive.Parametrization(
+        lambda th: pc.models.servomechanism(stiffness=th[0], input_gain=th[1]), theta0=[1.25, -1.0]
+    )
+    st = pc.design_self_tuning(SERVO, **DESIGN, model=model)
+    ref, got, rt = _sim_pair(pc.models.servomechanism(input_gain=-0.6), st)
+    assert rt._lean is None  # type: ignore[attr-defined]  # the parameter estimator steps in numpy
+    np.testing.assert_array_equal(got.redesign, ref.redesign)
+    np.testing.assert_allclose(got.u, ref.u, rtol=0, atol=1e-9 * np.abs(ref.u).max())
+    plant = pc.DiscreteSystem(SERVO.A, SERVO.B, SERVO.C, SERVO.D, SERVO.B.copy(), dt=SERVO.dt)
+    rt_d = pc.design_self_tuning(plant, Q=20, R=1, horizon=5).runtime()
+    assert rt_d.compile() and rt_d._lean is None  # type: ignore[attr-defined]
+
+
+def test_compiled_step_takes_any_array_layout() -> None:
+    st = pc.design_self_tuning(SERVO, **DESIGN)
+    a, b = st.runtime(), st.runtime()
+    assert b.compile()
+    states = np.asfortranarray(np.random.default_rng(1).standard_normal((4, 30)))  # columns: strided rows
+    window = np.ones((8, 2))[:, :1]  # a sliced (non-contiguous) window
+    window.flags.writeable = False
+    for k in range(30):
+        x = states[:, k]  # a strided view
+        ua, ub = a.step(x, SERVO.C @ x, window), b.step(x, SERVO.C @ x, window)
+        np.testing.assert_allclose(ub, ua, rtol=1e-12, atol=1e-12)

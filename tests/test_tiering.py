@@ -61,7 +61,7 @@ def test_the_cache_index_path_is_numbas_own(tmp_path: Path) -> None:
     code = (
         "from previewctl.simulation.kernels import _adaptive_compiled as c, tiering as t\n"
         "print(c.loop._cache._cache_file._index_path == str(t.index_path(t._cache_dirs()[0])))\n"
-        "print(t._cached_on_disk()); t.compile_now(); print(t._cached_on_disk())\n"
+        "print(t._cached_on_disk()); t.compile_now(self_tuning=False); print(t._cached_on_disk())\n"
     )
     env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)}
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)

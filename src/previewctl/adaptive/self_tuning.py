@@ -444,6 +444,7 @@ class SelfTuningRuntime(RuntimeBase):
         )
         self._fast = design.method == "structured"
         self._compiled = False
+        self._lean: tuple[Any, Any] | None = None  # the compiled (learn, law) after compile()
         self._controller: PreviewController | None = None
         self._pending: CompiledGains | None = None
         # the warm start of the first redesign's Riccati solve: the design model's core solution (LQ), or
@@ -474,8 +475,7 @@ class SelfTuningRuntime(RuntimeBase):
         # newest W rows are always the contiguous slice [pos, pos + W)
         self._W = W
         self._buf = np.zeros((2 * W, 2 * n + m))
-        self._pos = 0
-        self._filled = 0
+        self._ring = np.array([0, 0, W], dtype=np.int64)  # [pos, filled, W]: the compiled step's too
         self._k = 0
         self._phi = np.zeros(n + m)
         self._x_prev = np.zeros(n)
@@ -523,23 +523,27 @@ class SelfTuningRuntime(RuntimeBase):
         self._model_params = est.theta.copy() if isinstance(est, ParameterEstimator) else ab.copy()
 
     def compile(self) -> bool:
-        """Make the redesigns and the prediction tests compiled with numba from now on; ``True`` when in use.
+        """Run the redesigns, the prediction tests and the step compiled with numba from now on.
 
         A redesign then runs :func:`previewctl.design._compiled.redesign` (Newton's
         method warm-started from the design in force and the structured
         recursions, in loops: some 0.1 ms where the numpy fast path takes 1-2 ms
-        on the servo) and the safeguards' prediction test
-        :func:`previewctl.adaptive._estimation_compiled.lookahead_error`. The
+        on the servo), the safeguards' prediction test
+        :func:`previewctl.adaptive._self_tuning_compiled.lookahead_error`, and, for
+        the unstructured estimate of a plant without a disturbance input, the
+        per-sample learning and law (``learn`` and ``law`` of that module). The
         compiled design is accepted only when it is certain (its Riccati residual
         at round-off, every existence condition with a safety band); otherwise
         the numpy route decides, so which redesigns happen and the gains they give
         are the numpy route's, to round-off (tested). The :attr:`controller` of a
         compiled redesign is built when first asked for.
 
-        It compiles now, in this call: about half a minute the first time on a
-        machine (numba caches the result on disk), about a second later; so call
-        it before a real-time loop, not inside it. ``False`` (and everything stays
-        numpy) without numba or with ``method="augmented"``.
+        It compiles now, in this call: about a minute the first time on a
+        machine (numba caches the result on disk), about a second in a later
+        process, nothing more once the pieces are in the process; so call it
+        before a real-time loop, not inside it. ``True`` when the compiled pieces
+        are in use; ``False`` (and everything stays numpy) without numba or with
+        ``method="augmented"``.
 
         Returns
         -------
@@ -559,9 +563,9 @@ class SelfTuningRuntime(RuntimeBase):
         if not self._fast:
             return False
         from ..design import _compiled
-        from . import _estimation_compiled
+        from . import _self_tuning_compiled
 
-        if not (_compiled.HAVE_NUMBA and _estimation_compiled.HAVE_NUMBA):
+        if not (_compiled.HAVE_NUMBA and _self_tuning_compiled.HAVE_NUMBA):
             return False
         # compile (or load from numba's cache) now, on the design model, not in the first redesign
         t = self._template
@@ -569,8 +573,15 @@ class SelfTuningRuntime(RuntimeBase):
         _compiled_gains(t, A, B, self.design.gamma, self._warm0 if self._warm0 is not None else np.eye(t.N0))
         X = np.zeros((3, self.n))
         U, Wd = np.zeros((2, self.m)), np.zeros((0, self.n))
-        _estimation_compiled.lookahead_error(A, B, X, U, Wd, 1, np.ones(self.n))
+        _self_tuning_compiled.lookahead_error(A, B, X, U, Wd, 1, np.ones(self.n))
         self._compiled = True
+        if isinstance(self._est, RegularizedRLS) and self.l == 0:
+            # the per-sample learning and law too, compiled on a scratch runtime (not this one's state)
+            self._lean = (_self_tuning_compiled.learn, _self_tuning_compiled.law)
+            scratch = SelfTuningRuntime(self.design)
+            scratch._lean = self._lean
+            for _ in range(2):
+                scratch.step(self._zero_n, np.zeros(self.p), np.zeros((self.horizon + 1, self.p)))
         return True
 
     def kernel_data(self) -> SelfTuningController:
@@ -586,7 +597,7 @@ class SelfTuningRuntime(RuntimeBase):
         steps = self.design.lookahead
         if not self._compiled:
             return lookahead_error(A, B, X, U, Wd, steps, scale)
-        from ._estimation_compiled import lookahead_error as compiled
+        from ._self_tuning_compiled import lookahead_error as compiled
 
         return float(compiled(A, B, X, U, self._no_w if Wd is None else Wd, steps, scale))
 
@@ -601,6 +612,8 @@ class SelfTuningRuntime(RuntimeBase):
         xv = vector("x", x, self.n)
         yv = vector("y", y, self.p)
         rw = window("r_window", r_window, h1, self.p)
+        if self._lean is not None:
+            return self._lean_step(xv, yv, rw)
         dw = None
         if self.l:
             if d_window is None and self._uses_d:
@@ -622,13 +635,14 @@ class SelfTuningRuntime(RuntimeBase):
             pred_err = target - self._AB_f @ phi
             self._est.update(phi, target)
             # push the transition into the ring (twice: rows pos and pos + W)
-            buf, pos, W = self._buf, self._pos, self._W
+            buf, ring, W = self._buf, self._ring, self._W
+            pos = int(ring[0])
             buf[pos, : phi.shape[0]] = phi
             buf[pos, phi.shape[0] :] = ed
             buf[pos + W] = buf[pos]
-            self._pos = pos + 1 if pos + 1 < W else 0
-            if self._filled < W:
-                self._filled += 1
+            ring[0] = pos + 1 if pos + 1 < W else 0
+            if ring[1] < W:
+                ring[1] += 1
             if self._k % self.design.redesign_every == 0:
                 code = self._consider(xv)
         else:
@@ -645,6 +659,33 @@ class SelfTuningRuntime(RuntimeBase):
         if dw is not None:
             self._d_prev = dw[0].copy()
         self._u_last = u.copy()
+        self._k += 1
+        return u
+
+    def _lean_step(self, xv: FloatArray, yv: FloatArray, rw: FloatArray) -> FloatArray:
+        """:meth:`step` with the compiled learning and law (after :meth:`compile`; no disturbance,
+        the unstructured estimate): the same sequence, in two calls."""
+        assert self._lean is not None
+        learn, law = self._lean
+        code = 0
+        if self._k > 0:
+            pred_err = np.empty(self.n)
+            est = self._est
+            assert isinstance(est, RegularizedRLS)
+            learn(xv, self._x_prev, self._u_last, self._phi, self._AB_f, est._M, est._M0, est.forgetting,
+                  self._buf, self._ring, pred_err)
+            est.samples += 1
+            if self._k % self.design.redesign_every == 0:
+                code = self._consider(xv)
+        else:
+            pred_err = self._zero_n
+        u = np.empty(self.m)
+        law(self._integral, self._k == 0, xv, yv, rw, self._K_law, self._Kd_flat, self._x_prev, self._r_prev,
+            self._u_last, self._esum, u)
+        self._rec = {
+            "model_in_force": self._model_params, "gains": self._gains,
+            "gamma": self._gamma_f, "redesign": float(code), "prediction_error": pred_err,
+        }
         self._k += 1
         return u
 
@@ -686,7 +727,7 @@ class SelfTuningRuntime(RuntimeBase):
         n, m = self.n, self.m
         if isinstance(self._est, ParameterEstimator):
             self._est.relinearize()
-        W, pos, filled = self._W, self._pos, self._filled
+        W, pos, filled = self._W, int(self._ring[0]), int(self._ring[1])
         early = filled < W
         if early:
             if d.early_check is None or filled < self._early_min:

@@ -134,7 +134,7 @@ def use_compiled(steps: int, regressor_size: int) -> bool:
 #: and the prediction test, each with its numba cache
 SELF_TUNING_KERNELS: tuple[tuple[Path, str], ...] = (
     (_MODULE.parent.parent.parent / "design" / "_compiled.py", "redesign"),
-    (_MODULE.parent.parent.parent / "adaptive" / "_estimation_compiled.py", "lookahead_error"),
+    (_MODULE.parent.parent.parent / "adaptive" / "_self_tuning_compiled.py", "lookahead_error"),
 )
 SELF_TUNING_SAVING = 20e-6  # s per sample the compiled pieces save (servo, h = 7: 8-90 us)
 SELF_TUNING_LOAD = 1.0  # s to import numba and load the compiled pieces from numba's cache
@@ -162,11 +162,13 @@ def use_compiled_self_tuning(steps: int) -> bool:
     return cached and steps * SELF_TUNING_SAVING > SELF_TUNING_LOAD
 
 
-def compile_now() -> bool:
+def compile_now(*, self_tuning: bool = True) -> bool:
     """Compile the adaptive kernel and the self-tuning pieces (numba caches them); ``False`` without numba.
 
     Later runs in this process, and first runs of later processes (from the
     cache), then take the compiled route whenever it is the cheaper one.
+    ``self_tuning=False`` compiles the adaptive kernel only (about 10 s cold
+    against about a minute for both).
     """
     if not _numba_available():
         return False
@@ -180,6 +182,6 @@ def compile_now() -> bool:
     servo = models.servomechanism()
     design = design_apc(servo, Q=1.0, R=1.0, horizon=1, Gamma=0.01)
     simulate_adaptive_linear(servo, design, np.ones(2), backend="numba")
-    for gamma in (None, 30.0):  # the LQ and H-infinity redesigns share the kernel; compile both paths
+    for gamma in (None, 30.0) if self_tuning else ():  # LQ and H-infinity: both paths of the kernel
         design_self_tuning(servo, Q=1.0, R=1.0, horizon=1, gamma=gamma).runtime().compile()
     return True
