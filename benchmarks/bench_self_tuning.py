@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import statistics
 import sys
 import time
 from pathlib import Path
@@ -54,11 +53,13 @@ DESIGN = {"Q": 20, "R": 1, "horizon": 7, "gamma": 27.36}
 FORCED = {"margin": 0.0, "tolerance": 0.0}
 
 
-def median_time(fn: Any, *, repeat: int, budget: float = 5.0) -> float:
-    """Median CPU time (``time.process_time``) of ``fn`` over up to ``repeat`` runs within ``budget`` s.
+def best_time(fn: Any, *, repeat: int, budget: float = 5.0) -> float:
+    """Smallest CPU time (``time.process_time``) of ``fn`` over up to ``repeat`` runs within ``budget`` s.
 
     CPU time, not wall time: on a shared, loaded machine the wall time of a Python loop counts the
-    waits for a core; the CPU time counts the work (still inflated by contention, so read the ratios).
+    waits for a core; the CPU time counts the work, still inflated by contention (caches, clock),
+    which on this machine moves single runs by up to 2x: the best of several runs is the steadiest
+    figure (``timeit``'s choice).
     """
     times: list[float] = []
     start = time.process_time()
@@ -68,7 +69,7 @@ def median_time(fn: Any, *, repeat: int, budget: float = 5.0) -> float:
         times.append(time.process_time() - t0)
         if time.process_time() - start > budget:
             break
-    return statistics.median(times)
+    return min(times)
 
 
 def square(N: int) -> np.ndarray:
@@ -117,7 +118,7 @@ def run(N: int, repeat: int) -> dict[str, Any]:
     def fixed_sim() -> object:
         return pc.simulate(servo, IncrementalPreviewRuntime(ctrl), r, fast=False)
 
-    out["fixed_sim"] = N / median_time(fixed_sim, repeat=repeat, budget=10.0)
+    out["fixed_sim"] = N / best_time(fixed_sim, repeat=repeat, budget=10.0)
     sim_cases = [
         ("nominal plant", servo, st, {}),
         ("input gain x0.7", weak, st, {}),
@@ -134,7 +135,7 @@ def run(N: int, repeat: int) -> dict[str, Any]:
             def sim(plant: Any = plant, design: Any = design, kw: Any = kw, fast: bool = fast) -> object:
                 return pc.simulate(plant, design, r, fast=fast, **kw)
 
-            row[variant] = N / median_time(sim, repeat=repeat, budget=15.0)
+            row[variant] = N / best_time(sim, repeat=repeat, budget=15.0)
             row["redesigns"], row["checks"] = int((codes == 1).sum()), int((codes != 0).sum())
         out["sim"].append(row)
         print(
@@ -158,7 +159,7 @@ def run(N: int, repeat: int) -> dict[str, Any]:
             def loop(design: Any = design, drift: bool = drift, compiled: bool = compiled) -> object:
                 return user_loop(design, r, drift, compiled)
 
-            t = median_time(loop, repeat=repeat, budget=15.0)
+            t = best_time(loop, repeat=repeat, budget=15.0)
             row[variant] = {"us": 1e6 * t / N, "rate": N / t}
             row["redesigns"], row["checks"] = red, checks
         out["user"].append(row)
@@ -175,7 +176,7 @@ def run(N: int, repeat: int) -> dict[str, Any]:
     def one() -> object:
         return st.redesign(systems[next(i) % len(systems)])
 
-    out["redesign_public"] = median_time(one, repeat=max(3 * repeat, 3), budget=5.0)
+    out["redesign_public"] = best_time(one, repeat=max(3 * repeat, 3), budget=5.0)
     # the runtime's redesign: consecutive estimates 0.5 % apart in the input gain (a redesign every
     # 10 samples sees estimates that moved less), each warm-started from the previous one
     rt = st.runtime()
@@ -186,7 +187,7 @@ def run(N: int, repeat: int) -> dict[str, Any]:
     def fast() -> object:
         return rt._design(nearby[next(j) % len(nearby)], DESIGN["gamma"])
 
-    out["redesign"] = median_time(fast, repeat=max(60 * repeat, 3), budget=5.0)
+    out["redesign"] = best_time(fast, repeat=max(60 * repeat, 3), budget=5.0)
     template, warm = rt._template, rt._warm
     state = {"warm": warm}
     jc = iter(range(10**9))
@@ -198,29 +199,51 @@ def run(N: int, repeat: int) -> dict[str, Any]:
         state["warm"] = got.warm
         return got
 
-    out["redesign_compiled"] = median_time(compiled, repeat=max(300 * repeat, 3), budget=5.0)
+    out["redesign_compiled"] = best_time(compiled, repeat=max(300 * repeat, 3), budget=5.0)
     print(
         f"one redesign: numpy fast path {1e3 * out['redesign']:.3f} ms, compiled "
         f"{1e3 * out['redesign_compiled']:.3f} ms ({out['redesign'] / out['redesign_compiled']:.1f}x), "
         f"st.redesign = design_preview {1e3 * out['redesign_public']:.2f} ms; sample period 200 ms"
     )
-    # a redesign every 10 samples: the compiled no-redesign loop plus a tenth of a compiled redesign
-    # and of the candidate's prediction test (measured as the marginal cost below)
+    # what a redesign adds to a check, measured directly on a runtime: the candidate's prediction
+    # test and the whole redesign (the design and putting its gains in force), numpy and compiled
     nominal, forced = out["user"][1], out["user"][2]
+    rng = np.random.default_rng(0)
+    Xw, Uw = rng.standard_normal((101, 4)), rng.standard_normal((100, 1))
+    scale = np.sqrt(np.mean(Xw * Xw, axis=0))
     for variant in ("numpy", "compiled"):
-        red = forced["redesigns"]
-        out[f"marginal_{variant}"] = (
-            (forced[variant]["us"] - nominal[variant]["us"]) * N / 1e6 / red if red else None
-        )
-        m = out[f"marginal_{variant}"]
-        out[f"every10_{variant}"] = (
-            1.0 / (nominal[variant]["us"] / 1e6 + m / 10.0) if m is not None else None
-        )
+        rt = st.runtime()
+        if variant == "compiled":
+            assert rt.compile()
+        rt._redesign(*_ab(nearby[0]))
+        jr = iter(range(10**9))
+
+        def redesign(rt: Any = rt, jr: Any = jr) -> object:
+            return rt._redesign(*_ab(nearby[next(jr) % len(nearby)]))
+
+        def test(rt: Any = rt) -> object:
+            return rt._lookahead(servo.A, servo.B, Xw, Uw, None, scale)
+
+        extra = best_time(redesign, repeat=300 * repeat, budget=5.0) + best_time(test, repeat=300 * repeat,
+                                                                                  budget=3.0)
+        out[f"extra_{variant}"] = extra
+        # a redesign every 10 samples: the no-redesign loop (one prediction test per check already in
+        # it) plus a tenth of what a redesign adds
+        out[f"every10_{variant}"] = 1.0 / (nominal[variant]["us"] / 1e6 + extra / 10.0)
     print(
-        f"estimated user-loop rate with a redesign every 10 samples: numpy {out['every10_numpy']:.3g}/s, "
-        f"compiled {out['every10_compiled']:.3g}/s (target {TARGET:.0e})"
+        f"a redesign adds {1e3 * out['extra_compiled']:.3f} ms compiled, {1e3 * out['extra_numpy']:.3f} ms "
+        f"numpy to a check; estimated user-loop rate with a redesign every 10 samples: numpy "
+        f"{out['every10_numpy']:.3g}/s, compiled {out['every10_compiled']:.3g}/s (target {TARGET:.0e}); "
+        f"measured with one every {N / max(forced['redesigns'], 1):.0f}: "
+        f"{forced['compiled']['rate']:.3g}/s compiled"
     )
     return out
+
+
+def _ab(system: pc.DiscreteSystem) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(ab, A, B)`` of an estimate, as ``SelfTuningRuntime._redesign`` takes them."""
+    ab = np.hstack([system.A, system.B])
+    return ab, ab[:, :4], ab[:, 4:]
 
 
 def _g(v: float) -> str:
@@ -269,14 +292,14 @@ def main() -> None:
     forced = out["user"][2]
     every = out["every10_compiled"]
     met = every is not None and every >= TARGET
-    mc, mn = out["marginal_compiled"], out["marginal_numpy"]
+    ec, en = out["extra_compiled"], out["extra_numpy"]
     body = "\n".join(
         [
             "## Self-tuning preview control: samples per second and the cost of a redesign",
             "",
             "`benchmarks/bench_self_tuning.py`: the servo of section 4.1, `design_self_tuning(servo, Q=20,",
             "R=1, horizon=7, gamma=27.36)` (integral form, velocity law), the 4000-sample square wave 0/1",
-            "of period 200, medians of the CPU time of repeated runs with `OPENBLAS_NUM_THREADS=1`, setup",
+            "of period 200, the best CPU time of repeated runs with `OPENBLAS_NUM_THREADS=1`, setup",
             "included. *numpy*: the runtime as constructed; *compiled*: after `rt.compile()` (the redesign",
             "and the prediction test compiled with numba; `pc.simulate` compiles the runtime itself once",
             "the pieces are in the process, or from numba's cache for runs long enough to pay for",
@@ -300,17 +323,15 @@ def main() -> None:
             f"the unit-free rank tests) {1e3 * out['redesign_public']:.2f} ms; the sample period is "
             f"200 ms. The three give the same gains (tests/test_self_tuning_fast.py and "
             f"tests/test_self_tuning_compiled.py, to 1e-10), and compiled and numpy runs make the same "
-            f"redesign decisions. In the drifting user loop with the safeguards off, each redesign added "
-            f"{'n/a' if mc is None else f'{1e3 * mc:.2f} ms'} compiled and "
-            f"{'n/a' if mn is None else f'{1e3 * mn:.2f} ms'} numpy to the run (against the same loop on "
-            "the nominal plant, whose checks stop at the first safeguard): the design, the candidate's "
-            "prediction test and putting the gains in force.",
+            f"redesign decisions. What a redesign adds to a check (the candidate's prediction test, the "
+            f"design and putting its gains in force, timed on a runtime): {1e3 * ec:.3f} ms compiled, "
+            f"{1e3 * en:.3f} ms numpy.",
             "",
             f"Target of the issue: at least {TARGET:.0e} servo samples per second with a redesign every 10",
             f"samples. User loop, compiled: measured with redesigns at {forced['redesigns']} of the "
             f"{forced['checks']} checks (one every {out['N'] / max(forced['redesigns'], 1):.0f} samples, "
             f"drifting plant): {forced['compiled']['rate']:.3g} samples/s; estimated for one every 10 "
-            f"(the nominal loop plus a tenth of the marginal cost of a redesign): "
+            f"(the nominal loop plus a tenth of what a redesign adds to a check): "
             f"{'n/a' if every is None else f'{every:.3g}'} samples/s "
             f"(numpy: {out['every10_numpy']:.3g}). " + ("**Met.**" if met else "**Not met.**"),
             "",

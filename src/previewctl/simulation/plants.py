@@ -60,12 +60,27 @@ def plant_ops(plant: Plant) -> tuple[Output, Advance]:
     """``output(x, u_p)`` and ``advance(k, x, u_p, d) -> (x(k+1) or None, why)``."""
     if isinstance(plant, DiscreteSystem):
         A, B, C, D, E = plant.A, plant.B, plant.C, plant.D, plant.E
+        # the terms of a zero D or of no disturbance input add exact zeros (u and d are finite here:
+        # the loop stops at a non-finite input first), so they are left out
+        if D.any():
 
-        def out_lin(x: FloatArray, u: FloatArray) -> FloatArray:
-            return C @ x + D @ u
+            def out_lin(x: FloatArray, u: FloatArray) -> FloatArray:
+                return C @ x + D @ u
 
-        def adv_lin(k: int, x: FloatArray, u: FloatArray, d: FloatArray) -> tuple[FloatArray | None, str]:
-            return A @ x + B @ u + E @ d, ""
+        else:
+
+            def out_lin(x: FloatArray, u: FloatArray) -> FloatArray:
+                return C @ x
+
+        if E.shape[1]:
+
+            def adv_lin(k: int, x: FloatArray, u: FloatArray, d: FloatArray) -> tuple[FloatArray | None, str]:
+                return A @ x + B @ u + E @ d, ""
+
+        else:
+
+            def adv_lin(k: int, x: FloatArray, u: FloatArray, d: FloatArray) -> tuple[FloatArray | None, str]:
+                return A @ x + B @ u, ""
 
         return out_lin, adv_lin
     dt = float(plant.dt)
