@@ -159,7 +159,7 @@ def run(N: int, repeat: int) -> dict[str, Any]:
             def loop(design: Any = design, drift: bool = drift, compiled: bool = compiled) -> object:
                 return user_loop(design, r, drift, compiled)
 
-            t = best_time(loop, repeat=repeat, budget=15.0)
+            t = best_time(loop, repeat=2 * repeat, budget=15.0)
             row[variant] = {"us": 1e6 * t / N, "rate": N / t}
             row["redesigns"], row["checks"] = red, checks
         out["user"].append(row)
@@ -230,6 +230,7 @@ def run(N: int, repeat: int) -> dict[str, Any]:
         # a redesign every 10 samples: the no-redesign loop (one prediction test per check already in
         # it) plus a tenth of what a redesign adds
         out[f"every10_{variant}"] = 1.0 / (nominal[variant]["us"] / 1e6 + extra / 10.0)
+        out[f"every10_sim_{variant}"] = 1.0 / (1.0 / out["sim"][0][variant] + extra / 10.0)
     print(
         f"a redesign adds {1e3 * out['extra_compiled']:.3f} ms compiled, {1e3 * out['extra_numpy']:.3f} ms "
         f"numpy to a check; estimated user-loop rate with a redesign every 10 samples: numpy "
@@ -300,10 +301,11 @@ def main() -> None:
             "`benchmarks/bench_self_tuning.py`: the servo of section 4.1, `design_self_tuning(servo, Q=20,",
             "R=1, horizon=7, gamma=27.36)` (integral form, velocity law), the 4000-sample square wave 0/1",
             "of period 200, the best CPU time of repeated runs with `OPENBLAS_NUM_THREADS=1`, setup",
-            "included. *numpy*: the runtime as constructed; *compiled*: after `rt.compile()` (the redesign",
-            "and the prediction test compiled with numba; `pc.simulate` compiles the runtime itself once",
-            "the pieces are in the process, or from numba's cache for runs long enough to pay for",
-            "loading it). `pc.simulate` runs the self-tuning runtime in its plain loop; the reference",
+            "included. *numpy*: the runtime as constructed; *compiled*: after `rt.compile()` (the redesign,",
+            "the prediction test and the per-sample learning and law compiled with numba; `pc.simulate`",
+            "compiles the runtime itself once the pieces are in the process, or from numba's cache for",
+            "runs long enough to pay for loading it). `pc.simulate` runs the self-tuning runtime in its",
+            "plain loop; the reference",
             "point is the fixed controller's plain loop in the same process,",
             "`pc.simulate(servo, IncrementalPreviewRuntime(ctrl), r, fast=False)` (the same velocity-form",
             "law, step by step). *redesigns*: samples with `res.redesign == 1` in the run (what the",
@@ -333,13 +335,16 @@ def main() -> None:
             f"drifting plant): {forced['compiled']['rate']:.3g} samples/s; estimated for one every 10 "
             f"(the nominal loop plus a tenth of what a redesign adds to a check): "
             f"{'n/a' if every is None else f'{every:.3g}'} samples/s "
-            f"(numpy: {out['every10_numpy']:.3g}). " + ("**Met.**" if met else "**Not met.**"),
+            f"(numpy: {out['every10_numpy']:.3g}). `pc.simulate`, estimated the same way from its nominal "
+            f"run: {out['every10_sim_compiled']:.3g} samples/s compiled (numpy: "
+            f"{out['every10_sim_numpy']:.3g}). "
+            + ("**Met.**" if met and out["every10_sim_compiled"] >= TARGET else "**Not met.**"),
             "",
             "Reading: real time is not the issue (a redesign takes well under a millisecond compiled,",
-            "a few numpy, against a 200 ms sample period); throughput for studies is. With the compiled",
-            "pieces the redesigns cost little, and the samples/s are set by the per-sample Python work",
-            "(the estimator update, the window bookkeeping and the law: the numpy step) and, in",
-            "`pc.simulate`, by the plain loop and the records. Rates vary by up to 2x from run to run",
+            "one or two numpy, against a 200 ms sample period); throughput for studies is. With the compiled",
+            "pieces the redesigns cost little, and the samples/s are set by the per-sample Python calls",
+            "(the input checks of `step` and two compiled calls) and, in `pc.simulate`, by the plain",
+            "loop, the plant and the records. Rates vary by up to 2x from run to run",
             "on this shared machine (and more under the load given above); the ratios within one run",
             "are steadier.",
         ]
