@@ -26,6 +26,7 @@ LAYERS: dict[str, int] = {
     "errors": 0,
     "_validation": 0,
     "_checks": 0,
+    "_numba": 0,
     "_docs": 0,
     "_atomic": 0,
     "_limits": 0,

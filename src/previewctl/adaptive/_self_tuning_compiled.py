@@ -21,55 +21,17 @@ Without numba the functions stay plain Python (correct and slow).
 
 from __future__ import annotations
 
-import importlib
 import math
-from collections.abc import Callable
-from typing import Any, TypeVar, cast
+from typing import Any
 
 import numpy as np
 
-__all__ = ["HAVE_NUMBA", "lookahead_error"]
+from .._numba import HAVE_NUMBA, typed
+
+__all__ = ["HAVE_NUMBA", "law", "learn", "lookahead_error"]
 
 
-def _load_numba() -> Any:
-    try:
-        return importlib.import_module("numba")
-    except ImportError:  # the accelerator is optional
-        return None
-
-
-_numba: Any = _load_numba()
-HAVE_NUMBA: bool = _numba is not None
-
-_F = TypeVar("_F", bound=Callable[..., Any])
-def _typed(kinds: str) -> Callable[[_F], _F]:
-    """``numba.njit`` with one explicit signature, cached on disk (the plain function without numba).
-
-    One letter per argument: ``"m"``/``"v"`` a read-only matrix/vector of any layout (numba's
-    readonly layout "A", which takes C, F, sliced and read-only arrays alike), ``"M"``/``"V"`` a
-    writable one, ``"I"`` a writable int64 vector, ``"f"`` float64, ``"i"`` int64, ``"b"`` bool;
-    a leading ``"f:"`` for a float64 result (else none). One signature, so no argument layout
-    ever compiles a second version inside a step.
-    """
-
-    def wrap(fn: _F) -> _F:
-        if _numba is None:
-            return fn
-        t = _numba.types
-        table = {
-            "m": t.Array(t.float64, 2, "A", readonly=True), "v": t.Array(t.float64, 1, "A", readonly=True),
-            "M": t.Array(t.float64, 2, "A"), "V": t.Array(t.float64, 1, "A"), "I": t.Array(t.int64, 1, "A"),
-            "f": t.float64, "i": t.int64, "b": t.boolean,
-        }
-        result, _, args = kinds.rpartition(":")
-        res = t.float64 if result == "f" else t.void
-        signature = res(*(table[c] for c in args))
-        return cast(_F, _numba.njit(signature, cache=True, error_model="numpy")(fn))
-
-    return wrap
-
-
-@_typed("f:mmmmmiv")
+@typed("f:mmmmmiv")
 def lookahead_error(A: Any, B: Any, X: Any, U: Any, W: Any, steps: int, scale: Any) -> float:
     """Sum of squared ``1..steps``-step-ahead prediction errors, states divided by ``scale``.
 
@@ -121,7 +83,7 @@ def lookahead_error(A: Any, B: Any, X: Any, U: Any, W: Any, steps: int, scale: A
     return total
 
 
-@_typed("vvvVmMmfMIV")
+@typed(":vvvVmMmfMIV")
 def learn(
     x: Any, x_prev: Any, u_last: Any, phi: Any, AB_f: Any, M: Any, M0: Any, lam: float, buf: Any,
     ring: Any, pred_err: Any,
@@ -157,7 +119,7 @@ def learn(
         ring[1] = filled + 1
 
 
-@_typed("bbvvmmmVVVVV")
+@typed(":bbvvmmmVVVVV")
 def law(
     integral: bool, first: bool, x: Any, y: Any, rw: Any, K_law: Any, Kd_flat: Any, x_prev: Any,
     r_prev: Any, u_last: Any, esum: Any, u: Any,

@@ -15,7 +15,6 @@ seconds once per machine (numba's on-disk cache), a fraction of a second after.
 from __future__ import annotations
 
 import functools
-import importlib
 import math
 from collections.abc import Callable
 from typing import Any
@@ -158,9 +157,6 @@ def step(
 @functools.cache
 def compiled_step() -> Callable[..., Any] | None:
     """:func:`step` compiled by numba (cached on disk), or ``None`` without numba."""
-    try:
-        numba = importlib.import_module("numba")
-    except ImportError:  # the accelerator is optional
-        return None
-    jitted: Callable[..., Any] = numba.njit(cache=True, error_model="numpy")(step)
-    return jitted
+    from .. import _numba  # imports numba: only here, on request
+
+    return _numba.jit(step) if _numba.HAVE_NUMBA else None

@@ -576,12 +576,9 @@ class SelfTuningRuntime(RuntimeBase):
         _self_tuning_compiled.lookahead_error(A, B, X, U, Wd, 1, np.ones(self.n))
         self._compiled = True
         if isinstance(self._est, RegularizedRLS) and self.l == 0:
-            # the per-sample learning and law too, compiled on a scratch runtime (not this one's state)
+            # the per-sample learning and law too (compiled when their module was imported: one
+            # explicit signature each)
             self._lean = (_self_tuning_compiled.learn, _self_tuning_compiled.law)
-            scratch = SelfTuningRuntime(self.design)
-            scratch._lean = self._lean
-            for _ in range(2):
-                scratch.step(self._zero_n, np.zeros(self.p), np.zeros((self.horizon + 1, self.p)))
         return True
 
     def kernel_data(self) -> SelfTuningController:

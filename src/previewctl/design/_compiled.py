@@ -32,56 +32,15 @@ found numba).
 
 from __future__ import annotations
 
-import importlib
 import math
-from collections.abc import Callable
-from typing import Any, TypeVar, cast
+from typing import Any
 
 import numpy as np
 
+from .._numba import HAVE_NUMBA, typed
+from .._numba import jit as _jit
+
 __all__ = ["BAND", "HAVE_NUMBA", "KRON_MAX", "OK", "STATUS", "redesign"]
-
-
-def _load_numba() -> Any:
-    try:
-        return importlib.import_module("numba")
-    except ImportError:  # the accelerator is optional
-        return None
-
-
-_numba: Any = _load_numba()
-HAVE_NUMBA: bool = _numba is not None
-
-_F = TypeVar("_F", bound=Callable[..., Any])
-
-
-def _jit(fn: _F) -> _F:
-    """``numba.njit(cache=True)`` when numba is there, the plain function otherwise."""
-    if _numba is None:
-        return fn
-    return cast(_F, _numba.njit(cache=True, error_model="numpy")(fn))
-
-
-def _typed(result: str, *args: str) -> Callable[[_F], _F]:
-    """:func:`_jit` with one explicit signature. ``"M"``: a matrix of any layout, read only (numba's
-    readonly layout "A", which takes C, F, sliced and read-only arrays alike); ``"O"``: a new
-    C-ordered matrix; ``"f"``: float64; ``"b"``: bool; a result of several letters is a tuple.
-    So numba compiles each helper once instead of once per combination of argument layouts
-    (a minute of compilation, measured)."""
-
-    def wrap(fn: _F) -> _F:
-        if _numba is None:
-            return fn
-        t = _numba.types
-        kinds = {
-            "M": t.Array(t.float64, 2, "A", readonly=True), "O": t.Array(t.float64, 2, "C"),
-            "f": t.float64, "b": t.boolean,
-        }
-        res = kinds[result] if len(result) == 1 else t.Tuple(tuple(kinds[c] for c in result))
-        signature = res(*(kinds[a] for a in args))
-        return cast(_F, _numba.njit(signature, cache=True, error_model="numpy")(fn))
-
-    return wrap
 
 
 #: the existence conditions must hold by this much (relative) for the compiled result to stand
@@ -100,7 +59,7 @@ STATUS = {
 }
 
 
-@_typed("f", "M")
+@typed("f:m")
 def _fro(M: Any) -> float:
     return math.sqrt(float(np.sum(M * M)))
 
@@ -110,7 +69,7 @@ def _fro(M: Any) -> float:
 # bindings of np.linalg take a minute
 
 
-@_typed("O", "M", "M")
+@typed("O:mm")
 def _mm(A: Any, B: Any) -> Any:
     """``A @ B`` (any layouts, so ``A.T`` costs no copy)."""
     n, k = A.shape
@@ -124,7 +83,7 @@ def _mm(A: Any, B: Any) -> Any:
     return C
 
 
-@_typed("O", "M", "M")
+@typed("O:mm")
 def _solve(A: Any, B: Any) -> Any:
     """``A^-1 B`` by Gaussian elimination with partial pivoting (LAPACK ``gesv``'s algorithm).
 
@@ -172,7 +131,7 @@ def _solve(A: Any, B: Any) -> Any:
     return X
 
 
-@_typed("b", "M", "f")
+@typed("b:mf")
 def _positive_definite(M: Any, floor: float) -> bool:
     """Whether the symmetric ``M - floor I`` is positive definite (a Cholesky factorization exists)."""
     n = M.shape[0]
@@ -192,12 +151,12 @@ def _positive_definite(M: Any, floor: float) -> bool:
     return True
 
 
-@_typed("O", "M")
+@typed("O:m")
 def _sym(M: Any) -> Any:
     return 0.5 * (M + M.T)
 
 
-@_typed("b", "M", "f")
+@typed("b:mf")
 def _stable_within(F: Any, band: float) -> bool:
     """A certificate of ``rho(F) < 1 - band`` by repeated squaring: ``rho(F) <= ||F^k||_F^(1/k)``.
 
@@ -231,7 +190,7 @@ def _stable_within(F: Any, band: float) -> bool:
     return False
 
 
-@_typed("OOf", "M", "M", "M", "M", "M", "M", "f")
+@typed("OOf:mmmmmmf")
 def _newton_data(A: Any, B: Any, Q: Any, R: Any, S: Any, X: Any, q_norm: float) -> Any:
     """``K(X)``, the residual at ``X``, its relative size (:func:`previewctl.design.riccati._newton_data`)."""
     BX = _mm(B.T, X)
@@ -243,7 +202,7 @@ def _newton_data(A: Any, B: Any, Q: Any, R: Any, S: Any, X: Any, q_norm: float) 
     return K, res, _fro(res) / max(scale, 1e-300)
 
 
-@_typed("O", "M", "M")
+@typed("O:mm")
 def _stein(F: Any, M: Any) -> Any:
     """``X`` with ``X - F' X F = M``: row-major ``vec(F' X F) = kron(F', F') vec(X)``."""
     N = F.shape[0]

@@ -12,45 +12,17 @@ numba the functions stay plain Python (correct and slow;
 
 from __future__ import annotations
 
-import importlib
 import math
-from collections.abc import Callable
-from typing import Any, NamedTuple, TypeVar, cast
+from typing import Any, NamedTuple
 
 import numpy as np
 
+from ..._numba import HAVE_NUMBA
+from ..._numba import inline as _inline
+from ..._numba import jit as _jit
 from ..._validation import FloatArray
 
 __all__ = ["HAVE_NUMBA", "LawData", "PlantData", "Records", "SignalData", "loop"]
-
-
-def _load_numba() -> Any:
-    try:
-        return importlib.import_module("numba")
-    except ImportError:  # the accelerator is optional
-        return None
-
-
-_numba: Any = _load_numba()
-#: True when numba is importable: ``backend="auto"`` then runs the compiled kernel.
-HAVE_NUMBA: bool = _numba is not None
-
-_F = TypeVar("_F", bound=Callable[..., Any])
-
-
-def _jit(fn: _F) -> _F:
-    """``numba.njit(cache=True)`` when numba is there, the plain function otherwise."""
-    if _numba is None:
-        return fn
-    return cast(_F, _numba.njit(cache=True, error_model="numpy")(fn))
-
-
-def _inline(fn: _F) -> _F:
-    """A helper of the kernel, inlined into it by numba (a call would pass every array
-    argument as a struct and count references around it: most of the time of a small loop)."""
-    if _numba is None:
-        return fn
-    return cast(_F, _numba.njit(cache=True, error_model="numpy", inline="always")(fn))
 
 
 # codes shared by the two implementations
