@@ -59,8 +59,8 @@ def main() -> None:
             for state in ("cold", "warm"):
                 # warm: the cold run of this N compiled (or not) into this cache; compile it for sure first
                 if state == "warm":
-                    subprocess.run([sys.executable, "-c", "from previewctl.simulation.kernels import tiering; "
-                                    "tiering.compile_now()"], env={**os.environ, "NUMBA_CACHE_DIR": cache},
+                    code = "from previewctl.simulation.kernels import tiering; tiering.compile_now(self_tuning=False)"
+                    subprocess.run([sys.executable, "-c", code], env={**os.environ, "NUMBA_CACHE_DIR": cache},
                                    check=True, timeout=900)
                 m = child(N, cache)
                 rows.append({"N": N, "state": state, **m})

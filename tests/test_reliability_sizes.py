@@ -95,7 +95,7 @@ def test_the_run_estimate_bounds_the_measured_peak(kind: str) -> None:
     # numba's import and cache load (simulation.kernels.tiering)
     from previewctl.simulation.kernels import tiering
 
-    tiering.compile_now()
+    tiering.compile_now(self_tuning=False)
     res, peak = peak_of(lambda: pc.simulate(SERVO, ctrl, r))
     assert res.steps == N
     est = _limits.run_bytes(N, n=4, m=1, p=1, horizon=7, extra=getattr(ctrl, "regressor_size", 0))

@@ -56,7 +56,7 @@ def test_the_cache_index_path_is_numbas_own(tmp_path: Path) -> None:
 
     index = _adaptive_compiled.loop._cache._cache_file._index_path
     assert str(index) in {str(tiering.index_path(d)) for d in tiering._cache_dirs()}
-    tiering.compile_now()
+    tiering.compile_now(self_tuning=False)
     assert os.path.exists(index) and tiering._cached_on_disk()
     code = (
         "from previewctl.simulation.kernels import _adaptive_compiled as c, tiering as t\n"
@@ -89,7 +89,7 @@ def test_a_cold_first_call_of_a_medium_run_imports_no_numba(tmp_path: Path) -> N
 def test_long_runs_still_agree_with_the_plain_loop() -> None:
     # whichever route the policy takes, the numbers are the plain loop's (to round-off)
     pytest.importorskip("numba")
-    tiering.compile_now()
+    tiering.compile_now(self_tuning=False)
     servo = pc.models.servomechanism()
     apc = pc.design_apc(servo, Q=20, R=1, horizon=7, gamma=27.36, Gamma=0.125)
     r = np.sign(np.sin(np.arange(6000) * 2 * np.pi / 200))
