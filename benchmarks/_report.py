@@ -42,17 +42,33 @@ def machine() -> str:
     )
 
 
+def _runs(fn: Callable[[], object], repeat: int, budget: float, clock: Callable[[], float]) -> list[float]:
+    """Times of ``fn`` by ``clock`` over up to ``repeat`` runs, stopping once ``budget`` seconds are spent."""
+    times: list[float] = []
+    start = clock()
+    for _ in range(max(repeat, 1)):
+        t0 = clock()
+        fn()
+        times.append(clock() - t0)
+        if clock() - start > budget:
+            break
+    return times
+
+
 def median_time(fn: Callable[[], object], *, repeat: int, budget: float = 5.0) -> float:
     """Median wall time of ``fn`` over up to ``repeat`` runs within ``budget`` seconds."""
-    times: list[float] = []
-    start = time.perf_counter()
-    for _ in range(max(repeat, 1)):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-        if time.perf_counter() - start > budget:
-            break
-    return statistics.median(times)
+    return statistics.median(_runs(fn, repeat, budget, time.perf_counter))
+
+
+def best_cpu_time(fn: Callable[[], object], *, repeat: int, budget: float = 5.0) -> float:
+    """Smallest CPU time (``time.process_time``) of ``fn`` over up to ``repeat`` runs within ``budget`` s.
+
+    CPU time, not wall time: on a shared, loaded machine the wall time of a Python loop counts the
+    waits for a core; the CPU time counts the work, still inflated by contention (caches, clock),
+    which on this machine moves single runs by up to 2x: the best of several runs is the steadiest
+    figure (``timeit``'s choice).
+    """
+    return min(_runs(fn, repeat, budget, time.process_time))
 
 
 def write_section(name: str, body: str, doc: Path = DOC) -> Path:

@@ -35,7 +35,6 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-import time
 from pathlib import Path
 from typing import Any
 
@@ -46,30 +45,11 @@ from previewctl.design.preview import _compiled_gains
 from previewctl.runtime import IncrementalPreviewRuntime, runtime_for
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _report import machine, write_section
+from _report import best_cpu_time, machine, write_section
 
 TARGET = 1e4  # servo samples per second with a redesign every 10 samples (the issue)
 DESIGN = {"Q": 20, "R": 1, "horizon": 7, "gamma": 27.36}
 FORCED = {"margin": 0.0, "tolerance": 0.0}
-
-
-def best_time(fn: Any, *, repeat: int, budget: float = 5.0) -> float:
-    """Smallest CPU time (``time.process_time``) of ``fn`` over up to ``repeat`` runs within ``budget`` s.
-
-    CPU time, not wall time: on a shared, loaded machine the wall time of a Python loop counts the
-    waits for a core; the CPU time counts the work, still inflated by contention (caches, clock),
-    which on this machine moves single runs by up to 2x: the best of several runs is the steadiest
-    figure (``timeit``'s choice).
-    """
-    times: list[float] = []
-    start = time.process_time()
-    for _ in range(max(repeat, 1)):
-        t0 = time.process_time()
-        fn()
-        times.append(time.process_time() - t0)
-        if time.process_time() - start > budget:
-            break
-    return min(times)
 
 
 def square(N: int) -> np.ndarray:
@@ -118,7 +98,7 @@ def run(N: int, repeat: int) -> dict[str, Any]:
     def fixed_sim() -> object:
         return pc.simulate(servo, IncrementalPreviewRuntime(ctrl), r, fast=False)
 
-    out["fixed_sim"] = N / best_time(fixed_sim, repeat=repeat, budget=10.0)
+    out["fixed_sim"] = N / best_cpu_time(fixed_sim, repeat=repeat, budget=10.0)
     sim_cases = [
         ("nominal plant", servo, st, {}),
         ("input gain x0.7", weak, st, {}),
@@ -135,7 +115,7 @@ def run(N: int, repeat: int) -> dict[str, Any]:
             def sim(plant: Any = plant, design: Any = design, kw: Any = kw, fast: bool = fast) -> object:
                 return pc.simulate(plant, design, r, fast=fast, **kw)
 
-            row[variant] = N / best_time(sim, repeat=repeat, budget=15.0)
+            row[variant] = N / best_cpu_time(sim, repeat=repeat, budget=15.0)
             row["redesigns"], row["checks"] = int((codes == 1).sum()), int((codes != 0).sum())
         out["sim"].append(row)
         print(
@@ -159,7 +139,7 @@ def run(N: int, repeat: int) -> dict[str, Any]:
             def loop(design: Any = design, drift: bool = drift, compiled: bool = compiled) -> object:
                 return user_loop(design, r, drift, compiled)
 
-            t = best_time(loop, repeat=2 * repeat, budget=15.0)
+            t = best_cpu_time(loop, repeat=2 * repeat, budget=15.0)
             row[variant] = {"us": 1e6 * t / N, "rate": N / t}
             row["redesigns"], row["checks"] = red, checks
         out["user"].append(row)
@@ -176,7 +156,7 @@ def run(N: int, repeat: int) -> dict[str, Any]:
     def one() -> object:
         return st.redesign(systems[next(i) % len(systems)])
 
-    out["redesign_public"] = best_time(one, repeat=max(3 * repeat, 3), budget=5.0)
+    out["redesign_public"] = best_cpu_time(one, repeat=max(3 * repeat, 3), budget=5.0)
     # the runtime's redesign: consecutive estimates 0.5 % apart in the input gain (a redesign every
     # 10 samples sees estimates that moved less), each warm-started from the previous one
     rt = st.runtime()
@@ -187,7 +167,7 @@ def run(N: int, repeat: int) -> dict[str, Any]:
     def fast() -> object:
         return rt._design(nearby[next(j) % len(nearby)], DESIGN["gamma"])
 
-    out["redesign"] = best_time(fast, repeat=max(60 * repeat, 3), budget=5.0)
+    out["redesign"] = best_cpu_time(fast, repeat=max(60 * repeat, 3), budget=5.0)
     template, warm = rt._template, rt._warm
     state = {"warm": warm}
     jc = iter(range(10**9))
@@ -199,7 +179,7 @@ def run(N: int, repeat: int) -> dict[str, Any]:
         state["warm"] = got.warm
         return got
 
-    out["redesign_compiled"] = best_time(compiled, repeat=max(300 * repeat, 3), budget=5.0)
+    out["redesign_compiled"] = best_cpu_time(compiled, repeat=max(300 * repeat, 3), budget=5.0)
     print(
         f"one redesign: numpy fast path {1e3 * out['redesign']:.3f} ms, compiled "
         f"{1e3 * out['redesign_compiled']:.3f} ms ({out['redesign'] / out['redesign_compiled']:.1f}x), "
@@ -224,7 +204,7 @@ def run(N: int, repeat: int) -> dict[str, Any]:
         def test(rt: Any = rt) -> object:
             return rt._lookahead(servo.A, servo.B, Xw, Uw, None, scale)
 
-        extra = best_time(redesign, repeat=300 * repeat, budget=5.0) + best_time(test, repeat=300 * repeat,
+        extra = best_cpu_time(redesign, repeat=300 * repeat, budget=5.0) + best_cpu_time(test, repeat=300 * repeat,
                                                                                   budget=3.0)
         out[f"extra_{variant}"] = extra
         # a redesign every 10 samples: the no-redesign loop (one prediction test per check already in

@@ -181,7 +181,8 @@ def _drifting_run(design: pc.adaptive.SelfTuningController, compiled: bool) -> t
     N, h1 = len(SQUARE), 8
     r_pad = np.r_[SQUARE, np.full(h1, SQUARE[-1])][:, None]
     rt = runtime_for(design)
-    assert rt.compile() is compiled or not compiled
+    if compiled:
+        assert rt.compile()
     rt.reset()
     x = np.zeros(4)
     us = []

@@ -443,7 +443,8 @@ class SelfTuningRuntime(RuntimeBase):
             Qx=design.Qx, preview_disturbance=design.preview_disturbance,
         )
         self._fast = design.method == "structured"
-        self._compiled = False
+        self._compiled = False  # compile() succeeded: compiled redesigns and prediction tests
+        self._test_c: Any = None  # the compiled prediction test, after compile()
         self._lean: tuple[Any, Any] | None = None  # the compiled (learn, law) after compile()
         self._controller: PreviewController | None = None
         self._pending: CompiledGains | None = None
@@ -571,13 +572,11 @@ class SelfTuningRuntime(RuntimeBase):
         t = self._template
         A, B = self._theta0[:, : self.n], self._theta0[:, self.n :]
         _compiled_gains(t, A, B, self.design.gamma, self._warm0 if self._warm0 is not None else np.eye(t.N0))
-        X = np.zeros((3, self.n))
-        U, Wd = np.zeros((2, self.m)), np.zeros((0, self.n))
-        _self_tuning_compiled.lookahead_error(A, B, X, U, Wd, 1, np.ones(self.n))
+        # (the prediction test, learning and law have one explicit signature each: compiled, or
+        # loaded from the cache, when their module was imported above)
+        self._test_c = _self_tuning_compiled.lookahead_error
         self._compiled = True
         if isinstance(self._est, RegularizedRLS) and self.l == 0:
-            # the per-sample learning and law too (compiled when their module was imported: one
-            # explicit signature each)
             self._lean = (_self_tuning_compiled.learn, _self_tuning_compiled.law)
         return True
 
@@ -592,11 +591,9 @@ class SelfTuningRuntime(RuntimeBase):
         """The prediction test (:func:`~previewctl.adaptive.estimation.lookahead_error`; compiled after
         :meth:`compile`)."""
         steps = self.design.lookahead
-        if not self._compiled:
+        if self._test_c is None:
             return lookahead_error(A, B, X, U, Wd, steps, scale)
-        from ._self_tuning_compiled import lookahead_error as compiled
-
-        return float(compiled(A, B, X, U, self._no_w if Wd is None else Wd, steps, scale))
+        return float(self._test_c(A, B, X, U, self._no_w if Wd is None else Wd, steps, scale))
 
     def applied(self, u: FloatArray) -> None:
         """The input the plant received at the last step (after saturation): the estimator learns it."""
@@ -645,12 +642,7 @@ class SelfTuningRuntime(RuntimeBase):
         else:
             pred_err = self._zero_n
         u = self._law(xv, yv, rw, dw)
-        # the estimate is added by record() when asked for (the estimator does not change before the
-        # next step, so it is the same value; a user's loop that never records does not pay for it)
-        self._rec = {
-            "model_in_force": self._model_params, "gains": self._gains,
-            "gamma": self._gamma_f, "redesign": float(code), "prediction_error": pred_err,
-        }
+        self._keep_records(code, pred_err)
         self._x_prev = xv.copy()
         self._r_prev = rw[0].copy()
         if dw is not None:
@@ -679,12 +671,17 @@ class SelfTuningRuntime(RuntimeBase):
         u = np.empty(self.m)
         law(self._integral, self._k == 0, xv, yv, rw, self._K_law, self._Kd_flat, self._x_prev, self._r_prev,
             self._u_last, self._esum, u)
+        self._keep_records(code, pred_err)
+        self._k += 1
+        return u
+
+    def _keep_records(self, code: int, pred_err: FloatArray) -> None:
+        # the estimate is added by record() when asked for (the estimator does not change before the
+        # next step, so it is the same value; a user's loop that never records does not pay for it)
         self._rec = {
             "model_in_force": self._model_params, "gains": self._gains,
             "gamma": self._gamma_f, "redesign": float(code), "prediction_error": pred_err,
         }
-        self._k += 1
-        return u
 
     def record(self) -> dict[str, Any]:
         rec = self._rec
