@@ -25,7 +25,7 @@ import numpy as np
 import scipy.linalg as sla
 
 import previewctl as pc
-from previewctl.augmentation import build_problem
+from previewctl.design.augmentation import build_problem
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _report import best_cpu_time, machine, write_section

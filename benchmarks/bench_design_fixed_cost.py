@@ -40,8 +40,8 @@ import numpy as np
 import scipy.linalg as sla
 
 import previewctl as pc
-from previewctl.assumptions import assumptions_of
-from previewctl.augmentation import build_problem
+from previewctl.design.assumptions import assumptions_of
+from previewctl.design.augmentation import build_problem
 from previewctl.design.preview import _fast_design
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))

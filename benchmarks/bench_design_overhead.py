@@ -40,8 +40,8 @@ from typing import Any
 import scipy.linalg as sla
 
 import previewctl as pc
-from previewctl.assumptions import assumptions_of
-from previewctl.augmentation import build_problem
+from previewctl.design.assumptions import assumptions_of
+from previewctl.design.augmentation import build_problem
 from previewctl.design.controller import PreviewController
 from previewctl.design.preview import _certified_report, _problem, _solve
 from previewctl.design.threads import small_blas

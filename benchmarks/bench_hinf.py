@@ -29,8 +29,8 @@ from pathlib import Path
 import numpy as np
 
 import previewctl as pc
-from previewctl.augmentation import build_problem
 from previewctl.design import preview
+from previewctl.design.augmentation import build_problem
 from previewctl.design.structured import structured_hinf
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))

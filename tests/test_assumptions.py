@@ -46,7 +46,7 @@ def test_failed_form_is_reported_not_raised() -> None:
 def test_failure_detail_gives_the_margin_and_the_tolerance() -> None:
     # diag(0.5, 1.2) with B = e1: the mode 1.2 is exactly uncontrollable, so its PBH matrix
     # [A - 1.2 I, B] has the zero row [0, 0, 0]: margin exactly 0
-    from previewctl.assumptions import RANK_TOL
+    from previewctl.design.assumptions import RANK_TOL
 
     sys = pc.DiscreteSystem(np.diag([0.5, 1.2]), [[1.0], [0.0]], [[1.0, 1.0]], dt=1)
     detail = pc.check_assumptions(sys, form="plain").failed[0].detail

@@ -1,6 +1,6 @@
 """The Newton balancing of the assumption checks gives the verdicts of the Osborne sweeps it replaced.
 
-The reference is the first-order Osborne iteration that ``previewctl.assumptions`` used
+The reference is the first-order Osborne iteration that ``previewctl.design.assumptions`` used
 before issue 25 (``_reference_osborne`` below, kept verbatim): the same balanced point,
 reached in tens to hundreds of sweeps instead of a few Newton steps. Every case is run
 both ways (the module's ``_balance`` patched to the reference) and must get the same
@@ -20,8 +20,8 @@ import numpy as np
 import pytest
 
 import previewctl as pc
-from previewctl import assumptions
-from previewctl.assumptions import _Balanced, _equal_columns, _middle, _off_diagonal_squares, _scaled
+from previewctl.design import assumptions
+from previewctl.design.assumptions import _Balanced, _equal_columns, _middle, _off_diagonal_squares, _scaled
 
 _SWEEPS, _MAX_LOG2 = 500, 250.0
 

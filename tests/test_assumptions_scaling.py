@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 import previewctl as pc
-from previewctl.assumptions import CIRCLE_BAND, RANK_TOL
+from previewctl.design.assumptions import CIRCLE_BAND, RANK_TOL
 
 BENCH = Path(__file__).resolve().parent.parent / "benchmarks"
 
@@ -312,7 +312,7 @@ def test_many_modes_on_the_circle_one_uncontrollable() -> None:
 def test_schur_route_agrees_with_one_svd_per_point(seed: int, monkeypatch: pytest.MonkeyPatch) -> None:
     # the second, independent route: one SVD per point. The triangular route's value is an
     # upper bound (inverse iteration) that must agree to a few per cent, and give the same verdicts
-    from previewctl import assumptions
+    from previewctl.design import assumptions
 
     rng = np.random.default_rng(seed)
     A = rng.standard_normal((40, 40)) / np.sqrt(40)

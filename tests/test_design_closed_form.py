@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import previewctl as pc
-from previewctl.augmentation import build_problem
+from previewctl.design.augmentation import build_problem
 
 # scalar plant x+ = a x + b u, y = c x, weights q (error) and rho (control)
 A, B, C, QW, RHO = 1.1, 0.5, 2.0, 3.0, 0.7

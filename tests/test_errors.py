@@ -131,7 +131,7 @@ def test_scipy_garbage_is_caught(servo: pc.DiscreteSystem) -> None:
     # equation (8) without complaint; it is indefinite and the closed loop is unstable
     import scipy.linalg as sla
 
-    from previewctl.augmentation import build_problem
+    from previewctl.design.augmentation import build_problem
 
     aug = build_problem(servo, Q=20.0, R=1.0, horizon=1, form="integral").augmented()
     Bb = np.hstack([aug.G, aug.Lbar])

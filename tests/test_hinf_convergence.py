@@ -18,8 +18,8 @@ import pytest
 from _helpers import full_gain, random_system, rel_diff
 
 import previewctl as pc
-from previewctl.augmentation import build_problem
 from previewctl.design import preview, structured
+from previewctl.design.augmentation import build_problem
 from previewctl.design.convergence import LEVEL_RTOL, powers_applied, stein_sum
 from previewctl.design.solution import Infeasible
 from previewctl.design.structured import _Levels, core_game, structured_hinf

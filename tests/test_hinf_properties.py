@@ -21,8 +21,8 @@ from hypothesis import HealthCheck, assume, event, given, settings
 from hypothesis import strategies as st
 
 import previewctl as pc
-from previewctl.augmentation import build_problem
 from previewctl.design import preview
+from previewctl.design.augmentation import build_problem
 from previewctl.design.riccati import riccati_residual
 from previewctl.design.solution import Infeasible
 from previewctl.design.structured import structured_hinf

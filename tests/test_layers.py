@@ -37,8 +37,6 @@ LAYERS: dict[str, int] = {
     "system": 1,
     "nonlinear": 1,
     "interop": 2,
-    "augmentation": 2,
-    "assumptions": 2,
     "models": 2,
     "design": 3,
     "estimator": 3,

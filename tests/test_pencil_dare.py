@@ -14,7 +14,7 @@ import pytest
 import scipy.linalg as sla
 
 import previewctl as pc
-from previewctl.augmentation import build_problem
+from previewctl.design.augmentation import build_problem
 from previewctl.design.riccati import pencil_dare
 
 

@@ -26,8 +26,8 @@ import previewctl as pc
 from previewctl.adaptive import _self_tuning_compiled as est_c
 from previewctl.adaptive.estimation import lookahead_error
 from previewctl.adaptive.self_tuning import _gains_row
-from previewctl.augmentation import build_problem
 from previewctl.design import _compiled as kc
+from previewctl.design.augmentation import build_problem
 from previewctl.design.preview import _compiled_gains, _fast_design
 from previewctl.design.riccati import WARM_TOL
 from previewctl.design.structured import core_game

@@ -20,7 +20,7 @@ import scipy.linalg as sla
 import previewctl as pc
 from previewctl.adaptive.estimation import f_test
 from previewctl.adaptive.self_tuning import _gains_row, design_self_tuning
-from previewctl.augmentation import build_problem
+from previewctl.design.augmentation import build_problem
 from previewctl.design.preview import _fast_design, _rebuild
 from previewctl.design.riccati import _stein
 

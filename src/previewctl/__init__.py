@@ -22,8 +22,8 @@ from typing import Any
 
 from ._version import __version__
 from .adaptive import AdaptiveController, design_apc, design_mrac, design_self_tuning
-from .assumptions import check_assumptions
 from .design import PreviewController, design_preview, minimal_gamma
+from .design.assumptions import check_assumptions
 from .errors import DesignError, InfeasibleGammaError, ShapeError
 from .metrics import StepMetrics, step_metrics
 from .simulation import SimulationError, SimulationResult, simulate
@@ -59,8 +59,8 @@ __all__ = [
 
 #: names reachable as ``pc.<name>`` outside ``__all__``: name -> the module that defines it
 _LAZY: dict[str, str] = {
-    "AssumptionCheck": "assumptions",
-    "AssumptionReport": "assumptions",
+    "AssumptionCheck": "design.assumptions",
+    "AssumptionReport": "design.assumptions",
     "BatchResult": "simulation",
     "NoiseSpec": "simulation",
     "NonlinearPlant": "simulation",
@@ -87,13 +87,19 @@ _LAZY: dict[str, str] = {
 
 #: subpackages and modules loaded on first access (``pc.walking``, ``pc.plots``, ...)
 _SUBMODULES: frozenset[str] = frozenset({
-    "adaptive", "assumptions", "augmentation", "campaign", "config", "constrained", "controllers", "design",
+    "adaptive", "campaign", "config", "constrained", "controllers", "design",
     "errors", "estimator", "experiments", "kinds", "metrics", "models", "nonlinear", "options", "plots",
     "reproduce", "runtime", "simulation", "system", "walking",
 })
 
 
+#: modules that moved into a package, still reachable as ``pc.<name>`` (attribute access only)
+_MOVED: dict[str, str] = {"assumptions": "design.assumptions", "augmentation": "design.augmentation"}
+
+
 def __getattr__(name: str) -> Any:
+    if name in _MOVED:
+        return importlib.import_module(f"{__name__}.{_MOVED[name]}")
     if name in _SUBMODULES:
         return importlib.import_module(f"{__name__}.{name}")
     if name in _LAZY:
@@ -104,4 +110,4 @@ def __getattr__(name: str) -> Any:
 
 
 def __dir__() -> list[str]:
-    return sorted(set(globals()) | _SUBMODULES | set(_LAZY))
+    return sorted(set(globals()) | _SUBMODULES | set(_MOVED) | set(_LAZY))

@@ -24,7 +24,6 @@ import numpy as np
 
 from . import _atomic
 from ._version import __version__
-from .assumptions import check_assumptions
 from .campaign.cli import sweep
 from .config import (
     Config,
@@ -39,6 +38,7 @@ from .config import (
     summary_lines,
 )
 from .design import design_preview, minimal_gamma
+from .design.assumptions import check_assumptions
 from .errors import DesignError, SizeLimitError
 from .models import SERVO_PAPER, servomechanism
 from .options import Form

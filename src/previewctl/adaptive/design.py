@@ -10,7 +10,7 @@ import scipy.linalg as sla
 
 from .._docs import accepts_models
 from .._validation import FloatArray, as_matrix, check_shape, readonly, weight_matrix
-from ..augmentation import build_problem
+from ..design.augmentation import build_problem
 from ..design.preview import _as_system, design_preview
 from ..design.riccati import solve_dare
 from ..errors import DesignError, ShapeError

@@ -86,7 +86,7 @@ import numpy as np
 
 from .._docs import accepts_models
 from .._validation import FloatArray, vector, window
-from ..augmentation import PreviewProblem, build_problem
+from ..design.augmentation import PreviewProblem, build_problem
 from ..design.controller import PreviewController
 from ..design.preview import (
     CompiledGains,

@@ -6,8 +6,8 @@ import math
 from typing import Any
 
 from .._docs import accepts_models
-from ..augmentation import build_problem
 from ..design import design_preview
+from ..design.augmentation import build_problem
 from ..errors import ConstraintError
 from ..interop import as_system
 from ..options import Backend, Form, OnInfeasible, check_option

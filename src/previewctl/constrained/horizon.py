@@ -34,7 +34,7 @@ import numpy as np
 
 from .._limits import check_memory
 from .._validation import FloatArray, readonly
-from ..augmentation import PreviewProblem
+from ..design.augmentation import PreviewProblem
 from ..design.controller import PreviewController
 from ..errors import ConstraintError
 from .constraints import INPUT_KINDS, Constraints, Limit

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..augmentation import PreviewProblem
+from .augmentation import PreviewProblem
 from .riccati import RESIDUAL_TOL, solve_dare
 from .solution import DEFINITE_TOL, STABILITY_MARGIN, GainSolution, Infeasible, check_closed_loop, check_w
 

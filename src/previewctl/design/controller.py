@@ -9,10 +9,10 @@ import numpy as np
 
 from .._docs import accepts_models
 from .._validation import FloatArray, readonly, readonly_or_none
-from ..assumptions import AssumptionReport
-from ..augmentation import PreviewProblem
 from ..interop import ClosedLoop, as_system, closed_loop_systems, controller_system
 from ..system import DiscreteSystem
+from .assumptions import AssumptionReport
+from .augmentation import PreviewProblem
 from .solution import GainSolution
 
 __all__ = ["PreviewController"]

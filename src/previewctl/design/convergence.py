@@ -65,7 +65,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .._validation import FloatArray
-from ..augmentation import PreviewProblem
+from .augmentation import PreviewProblem
 from .riccati import _polish, _stein, solve_dare
 from .solution import STABILITY_MARGIN, spectral_radius
 

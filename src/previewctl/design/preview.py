@@ -11,12 +11,12 @@ import numpy as np
 from .._docs import accepts_models
 from .._limits import augmented_design_bytes, check_memory, structured_design_bytes
 from .._validation import GAMMA_MAX, FloatArray, check_gamma, check_horizon
-from ..assumptions import AssumptionCheck, AssumptionReport, assumptions_of
-from ..augmentation import PreviewProblem, build_problem
 from ..errors import DesignError, InfeasibleGammaError, ShapeError
 from ..interop import as_system
 from ..options import Form, Method, check_option
 from ..system import DiscreteSystem
+from .assumptions import AssumptionCheck, AssumptionReport, assumptions_of
+from .augmentation import PreviewProblem, build_problem
 from .augmented_riccati import augmented_design
 from .controller import PreviewController, named_gains
 from .riccati import WARM_TOL
@@ -203,7 +203,7 @@ def design_preview(
         ``"integral"``: the error-system servo of Katayama et al. (1985),
         states ``[e; dx]``, cost on ``e`` and ``du``, integral action.
         ``"plain"``: Takaba's augmentation, ``xi = [x; r(k..k+h)]``, cost on
-        ``C x + D u - r`` and ``u``. See :mod:`previewctl.augmentation`.
+        ``C x + D u - r`` and ``u``. See :mod:`previewctl.design.augmentation`.
     method : {"structured", "augmented"}
         ``"structured"`` (default) solves only plant-sized Riccati equations
         and computes the preview gains by recursions over the horizon (see
@@ -318,7 +318,7 @@ def _fast_design(
 
     What it skips against :func:`design_preview`: the validation of the public
     inputs (``prob`` is a :func:`_rebuild` of a validated problem) and the
-    unit-free rank tests of :func:`~previewctl.assumptions.assumptions_of`, which
+    unit-free rank tests of :func:`~previewctl.design.assumptions.assumptions_of`, which
     the existence certificate makes redundant when the design succeeds: a core
     Riccati solution with a relative residual at ``RESIDUAL_TOL`` and a Schur-stable
     closed loop is the stabilizing solution, which exists only if ``(Phi, G)`` is

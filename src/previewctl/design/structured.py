@@ -77,7 +77,7 @@ import numpy as np
 from scipy.linalg import lapack
 
 from .._validation import FloatArray
-from ..augmentation import PreviewProblem
+from .augmentation import PreviewProblem
 from .convergence import (
     LEVEL_RTOL,
     START_RTOL,

@@ -13,7 +13,7 @@ Gevers & Goodwin 1986):
    mode on the unit circle.
 
 Both are balanced PBH rank tests, made with the machinery (and the
-tolerances ``RANK_TOL``, ``CIRCLE_BAND``) of :mod:`previewctl.assumptions`,
+tolerances ``RANK_TOL``, ``CIRCLE_BAND``) of :mod:`previewctl.design.assumptions`,
 which decides the control design's H1 and H2 the same way.
 """
 
@@ -25,7 +25,15 @@ from typing import Any
 import numpy as np
 
 from .._validation import FloatArray, as_matrix, check_shape, sqrt_psd, weight_matrix
-from ..assumptions import CIRCLE_BAND, RANK_TOL, _balance, _fmt, _pbh_margins, _upper_half, _with_conjugates
+from ..design.assumptions import (
+    CIRCLE_BAND,
+    RANK_TOL,
+    _balance,
+    _fmt,
+    _pbh_margins,
+    _upper_half,
+    _with_conjugates,
+)
 from ..errors import EstimatorDesignError, ShapeError
 from ..system import DiscreteSystem
 
@@ -105,7 +113,7 @@ def pbh_failures(A: FloatArray, C: FloatArray, *, on: str) -> tuple[FloatArray, 
     PBH margin among them (``inf`` when none fails). ``"exterior"``: every
     eigenvalue with ``|z| >= 1 - CIRCLE_BAND``, tested at itself when
     ``|z| >= 1`` and at ``z/|z|`` just inside (detectability, the dual of
-    :mod:`~previewctl.assumptions`' H1). ``"circle"``: the eigenvalues within
+    :mod:`~previewctl.design.assumptions`' H1). ``"circle"``: the eigenvalues within
     ``CIRCLE_BAND`` of the circle, at their projections on it.
     """
     n = A.shape[0]

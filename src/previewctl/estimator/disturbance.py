@@ -44,7 +44,7 @@ import numpy as np
 
 from .._docs import accepts_models
 from .._validation import FloatArray
-from ..assumptions import RANK_TOL, _balance
+from ..design.assumptions import RANK_TOL, _balance
 from ..errors import EstimatorDesignError, ShapeError
 from ..interop import as_system
 from ..options import DisturbanceEntry, check_option

@@ -60,13 +60,13 @@ from typing import Any
 import numpy as np
 import scipy.linalg as sla
 
-from ._docs import accepts_models
-from ._validation import FloatArray, check_horizon
+from .._docs import accepts_models
+from .._validation import FloatArray, check_horizon
+from ..errors import DesignError
+from ..interop import as_system
+from ..options import Form
+from ..system import DiscreteSystem
 from .augmentation import PreviewProblem, build_problem
-from .errors import DesignError
-from .interop import as_system
-from .options import Form
-from .system import DiscreteSystem
 
 __all__ = ["CIRCLE_BAND", "RANK_TOL", "AssumptionCheck", "AssumptionReport", "check_assumptions"]
 

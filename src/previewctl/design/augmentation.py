@@ -46,10 +46,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._validation import FloatArray, sqrt_psd, weight_matrix
-from .errors import DesignError
-from .options import Form, check_option
-from .system import DiscreteSystem
+from .._validation import FloatArray, sqrt_psd, weight_matrix
+from ..errors import DesignError
+from ..options import Form, check_option
+from ..system import DiscreteSystem
 
 __all__ = ["AugmentedSystem", "Form", "PreviewProblem", "build_problem"]
 
