@@ -20,7 +20,8 @@ from previewctl.cli import cli
 from previewctl.tune import Session, default_document, start
 from previewctl.tune.browser import chromium, missing
 
-pytestmark = pytest.mark.skipif(missing() is not None, reason=f"no browser to drive: {missing()}")
+pytestmark = [pytest.mark.skipif(missing() is not None, reason=f"no browser to drive: {missing()}"),
+              pytest.mark.xdist_group("browser")]  # one worker, one browser for the module
 
 TIMEOUT = 30  # s: each wait for the page
 
@@ -97,7 +98,7 @@ def test_drag_a_slider_pin_export_and_reproduce(page: Any, tmp_path: Path) -> No
 def test_bad_input_shows_the_library_message(page: Any) -> None:
     from selenium.webdriver.common.by import By
 
-    runs = page.execute_script("return window.tuneStats.runs")
+    runs = settled(page, 0)["runs"]  # the first run drawn (this test may be the module's first)
     box = page.find_element(By.ID, "ctl-R-0-value")
     page.execute_script("arguments[0].value = '-1'; arguments[0].dispatchEvent(new Event('change'))", box)
     wait(page, lambda d: d.execute_script("return window.tuneStats.runs") > runs
