@@ -8,6 +8,7 @@ can tell a malformed matrix from a design that does not exist.
 from __future__ import annotations
 
 __all__ = [
+    "BindingLimitWarning",
     "ConfigError",
     "ConstraintError",
     "DesignError",
@@ -130,3 +131,11 @@ class PreviewStartWarning(UserWarning):
     """The reference (or previewed disturbance) moves inside the first preview window of a run
     that starts the positional law from zero: ``u(0)`` then acts as if the whole window had just
     jumped from zero (a jolt). ``simulate(..., start="rest")`` starts from rest instead."""
+
+
+class BindingLimitWarning(UserWarning):
+    """A linear view of a constrained preview controller (``to_control()``, ``closed_loop()``) was asked
+    for, and one of its limits binds at rest (``x = 0``, ``u = 0``, ``r = 0``): the linear system is the
+    controller only where no limit binds, and the rest point is not such a place at every sample (a
+    limit that excludes zero, or a moving window that leaves it). The message names the limit and the
+    first such sample."""

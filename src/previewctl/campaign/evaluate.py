@@ -9,7 +9,9 @@ run one :func:`~previewctl.simulate` per case (their laws are not batched).
 Each row has the case's parameters, design, seed, status, stability flags
 (``stable``, ``unstable`` and the closed loop's spectral radius
 ``closed_loop_radius``, as :class:`~previewctl.simulation.BatchResult`
-reports them), divergence time and metrics (:func:`row_schema`).
+reports them), divergence time and metrics (:func:`row_schema`), and the columns the kinds of
+its designs declare (``Kind.columns``: a constrained law's limit violations and solver iterations),
+filled for the designs run case by case (NaN for the others).
 
 A case that cannot be run is a row too: ``status = "design_failed"`` (the
 design on the case's plant does not exist) or ``"failed"`` (the simulation
@@ -35,7 +37,7 @@ from ..simulation import PlantBatch, simulate, simulate_batch
 from ..simulation.batch import PER_MEMBER_MAX
 from ..simulation.kernels.linear import REASONS
 from ..simulation.signals import AUTO_BOUND_FACTOR
-from .metrics import batch_metrics
+from .metrics import batch_metrics, kind_columns, kind_values
 from .plan import Plan, design_on
 
 __all__ = ["STATUSES", "row_schema", "run_cases"]
@@ -73,6 +75,7 @@ def row_schema(plan: Plan) -> Any:
         pa.field("divergence_time", pa.float64()),
         *(pa.field(m, pa.float64()) for m in plan.spec.metrics),
         pa.field("error", pa.string()),
+        *(pa.field(c.name, pa.float64()) for c in kind_columns(plan.spec.designs)),  # the kinds' own
     ]
     return pa.schema(fields, metadata={"previewctl.fingerprint": plan.spec.fingerprint})
 
@@ -90,6 +93,7 @@ class _Block:
         self.error = [""] * size
         self.gamma = np.full(size, np.nan)
         self.radius = np.full(size, np.nan)
+        self.extra = {c.name: np.full(size, np.nan) for c in kind_columns(plan.spec.designs)}
 
 
 def _noise_arrays(
@@ -262,6 +266,8 @@ def _adaptive(
             continue
         rows_done = res.y.shape[0]
         blk.y[i, :rows_done], blk.u[i, :rows_done] = res.y, res.u
+        for name, value in kind_values(d.kind, ctrl, res).items():  # the kind's columns (Kind.columns)
+            blk.extra[name][i] = value
         if res.closed_loop_radius is not None:
             blk.radius[i] = res.closed_loop_radius
         if res.diverged:
@@ -349,4 +355,6 @@ def run_cases(plan: Plan, case_ids: FloatArray, params: FloatArray) -> Any:
     for m in spec.metrics:
         cols[m] = gather([p[4][m].tolist() for p in parts])
     cols["error"] = gather([p[3].error for p in parts])
+    for c in kind_columns(spec.designs):
+        cols[c.name] = gather([p[3].extra[c.name].tolist() for p in parts])
     return pa.Table.from_pydict(cols, schema=row_schema(plan))

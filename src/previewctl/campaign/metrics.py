@@ -14,11 +14,16 @@ largest value; NaN when a channel has none, e.g. it never settles).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from typing import Any
+
 import numpy as np
 
+from .. import kinds
 from .._validation import FloatArray
+from ..errors import ConfigError
 
-__all__ = ["METRICS", "batch_metrics"]
+__all__ = ["METRICS", "batch_metrics", "kind_columns", "kind_values"]
 
 #: every metric a campaign can record, with what it is
 METRICS: dict[str, str] = {
@@ -155,3 +160,36 @@ def batch_metrics(
     if "u_energy" in wanted:
         out["u_energy"] = _trapezoid((u * u).transpose(0, 2, 1), t).sum(axis=1)
     return {key: out[key] for key in names}
+
+
+def kind_columns(designs: Sequence[Any]) -> tuple[kinds.Column, ...]:
+    """The columns the kinds of a campaign's designs declare (``Kind.columns``), each once, in order.
+
+    Parameters
+    ----------
+    designs : sequence of DesignSpec
+        The ``[[design]]`` tables (their ``kind``).
+
+    Returns
+    -------
+    tuple of Column
+
+    Raises
+    ------
+    ConfigError
+        A declared column takes a metric's name, or two kinds declare one name with different meanings.
+    """
+    out: dict[str, kinds.Column] = {}
+    for d in designs:
+        for col in kinds.get(d.kind).columns:
+            if col.name in METRICS:
+                raise ConfigError(f"kind {d.kind!r} declares a column {col.name!r}, the name of a metric")
+            seen = out.setdefault(col.name, col)
+            if seen.doc != col.doc:
+                raise ConfigError(f"two kinds declare the column {col.name!r} with different meanings")
+    return tuple(out.values())
+
+
+def kind_values(kind_name: str, design: Any, result: Any) -> dict[str, float]:
+    """The values of the columns of ``kind_name`` for one run (its design and ``SimulationResult``)."""
+    return {col.name: float(col.value(design, result)) for col in kinds.get(kind_name).columns}

@@ -17,6 +17,7 @@ import numpy as np
 
 from .._validation import FloatArray
 from ..system import axis_label
+from .metrics import kind_columns
 from .store import read_cases, read_info, write_atomic
 
 __all__ = ["QUANTILES", "ControllerSummary", "summarize", "write_report"]
@@ -67,6 +68,41 @@ class ControllerSummary:
 def _metrics(table: Any) -> list[str]:
     names = list(table.column_names)
     return names[names.index("divergence_time") + 1 : names.index("error")]
+
+
+def _kind_columns(table: Any) -> list[str]:
+    """The columns the designs' kinds declare (``Kind.columns``): the ones after ``error``."""
+    names = list(table.column_names)
+    return names[names.index("error") + 1 :]
+
+
+def _kind_lines(table: Any, docs: dict[str, str]) -> list[str]:
+    """The report's section on the kinds' own columns: per design and column, q50, q95 and max over the
+    cases that have a value (a constrained law's violations and solver iterations)."""
+    extra = _kind_columns(table)
+    if not extra:
+        return []
+    cols = table.to_pydict()
+    design = np.array(cols["design"], dtype=object)
+    lines = [
+        "",
+        "## The kinds' own columns",
+        "",
+        "Declared by the designs' kinds (`Kind.columns`), over the cases that have a value (every case "
+        "that was simulated, diverged ones included).",
+        "",
+        "| design | column | q50 | q95 | max | cases | what |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for lab in dict.fromkeys(cols["design"]):
+        for c in extra:
+            v = np.array(cols[c], dtype=float)[design == lab]
+            v = v[np.isfinite(v)]
+            if v.size:
+                q50, q95 = np.quantile(v, (0.5, 0.95))
+                lines.append(f"| {lab} | {c} | {_fmt(float(q50))} | {_fmt(float(q95))} | {_fmt(float(v.max()))} "
+                             f"| {v.size} | {docs.get(c, '')} |")
+    return lines
 
 
 def summarize(store: str | Path, *, worst: int = 3) -> list[ControllerSummary]:
@@ -421,6 +457,7 @@ def write_report(store: str | Path, *, worst: int | None = None, figures: bool =
             lines.append(f"| {s.design} | " + " | ".join(_fmt(x) for x in s.quantiles[m]) + f" | {w} |")
     planned = _plan(info)
     plan = planned[0]
+    lines += _kind_lines(table, {c.name: c.doc for c in kind_columns(plan.spec.designs)})
     if n_worst and table.num_rows:
         runs = _traces(root, summaries, planned)
         lines += [

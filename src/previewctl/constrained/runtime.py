@@ -21,6 +21,7 @@ the certificate of every step in :attr:`ConstrainedPreviewRuntime.certificate`.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from typing import Any
 
@@ -28,7 +29,7 @@ import numpy as np
 
 from .._validation import FloatArray, real_array, vector, window
 from ..design import PreviewController
-from ..errors import InfeasibleConstraintsError
+from ..errors import BindingLimitWarning, InfeasibleConstraintsError
 from ..options import Initial, check_option
 from ..runtime import RestStart, RuntimeBase, state_given
 from ..system import DiscreteSystem
@@ -135,6 +136,89 @@ class ConstrainedPreviewController:
     def runtime(self) -> ConstrainedPreviewRuntime:
         """A fresh runtime (what :func:`~previewctl.simulate` and ``runtime_for`` use)."""
         return ConstrainedPreviewRuntime(self)
+
+    def binding_at_rest(self) -> tuple[str, int] | None:
+        """The first limit that the rest point (``x = 0``, ``u = 0``, ``du = 0``, ``y = 0``) does not
+        hold strictly inside, and the first sample where it does not, or ``None``.
+
+        Returns
+        -------
+        (str, int) or None
+            ``("y zmp", 120)``: the limit's kind and channel, and the sample.
+        """
+        for lim in self.constraints.limits:
+            out = ~((lim.lower < 0.0) & (lim.upper > 0.0))
+            if np.any(out):
+                return f"{lim.kind} {lim.name}", int(np.argmax(out))
+        return None
+
+    def _linear_only(self, what: str) -> None:
+        at = self.binding_at_rest()
+        if at is not None:
+            warnings.warn(
+                f"{what} is the unconstrained preview law: the constrained controller only where no limit "
+                f"binds, and the {at[0]} limit does not hold the rest point (x = 0, u = 0, r = 0) strictly "
+                f"inside at sample {at[1]}; check that no limit binds along the motion you analyse "
+                "(res.extra['n_active'] == 0 in a simulation)",
+                BindingLimitWarning,
+                stacklevel=3,
+            )
+
+    def to_control(self) -> Any:
+        """The controller's linear law, valid **only while no limit binds**, as a python-control ``StateSpace``.
+
+        With no limit active the minimizer of the constrained problem is the unconstrained preview
+        law (``docs/constrained.md`` eq (2): zero deviations ``mu``), so the controller *is*
+        ``self.preview`` there: this returns ``self.preview.to_control()`` (inputs ``[x; y;
+        r_ahead]``, output ``u``, :meth:`previewctl.PreviewController.to_control`). Once a limit
+        binds the controller is a piecewise-affine law that no linear system represents; check
+        ``res.extra["n_active"] == 0`` along the motion you analyse.
+
+        Returns
+        -------
+        control.StateSpace
+
+        Warns
+        -----
+        BindingLimitWarning
+            A limit does not hold the rest point (``x = 0``, ``u = 0``, ``r = 0``) strictly inside at
+            some sample (it excludes zero, or a moving window leaves it): the linear law is then not
+            the controller even at rest at that sample.
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> import previewctl as pc
+        >>> servo = pc.models.servomechanism()
+        >>> lim = pc.Constraints(servo, u={"u": (-0.5, 0.5)})
+        >>> ctrl = pc.design_constrained_preview(servo, Q=20, R=1, horizon=7, constraints=lim)
+        >>> K = ctrl.to_control()
+        >>> bool(np.allclose(K.D, ctrl.preview.to_control().D)), K.nstates
+        (True, 8)
+        """
+        self._linear_only("to_control()")
+        return self.preview.to_control()
+
+    def closed_loop(self, plant: Any = None) -> Any:
+        """The loop of the linear law with ``plant``, valid **only while no limit binds**
+        (:meth:`previewctl.PreviewController.closed_loop` of ``self.preview``; see :meth:`to_control`).
+
+        Parameters
+        ----------
+        plant : DiscreteSystem or discrete-time LTI model, optional
+            Default: the design model.
+
+        Returns
+        -------
+        ClosedLoop
+
+        Warns
+        -----
+        BindingLimitWarning
+            As :meth:`to_control`.
+        """
+        self._linear_only("closed_loop()")
+        return self.preview.closed_loop(plant)
 
     def __repr__(self) -> str:
         return (

@@ -14,6 +14,7 @@ which also loads it on Dask workers). See ``docs/architecture.md``.
 
 from __future__ import annotations
 
+from .hooks import Column, LimitSeries
 from .registry import BUILTIN, BUNDLE, Kind, get, kind_of, names, register, runtime_of, unregister
 from .schema import REQUIRED, Option, import_object
 
@@ -21,7 +22,9 @@ __all__ = [
     "BUILTIN",
     "BUNDLE",
     "REQUIRED",
+    "Column",
     "Kind",
+    "LimitSeries",
     "Option",
     "get",
     "import_object",

@@ -21,12 +21,13 @@ This module is layer 0: it names no controller class.
 from __future__ import annotations
 
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 from ..errors import ConfigError
 from ..options import unknown
+from .hooks import Column, LimitSeries
 from .schema import REQUIRED, Option, import_object
 
 __all__ = [
@@ -139,6 +140,8 @@ class Kind:
     adaptive: bool = False
     reads_state: bool = True
     wraps: bool = False
+    columns: tuple[Column, ...] = ()
+    limits: Callable[[Any, int], Sequence[LimitSeries]] | None = None
     doc: str = ""
     #: where it was loaded from (an import path), set by :func:`get`
     source: str | None = field(default=None, compare=False)
@@ -155,6 +158,9 @@ class Kind:
         clash = sorted({n for n in names if names.count(n) > 1 or n in self.bundle})
         if clash:
             raise ValueError(f"Kind {self.name!r}: option {clash[0]!r} is given twice")
+        cols = [c.name for c in self.columns]
+        if any(not isinstance(c, Column) for c in self.columns) or len(set(cols)) != len(cols):
+            raise ValueError(f"Kind {self.name!r}: columns must be distinct previewctl.kinds.Column objects")
 
     @property
     def keywords(self) -> tuple[str, ...]:

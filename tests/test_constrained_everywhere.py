@@ -1,0 +1,152 @@
+"""The constrained preview controller everywhere a design goes: campaign columns, limits on the figures,
+its linear law (to_control) while no limit binds.
+
+References: each campaign row rebuilt from its parameters and run by pc.simulate, its violations written
+out here from the limits' definitions (max(u - upper, lower - u) at every sample) and its iterations read
+from the run's own records; the figures' limit lines against the Constraints given; the linear law
+against design_preview's to_control, by the frequency response of both systems (python-control).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import previewctl as pc
+from previewctl import kinds
+
+SERVO = pc.models.servomechanism()
+U_LIM, Y_HI = 1.0, 1.05
+
+
+def _campaign() -> dict:
+    return {
+        "campaign": {"name": "constrained-columns", "seed": 5, "samples": 3},
+        "plant": {"model": "servo", "stiffness": {"dist": "uniform", "low": 0.9, "high": 2.0}},
+        "design": [
+            {"name": "limited", "kind": "constrained", "Q": 20, "R": 1, "horizon": 7,
+             "options": {"constraints": {"u": {"u": [-U_LIM, U_LIM]}, "y": {"theta_L": [-2.0, Y_HI]}}}},
+            {"name": "free", "kind": "preview", "Q": 20, "R": 1, "horizon": 7},
+        ],
+        "reference": {"kind": "step", "time": 1.0},
+        "simulation": {"duration": 16.0},
+        "metrics": {"names": ["iae", "max_abs_u"], "worst": 1},
+    }
+
+
+def _direct(stiffness: float) -> tuple[pc.SimulationResult, float, float]:
+    """The case on its own plant by pc.simulate: the run, its largest |u| over the limit and y over it."""
+    ctrl = pc.design_constrained_preview(
+        SERVO, Q=20, R=1, horizon=7,
+        constraints=pc.Constraints(SERVO, u={"u": (-U_LIM, U_LIM)}, y={"theta_L": (-2.0, Y_HI)}))
+    plant = pc.models.servomechanism(stiffness=stiffness)
+    steps = 81
+    r = np.where(np.arange(steps) * 0.2 >= 1.0, 1.0, 0.0)
+    res = pc.simulate(plant, ctrl, r, steps=steps, on_divergence="flag")
+    u_over = max(0.0, float(np.max(np.abs(res.u[:, 0]) - U_LIM)))
+    y = res.y[1:, 0]  # y(0) is the initial state's: no input reaches it
+    y_over = max(0.0, float(np.max(np.maximum(y - Y_HI, -2.0 - y))))
+    return res, u_over, y_over
+
+
+def test_a_campaign_of_a_constrained_design_records_its_violations_and_iterations(tmp_path) -> None:
+    raw = _campaign()
+    rows = pc.campaign.run_serial(raw).to_pydict()
+    kind_cols = [c.name for c in kinds.get("constrained").columns]
+    assert kind_cols == ["violation_hard", "violation_soft", "qp_iterations_max", "qp_iterations_mean",
+                         "qp_cap_steps", "qp_softened_steps"]
+    mine = [i for i, d in enumerate(rows["design"]) if d == "limited"]
+    others = [i for i, d in enumerate(rows["design"]) if d == "free"]
+    assert len(mine) == 3 and len(others) == 3
+    for c in kind_cols:  # the preview kind declares none: its rows have no value
+        assert all(np.isnan(rows[c][i]) for i in others)
+    hard_y_violated = 0
+    for i in mine:
+        res, u_over, y_over = _direct(rows["plant.stiffness"][i])
+        assert u_over <= 1e-8  # hard input limits hold on every plant
+        assert rows["violation_hard"][i] == pytest.approx(max(u_over, y_over), abs=1e-12)
+        assert rows["violation_soft"][i] == 0.0  # no soft limit
+        it = res.extra["iterations"]
+        assert rows["qp_iterations_max"][i] == it.max() and rows["qp_iterations_mean"][i] == pytest.approx(it.mean())
+        assert rows["qp_cap_steps"][i] == np.count_nonzero(res.extra["status"] == 2) == 0
+        assert rows["qp_softened_steps"][i] == np.count_nonzero(res.extra["status"] == 1)
+        assert rows["qp_iterations_max"][i] >= 1  # the limits were active
+        hard_y_violated += y_over > 1e-6
+    # the controller plans on the nominal model: another stiffness leaves the hard output limit (its
+    # steps softened, flagged), the nominal plant (stiffness 1.25) never does, every step optimal
+    assert hard_y_violated >= 1
+    nominal, _, y_over = _direct(1.25)
+    assert y_over <= 1e-8 and not np.any(nominal.extra["status"])
+    # the report shows them, per design, with what they mean
+    run = pc.campaign.run_campaign(raw, tmp_path / "store")
+    text = pc.campaign.write_report(run.store, figures=False).read_text()
+    section = text.split("## The kinds' own columns")[1]
+    worst = max(rows["violation_hard"][i] for i in mine)
+    assert f"| limited | violation_hard |" in section and f"{worst:.4g}" in section
+    assert "| free |" not in section
+
+
+def test_a_kind_column_may_not_take_a_metrics_name() -> None:
+    from previewctl.campaign.metrics import kind_columns
+
+    col = kinds.Column("iae", "a clash", lambda d, r: 0.0)
+    k = kinds.register(kinds.Kind("clash_probe", lambda s, **kw: None, bundle=(), columns=(col,)))
+    try:
+        class D:
+            kind = "clash_probe"
+        with pytest.raises(pc.ConfigError, match=r"kind 'clash_probe' declares a column 'iae', the name of a metric"):
+            kind_columns([D()])
+    finally:
+        kinds.unregister(k.name)
+    with pytest.raises(ValueError, match=r"Column.name must be an identifier"):
+        kinds.Column("two words", "", lambda d, r: 0.0)
+    with pytest.raises(ValueError, match=r"columns must be distinct"):
+        kinds.Kind("twice", lambda s: None, columns=(col, col))
+
+
+# -- the linear law while no limit binds ---------------------------------------------------
+def _freqresp(sys, w: np.ndarray) -> np.ndarray:
+    import control
+
+    return np.asarray(control.frequency_response(sys, w).complex)
+
+
+@pytest.mark.parametrize("form", ["integral", "plain"])
+@pytest.mark.parametrize("plant", ["servo", "mimo"])
+def test_to_control_is_the_preview_law_where_no_limit_binds(form: str, plant: str) -> None:
+    pytest.importorskip("control")
+    if plant == "servo":
+        sysm = SERVO
+        cons = pc.Constraints(sysm, u={"u": (-0.5, 0.5)}, du={"u": (-0.2, 0.2)}, y={"theta_L": (-2.0, 2.0)})
+        Q, R = 20.0, 1.0
+    else:  # the helicopter: 2 inputs, 2 outputs
+        sysm = pc.models.helicopter()
+        cons = pc.Constraints(sysm, u={sysm.input_labels[0]: (-1.0, 1.0)}, y={sysm.output_labels[1]: (-3.0, 3.0)})
+        Q, R = 20.0, 1.0
+    ctrl = pc.design_constrained_preview(sysm, Q=Q, R=R, horizon=5, constraints=cons, form=form)
+    ref = pc.design_preview(sysm, Q=Q, R=R, horizon=5, form=form)
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the rest point is inside every limit: no warning
+        K, loop = ctrl.to_control(), ctrl.closed_loop()
+    w = np.linspace(1e-3, np.pi / sysm.dt, 40)
+    a, b = _freqresp(K, w), _freqresp(ref.to_control(), w)
+    assert np.max(np.abs(a - b)) <= 1e-9 * max(1.0, np.max(np.abs(b)))
+    c, d = _freqresp(loop.system, w), _freqresp(ref.closed_loop().system, w)
+    assert np.max(np.abs(c - d)) <= 1e-9 * max(1.0, np.max(np.abs(d)))
+
+
+def test_to_control_warns_when_a_limit_binds_at_rest() -> None:
+    pytest.importorskip("control")
+    # an actuator that cannot go below 0.1: the rest input u = 0 is outside its box
+    ctrl = pc.design_constrained_preview(SERVO, Q=20, R=1, horizon=7,
+                                         constraints=pc.Constraints(SERVO, u={"u": (0.1, 0.5)}))
+    with pytest.warns(pc.BindingLimitWarning, match=r"the u u limit does not hold the rest point .* at sample 0"):
+        ctrl.to_control()
+    # a window that moves off zero at sample 30
+    lo = np.r_[np.full(30, -1.0), np.full(30, 0.5)]
+    moving = pc.design_constrained_preview(SERVO, Q=20, R=1, horizon=7,
+                                           constraints=pc.Constraints(SERVO, y={"theta_L": (lo, lo + 2.0)}))
+    with pytest.warns(pc.BindingLimitWarning, match=r"theta_L limit .* at sample 30"):
+        moving.closed_loop()
