@@ -150,3 +150,92 @@ def test_to_control_warns_when_a_limit_binds_at_rest() -> None:
                                            constraints=pc.Constraints(SERVO, y={"theta_L": (lo, lo + 2.0)}))
     with pytest.warns(pc.BindingLimitWarning, match=r"theta_L limit .* at sample 30"):
         moving.closed_loop()
+
+
+# -- the limits on the figures -------------------------------------------------------------
+def _lines(ax, color: str) -> list[np.ndarray]:
+    return [np.asarray(ln.get_ydata(), dtype=float) for ln in ax.get_lines() if ln.get_color() == color]
+
+
+def test_the_figures_draw_a_constrained_designs_limits() -> None:
+    pytest.importorskip("matplotlib")
+    from previewctl import plots
+
+    N = 120
+    r = np.where(np.arange(N) * 0.2 >= 2.0, 1.0, 0.0)
+    lo = np.where(np.arange(N) < 80, -2.0, -0.5)  # a window that moves at sample 80
+    cons = pc.Constraints(SERVO, u={"u": (-0.5, 0.5)}, du={"u": (-0.2, 0.2)}, y={"theta_L": (lo, 1.05)},
+                          soft=("y",))
+    ctrl = pc.design_constrained_preview(SERVO, Q=20, R=1, horizon=7, constraints=cons)
+    res = pc.simulate(SERVO, ctrl, r)
+    clipped = pc.simulate(SERVO, pc.design_preview(SERVO, Q=20, R=1, horizon=7), r, u_min=-0.5, u_max=0.5)
+    fig = plots.plot_overview({"constrained": res, "clipped": clipped}, limits=ctrl,
+                              fig=plots.new_figure(figsize=(8.0, 8.0), managed=False))
+    ay, ae, au = fig.axes[:3]
+    # the output's soft window: the moving lower bound as a step line at the run's samples, and the upper
+    soft = _lines(ay, "darkred")
+    assert len(soft) == 2 and np.array_equal(soft[0], lo) and np.array_equal(soft[1], np.full(N, 1.05))
+    assert [ln.get_label() for ln in ay.get_lines() if ln.get_color() == "darkred"][0] == "soft limit"
+    assert {ln.get_drawstyle() for ln in ay.get_lines() if ln.get_color() == "darkred"} == {"steps-post"}
+    assert not _lines(ae, "darkred")  # no limit on the error panel
+    hard = _lines(au, "darkred")
+    assert len(hard) == 2 and np.array_equal(hard[0], np.full(N, -0.5)) and np.array_equal(hard[1], np.full(N, 0.5))
+    # the rate band around the constrained run's own input u(k-1)
+    band = _lines(au, "0.2")
+    np.testing.assert_allclose(band[0], res.u[:-1, 0] - 0.2, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(band[1], res.u[:-1, 0] + 0.2, rtol=0, atol=1e-15)
+    assert np.all(np.diff(res.u[:, 0]) >= -0.2 - 1e-8) and np.all(np.abs(res.u) <= 0.5 + 1e-8)
+    legend = [t.get_text() for a in fig.axes for lg in [a.get_legend()] if lg for t in lg.get_texts()]
+    assert {"soft limit", "hard limit", "rate limit (from u(k-1))"} <= set(legend)
+    # the response figure draws the output's; a design of a kind without limits draws none
+    fig2 = plots.plot_response(res, limits=ctrl, fig=plots.new_figure(figsize=(6.0, 3.0), managed=False))
+    assert len(_lines(fig2.axes[0], "darkred")) == 2
+    fig3 = plots.plot_response(clipped, limits=pc.design_preview(SERVO, Q=20, R=1, horizon=7),
+                               fig=plots.new_figure(figsize=(6.0, 3.0), managed=False))
+    assert not _lines(fig3.axes[0], "darkred")
+    with pytest.raises(ValueError, match=r"limits: no run named 'other'; the runs are \['constrained'\]"):
+        plots.plot_response({"constrained": res}, limits={"other": ctrl})
+    with pytest.raises(TypeError, match=r"limits must be a design of a registered kind"):
+        plots.plot_response(res, limits=object())
+
+
+def test_a_state_limit_is_drawn_on_its_state_panel() -> None:
+    pytest.importorskip("matplotlib")
+    from previewctl import plots
+
+    name = SERVO.state_labels[1]
+    cons = pc.Constraints(SERVO, u={"u": (-1.0, 1.0)}, x={"speed": (name, -0.3, 0.3)})
+    ctrl = pc.design_constrained_preview(SERVO, Q=20, R=1, horizon=7, constraints=cons)
+    res = pc.simulate(SERVO, ctrl, np.ones(60))
+    fig = plots.plot_states(res, limits=ctrl, fig=plots.new_figure(figsize=(6.0, 8.0), managed=False))
+    drawn = [i for i, a in enumerate(fig.axes) if _lines(a, "darkred")]
+    assert drawn == [1]
+    assert [float(v[0]) for v in _lines(fig.axes[1], "darkred")] == [-0.3, 0.3]
+    assert np.all(np.abs(res.x[1:, 1]) <= 0.3 + 1e-8)  # held on the nominal plant
+
+
+def test_previewctl_simulate_draws_the_limits_of_a_constrained_config(tmp_path, monkeypatch) -> None:
+    pytest.importorskip("matplotlib")
+    from click.testing import CliRunner
+
+    from previewctl import plots
+    from previewctl.cli import cli
+
+    cfg = tmp_path / "servo_lim.toml"
+    cfg.write_text('[system]\nmodel = "servo"\n\n[design]\nkind = "constrained"\nQ = 20\nR = 1\nhorizon = 7\n\n'
+                   '[design.options]\nconstraints = { u = { u = [-0.5, 0.5] }, y = { theta_L = [-0.2, 1.1] } }\n\n'
+                   '[reference]\nkind = "step"\nvalue = 1.0\ntime = 2.0\n\n[simulation]\nduration = 20.0\n')
+    made = {}
+    original = plots.plot_overview
+
+    def keep(*args, **kw):
+        made["overview"] = fig = original(*args, **kw)
+        return fig
+
+    monkeypatch.setattr(plots, "plot_overview", keep)
+    out = CliRunner().invoke(cli, ["simulate", str(cfg), "--out", str(tmp_path / "out")])
+    assert out.exit_code == 0, out.output
+    ay, _, au = made["overview"].axes[:3]
+    assert [float(v[0]) for v in _lines(ay, "darkred")] == [-0.2, 1.1]
+    assert [float(v[0]) for v in _lines(au, "darkred")] == [-0.5, 0.5]
+    assert (tmp_path / "out" / "overview.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

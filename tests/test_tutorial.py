@@ -26,6 +26,7 @@ def test_tutorial_runs(tmp_path: Path) -> None:
         os.chdir(cwd)
     assert (tmp_path / "motor_loop_bode.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert (tmp_path / "motor_step.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert (tmp_path / "servo_limits.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     # the figure is labelled with the names and units the tutorial gave the plant
     assert [a.get_ylabel() for a in namespace["fig"].axes] == [  # type: ignore[attr-defined]
         "theta [rad]", "error y - r: theta [rad]", "v [V]"]

@@ -82,6 +82,14 @@ _REF_STYLE: dict[str, Any] = {"color": "k", "linestyle": "--", "linewidth": 1.2,
 # designs: one colour and one line style each, so overlapping responses stay visible
 _STYLES = ("-", "-.", (0, (1, 1.2)), (0, (6, 1.5, 1, 1.5, 1, 1.5)))
 _TIME = "time [s]"
+# the limits of a constrained design (Kind.limits): hard dashed, soft dotted (dark red), the rate band
+# dash-dotted (dark grey)
+_LIMIT_STYLE: dict[str, dict[str, Any]] = {
+    "hard limit": {"color": "darkred", "linestyle": (0, (5, 2)), "linewidth": 1.2},
+    "soft limit": {"color": "darkred", "linestyle": (0, (1, 1.5)), "linewidth": 1.3},
+    "rate limit (from u(k-1))": {"color": "0.2", "linestyle": (0, (4, 1.5, 1, 1.5)), "linewidth": 0.8},
+}
+_LIMIT_LABELS = frozenset({"saturation limit", *_LIMIT_STYLE})
 
 
 # -- plumbing ----------------------------------------------------------------------
@@ -343,6 +351,61 @@ def _with_note(label: str, name: str, same: dict[str, str]) -> str:
     return f"{label} (identical to {same[name]})" if name in same else label
 
 
+def _limit_series(limits: Any, runs: dict[str, SimulationResult]) -> dict[str, tuple[Any, ...]]:
+    """Run name -> the limits of its design over the run (``Kind.limits``): ``limits`` is a design (of
+    the first run) or a mapping run label -> design; a design whose kind declares no limits gives none."""
+    if limits is None:
+        return {}
+    from .kinds import kind_of
+
+    given = limits if isinstance(limits, Mapping) else {next(iter(runs)): limits}
+    out: dict[str, tuple[Any, ...]] = {}
+    for name, design in given.items():
+        if str(name) not in runs:
+            raise ValueError(f"limits: no run named {name!r}; the runs are {list(runs)}")
+        kind = kind_of(design)
+        if kind is None:
+            raise TypeError(f"limits must be a design of a registered kind (or a mapping run label -> design), "
+                            f"got {type(design).__name__}")
+        if kind.limits is not None:
+            out[str(name)] = tuple(kind.limits(design, runs[str(name)].steps))
+    return out
+
+
+def _finite(a: Any) -> FloatArray:
+    v = np.array(a, dtype=float)
+    v[~np.isfinite(v)] = np.nan
+    return v
+
+
+def _draw_limits(ax: Axes, runs: dict[str, SimulationResult], bounds: dict[str, tuple[Any, ...]], key: str,
+                 ch: int) -> None:
+    """The limits on quantity ``key`` (``u``, ``y``, ``x``), channel ``ch``, as step lines over the samples;
+    a rate limit on the input panel as the band ``u(k-1) + [lower, upper]`` around its run's input."""
+    drawn: list[tuple[str, FloatArray]] = []
+    for name, series in bounds.items():
+        res = runs[name]
+        for lim in series:
+            if lim.channel != ch or lim.quantity not in (key, "du" if key == "u" else key):
+                continue
+            if lim.quantity == "du":
+                label = "rate limit (from u(k-1))"
+                prev = res.u[:-1, ch]
+                pairs = [(res.t[1:], prev + np.asarray(lim.lower)[1:]), (res.t[1:], prev + np.asarray(lim.upper)[1:])]
+            else:
+                label = "soft limit" if lim.soft else "hard limit"
+                pairs = [(res.t, np.asarray(lim.lower)), (res.t, np.asarray(lim.upper))]
+            for t, v in pairs:
+                v = _finite(v)
+                if not np.isfinite(v).any() or any(lbl == label and a.shape == v.shape
+                                                   and np.allclose(a, v, equal_nan=True) for lbl, a in drawn):
+                    continue
+                shown = any(lbl == label for lbl, _ in drawn)
+                ax.plot(t, v, drawstyle="steps-post", zorder=1.5, label=None if shown else label,
+                        **_LIMIT_STYLE[label])
+                drawn.append((label, v))
+
+
 # -- the panels --------------------------------------------------------------------
 def _draw_output(ax: Axes, runs: dict[str, SimulationResult], ch: int, key: str, reference: bool) -> None:
     styles = _styles(runs)
@@ -400,27 +463,31 @@ def _panels(
     path: str | Path | None,
     ax: Any = None,
     fig: Any = None,
-    limits: tuple[Any, Any] = (None, None),
+    saturation: tuple[Any, Any] = (None, None),
+    bounds: dict[str, tuple[Any, ...]] | None = None,
 ) -> Figure:
     fig, axes = _new_figure(len(spec), ax=ax, fig=fig, path=path)
     for a, (key, ch, ylabel) in zip(axes, spec, strict=True):
         if key == "u":
-            _draw_control(a, runs, ch, limits)
+            _draw_control(a, runs, ch, saturation)
         else:
             _draw_output(a, runs, ch, key, reference)
         _keep_readable(a, runs, key, ch, reference)
+        if bounds and key in ("u", "y", "x"):
+            _draw_limits(a, runs, bounds, key, ch)
         a.set_ylabel(ylabel)
-    # the runs keep their style in every panel: one legend for them, on the first; the first panel
-    # of another kind (the saturation limits) has its own
+    # the runs keep their style in every panel: one legend for them, on the first; a later panel with
+    # limits not in an earlier legend (the saturation limits, a constrained design's) has its own
     _legend(axes[0])
-    kinds = [key for key, _, _ in spec]
-    if "u" in kinds and kinds[0] != "u" and any(v is not None for v in limits):
-        a = axes[kinds.index("u")]
+    shown = set(axes[0].get_legend_handles_labels()[1])
+    for a in axes[1:]:
         handles, labels = a.get_legend_handles_labels()
-        keep = [(h, lbl) for h, lbl in zip(handles, labels, strict=True) if lbl == "saturation limit"]
+        keep = [(h, lbl) for h, lbl in zip(handles, labels, strict=True)
+                if lbl in _LIMIT_LABELS and lbl not in shown]
         if keep:
             a.legend(*zip(*keep, strict=True), loc="upper left", bbox_to_anchor=(1.01, 1.0),
                      borderaxespad=0.0, fontsize="small", frameon=False)
+            shown |= {lbl for _, lbl in keep}
     axes[0].set_xlim(*_time_span(runs))
     return _finish(fig, title, path, on=axes[0] if ax is not None else None)
 
@@ -436,6 +503,7 @@ def plot_response(
     channels: Sequence[int] | None = None,
     output_labels: Labels = None,
     reference: bool = True,
+    limits: Any = None,
     title: str | None = None,
     path: str | Path | None = None,
     ax: Any = None,
@@ -457,6 +525,15 @@ def plot_response(
     reference : bool
         Draw the reference (dashed black; a run whose reference differs from
         the first run's gets its own dashed line in its colour).
+    limits : design or dict of str to design, optional
+        Draw the limits of a design whose kind declares them (``Kind.limits``:
+        a constrained preview controller's input, rate, output and state
+        limits): a design is the first run's, a dict gives each run label its
+        design. Output limits are drawn on the output panels, input limits
+        on the input panels, as step lines over the samples (a window that
+        moves is drawn moving; hard dashed, soft dotted, dark red); a rate
+        limit as the band ``u(k-1) + [lower, upper]`` around its run's input
+        (dash-dotted, dark grey). A design of a kind without limits draws none.
     title : str, optional
     path : str or Path, optional
         Save the figure there as PNG.
@@ -476,10 +553,11 @@ def plot_response(
     Raises
     ------
     ValueError
-        Channel indices or labels that do not fit the runs, or ``ax`` with
-        the wrong number of axes.
+        Channel indices or labels that do not fit the runs, ``ax`` with
+        the wrong number of axes, ``limits`` naming a run that is not there.
     TypeError
-        ``results`` is not a result or a dict of them.
+        ``results`` is not a result or a dict of them; ``limits`` is not a
+        design of a registered kind.
 
     Examples
     --------
@@ -499,7 +577,8 @@ def plot_response(
     p = next(iter(runs.values())).y.shape[1]
     output_labels = _run_labels(runs, "y", output_labels)
     spec = [("y", c, _label(output_labels, "y", c, p, "output")) for c in chans]
-    return _panels(runs, spec, reference=reference, title=title, path=path, ax=ax, fig=fig)
+    return _panels(runs, spec, reference=reference, title=title, path=path, ax=ax, fig=fig,
+                   bounds=_limit_series(limits, runs))
 
 
 def plot_states(
@@ -507,6 +586,7 @@ def plot_states(
     *,
     channels: Sequence[int] | None = None,
     state_labels: Labels = None,
+    limits: Any = None,
     title: str | None = None,
     path: str | Path | None = None,
     ax: Any = None,
@@ -521,8 +601,8 @@ def plot_states(
         State indices to draw (all by default).
     state_labels : sequence of str, optional
         One label per state of the runs (default: the model's state names with their units).
-    title, path, ax, fig
-        As in :func:`plot_response`.
+    limits, title, path, ax, fig
+        As in :func:`plot_response` (a state limit is drawn when its row selects one state).
 
     Returns
     -------
@@ -544,7 +624,8 @@ def plot_states(
     n = next(iter(runs.values())).x.shape[1]
     state_labels = _run_labels(runs, "x", state_labels)
     spec = [("x", c, _label(state_labels, "x", c, n, "state")) for c in chans]
-    return _panels(runs, spec, reference=False, title=title, path=path, ax=ax, fig=fig)
+    return _panels(runs, spec, reference=False, title=title, path=path, ax=ax, fig=fig,
+                   bounds=_limit_series(limits, runs))
 
 
 def plot_control(
@@ -554,6 +635,7 @@ def plot_control(
     input_labels: Labels = None,
     u_min: Any = None,
     u_max: Any = None,
+    limits: Any = None,
     title: str | None = None,
     path: str | Path | None = None,
     ax: Any = None,
@@ -563,7 +645,7 @@ def plot_control(
 
     Parameters
     ----------
-    results, channels, title, path, ax, fig
+    results, channels, limits, title, path, ax, fig
         As in :func:`plot_response`.
     input_labels : sequence of str, optional
         Each input with its unit (default: the first run's input names and
@@ -598,7 +680,7 @@ def plot_control(
     input_labels = _run_labels(runs, "u", input_labels)
     spec = [("u", c, _label(input_labels, "u", c, m, "input")) for c in chans]
     return _panels(runs, spec, reference=False, title=title, path=path, ax=ax, fig=fig,
-                   limits=(u_min, u_max))
+                   saturation=(u_min, u_max), bounds=_limit_series(limits, runs))
 
 
 def plot_error(
@@ -658,6 +740,7 @@ def plot_overview(
     input_labels: Labels = None,
     u_min: Any = None,
     u_max: Any = None,
+    limits: Any = None,
     title: str | None = None,
     path: str | Path | None = None,
     ax: Any = None,
@@ -667,7 +750,7 @@ def plot_overview(
 
     Parameters
     ----------
-    results, output_labels, title, path
+    results, output_labels, limits, title, path
         As in :func:`plot_response`.
     input_labels, u_min, u_max
         As in :func:`plot_control`.
@@ -698,7 +781,7 @@ def plot_overview(
     spec += [("e", c, _error_label(output_labels, c, len(p))) for c in p]
     spec += [("u", c, _label(input_labels, "u", c, first.u.shape[1], "input")) for c in m]
     return _panels(runs, spec, reference=True, title=title, path=path, ax=ax, fig=fig,
-                   limits=(u_min, u_max))
+                   saturation=(u_min, u_max), bounds=_limit_series(limits, runs))
 
 
 # -- adaptive runs -------------------------------------------------------------------
