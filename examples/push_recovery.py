@@ -3,7 +3,7 @@
 The cart-table walk of ``docs/walking.md`` (``straight_walk(4)``, ``zc = 0.8`` m, 10 ms, 1.6 s of
 preview, Q = 1, R = 1e-6, from rest), a lateral CoM velocity impulse of 0.1 m/s mid-walk. The
 unconstrained preview law's ZMP leaves the support polygon; the constrained one
-(``previewctl.walking.constrained.generate_constrained_walk``, the ZMP inside the footprint's
+(``previewctl.walking.generate_constrained_walk``, the ZMP inside the footprint's
 extent around the reference) stays inside at every sample. Writes
 ``docs/figures/push-recovery.png`` (or ``--out PATH``) and prints the margins. Run from the
 repository root (about 10 s)::
@@ -21,7 +21,7 @@ from matplotlib.figure import Figure
 
 from previewctl import walking
 from previewctl._atomic import savefig
-from previewctl.walking.constrained import generate_constrained_walk
+from previewctl.walking import generate_constrained_walk
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -22,7 +22,7 @@ section 7); past that the ZMP limits give way (flagged) or the step raises, as t
 Examples
 --------
 >>> from previewctl import walking
->>> from previewctl.walking.constrained import generate_constrained_walk
+>>> from previewctl.walking import generate_constrained_walk
 >>> kw = dict(zc=0.8, dt=0.01, preview=0.8, push=(1.5, (0.0, 0.1)))
 >>> held = generate_constrained_walk(walking.straight_walk(3), **kw)
 >>> free = generate_constrained_walk(walking.straight_walk(3), **kw, constrained=False)
@@ -132,8 +132,7 @@ def generate_constrained_walk(
     Examples
     --------
     >>> from previewctl import walking
-    >>> from previewctl.walking.constrained import generate_constrained_walk
-    >>> w = generate_constrained_walk(walking.straight_walk(2), zc=0.8, dt=0.02, preview=0.6)
+    >>> w = walking.generate_constrained_walk(walking.straight_walk(2), zc=0.8, dt=0.02, preview=0.6)
     >>> w.half_width.tolist(), bool(w.min_margin >= -1e-9)
     ([0.12, 0.07], True)
     """
