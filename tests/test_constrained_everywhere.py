@@ -239,3 +239,27 @@ def test_previewctl_simulate_draws_the_limits_of_a_constrained_config(tmp_path, 
     assert [float(v[0]) for v in _lines(ay, "darkred")] == [-0.2, 1.1]
     assert [float(v[0]) for v in _lines(au, "darkred")] == [-0.5, 0.5]
     assert (tmp_path / "out" / "overview.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+# -- with an estimator: the hard input and rate limits hold whatever the estimate ------------
+@pytest.mark.parametrize("plant", ["servo", "helicopter"])
+def test_an_estimator_given_to_the_design_is_with_estimator_and_keeps_hard_input_limits(plant: str) -> None:
+    sysm = SERVO if plant == "servo" else pc.models.helicopter()
+    u0 = sysm.input_labels[0]
+    cons = pc.Constraints(sysm, u={u0: (-0.4, 0.4)}, du={u0: (-0.1, 0.1)})
+    est = pc.design_kalman(sysm, W=1e-3, V=1e-4)
+    of = pc.design_constrained_preview(sysm, Q=20, R=1, horizon=5, constraints=cons, estimator=est)
+    ref = pc.estimator.with_estimator(
+        pc.design_constrained_preview(sysm, Q=20, R=1, horizon=5, constraints=cons), est)
+    assert kinds.kind_of(of).name == "output_feedback"
+    N = 120
+    r = np.zeros((N, sysm.p))
+    r[10:, 0] = 1.0
+    noise = pc.NoiseSpec(std=0.02, seed=7)  # measurement noise the filter reads
+    a = pc.simulate(sysm, of, r, noise=noise)
+    b = pc.simulate(sysm, ref, r, noise=noise)
+    np.testing.assert_array_equal(a.u, b.u)
+    assert np.max(np.abs(a.u[:, 0])) <= 0.4 + 1e-8
+    assert np.max(np.abs(np.diff(a.u[:, 0]))) <= 0.1 + 1e-8
+    assert np.max(np.abs(a.u[:, 0])) >= 0.4 - 1e-8  # the limit binds
+    assert "x_hat" in a.extra and a.extra["status"].max() == 0

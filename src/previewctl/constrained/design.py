@@ -32,7 +32,8 @@ def design_constrained_preview(
     on_infeasible: OnInfeasible = "soften",
     tol: float = 1e-9,
     backend: Backend = "auto",
-) -> ConstrainedPreviewController:
+    estimator: Any = None,
+) -> Any:
     """Design a constrained LQ preview controller (receding horizon, exact preview cost).
 
     At every sample the controller minimizes the preview cost of
@@ -73,10 +74,19 @@ def design_constrained_preview(
     backend : {"auto", "numba", "numpy"}
         The solver's route: compiled (numba, when installed, for ``"auto"``) or
         the interpreted reference; both give the same result (tested).
+    estimator : KalmanEstimator, optional
+        Read the state through this Kalman filter (:func:`~previewctl.design_kalman`
+        on ``system``), as :func:`~previewctl.design_preview` does: the controller
+        then reads the measured ``y`` only and solves its problem from the
+        estimate (certainty equivalence). The input and rate limits hold at every
+        sample whatever the estimate; output and state limits hold on the
+        estimate's prediction, not on the true plant.
 
     Returns
     -------
     ConstrainedPreviewController
+        Or, with ``estimator``, an
+        :class:`~previewctl.estimator.OutputFeedbackController` around it.
 
     Raises
     ------
@@ -128,7 +138,7 @@ def design_constrained_preview(
         if isinstance(max_iter, bool) or not isinstance(max_iter, int) or max_iter < 1:
             raise ConstraintError(f"max_iter must be a positive integer, got {max_iter!r}")
         cap = max_iter
-    return ConstrainedPreviewController(
+    out = ConstrainedPreviewController(
         preview=ctrl,
         constraints=constraints,
         qp=qp,
@@ -137,3 +147,8 @@ def design_constrained_preview(
         tol=tol_f,
         backend=backend,
     )
+    if estimator is None:
+        return out
+    from ..estimator.feedback import with_estimator
+
+    return with_estimator(out, estimator)
