@@ -82,7 +82,7 @@ def test_a_campaign_of_a_constrained_design_records_its_violations_and_iteration
     text = pc.campaign.write_report(run.store, figures=False).read_text()
     section = text.split("## The kinds' own columns")[1]
     worst = max(rows["violation_hard"][i] for i in mine)
-    assert f"| limited | violation_hard |" in section and f"{worst:.4g}" in section
+    assert "| limited | violation_hard |" in section and f"{worst:.4g}" in section
     assert "| free |" not in section
 
 
@@ -175,7 +175,7 @@ def test_the_figures_draw_a_constrained_designs_limits() -> None:
     # the output's soft window: the moving lower bound as a step line at the run's samples, and the upper
     soft = _lines(ay, "darkred")
     assert len(soft) == 2 and np.array_equal(soft[0], lo) and np.array_equal(soft[1], np.full(N, 1.05))
-    assert [ln.get_label() for ln in ay.get_lines() if ln.get_color() == "darkred"][0] == "soft limit"
+    assert next(ln.get_label() for ln in ay.get_lines() if ln.get_color() == "darkred") == "soft limit"
     assert {ln.get_drawstyle() for ln in ay.get_lines() if ln.get_color() == "darkred"} == {"steps-post"}
     assert not _lines(ae, "darkred")  # no limit on the error panel
     hard = _lines(au, "darkred")

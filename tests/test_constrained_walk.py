@@ -10,8 +10,7 @@ import numpy as np
 import pytest
 
 from previewctl import walking
-from previewctl.walking import Footstep, FootstepPlan, StepTiming
-from previewctl.walking import generate_constrained_walk
+from previewctl.walking import Footstep, FootstepPlan, StepTiming, generate_constrained_walk
 
 KW = {"zc": 0.8, "dt": 0.02, "preview": 1.2}
 

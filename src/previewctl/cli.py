@@ -225,7 +225,7 @@ def _figures(cfg: Config, des: UserDesign, runs: dict[str, SimulationResult], ou
     outputs, inputs = cfg.labels()
     limits = {} if cfg.simulation is None else {"u_min": cfg.simulation.u_min, "u_max": cfg.simulation.u_max}
     files = [out_dir / "response.png", out_dir / "overview.png"]
-    bounds = {name: des.controller for name in runs}  # the design's own limits, if its kind declares them
+    bounds = dict.fromkeys(runs, des.controller)  # the design's own limits, if its kind declares them
     plots.plot_response(runs, title=title, path=files[0], output_labels=outputs, limits=bounds)
     plots.plot_overview(runs, title=title, path=files[1], output_labels=outputs, input_labels=inputs,
                         limits=bounds, **limits)

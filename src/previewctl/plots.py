@@ -365,8 +365,8 @@ def _limit_series(limits: Any, runs: dict[str, SimulationResult]) -> dict[str, t
             raise ValueError(f"limits: no run named {name!r}; the runs are {list(runs)}")
         kind = kind_of(design)
         if kind is None:
-            raise TypeError(f"limits must be a design of a registered kind (or a mapping run label -> design), "
-                            f"got {type(design).__name__}")
+            raise TypeError("limits must be a design of a registered kind (or a mapping run label -> "
+                            f"design), got {type(design).__name__}")
         if kind.limits is not None:
             out[str(name)] = tuple(kind.limits(design, runs[str(name)].steps))
     return out
@@ -391,7 +391,7 @@ def _draw_limits(ax: Axes, runs: dict[str, SimulationResult], bounds: dict[str, 
             if lim.quantity == "du":
                 label = "rate limit (from u(k-1))"
                 prev = res.u[:-1, ch]
-                pairs = [(res.t[1:], prev + np.asarray(lim.lower)[1:]), (res.t[1:], prev + np.asarray(lim.upper)[1:])]
+                pairs = [(res.t[1:], prev + np.asarray(b)[1:]) for b in (lim.lower, lim.upper)]
             else:
                 label = "soft limit" if lim.soft else "hard limit"
                 pairs = [(res.t, np.asarray(lim.lower)), (res.t, np.asarray(lim.upper))]

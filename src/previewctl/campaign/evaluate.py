@@ -355,6 +355,6 @@ def run_cases(plan: Plan, case_ids: FloatArray, params: FloatArray) -> Any:
     for m in spec.metrics:
         cols[m] = gather([p[4][m].tolist() for p in parts])
     cols["error"] = gather([p[3].error for p in parts])
-    for c in kind_columns(spec.designs):
-        cols[c.name] = gather([p[3].extra[c.name].tolist() for p in parts])
+    for col in kind_columns(spec.designs):
+        cols[col.name] = gather([p[3].extra[col.name].tolist() for p in parts])
     return pa.Table.from_pydict(cols, schema=row_schema(plan))

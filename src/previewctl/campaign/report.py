@@ -100,8 +100,8 @@ def _kind_lines(table: Any, docs: dict[str, str]) -> list[str]:
             v = v[np.isfinite(v)]
             if v.size:
                 q50, q95 = np.quantile(v, (0.5, 0.95))
-                lines.append(f"| {lab} | {c} | {_fmt(float(q50))} | {_fmt(float(q95))} | {_fmt(float(v.max()))} "
-                             f"| {v.size} | {docs.get(c, '')} |")
+                cells = " | ".join(_fmt(float(x)) for x in (q50, q95, v.max()))
+                lines.append(f"| {lab} | {c} | {cells} | {v.size} | {docs.get(c, '')} |")
     return lines
 
 

@@ -165,7 +165,7 @@ class ConstrainedPreviewController:
             )
 
     def to_control(self) -> Any:
-        """The controller's linear law, valid **only while no limit binds**, as a python-control ``StateSpace``.
+        """The controller's linear law as a python-control ``StateSpace``, valid only while no limit binds.
 
         With no limit active the minimizer of the constrained problem is the unconstrained preview
         law (``docs/constrained.md`` eq (2): zero deviations ``mu``), so the controller *is*
