@@ -87,15 +87,13 @@ def test_a_campaign_of_a_constrained_design_records_its_violations_and_iteration
 
 
 def test_a_kind_column_may_not_take_a_metrics_name() -> None:
-    from previewctl.campaign.metrics import kind_columns
-
     col = kinds.Column("iae", "a clash", lambda d, r: 0.0)
-    k = kinds.register(kinds.Kind("clash_probe", lambda s, **kw: None, bundle=(), columns=(col,)))
-    try:
-        class D:
-            kind = "clash_probe"
+    k = kinds.register(kinds.Kind("clash_probe", lambda s: None, bundle=(), columns=(col,)))
+    raw = _campaign()
+    raw["design"] = [{"name": "probe", "kind": "clash_probe"}]
+    try:  # refused when the campaign is read, before anything runs
         with pytest.raises(pc.ConfigError, match=r"kind 'clash_probe' declares a column 'iae', the name of a metric"):
-            kind_columns([D()])
+            pc.campaign.parse_campaign(raw)
     finally:
         kinds.unregister(k.name)
     with pytest.raises(ValueError, match=r"Column.name must be an identifier"):

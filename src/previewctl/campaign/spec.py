@@ -54,7 +54,7 @@ from ..errors import ConfigError
 from ..models.helicopter import HelicopterParameters
 from ..options import Variant
 from .distributions import Distribution, Sampling, parse_distribution
-from .metrics import METRICS
+from .metrics import METRICS, kind_columns
 
 __all__ = [
     "CampaignSpec",
@@ -531,6 +531,7 @@ def _designs(raw: Any) -> tuple[DesignSpec, ...]:
     dup = sorted({x for x in labels if labels.count(x) > 1})
     if dup:
         raise ConfigError(f"design: the names must differ, {dup[0]!r} is given twice (give each a name)")
+    kind_columns(out)  # the kinds' own columns: checked here, before anything runs
     return tuple(out)
 
 
