@@ -261,3 +261,15 @@ def test_an_estimator_given_to_the_design_is_with_estimator_and_keeps_hard_input
     assert np.max(np.abs(np.diff(a.u[:, 0]))) <= 0.1 + 1e-8
     assert np.max(np.abs(a.u[:, 0])) >= 0.4 - 1e-8  # the limit binds
     assert "x_hat" in a.extra and a.extra["status"].max() == 0
+
+
+def test_the_limits_of_a_constrained_law_read_through_a_filter_are_drawn() -> None:
+    pytest.importorskip("matplotlib")
+    from previewctl import plots
+
+    cons = pc.Constraints(SERVO, u={"u": (-0.5, 0.5)})
+    of = pc.design_constrained_preview(SERVO, Q=20, R=1, horizon=7, constraints=cons,
+                                       estimator=pc.design_kalman(SERVO, W=1e-4, V=1e-4))
+    res = pc.simulate(SERVO, of, np.r_[np.zeros(10), np.ones(50)])
+    fig = plots.plot_control(res, limits=of, fig=plots.new_figure(figsize=(6.0, 3.0), managed=False))
+    assert [float(v[0]) for v in _lines(fig.axes[0], "darkred")] == [-0.5, 0.5]

@@ -85,6 +85,12 @@ def _inner(ctrl: OutputFeedbackController) -> Kind:
     return kind
 
 
+def _limits(ctrl: OutputFeedbackController, steps: int) -> Any:
+    """The inner design's limits (its kind's ``limits`` hook), drawn on the figures as its own."""
+    hook = _inner(ctrl).limits
+    return () if hook is None else hook(ctrl.controller, steps)
+
+
 def _preview(ctrl: OutputFeedbackController) -> Any:
     hook = _inner(ctrl).preview
     return None if hook is None else hook(ctrl.controller)
@@ -124,6 +130,7 @@ KIND = Kind(
     preview_gains=lambda ctrl, K: _inner(ctrl).preview_gains(ctrl.controller, K),  # type: ignore[misc]
     describe=_describe,
     to_dict=_to_dict,
+    limits=_limits,
     reads_state=False,
     wraps=True,
     doc="a state-feedback design read through a Kalman filter (certainty equivalence)",
