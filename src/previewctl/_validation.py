@@ -118,7 +118,7 @@ def weight_matrix(name: str, value: Any, size: int, *, definite: bool) -> FloatA
     else:
         if not np.allclose(mat, mat.T, rtol=0.0, atol=1e-12 * scale):
             raise ShapeError(f"{name} must be symmetric")
-        mat = 0.5 * (mat + mat.T)
+        mat = 0.5 * mat + 0.5 * mat.T  # not 0.5 * (mat + mat.T): that overflows past 9e307
         eig_min = float(np.linalg.eigvalsh(mat).min()) if size else 0.0
     if definite and eig_min <= 1e-14 * scale:
         raise ShapeError(f"{name} must be positive definite (smallest eigenvalue {eig_min:.3g})")

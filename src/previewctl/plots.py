@@ -328,6 +328,17 @@ def _keep_readable(ax: Axes, runs: dict[str, SimulationResult], key: str, ch: in
     ax.set_ylim(lo - pad, hi + pad)
 
 
+#: the largest |value| an axis spans: past it the span (hi - lo) overflows matplotlib's tick arithmetic
+AXIS_MAX = 1e306
+
+
+def _within_range(ax: Axes) -> None:
+    """Clamp the y-axis to +-:data:`AXIS_MAX` (signals near the float limit are drawn, cut at the edge)."""
+    lo, hi = ax.get_ylim()
+    if max(abs(lo), abs(hi)) > AXIS_MAX:
+        ax.set_ylim(max(lo, -AXIS_MAX), min(hi, AXIS_MAX))
+
+
 def _identical(runs: dict[str, SimulationResult], key: str, ch: int) -> dict[str, str]:
     """Runs whose curve of channel ``ch`` equals an earlier run's (to rounding): name -> that run's label.
 
@@ -475,6 +486,7 @@ def _panels(
         _keep_readable(a, runs, key, ch, reference)
         if bounds and key in ("u", "y", "x"):
             _draw_limits(a, runs, bounds, key, ch)
+        _within_range(a)
         a.set_ylabel(ylabel)
     # the runs keep their style in every panel: one legend for them, on the first; a later panel with
     # limits not in an earlier legend (the saturation limits, a constrained design's) has its own

@@ -50,8 +50,12 @@ def steps_of(raw: Mapping[str, Any], dt: float, default: int | None) -> int:
         return steps
     if "duration" in raw:
         duration = number("simulation.duration", raw["duration"], positive=True)
-        steps = math.floor(duration / dt + 1e-9) + 1
+        # capped before the floor: a huge duration is a size error, not an OverflowError
+        steps = math.floor(min(duration / dt, 1e18) + 1e-9) + 1
         check_run(f"simulation.duration = {duration:g} s at dt = {dt:g} s", steps, n=1, m=1, p=1)
+        if steps < 2:
+            raise ConfigError(f"simulation.duration: {duration:g} s at dt = {dt:g} s gives {steps} sample; "
+                              f"a run needs at least 2 (duration >= dt = {dt:g} s)")
         return steps
     if default is None:
         raise ConfigError("simulation.duration: required (the length of the run in seconds), "

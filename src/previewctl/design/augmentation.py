@@ -148,6 +148,25 @@ class PreviewProblem:
         return AugmentedSystem(F, G, Lbar, H, self.Dz.copy(), np.zeros((nz, q)))
 
 
+#: the largest ratio of the state/output weights to the input weight a design accepts. The
+#: Riccati solution grows like that ratio and the checks square it; 1e100 keeps both far inside
+#: double precision (1e308) while no physical problem comes near it (a common factor of Q, R and
+#: Qx changes nothing and is divided out: only the ratio counts).
+WEIGHT_RATIO_MAX = 1e100
+
+
+def _check_weight_ratio(Q: FloatArray, R: FloatArray, Qx: FloatArray) -> None:
+    """Refuse weights whose ratio ``max(||Q||, ||Qx||) / ||R||`` is past :data:`WEIGHT_RATIO_MAX`."""
+    r = float(np.abs(R).max()) if R.size else 1.0
+    big = max(float(np.abs(Q).max()) if Q.size else 0.0, float(np.abs(Qx).max()) if Qx.size else 0.0)
+    if r > 0.0 and big / r > WEIGHT_RATIO_MAX:
+        name = "Q" if Q.size and float(np.abs(Q).max()) >= big else "Qx"
+        raise DesignError(
+            f"the largest entry of {name} ({big:.3g}) is more than {WEIGHT_RATIO_MAX:.0e} times R's "
+            f"({r:.3g}): that ratio overflows the design's arithmetic (the Riccati solution grows like "
+            "it); bring the weights closer (a common factor of Q, R and Qx changes nothing)")
+
+
 def build_problem(
     system: DiscreteSystem,
     *,
@@ -164,6 +183,7 @@ def build_problem(
     Qm = weight_matrix("Q", Q, p, definite=False)
     Rm = weight_matrix("R", R, m, definite=True)
     Qxm = np.zeros((n, n)) if Qx is None else weight_matrix("Qx", Qx, n, definite=False)
+    _check_weight_ratio(Qm, Rm, Qxm)
     if preview_disturbance and l == 0:
         raise DesignError("preview_disturbance=True needs a disturbance input: the system has no E")
     A, B, C, D, E = system.A, system.B, system.C, system.D, system.E

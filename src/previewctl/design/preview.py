@@ -64,7 +64,8 @@ def _normalized(prob: PreviewProblem) -> tuple[PreviewProblem, float]:
     r = float(np.max(np.abs(prob.R))) if prob.R.size else 1.0
     if not math.isfinite(r) or r <= 0.0:
         return prob, 1.0
-    k = round(math.log2(r) / 2.0)
+    # |k| <= 511: 2**(2k) stays a finite double (R = 1e308 has log2 near 1023.2)
+    k = max(-511, min(511, round(math.log2(r) / 2.0)))
     if k == 0:
         return prob, 1.0
     c, unit = math.ldexp(1.0, 2 * k), math.ldexp(1.0, k)
@@ -103,9 +104,7 @@ def _solve_scaled(prob: PreviewProblem, gamma: float | None, method: Method) -> 
                      augmented_design_bytes(prob.N0 + prob.L * prob.q),
                      advice="use method='structured' (the default), whose memory grows only linearly in h")
         return augmented_design(prob, gamma)
-    check_memory(f"design_preview(horizon={h})",
-                 structured_design_bytes(prob.L - 1, N0=prob.N0, q=prob.q, m=prob.m),
-                 advice="use a shorter preview horizon")
+    _check_structured_memory(prob)
     try:
         return structured_lq(prob) if gamma is None else structured_hinf(prob, gamma)
     except Infeasible as exc:
@@ -114,6 +113,13 @@ def _solve_scaled(prob: PreviewProblem, gamma: float | None, method: Method) -> 
         if exc.condition == "riccati" and prob.N0 + prob.L * prob.q <= FALLBACK_MAX_ORDER:
             return augmented_design(prob, gamma)
         raise
+
+
+def _check_structured_memory(prob: PreviewProblem) -> None:
+    """Refuse a structured solve whose levels would not fit the memory limit (before allocating)."""
+    check_memory(f"design_preview(horizon={prob.horizon})",
+                 structured_design_bytes(prob.L - 1, N0=prob.N0, q=prob.q, m=prob.m),
+                 advice="use a shorter preview horizon")
 
 
 def _feasible(prob: PreviewProblem, gamma: float) -> bool:
@@ -272,9 +278,26 @@ def _checked_design(prob: PreviewProblem, g: float | None, method: Method) -> Pr
             sol = _solve(prob, g, method)
         except Infeasible as exc:
             if g is None:
-                raise DesignError(f"the LQ preview design does not exist: {exc.reason}") from None
+                raise DesignError(f"the LQ preview design does not exist: {exc.reason}"
+                                  f"{_ratio_hint(prob)}") from None
             raise _infeasible_gamma(prob, g, exc) from None
     return PreviewController.from_solution(prob, sol, gamma=g, method=method, assumptions=report)
+
+
+#: a weight ratio past the double-precision digits: a failed solve may be the arithmetic's, not the problem's
+RATIO_DIGITS = 1e15
+
+
+def _ratio_hint(prob: PreviewProblem) -> str:
+    """The hint a failed design adds when its weights are more than :data:`RATIO_DIGITS` apart."""
+    r = float(np.abs(prob.R).max()) if prob.R.size else 1.0
+    big = max(float(np.abs(prob.Q).max()) if prob.Q.size else 0.0,
+              float(np.abs(prob.Qx).max()) if prob.Qx.size else 0.0)
+    if r <= 0.0 or big / r <= RATIO_DIGITS:
+        return ""
+    return (f"; the weights are {big / r:.3g} apart (largest of Q, Qx over R), past the {RATIO_DIGITS:.0e} "
+            "that double precision resolves: the design may exist but cannot be computed; bring the weights "
+            "closer (a common factor of Q, R and Qx changes nothing)")
 
 
 # -- the fast redesign path (a self-tuning controller's re-estimates) ----------------------------
@@ -436,7 +459,7 @@ def _infeasible_gamma(prob: PreviewProblem, gamma: float, exc: Infeasible) -> In
             "or call pc.minimal_gamma(...) for more digits"
         )
     else:
-        hint = "no feasible gamma was found; check pc.check_assumptions(...)"
+        hint = "no feasible gamma was found; check pc.check_assumptions(...)" + _ratio_hint(prob)
     return InfeasibleGammaError(
         f"gamma = {gamma:g} is infeasible for this {where}: {exc.reason}; {hint}",
         gamma=gamma,
@@ -504,6 +527,7 @@ def minimal_gamma(
     if not 0.0 < rt < 1.0:
         raise ValueError(f"rtol must be in (0, 1), got {rtol!r}")
     prob = _problem(system, Q, R, horizon, form, Qx, preview_disturbance)
+    _check_structured_memory(prob)  # each bisection step is a structured H-infinity solve
     with small_blas(prob.N0):
         assumptions_of(prob).raise_if_failed()
         return _bisect_gamma(prob, rt)

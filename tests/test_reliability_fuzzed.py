@@ -1,0 +1,75 @@
+"""Faults found by a hostile-input sweep of the CLI's example configs (each leaf key set to a hostile
+value: signs, 0, +-1e308, 1e-320, NaN, inf, strings, lists, 2**63), each now a clear error or a
+correct result. The classes of docs/reliability.md: overflow, size, obscure."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import previewctl as pc
+from previewctl.config.signals import steps_of
+from previewctl.design.augmentation import WEIGHT_RATIO_MAX
+from previewctl.errors import ConfigError, DesignError, SizeLimitError
+
+SERVO = pc.models.servomechanism()
+
+
+@pytest.mark.parametrize(("kw", "name"), [({"Q": 1e308}, "Q"), ({"Q": 1.0, "Qx": [0, 0, 0, 1e308]}, "Qx"),
+                                          ({"Q": 1.0, "R": 1e-301}, "Q")])
+def test_overflow_weights_past_the_ratio_limit_are_refused_by_name(kw: dict, name: str) -> None:
+    kw = {"R": 1.0} | kw
+    with pytest.raises(DesignError, match=rf"largest entry of {name} .* more than 1e\+100 times R's"):
+        pc.design_preview(SERVO, horizon=5, **kw)
+
+
+def test_overflow_a_common_factor_is_not_a_ratio() -> None:
+    # Q and R both near the float limit: their ratio is 20, the design is the unit-scale one
+    # (the reference: the same design at Q = 20, R = 1; a common factor leaves the gains unchanged)
+    big = pc.design_preview(SERVO, Q=2e300, R=1e299, horizon=5)
+    unit = pc.design_preview(SERVO, Q=20, R=1, horizon=5)
+    np.testing.assert_allclose(big.K_core, unit.K_core, rtol=1e-9)
+    np.testing.assert_allclose(big.K_slots, unit.K_slots, rtol=1e-9)
+    assert WEIGHT_RATIO_MAX == 1e100
+
+
+def test_overflow_a_weight_matrix_near_the_float_limit_is_symmetrized_without_overflow() -> None:
+    from previewctl._validation import weight_matrix
+
+    with np.errstate(over="raise"):
+        W = weight_matrix("Q", [[1.5e308, 0.0], [0.0, 1.0]], 2, definite=False)
+    assert W[0, 0] == 1.5e308
+
+
+def test_overflow_a_design_failing_past_double_precision_says_so() -> None:
+    # the servo's LQ design at Q/R = 1e30 fails in the arithmetic: the message says the weights are
+    # too far apart for double precision, not only that the Riccati equation has no solution
+    with pytest.raises(DesignError, match=r"past the 1e\+15 that double precision resolves"):
+        pc.design_preview(SERVO, Q=1e30, R=1, horizon=5)
+
+
+def test_size_a_huge_duration_is_a_size_error_not_an_overflow() -> None:
+    with pytest.raises(SizeLimitError, match=r"simulation\.duration = 1e\+308 s"):
+        steps_of({"duration": 1e308}, 0.5, None)
+
+
+@pytest.mark.parametrize("duration", [1e-320, 0.05])
+def test_obscure_a_duration_shorter_than_one_sample_is_refused(duration: float) -> None:
+    with pytest.raises(ConfigError, match=r"simulation.duration: .* a run needs at least 2"):
+        steps_of({"duration": duration}, 0.1, None)
+
+
+def test_overflow_a_figure_of_signals_near_the_float_limit_is_drawn(tmp_path: Path) -> None:
+    # a disturbance of -1e308 drove the outputs to 1e306: matplotlib's tick arithmetic overflowed
+    # (OverflowError) on the axis span; the axis is clamped to +-1e306 and the figure written
+    from previewctl import plots
+
+    plant = pc.DiscreteSystem(A=[[0.9]], B=[[1.0]], C=[[1.0]], dt=0.1)
+    ctrl = pc.design_preview(plant, Q=1, R=1, horizon=3)
+    res = pc.simulate(plant, ctrl, np.zeros(20), x0=[1e307], start="positional")
+    assert np.isfinite(res.y).all() and np.abs(res.y).max() > 1e306
+    out = tmp_path / "huge.png"
+    plots.plot_response(res, path=out)
+    assert out.stat().st_size > 0
