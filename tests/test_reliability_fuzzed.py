@@ -55,7 +55,7 @@ def test_size_a_huge_duration_is_a_size_error_not_an_overflow() -> None:
         steps_of({"duration": 1e308}, 0.5, None)
 
 
-@pytest.mark.parametrize("duration", [1e-320, 0.05])
+@pytest.mark.parametrize("duration", [1e-300, 0.05])
 def test_obscure_a_duration_shorter_than_one_sample_is_refused(duration: float) -> None:
     with pytest.raises(ConfigError, match=r"simulation.duration: .* a run needs at least 2"):
         steps_of({"duration": duration}, 0.1, None)
@@ -73,3 +73,28 @@ def test_overflow_a_figure_of_signals_near_the_float_limit_is_drawn(tmp_path: Pa
     out = tmp_path / "huge.png"
     plots.plot_response(res, path=out)
     assert out.stat().st_size > 0
+
+
+def test_overflow_a_subnormal_sampling_time_is_refused() -> None:
+    # 1e-320 is a subnormal double: 1 / dt overflows (a walk's preview / dt was an OverflowError)
+    from previewctl.errors import ShapeError
+
+    with pytest.raises(ShapeError, match=r"dt must be at least 2\.225e-308 s"):
+        pc.DiscreteSystem(A=[[0.9]], B=[[1.0]], C=[[1.0]], dt=1e-320)
+    assert pc.DiscreteSystem(A=[[0.9]], B=[[1.0]], C=[[1.0]], dt=3e-308).dt == 3e-308
+
+
+@pytest.mark.parametrize(("table", "key"), [("robot", "zc"), ("controller", "dt")])
+def test_overflow_a_subnormal_walking_parameter_is_refused_by_name(table: str, key: str) -> None:
+    from previewctl.walking.config import parse_config
+
+    with pytest.raises(ValueError, match=rf"{key} must be at least 2\.225e-308"):
+        parse_config({table: {key: 1e-320}, "walk": {"n_steps": 4}})
+
+
+def test_overflow_a_subnormal_positive_config_number_is_refused() -> None:
+    from previewctl._checks import number
+
+    with pytest.raises(ConfigError, match=r"simulation\.duration: expected a positive number of at least"):
+        number("simulation.duration", 5e-324, positive=True)
+    assert number("simulation.duration", 1e-300, positive=True) == 1e-300

@@ -11,6 +11,7 @@ The error is a :class:`~previewctl.errors.ConfigError`.
 from __future__ import annotations
 
 import math
+import sys
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -71,6 +72,10 @@ def number(key: str, value: Any, *, minimum: float | None = None, positive: bool
         or (minimum is not None and not value >= minimum)
     ):
         raise expected(key, what, value)
+    if positive and value < sys.float_info.min:
+        # a subnormal: no arithmetic on it keeps its digits (its reciprocal overflows)
+        raise ConfigError(f"{key}: expected {what} of at least {sys.float_info.min:.4g} (the smallest "
+                          f"normal double), got {show(value)}")
     return float(value)
 
 

@@ -11,6 +11,7 @@ signal ``d`` in R^l (Takaba 2003; the paper's eq (1)).
 from __future__ import annotations
 
 import re
+import sys
 from collections.abc import Callable, Hashable, Mapping, Sequence
 from dataclasses import dataclass
 from types import MappingProxyType
@@ -153,6 +154,9 @@ def _check_dt(dt: Any) -> float:
         raise ShapeError(f"dt must be a positive sampling time in seconds, got {dt!r}") from exc
     if not np.isfinite(value) or value <= 0.0:
         raise ShapeError(f"dt must be a positive finite sampling time in seconds, got {dt!r}")
+    if value < sys.float_info.min:  # a subnormal: 1 / dt overflows
+        raise ShapeError(f"dt must be at least {sys.float_info.min:.4g} s (the smallest normal double), "
+                         f"got {dt!r}")
     return value
 
 

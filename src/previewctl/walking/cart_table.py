@@ -29,6 +29,7 @@ design) serves both.
 from __future__ import annotations
 
 import math
+import sys
 from typing import Any
 
 import numpy as np
@@ -56,6 +57,9 @@ def _positive(name: str, value: Any, unit: str) -> float:
         raise ValueError(f"{name} must be a positive number ({unit}), got {value!r}") from None
     if isinstance(value, bool) or not math.isfinite(v) or v <= 0.0:
         raise ValueError(f"{name} must be a positive finite number ({unit}), got {value!r}")
+    if v < sys.float_info.min:  # a subnormal: its reciprocal overflows
+        raise ValueError(f"{name} must be at least {sys.float_info.min:.4g} ({unit}; the smallest normal "
+                         f"double), got {value!r}")
     return v
 
 

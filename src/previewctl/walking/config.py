@@ -44,6 +44,7 @@ Unknown tables and keys are rejected with a message that names them.
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -123,6 +124,9 @@ def _table(name: str, raw: Any, schema: dict[str, Any]) -> dict[str, Any]:
 def _positive(where: str, value: float) -> float:
     if value <= 0.0:
         raise ConfigError(f"{where} must be positive, got {value!r}")
+    if value < sys.float_info.min:  # a subnormal: its reciprocal overflows
+        raise ConfigError(f"{where} must be at least {sys.float_info.min:.4g} (the smallest normal double), "
+                          f"got {value!r}")
     return value
 
 

@@ -89,7 +89,10 @@ def preview_horizon(preview: Any, dt: float) -> int:
         raise ValueError(f"preview must be a non-negative duration in s, got {preview!r}") from None
     if not math.isfinite(p) or p < 0.0:
         raise ValueError(f"preview must be a non-negative duration in s, got {preview!r}")
-    return round(p / dt)
+    steps = p / dt
+    if not math.isfinite(steps):
+        raise ValueError(f"preview / dt must be a finite number of samples, got {p:g} s / {dt:g} s")
+    return round(steps)
 
 
 def _as_plan(footsteps: Any) -> FootstepPlan:
