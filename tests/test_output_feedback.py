@@ -58,10 +58,16 @@ def _square(steps: int, p: int, period: int) -> np.ndarray:
 
 # -- stability: the separation principle, and the loop the runtime really runs ----------------------
 @pytest.mark.parametrize("name", sorted(PLANTS))
-@pytest.mark.parametrize(("form", "est_form"), [("integral", "current"), ("plain", "current"),
-                                                 ("integral", "predictor")])
-def test_nominal_loop_radius_is_the_larger_of_the_law_and_the_filter(name: str, form: str, est_form: str) -> None:
+@pytest.mark.parametrize(("form", "est_form", "integrate"), [
+    ("integral", "current", "measurement"), ("plain", "current", "measurement"),
+    ("integral", "predictor", "measurement"), ("integral", "current", "estimate"),
+    ("integral", "predictor", "estimate"),
+])
+def test_nominal_loop_radius_is_the_larger_of_the_law_and_the_filter(name: str, form: str, est_form: str,
+                                                                     integrate: str) -> None:
+    # with the error sum of C x_hat too: s(k) = s(k-1) + C x(k) - C (x - x_hat), the error autonomous
     plant, sf, of, est = _designs(name, form=form, est_form=est_form)
+    of = with_estimator(sf, est, integrate=integrate)
     F = loop_matrix(of, plant)
     assert F is not None
     expected = np.concatenate([np.linalg.eigvals(_state_feedback_loop(sf, plant)), est.poles])
@@ -85,19 +91,22 @@ def _state_feedback_loop(sf: Any, plant: Any) -> np.ndarray:
     return np.vstack([top, bottom[:, :n + p]])
 
 
-@pytest.mark.parametrize(("name", "disturbance", "form"), [
-    ("servo", None, "integral"), ("servo", "input", "integral"), ("nonminimum-phase", "output", "plain"),
-    ("nonminimum-phase", "output", "integral"),  # the shift of y and r cancels in the error sum
+@pytest.mark.parametrize(("name", "disturbance", "form", "integrate"), [
+    ("servo", None, "integral", "auto"), ("servo", "input", "integral", "auto"),
+    ("nonminimum-phase", "output", "plain", "auto"),
+    ("nonminimum-phase", "output", "integral", "measurement"),  # the shift of y and r cancels in the sum
+    ("nonminimum-phase", "output", "integral", "estimate"),
+    ("servo", None, "integral", "estimate"),
 ])
 def test_the_loop_matrix_is_the_runtimes_loop_on_a_mismatched_plant(name: str, disturbance: str | None,
-                                                                     form: str) -> None:
+                                                                     form: str, integrate: str) -> None:
     # second route: one step of the real runtime from each unit state, r = 0, read off as columns
     model0 = PLANTS[name][0]
     true = pc.DiscreteSystem(model0.A, 1.3 * model0.B, 0.9 * model0.C, dt=model0.dt)
     model = model0 if disturbance is None else with_disturbance_states(model0, where=disturbance)
     W = np.diag([1e-4] * model0.n + [1e-3] * (model.n - model0.n))
     est = pc.design_kalman(model, W=W, V=1e-4)
-    of = pc.design_preview(model0, Q=20, R=1, horizon=7, form=form, estimator=est)
+    of = with_estimator(pc.design_preview(model0, Q=20, R=1, horizon=7, form=form), est, integrate=integrate)
     assert of.disturbance == disturbance
     F = loop_matrix(of, true)
     assert F is not None
@@ -192,6 +201,72 @@ def test_h_infinity_gains_with_a_filter_track_too() -> None:
     assert np.abs(res.y - r).sum() / np.abs(ideal.y - r).sum() < IAE_BOUND["servo"]
 
 
+@pytest.mark.parametrize("name", [*sorted(IAE_BOUND), "mimo"])
+def test_integrating_the_estimate_keeps_the_noise_out_of_the_error_sum(name: str) -> None:
+    # the same criterion with integrate="estimate" (O3): the error sum adds up C x(k|k), not the noisy y.
+    # Paired draws (same seed): never worse than summing y by more than the noise between draws, and
+    # within the 1.3x on every plant whose noise-free IAE is not tiny (20 draws, outside the
+    # tests: servo 1.298 -> 1.196 median, docs/estimation.md section 5). The 2x2 plant's noise-free IAE
+    # is so small that only the comparison is meaningful there.
+    plant, _W, _V, Q, R, h = PLANTS[name]
+    sf = pc.design_preview(plant, Q=Q, R=R, horizon=h)
+    est = pc.design_kalman(plant, W=1e-5 * np.eye(plant.m), V=1e-4 * np.eye(plant.p), G=plant.B)
+    by_y, by_xhat = with_estimator(sf, est), with_estimator(sf, est, integrate="estimate")
+    assert (by_y.integrate, by_xhat.integrate) == ("measurement", "estimate")
+    r = _square(2000, plant.p, 400)
+    ideal = np.abs(pc.simulate(plant, sf, r, start="positional").e).sum()
+    for seed in range(2):
+        noise = pc.NoiseSpec(std=0.01, seed=seed)
+        a = np.abs(pc.simulate(plant, by_y, r, noise=noise, start="positional").e).sum() / ideal
+        b = np.abs(pc.simulate(plant, by_xhat, r, noise=noise, start="positional").e).sum() / ideal
+        assert 1.0 - 1e-3 <= b < a + 0.005, (a, b)
+        if name != "mimo":
+            assert b < 1.3, b
+
+
+def test_integrate_auto_is_the_estimate_only_where_that_is_offset_free() -> None:
+    ctrl = pc.design_preview(SERVO, Q=20, R=1, horizon=7)
+    plain = pc.design_kalman(SERVO, W=1e-4, V=1e-4)
+    aug = with_disturbance_states(SERVO, where="input")
+    assert with_estimator(ctrl, plain).integrate == "measurement"
+    assert with_estimator(ctrl, pc.design_kalman(aug, W=[1e-4] * 4 + [1e-6], V=1e-4)).integrate == "estimate"
+    # fewer disturbance states than outputs: the innovation need not vanish, so the measurement
+    mimo = PLANTS["mimo"][0]
+    one = with_disturbance_states(mimo, where="output", channels=[1])
+    est_one = pc.design_kalman(one, W=[1e-3] * 4 + [1e-4], V=1e-4)
+    assert with_estimator(pc.design_preview(mimo, Q=10, R=1, horizon=5), est_one).integrate == "measurement"
+    with pytest.raises(ValueError, match=r"integrate must be one of"):
+        with_estimator(ctrl, plain, integrate="filtered")
+
+
+@pytest.mark.parametrize(("disturbance", "integrate", "offset_free"), [
+    (None, "measurement", True), (None, "estimate", False), ("output", "estimate", True),
+    ("input", "estimate", True), ("output", "measurement", True),
+])
+def test_the_steady_offset_of_each_error_sum_is_the_loops_dc_gain(disturbance: str | None, integrate: str,
+                                                                   offset_free: bool) -> None:
+    # a 30 % input-gain error on the 2x2 plant (stable, no integrator, so u(inf) != 0 and the filter's model
+    # is wrong at steady state). Two routes to the steady error: a long noise-free run, and the DC gain
+    # from r to e of the whole loop (python-control on closed_loop(plant)). Summing C x_hat is offset-free
+    # only with one disturbance state per output (the innovation then vanishes, (O4)); summing y always.
+    import control as ct
+
+    mimo = PLANTS["mimo"][0]
+    true = mimo.with_matrices(B=0.7 * mimo.B)
+    model = mimo if disturbance is None else with_disturbance_states(mimo, where=disturbance)
+    est = pc.design_kalman(model, W=[1e-3] * 4 + [1e-3] * (model.n - 4), V=1e-4)
+    of = with_estimator(pc.design_preview(mimo, Q=10, R=1, horizon=5), est, integrate=integrate)
+    r = np.tile([1.0, -0.5], (1500, 1))
+    res = pc.simulate(true, of, r, start="positional")
+    dc = np.real(ct.dcgain(of.closed_loop(true).system))  # rows [y; u; e], columns r_ahead
+    e_dc = dc[-2:] @ np.array([1.0, -0.5])
+    np.testing.assert_allclose(res.e[-1], e_dc, rtol=0, atol=1e-8)
+    if offset_free:
+        assert np.abs(res.e[-1]).max() < 1e-8
+    else:
+        assert np.abs(res.e[-1]).max() > 1e-3
+
+
 # -- offset-free tracking ----------------------------------------------------------------------------
 def _steady(ctrl: Any, plant: Any, **kw: Any) -> float:
     res = pc.simulate(plant, ctrl, np.ones(2000), start="positional", **kw)
@@ -233,7 +308,8 @@ def test_an_output_disturbance_state_estimates_an_offset_of_the_measurement() ->
     offset = np.full((1500, 1), 0.2)  # a constant at the measured output
     res = pc.simulate(plant, ctrl, np.ones(1500), noise=offset, start="positional")
     # the filter attributes it to the disturbance state; the law sees y - d and r - d, its error sum the
-    # measured error: the measured output settles at r
+    # filter's output C x_hat + d_hat (integrate="auto" with p disturbance states), whose steady state is
+    # the measured one (the innovation vanishes, (O4)): the measured output settles at r
     assert abs(res.extra["x_hat"][-1, -1] - 0.2) < 1e-6
     assert abs(res.y_measured[-1, 0] - 1.0) < 1e-6
 
@@ -371,14 +447,16 @@ def test_an_estimator_for_a_kind_that_does_not_read_the_state_is_refused_or_infe
 
 
 # -- export: the whole dynamic controller as python-control systems ----------------------------------
-@pytest.mark.parametrize(("est_form", "disturbance"), [("current", None), ("predictor", None),
-                                                       ("current", "input")])
-def test_to_control_is_the_runtime(est_form: str, disturbance: str | None) -> None:
+@pytest.mark.parametrize(("est_form", "disturbance", "integrate"), [
+    ("current", None, "auto"), ("predictor", None, "auto"), ("current", "input", "auto"),
+    ("current", None, "estimate"), ("predictor", None, "estimate"), ("current", "input", "measurement"),
+])
+def test_to_control_is_the_runtime(est_form: str, disturbance: str | None, integrate: str) -> None:
     import control as ct
 
     model = SERVO if disturbance is None else with_disturbance_states(SERVO, where=disturbance)
     est = pc.design_kalman(model, W=np.diag([1e-4] * model.n), V=1e-4, form=est_form)
-    of = pc.design_preview(SERVO, Q=20, R=1, horizon=7, estimator=est)
+    of = with_estimator(pc.design_preview(SERVO, Q=20, R=1, horizon=7), est, integrate=integrate)
     r = np.r_[np.zeros(10), np.ones(60), 0.5 * np.ones(50)]
     # a mismatched plant (the loop may even be unstable: the controller's map from y to u is what is compared)
     res = pc.simulate(pc.models.servomechanism(inertia_load=1.3), of, r, noise=pc.NoiseSpec(std=0.01, seed=1),
@@ -438,9 +516,12 @@ def test_the_filter_hears_the_known_disturbance() -> None:
 @pytest.mark.parametrize(("name", "est_form", "form", "disturbance"), [
     ("servo", "current", "integral", None), ("servo", "predictor", "integral", None),
     ("servo", "current", "plain", "input"), ("nonminimum-phase", "current", "integral", "output"),
-    ("mimo", "predictor", "integral", None),
+    ("mimo", "predictor", "integral", None), ("servo", "current", "integral", "input"),
+    ("mimo", "current", "integral", "output"),
 ])
-def test_the_folded_step_equals_the_general_one(name: str, est_form: str, form: str, disturbance: Any) -> None:
+@pytest.mark.parametrize("integrate", ["measurement", "estimate"])
+def test_the_folded_step_equals_the_general_one(name: str, est_form: str, form: str, disturbance: Any,
+                                                integrate: str) -> None:
     # the fast path (one product for the update and the law) against the general path of the same runtime,
     # over a run with a dropout (which leaves the steady state and comes back) and saturation
     plant, W, V, Q, R, h = PLANTS[name]
@@ -448,7 +529,7 @@ def test_the_folded_step_equals_the_general_one(name: str, est_form: str, form: 
     Wx = np.diag(W) if np.ndim(W) == 2 else np.broadcast_to(np.asarray(W, dtype=float), (plant.n,))
     Wm = np.diag(np.r_[Wx, [1e-2] * (model.n - plant.n)])
     est = pc.design_kalman(model, W=Wm, V=V, form=est_form)
-    of = pc.design_preview(plant, Q=Q, R=R, horizon=h, form=form, estimator=est)
+    of = with_estimator(pc.design_preview(plant, Q=Q, R=R, horizon=h, form=form), est, integrate=integrate)
     fast, slow = of.runtime(), of.runtime()
     slow._M1 = None
     assert fast._M1 is not None

@@ -34,6 +34,7 @@ __all__ = [
     "Family",
     "Form",
     "GammaRule",
+    "IntegrateSource",
     "HelicopterDiscretization",
     "Implementation",
     "Initial",
@@ -68,6 +69,10 @@ EstimatorForm = Literal["current", "predictor"]
 #: where the constant disturbance states of an offset-free estimator enter: the input (through B) or
 #: the output
 DisturbanceEntry = Literal["input", "output"]
+#: what the integral form's error sum of an output-feedback controller adds up: the measured y(k), the
+#: filter's output C x_hat, or "auto" (the estimate when the filter carries p disturbance states, the
+#: measurement otherwise: docs/estimation.md section 5)
+IntegrateSource = Literal["auto", "measurement", "estimate"]
 
 # -- adaptive control -------------------------------------------------------------------
 #: the adaptation law: the paper's gradient law or the normalized one

@@ -105,7 +105,7 @@ def design_from_config(cfg: Config) -> UserDesign:
     wrap = get("output_feedback")
     try:
         filt = est.design(sysm)
-        ctrl = wrap.design(ctrl, filt, disturbance=est.disturbance, channels=est.channels, x0_hat=est.x0_hat)
+        ctrl = wrap.design(ctrl, filt, **est.wrap_options())
     except DesignError:
         raise
     except (ValueError, TypeError) as exc:

@@ -23,7 +23,7 @@ from ..design import PreviewController
 from ..estimator import OutputFeedbackController, OutputFeedbackRuntime, with_estimator
 from ..estimator.feedback import law_on_estimate, signal_layout
 from ..kinds import REQUIRED, Kind, Option, kind_of
-from ..options import DisturbanceEntry
+from ..options import DisturbanceEntry, IntegrateSource
 from ..system import DiscreteSystem
 
 __all__ = ["KIND", "loop_matrix"]
@@ -103,7 +103,7 @@ def _to_dict(ctrl: OutputFeedbackController) -> dict[str, Any]:
     return out | {"reads_through_estimator": inner.name, "estimator": {
         "form": est.form, "L": est.L.tolist(), "M": est.M.tolist(),
         "poles": [[float(z.real), float(z.imag)] for z in est.poles],
-        "disturbance": ctrl.disturbance, "channels": list(ctrl.channels),
+        "disturbance": ctrl.disturbance, "channels": list(ctrl.channels), "integrate": ctrl.integrate,
     }}
 
 
@@ -117,6 +117,9 @@ KIND = Kind(
                       None, DisturbanceEntry),
         Option.integers("channels", "the inputs or outputs those states act on (default: all)", None),
         Option.array("x0_hat", "the prior estimate x(0|-1) (default zero)", None),
+        Option.choice("integrate", 'what the error sum adds up: the measured y ("measurement"), the filter\'s '
+                      'output C x_hat ("estimate"), or "auto" (the estimate with p disturbance states)',
+                      "auto", IntegrateSource),
     ),
     types=(OutputFeedbackController, OutputFeedbackRuntime),
     radius=_radius,

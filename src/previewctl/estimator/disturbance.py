@@ -85,8 +85,18 @@ def _rank_at_one(A: FloatArray, Bd: FloatArray, C: FloatArray, Cd: FloatArray) -
     Aa = np.block([[A, Bd], [np.zeros((nd, n)), np.eye(nd)]])
     Ca = np.hstack([C, Cd])
     bal = _balance(Aa, np.zeros((n + nd, 0)), Ca)
-    s = np.linalg.svd(np.vstack([bal.A - np.eye(n + nd), bal.C]), compute_uv=False)
-    return int((s > RANK_TOL * bal.nu).sum()), float(s.min() / bal.nu)
+    best = (-1, 0.0)
+    # the rank is invariant under the balancing's scaling, its numerical estimate is not: balancing can
+    # shrink a weak coupling (a disturbance column against a fast state) to round-off, and no balancing can
+    # leave the rows badly scaled; either matrix showing full rank at RANK_TOL shows it
+    for M, nu in ((np.vstack([bal.A - np.eye(n + nd), bal.C]), bal.nu),
+                  (np.vstack([Aa - np.eye(n + nd), Ca]), None)):
+        s = np.linalg.svd(M, compute_uv=False)
+        scale = float(s.max(initial=0.0)) if nu is None else nu
+        scale = scale or 1.0
+        cand = (int((s > RANK_TOL * scale).sum()), float(s.min() / scale))
+        best = max(best, cand)
+    return best
 
 
 @accepts_models

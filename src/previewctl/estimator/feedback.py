@@ -38,6 +38,7 @@ import numpy as np
 
 from .._validation import FloatArray, real_array, vector
 from ..kinds import kind_of, runtime_of
+from ..options import IntegrateSource, check_option
 from .disturbance import with_disturbance_states
 from .filtering import KalmanFilterRuntime
 from .kalman import KalmanEstimator
@@ -70,6 +71,9 @@ class OutputFeedbackController:
         The inputs or outputs those states act on.
     x0_hat : ndarray or None
         The prior estimate ``x(0|-1)`` (of the estimator's whole state); zero when ``None``.
+    integrate : {"measurement", "estimate"}
+        What the integral form's error sum adds up: the measured ``y(k)``, or
+        the filter's output ``C x_hat`` (eq (O3) of ``docs/estimation.md``).
     """
 
     controller: Any
@@ -77,6 +81,7 @@ class OutputFeedbackController:
     disturbance: str | None = None
     channels: tuple[int, ...] = ()
     x0_hat: FloatArray | None = None
+    integrate: str = "measurement"
 
     @property
     def system(self) -> Any:
@@ -265,6 +270,7 @@ def with_estimator(
     disturbance: str | None = None,
     channels: Any = None,
     x0_hat: Any = None,
+    integrate: IntegrateSource = "auto",
 ) -> OutputFeedbackController:
     """The output-feedback controller: ``controller``'s law on ``estimator``'s estimate.
 
@@ -282,6 +288,18 @@ def with_estimator(
     channels : sequence of int, optional
     x0_hat : array_like, optional
         The prior estimate of the estimator's state before ``y(0)`` (zero).
+    integrate : {"auto", "measurement", "estimate"}
+        What the integral form's error sum ``s(k) = s(k-1) + y_s(k) - r(k)``
+        adds up (eq (O3) of ``docs/estimation.md``): ``"measurement"``, the
+        measured ``y(k)`` (offset-free under any constant disturbance or model
+        error that leaves the loop stable, but the sum integrates the
+        measurement noise); ``"estimate"``, the filter's output
+        ``C_a x_hat`` (the noise filtered; offset-free when the filter's
+        model carries one disturbance state per output, otherwise only on
+        the nominal model). ``"auto"`` (default): ``"estimate"`` when the
+        filter has ``p`` disturbance states, ``"measurement"`` otherwise, so
+        the default is always offset-free (O4). (The integral form needs
+        ``D = 0``, so ``C_a x_hat`` is the whole model output.)
 
     Returns
     -------
@@ -294,7 +312,8 @@ def with_estimator(
         kind that reads the state.
     ValueError
         The estimator's model is not the controller's (or its augmentation
-        ``disturbance`` says), a sampling time that differs, a bad ``x0_hat``.
+        ``disturbance`` says), a sampling time that differs, a bad ``x0_hat``,
+        or ``integrate`` not one of its values.
 
     Examples
     --------
@@ -344,7 +363,10 @@ def with_estimator(
     if x0_hat is not None:
         x0 = vector("x0_hat", real_array("x0_hat", x0_hat, "a real vector"), model.n).copy()
         x0.setflags(write=False)
-    return OutputFeedbackController(controller, estimator, disturbance, chans, x0)
+    integrate = check_option("integrate", integrate, IntegrateSource)  # type: ignore[assignment]
+    if integrate == "auto":  # (O4): the estimate where it is offset-free (p disturbance states)
+        integrate = "estimate" if len(chans) == model.p else "measurement"
+    return OutputFeedbackController(controller, estimator, disturbance, chans, x0, integrate)
 
 
 def _infer(sysm: Any, model: Any) -> tuple[str | None, Any]:
@@ -405,6 +427,8 @@ def law_on_estimate(
     e = y - est.system.C @ xe                  # the innovation (K5)
     xf = xe + est.M @ e                        # x(k|k)
     xl = xf if design.form == "current" else xe
+    # the error sum reads y(k), or the filter's output C_a x_hat   (O3)
+    y_sum = y if design.integrate == "measurement" else est.system.C @ xl
     d_hat = xl[n:]
     sel_d = np.zeros((m if design.disturbance == "input" else y.shape[0], ne - n))
     if design.disturbance is not None:
@@ -419,7 +443,7 @@ def law_on_estimate(
     s_new = None
     if Ki is not None and s_prev is not None:
         # s(k) = s(k-1) + (y(k) - d) - (r(k) - d): the shift cancels in the error sum
-        s_new = s_prev + y - r_at(0)
+        s_new = s_prev + y_sum - r_at(0)
         u = u + Ki @ s_new
     if design.disturbance == "input":
         u = u - sel_d @ d_hat
@@ -617,7 +641,9 @@ class OutputFeedbackRuntime:
         n = self.n
         rw = r_window
         y_law = np.asarray(y, dtype=float)
-        if np.isnan(y_law).any():  # the law's error sum reads y: the model's output where y is missing
+        if d.integrate == "estimate":  # the error sum reads the filter's output C_a x_hat   (O3)
+            y_law = d.estimator.system.C @ xh
+        elif np.isnan(y_law).any():  # the law's error sum reads y: the model's output where y is missing
             y_law = np.where(np.isnan(y_law), d.estimator.system.C @ xh, y_law)
         if d.disturbance == "output":  # the law sees the plant without the output disturbance: y - d, r - d
             rw = np.array(r_window, dtype=float)

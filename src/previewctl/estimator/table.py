@@ -12,6 +12,8 @@
     channels = [0]          # which inputs or outputs (default: all)
     disturbance_W = 1e-2    # their random-walk variance (number or one per state)
     x0_hat = [0, 0, 0, 0]   # optional prior estimate before y(0) (the estimator's whole state)
+    integrate = "auto"      # the error sum adds up y ("measurement") or C x_hat ("estimate"); "auto":
+                            # the estimate with one disturbance state per output, else the measurement
 
 The filter is :func:`~previewctl.design_kalman` on the design model (with
 :func:`~previewctl.estimator.with_disturbance_states` when ``disturbance`` is
@@ -30,7 +32,7 @@ import scipy.linalg as sla
 from .._checks import array, choice, expected, integer, table
 from .._validation import FloatArray
 from ..errors import ConfigError
-from ..options import DisturbanceEntry, EstimatorForm
+from ..options import DisturbanceEntry, EstimatorForm, IntegrateSource
 from ..system import DiscreteSystem
 from .disturbance import with_disturbance_states
 from .kalman import design_kalman
@@ -38,7 +40,7 @@ from .kalman import design_kalman
 __all__ = ["ESTIMATOR_KEYS", "EstimatorSpec", "parse_estimator"]
 
 ESTIMATOR_KEYS: tuple[str, ...] = ("W", "V", "S", "G", "form", "disturbance", "channels", "disturbance_W",
-                                   "x0_hat")
+                                   "x0_hat", "integrate")
 
 
 @dataclass(frozen=True, eq=False)
@@ -53,6 +55,12 @@ class EstimatorSpec:
     disturbance: str | None
     channels: tuple[int, ...] | None
     x0_hat: FloatArray | None
+    integrate: str = "auto"
+
+    def wrap_options(self) -> dict[str, Any]:
+        """The keywords of :func:`~previewctl.estimator.with_estimator` besides the filter."""
+        return {"disturbance": self.disturbance, "channels": self.channels, "x0_hat": self.x0_hat,
+                "integrate": self.integrate}
 
     def model(self, sysm: DiscreteSystem) -> DiscreteSystem:
         """The estimator's model: the design model, with the disturbance states when asked for."""
@@ -164,4 +172,6 @@ def parse_estimator(raw: Any, sysm: DiscreteSystem, *, key: str = "estimator") -
             raise expected(f"{key}.x0_hat", f"a list of {sysm.n + nd} numbers (the estimator's state)",
                            e["x0_hat"])
     form = choice(f"{key}.form", e.get("form", "current"), EstimatorForm)
-    return EstimatorSpec(W=W, V=V, S=S, G=G, form=form, disturbance=disturbance, channels=channels, x0_hat=x0)
+    integrate = choice(f"{key}.integrate", e.get("integrate", "auto"), IntegrateSource)
+    return EstimatorSpec(W=W, V=V, S=S, G=G, form=form, disturbance=disturbance, channels=channels, x0_hat=x0,
+                         integrate=integrate)
