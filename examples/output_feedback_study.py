@@ -178,7 +178,14 @@ class MismatchRow:
     oracle: Draws
     apc: Draws
     wide: Draws
+    by_estimate: Draws
+    by_estimate_offset: float  # the steady |e| of a held reference step (the loop's DC gain), max over outputs
     notes: list[str] = field(default_factory=list)
+
+
+#: the error sum of the integral form: the measured y (the default without disturbance states) or the
+#: filter's output C x_hat (docs/estimation.md section 5, (O3)-(O4))
+INTEGRATE = {"measurement": "sum y", "estimate": "sum C x_hat"}
 
 
 def limit_rows(name: str, s: pc.DiscreteSystem, r: np.ndarray, seeds: Sequence[int]) -> list[LimitRow]:
@@ -189,21 +196,31 @@ def limit_rows(name: str, s: pc.DiscreteSystem, r: np.ndarray, seeds: Sequence[i
         ("LQ", None),
         (f"H-inf (gamma = {GAMMA_FACTOR} x {g_min:.3g})", GAMMA_FACTOR * g_min),
     ):
-        sf = run(s, pc.design_preview(s, **DESIGN, gamma=gamma), r, None)
-        of = run(s, pc.design_preview(s, **DESIGN, gamma=gamma, estimator=est), r, seeds)
+        law = pc.design_preview(s, **DESIGN, gamma=gamma)
+        sf = run(s, law, r, None)
         i0 = float(sf.iae[0])
-        rows.append(
-            LimitRow(
-                name,
-                label,
-                i0,
-                of.iae / i0,
-                (of.iae - i0) / (r.shape[0] * s.p * NOISE_STD),
-                of.max_u / sf.max_u[0],
-                of.diverged,
+        for integrate, how in INTEGRATE.items():
+            of = run(s, pc.estimator.with_estimator(law, est, integrate=integrate), r, seeds)
+            rows.append(
+                LimitRow(
+                    name,
+                    f"{label}, {how}",
+                    i0,
+                    of.iae / i0,
+                    (of.iae - i0) / (r.shape[0] * s.p * NOISE_STD),
+                    of.max_u / sf.max_u[0],
+                    of.diverged,
+                )
             )
-        )
     return rows
+
+
+def steady_offset(plant: pc.DiscreteSystem, ctrl: Any) -> float:
+    """The steady error of the reference held at the square wave's high level: the DC gain of the whole loop
+    (plant, filter and law; ``ctrl.closed_loop(plant)``) from r to e, largest entry in absolute value."""
+    dc = np.real(np.atleast_2d(ct.dcgain(ctrl.closed_loop(plant).system)))
+    high = np.linspace(1.0, 0.5, plant.p)
+    return float(np.abs(dc[-plant.p:] @ high).max())
 
 
 def mismatch_rows(
@@ -214,6 +231,7 @@ def mismatch_rows(
     of = pc.design_preview(s, **DESIGN, estimator=est)
     apc = pc.design_apc(s, **DESIGN, Gamma="rule", estimator=est)
     wide = pc.design_preview(s, **DESIGN, estimator=kalman(s, W_WIDE))
+    by_estimate = pc.estimator.with_estimator(of.controller, est, integrate="estimate")
     rows = []
     for label in mismatches:
         plant = MISMATCHES[label](s)
@@ -231,6 +249,8 @@ def mismatch_rows(
                 run(plant, oracle, r, seeds),
                 run(plant, apc, r, seeds),
                 run(plant, wide, r, seeds),
+                run(plant, by_estimate, r, seeds),
+                steady_offset(plant, by_estimate),
             )
         )
     return rows
@@ -246,6 +266,12 @@ def spread(values: np.ndarray, digits: int = 3) -> str:
     if fin.size < values.size:
         text += f", {values.size - fin.size} div."
     return text
+
+
+def _short(design: str) -> str:
+    """``"LQ, sum y"`` or ``"H-inf, sum C x_hat"``: the design label without gamma."""
+    head, _, how = design.partition(", ")
+    return f"{head.split(' ')[0]}, {how}" if how else head.split(" ")[0]
 
 
 def _unstable(x: float | None) -> str:
@@ -274,15 +300,18 @@ def limit_table(rows: Sequence[LimitRow]) -> str:
 def mismatch_table(rows: Sequence[MismatchRow]) -> str:
     out = [
         "| plant | mismatch | loop radius, state feedback | loop radius, output feedback | fixed OF / oracle OF "
-        "| fixed OF / state feedback | APC through the filter / fixed OF | fixed OF, W x100 / oracle OF |",
-        "|---|---|---:|---:|---|---|---|---|",
+        "| fixed OF / state feedback | APC through the filter / fixed OF | fixed OF, W x100 / oracle OF "
+        "| fixed OF summing C x_hat / oracle OF | its final abs(e), max over outputs |",
+        "|---|---|---:|---:|---|---|---|---|---|---|",
     ]
     for w in rows:
         ratio_oracle = w.fixed.iae / w.oracle.iae
         out.append(
             f"| {w.plant} | {w.mismatch} | {_radius(w.radius_sf)} | {_radius(w.radius_of)} | "
             f"{spread(ratio_oracle)} | {spread(w.fixed.iae / w.iae_sf)} | {spread(w.apc.iae / w.fixed.iae)} | "
-            f"{spread(w.wide.iae / w.oracle.iae)}{_unstable(w.wide.radius)} |"
+            f"{spread(w.wide.iae / w.oracle.iae)}{_unstable(w.wide.radius)} | "
+            f"{spread(w.by_estimate.iae / w.oracle.iae)}{_unstable(w.by_estimate.radius)} | "
+            f"{w.by_estimate_offset:.2g} |"
         )
     return "\n".join(out)
 
@@ -294,24 +323,36 @@ def findings(limit: Sequence[LimitRow], mism: Sequence[MismatchRow]) -> list[str
     if holds:
         lines.append(
             "- The 1.3x criterion holds in every draw for: "
-            + "; ".join(f"{w.plant}, {w.design.split(' ')[0]} (worst {np.max(w.ratio):.3f})" for w in holds)
+            + "; ".join(f"{w.plant}, {_short(w.design)} (worst {np.max(w.ratio):.3f})" for w in holds)
             + "."
         )
     for w in fails:
         within = int(np.sum(w.ratio <= CRITERION))
         lines.append(
-            f"- It does not hold for {w.plant}, {w.design.split(' ')[0]}: median {np.median(w.ratio):.3f}, "
+            f"- It does not hold for {w.plant}, {_short(w.design)}: median {np.median(w.ratio):.3f}, "
             f"{within}/{w.ratio.size} draws within 1.3x; the noise-free IAE there is {w.iae_sf:.3f} "
             f"and the filtered loop adds {np.median(w.excess):.2f} noise stds of error per sample and "
             "output (median)."
         )
+    for name in dict.fromkeys(w.plant for w in limit):
+        pairs = [(a, b) for a in limit for b in limit if a.plant == b.plant == name
+                 and a.design.endswith(INTEGRATE["measurement"]) and b.design.endswith(INTEGRATE["estimate"])
+                 and a.design.split(",")[0] == b.design.split(",")[0]]
+        if pairs:
+            lines.append(
+                f"- {name}: summing C x_hat instead of y takes the median ratio from "
+                + "; ".join(f"{np.median(a.ratio):.3f} to {np.median(b.ratio):.3f} ({_short(a.design).split(',')[0]})"
+                            for a, b in pairs)
+                + "."
+            )
     same = sorted(
         {
             w.plant
             for w in limit
             if w.design.startswith("H-inf")
             and any(
-                v.plant == w.plant and v.design == "LQ" and abs(v.iae_sf / w.iae_sf - 1) < 1e-4 for v in limit
+                v.plant == w.plant and v.design.startswith("LQ") and abs(v.iae_sf / w.iae_sf - 1) < 1e-4
+                for v in limit
             )
         }
     )
@@ -339,6 +380,15 @@ def findings(limit: Sequence[LimitRow], mism: Sequence[MismatchRow]) -> list[str
                     f"unstable (radius {_radius(w.wide.radius)}; {w.wide.diverged}/{w.wide.iae.size} draws "
                     "flagged as diverged within the run): a faster filter is not a more robust loop here."
                 )
+    if mism:
+        offs = [w.by_estimate_offset for w in mism]
+        lines.append(
+            "- Summing C x_hat without disturbance states is not offset-free under a mismatch: with the "
+            f"reference held, the steady |e| of the nominal filter's loop is {min(offs):.2g}-{max(offs):.2g} "
+            "(the loop's DC gain); summing y leaves none. That is why it is not the default (docs/estimation.md "
+            "section 5): `integrate=\"auto\"` sums C x_hat only when the filter carries one disturbance state "
+            "per output."
+        )
     unstable = [w for w in mism if w.radius_of is not None and w.radius_of >= 1.0]
     for w in unstable:
         lines.append(
@@ -387,7 +437,9 @@ def document(
             "  the smallest feasible gamma (`pc.minimal_gamma`). The filter:",
             f"  `pc.design_kalman(plant, W={W_INPUT:g} I, V={V_OUTPUT:g} I, G=B)` (process noise on the input;",
             "  V the true noise variance: the settings of [estimation.md](estimation.md) section 4), current",
-            "  form; the output-feedback controller is `design_preview(..., estimator=est)`.",
+            "  form; the output-feedback controller is `design_preview(..., estimator=est)`, whose error sum",
+            "  adds up the measured y (*sum y*, `integrate=\"auto\"` without disturbance states), and the same",
+            "  with `integrate=\"estimate\"` (*sum C x_hat*: the error sum reads the filter's output).",
             f"- Reference: the square wave 0/1 of period 200 samples, {steps} samples (the 2x2 plant: 1 and",
             f"  0.5 on its two channels). Noise: white, std {NOISE_STD} (1 % of the reference step) on every",
             f"  measured output, {len(seeds)} seeded draws (seeds {seeds[0]}-{seeds[-1]}); the state-feedback",
@@ -409,7 +461,9 @@ def document(
             'plant, without noise; *APC through the filter* = `design_apc(nominal, ..., Gamma="rule",',
             "estimator=est)` with its safe defaults (docs/adaptive.md section 3b); *fixed OF, W x100* = the",
             f"nominal output-feedback design with a filter of process noise {W_WIDE:g} (a filter that trusts",
-            "the model less), against the same oracle. Loop radii are the true loops' (plant, filter, law:",
+            "the model less), against the same oracle; *summing C x_hat* = the nominal design with",
+            '`integrate="estimate"`, and its steady error with the reference held at the high level (the',
+            "loop's DC gain from r to e). Loop radii are the true loops' (plant, filter, law:",
             "`res.closed_loop_radius`); a radius of 1 or more is an unstable loop, whose run grows",
             "(`div.`, or `all diverged`, where `simulate` flagged it within the run).",
             "",
@@ -426,6 +480,11 @@ def document(
             "  floor set by the noise and the filter, so a loop that tracks the square wave almost",
             "  perfectly without noise (a small IAE) gets a large ratio however good its filter; read the",
             "  added error per sample there.",
+            "- Summing y puts the measurement noise into the integrator, and the integral gain passes it",
+            "  to the input; summing the filter's output C x(k|k) passes only what the filter lets through.",
+            "  The price is offset-freeness under a mismatch (the last columns of the mismatch table), unless",
+            "  the filter carries one disturbance state per output, where the innovation, and with it the",
+            "  difference between the two sums, vanishes at steady state.",
             "- The filter settings are one rule for all plants (process noise 1e-4 on the input). A user",
             "  would tune W per plant: a larger W follows transitions faster and passes more noise.",
             "- Under a mismatch the Kalman filter's model is wrong: the loop of plant, filter and law is",
@@ -448,8 +507,8 @@ def document(
 
 
 def figure(limit: Sequence[LimitRow], path: Path) -> None:
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
-    labels = [f"{w.plant}\n{w.design.split(' ')[0]}" for w in limit]
+    fig, axes = plt.subplots(1, 2, figsize=(13, 4.8))
+    labels = [f"{w.plant}\n{_short(w.design)}" for w in limit]
     for ax, attr, title in (
         (axes[0], "ratio", "IAE ratio, output feedback / state-feedback limit"),
         (axes[1], "excess", "added |e| per sample and output (noise stds)"),

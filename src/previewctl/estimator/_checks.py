@@ -19,6 +19,7 @@ which decides the control design's H1 and H2 the same way.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -29,8 +30,12 @@ from ..design.assumptions import (
     CIRCLE_BAND,
     RANK_TOL,
     _balance,
+    _Balanced,
     _fmt,
+    _key,
     _pbh_margins,
+    _plant_balance,
+    _plant_eigs,
     _upper_half,
     _with_conjugates,
 )
@@ -102,11 +107,18 @@ def noise_model(sysm: DiscreteSystem, *, W: Any, V: Any, S: Any, G: Any) -> Nois
             "the joint covariance [[W, S], [S', V]] must be positive semi-definite: W - S V^-1 S' has "
             f"smallest eigenvalue {eig_min:.3g}, so the cross-covariance S is larger than W and V allow "
             "(|S_ij|^2 <= W_ii V_jj at least)")
-    A_s = sysm.A - Gm @ SVi @ sysm.C
+    A_s = sysm.A - Gm @ SVi @ sysm.C if np.any(Sm) else sysm.A
     return NoiseModel(W=Wm, V=Vm, S=Sm, G=Gm, GWG=Gm @ Wm @ Gm.T, GS=Gm @ Sm, W_s=W_s, A_s=A_s)
 
 
-def pbh_failures(A: FloatArray, C: FloatArray, *, on: str) -> tuple[FloatArray, float]:
+def pbh_failures(
+    A: FloatArray,
+    C: FloatArray,
+    *,
+    on: str,
+    eigs: FloatArray | None = None,
+    balance: Callable[[], _Balanced] | None = None,
+) -> tuple[FloatArray, float]:
     """The unobservable modes of ``(C, A)`` outside (``on="exterior"``) or on (``on="circle"``) the circle.
 
     Returns the failing eigenvalues (with their conjugates) and the smallest
@@ -115,11 +127,15 @@ def pbh_failures(A: FloatArray, C: FloatArray, *, on: str) -> tuple[FloatArray, 
     ``|z| >= 1`` and at ``z/|z|`` just inside (detectability, the dual of
     :mod:`~previewctl.design.assumptions`' H1). ``"circle"``: the eigenvalues within
     ``CIRCLE_BAND`` of the circle, at their projections on it.
+
+    ``eigs`` (the eigenvalues of ``A``) and ``balance`` (a balancing of the
+    pair, any similarity and output scaling: the rank does not depend on it)
+    may come from a cache; by default they are computed here.
     """
     n = A.shape[0]
     if n == 0:
         return np.zeros(0, dtype=complex), np.inf
-    eigs = _upper_half(np.linalg.eigvals(A))
+    eigs = _upper_half(np.linalg.eigvals(A) if eigs is None else eigs)
     radius = np.abs(eigs)
     if on == "exterior":
         cand = eigs[radius >= 1.0 - CIRCLE_BAND]
@@ -130,7 +146,7 @@ def pbh_failures(A: FloatArray, C: FloatArray, *, on: str) -> tuple[FloatArray, 
         points = cand / np.abs(cand)
     if not points.size:
         return np.zeros(0, dtype=complex), np.inf
-    bal = _balance(A, np.zeros((n, 0)), C)
+    bal = _balance(A, np.zeros((n, 0)), C) if balance is None else balance()
     margins = _pbh_margins(bal.A, bal.C, bal.nu, points)
     failed = margins <= RANK_TOL
     if not np.any(failed):
@@ -138,9 +154,21 @@ def pbh_failures(A: FloatArray, C: FloatArray, *, on: str) -> tuple[FloatArray, 
     return _with_conjugates(cand[failed]), float(margins[failed].min())
 
 
-def require_detectable(A: FloatArray, C: FloatArray, *, what: str = "(C, A)") -> None:
-    """Raise :class:`EstimatorDesignError` unless ``(C, A)`` is detectable."""
-    modes, margin = pbh_failures(A, C, on="exterior")
+def require_detectable(A: FloatArray, C: FloatArray, *, what: str = "(C, A)",
+                       system: DiscreteSystem | None = None) -> None:
+    """Raise :class:`EstimatorDesignError` unless ``(C, A)`` is detectable.
+
+    With ``system`` (whose ``A`` and ``C`` these are), the eigenvalues and the
+    balancing come from the system's cache, shared with the control design's
+    H1 (:mod:`previewctl.design.assumptions`): the balancing of ``(A, B, C)``
+    is a similarity and an output scaling, under which the PBH rank is the
+    same.
+    """
+    if system is not None and A is system.A and C is system.C:
+        modes, margin = pbh_failures(A, C, on="exterior", eigs=_plant_eigs(system),
+                                     balance=lambda: _plant_balance(system))
+    else:
+        modes, margin = pbh_failures(A, C, on="exterior")
     if modes.size:
         raise EstimatorDesignError(
             f"{what} is not detectable: the outputs do not see the modes at z = {_fmt(modes)} "
@@ -149,14 +177,22 @@ def require_detectable(A: FloatArray, C: FloatArray, *, what: str = "(C, A)") ->
             "remove the unobservable unstable mode from the model")
 
 
-def require_noise_on_circle(noise: NoiseModel) -> None:
+def require_noise_on_circle(noise: NoiseModel, system: DiscreteSystem | None = None) -> None:
     """Raise :class:`EstimatorDesignError` if a mode on the unit circle gets no process noise.
 
     The test: ``(A_s, G W_s^{1/2})`` has no uncontrollable mode on the unit
-    circle (PBH on the transposed pair).
+    circle (PBH on the transposed pair). With ``system``, its result is kept
+    on the system for this noise model (a second design with the same ``W``,
+    ``S``, ``G`` does not repeat it), and without a cross term (``A_s = A``)
+    the eigenvalues are the system's own, cached.
     """
     Gs = noise.G @ sqrt_psd(noise.W_s)
-    modes, margin = pbh_failures(noise.A_s.T, Gs.T, on="circle")
+    if system is None:
+        modes, margin = pbh_failures(noise.A_s.T, Gs.T, on="circle")
+    else:
+        eigs = _plant_eigs(system) if noise.A_s is system.A or not np.any(noise.GS) else None
+        key = ("estimator:circle", *(_key(M) for M in (noise.A_s, Gs)))
+        modes, margin = system._derived(key, lambda: pbh_failures(noise.A_s.T, Gs.T, on="circle", eigs=eigs))
     if modes.size:
         cross = " (once the part of w correlated with v, S V^-1, is removed)" if np.any(noise.S) else ""
         raise EstimatorDesignError(

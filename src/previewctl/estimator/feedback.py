@@ -53,6 +53,10 @@ __all__ = [
 
 _F8 = np.dtype(float)
 
+#: the fast path's product up to this many entries is one ``dot``; past it the narrow rows of
+#: ``x(k|k), e(k), s(k)`` are a second product and the wide one is ``u``'s alone
+_WIDE_MAX = 4096
+
 
 @dataclass(frozen=True, eq=False)
 class OutputFeedbackController:
@@ -460,9 +464,9 @@ class OutputFeedbackRuntime:
     input it returned).
 
     For a fixed preview law in positional form on a model without ``D``, a
-    sample takes two products: the filter's update and the law folded into
-    one (:meth:`_build_fold`), the time update and the error sum into another
-    (in :meth:`applied`). Samples with a missing ``y``, the filter off its
+    sample is one product: the previous sample's time update and error sum,
+    this sample's update and the law, folded together (:meth:`_build_fold`);
+    :meth:`applied` only writes the input. Samples with a missing ``y``, the filter off its
     steady state, or inputs that are not float64 arrays of the right shapes
     take the general path (the filter's :meth:`~KalmanFilterRuntime.update`
     and :meth:`~KalmanFilterRuntime.predict` around the law's own step), from
@@ -493,12 +497,18 @@ class OutputFeedbackRuntime:
 
     # -- the fast path --------------------------------------------------------------------------
     def _build_fold(self) -> None:
-        """The two products of the fast path, and the state they own.
+        """The fast path's product, and the state it owns.
 
-        ``z = [x(k|k-1); s(k-1)]`` and the inputs ``[y; r(k..k+h); d(k..k+h)]`` in one buffer
-        ``w``; ``o = [x(k|k); e(k); s(k); u(k)] = M1 w`` (the update (K5) and the law of eq (2) on
-        the estimate); then ``z(k+1) = T2 o`` with ``u(k)`` replaced by the input applied
-        (the time update (K6) and the error sum).
+        One sample of the filter and the law, (K5), the law of eq (2) on the estimate and (K6), is
+        ``o(k) = [x(k|k); e(k); s(k); u(k)] = M1 [z(k); y(k); r(k..k+h); d(k..k+h)]`` with
+        ``z(k) = [x(k|k-1); s(k-1)] = T2 o(k-1)`` (the time update and the error sum, with ``u(k-1)``
+        the input applied). The fast path keeps ``o(k-1)`` and folds ``T2`` into the next sample's
+        product: ``o(k) = N [o(k-1); z0; y(k); r; d]`` with ``N = [M1_z T2, M1_z, M1_rest]``, so a sample
+        is one product and :meth:`applied` writes ``u`` into ``o(k-1)``. ``z0`` is zero except on the
+        first fast sample, which starts from the filter's and the law's own state ``z`` (``o = 0``).
+        Past ``_WIDE_MAX`` entries the rows of ``x(k|k), e(k), s(k)``, which read ``r(k)`` at most,
+        are a second, narrow product, so the wide one is ``u``'s alone (as many rows as the
+        state-feedback step's).
         """
         self._M1: FloatArray | None = None
         self._fast_owns = False
@@ -515,29 +525,72 @@ class OutputFeedbackRuntime:
         ne, p, m = est.n, self.p, self.m
         h1, l = Kd.shape[0], self.l
         ns = 0 if Ki is None else p
+        nz, no = ne + ns, ne + p + ns + m
         sel, width = signal_layout([("xe", ne), ("s", ns), ("y", p), ("rw", h1 * p), ("dw", h1 * l)])
         xf, e, s_next, u = law_on_estimate(
             d, (Kx, Ki, Kd, Kdist), xe=sel("xe", ne), y=sel("y", p),
             s_prev=sel("s", ns) if ns else None, r_at=lambda i: sel("rw", p, i * p),
             d_at=(lambda i: sel("dw", l, i * l)) if l else None)
         s_new = np.zeros((0, width)) if s_next is None else s_next
-        self._M1 = np.ascontiguousarray(np.vstack([xf, e, s_new, u]))
+        M1 = np.vstack([xf, e, s_new, u])
+        self._M1 = M1
         # z(k+1) = [x(k+1|k); s(k)] = T2 [x(k|k); e(k); s(k); u(k)]   (K6)
-        no = ne + p + ns + m
-        T2 = np.zeros((ne + ns, no))
+        T2 = np.zeros((nz, no))
         T2[:ne, :ne] = model.A
         T2[:ne, ne:ne + p] = est.cross_gain
         T2[:ne, ne + p + ns:] = model.B
         T2[ne:, ne + p:ne + p + ns] = np.eye(ns)
-        self._T2 = np.ascontiguousarray(T2)
-        self._w = np.zeros(width)
+        self._T2 = T2
+        # o(k) = [M1_z T2, M1_z, M1_rest] [o(k-1); z0; y(k); r; d]
+        N = np.hstack([M1[:, :nz] @ T2, M1[:, :nz], M1[:, nz:]])
+        self._wide = N.size > _WIDE_MAX
+        if self._wide:
+            head = no + nz + 2 * p  # o(k-1), z0, y(k), r(k): all that x(k|k), e(k), s(k) read
+            if np.any(N[:no - m, head:]):  # pragma: no cover - the law's structure (O1)-(O3) excludes it
+                raise AssertionError("x(k|k), e(k) or s(k) read the preview window beyond r(k)")
+            self._N_top = np.ascontiguousarray(N[:no - m, :head])
+            self._N_u = np.ascontiguousarray(N[no - m:])
+        self._N = np.ascontiguousarray(N)
+        self._sizes = (ne, ns, p, h1 * p, h1 * l, m, no, nz)
+        self._alloc()
+
+    def _alloc(self) -> None:
+        """The buffers of the fast path: ``w = [o(k-1); z0; y(k); r; d]``, the output ``o(k)``, their views."""
+        ne, ns, p, nr, nd, m, no, nz = self._sizes
+        self._w = np.zeros(no + nz + p + nr + nd)
         self._o = np.zeros(no)
-        self._z = self._w[:ne + ns]
-        self._yslot = self._w[ne + ns:ne + ns + p]
-        self._rslot = self._w[ne + ns + p:ne + ns + p + h1 * p]
-        self._dslot = self._w[ne + ns + p + h1 * p:]
-        self._uslot = self._o[ne + p + ns:]
-        self._sizes = (ne, ns, p, h1 * p, h1 * l, m)
+        self._prev = self._w[:no]
+        self._uprev = self._w[no - m:no]
+        self._z0 = self._w[no:no + nz]
+        self._yslot = self._w[no + nz:no + nz + p]
+        self._rslot = self._w[no + nz + p:no + nz + p + nr]
+        self._dslot = self._w[no + nz + p + nr:]
+        self._head = self._w[:no + nz + 2 * p]
+        self._o_top = self._o[:no - m]
+        self._o_u = self._o[no - m:]
+        self._z0_set = False
+
+    #: the fast path's buffers and views: rebuilt, not copied, by pickle and copy
+    _BUFFERS = ("_w", "_o", "_prev", "_uprev", "_z0", "_yslot", "_rslot", "_dslot", "_head", "_o_top", "_o_u")
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = {k: v for k, v in self.__dict__.items() if k not in self._BUFFERS}
+        if self._M1 is not None:
+            state["_saved"] = (self._w.copy(), self._o.copy())
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        saved = state.pop("_saved", None)
+        self.__dict__.update(state)
+        if saved is not None:
+            z0_set = self._z0_set
+            self._alloc()
+            self._w[...], self._o[...] = saved
+            self._z0_set = z0_set
+
+    def _z_now(self) -> FloatArray:
+        """``z = [x(k|k-1); s(k-1)]`` of the sample in progress (or of the next one, after :meth:`applied`)."""
+        return np.asarray(self._T2 @ self._prev + self._z0)
 
     def _to_general(self) -> None:
         """Hand the state from the fast path's buffers to the filter and the law (the general path's)."""
@@ -545,7 +598,8 @@ class OutputFeedbackRuntime:
             return
         ne, ns, p = self._sizes[:3]
         flt = self._filter
-        flt._xp[...] = self._w[:ne]  # x(k|k-1), or x(k+1|k) after applied()
+        z = self._z_now()
+        flt._xp[...] = z[:ne]  # x(k|k-1), or x(k+1|k) after applied()
         if self._stepped:  # between step and applied: x(k|k), e(k) and s(k) of this sample
             flt._xf[...] = self._o[:ne]
             flt._e[...] = self._o[ne:ne + p]
@@ -555,15 +609,17 @@ class OutputFeedbackRuntime:
         else:
             flt._updated = False
             if ns:
-                self.inner._esum[...] = self._w[ne:ne + ns]
+                self.inner._esum[...] = z[ne:]
         self._fast_owns = False
 
     def _to_fast(self) -> None:
-        """Take the state from the filter and the law (before a fast sample)."""
+        """Take the state from the filter and the law (before a fast sample): ``o(k-1) = 0``, ``z0 = z``."""
         ne, ns = self._sizes[:2]
-        self._w[:ne] = self._filter._xp
+        self._prev[...] = 0.0
+        self._z0[:ne] = self._filter._xp
         if ns:
-            self._w[ne:ne + ns] = self.inner._esum
+            self._z0[ne:] = self.inner._esum
+        self._z0_set = True
         self._fast_owns = True
 
     @property
@@ -587,17 +643,22 @@ class OutputFeedbackRuntime:
     @property
     def estimate(self) -> FloatArray:
         """The estimate the law used at the last step (of the estimator's whole state)."""
-        return np.array(self._xh)
+        xh = self._xh
+        if xh is None:  # the last step was a fast one: read it off o(k)
+            ne, p = self._sizes[0], self._sizes[2]
+            xf = self._o[:ne]
+            # x(k|k), or x(k|k-1) = x(k|k) - M e(k)   (K5)
+            xh = xf.copy() if self._current else xf - self.design.estimator.M @ self._o[ne:ne + p]
+        return np.array(xh)
 
     def _fast_step(self, y: Any, r_window: Any, d_window: Any) -> FloatArray | None:
         """The folded step, or ``None`` when this sample takes the general path."""
-        M1 = self._M1
-        if M1 is None:
+        if self._M1 is None:
             return None
-        ne, ns, p, nr, nd, _ = self._sizes
+        nr, nd = self._sizes[3], self._sizes[4]
         try:
-            ok = (y.dtype is _F8 and y.shape == (p,) and r_window.dtype is _F8 and r_window.size == nr
-                  and float(y.dot(y)) < math.inf)
+            ok = (y.dtype is _F8 and y.shape == self._yslot.shape and r_window.dtype is _F8
+                  and r_window.size == nr and float(y.dot(y)) < math.inf)
             if nd:
                 ok = ok and d_window is not None and d_window.dtype is _F8 and d_window.size == nd
         except AttributeError:
@@ -612,10 +673,17 @@ class OutputFeedbackRuntime:
         self._rslot[...] = r_window.reshape(-1)
         if nd:
             self._dslot[...] = d_window.reshape(-1)
-        o = np.dot(M1, self._w, out=self._o)
-        # (w[:ne] holds the next prior after applied(): the predictor form keeps a copy)
-        self._xh = o[:ne] if self._current else self._w[:ne].copy()
-        return o[ne + p + ns:].copy()
+        o = self._o
+        if self._wide:
+            np.dot(self._N_top, self._head, out=self._o_top)
+            np.dot(self._N_u, self._w, out=self._o_u)
+        else:
+            np.dot(self._N, self._w, out=o)
+        if not float(o.dot(o)) < math.inf:
+            raise ValueError("the estimate x(k|k) is no longer finite (an input or a measurement too large, "
+                             "or an unstable model run open loop for too long)")
+        self._xh = None
+        return self._o_u.copy()
 
     def step(self, x: Any, y: Any, r_window: Any, d_window: Any = None) -> FloatArray:
         """``u(k)`` from ``y(k)`` and the preview window; ``x`` is not read.
@@ -659,30 +727,31 @@ class OutputFeedbackRuntime:
 
     def applied(self, u: FloatArray) -> None:
         """The input the plant received (after saturation): the law and the filter learn from it."""
-        if self._inner_applied is not None:
-            self._inner_applied(u)
         if self._fast_owns:
             try:
-                ok = u.dtype is _F8 and u.shape == (self.m,) and float(u.dot(u)) < math.inf
+                ok = u.dtype is _F8 and u.shape == self._uprev.shape and float(u.dot(u)) < math.inf
             except AttributeError:
                 ok = False
             if ok:
-                self._uslot[...] = u
-                # [x(k+1|k); s(k)] = T2 [x(k|k); e(k); s(k); u(k)]   (K6)
-                np.dot(self._T2, self._o, out=self._z)
+                # o(k) becomes the next sample's o(k-1), with the input applied: z(k+1) = T2 o(k)   (K6)
+                self._prev[...] = self._o
+                self._uprev[...] = u
+                if self._z0_set:
+                    self._z0[...] = 0.0
+                    self._z0_set = False
                 self._stepped = False
-                if not float(self._z.dot(self._z)) < math.inf:
-                    raise ValueError("the estimate x(k+1|k) is no longer finite (an input or a measurement "
-                                     "too large, or an unstable model run open loop for too long)")
-                return
+                return  # the law inside is a PreviewRuntime, whose applied() does nothing
             self._to_general()
+        if self._inner_applied is not None:
+            self._inner_applied(u)
         self._filter.predict(np.asarray(u, dtype=float), self._d)
         self._stepped = False
+
 
     def record(self) -> dict[str, Any]:
         """The law's own records, and the estimate ``x_hat`` the law used."""
         rec = dict(self.inner.record())
-        rec["x_hat"] = np.array(self._xh)
+        rec["x_hat"] = self.estimate
         return rec
 
     def kernel_data(self) -> None:

@@ -308,8 +308,8 @@ def design_kalman(
     form = check_option("form", form, EstimatorForm)  # type: ignore[assignment]
     noise = noise_model(sysm, W=W, V=V, S=S, G=G)
     A, C = sysm.A, sysm.C
-    require_detectable(A, C)
-    require_noise_on_circle(noise)
+    require_detectable(A, C, system=sysm)
+    require_noise_on_circle(noise, sysm)
     # (K2) is the control DARE of the dual (A', C', G W G', V, G S): X = P, K = -L'
     sol = solve_dare(A.T, C.T, noise.GWG, noise.V, noise.GS)
     if sol is None or not np.isfinite(sol.residual) or sol.residual > RESIDUAL_TOL or not sol.radius < 1.0:
