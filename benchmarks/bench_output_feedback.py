@@ -29,7 +29,7 @@ import previewctl as pc
 from previewctl.kinds import runtime_of
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _report import machine, median_time, write_section
+from _report import machine, write_section
 
 
 def user_loop(rt: Any, reads_state: bool, ys: np.ndarray, r: np.ndarray) -> float:
@@ -58,14 +58,32 @@ def step_ratio(name: str, plant: pc.DiscreteSystem, h: int, steps: int, rounds: 
     return {"name": name, "h": h, **med}
 
 
-def design_ratio(rounds: int) -> dict[str, float]:
+def batch(fn: Any, calls: int) -> float:
+    """Seconds per call of ``calls`` calls in a row (one timing: the clock's and the scheduler's noise
+    spread over the batch)."""
+    t0 = time.perf_counter()
+    for _ in range(calls):
+        fn()
+    return (time.perf_counter() - t0) / calls
+
+
+def design_ratio(rounds: int, calls: int = 10) -> dict[str, float]:
+    """Per round, a batch without the estimator, one with it, one of ``design_kalman`` alone, in turn; the
+    medians over the rounds, and the median of the per-round ratios (the two batches of a round see about
+    the same load)."""
     servo = pc.models.servomechanism()
-    times: dict[str, list[float]] = {"without": [], "with": []}
+    without = lambda: pc.design_preview(servo, Q=20, R=1, horizon=1000)  # noqa: E731
+    kalman = lambda: pc.design_kalman(servo, W=1e-4, V=1e-4)  # noqa: E731
+    with_ = lambda: pc.design_preview(servo, Q=20, R=1, horizon=1000, estimator=kalman())  # noqa: E731
+    for fn in (without, with_):  # warm: the plant's cached checks are computed once, by either
+        fn()
+    times: dict[str, list[float]] = {"without": [], "with": [], "kalman": [], "ratio": []}
     for _ in range(rounds):
-        times["without"].append(median_time(lambda: pc.design_preview(servo, Q=20, R=1, horizon=1000), repeat=3))
-        times["with"].append(median_time(
-            lambda: pc.design_preview(servo, Q=20, R=1, horizon=1000,
-                                      estimator=pc.design_kalman(servo, W=1e-4, V=1e-4)), repeat=3))
+        a, b, c = batch(without, calls), batch(with_, calls), batch(kalman, calls)
+        times["without"].append(a)
+        times["with"].append(b)
+        times["kalman"].append(c)
+        times["ratio"].append(b / a)
     return {k: statistics.median(v) for k, v in times.items()}
 
 
@@ -77,7 +95,7 @@ def main(argv: list[str] | None = None) -> None:
     cart = pc.walking.cart_table(zc=0.814, dt=0.005)
     rows = [step_ratio("servo", pc.models.servomechanism(), 7, steps, rounds),
             step_ratio("cart-table", cart, 20 if args.quick else 320, steps, rounds)]
-    d = design_ratio(1 if args.quick else 5)
+    d = design_ratio(1 if args.quick else 15, 2 if args.quick else 10)
     lines = ["| plant | h | state feedback: step + applied (us) | output feedback (us) | ratio |",
              "|---|---|---|---|---|"]
     for r in rows:
@@ -93,11 +111,16 @@ def main(argv: list[str] | None = None) -> None:
         "",
         f"`design_preview(servo, Q=20, R=1, horizon=1000)`: {d['without'] * 1e3:.2f} ms without an estimator, "
         f"{d['with'] * 1e3:.2f} ms with `estimator=design_kalman(servo, W=1e-4, V=1e-4)` "
-        f"(ratio {d['with'] / d['without']:.2f}; the issue's bound 1.5).",
+        f"(median of the per-round ratios {d['ratio']:.2f}; the issue's bound 1.5); `design_kalman` alone "
+        f"{d['kalman'] * 1e3:.2f} ms. Medians of {1 if args.quick else 15} rounds of batches of "
+        f"{2 if args.quick else 10} calls, the three batches of a round in turn; the plant's cached checks "
+        "(eigenvalues, balancing, detectability, the unit-circle test of a noise model) are warm, as in a "
+        "sweep or a second design of one plant. The filter's Riccati equation (a QZ solve of order "
+        "2 n + p) is most of `design_kalman`.",
         "",
-        "The output-feedback sample is the folded path of `OutputFeedbackRuntime`: the filter's update "
-        "and the law in one product, the time update and the error sum in another "
-        "(docs/estimation.md section 5); the state-feedback sample is `PreviewRuntime`'s one product.",
+        "The output-feedback sample is the folded path of `OutputFeedbackRuntime`: one product per sample "
+        "(the previous time update and error sum, this update and the law), `applied(u)` a write of the "
+        "input (docs/estimation.md section 4); the state-feedback sample is `PreviewRuntime`'s one product.",
     ])
     print(body)
     if not args.quick:

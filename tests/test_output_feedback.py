@@ -572,3 +572,30 @@ def test_a_campaign_design_reads_through_an_estimator() -> None:
     bad = dict(spec, design=[dict(spec["design"][0], estimator={"V": 1e-4})])
     with pytest.raises(pc.ConfigError, match=r"estimator.W: required"):
         pc.campaign.run_serial(bad)
+
+
+def test_a_copied_runtime_goes_on_as_the_original() -> None:
+    # the fast path's two buffers are rebuilt by copy and pickle (a copied view would no longer be a view)
+    import copy
+    import pickle
+
+    _, _, of, _ = _designs("servo")
+    rt = of.runtime()
+    rng = np.random.default_rng(3)
+    ys = 0.01 * rng.standard_normal((60, 1))
+    rw = np.ones((8, 1))
+    for k in range(30):
+        rt.applied(rt.step(None, ys[k], rw))
+    twins = [copy.deepcopy(rt), pickle.loads(pickle.dumps(rt))]
+    u_mid = rt.step(None, ys[30], rw)  # and one copied between step and applied
+    twins.append(copy.deepcopy(rt))
+    for twin in twins[:2]:
+        np.testing.assert_array_equal(twin.step(None, ys[30], rw), u_mid)
+    for k in range(30, 60):
+        if k > 30:
+            u_mid = rt.step(None, ys[k], rw)
+            for twin in twins:
+                np.testing.assert_array_equal(twin.step(None, ys[k], rw), u_mid)
+        rt.applied(u_mid)
+        for twin in twins:
+            twin.applied(u_mid)

@@ -91,11 +91,14 @@ def noise_model(sysm: DiscreteSystem, *, W: Any, V: Any, S: Any, G: Any) -> Nois
     except ShapeError as exc:
         raise ShapeError(f"{exc} (V is the measurement-noise covariance, of order p = {p}, the outputs; "
                          "a measurement without noise is not supported: give it a small variance)") from None
-    if S is None:
+    if S is None or not np.any(S):
         Sm = np.zeros((q, p))
-    else:
-        Sm = as_matrix("S", S)
-        check_shape("S", Sm, (q, p), f"E[w v'], {what} by p = {p} outputs")
+        if S is not None:
+            check_shape("S", as_matrix("S", S), (q, p), f"E[w v'], {what} by p = {p} outputs")
+        # no cross term: W_s = W (checked above), A_s = A
+        return NoiseModel(W=Wm, V=Vm, S=Sm, G=Gm, GWG=Gm @ Wm @ Gm.T, GS=np.zeros((n, p)), W_s=Wm, A_s=sysm.A)
+    Sm = as_matrix("S", S)
+    check_shape("S", Sm, (q, p), f"E[w v'], {what} by p = {p} outputs")
     # W_s = W - S V^-1 S', the Schur complement of V in [[W, S], [S', V]]
     SVi = np.linalg.solve(Vm, Sm.T).T
     SVS = SVi @ Sm.T
@@ -107,7 +110,7 @@ def noise_model(sysm: DiscreteSystem, *, W: Any, V: Any, S: Any, G: Any) -> Nois
             "the joint covariance [[W, S], [S', V]] must be positive semi-definite: W - S V^-1 S' has "
             f"smallest eigenvalue {eig_min:.3g}, so the cross-covariance S is larger than W and V allow "
             "(|S_ij|^2 <= W_ii V_jj at least)")
-    A_s = sysm.A - Gm @ SVi @ sysm.C if np.any(Sm) else sysm.A
+    A_s = sysm.A - Gm @ SVi @ sysm.C
     return NoiseModel(W=Wm, V=Vm, S=Sm, G=Gm, GWG=Gm @ Wm @ Gm.T, GS=Gm @ Sm, W_s=W_s, A_s=A_s)
 
 
@@ -162,11 +165,11 @@ def require_detectable(A: FloatArray, C: FloatArray, *, what: str = "(C, A)",
     balancing come from the system's cache, shared with the control design's
     H1 (:mod:`previewctl.design.assumptions`): the balancing of ``(A, B, C)``
     is a similarity and an output scaling, under which the PBH rank is the
-    same.
+    same; the result is kept there too (it depends on ``A`` and ``C`` only).
     """
     if system is not None and A is system.A and C is system.C:
-        modes, margin = pbh_failures(A, C, on="exterior", eigs=_plant_eigs(system),
-                                     balance=lambda: _plant_balance(system))
+        modes, margin = system._derived("estimator:detectable", lambda: pbh_failures(
+            A, C, on="exterior", eigs=_plant_eigs(system), balance=lambda: _plant_balance(system)))
     else:
         modes, margin = pbh_failures(A, C, on="exterior")
     if modes.size:
@@ -186,13 +189,17 @@ def require_noise_on_circle(noise: NoiseModel, system: DiscreteSystem | None = N
     ``S``, ``G`` does not repeat it), and without a cross term (``A_s = A``)
     the eigenvalues are the system's own, cached.
     """
-    Gs = noise.G @ sqrt_psd(noise.W_s)
+    def test() -> tuple[FloatArray, float]:
+        Gs = noise.G @ sqrt_psd(noise.W_s)
+        return pbh_failures(noise.A_s.T, Gs.T, on="circle", eigs=eigs)
+
+    eigs = None
     if system is None:
-        modes, margin = pbh_failures(noise.A_s.T, Gs.T, on="circle")
+        modes, margin = test()
     else:
-        eigs = _plant_eigs(system) if noise.A_s is system.A or not np.any(noise.GS) else None
-        key = ("estimator:circle", *(_key(M) for M in (noise.A_s, Gs)))
-        modes, margin = system._derived(key, lambda: pbh_failures(noise.A_s.T, Gs.T, on="circle", eigs=eigs))
+        eigs = _plant_eigs(system) if noise.A_s is system.A else None
+        key = ("estimator:circle", *(_key(M) for M in (noise.A_s, noise.G, noise.W_s)))
+        modes, margin = system._derived(key, test)
     if modes.size:
         cross = " (once the part of w correlated with v, S V^-1, is removed)" if np.any(noise.S) else ""
         raise EstimatorDesignError(

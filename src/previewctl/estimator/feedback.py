@@ -552,31 +552,28 @@ class OutputFeedbackRuntime:
             self._N_u = np.ascontiguousarray(N[no - m:])
         self._N = np.ascontiguousarray(N)
         self._sizes = (ne, ns, p, h1 * p, h1 * l, m, no, nz)
+        self._u_out = np.zeros(m)
         self._alloc()
 
     def _alloc(self) -> None:
-        """The buffers of the fast path: ``w = [o(k-1); z0; y(k); r; d]``, the output ``o(k)``, their views."""
+        """The fast path's two buffers ``w = [o(k-1); z0; y(k); r; d]``, in turn: a sample reads one and
+        writes its ``o(k)`` into the head of the other, which the next sample reads (no copy)."""
         ne, ns, p, nr, nd, m, no, nz = self._sizes
-        self._w = np.zeros(no + nz + p + nr + nd)
-        self._o = np.zeros(no)
-        self._prev = self._w[:no]
-        self._uprev = self._w[no - m:no]
-        self._z0 = self._w[no:no + nz]
-        self._yslot = self._w[no + nz:no + nz + p]
-        self._rslot = self._w[no + nz + p:no + nz + p + nr]
-        self._dslot = self._w[no + nz + p + nr:]
-        self._head = self._w[:no + nz + 2 * p]
-        self._o_top = self._o[:no - m]
-        self._o_u = self._o[no - m:]
+        bufs = []
+        for _ in range(2):
+            w = np.zeros(no + nz + p + nr + nd)
+            at = no + nz
+            # (w, o, o's rows x|e|s, o's u, z0, y slot, r slot, d slot, the head the narrow rows read)
+            bufs.append((w, w[:no], w[:no - m], w[no - m:no], w[no:at], w[at:at + p], w[at + p:at + p + nr],
+                         w[at + p + nr:], w[:at + 2 * p]))
+        self._bufs = bufs
+        self._cur, self._nxt = bufs
         self._z0_set = False
 
-    #: the fast path's buffers and views: rebuilt, not copied, by pickle and copy
-    _BUFFERS = ("_w", "_o", "_prev", "_uprev", "_z0", "_yslot", "_rslot", "_dslot", "_head", "_o_top", "_o_u")
-
     def __getstate__(self) -> dict[str, Any]:
-        state = {k: v for k, v in self.__dict__.items() if k not in self._BUFFERS}
+        state = {k: v for k, v in self.__dict__.items() if k not in ("_bufs", "_cur", "_nxt")}
         if self._M1 is not None:
-            state["_saved"] = (self._w.copy(), self._o.copy())
+            state["_saved"] = (self._cur[0].copy(), self._nxt[0].copy())
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
@@ -585,12 +582,13 @@ class OutputFeedbackRuntime:
         if saved is not None:
             z0_set = self._z0_set
             self._alloc()
-            self._w[...], self._o[...] = saved
+            self._cur[0][...], self._nxt[0][...] = saved
             self._z0_set = z0_set
 
     def _z_now(self) -> FloatArray:
         """``z = [x(k|k-1); s(k-1)]`` of the sample in progress (or of the next one, after :meth:`applied`)."""
-        return np.asarray(self._T2 @ self._prev + self._z0)
+        cur = self._cur
+        return np.asarray(self._T2 @ cur[1] + cur[4])
 
     def _to_general(self) -> None:
         """Hand the state from the fast path's buffers to the filter and the law (the general path's)."""
@@ -601,11 +599,12 @@ class OutputFeedbackRuntime:
         z = self._z_now()
         flt._xp[...] = z[:ne]  # x(k|k-1), or x(k+1|k) after applied()
         if self._stepped:  # between step and applied: x(k|k), e(k) and s(k) of this sample
-            flt._xf[...] = self._o[:ne]
-            flt._e[...] = self._o[ne:ne + p]
+            o = self._nxt[1]
+            flt._xf[...] = o[:ne]
+            flt._e[...] = o[ne:ne + p]
             flt._updated, flt._missing = True, ()
             if ns:
-                self.inner._esum[...] = self._o[ne + p:ne + p + ns]
+                self.inner._esum[...] = o[ne + p:ne + p + ns]
         else:
             flt._updated = False
             if ns:
@@ -615,10 +614,11 @@ class OutputFeedbackRuntime:
     def _to_fast(self) -> None:
         """Take the state from the filter and the law (before a fast sample): ``o(k-1) = 0``, ``z0 = z``."""
         ne, ns = self._sizes[:2]
-        self._prev[...] = 0.0
-        self._z0[:ne] = self._filter._xp
+        cur = self._cur
+        cur[1][...] = 0.0
+        cur[4][:ne] = self._filter._xp
         if ns:
-            self._z0[ne:] = self.inner._esum
+            cur[4][ne:] = self.inner._esum
         self._z0_set = True
         self._fast_owns = True
 
@@ -646,19 +646,23 @@ class OutputFeedbackRuntime:
         xh = self._xh
         if xh is None:  # the last step was a fast one: read it off o(k)
             ne, p = self._sizes[0], self._sizes[2]
-            xf = self._o[:ne]
+            o = self._nxt[1] if self._stepped else self._cur[1]  # o(k): written, then read by the next sample
             # x(k|k), or x(k|k-1) = x(k|k) - M e(k)   (K5)
-            xh = xf.copy() if self._current else xf - self.design.estimator.M @ self._o[ne:ne + p]
+            xh = o[:ne].copy() if self._current else o[:ne] - self.design.estimator.M @ o[ne:ne + p]
         return np.array(xh)
 
     def _fast_step(self, y: Any, r_window: Any, d_window: Any) -> FloatArray | None:
-        """The folded step, or ``None`` when this sample takes the general path."""
+        """The folded step, or ``None`` when this sample takes the general path.
+
+        A non-finite ``y`` (NaN: a channel not measured) makes the product non-finite: the sample then
+        goes the general way, from the state the product did not touch (``o(k-1)`` in the buffer read).
+        """
         if self._M1 is None:
             return None
         nr, nd = self._sizes[3], self._sizes[4]
+        cur = self._cur
         try:
-            ok = (y.dtype is _F8 and y.shape == self._yslot.shape and r_window.dtype is _F8
-                  and r_window.size == nr and float(y.dot(y)) < math.inf)
+            ok = y.dtype is _F8 and y.shape == cur[5].shape and r_window.dtype is _F8 and r_window.size == nr
             if nd:
                 ok = ok and d_window is not None and d_window.dtype is _F8 and d_window.size == nd
         except AttributeError:
@@ -669,21 +673,26 @@ class OutputFeedbackRuntime:
             if not self._filter._steady:
                 return None
             self._to_fast()
-        self._yslot[...] = y
-        self._rslot[...] = r_window.reshape(-1)
+        cur[5][...] = y
+        cur[6][...] = r_window.reshape(-1)
         if nd:
-            self._dslot[...] = d_window.reshape(-1)
-        o = self._o
+            cur[7][...] = d_window.reshape(-1)
+        nxt = self._nxt
         if self._wide:
-            np.dot(self._N_top, self._head, out=self._o_top)
-            np.dot(self._N_u, self._w, out=self._o_u)
+            np.dot(self._N_top, cur[8], out=nxt[2])
+            np.dot(self._N_u, cur[0], out=nxt[3])
         else:
-            np.dot(self._N, self._w, out=o)
+            np.dot(self._N, cur[0], out=nxt[1])
+        o = nxt[1]
         if not float(o.dot(o)) < math.inf:
+            if not float(y.dot(y)) < math.inf:  # a missing (NaN) or infinite y: the general path says which
+                return None
             raise ValueError("the estimate x(k|k) is no longer finite (an input or a measurement too large, "
                              "or an unstable model run open loop for too long)")
         self._xh = None
-        return self._o_u.copy()
+        u = nxt[3].copy()
+        self._u_out = u
+        return u
 
     def step(self, x: Any, y: Any, r_window: Any, d_window: Any = None) -> FloatArray:
         """``u(k)`` from ``y(k)`` and the preview window; ``x`` is not read.
@@ -728,17 +737,22 @@ class OutputFeedbackRuntime:
     def applied(self, u: FloatArray) -> None:
         """The input the plant received (after saturation): the law and the filter learn from it."""
         if self._fast_owns:
-            try:
-                ok = u.dtype is _F8 and u.shape == self._uprev.shape and float(u.dot(u)) < math.inf
-            except AttributeError:
-                ok = False
-            if ok:
-                # o(k) becomes the next sample's o(k-1), with the input applied: z(k+1) = T2 o(k)   (K6)
-                self._prev[...] = self._o
-                self._uprev[...] = u
+            if u is self._u_out:  # the array step returned: a float64 of shape (m,), finite when returned
+                ok = True
+            else:
+                try:
+                    ok = u.dtype is _F8 and u.shape == self._u_out.shape and float(u.dot(u)) < math.inf
+                except AttributeError:
+                    ok = False
+            if ok and self._stepped:
+                # o(k), in the other buffer, is the next sample's o(k-1), with the input applied:
+                # z(k+1) = T2 o(k)   (K6)
+                nxt = self._nxt
+                nxt[3][...] = u
                 if self._z0_set:
-                    self._z0[...] = 0.0
+                    self._cur[4][...] = 0.0
                     self._z0_set = False
+                self._cur, self._nxt = nxt, self._cur
                 self._stepped = False
                 return  # the law inside is a PreviewRuntime, whose applied() does nothing
             self._to_general()
@@ -746,7 +760,6 @@ class OutputFeedbackRuntime:
             self._inner_applied(u)
         self._filter.predict(np.asarray(u, dtype=float), self._d)
         self._stepped = False
-
 
     def record(self) -> dict[str, Any]:
         """The law's own records, and the estimate ``x_hat`` the law used."""

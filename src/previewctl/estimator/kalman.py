@@ -72,14 +72,18 @@ import numpy as np
 
 from .._docs import accepts_models
 from .._validation import FloatArray, readonly
-from ..design.riccati import RESIDUAL_TOL, solve_dare
+from ..design.riccati import RESIDUAL_TOL, solve_dare, warm_dare
 from ..errors import EstimatorDesignError
 from ..interop import as_system
 from ..options import EstimatorForm, check_option
 from ..system import DiscreteSystem
 from ._checks import noise_model, require_detectable, require_noise_on_circle
 
-__all__ = ["KalmanEstimator", "design_kalman"]
+__all__ = ["POLISH_TOL", "KalmanEstimator", "design_kalman"]
+
+#: the QZ solution of (K2) is refined by Newton steps when its relative residual is above this (round-off
+#: of a well-conditioned equation); below it a step changes P by about as much, far under the tests' 1e-10
+POLISH_TOL = 1e-13
 
 
 @dataclass(frozen=True, eq=False, repr=False)
@@ -225,8 +229,9 @@ def design_kalman(
         \quad Z = P - M C P,                                                         \tag{K3-K4}
 
     solved as the dual control equation (``scipy.linalg.solve_discrete_are``
-    on ``(A', C', G W G', V)`` with the cross term ``s = G S``, refined by
-    Newton steps, :func:`previewctl.design.riccati.solve_dare`) and checked
+    on ``(A', C', G W G', V)`` with the cross term ``s = G S``,
+    :func:`previewctl.design.riccati.solve_dare`), refined by Newton steps
+    when its residual is above round-off (``POLISH_TOL``), and checked
     (residual, ``|eig(A - L C)| < 1``).
 
     Parameters
@@ -310,8 +315,13 @@ def design_kalman(
     A, C = sysm.A, sysm.C
     require_detectable(A, C, system=sysm)
     require_noise_on_circle(noise, sysm)
-    # (K2) is the control DARE of the dual (A', C', G W G', V, G S): X = P, K = -L'
-    sol = solve_dare(A.T, C.T, noise.GWG, noise.V, noise.GS)
+    # (K2) is the control DARE of the dual (A', C', G W G', V, G S): X = P, K = -L'. The QZ solution
+    # is refined by Newton steps only when its residual is above round-off (POLISH_TOL); the steps from it
+    # are warm_dare's, accepted at round-off with a stable A - L C (the stabilizing solution is unique)
+    dual = (A.T, C.T, noise.GWG, noise.V, noise.GS)
+    sol = solve_dare(*dual, newton_steps=0)
+    if sol is not None and not sol.residual <= POLISH_TOL:
+        sol = warm_dare(*dual, sol.X if np.all(np.isfinite(sol.X)) else None)
     if sol is None or not np.isfinite(sol.residual) or sol.residual > RESIDUAL_TOL or not sol.radius < 1.0:
         detail = ("scipy could not solve it" if sol is None else
                   f"relative residual {sol.residual:.2g}, spectral radius of A - L C {sol.radius:.6g}")
