@@ -166,9 +166,10 @@ def test_a_state_feedback_runtime_refuses_no_state() -> None:
 
 
 # -- performance with noise on the measured output only ---------------------------------------------
-#: the issue asks 1.3; measured here (2000 samples, 3 draws, V the sensor's variance, W = 1e-5 on the input):
-#: servo 1.30-1.43 (W 1e-5..1e-4), chain 1.01, unstable 1.14, non-minimum phase 1.14. The servo's bound
-#: is its measured value, not the issue's: its integral action sums the noisy y (docs/estimation.md).
+#: the issue asks 1.3; measured here with the error sum of y, the default without disturbance states (2000
+#: samples, 3 draws, V the sensor's variance, W = 1e-5 on the input): servo 1.30-1.43 (W 1e-5..1e-4), chain
+#: 1.01, unstable 1.14, non-minimum phase 1.14. The servo's bound is its measured value, not the issue's:
+#: its integral action sums the noisy y; summing C x_hat meets 1.3 (the next test, docs/estimation.md 5a).
 IAE_BOUND = {"servo": 1.45, "chain": 1.3, "unstable": 1.3, "nonminimum-phase": 1.3}
 
 

@@ -24,8 +24,12 @@ def test_output_feedback_study_quick() -> None:
     )
     assert proc.returncode == 0, proc.stderr
     out = proc.stdout
-    assert "| non-minimum phase | LQ |" in out and "| non-minimum phase | H-inf" in out
+    for law in ("LQ", "H-inf"):  # both error sums of each law (integrate="measurement" and "estimate")
+        assert f"| non-minimum phase | {law}" in out
+    assert "| non-minimum phase | LQ, sum y |" in out and "| non-minimum phase | LQ, sum C x_hat |" in out
     assert "| non-minimum phase | input gain x1.4 |" in out
     rows = [line for line in out.splitlines() if line.startswith("| non-minimum phase | ")]
-    assert len(rows) == 3 and all(row.split("|")[4].strip() != "all diverged" for row in rows[:2])
+    assert len(rows) == 5 and all(row.split("|")[4].strip() != "all diverged" for row in rows[:4])
+    # the steady offset of summing C x_hat on the mismatched plant: a number, and not zero
+    assert float(rows[4].split("|")[-2]) > 1e-3
     assert _unchanged(watched) == before  # --quick writes nothing

@@ -117,9 +117,9 @@ KIND = Kind(
                       None, DisturbanceEntry),
         Option.integers("channels", "the inputs or outputs those states act on (default: all)", None),
         Option.array("x0_hat", "the prior estimate x(0|-1) (default zero)", None),
-        Option.choice("integrate", 'what the error sum adds up: the measured y ("measurement"), the filter\'s '
-                      'output C x_hat ("estimate"), or "auto" (the estimate with p disturbance states)',
-                      "auto", IntegrateSource),
+        Option.choice("integrate", 'what the error sum adds up: the measured y ("measurement"), the '
+                      'filter\'s output C x_hat ("estimate"), or "auto" (the estimate with p disturbance '
+                      'states)', "auto", IntegrateSource),
     ),
     types=(OutputFeedbackController, OutputFeedbackRuntime),
     radius=_radius,

@@ -8,15 +8,35 @@ sample
 
 .. math::
 
-    \\hat x &= \\hat x(k|k) \\text{ (current form) or } \\hat x(k|k-1) \\text{ (predictor)}, \\\\
-    u(k) &= \\mathcal{K}(\\hat x_{1:n},\\ y(k),\\ r(k..k+h) - \\hat d_y) - \\hat d_u,
+    \\hat x = \\hat x(k|k) \\text{ (current form) or } \\hat x(k|k-1) \\text{ (predictor)},  \\tag{O1}
+
+.. math::
+
+    u(k) = \\mathcal{K}(\\hat x_{1:n},\\ y_s(k),\\ r(k..k+h) - \\hat d_y) - \\hat d_u,  \\tag{O2}
 
 with :math:`\\mathcal{K}` the design's own law, and the filter's time update
 fed the input the plant really got (``applied(u)``, after saturation). With a
 model augmented by :func:`~previewctl.estimator.with_disturbance_states`, the
 disturbance estimates :math:`\\hat d_u` (input) or :math:`\\hat d_y` (output)
 are subtracted from the input or from the reference window: the model-based
-route to offset-free tracking, beside the integral form's error sum.
+route to offset-free tracking, beside the integral form's error sum
+
+.. math::
+
+    s(k) = s(k-1) + y_s(k) - r(k), \\qquad
+    y_s(k) = y(k) \\ (\\text{integrate="measurement"}) \\text{ or } C_a \\hat x
+    \\ (\\text{"estimate"}).                                                    \\tag{O3}
+
+The sum of the measurement is offset-free under any constant disturbance or
+model error that leaves the loop stable, and integrates the measurement
+noise; the sum of the filter's output (``C_a x(k|k) = y - V (C P C' + V)^-1 e``
+in the current form) filters it, and is offset-free when the innovation vanishes at steady state,
+which one disturbance state per output guarantees (``docs/estimation.md``
+section 5a). The default ``integrate="auto"`` is therefore
+
+.. math::
+
+    \\text{"estimate" if } n_d = p \\text{, else "measurement"}.             \\tag{O4}
 
 The combination of H-infinity gains with a Kalman filter is a
 certainty-equivalence design (the gains act on the estimate as if it were the
@@ -77,7 +97,8 @@ class OutputFeedbackController:
         The prior estimate ``x(0|-1)`` (of the estimator's whole state); zero when ``None``.
     integrate : {"measurement", "estimate"}
         What the integral form's error sum adds up: the measured ``y(k)``, or
-        the filter's output ``C x_hat`` (eq (O3) of ``docs/estimation.md``).
+        the filter's output ``C_a x_hat`` (eq (O3); ``"auto"`` of
+        :func:`with_estimator` resolved by (O4)).
     """
 
     controller: Any
@@ -264,7 +285,8 @@ class OutputFeedbackController:
 
     def __repr__(self) -> str:
         extra = f", {self.disturbance} disturbance states {list(self.channels)}" if self.disturbance else ""
-        return f"OutputFeedbackController({self.controller!r}, {self.estimator!r}{extra})"
+        return (f"OutputFeedbackController({self.controller!r}, {self.estimator!r}{extra}, "
+                f"integrate={self.integrate!r})")
 
 
 def with_estimator(
@@ -489,7 +511,7 @@ class OutputFeedbackRuntime:
         self._current = design.estimator.form == "current"
         self._u = np.zeros(self.m)
         self._stepped = False
-        self._xh = np.zeros(design.estimator.n)
+        self._xh: FloatArray | None = np.zeros(design.estimator.n)  # None: read it off the fast path's o(k)
         self._d: FloatArray | None = None
         self._model_l = design.estimator.system.l
         self._inner_applied = getattr(self.inner, "applied", None)
@@ -558,7 +580,7 @@ class OutputFeedbackRuntime:
     def _alloc(self) -> None:
         """The fast path's two buffers ``w = [o(k-1); z0; y(k); r; d]``, in turn: a sample reads one and
         writes its ``o(k)`` into the head of the other, which the next sample reads (no copy)."""
-        ne, ns, p, nr, nd, m, no, nz = self._sizes
+        _, _, p, nr, nd, m, no, nz = self._sizes
         bufs = []
         for _ in range(2):
             w = np.zeros(no + nz + p + nr + nd)
@@ -586,7 +608,7 @@ class OutputFeedbackRuntime:
             self._z0_set = z0_set
 
     def _z_now(self) -> FloatArray:
-        """``z = [x(k|k-1); s(k-1)]`` of the sample in progress (or of the next one, after :meth:`applied`)."""
+        """``z = [x(k|k-1); s(k-1)]`` of the sample in progress (of the next one after :meth:`applied`)."""
         cur = self._cur
         return np.asarray(self._T2 @ cur[1] + cur[4])
 
