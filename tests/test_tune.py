@@ -290,3 +290,51 @@ def test_the_constrained_kind_reproduces(tmp_path: Path) -> None:
     assert page == cli_lines
     u = np.frombuffer(base64.b64decode(s.run(doc)["u"][0]["b64"]), dtype="<f8")
     assert np.max(np.abs(u)) <= 0.5 + 1e-9  # the page's input is the limited one
+
+
+# -- the estimator panel ---------------------------------------------------------------------------
+def test_the_estimator_panel_is_the_tables_schema() -> None:
+    # the page draws the [estimator] controls from estimator/table.py's options, the keys the TOML reads
+    from previewctl.estimator.table import ESTIMATOR_KEYS, ESTIMATOR_OPTIONS
+
+    s = Session(default_document())
+    est = s.schema(s.document)["estimator"]
+    assert est["available"] is True
+    assert [o["name"] for o in est["options"]] == list(ESTIMATOR_KEYS)
+    for got, o in zip(est["options"], ESTIMATOR_OPTIONS, strict=True):
+        assert (got["type"], got["values"]) == (o.type, list(o.values))
+        assert got["required"] == (o.name in ("V", "W"))
+    by_name = {o["name"]: o for o in est["options"]}
+    assert by_name["integrate"]["default"] == "auto" and by_name["form"]["values"] == ["current", "predictor"]
+    # offered where [estimator] is accepted: for a kind that reads the state (config.parse refuses it for
+    # the others)
+    for name in kinds.names():
+        if kinds.get(name).wraps:
+            continue
+        doc = copy.deepcopy(s.document)
+        doc["design"]["kind"] = name
+        assert s.schema(doc)["estimator"]["available"] is kinds.get(name).reads_state
+
+
+@pytest.mark.parametrize("table", [
+    {"V": 1e-4, "W": 1e-5, "G": "B"},
+    {"V": 1e-4, "W": 1e-5, "G": "B", "integrate": "estimate", "form": "predictor"},
+    {"V": 1e-4, "W": 1e-4, "disturbance": "input", "disturbance_W": 1e-6},
+])
+def test_an_estimator_from_the_panel_reproduces(table: dict[str, Any], tmp_path: Path) -> None:
+    # what the panel writes (an [estimator] table and [noise] on the outputs): the exported TOML run by
+    # previewctl simulate prints the page's table to the last digit, and the page reads y only
+    doc = copy.deepcopy(default_document())
+    doc["estimator"] = table
+    doc["noise"] = {"std": 0.01, "seed": 3}
+    s = Session(default_document())
+    page, cli_lines = reproduce(s, doc, tmp_path)
+    assert page == cli_lines
+    out = s.run(doc)
+    assert out["kind"] == "output_feedback" and out["describe"].startswith("output feedback")
+    assert out["gains"] is not None  # the law's preview gains, drawn as for state feedback
+    plain = s.run(default_document())
+    assert out["summary"] != plain["summary"]
+    bad = copy.deepcopy(doc)
+    bad["estimator"]["integrate"] = "filtered"
+    assert s.run(bad)["error"].startswith('estimator.integrate: expected one of "auto", "measurement"')

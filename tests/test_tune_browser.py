@@ -111,3 +111,45 @@ def test_bad_input_shows_the_library_message(page: Any) -> None:
          and not d.execute_script("return window.tuneStats.error"))
     assert not page.find_element(By.ID, "error").is_displayed()
     assert "Traceback" not in page.page_source
+
+
+def test_the_estimator_panel_reads_the_outputs_and_reproduces(page: Any, tmp_path: Path) -> None:
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.support.ui import Select
+
+    runs = settled(page, 0)["runs"]
+    before = summary(page)
+    # switch output feedback on: the panel writes an [estimator] table (V the noise's variance, W on the
+    # inputs) and noise on the measured outputs; the design is then read through the filter
+    page.find_element(By.ID, "ctl-est-on").click()
+    after = settled(page, runs)
+    assert after["error"] is None
+    assert page.find_element(By.ID, "describe").text.startswith("output feedback")
+    assert summary(page) != before
+    # the controls of the table's schema are there, and a choice among them reruns
+    for name in ("V", "W", "form", "disturbance", "integrate"):
+        assert page.find_elements(By.ID, f"ctl-est-{name}"), name
+    runs = after["runs"]
+    Select(page.find_element(By.ID, "ctl-est-integrate")).select_by_value("estimate")
+    after = settled(page, runs)
+    assert after["error"] is None
+    shown = summary(page)
+
+    page.find_element(By.ID, "export").click()
+    wait(page, lambda d: 'integrate = "estimate"' in d.find_element(By.ID, "export-toml").get_attribute("value"))
+    text = page.find_element(By.ID, "export-toml").get_attribute("value")
+    table = tomllib.loads(text)
+    assert table["estimator"]["integrate"] == "estimate" and table["noise"]["std"] == 0.01
+    (tmp_path / "tuned.toml").write_text(text, encoding="utf-8")
+    res = CliRunner().invoke(cli, ["simulate", str(tmp_path / "tuned.toml"), "--out", str(tmp_path / "out")])
+    assert res.exit_code == 0, res.output
+    printed = res.output.splitlines()
+    k = next(i for i, line in enumerate(printed) if "overshoot [%]" in line)
+    assert printed[k:k + len(shown)] == shown
+
+    # and off again: the state-feedback design, the same table as before the panel was used
+    runs = after["runs"]
+    page.find_element(By.ID, "ctl-est-on").click()
+    settled(page, runs)
+    assert not page.find_elements(By.ID, "ctl-est-V")
+    assert not page.find_element(By.ID, "describe").text.startswith("output feedback")

@@ -32,15 +32,38 @@ import scipy.linalg as sla
 from .._checks import array, choice, expected, integer, table
 from .._validation import FloatArray
 from ..errors import ConfigError
+from ..kinds.schema import REQUIRED, Option
 from ..options import DisturbanceEntry, EstimatorForm, IntegrateSource
 from ..system import DiscreteSystem
 from .disturbance import with_disturbance_states
 from .kalman import design_kalman
 
-__all__ = ["ESTIMATOR_KEYS", "EstimatorSpec", "parse_estimator"]
+__all__ = ["ESTIMATOR_KEYS", "ESTIMATOR_OPTIONS", "EstimatorSpec", "parse_estimator"]
 
-ESTIMATOR_KEYS: tuple[str, ...] = ("W", "V", "S", "G", "form", "disturbance", "channels", "disturbance_W",
-                                   "x0_hat", "integrate")
+#: the keys of the table, written once: name, meaning, default, type (for a form that edits them:
+#: ``previewctl tune``'s estimator panel is drawn from these); :func:`parse_estimator` checks the values
+#: and their sizes against the model, and reads its defaults from here
+ESTIMATOR_OPTIONS: tuple[Option, ...] = (
+    Option.array("V", "measurement-noise covariance: a number, the diagonal or the p x p matrix", REQUIRED),
+    Option.array("W", "process-noise covariance: on the state (n x n), or on the columns of G", REQUIRED),
+    Option.array("G", 'how the process noise enters: "B" (with the inputs) or an n x q matrix; the identity '
+                 "when left out", None, words=("B",)),
+    Option.array("S", "cross-covariance E[w v'] (n x p, or q x p with G); zero when left out", None),
+    Option.choice("form", 'the estimate the law reads: x(k|k) ("current") or x(k|k-1) ("predictor")',
+                  "current", EstimatorForm),
+    Option.choice("disturbance", 'constant disturbance states for offset-free estimation: "input" or "output"',
+                  None, DisturbanceEntry),
+    Option.integers("channels", "the inputs or outputs the disturbance states act on (default: all)", None),
+    Option.array("disturbance_W", "the disturbance states' random-walk variance (a number or one per state)",
+                 1e-2),
+    Option.array("x0_hat", "the prior estimate before y(0), of the estimator's whole state (default zero)",
+                 None),
+    Option.choice("integrate", 'the error sum adds up y ("measurement") or C x_hat ("estimate"); "auto": the '
+                  "estimate with one disturbance state per output, else the measurement", "auto",
+                  IntegrateSource),
+)
+ESTIMATOR_KEYS: tuple[str, ...] = tuple(o.name for o in ESTIMATOR_OPTIONS)
+_DEFAULT = {o.name: o.default for o in ESTIMATOR_OPTIONS}
 
 
 @dataclass(frozen=True, eq=False)
@@ -159,7 +182,7 @@ def parse_estimator(raw: Any, sysm: DiscreteSystem, *, key: str = "estimator") -
             raise expected(f"{key}.S", f"a {q} x {sysm.p} matrix (the cross-covariance)", e["S"])
     if nd:
         # the disturbance states: their own random-walk variance, appended to the noise model
-        dW = _covariance(f"{key}.disturbance_W", e.get("disturbance_W", 1e-2), nd)
+        dW = _covariance(f"{key}.disturbance_W", e.get("disturbance_W", _DEFAULT["disturbance_W"]), nd)
         W = sla.block_diag(W, dW)
         if G is not None:
             G = sla.block_diag(G, np.eye(nd))
@@ -171,7 +194,7 @@ def parse_estimator(raw: Any, sysm: DiscreteSystem, *, key: str = "estimator") -
         if x0.shape != (sysm.n + nd,):
             raise expected(f"{key}.x0_hat", f"a list of {sysm.n + nd} numbers (the estimator's state)",
                            e["x0_hat"])
-    form = choice(f"{key}.form", e.get("form", "current"), EstimatorForm)
-    integrate = choice(f"{key}.integrate", e.get("integrate", "auto"), IntegrateSource)
+    form = choice(f"{key}.form", e.get("form", _DEFAULT["form"]), EstimatorForm)
+    integrate = choice(f"{key}.integrate", e.get("integrate", _DEFAULT["integrate"]), IntegrateSource)
     return EstimatorSpec(W=W, V=V, S=S, G=G, form=form, disturbance=disturbance, channels=channels, x0_hat=x0,
                          integrate=integrate)

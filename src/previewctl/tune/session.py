@@ -47,6 +47,7 @@ from ..config import (
 )
 from ..config.parse import HELICOPTER_KEYS, SERVO_KEYS
 from ..errors import DesignError
+from ..estimator.table import ESTIMATOR_OPTIONS
 from ..models import servomechanism
 from ..models.helicopter import HELICOPTER_PARAMETERS
 from ..simulation import SimulationError, simulate
@@ -185,13 +186,7 @@ class Session:
         except (ValueError, TypeError) as exc:
             return {"error": str(exc)}
         model = cfg.model
-        options = []
-        for o in kind.options:
-            if not o.toml:
-                continue
-            default = None if o.default is kinds.REQUIRED else o.default
-            options.append({"name": o.name, "doc": o.doc, "type": o.type, "values": list(o.values),
-                            "default": _jsonable(default), "required": o.default is kinds.REQUIRED})
+        options = [_option_json(o) for o in kind.options if o.toml]
         return {
             "kinds": [k for k in kinds.names() if not kinds.get(k).wraps],
             "kind": kind.name,
@@ -206,6 +201,10 @@ class Session:
             "parameters": _model_parameters(doc),
             "source": self.source,
             "csv": self.csv_text is not None,
+            # the [estimator] table's keys (estimator/table.py): a kind that reads the state may read it
+            # through a Kalman filter
+            "estimator": {"available": bool(kind.reads_state),
+                          "options": [_option_json(o) for o in ESTIMATOR_OPTIONS]},
         }
 
     def run(self, doc: Any, *, provisional_gamma: Any = None) -> dict[str, Any]:
@@ -361,6 +360,13 @@ class Session:
         gm, pm, wg, wp = control.margin(preview.closed_loop(plant).loop)
         return {"gain_margin": _finite(gm), "phase_margin_deg": _finite(pm),
                 "gain_crossover": _finite(wg), "phase_crossover": _finite(wp)}
+
+
+def _option_json(o: Any) -> dict[str, Any]:
+    """One :class:`~previewctl.kinds.Option` as the page's control description."""
+    default = None if o.default is kinds.REQUIRED else o.default
+    return {"name": o.name, "doc": o.doc, "type": o.type, "values": list(o.values),
+            "default": _jsonable(default), "required": o.default is kinds.REQUIRED}
 
 
 def _jsonable(v: Any) -> Any:

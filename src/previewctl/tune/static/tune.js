@@ -351,45 +351,93 @@ function buildControls() {
   if (schema.options.length) {
     const fo = fieldset(`${schema.kind} options`);
     const opts = () => (d.options = d.options || {});
-    for (const o of schema.options) {
-      const cur = d.options ? d.options[o.name] : undefined;
-      const title = `${o.doc} (default ${o.required ? "none: required" : JSON.stringify(o.default)})`;
-      const id = `ctl-opt-${o.name}`;
-      if (o.type === "boolean") {
-        r = row(fo, o.name, title);
-        const c = el("input", {type: "checkbox", id, checked: cur === undefined ? !!o.default : !!cur}, r);
-        c.addEventListener("change", () => { opts()[o.name] = c.checked; changed(true); });
-      } else if (o.type === "choice") {
-        r = row(fo, o.name, title);
-        r.classList.add("wide");
-        const sel = el("select", {id}, r);
-        for (const v of o.values) {
-          el("option", {value: v, textContent: v, selected: (cur === undefined ? o.default : cur) === v}, sel);
-        }
-        sel.addEventListener("change", () => { opts()[o.name] = sel.value; changed(true); });
-      } else if (o.type === "number" || o.type === "integer") {
-        r = row(fo, o.name, title);
-        r.classList.add("wide");
-        const n = el("input", {type: o.values.length ? "text" : "number", id,
-                               step: o.type === "integer" ? "1" : "any",
-                               placeholder: o.default === null ? "" : String(o.default),
-                               value: cur === undefined ? "" : String(cur)}, r);
-        n.addEventListener("change", () => {
-          const s = n.value.trim();
-          const v = s === "" ? undefined : (isNaN(Number(s)) ? s : Number(s));
-          setKey(opts(), o.name, v);
-          changed(true);
-        });
-      } else {
-        textControl(fo, id, o.name, cur, (v) => setKey(opts(), o.name, v), title +
-                    (o.required ? "" : "; empty for the default"));
-      }
-    }
+    optionRows(fo, schema.options, "ctl-opt-", (name) => (d.options ? d.options[name] : undefined),
+               (name, v) => setKey(opts(), name, v));
     if (d.options && !Object.keys(d.options).length) delete d.options;
   }
 
+  estimatorControls();
   mismatchControls();
   referenceControls();
+}
+
+// controls for a list of options (a kind's [design.options], the [estimator] table): one row each,
+// drawn from the option's type; get(name) is the current value, set(name, v) sets it (undefined: unset)
+function optionRows(parent, options, prefix, get, set) {
+  for (const o of options) {
+    const cur = get(o.name);
+    const title = `${o.doc} (default ${o.required ? "none: required" : JSON.stringify(o.default)})`;
+    const id = prefix + o.name;
+    let r;
+    if (o.type === "boolean") {
+      r = row(parent, o.name, title);
+      const c = el("input", {type: "checkbox", id, checked: cur === undefined ? !!o.default : !!cur}, r);
+      c.addEventListener("change", () => { set(o.name, c.checked); changed(true); });
+    } else if (o.type === "choice") {
+      r = row(parent, o.name, title);
+      r.classList.add("wide");
+      const sel = el("select", {id}, r);
+      if (o.default === null) el("option", {value: "", textContent: "none", selected: cur === undefined}, sel);
+      for (const v of o.values) {
+        el("option", {value: v, textContent: v, selected: (cur === undefined ? o.default : cur) === v}, sel);
+      }
+      sel.addEventListener("change", () => { set(o.name, sel.value === "" ? undefined : sel.value); changed(true); });
+    } else if (o.type === "number" || o.type === "integer") {
+      r = row(parent, o.name, title);
+      r.classList.add("wide");
+      const n = el("input", {type: o.values.length ? "text" : "number", id,
+                             step: o.type === "integer" ? "1" : "any",
+                             placeholder: o.default === null ? "" : String(o.default),
+                             value: cur === undefined ? "" : String(cur)}, r);
+      n.addEventListener("change", () => {
+        const t = n.value.trim();
+        set(o.name, t === "" ? undefined : (isNaN(Number(t)) ? t : Number(t)));
+        changed(true);
+      });
+    } else if (o.type === "array" && typeof cur === "number" && cur > 0) {
+      // a positive number (a covariance w I, a variance): a log slider
+      logSlider(parent, id, o.name, cur, (v, settled) => { set(o.name, v === "" ? undefined : v); changed(settled); });
+    } else {
+      textControl(parent, id, o.name, cur, (v) => set(o.name, v), title +
+                  (o.required ? "" : "; empty for the default"));
+    }
+  }
+}
+
+// -- the estimator panel: the [estimator] table, from its schema (estimator/table.py) -----------
+let estimatorStash = null;     // the table kept while a kind that does not read the state is chosen
+
+function estimatorControls() {
+  const est = schema.estimator;
+  if (!est.available) {
+    if (doc.estimator) { estimatorStash = doc.estimator; delete doc.estimator; }
+    return;
+  }
+  if (estimatorStash && !doc.estimator) { doc.estimator = estimatorStash; estimatorStash = null; }
+  const fe = fieldset("estimator (read the outputs through a Kalman filter)");
+  const r = row(fe, "output feedback", "the law reads only the measured outputs, through a steady-state " +
+                "Kalman filter (docs/estimation.md); off: it reads the state");
+  const on = el("input", {type: "checkbox", id: "ctl-est-on", checked: !!doc.estimator}, r);
+  on.addEventListener("change", () => {
+    if (on.checked) {
+      // a start that makes sense for noisy outputs: V the noise's variance, W on the inputs
+      const std = doc.noise && typeof doc.noise.std === "number" ? doc.noise.std : 0.01;
+      doc.estimator = {V: Number((std * std).toPrecision(4)), W: 1e-5, G: "B"};
+      if (!doc.noise) doc.noise = {std, seed: 1};
+    } else {
+      delete doc.estimator;
+    }
+    buildControls();
+    changed(true);
+  });
+  if (!doc.estimator && !doc.noise) return;
+  // the measurement noise of the run ([noise] std on the measured outputs)
+  const noise = doc.noise || {};
+  logSlider(fe, "ctl-noise-std", "noise std (y)", typeof noise.std === "number" && noise.std > 0 ? noise.std : 0.01,
+            (v, settled) => { doc.noise = Object.assign(doc.noise || {seed: 1}, {std: v}); changed(settled); });
+  if (!doc.estimator) return;
+  optionRows(fe, est.options, "ctl-est-", (name) => doc.estimator[name],
+             (name, v) => setKey(doc.estimator, name, v));
 }
 
 // -- the plant-mismatch panel: scale factors on the model's parameters or matrices -----------
