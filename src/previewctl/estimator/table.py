@@ -51,8 +51,8 @@ ESTIMATOR_OPTIONS: tuple[Option, ...] = (
     Option.array("S", "cross-covariance E[w v'] (n x p, or q x p with G); zero when left out", None),
     Option.choice("form", 'the estimate the law reads: x(k|k) ("current") or x(k|k-1) ("predictor")',
                   "current", EstimatorForm),
-    Option.choice("disturbance", 'constant disturbance states for offset-free estimation: "input" or "output"',
-                  None, DisturbanceEntry),
+    Option.choice("disturbance", 'constant disturbance states for offset-free estimation: "input" or '
+                  '"output"', None, DisturbanceEntry),
     Option.integers("channels", "the inputs or outputs the disturbance states act on (default: all)", None),
     Option.array("disturbance_W", "the disturbance states' random-walk variance (a number or one per state)",
                  1e-2),
