@@ -56,6 +56,7 @@ DESIGN = {"Q": 10.0, "R": 1.0, "horizon": 20}
 NOISE_STD = 0.01
 W_INPUT, V_OUTPUT = 1e-4, NOISE_STD**2
 W_WIDE = 1e-2  # the mismatch column "a filter that trusts the model less": 100 times the process noise
+DIST_W = 1e-6  # the random-walk variance of the input-disturbance states (a study setting, not a default)
 GAMMA_FACTOR = 1.5
 CRITERION = 1.3
 SEEDS = tuple(range(1, 21))
@@ -129,6 +130,15 @@ def kalman(s: pc.DiscreteSystem, w: float = W_INPUT) -> Any:
     return pc.design_kalman(s, W=w * np.eye(s.m), V=V_OUTPUT * np.eye(s.p), G=s.B)
 
 
+def kalman_disturbed(s: pc.DiscreteSystem) -> Any:
+    """The filter on the model with one input-disturbance state per input (m = p on every plant here, so
+    ``integrate="auto"`` sums C x_hat, offset-free by (O4)); their random-walk variance DIST_W."""
+    aug = pc.estimator.with_disturbance_states(s, where="input")
+    G = np.block([[s.B, np.zeros((s.n, s.m))], [np.zeros((s.m, s.m)), np.eye(s.m)]])
+    W = np.diag([W_INPUT] * s.m + [DIST_W] * s.m)
+    return pc.design_kalman(aug, W=W, V=V_OUTPUT * np.eye(s.p), G=G)
+
+
 # -- the runs -----------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class Draws:
@@ -180,12 +190,16 @@ class MismatchRow:
     wide: Draws
     by_estimate: Draws
     by_estimate_offset: float  # the steady |e| of a held reference step (the loop's DC gain), max over outputs
+    disturbed: Draws
+    disturbed_offset: float
     notes: list[str] = field(default_factory=list)
 
 
 #: the error sum of the integral form: the measured y (the default without disturbance states) or the
 #: filter's output C x_hat (docs/estimation.md section 5, (O3)-(O4))
 INTEGRATE = {"measurement": "sum y", "estimate": "sum C x_hat"}
+#: the label of the filter with one input-disturbance state per input (the default sum there: C x_hat)
+DISTURBED = "input disturbance states, sum C x_hat"
 
 
 def limit_rows(name: str, s: pc.DiscreteSystem, r: np.ndarray, seeds: Sequence[int]) -> list[LimitRow]:
@@ -199,8 +213,11 @@ def limit_rows(name: str, s: pc.DiscreteSystem, r: np.ndarray, seeds: Sequence[i
         law = pc.design_preview(s, **DESIGN, gamma=gamma)
         sf = run(s, law, r, None)
         i0 = float(sf.iae[0])
-        for integrate, how in INTEGRATE.items():
-            of = run(s, pc.estimator.with_estimator(law, est, integrate=integrate), r, seeds)
+        variants = [(pc.estimator.with_estimator(law, est, integrate=k), how) for k, how in INTEGRATE.items()]
+        if gamma is None:
+            variants.append((pc.estimator.with_estimator(law, kalman_disturbed(s)), DISTURBED))
+        for ctrl, how in variants:
+            of = run(s, ctrl, r, seeds)
             rows.append(
                 LimitRow(
                     name,
@@ -232,6 +249,7 @@ def mismatch_rows(
     apc = pc.design_apc(s, **DESIGN, Gamma="rule", estimator=est)
     wide = pc.design_preview(s, **DESIGN, estimator=kalman(s, W_WIDE))
     by_estimate = pc.estimator.with_estimator(of.controller, est, integrate="estimate")
+    disturbed = pc.estimator.with_estimator(of.controller, kalman_disturbed(s))
     rows = []
     for label in mismatches:
         plant = MISMATCHES[label](s)
@@ -251,6 +269,8 @@ def mismatch_rows(
                 run(plant, wide, r, seeds),
                 run(plant, by_estimate, r, seeds),
                 steady_offset(plant, by_estimate),
+                run(plant, disturbed, r, seeds),
+                steady_offset(plant, disturbed),
             )
         )
     return rows
@@ -301,8 +321,9 @@ def mismatch_table(rows: Sequence[MismatchRow]) -> str:
     out = [
         "| plant | mismatch | loop radius, state feedback | loop radius, output feedback | fixed OF / oracle OF "
         "| fixed OF / state feedback | APC through the filter / fixed OF | fixed OF, W x100 / oracle OF "
-        "| fixed OF summing C x_hat / oracle OF | its final abs(e), max over outputs |",
-        "|---|---|---:|---:|---|---|---|---|---|---|",
+        "| fixed OF summing C x_hat / oracle OF | its final abs(e), max over outputs "
+        "| fixed OF with input disturbance states / oracle OF | its final abs(e) |",
+        "|---|---|---:|---:|---|---|---|---|---|---|---|---|",
     ]
     for w in rows:
         ratio_oracle = w.fixed.iae / w.oracle.iae
@@ -311,7 +332,8 @@ def mismatch_table(rows: Sequence[MismatchRow]) -> str:
             f"{spread(ratio_oracle)} | {spread(w.fixed.iae / w.iae_sf)} | {spread(w.apc.iae / w.fixed.iae)} | "
             f"{spread(w.wide.iae / w.oracle.iae)}{_unstable(w.wide.radius)} | "
             f"{spread(w.by_estimate.iae / w.oracle.iae)}{_unstable(w.by_estimate.radius)} | "
-            f"{w.by_estimate_offset:.2g} |"
+            f"{w.by_estimate_offset:.2g} | {spread(w.disturbed.iae / w.oracle.iae)}{_unstable(w.disturbed.radius)} "
+            f"| {w.disturbed_offset:.1g} |"
         )
     return "\n".join(out)
 
@@ -336,8 +358,8 @@ def findings(limit: Sequence[LimitRow], mism: Sequence[MismatchRow]) -> list[str
         )
     for name in dict.fromkeys(w.plant for w in limit):
         pairs = [(a, b) for a in limit for b in limit if a.plant == b.plant == name
-                 and a.design.endswith(INTEGRATE["measurement"]) and b.design.endswith(INTEGRATE["estimate"])
-                 and a.design.split(",")[0] == b.design.split(",")[0]]
+                 and a.design.endswith(", " + INTEGRATE["measurement"])
+                 and b.design == a.design.split(", ")[0] + ", " + INTEGRATE["estimate"]]
         if pairs:
             lines.append(
                 f"- {name}: summing C x_hat instead of y takes the median ratio from "
@@ -386,8 +408,17 @@ def findings(limit: Sequence[LimitRow], mism: Sequence[MismatchRow]) -> list[str
             "- Summing C x_hat without disturbance states is not offset-free under a mismatch: with the "
             f"reference held, the steady |e| of the nominal filter's loop is {min(offs):.2g}-{max(offs):.2g} "
             "(the loop's DC gain); summing y leaves none. That is why it is not the default (docs/estimation.md "
-            "section 5): `integrate=\"auto\"` sums C x_hat only when the filter carries one disturbance state "
+            "section 5a): `integrate=\"auto\"` sums C x_hat only when the filter carries one disturbance state "
             "per output."
+        )
+        doffs = [w.disturbed_offset for w in mism]
+        dr = [float(np.median(w.disturbed.iae / w.oracle.iae)) for w in mism]
+        lines.append(
+            f"- With one input-disturbance state per input (random-walk variance {DIST_W:g}) the same sum of "
+            f"C x_hat is offset-free on every mismatch (steady |e| at most {max(doffs):.1g}), but the "
+            f"disturbance estimate takes up the model error only at the pace its variance allows: "
+            f"{min(dr):.2f}-{max(dr):.2f} times the oracle (medians). The variance trades the noise on the "
+            "nominal plant (the first table) against that pace; summing y needs no such choice."
         )
     unstable = [w for w in mism if w.radius_of is not None and w.radius_of >= 1.0]
     for w in unstable:
@@ -439,7 +470,9 @@ def document(
             "  V the true noise variance: the settings of [estimation.md](estimation.md) section 4), current",
             "  form; the output-feedback controller is `design_preview(..., estimator=est)`, whose error sum",
             "  adds up the measured y (*sum y*, `integrate=\"auto\"` without disturbance states), and the same",
-            "  with `integrate=\"estimate\"` (*sum C x_hat*: the error sum reads the filter's output).",
+            "  with `integrate=\"estimate\"` (*sum C x_hat*: the error sum reads the filter's output); for LQ",
+            "  also the filter on the model with one input-disturbance state per input (`with_disturbance_states`,",
+            f"  random-walk variance {DIST_W:g}, a setting of this study), where the default sums C x_hat.",
             f"- Reference: the square wave 0/1 of period 200 samples, {steps} samples (the 2x2 plant: 1 and",
             f"  0.5 on its two channels). Noise: white, std {NOISE_STD} (1 % of the reference step) on every",
             f"  measured output, {len(seeds)} seeded draws (seeds {seeds[0]}-{seeds[-1]}); the state-feedback",
@@ -463,7 +496,9 @@ def document(
             f"nominal output-feedback design with a filter of process noise {W_WIDE:g} (a filter that trusts",
             "the model less), against the same oracle; *summing C x_hat* = the nominal design with",
             '`integrate="estimate"`, and its steady error with the reference held at the high level (the',
-            "loop's DC gain from r to e). Loop radii are the true loops' (plant, filter, law:",
+            "loop's DC gain from r to e); *with input disturbance states* = the nominal design through the",
+            "filter with disturbance states (the default sum there: C x_hat), and its steady error. Loop",
+            "radii are the true loops' (plant, filter, law:",
             "`res.closed_loop_radius`); a radius of 1 or more is an unstable loop, whose run grows",
             "(`div.`, or `all diverged`, where `simulate` flagged it within the run).",
             "",

@@ -29,7 +29,9 @@ def test_output_feedback_study_quick() -> None:
     assert "| non-minimum phase | LQ, sum y |" in out and "| non-minimum phase | LQ, sum C x_hat |" in out
     assert "| non-minimum phase | input gain x1.4 |" in out
     rows = [line for line in out.splitlines() if line.startswith("| non-minimum phase | ")]
-    assert len(rows) == 5 and all(row.split("|")[4].strip() != "all diverged" for row in rows[:4])
-    # the steady offset of summing C x_hat on the mismatched plant: a number, and not zero
-    assert float(rows[4].split("|")[-2]) > 1e-3
+    # LQ: sum y, sum C x_hat, input disturbance states; H-inf: the two sums; one mismatch
+    assert len(rows) == 6 and all(row.split("|")[4].strip() != "all diverged" for row in rows[:5])
+    cells = rows[5].split("|")
+    # the steady offset on the mismatched plant: summing C x_hat leaves one, with disturbance states none
+    assert float(cells[-4]) > 1e-3 and float(cells[-2]) < 1e-9
     assert _unchanged(watched) == before  # --quick writes nothing
