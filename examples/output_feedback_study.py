@@ -294,6 +294,15 @@ def _short(design: str) -> str:
     return f"{head.split(' ')[0]}, {how}" if how else head.split(" ")[0]
 
 
+def _stable(radius: float | None) -> bool:
+    return radius is not None and radius < 1.0
+
+
+def _offset(value: float, radius: float | None, spec: str) -> str:
+    """The steady error of a stable loop; an unstable loop has none (its DC gain is not a steady state)."""
+    return format(value, spec) if _stable(radius) else "none (unstable)"
+
+
 def _unstable(x: float | None) -> str:
     return f" (loop radius {x:.4f})" if x is not None and x >= 1.0 else ""
 
@@ -332,8 +341,9 @@ def mismatch_table(rows: Sequence[MismatchRow]) -> str:
             f"{spread(ratio_oracle)} | {spread(w.fixed.iae / w.iae_sf)} | {spread(w.apc.iae / w.fixed.iae)} | "
             f"{spread(w.wide.iae / w.oracle.iae)}{_unstable(w.wide.radius)} | "
             f"{spread(w.by_estimate.iae / w.oracle.iae)}{_unstable(w.by_estimate.radius)} | "
-            f"{w.by_estimate_offset:.2g} | {spread(w.disturbed.iae / w.oracle.iae)}{_unstable(w.disturbed.radius)} "
-            f"| {w.disturbed_offset:.1g} |"
+            f"{_offset(w.by_estimate_offset, w.by_estimate.radius, '.2g')} | "
+            f"{spread(w.disturbed.iae / w.oracle.iae)}{_unstable(w.disturbed.radius)} "
+            f"| {_offset(w.disturbed_offset, w.disturbed.radius, '.1g')} |"
         )
     return "\n".join(out)
 
@@ -403,7 +413,7 @@ def findings(limit: Sequence[LimitRow], mism: Sequence[MismatchRow]) -> list[str
                     "flagged as diverged within the run): a faster filter is not a more robust loop here."
                 )
     if mism:
-        offs = [w.by_estimate_offset for w in mism]
+        offs = [w.by_estimate_offset for w in mism if _stable(w.by_estimate.radius)] or [np.nan]
         lines.append(
             "- Summing C x_hat without disturbance states is not offset-free under a mismatch: with the "
             f"reference held, the steady |e| of the nominal filter's loop is {min(offs):.2g}-{max(offs):.2g} "
@@ -411,14 +421,20 @@ def findings(limit: Sequence[LimitRow], mism: Sequence[MismatchRow]) -> list[str
             "section 5a): `integrate=\"auto\"` sums C x_hat only when the filter carries one disturbance state "
             "per output."
         )
-        doffs = [w.disturbed_offset for w in mism]
-        dr = [float(np.median(w.disturbed.iae / w.oracle.iae)) for w in mism]
+        stable = [w for w in mism if _stable(w.disturbed.radius)]
+        unstable_d = [w for w in mism if not _stable(w.disturbed.radius)]
+        doffs = [w.disturbed_offset for w in stable] or [np.nan]
+        dr = [float(np.median(w.disturbed.iae / w.oracle.iae)) for w in stable] or [np.nan]
         lines.append(
             f"- With one input-disturbance state per input (random-walk variance {DIST_W:g}) the same sum of "
-            f"C x_hat is offset-free on every mismatch (steady |e| at most {max(doffs):.1g}), but the "
-            f"disturbance estimate takes up the model error only at the pace its variance allows: "
-            f"{min(dr):.2f}-{max(dr):.2f} times the oracle (medians). The variance trades the noise on the "
-            "nominal plant (the first table) against that pace; summing y needs no such choice."
+            f"C x_hat is offset-free on every mismatch whose loop is stable (steady |e| at most "
+            f"{max(doffs):.1g}, {len(stable)} of {len(mism)}), but the disturbance estimate takes up the model "
+            f"error only at the pace its variance allows: {min(dr):.2f}-{max(dr):.2f} times the oracle "
+            "(medians). The variance trades the noise on the nominal plant (the first table) against that "
+            "pace; summing y needs no such choice."
+            + ("" if not unstable_d else " The extra states cost robustness too: the loop is unstable on "
+               + "; ".join(f"{w.plant}, {w.mismatch} (radius {_radius(w.disturbed.radius)})" for w in unstable_d)
+               + ", where the filter without them is stable.")
         )
     unstable = [w for w in mism if w.radius_of is not None and w.radius_of >= 1.0]
     for w in unstable:

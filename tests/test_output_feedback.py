@@ -514,18 +514,25 @@ def test_the_filter_hears_the_known_disturbance() -> None:
     np.testing.assert_allclose(res.extra["x_hat"][-1], xh, rtol=0, atol=1e-12)
 
 
-@pytest.mark.parametrize(("name", "est_form", "form", "disturbance"), [
-    ("servo", "current", "integral", None), ("servo", "predictor", "integral", None),
-    ("servo", "current", "plain", "input"), ("nonminimum-phase", "current", "integral", "output"),
-    ("mimo", "predictor", "integral", None), ("servo", "current", "integral", "input"),
-    ("mimo", "current", "integral", "output"),
+_FOLDED = [("servo", "current", "integral", None), ("servo", "predictor", "integral", None),
+           ("servo", "current", "plain", "input"), ("nonminimum-phase", "current", "integral", "output"),
+           ("mimo", "predictor", "integral", None), ("servo", "current", "integral", "input"),
+           ("mimo", "current", "integral", "output")]
+
+
+@pytest.mark.parametrize(("name", "est_form", "form", "disturbance", "integrate", "wide"), [
+    *((*case, integrate, False) for case in _FOLDED for integrate in ("measurement", "estimate")),
+    # a long window (h = 800): the narrow rows of x(k|k), e(k), s(k) are a second product
+    ("servo", "predictor", "integral", None, "estimate", True),
+    ("nonminimum-phase", "current", "integral", "output", "measurement", True),
 ])
-@pytest.mark.parametrize("integrate", ["measurement", "estimate"])
 def test_the_folded_step_equals_the_general_one(name: str, est_form: str, form: str, disturbance: Any,
-                                                integrate: str) -> None:
+                                                integrate: str, wide: bool) -> None:
     # the fast path (one product for the update and the law) against the general path of the same runtime,
     # over a run with a dropout (which leaves the steady state and comes back) and saturation
     plant, W, V, Q, R, h = PLANTS[name]
+    if wide:
+        h = 800
     model = plant if disturbance is None else with_disturbance_states(plant, where=disturbance)
     Wx = np.diag(W) if np.ndim(W) == 2 else np.broadcast_to(np.asarray(W, dtype=float), (plant.n,))
     Wm = np.diag(np.r_[Wx, [1e-2] * (model.n - plant.n)])
@@ -533,7 +540,7 @@ def test_the_folded_step_equals_the_general_one(name: str, est_form: str, form: 
     of = with_estimator(pc.design_preview(plant, Q=Q, R=R, horizon=h, form=form), est, integrate=integrate)
     fast, slow = of.runtime(), of.runtime()
     slow._M1 = None
-    assert fast._M1 is not None
+    assert fast._M1 is not None and fast._wide is wide
     rng = np.random.default_rng(7)
     x = np.zeros(plant.n)
     for k in range(150):
