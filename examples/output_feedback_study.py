@@ -56,6 +56,7 @@ DESIGN = {"Q": 10.0, "R": 1.0, "horizon": 20}
 NOISE_STD = 0.01
 W_INPUT, V_OUTPUT = 1e-4, NOISE_STD**2
 W_WIDE = 1e-2  # the mismatch column "a filter that trusts the model less": 100 times the process noise
+DIST_W = 1e-6  # the random-walk variance of the input-disturbance states (a study setting, not a default)
 GAMMA_FACTOR = 1.5
 CRITERION = 1.3
 SEEDS = tuple(range(1, 21))
@@ -129,6 +130,15 @@ def kalman(s: pc.DiscreteSystem, w: float = W_INPUT) -> Any:
     return pc.design_kalman(s, W=w * np.eye(s.m), V=V_OUTPUT * np.eye(s.p), G=s.B)
 
 
+def kalman_disturbed(s: pc.DiscreteSystem) -> Any:
+    """The filter on the model with one input-disturbance state per input (m = p on every plant here, so
+    ``integrate="auto"`` sums C x_hat, offset-free by (O4)); their random-walk variance DIST_W."""
+    aug = pc.estimator.with_disturbance_states(s, where="input")
+    G = np.block([[s.B, np.zeros((s.n, s.m))], [np.zeros((s.m, s.m)), np.eye(s.m)]])
+    W = np.diag([W_INPUT] * s.m + [DIST_W] * s.m)
+    return pc.design_kalman(aug, W=W, V=V_OUTPUT * np.eye(s.p), G=G)
+
+
 # -- the runs -----------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class Draws:
@@ -178,7 +188,18 @@ class MismatchRow:
     oracle: Draws
     apc: Draws
     wide: Draws
+    by_estimate: Draws
+    by_estimate_offset: float  # the steady |e| of a held reference step (the loop's DC gain), max over outputs
+    disturbed: Draws
+    disturbed_offset: float
     notes: list[str] = field(default_factory=list)
+
+
+#: the error sum of the integral form: the measured y (the default without disturbance states) or the
+#: filter's output C x_hat (docs/estimation.md section 5, (O3)-(O4))
+INTEGRATE = {"measurement": "sum y", "estimate": "sum C x_hat"}
+#: the label of the filter with one input-disturbance state per input (the default sum there: C x_hat)
+DISTURBED = "input disturbance states, sum C x_hat"
 
 
 def limit_rows(name: str, s: pc.DiscreteSystem, r: np.ndarray, seeds: Sequence[int]) -> list[LimitRow]:
@@ -189,21 +210,34 @@ def limit_rows(name: str, s: pc.DiscreteSystem, r: np.ndarray, seeds: Sequence[i
         ("LQ", None),
         (f"H-inf (gamma = {GAMMA_FACTOR} x {g_min:.3g})", GAMMA_FACTOR * g_min),
     ):
-        sf = run(s, pc.design_preview(s, **DESIGN, gamma=gamma), r, None)
-        of = run(s, pc.design_preview(s, **DESIGN, gamma=gamma, estimator=est), r, seeds)
+        law = pc.design_preview(s, **DESIGN, gamma=gamma)
+        sf = run(s, law, r, None)
         i0 = float(sf.iae[0])
-        rows.append(
-            LimitRow(
-                name,
-                label,
-                i0,
-                of.iae / i0,
-                (of.iae - i0) / (r.shape[0] * s.p * NOISE_STD),
-                of.max_u / sf.max_u[0],
-                of.diverged,
+        variants = [(pc.estimator.with_estimator(law, est, integrate=k), how) for k, how in INTEGRATE.items()]
+        if gamma is None:
+            variants.append((pc.estimator.with_estimator(law, kalman_disturbed(s)), DISTURBED))
+        for ctrl, how in variants:
+            of = run(s, ctrl, r, seeds)
+            rows.append(
+                LimitRow(
+                    name,
+                    f"{label}, {how}",
+                    i0,
+                    of.iae / i0,
+                    (of.iae - i0) / (r.shape[0] * s.p * NOISE_STD),
+                    of.max_u / sf.max_u[0],
+                    of.diverged,
+                )
             )
-        )
     return rows
+
+
+def steady_offset(plant: pc.DiscreteSystem, ctrl: Any) -> float:
+    """The steady error of the reference held at the square wave's high level: the DC gain of the whole loop
+    (plant, filter and law; ``ctrl.closed_loop(plant)``) from r to e, largest entry in absolute value."""
+    dc = np.real(np.atleast_2d(ct.dcgain(ctrl.closed_loop(plant).system)))
+    high = np.linspace(1.0, 0.5, plant.p)
+    return float(np.abs(dc[-plant.p:] @ high).max())
 
 
 def mismatch_rows(
@@ -214,6 +248,8 @@ def mismatch_rows(
     of = pc.design_preview(s, **DESIGN, estimator=est)
     apc = pc.design_apc(s, **DESIGN, Gamma="rule", estimator=est)
     wide = pc.design_preview(s, **DESIGN, estimator=kalman(s, W_WIDE))
+    by_estimate = pc.estimator.with_estimator(of.controller, est, integrate="estimate")
+    disturbed = pc.estimator.with_estimator(of.controller, kalman_disturbed(s))
     rows = []
     for label in mismatches:
         plant = MISMATCHES[label](s)
@@ -231,6 +267,10 @@ def mismatch_rows(
                 run(plant, oracle, r, seeds),
                 run(plant, apc, r, seeds),
                 run(plant, wide, r, seeds),
+                run(plant, by_estimate, r, seeds),
+                steady_offset(plant, by_estimate),
+                run(plant, disturbed, r, seeds),
+                steady_offset(plant, disturbed),
             )
         )
     return rows
@@ -246,6 +286,21 @@ def spread(values: np.ndarray, digits: int = 3) -> str:
     if fin.size < values.size:
         text += f", {values.size - fin.size} div."
     return text
+
+
+def _short(design: str) -> str:
+    """``"LQ, sum y"`` or ``"H-inf, sum C x_hat"``: the design label without gamma."""
+    head, _, how = design.partition(", ")
+    return f"{head.split(' ')[0]}, {how}" if how else head.split(" ")[0]
+
+
+def _stable(radius: float | None) -> bool:
+    return radius is not None and radius < 1.0
+
+
+def _offset(value: float, radius: float | None, spec: str) -> str:
+    """The steady error of a stable loop; an unstable loop has none (its DC gain is not a steady state)."""
+    return format(value, spec) if _stable(radius) else "none (unstable)"
 
 
 def _unstable(x: float | None) -> str:
@@ -274,15 +329,21 @@ def limit_table(rows: Sequence[LimitRow]) -> str:
 def mismatch_table(rows: Sequence[MismatchRow]) -> str:
     out = [
         "| plant | mismatch | loop radius, state feedback | loop radius, output feedback | fixed OF / oracle OF "
-        "| fixed OF / state feedback | APC through the filter / fixed OF | fixed OF, W x100 / oracle OF |",
-        "|---|---|---:|---:|---|---|---|---|",
+        "| fixed OF / state feedback | APC through the filter / fixed OF | fixed OF, W x100 / oracle OF "
+        "| fixed OF summing C x_hat / oracle OF | its final abs(e), max over outputs "
+        "| fixed OF with input disturbance states / oracle OF | its final abs(e) |",
+        "|---|---|---:|---:|---|---|---|---|---|---|---|---|",
     ]
     for w in rows:
         ratio_oracle = w.fixed.iae / w.oracle.iae
         out.append(
             f"| {w.plant} | {w.mismatch} | {_radius(w.radius_sf)} | {_radius(w.radius_of)} | "
             f"{spread(ratio_oracle)} | {spread(w.fixed.iae / w.iae_sf)} | {spread(w.apc.iae / w.fixed.iae)} | "
-            f"{spread(w.wide.iae / w.oracle.iae)}{_unstable(w.wide.radius)} |"
+            f"{spread(w.wide.iae / w.oracle.iae)}{_unstable(w.wide.radius)} | "
+            f"{spread(w.by_estimate.iae / w.oracle.iae)}{_unstable(w.by_estimate.radius)} | "
+            f"{_offset(w.by_estimate_offset, w.by_estimate.radius, '.2g')} | "
+            f"{spread(w.disturbed.iae / w.oracle.iae)}{_unstable(w.disturbed.radius)} "
+            f"| {_offset(w.disturbed_offset, w.disturbed.radius, '.1g')} |"
         )
     return "\n".join(out)
 
@@ -294,24 +355,36 @@ def findings(limit: Sequence[LimitRow], mism: Sequence[MismatchRow]) -> list[str
     if holds:
         lines.append(
             "- The 1.3x criterion holds in every draw for: "
-            + "; ".join(f"{w.plant}, {w.design.split(' ')[0]} (worst {np.max(w.ratio):.3f})" for w in holds)
+            + "; ".join(f"{w.plant}, {_short(w.design)} (worst {np.max(w.ratio):.3f})" for w in holds)
             + "."
         )
     for w in fails:
         within = int(np.sum(w.ratio <= CRITERION))
         lines.append(
-            f"- It does not hold for {w.plant}, {w.design.split(' ')[0]}: median {np.median(w.ratio):.3f}, "
+            f"- It does not hold for {w.plant}, {_short(w.design)}: median {np.median(w.ratio):.3f}, "
             f"{within}/{w.ratio.size} draws within 1.3x; the noise-free IAE there is {w.iae_sf:.3f} "
             f"and the filtered loop adds {np.median(w.excess):.2f} noise stds of error per sample and "
             "output (median)."
         )
+    for name in dict.fromkeys(w.plant for w in limit):
+        pairs = [(a, b) for a in limit for b in limit if a.plant == b.plant == name
+                 and a.design.endswith(", " + INTEGRATE["measurement"])
+                 and b.design == a.design.split(", ")[0] + ", " + INTEGRATE["estimate"]]
+        if pairs:
+            lines.append(
+                f"- {name}: summing C x_hat instead of y takes the median ratio from "
+                + "; ".join(f"{np.median(a.ratio):.3f} to {np.median(b.ratio):.3f} ({_short(a.design).split(',')[0]})"
+                            for a, b in pairs)
+                + "."
+            )
     same = sorted(
         {
             w.plant
             for w in limit
             if w.design.startswith("H-inf")
             and any(
-                v.plant == w.plant and v.design == "LQ" and abs(v.iae_sf / w.iae_sf - 1) < 1e-4 for v in limit
+                v.plant == w.plant and v.design.startswith("LQ") and abs(v.iae_sf / w.iae_sf - 1) < 1e-4
+                for v in limit
             )
         }
     )
@@ -339,6 +412,30 @@ def findings(limit: Sequence[LimitRow], mism: Sequence[MismatchRow]) -> list[str
                     f"unstable (radius {_radius(w.wide.radius)}; {w.wide.diverged}/{w.wide.iae.size} draws "
                     "flagged as diverged within the run): a faster filter is not a more robust loop here."
                 )
+    if mism:
+        offs = [w.by_estimate_offset for w in mism if _stable(w.by_estimate.radius)] or [np.nan]
+        lines.append(
+            "- Summing C x_hat without disturbance states is not offset-free under a mismatch: with the "
+            f"reference held, the steady |e| of the nominal filter's loop is {min(offs):.2g}-{max(offs):.2g} "
+            "(the loop's DC gain); summing y leaves none. That is why it is not the default (docs/estimation.md "
+            "section 5a): `integrate=\"auto\"` sums C x_hat only when the filter carries one disturbance state "
+            "per output."
+        )
+        stable = [w for w in mism if _stable(w.disturbed.radius)]
+        unstable_d = [w for w in mism if not _stable(w.disturbed.radius)]
+        doffs = [w.disturbed_offset for w in stable] or [np.nan]
+        dr = [float(np.median(w.disturbed.iae / w.oracle.iae)) for w in stable] or [np.nan]
+        lines.append(
+            f"- With one input-disturbance state per input (random-walk variance {DIST_W:g}) the same sum of "
+            f"C x_hat is offset-free on every mismatch whose loop is stable (steady |e| at most "
+            f"{max(doffs):.1g}, {len(stable)} of {len(mism)}), but the disturbance estimate takes up the model "
+            f"error only at the pace its variance allows: {min(dr):.2f}-{max(dr):.2f} times the oracle "
+            "(medians). The variance trades the noise on the nominal plant (the first table) against that "
+            "pace; summing y needs no such choice."
+            + ("" if not unstable_d else " The extra states cost robustness too: the loop is unstable on "
+               + "; ".join(f"{w.plant}, {w.mismatch} (radius {_radius(w.disturbed.radius)})" for w in unstable_d)
+               + ", where the filter without them is stable.")
+        )
     unstable = [w for w in mism if w.radius_of is not None and w.radius_of >= 1.0]
     for w in unstable:
         lines.append(
@@ -387,7 +484,11 @@ def document(
             "  the smallest feasible gamma (`pc.minimal_gamma`). The filter:",
             f"  `pc.design_kalman(plant, W={W_INPUT:g} I, V={V_OUTPUT:g} I, G=B)` (process noise on the input;",
             "  V the true noise variance: the settings of [estimation.md](estimation.md) section 4), current",
-            "  form; the output-feedback controller is `design_preview(..., estimator=est)`.",
+            "  form; the output-feedback controller is `design_preview(..., estimator=est)`, whose error sum",
+            "  adds up the measured y (*sum y*, `integrate=\"auto\"` without disturbance states), and the same",
+            "  with `integrate=\"estimate\"` (*sum C x_hat*: the error sum reads the filter's output); for LQ",
+            "  also the filter on the model with one input-disturbance state per input (`with_disturbance_states`,",
+            f"  random-walk variance {DIST_W:g}, a setting of this study), where the default sums C x_hat.",
             f"- Reference: the square wave 0/1 of period 200 samples, {steps} samples (the 2x2 plant: 1 and",
             f"  0.5 on its two channels). Noise: white, std {NOISE_STD} (1 % of the reference step) on every",
             f"  measured output, {len(seeds)} seeded draws (seeds {seeds[0]}-{seeds[-1]}); the state-feedback",
@@ -409,7 +510,11 @@ def document(
             'plant, without noise; *APC through the filter* = `design_apc(nominal, ..., Gamma="rule",',
             "estimator=est)` with its safe defaults (docs/adaptive.md section 3b); *fixed OF, W x100* = the",
             f"nominal output-feedback design with a filter of process noise {W_WIDE:g} (a filter that trusts",
-            "the model less), against the same oracle. Loop radii are the true loops' (plant, filter, law:",
+            "the model less), against the same oracle; *summing C x_hat* = the nominal design with",
+            '`integrate="estimate"`, and its steady error with the reference held at the high level (the',
+            "loop's DC gain from r to e); *with input disturbance states* = the nominal design through the",
+            "filter with disturbance states (the default sum there: C x_hat), and its steady error. Loop",
+            "radii are the true loops' (plant, filter, law:",
             "`res.closed_loop_radius`); a radius of 1 or more is an unstable loop, whose run grows",
             "(`div.`, or `all diverged`, where `simulate` flagged it within the run).",
             "",
@@ -426,6 +531,11 @@ def document(
             "  floor set by the noise and the filter, so a loop that tracks the square wave almost",
             "  perfectly without noise (a small IAE) gets a large ratio however good its filter; read the",
             "  added error per sample there.",
+            "- Summing y puts the measurement noise into the integrator, and the integral gain passes it",
+            "  to the input; summing the filter's output C x(k|k) passes only what the filter lets through.",
+            "  The price is offset-freeness under a mismatch (the last columns of the mismatch table), unless",
+            "  the filter carries one disturbance state per output, where the innovation, and with it the",
+            "  difference between the two sums, vanishes at steady state.",
             "- The filter settings are one rule for all plants (process noise 1e-4 on the input). A user",
             "  would tune W per plant: a larger W follows transitions faster and passes more noise.",
             "- Under a mismatch the Kalman filter's model is wrong: the loop of plant, filter and law is",
@@ -448,8 +558,8 @@ def document(
 
 
 def figure(limit: Sequence[LimitRow], path: Path) -> None:
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
-    labels = [f"{w.plant}\n{w.design.split(' ')[0]}" for w in limit]
+    fig, axes = plt.subplots(1, 2, figsize=(13, 4.8))
+    labels = [f"{w.plant}\n{_short(w.design)}" for w in limit]
     for ax, attr, title in (
         (axes[0], "ratio", "IAE ratio, output feedback / state-feedback limit"),
         (axes[1], "excess", "added |e| per sample and output (noise stds)"),

@@ -8,15 +8,35 @@ sample
 
 .. math::
 
-    \\hat x &= \\hat x(k|k) \\text{ (current form) or } \\hat x(k|k-1) \\text{ (predictor)}, \\\\
-    u(k) &= \\mathcal{K}(\\hat x_{1:n},\\ y(k),\\ r(k..k+h) - \\hat d_y) - \\hat d_u,
+    \\hat x = \\hat x(k|k) \\text{ (current form) or } \\hat x(k|k-1) \\text{ (predictor)},  \\tag{O1}
+
+.. math::
+
+    u(k) = \\mathcal{K}(\\hat x_{1:n},\\ y_s(k),\\ r(k..k+h) - \\hat d_y) - \\hat d_u,  \\tag{O2}
 
 with :math:`\\mathcal{K}` the design's own law, and the filter's time update
 fed the input the plant really got (``applied(u)``, after saturation). With a
 model augmented by :func:`~previewctl.estimator.with_disturbance_states`, the
 disturbance estimates :math:`\\hat d_u` (input) or :math:`\\hat d_y` (output)
 are subtracted from the input or from the reference window: the model-based
-route to offset-free tracking, beside the integral form's error sum.
+route to offset-free tracking, beside the integral form's error sum
+
+.. math::
+
+    s(k) = s(k-1) + y_s(k) - r(k), \\qquad
+    y_s(k) = y(k) \\ (\\text{integrate="measurement"}) \\text{ or } C_a \\hat x
+    \\ (\\text{"estimate"}).                                                    \\tag{O3}
+
+The sum of the measurement is offset-free under any constant disturbance or
+model error that leaves the loop stable, and integrates the measurement
+noise; the sum of the filter's output (``C_a x(k|k) = y - V (C P C' + V)^-1 e``
+in the current form) filters it, and is offset-free when the innovation vanishes at steady state,
+which one disturbance state per output guarantees (``docs/estimation.md``
+section 5a). The default ``integrate="auto"`` is therefore
+
+.. math::
+
+    \\text{"estimate" if } n_d = p \\text{, else "measurement"}.             \\tag{O4}
 
 The combination of H-infinity gains with a Kalman filter is a
 certainty-equivalence design (the gains act on the estimate as if it were the
@@ -38,6 +58,7 @@ import numpy as np
 
 from .._validation import FloatArray, real_array, vector
 from ..kinds import kind_of, runtime_of
+from ..options import IntegrateSource, check_option
 from .disturbance import with_disturbance_states
 from .filtering import KalmanFilterRuntime
 from .kalman import KalmanEstimator
@@ -51,6 +72,10 @@ __all__ = [
 ]
 
 _F8 = np.dtype(float)
+
+#: the fast path's product up to this many entries is one ``dot``; past it the narrow rows of
+#: ``x(k|k), e(k), s(k)`` are a second product and the wide one is ``u``'s alone
+_WIDE_MAX = 4096
 
 
 @dataclass(frozen=True, eq=False)
@@ -70,6 +95,10 @@ class OutputFeedbackController:
         The inputs or outputs those states act on.
     x0_hat : ndarray or None
         The prior estimate ``x(0|-1)`` (of the estimator's whole state); zero when ``None``.
+    integrate : {"measurement", "estimate"}
+        What the integral form's error sum adds up: the measured ``y(k)``, or
+        the filter's output ``C_a x_hat`` (eq (O3); ``"auto"`` of
+        :func:`with_estimator` resolved by (O4)).
     """
 
     controller: Any
@@ -77,6 +106,7 @@ class OutputFeedbackController:
     disturbance: str | None = None
     channels: tuple[int, ...] = ()
     x0_hat: FloatArray | None = None
+    integrate: str = "measurement"
 
     @property
     def system(self) -> Any:
@@ -255,7 +285,8 @@ class OutputFeedbackController:
 
     def __repr__(self) -> str:
         extra = f", {self.disturbance} disturbance states {list(self.channels)}" if self.disturbance else ""
-        return f"OutputFeedbackController({self.controller!r}, {self.estimator!r}{extra})"
+        return (f"OutputFeedbackController({self.controller!r}, {self.estimator!r}{extra}, "
+                f"integrate={self.integrate!r})")
 
 
 def with_estimator(
@@ -265,6 +296,7 @@ def with_estimator(
     disturbance: str | None = None,
     channels: Any = None,
     x0_hat: Any = None,
+    integrate: IntegrateSource = "auto",
 ) -> OutputFeedbackController:
     """The output-feedback controller: ``controller``'s law on ``estimator``'s estimate.
 
@@ -282,6 +314,18 @@ def with_estimator(
     channels : sequence of int, optional
     x0_hat : array_like, optional
         The prior estimate of the estimator's state before ``y(0)`` (zero).
+    integrate : {"auto", "measurement", "estimate"}
+        What the integral form's error sum ``s(k) = s(k-1) + y_s(k) - r(k)``
+        adds up (eq (O3) of ``docs/estimation.md``): ``"measurement"``, the
+        measured ``y(k)`` (offset-free under any constant disturbance or model
+        error that leaves the loop stable, but the sum integrates the
+        measurement noise); ``"estimate"``, the filter's output
+        ``C_a x_hat`` (the noise filtered; offset-free when the filter's
+        model carries one disturbance state per output, otherwise only on
+        the nominal model). ``"auto"`` (default): ``"estimate"`` when the
+        filter has ``p`` disturbance states, ``"measurement"`` otherwise, so
+        the default is always offset-free (O4). (The integral form needs
+        ``D = 0``, so ``C_a x_hat`` is the whole model output.)
 
     Returns
     -------
@@ -294,7 +338,8 @@ def with_estimator(
         kind that reads the state.
     ValueError
         The estimator's model is not the controller's (or its augmentation
-        ``disturbance`` says), a sampling time that differs, a bad ``x0_hat``.
+        ``disturbance`` says), a sampling time that differs, a bad ``x0_hat``,
+        or ``integrate`` not one of its values.
 
     Examples
     --------
@@ -344,7 +389,10 @@ def with_estimator(
     if x0_hat is not None:
         x0 = vector("x0_hat", real_array("x0_hat", x0_hat, "a real vector"), model.n).copy()
         x0.setflags(write=False)
-    return OutputFeedbackController(controller, estimator, disturbance, chans, x0)
+    integrate = check_option("integrate", integrate, IntegrateSource)  # type: ignore[assignment]
+    if integrate == "auto":  # (O4): the estimate where it is offset-free (p disturbance states)
+        integrate = "estimate" if len(chans) == model.p else "measurement"
+    return OutputFeedbackController(controller, estimator, disturbance, chans, x0, integrate)
 
 
 def _infer(sysm: Any, model: Any) -> tuple[str | None, Any]:
@@ -405,6 +453,8 @@ def law_on_estimate(
     e = y - est.system.C @ xe                  # the innovation (K5)
     xf = xe + est.M @ e                        # x(k|k)
     xl = xf if design.form == "current" else xe
+    # the error sum reads y(k), or the filter's output C_a x_hat   (O3)
+    y_sum = y if design.integrate == "measurement" else est.system.C @ xl
     d_hat = xl[n:]
     sel_d = np.zeros((m if design.disturbance == "input" else y.shape[0], ne - n))
     if design.disturbance is not None:
@@ -419,7 +469,7 @@ def law_on_estimate(
     s_new = None
     if Ki is not None and s_prev is not None:
         # s(k) = s(k-1) + (y(k) - d) - (r(k) - d): the shift cancels in the error sum
-        s_new = s_prev + y - r_at(0)
+        s_new = s_prev + y_sum - r_at(0)
         u = u + Ki @ s_new
     if design.disturbance == "input":
         u = u - sel_d @ d_hat
@@ -436,9 +486,9 @@ class OutputFeedbackRuntime:
     input it returned).
 
     For a fixed preview law in positional form on a model without ``D``, a
-    sample takes two products: the filter's update and the law folded into
-    one (:meth:`_build_fold`), the time update and the error sum into another
-    (in :meth:`applied`). Samples with a missing ``y``, the filter off its
+    sample is one product: the previous sample's time update and error sum,
+    this sample's update and the law, folded together (:meth:`_build_fold`);
+    :meth:`applied` only writes the input. Samples with a missing ``y``, the filter off its
     steady state, or inputs that are not float64 arrays of the right shapes
     take the general path (the filter's :meth:`~KalmanFilterRuntime.update`
     and :meth:`~KalmanFilterRuntime.predict` around the law's own step), from
@@ -461,7 +511,7 @@ class OutputFeedbackRuntime:
         self._current = design.estimator.form == "current"
         self._u = np.zeros(self.m)
         self._stepped = False
-        self._xh = np.zeros(design.estimator.n)
+        self._xh: FloatArray | None = np.zeros(design.estimator.n)  # None: read it off the fast path's o(k)
         self._d: FloatArray | None = None
         self._model_l = design.estimator.system.l
         self._inner_applied = getattr(self.inner, "applied", None)
@@ -469,12 +519,18 @@ class OutputFeedbackRuntime:
 
     # -- the fast path --------------------------------------------------------------------------
     def _build_fold(self) -> None:
-        """The two products of the fast path, and the state they own.
+        """The fast path's product, and the state it owns.
 
-        ``z = [x(k|k-1); s(k-1)]`` and the inputs ``[y; r(k..k+h); d(k..k+h)]`` in one buffer
-        ``w``; ``o = [x(k|k); e(k); s(k); u(k)] = M1 w`` (the update (K5) and the law of eq (2) on
-        the estimate); then ``z(k+1) = T2 o`` with ``u(k)`` replaced by the input applied
-        (the time update (K6) and the error sum).
+        One sample of the filter and the law, (K5), the law of eq (2) on the estimate and (K6), is
+        ``o(k) = [x(k|k); e(k); s(k); u(k)] = M1 [z(k); y(k); r(k..k+h); d(k..k+h)]`` with
+        ``z(k) = [x(k|k-1); s(k-1)] = T2 o(k-1)`` (the time update and the error sum, with ``u(k-1)``
+        the input applied). The fast path keeps ``o(k-1)`` and folds ``T2`` into the next sample's
+        product: ``o(k) = N [o(k-1); z0; y(k); r; d]`` with ``N = [M1_z T2, M1_z, M1_rest]``, so a sample
+        is one product and :meth:`applied` writes ``u`` into ``o(k-1)``. ``z0`` is zero except on the
+        first fast sample, which starts from the filter's and the law's own state ``z`` (``o = 0``).
+        Past ``_WIDE_MAX`` entries the rows of ``x(k|k), e(k), s(k)``, which read ``r(k)`` at most,
+        are a second, narrow product, so the wide one is ``u``'s alone (as many rows as the
+        state-feedback step's).
         """
         self._M1: FloatArray | None = None
         self._fast_owns = False
@@ -491,29 +547,70 @@ class OutputFeedbackRuntime:
         ne, p, m = est.n, self.p, self.m
         h1, l = Kd.shape[0], self.l
         ns = 0 if Ki is None else p
+        nz, no = ne + ns, ne + p + ns + m
         sel, width = signal_layout([("xe", ne), ("s", ns), ("y", p), ("rw", h1 * p), ("dw", h1 * l)])
         xf, e, s_next, u = law_on_estimate(
             d, (Kx, Ki, Kd, Kdist), xe=sel("xe", ne), y=sel("y", p),
             s_prev=sel("s", ns) if ns else None, r_at=lambda i: sel("rw", p, i * p),
             d_at=(lambda i: sel("dw", l, i * l)) if l else None)
         s_new = np.zeros((0, width)) if s_next is None else s_next
-        self._M1 = np.ascontiguousarray(np.vstack([xf, e, s_new, u]))
+        M1 = np.vstack([xf, e, s_new, u])
+        self._M1 = M1
         # z(k+1) = [x(k+1|k); s(k)] = T2 [x(k|k); e(k); s(k); u(k)]   (K6)
-        no = ne + p + ns + m
-        T2 = np.zeros((ne + ns, no))
+        T2 = np.zeros((nz, no))
         T2[:ne, :ne] = model.A
         T2[:ne, ne:ne + p] = est.cross_gain
         T2[:ne, ne + p + ns:] = model.B
         T2[ne:, ne + p:ne + p + ns] = np.eye(ns)
-        self._T2 = np.ascontiguousarray(T2)
-        self._w = np.zeros(width)
-        self._o = np.zeros(no)
-        self._z = self._w[:ne + ns]
-        self._yslot = self._w[ne + ns:ne + ns + p]
-        self._rslot = self._w[ne + ns + p:ne + ns + p + h1 * p]
-        self._dslot = self._w[ne + ns + p + h1 * p:]
-        self._uslot = self._o[ne + p + ns:]
-        self._sizes = (ne, ns, p, h1 * p, h1 * l, m)
+        self._T2 = T2
+        # o(k) = [M1_z T2, M1_z, M1_rest] [o(k-1); z0; y(k); r; d]
+        N = np.hstack([M1[:, :nz] @ T2, M1[:, :nz], M1[:, nz:]])
+        self._wide = N.size > _WIDE_MAX
+        if self._wide:
+            head = no + nz + 2 * p  # o(k-1), z0, y(k), r(k): all that x(k|k), e(k), s(k) read
+            if np.any(N[:no - m, head:]):  # pragma: no cover - the law's structure (O1)-(O3) excludes it
+                raise AssertionError("x(k|k), e(k) or s(k) read the preview window beyond r(k)")
+            self._N_top = np.ascontiguousarray(N[:no - m, :head])
+            self._N_u = np.ascontiguousarray(N[no - m:])
+        self._N = np.ascontiguousarray(N)
+        self._sizes = (ne, ns, p, h1 * p, h1 * l, m, no, nz)
+        self._u_out = np.zeros(m)
+        self._alloc()
+
+    def _alloc(self) -> None:
+        """The fast path's two buffers ``w = [o(k-1); z0; y(k); r; d]``, in turn: a sample reads one and
+        writes its ``o(k)`` into the head of the other, which the next sample reads (no copy)."""
+        _, _, p, nr, nd, m, no, nz = self._sizes
+        bufs = []
+        for _ in range(2):
+            w = np.zeros(no + nz + p + nr + nd)
+            at = no + nz
+            # (w, o, o's rows x|e|s, o's u, z0, y slot, r slot, d slot, the head the narrow rows read)
+            bufs.append((w, w[:no], w[:no - m], w[no - m:no], w[no:at], w[at:at + p], w[at + p:at + p + nr],
+                         w[at + p + nr:], w[:at + 2 * p]))
+        self._bufs = bufs
+        self._cur, self._nxt = bufs
+        self._z0_set = False
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = {k: v for k, v in self.__dict__.items() if k not in ("_bufs", "_cur", "_nxt")}
+        if self._M1 is not None:
+            state["_saved"] = (self._cur[0].copy(), self._nxt[0].copy())
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        saved = state.pop("_saved", None)
+        self.__dict__.update(state)
+        if saved is not None:
+            z0_set = self._z0_set
+            self._alloc()
+            self._cur[0][...], self._nxt[0][...] = saved
+            self._z0_set = z0_set
+
+    def _z_now(self) -> FloatArray:
+        """``z = [x(k|k-1); s(k-1)]`` of the sample in progress (of the next one after :meth:`applied`)."""
+        cur = self._cur
+        return np.asarray(self._T2 @ cur[1] + cur[4])
 
     def _to_general(self) -> None:
         """Hand the state from the fast path's buffers to the filter and the law (the general path's)."""
@@ -521,25 +618,30 @@ class OutputFeedbackRuntime:
             return
         ne, ns, p = self._sizes[:3]
         flt = self._filter
-        flt._xp[...] = self._w[:ne]  # x(k|k-1), or x(k+1|k) after applied()
+        z = self._z_now()
+        flt._xp[...] = z[:ne]  # x(k|k-1), or x(k+1|k) after applied()
         if self._stepped:  # between step and applied: x(k|k), e(k) and s(k) of this sample
-            flt._xf[...] = self._o[:ne]
-            flt._e[...] = self._o[ne:ne + p]
+            o = self._nxt[1]
+            flt._xf[...] = o[:ne]
+            flt._e[...] = o[ne:ne + p]
             flt._updated, flt._missing = True, ()
             if ns:
-                self.inner._esum[...] = self._o[ne + p:ne + p + ns]
+                self.inner._esum[...] = o[ne + p:ne + p + ns]
         else:
             flt._updated = False
             if ns:
-                self.inner._esum[...] = self._w[ne:ne + ns]
+                self.inner._esum[...] = z[ne:]
         self._fast_owns = False
 
     def _to_fast(self) -> None:
-        """Take the state from the filter and the law (before a fast sample)."""
+        """Take the state from the filter and the law (before a fast sample): ``o(k-1) = 0``, ``z0 = z``."""
         ne, ns = self._sizes[:2]
-        self._w[:ne] = self._filter._xp
+        cur = self._cur
+        cur[1][...] = 0.0
+        cur[4][:ne] = self._filter._xp
         if ns:
-            self._w[ne:ne + ns] = self.inner._esum
+            cur[4][ne:] = self.inner._esum
+        self._z0_set = True
         self._fast_owns = True
 
     @property
@@ -563,17 +665,26 @@ class OutputFeedbackRuntime:
     @property
     def estimate(self) -> FloatArray:
         """The estimate the law used at the last step (of the estimator's whole state)."""
-        return np.array(self._xh)
+        xh = self._xh
+        if xh is None:  # the last step was a fast one: read it off o(k)
+            ne, p = self._sizes[0], self._sizes[2]
+            o = self._nxt[1] if self._stepped else self._cur[1]  # o(k): written, then read by the next sample
+            # x(k|k), or x(k|k-1) = x(k|k) - M e(k)   (K5)
+            xh = o[:ne].copy() if self._current else o[:ne] - self.design.estimator.M @ o[ne:ne + p]
+        return np.array(xh)
 
     def _fast_step(self, y: Any, r_window: Any, d_window: Any) -> FloatArray | None:
-        """The folded step, or ``None`` when this sample takes the general path."""
-        M1 = self._M1
-        if M1 is None:
+        """The folded step, or ``None`` when this sample takes the general path.
+
+        A non-finite ``y`` (NaN: a channel not measured) makes the product non-finite: the sample then
+        goes the general way, from the state the product did not touch (``o(k-1)`` in the buffer read).
+        """
+        if self._M1 is None:
             return None
-        ne, ns, p, nr, nd, _ = self._sizes
+        nr, nd = self._sizes[3], self._sizes[4]
+        cur = self._cur
         try:
-            ok = (y.dtype is _F8 and y.shape == (p,) and r_window.dtype is _F8 and r_window.size == nr
-                  and float(y.dot(y)) < math.inf)
+            ok = y.dtype is _F8 and y.shape == cur[5].shape and r_window.dtype is _F8 and r_window.size == nr
             if nd:
                 ok = ok and d_window is not None and d_window.dtype is _F8 and d_window.size == nd
         except AttributeError:
@@ -584,14 +695,26 @@ class OutputFeedbackRuntime:
             if not self._filter._steady:
                 return None
             self._to_fast()
-        self._yslot[...] = y
-        self._rslot[...] = r_window.reshape(-1)
+        cur[5][...] = y
+        cur[6][...] = r_window.reshape(-1)
         if nd:
-            self._dslot[...] = d_window.reshape(-1)
-        o = np.dot(M1, self._w, out=self._o)
-        # (w[:ne] holds the next prior after applied(): the predictor form keeps a copy)
-        self._xh = o[:ne] if self._current else self._w[:ne].copy()
-        return o[ne + p + ns:].copy()
+            cur[7][...] = d_window.reshape(-1)
+        nxt = self._nxt
+        if self._wide:
+            np.dot(self._N_top, cur[8], out=nxt[2])
+            np.dot(self._N_u, cur[0], out=nxt[3])
+        else:
+            np.dot(self._N, cur[0], out=nxt[1])
+        o = nxt[1]
+        if not float(o.dot(o)) < math.inf:
+            if not float(y.dot(y)) < math.inf:  # a missing (NaN) or infinite y: the general path says which
+                return None
+            raise ValueError("the estimate x(k|k) is no longer finite (an input or a measurement too large, "
+                             "or an unstable model run open loop for too long)")
+        self._xh = None
+        u = nxt[3].copy()
+        self._u_out = u
+        return u
 
     def step(self, x: Any, y: Any, r_window: Any, d_window: Any = None) -> FloatArray:
         """``u(k)`` from ``y(k)`` and the preview window; ``x`` is not read.
@@ -617,7 +740,9 @@ class OutputFeedbackRuntime:
         n = self.n
         rw = r_window
         y_law = np.asarray(y, dtype=float)
-        if np.isnan(y_law).any():  # the law's error sum reads y: the model's output where y is missing
+        if d.integrate == "estimate":  # the error sum reads the filter's output C_a x_hat   (O3)
+            y_law = d.estimator.system.C @ xh
+        elif np.isnan(y_law).any():  # the law's error sum reads y: the model's output where y is missing
             y_law = np.where(np.isnan(y_law), d.estimator.system.C @ xh, y_law)
         if d.disturbance == "output":  # the law sees the plant without the output disturbance: y - d, r - d
             rw = np.array(r_window, dtype=float)
@@ -633,30 +758,35 @@ class OutputFeedbackRuntime:
 
     def applied(self, u: FloatArray) -> None:
         """The input the plant received (after saturation): the law and the filter learn from it."""
+        if self._fast_owns:
+            if u is self._u_out:  # the array step returned: a float64 of shape (m,), finite when returned
+                ok = True
+            else:
+                try:
+                    ok = u.dtype is _F8 and u.shape == self._u_out.shape and float(u.dot(u)) < math.inf
+                except AttributeError:
+                    ok = False
+            if ok and self._stepped:
+                # o(k), in the other buffer, is the next sample's o(k-1), with the input applied:
+                # z(k+1) = T2 o(k)   (K6)
+                nxt = self._nxt
+                nxt[3][...] = u
+                if self._z0_set:
+                    self._cur[4][...] = 0.0
+                    self._z0_set = False
+                self._cur, self._nxt = nxt, self._cur
+                self._stepped = False
+                return  # the law inside is a PreviewRuntime, whose applied() does nothing
+            self._to_general()
         if self._inner_applied is not None:
             self._inner_applied(u)
-        if self._fast_owns:
-            try:
-                ok = u.dtype is _F8 and u.shape == (self.m,) and float(u.dot(u)) < math.inf
-            except AttributeError:
-                ok = False
-            if ok:
-                self._uslot[...] = u
-                # [x(k+1|k); s(k)] = T2 [x(k|k); e(k); s(k); u(k)]   (K6)
-                np.dot(self._T2, self._o, out=self._z)
-                self._stepped = False
-                if not float(self._z.dot(self._z)) < math.inf:
-                    raise ValueError("the estimate x(k+1|k) is no longer finite (an input or a measurement "
-                                     "too large, or an unstable model run open loop for too long)")
-                return
-            self._to_general()
         self._filter.predict(np.asarray(u, dtype=float), self._d)
         self._stepped = False
 
     def record(self) -> dict[str, Any]:
         """The law's own records, and the estimate ``x_hat`` the law used."""
         rec = dict(self.inner.record())
-        rec["x_hat"] = np.array(self._xh)
+        rec["x_hat"] = self.estimate
         return rec
 
     def kernel_data(self) -> None:
