@@ -32,8 +32,8 @@ from typing import Any
 import numpy as np
 
 import previewctl as pc
-from previewctl.simulation.kernels import adaptive as fastloop
-from previewctl.simulation.kernels.adaptive import simulate_adaptive_linear
+from previewctl.adaptive.kernels import loop as fastloop
+from previewctl.adaptive.kernels.loop import simulate_adaptive_linear
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _report import machine, median_time, write_section
@@ -198,7 +198,7 @@ def main() -> None:
             "sample from Python (window sliced from the held reference, `x+ = A x + B u`, records kept);",
             "*simulate, fast=False*: the same through `pc.simulate`'s plain loop (its checks, noise and",
             "saturation handling, the records stacked), for reference;",
-            "*numpy fallback* and *numba*: `previewctl.simulation.kernels.adaptive.simulate_adaptive_linear` with",
+            "*numpy fallback* and *numba*: `previewctl.adaptive.simulate_adaptive_linear` with",
             "`backend=\"numpy\"` and `backend=\"numba\"` (gains recorded unless stated). *ratio* = steps/s",
             "over the plain loop's; *diff* = largest |fast - plain| over x, u, the gains and E'PE on the",
             "plain loop's run, relative to each signal's largest value. Servo: the section 4.1 designs",

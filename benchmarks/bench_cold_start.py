@@ -3,7 +3,7 @@
 Each measurement is a fresh interpreter (``NUMBA_CACHE_DIR`` pointing at a new empty folder for
 the cold runs, at the folder the cold run filled for the warm ones) that runs APC on the servo
 (h = 7, Gamma = 0.01) for N samples with ``pc.simulate`` (the route the cost model of
-``previewctl.simulation.kernels.tiering`` picks) and then with ``fast=False`` (the plain loop),
+``previewctl.adaptive.kernels.tiering`` picks) and then with ``fast=False`` (the plain loop),
 and reports the CPU time of each call. The ratio first-call / plain-loop is the number to read:
 the policy's promise is that it never exceeds 1 by more than a small margin, and that long runs
 get the compiled speed.
@@ -62,7 +62,7 @@ def main() -> None:
                 # run exercises every step without paying a second cold compilation)
                 warm_cache = os.environ.get("NUMBA_CACHE_DIR", "") if args.quick else cache
                 if state == "warm":
-                    code = "from previewctl.simulation.kernels import tiering; tiering.compile_now(self_tuning=False)"
+                    code = "from previewctl.adaptive.kernels import tiering; tiering.compile_now(self_tuning=False)"
                     subprocess.run([sys.executable, "-c", code], env={**os.environ, "NUMBA_CACHE_DIR": warm_cache},
                                    check=True, timeout=900)
                 m = child(N, cache if state == "cold" else warm_cache)
@@ -75,7 +75,7 @@ def main() -> None:
         "## Cold start: the first adaptive `simulate` of a process",
         "",
         "`benchmarks/bench_cold_start.py`: a fresh interpreter per row, APC on the servo (h = 7), "
-        "`pc.simulate` (the route `simulation.kernels.tiering` picks) then `fast=False` (the plain loop) "
+        "`pc.simulate` (the route `adaptive.kernels.tiering` picks) then `fast=False` (the plain loop) "
         "on the same run, CPU time of each call. *cold*: an empty numba cache "
         "(`NUMBA_CACHE_DIR`); *warm*: the kernel compiled into it beforehand. *route*: whether the first "
         "call took the compiled kernel (numba imported) or the plain loop. Before the cost model, a cold "

@@ -322,7 +322,7 @@ def test_long_runs_use_the_compiled_loop_with_the_same_numbers(servo: pc.Discret
     # simulate dispatches runs of FAST_ADAPTIVE_MIN_STEPS or more to the compiled adaptive kernel (numba);
     # second route: the plain runtime loop (fast=False)
     pytest.importorskip("numba")
-    from previewctl.simulation.kernels import FAST_ADAPTIVE_MIN_STEPS
+    from previewctl.adaptive.kernels import FAST_ADAPTIVE_MIN_STEPS
 
     apc = pc.design_apc(servo, Q=20, R=1, horizon=7, gamma=27.36, Gamma=0.125)
     n = FAST_ADAPTIVE_MIN_STEPS

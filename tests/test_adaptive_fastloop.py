@@ -2,7 +2,7 @@
 
 Reference: the plain loop written out below (``plain_loop``), one ``AdaptiveRuntime.step``
 per sample exactly as :mod:`previewctl.simulation` documents it. Both implementations of
-:mod:`previewctl.simulation.kernels.adaptive` (the numba kernel and the numpy fallback) must give its
+:mod:`previewctl.adaptive.kernels.loop` (the numba kernel and the numpy fallback) must give its
 numbers to 1e-12 of each signal's scale, on every error model, law and robust option, with
 noise, saturation and disturbances, and flag a divergence at the same step for the same reason.
 """
@@ -18,9 +18,9 @@ import numpy as np
 import pytest
 
 import previewctl as pc
-from previewctl.simulation.kernels import _adaptive_compiled as _loop_compiled
-from previewctl.simulation.kernels import adaptive as fastloop
-from previewctl.simulation.kernels.adaptive import simulate_adaptive_linear
+from previewctl.adaptive.kernels import _compiled as _loop_compiled
+from previewctl.adaptive.kernels import loop as fastloop
+from previewctl.adaptive.kernels.loop import simulate_adaptive_linear
 
 # the numba kernels compile (cold: about a minute) in one xdist worker, once per run; the
 # other tests of the group load them from numba's cache (pyproject: --dist loadgroup)
@@ -304,7 +304,7 @@ def test_without_numba_installed(tmp_path: Any) -> None:
     code = (
         "import sys; sys.modules['numba'] = None\n"
         "import numpy as np, previewctl as pc\n"
-        "from previewctl.simulation.kernels import adaptive as fastloop\n"
+        "from previewctl.adaptive.kernels import loop as fastloop\n"
         "s = pc.models.servomechanism()\n"
         "d = pc.design_apc(s, Q=20, R=1, horizon=7, gamma=27.36, Gamma=0.01)\n"
         "plant = pc.models.servomechanism(stiffness=2.0, inertia_load=1.5)\n"

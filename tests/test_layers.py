@@ -20,7 +20,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent / "src" / "previewctl"
 
-#: the layers, lowest first: systems and models -> design -> runtime -> simulation -> metrics
+#: the layers, lowest first: systems and models -> design -> runtime -> simulation -> the controller
+#: kinds (adaptive, constrained, controllers) -> metrics
 #: -> experiments / reproduce -> config and CLI (the top-level package is the facade)
 LAYERS: dict[str, int] = {
     "errors": 0,
@@ -41,9 +42,9 @@ LAYERS: dict[str, int] = {
     "design": 3,
     "estimator": 3,
     "runtime": 4,
-    "adaptive": 5,
-    "constrained": 5,
-    "simulation": 6,
+    "simulation": 5,
+    "adaptive": 6,
+    "constrained": 6,
     "controllers": 7,
     "metrics": 8,
     "plots": 9,
@@ -184,7 +185,7 @@ def test_the_checker_sees(tmp_path: Path) -> None:
     # an upward import inside a function, and a cycle design.preview <-> simulation
     (pkg / "design" / "preview.py").write_text("def f():\n    from ..simulation import x\n")
     edges = graph(pkg)
-    assert upward(edges) == ["previewctl.design.preview (layer 3) -> previewctl.simulation (layer 6)"]
+    assert upward(edges) == ["previewctl.design.preview (layer 3) -> previewctl.simulation (layer 5)"]
     assert cycles(_without_init_fanout(edges)) == [["previewctl.design.preview", "previewctl.simulation"]]
     with pytest.raises(KeyError, match="in no layer"):
         layer("previewctl.somewhere_new")

@@ -92,8 +92,8 @@ def test_the_run_estimate_bounds_the_measured_peak(kind: str) -> None:
     N = 50_000
     r = np.ones(N)
     # compile (numba) outside the measurement: the first compiled run of a process would otherwise count
-    # numba's import and cache load (simulation.kernels.tiering)
-    from previewctl.simulation.kernels import tiering
+    # numba's import and cache load (adaptive.kernels.tiering)
+    from previewctl.adaptive.kernels import tiering
 
     tiering.compile_now(self_tuning=False)
     res, peak = peak_of(lambda: pc.simulate(SERVO, ctrl, r))

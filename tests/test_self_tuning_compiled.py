@@ -32,7 +32,7 @@ from previewctl.design.preview import _compiled_gains, _fast_design
 from previewctl.design.riccati import WARM_TOL
 from previewctl.design.structured import core_game
 from previewctl.runtime import runtime_for
-from previewctl.simulation.kernels import tiering
+from previewctl.adaptive.kernels import tiering
 
 # the numba kernels compile (cold: about a minute) in one xdist worker, once per run; the
 # other tests of the group load them from numba's cache (pyproject: --dist loadgroup)

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 import previewctl as pc
-from previewctl.simulation.kernels import tiering
+from previewctl.adaptive.kernels import tiering
 
 # the numba kernels compile (cold: about a minute) in one xdist worker, once per run; the
 # other tests of the group load them from numba's cache (pyproject: --dist loadgroup)
@@ -56,7 +56,7 @@ def test_the_warm_decisions(monkeypatch: pytest.MonkeyPatch) -> None:
 def test_the_cache_index_path_is_numbas_own(tmp_path: Path) -> None:
     # second route: numba's own locator, in this process and in one with NUMBA_CACHE_DIR set
     pytest.importorskip("numba")
-    from previewctl.simulation.kernels import _adaptive_compiled
+    from previewctl.adaptive.kernels import _compiled as _adaptive_compiled
 
     index = _adaptive_compiled.loop._cache._cache_file._index_path
     assert str(index) in {str(tiering.index_path(d)) for d in tiering._cache_dirs()}
@@ -66,7 +66,7 @@ def test_the_cache_index_path_is_numbas_own(tmp_path: Path) -> None:
     # (no compilation there: a cold one costs a minute of CPU, and the in-process compile_now
     # above already checked that a cache numba wrote is seen)
     code = (
-        "from previewctl.simulation.kernels import _adaptive_compiled as c, tiering as t\n"
+        "from previewctl.adaptive.kernels import _compiled as c, tiering as t\n"
         "print(c.loop._cache._cache_file._index_path == str(t.index_path(t._cache_dirs()[0])))\n"
         "print(t._cached_on_disk())\n"
     )

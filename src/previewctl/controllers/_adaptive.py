@@ -26,7 +26,7 @@ def owns(name: str) -> Any:
 
 def kernel(rt: Any, plant: Any, sig: Any) -> Any:
     """The compiled adaptive loop for a long run on a linear plant when it pays (:mod:`.tiering`)."""
-    from ..simulation.kernels import FAST_ADAPTIVE_MIN_STEPS, tiering
+    from ..adaptive.kernels import FAST_ADAPTIVE_MIN_STEPS, tiering
 
     data = rt.kernel_data()
     if not isinstance(data, AdaptiveController):
@@ -37,7 +37,7 @@ def kernel(rt: Any, plant: Any, sig: Any) -> Any:
     # so it is imported only then
     if not tiering.use_compiled(sig.steps, data.regressor_size):
         return None
-    from ..simulation.kernels.adaptive import adaptive_trace
+    from ..adaptive.kernels.loop import adaptive_trace
     from ..simulation.result import Trace
 
     return lambda bound: Trace(**adaptive_trace(plant, data, sig, bound))

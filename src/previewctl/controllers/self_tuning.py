@@ -14,7 +14,8 @@ __all__ = ["KIND"]
 def _kernel(rt: Any, plant: Any, sig: Any) -> Any:
     # the plain loop, with the runtime's redesign and prediction test compiled when that pays for
     # the run (:func:`.tiering.use_compiled_self_tuning`: never a cold compilation)
-    from ..simulation.kernels import plain_loop, tiering
+    from ..adaptive.kernels import tiering
+    from ..simulation.kernels import plain_loop
 
     if not isinstance(rt, SelfTuningRuntime):
         return None

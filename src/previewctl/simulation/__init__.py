@@ -33,15 +33,6 @@ from .plants import NonlinearPlant, PlantBatch
 from .result import SimulationError, SimulationResult
 from .signals import NoiseSpec
 
-
-def __getattr__(name: str) -> object:
-    # the compiled adaptive kernel imports numba: load it on first use
-    if name == "simulate_adaptive_linear":
-        from .kernels.adaptive import simulate_adaptive_linear
-
-        return simulate_adaptive_linear
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
 __all__ = [
     "BatchResult",
     "NoiseSpec",
@@ -50,6 +41,5 @@ __all__ = [
     "SimulationError",
     "SimulationResult",
     "simulate",
-    "simulate_adaptive_linear",
     "simulate_batch",
 ]

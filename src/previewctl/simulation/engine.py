@@ -179,7 +179,7 @@ def simulate(
         law (:mod:`previewctl.simulation.kernels.recursion`) and, for runs of
         ``FAST_ADAPTIVE_MIN_STEPS`` or more with numba installed, the compiled
         adaptive loop when it pays for the run, its compilation or cache load
-        included (:mod:`previewctl.simulation.kernels.tiering`), and for a
+        included (:mod:`previewctl.adaptive.kernels.tiering`), and for a
         self-tuning controller the runtime's compiled redesign and step
         (``SelfTuningRuntime.compile``) when they are in the process already or
         numba's cache holds them and the run pays for loading it. They agree

@@ -72,7 +72,7 @@ class Exogenous:
     """The exogenous inputs of a run as the user gave them (unchecked): one bundle for every
     simulate variant (:func:`~previewctl.simulation.simulate`,
     :func:`~previewctl.simulation.simulate_batch`,
-    :func:`~previewctl.simulation.kernels.adaptive.simulate_adaptive_linear`).
+    :func:`~previewctl.adaptive.simulate_adaptive_linear`).
 
     The fields are the keywords of :data:`SIGNAL_KEYWORDS`, with the meaning of
     :func:`~previewctl.simulation.simulate`'s parameters; :func:`prepare` and

@@ -1,13 +1,13 @@
 """The compiled kernel of the adaptive closed loop (numba, optional), and its codes.
 
 One function, :func:`loop`, runs the whole loop of
-:mod:`previewctl.simulation.kernels.adaptive` with explicit loops and no allocation per
+:mod:`previewctl.adaptive.kernels.loop` with explicit loops and no allocation per
 step, in the sequence of :class:`~previewctl.adaptive.controller.AdaptiveRuntime`
 and the plain loop of :mod:`previewctl.simulation`. No ``fastmath``; the long
 sums (``K zeta``, ``zeta' Gamma zeta``) use four partial sums as BLAS does,
 so the results agree with numpy to round-off, not to the last bit. Without
 numba the functions stay plain Python (correct and slow;
-:mod:`previewctl.adaptive._adaptive_numpy` is what runs then).
+:mod:`previewctl.adaptive.kernels._numpy` is what runs then).
 """
 
 from __future__ import annotations

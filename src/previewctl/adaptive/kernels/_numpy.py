@@ -1,6 +1,6 @@
 """The adaptive closed loop in numpy: the fallback of the compiled kernel without numba.
 
-:func:`loop` takes the data objects of :func:`previewctl.simulation.kernels._adaptive_compiled.loop`
+:func:`loop` takes the data objects of :func:`previewctl.adaptive.kernels._compiled.loop`
 and runs the same algorithm with vector operations, one Python iteration per
 sample, written as :class:`~previewctl.adaptive.controller.AdaptiveRuntime`
 writes it.
@@ -14,13 +14,13 @@ import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
 from ..._validation import FloatArray
-from ._adaptive_compiled import B_R0, B_RW, B_S, B_X, LawData, PlantData, Records, SignalData
+from ._compiled import B_R0, B_RW, B_S, B_X, LawData, PlantData, Records, SignalData
 
 __all__ = ["loop"]
 
 
 def loop(plant: PlantData, sig: SignalData, law: LawData, rec: Records) -> tuple[int, int]:
-    """The loop of :func:`~previewctl.simulation.kernels._adaptive_compiled.loop` with vector operations."""
+    """The loop of :func:`~previewctl.adaptive.kernels._compiled.loop` with vector operations."""
     A, B, C, D, E = plant
     x0, r_pad, d_pad, r_flat, d_flat, noise_y, noise_x, w_u, w_x, u_lo, u_hi = sig
     K0, K_ideal, Gam, gam_d, Gp, gp_d, A_m, M_dir = law[:8]

@@ -41,14 +41,14 @@ and, with ideal gains, the Lyapunov function (24) and the check of (14).
 Two implementations of the one algorithm, chosen by ``backend``:
 
 ``"numba"``
-    A ``numba.njit(cache=True)`` kernel (:mod:`._adaptive_compiled`): explicit
+    A ``numba.njit(cache=True)`` kernel (:mod:`._compiled`): explicit
     loops, no allocation per step, no ``fastmath``. Its sums run in another
     order than numpy's BLAS calls, so it agrees with the plain loop to
     round-off (1e-14 of each signal's scale in the tests). numba is
     optional: ``pip install 'previewctl[fast]'``.
 ``"numpy"``
     The same steps as :class:`~previewctl.adaptive.controller.AdaptiveRuntime`
-    writes them, one Python iteration per sample (:mod:`._adaptive_numpy`); in
+    writes them, one Python iteration per sample (:mod:`._numpy`); in
     practice it reproduces the plain loop bit for bit. ``"auto"`` (default)
     uses it when numba is not importable.
 
@@ -70,7 +70,7 @@ Examples
 --------
 >>> import numpy as np
 >>> import previewctl as pc
->>> from previewctl.simulation.kernels.adaptive import simulate_adaptive_linear
+>>> from previewctl.adaptive.kernels.loop import simulate_adaptive_linear
 >>> servo = pc.models.servomechanism()
 >>> apc = pc.design_apc(servo, Q=20, R=1, horizon=7, gamma=27.36, Gamma=0.01)
 >>> r = np.r_[np.zeros(25), np.ones(275)]
@@ -91,9 +91,9 @@ import numpy as np
 from ..._validation import FloatArray
 from ...options import Backend, check_option, choices
 from ...system import DiscreteSystem
-from ..signals import Exogenous, check_bound, prepare, resolve_bound
-from . import _adaptive_compiled, _adaptive_numpy
-from ._adaptive_compiled import (
+from ...simulation.signals import Exogenous, check_bound, prepare, resolve_bound
+from . import _compiled, _numpy
+from ._compiled import (
     B_DW,
     B_R0,
     B_RW,
@@ -111,7 +111,7 @@ __all__ = ["BACKENDS", "HAVE_NUMBA", "Backend", "adaptive_trace", "simulate_adap
 
 BACKENDS: tuple[str, ...] = choices(Backend)
 #: True when numba is importable: ``backend="auto"`` then runs the compiled kernel.
-HAVE_NUMBA: bool = _adaptive_compiled.HAVE_NUMBA
+HAVE_NUMBA: bool = _compiled.HAVE_NUMBA
 
 
 # -- setting up ---------------------------------------------------------------------------------
@@ -307,10 +307,10 @@ def adaptive_trace(
     )
     rec = Records(X, U, Y, YM, G.reshape(G.shape[0], m * nz), EPE, LYAP, LYAPP, COND)
     if compiled:
-        stop, code = _adaptive_compiled.loop(plant_data, sig_data, law, rec)
+        stop, code = _compiled.loop(plant_data, sig_data, law, rec)
     else:
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-            stop, code = _adaptive_numpy.loop(plant_data, sig_data, law, rec)
+            stop, code = _numpy.loop(plant_data, sig_data, law, rec)
     ideal = law.ideal
     k_end = N if stop < 0 else int(stop)
     extra: dict[str, FloatArray] = {"ePe": EPE[:k_end]}
@@ -389,7 +389,7 @@ def simulate_adaptive_linear(
     --------
     >>> import numpy as np
     >>> import previewctl as pc
-    >>> from previewctl.simulation import simulate_adaptive_linear
+    >>> from previewctl.adaptive import simulate_adaptive_linear
     >>> servo = pc.models.servomechanism()
     >>> apc = pc.design_apc(servo, Q=20, R=1, horizon=7, gamma=27.36, Gamma=0.01)
     >>> out = simulate_adaptive_linear(servo, apc, np.r_[np.zeros(25), np.ones(275)], backend="numpy")

@@ -16,12 +16,11 @@ is one interface between a runtime controller and the kernels:
   ========================  =====================================================
   ``"preview"``             :mod:`.linear` + :mod:`.recursion` (the fixed law
                             folded into a linear recursion)
-  ``"apc"``, ``"mrac"``     :mod:`.adaptive` (numba :mod:`._adaptive_compiled`,
-                            numpy twin :mod:`._adaptive_numpy`) for long runs
+  ``"apc"``, ``"mrac"``     :mod:`previewctl.adaptive.kernels` (numba and
+                            numpy bodies of the adaptive loop) for long runs
   ``"self_tuning"``         :func:`plain_loop` with the runtime's compiled
                             redesign and prediction test
-                            (``SelfTuningRuntime.compile``) when
-                            :func:`.tiering.use_compiled_self_tuning`
+                            (``SelfTuningRuntime.compile``)
   ========================  =====================================================
 
   :mod:`.batch` runs many linear plants under fixed laws at once
@@ -40,21 +39,14 @@ from ...kinds import kind_of
 from ...system import DiscreteSystem
 from ..result import Trace
 from ..signals import Signals
-from . import tiering
 from .plain import plain_loop
 
 __all__ = [
-    "FAST_ADAPTIVE_MIN_STEPS", "Kernel", "fast_kernel", "feedback_radius", "kernel_data", "loop_radius",
-    "plain_loop", "tiering",
+    "Kernel", "fast_kernel", "feedback_radius", "kernel_data", "loop_radius", "plain_loop",
 ]
 
 #: A kernel bound to its plant, law and signals: ``kernel(divergence_bound) -> Trace``.
 Kernel = Callable[[float], Trace]
-
-#: runs shorter than this always use the plain adaptive loop; longer ones use the compiled one
-#: when numba is installed and it pays for the run, compilation or cache load included
-#: (:func:`.tiering.use_compiled`)
-FAST_ADAPTIVE_MIN_STEPS = 5000
 
 
 def fast_kernel(rt: Any, plant: Any, sig: Signals) -> Kernel | None:

@@ -1,6 +1,6 @@
 """When the compiled adaptive kernel pays: a cost estimate against the plain loop.
 
-The compiled adaptive loop (:mod:`._adaptive_compiled`) runs a sample in about
+The compiled adaptive loop (:mod:`._compiled`) runs a sample in about
 0.5 us where the plain loop needs 40-100 us, but its first call in a process
 must import numba (about 0.3 s of CPU) and either load the kernel from
 numba's on-disk cache (about 0.2 s) or, with a cold cache, compile it (about
@@ -42,7 +42,7 @@ IMPORT_SECONDS = 0.3  # importing numba and the kernel module
 LOAD_SECONDS = 0.25  # loading the compiled kernel from numba's cache
 COMPILE_SECONDS = 10.0  # compiling it with a cold cache
 
-_MODULE = Path(__file__).with_name("_adaptive_compiled.py")
+_MODULE = Path(__file__).with_name("_compiled.py")
 #: estimated plain-loop seconds spent in this process on adaptive runs the kernel could have taken
 _spent = 0.0
 
@@ -52,7 +52,7 @@ def _numba_available() -> bool:
 
 
 def _compiled_in_process() -> bool:
-    mod = sys.modules.get(f"{__package__}._adaptive_compiled")
+    mod = sys.modules.get(f"{__package__}._compiled")
     return bool(mod is not None and mod.HAVE_NUMBA and getattr(mod.loop, "signatures", None))
 
 
@@ -175,9 +175,9 @@ def compile_now(*, self_tuning: bool = True) -> bool:
     import numpy as np
 
     from ... import models
-    from ...adaptive.design import design_apc
-    from ...adaptive.self_tuning import design_self_tuning
-    from .adaptive import simulate_adaptive_linear
+    from ..design import design_apc
+    from ..self_tuning import design_self_tuning
+    from .loop import simulate_adaptive_linear
 
     servo = models.servomechanism()
     design = design_apc(servo, Q=1.0, R=1.0, horizon=1, Gamma=0.01)
