@@ -2,11 +2,11 @@
 
 Each measurement is a fresh interpreter (``NUMBA_CACHE_DIR`` pointing at a new empty folder for
 the cold runs, at the folder the cold run filled for the warm ones) that runs APC on the servo
-(h = 7, Gamma = 0.01) for N samples with ``pc.simulate`` (the route the cost model of
-``previewctl.adaptive.kernels.tiering`` picks) and then with ``fast=False`` (the plain loop),
+(h = 7, Gamma = 0.01) for N samples with ``pc.simulate`` (the route the rule of
+``previewctl.adaptive.kernels.tiering`` picks: compiled from N = 245 531 on) and then with ``fast=False`` (the plain loop),
 and reports the CPU time of each call. The ratio first-call / plain-loop is the number to read:
-the policy's promise is that it never exceeds 1 by more than a small margin, and that long runs
-get the compiled speed.
+the rule's promise is that it never exceeds 1 by more than a small margin (the compiled route is
+taken only where even a cold compilation pays), and that long runs get the compiled speed.
 
 Run: ``python benchmarks/bench_cold_start.py`` (2-3 minutes; ``--quick`` for a smoke run that
 writes nothing). Writes its section of docs/benchmarks.md.
@@ -78,7 +78,9 @@ def main() -> None:
         "`pc.simulate` (the route `adaptive.kernels.tiering` picks) then `fast=False` (the plain loop) "
         "on the same run, CPU time of each call. *cold*: an empty numba cache "
         "(`NUMBA_CACHE_DIR`); *warm*: the kernel compiled into it beforehand. *route*: whether the first "
-        "call took the compiled kernel (numba imported) or the plain loop. Before the cost model, a cold "
+        "call took the compiled kernel (numba imported) or the plain loop: a pure function of the call "
+        "(`kernel=\"auto\"`: compiled when N (40 + 0.15 nz) us reaches the 10.3 s of a cold compilation, "
+        "here N >= 245 531), the same with a cold or a warm cache. Before any rule, a cold "
         "first call of 5000 samples compiled: 6.4 s CPU (26 s wall on a loaded machine) where the plain "
         "loop needs 0.27 s.",
         "",

@@ -47,9 +47,9 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 import previewctl as pc
+from previewctl.adaptive.kernels.loop import simulate_adaptive_linear
 from previewctl.runtime import PreviewRuntime
 from previewctl.simulation import PlantBatch, simulate_batch
-from previewctl.adaptive.kernels.loop import simulate_adaptive_linear
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _report import machine, write_section

@@ -319,16 +319,13 @@ def test_user_loop_updating_x_in_place(servo: pc.DiscreteSystem) -> None:
 
 @pytest.mark.xdist_group("numba")  # compiles the numba kernels: in the one worker that does
 def test_long_runs_use_the_compiled_loop_with_the_same_numbers(servo: pc.DiscreteSystem) -> None:
-    # simulate dispatches runs of FAST_ADAPTIVE_MIN_STEPS or more to the compiled adaptive kernel (numba);
+    # simulate(kernel="numba") runs the compiled adaptive kernel (numba);
     # second route: the plain runtime loop (fast=False)
     pytest.importorskip("numba")
-    from previewctl.adaptive.kernels import FAST_ADAPTIVE_MIN_STEPS
-
     apc = pc.design_apc(servo, Q=20, R=1, horizon=7, gamma=27.36, Gamma=0.125)
-    n = FAST_ADAPTIVE_MIN_STEPS
-    r = np.sign(np.sin(np.arange(n) * 2 * np.pi / 200))
+    r = np.sign(np.sin(np.arange(5000) * 2 * np.pi / 200))
     true = servo.with_matrices(B=0.8 * servo.B)
-    fast = pc.simulate(true, apc, r)
+    fast = pc.simulate(true, apc, r, kernel="numba")
     slow = pc.simulate(true, apc, r, fast=False)
     np.testing.assert_allclose(fast.u, slow.u, rtol=0, atol=1e-12 * np.abs(slow.u).max())
     np.testing.assert_allclose(fast.gains, slow.gains, rtol=0, atol=1e-12 * np.abs(slow.gains).max())

@@ -42,9 +42,9 @@ def test_choices_refuses_what_is_no_option() -> None:
 
 
 def test_public_tuples_come_from_the_aliases() -> None:
+    from previewctl.adaptive.kernels.loop import BACKENDS
     from previewctl.adaptive.laws import LAWS
     from previewctl.experiments.adaptation import DESIGNS, FAMILIES
-    from previewctl.adaptive.kernels.loop import BACKENDS
     from previewctl.walking.footsteps import SIDES, TRANSFERS
     from previewctl.walking.generator import STARTS
 

@@ -91,12 +91,12 @@ def test_the_run_estimate_bounds_the_measured_peak(kind: str) -> None:
             "mrac": pc.design_mrac(SERVO, Q=20, R=1, Gamma=0.01)}[kind]
     N = 50_000
     r = np.ones(N)
-    # compile (numba) outside the measurement: the first compiled run of a process would otherwise count
-    # numba's import and cache load (adaptive.kernels.tiering)
+    # the compiled adaptive loop when numba is there (kernel="numba"), compiled outside the measurement:
+    # the first compiled run of a process would otherwise count numba's import and cache load
     from previewctl.adaptive.kernels import tiering
 
-    tiering.compile_now(self_tuning=False)
-    res, peak = peak_of(lambda: pc.simulate(SERVO, ctrl, r))
+    route = "numba" if tiering.compile_now(self_tuning=False) and kind != "lq" else "auto"
+    res, peak = peak_of(lambda: pc.simulate(SERVO, ctrl, r, kernel=route))
     assert res.steps == N
     est = _limits.run_bytes(N, n=4, m=1, p=1, horizon=7, extra=getattr(ctrl, "regressor_size", 0))
     # the estimate is an upper bound of the real run, and not a wild one

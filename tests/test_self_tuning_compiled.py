@@ -25,6 +25,7 @@ import scipy.linalg as sla
 import previewctl as pc
 from previewctl.adaptive import _self_tuning_compiled as est_c
 from previewctl.adaptive.estimation import lookahead_error
+from previewctl.adaptive.kernels import tiering
 from previewctl.adaptive.self_tuning import _gains_row
 from previewctl.design import _compiled as kc
 from previewctl.design.augmentation import build_problem
@@ -32,7 +33,6 @@ from previewctl.design.preview import _compiled_gains, _fast_design
 from previewctl.design.riccati import WARM_TOL
 from previewctl.design.structured import core_game
 from previewctl.runtime import runtime_for
-from previewctl.adaptive.kernels import tiering
 
 # the numba kernels compile (cold: about a minute) in one xdist worker, once per run; the
 # other tests of the group load them from numba's cache (pyproject: --dist loadgroup)
@@ -220,11 +220,10 @@ def test_compile_says_false_where_it_does_not_apply(monkeypatch: pytest.MonkeyPa
     assert pc.design_self_tuning(SERVO, Q=20, R=1, horizon=3).runtime().compile() is False
 
 
-def test_simulate_uses_the_compiled_pieces_when_they_pay(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_simulate_uses_the_compiled_pieces_when_asked(monkeypatch: pytest.MonkeyPatch) -> None:
     weak = pc.models.servomechanism(input_gain=-0.7)
     st = pc.design_self_tuning(SERVO, **DESIGN)
-    assert st.runtime().compile()  # in this process from now on
-    assert tiering.use_compiled_self_tuning(100)
+    assert st.runtime().compile()  # in this process from now on: no say in the route (issue 23, item 4)
     seen: list[bool] = []
     real = pc.adaptive.SelfTuningRuntime.compile
 
@@ -233,28 +232,17 @@ def test_simulate_uses_the_compiled_pieces_when_they_pay(monkeypatch: pytest.Mon
         return real(self)
 
     monkeypatch.setattr(pc.adaptive.SelfTuningRuntime, "compile", spy)
-    res_c = pc.simulate(weak, st, SQUARE)
+    res_auto = pc.simulate(weak, st, SQUARE)  # auto, a short run: numpy pieces
+    assert not seen
+    res_c = pc.simulate(weak, st, SQUARE, kernel="numba")
     assert seen
     res_np = pc.simulate(weak, st, SQUARE, fast=False)  # the plain numpy runtime
+    np.testing.assert_array_equal(res_auto.u, res_np.u)
     np.testing.assert_array_equal(res_c.redesign, res_np.redesign)
     assert (res_c.redesign == 1).any()
     np.testing.assert_allclose(res_c.y, res_np.y, rtol=0, atol=1e-9)
-    # not compiled in the process and no cache on disk: never a cold compilation
-    monkeypatch.setattr(tiering, "_self_tuning_in_process", lambda: False)
-    monkeypatch.setattr(tiering, "_cached_on_disk", lambda module=None, name=None: False)
-    assert not tiering.use_compiled_self_tuning(10**9)
-    # a cache on disk: loading it pays for long runs only
-    monkeypatch.setattr(tiering, "_cached_on_disk", lambda module=None, name=None: True)
-    assert tiering.use_compiled_self_tuning(10**6) and not tiering.use_compiled_self_tuning(1000)
-
-
-def test_the_cache_index_paths_are_numbas_own() -> None:
-    st = pc.design_self_tuning(SERVO, Q=20, R=1, horizon=3)
-    assert st.runtime().compile()
-    for (module, name), fn in zip(tiering.SELF_TUNING_KERNELS, (kc.redesign, est_c.lookahead_error), strict=True):
-        index = fn._cache._cache_file._index_path
-        assert str(index) in {str(tiering.index_path(d, module, name)) for d in tiering._cache_dirs(module)}
-        assert tiering._cached_on_disk(module, name)
+    # auto compiles only for a run that pays for a cold compilation: N 20 us >= 60 s
+    assert not tiering.self_tuning_compiled("auto", 10**6) and tiering.self_tuning_compiled("auto", 3 * 10**6)
 
 
 def _sim_pair(plant: pc.DiscreteSystem, design: pc.adaptive.SelfTuningController, **kw: object) -> tuple:

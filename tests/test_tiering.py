@@ -1,8 +1,11 @@
-"""The compiled adaptive kernel is used only when it pays (issue 14, item 2).
+"""The kernel choice is a pure function of the call (issue 23, item 4).
 
-The decisions are checked, not timed: a cold first call of a medium run takes the plain loop and
-does not even import numba; a long run, a warm process or a run after enough plain-loop time takes
-the compiled one. The cache index path is checked against numba's own (a second route).
+``simulate(..., kernel="auto" | "numpy" | "numba")``: the route depends on the option, the run's
+length, the law's size and whether numba is installed, never on what the process ran before. The
+decisions are checked, not timed: the rule's closed form (:mod:`previewctl.adaptive.kernels.tiering`),
+the same decisions before and after a long plain loop and a compiled run in this process, and the
+same decisions in a fresh interpreter; the routes give the plain loop's numbers (second route:
+``fast=False``) and a campaign's rows do not depend on the route.
 """
 
 from __future__ import annotations
@@ -11,69 +14,136 @@ import os
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
+from _campaign import servo as servo_campaign
 
 import previewctl as pc
-from previewctl.adaptive.kernels import tiering
+from previewctl.adaptive.kernels import loop, tiering
+from previewctl.campaign import parse_campaign, run_serial
+from previewctl.simulation import kernels
 
 # the numba kernels compile (cold: about a minute) in one xdist worker, once per run; the
 # other tests of the group load them from numba's cache (pyproject: --dist loadgroup)
 pytestmark = pytest.mark.xdist_group("numba")
 
-
-def test_costs_and_the_cold_decision(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(tiering, "_numba_available", lambda: True)
-    monkeypatch.setattr(tiering, "_compiled_in_process", lambda: False)
-    monkeypatch.setattr(tiering, "_cached_on_disk", lambda: False)
-    monkeypatch.setattr(tiering, "_spent", 0.0)
-    plain, compiled = tiering.estimated_costs(5000, 13)
-    # closed forms of the module's model: N (base + per-entry nz) and N step + import + compile
-    assert plain == pytest.approx(5000 * (40e-6 + 13 * 0.15e-6))
-    assert compiled >= tiering.COMPILE_SECONDS
-    assert not tiering.use_compiled(5000, 13)  # 0.2 s of plain loop against 10 s of compilation
-    assert tiering.use_compiled(1_000_000, 13)  # 42 s against 10.8 s
-    # many medium runs pay for the compilation together
-    runs = 0
-    while not tiering.use_compiled(20_000, 13):
-        runs += 1
-    assert runs == int(tiering.COMPILE_SECONDS // (20_000 * (40e-6 + 13 * 0.15e-6)))
+SERVO = pc.models.servomechanism()
+APC = pc.design_apc(SERVO, Q=20, R=1, horizon=7, gamma=27.36, Gamma=0.125)
+#: (kernel, steps, regressor size) calls whose decisions are compared across process histories
+CALLS = [(k, n, nz) for k in ("auto", "numpy", "numba") for n in (100, 6000, 245_530, 245_531, 10**7)
+         for nz in (13, 650)]
 
 
-def test_the_warm_decisions(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(tiering, "_numba_available", lambda: True)
-    monkeypatch.setattr(tiering, "_spent", 0.0)
-    monkeypatch.setattr(tiering, "_compiled_in_process", lambda: False)
-    monkeypatch.setattr(tiering, "_cached_on_disk", lambda: True)
-    assert tiering.use_compiled(20_000, 13)  # 0.8 s plain against 0.56 s import + load + run
-    monkeypatch.setattr(tiering, "_compiled_in_process", lambda: True)
-    assert tiering.use_compiled(100, 13)
-    monkeypatch.setattr(tiering, "_numba_available", lambda: False)
-    assert not tiering.use_compiled(10**7, 13)
+def decisions() -> list[bool]:
+    return [tiering.adaptive_compiled(k, n, nz) for k, n, nz in CALLS] + [
+        tiering.self_tuning_compiled(k, n) for k, n, _ in CALLS]
 
 
-def test_the_cache_index_path_is_numbas_own(tmp_path: Path) -> None:
-    # second route: numba's own locator, in this process and in one with NUMBA_CACHE_DIR set
+def compiled_runs(monkeypatch: pytest.MonkeyPatch) -> list[int]:
+    """Counts the runs of the compiled adaptive loop (the kind's kernel imports adaptive_trace on use)."""
+    seen: list[int] = []
+    real = loop.adaptive_trace
+
+    def spy(*args: Any, **kw: Any) -> Any:
+        seen.append(1)
+        return real(*args, **kw)
+
+    monkeypatch.setattr(loop, "adaptive_trace", spy)
+    return seen
+
+
+def test_the_rule_in_closed_form(monkeypatch: pytest.MonkeyPatch) -> None:
+    # auto: N (40 + 0.15 nz) us >= 0.3 + 10 s, i.e. N >= 10.3 / 41.95e-6 = 245530.4 for nz = 13
+    monkeypatch.setattr(tiering, "numba_installed", lambda: True)
+    assert not tiering.adaptive_compiled("auto", 245_530, 13)
+    assert tiering.adaptive_compiled("auto", 245_531, 13)
+    # nz = 650 (the cart-table at h = 320): 10.3 / (40e-6 + 97.5e-6) = 74909.1
+    assert not tiering.adaptive_compiled("auto", 74_909, 650) and tiering.adaptive_compiled("auto", 74_910, 650)
+    # self-tuning: N 20 us >= 60 s, N >= 3e6
+    assert not tiering.self_tuning_compiled("auto", 2_999_999) and tiering.self_tuning_compiled("auto", 3_000_000)
+    assert tiering.adaptive_compiled("numba", 1, 13) and not tiering.adaptive_compiled("numpy", 10**9, 13)
+    monkeypatch.setattr(tiering, "numba_installed", lambda: False)
+    assert not tiering.adaptive_compiled("auto", 10**9, 13) and not tiering.self_tuning_compiled("auto", 10**9)
+
+
+def test_the_same_call_takes_the_same_route_whatever_ran_before(monkeypatch: pytest.MonkeyPatch) -> None:
     pytest.importorskip("numba")
-    from previewctl.adaptive.kernels import _compiled as _adaptive_compiled
-
-    index = _adaptive_compiled.loop._cache._cache_file._index_path
-    assert str(index) in {str(tiering.index_path(d)) for d in tiering._cache_dirs()}
-    tiering.compile_now(self_tuning=False)
-    assert os.path.exists(index) and tiering._cached_on_disk()
-    # with NUMBA_CACHE_DIR set: numba's path is ours, and an empty cache folder is seen as empty
-    # (no compilation there: a cold one costs a minute of CPU, and the in-process compile_now
-    # above already checked that a cache numba wrote is seen)
+    seen = compiled_runs(monkeypatch)
+    before = decisions()
+    r = np.sign(np.sin(np.arange(6000) * 2 * np.pi / 200))
+    pc.simulate(SERVO, APC, r)  # auto, 6000 samples: the plain loop
+    assert seen == []
+    # a long plain loop (the former policy counted it towards a cold compilation), then the
+    # compiled kernel in this process (the former policy then took it for any run)
+    for _ in range(3):
+        pc.simulate(SERVO, APC, np.tile(r, 3))
+    assert seen == []
+    for _ in range(300):  # what the former counter would have summed to 60 s of plain loop
+        tiering.adaptive_compiled("auto", 200_000, 13)
+    pc.simulate(SERVO, APC, r[:300], kernel="numba")
+    assert seen == [1]
+    assert decisions() == before
+    pc.simulate(SERVO, APC, r)  # the same call as the first: the plain loop again
+    assert seen == [1]
+    # and a fresh interpreter decides the same
     code = (
-        "from previewctl.adaptive.kernels import _compiled as c, tiering as t\n"
-        "print(c.loop._cache._cache_file._index_path == str(t.index_path(t._cache_dirs()[0])))\n"
-        "print(t._cached_on_disk())\n"
+        "from previewctl.adaptive.kernels import tiering as t\n"
+        f"C = {CALLS!r}\n"
+        "print([t.adaptive_compiled(k, n, z) for k, n, z in C] + [t.self_tuning_compiled(k, n) for k, n, _ in C])\n"
     )
-    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)}
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
-    assert out.stdout.split() == ["True", "False"]
+    assert out.stdout.strip() == str(before)
+
+
+def test_the_explicit_option_and_its_check(monkeypatch: pytest.MonkeyPatch) -> None:
+    pytest.importorskip("numba")
+    seen = compiled_runs(monkeypatch)
+    true = SERVO.with_matrices(B=0.8 * SERVO.B)
+    r = np.sign(np.sin(np.arange(400) * 2 * np.pi / 200))
+    slow = pc.simulate(true, APC, r, fast=False)  # second route: the plain runtime loop
+    fast = pc.simulate(true, APC, r, kernel="numba")
+    assert seen == [1]
+    np.testing.assert_allclose(fast.u, slow.u, rtol=0, atol=1e-12 * np.abs(slow.u).max())
+    np.testing.assert_allclose(fast.gains, slow.gains, rtol=0, atol=1e-12 * np.abs(slow.gains).max())
+    plain = pc.simulate(true, APC, r, kernel="numpy")
+    assert seen == [1]
+    np.testing.assert_array_equal(plain.u, slow.u)
+    pc.simulate(true, APC, r, kernel="numba", fast=False)  # fast=False: the plain loop, whatever kernel says
+    assert seen == [1]
+    with pytest.raises(ValueError, match=r"kernel must be one of \('auto', 'numba', 'numpy'\), got 'numbaa' "
+                                         r"\(did you mean 'numba'\?\)"):
+        pc.simulate(true, APC, r, kernel="numbaa")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="kernel must be one of"):
+        pc.simulate(true, pc.design_preview(SERVO, Q=20, R=1, horizon=7), r, kernel=None)  # type: ignore[arg-type]
+    monkeypatch.setattr(kernels, "numba_installed", lambda: False)
+    with pytest.raises(ImportError, match=r"kernel='numba' needs numba: pip install 'previewctl\[fast\]'"):
+        pc.simulate(true, APC, r, kernel="numba")
+
+
+def test_a_campaigns_rows_do_not_depend_on_the_route(monkeypatch: pytest.MonkeyPatch) -> None:
+    # an APC and an MRAC campaign with every case forced on the compiled loop, then on the plain one
+    pytest.importorskip("numba")
+    raw = servo_campaign(campaign={"samples": 3}, design=[
+        {"name": "apc", "kind": "apc", "Q": 20, "R": 1, "horizon": 7, "Gamma": 0.01},
+        {"name": "mrac", "kind": "mrac", "Q": 20, "R": 1, "Gamma": 0.5},
+    ])
+    spec = parse_campaign(raw)
+    seen = compiled_runs(monkeypatch)
+    tables = {}
+    for forced in (True, False):
+        monkeypatch.setattr(tiering, "adaptive_compiled", lambda *a, forced=forced: forced)
+        tables[forced] = run_serial(spec).to_pylist()
+    assert len(seen) == 6  # every case of the first pass, none of the second
+    for a, b in zip(tables[True], tables[False], strict=True):
+        assert a.keys() == b.keys()
+        for key, x in a.items():
+            if isinstance(x, float):
+                assert x == pytest.approx(b[key], rel=1e-9, abs=1e-12, nan_ok=True), (a["case_id"], key)
+            else:
+                assert x == b[key], (a["case_id"], key)
 
 
 def test_a_cold_first_call_of_a_medium_run_imports_no_numba(tmp_path: Path) -> None:
@@ -91,15 +161,3 @@ def test_a_cold_first_call_of_a_medium_run_imports_no_numba(tmp_path: Path) -> N
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "False"
-
-
-def test_long_runs_still_agree_with_the_plain_loop() -> None:
-    # whichever route the policy takes, the numbers are the plain loop's (to round-off)
-    pytest.importorskip("numba")
-    tiering.compile_now(self_tuning=False)
-    servo = pc.models.servomechanism()
-    apc = pc.design_apc(servo, Q=20, R=1, horizon=7, gamma=27.36, Gamma=0.125)
-    r = np.sign(np.sin(np.arange(6000) * 2 * np.pi / 200))
-    fast = pc.simulate(servo.with_matrices(B=0.8 * servo.B), apc, r)
-    slow = pc.simulate(servo.with_matrices(B=0.8 * servo.B), apc, r, fast=False)
-    np.testing.assert_allclose(fast.u, slow.u, rtol=0, atol=1e-12 * np.abs(slow.u).max())

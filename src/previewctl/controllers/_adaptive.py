@@ -24,23 +24,20 @@ def owns(name: str) -> Any:
     return lambda obj: design_of(obj).kind == name
 
 
-def kernel(rt: Any, plant: Any, sig: Any) -> Any:
-    """The compiled adaptive loop for a long run on a linear plant when it pays (:mod:`.tiering`)."""
-    from ..adaptive.kernels import FAST_ADAPTIVE_MIN_STEPS, tiering
+def kernel(rt: Any, plant: Any, sig: Any, choice: Any = "auto") -> Any:
+    """The compiled adaptive loop on a linear plant when the call asks for it (adaptive.kernels.tiering)."""
+    from ..adaptive.kernels import tiering
 
     data = rt.kernel_data()
-    if not isinstance(data, AdaptiveController):
+    if not isinstance(data, AdaptiveController) or not isinstance(plant, DiscreteSystem):
         return None
-    if not isinstance(plant, DiscreteSystem) or sig.steps < FAST_ADAPTIVE_MIN_STEPS:
-        return None
-    # compile (or load numba's cache) only when it pays for this run; the kernel module imports numba,
-    # so it is imported only then
-    if not tiering.use_compiled(sig.steps, data.regressor_size):
+    # the kernel module imports numba, so it is imported only when the route is taken
+    if not tiering.adaptive_compiled(choice, sig.steps, data.regressor_size):
         return None
     from ..adaptive.kernels.loop import adaptive_trace
     from ..simulation.result import Trace
 
-    return lambda bound: Trace(**adaptive_trace(plant, data, sig, bound))
+    return lambda bound: Trace(**adaptive_trace(plant, data, sig, bound, backend="numba"))
 
 
 def radius(rt: Any, plant: Any) -> float | None:

@@ -22,8 +22,11 @@ def _law(rt: Any) -> PreviewController | None:
     return data if isinstance(data, PreviewController) else None
 
 
-def _kernel(rt: Any, plant: Any, sig: Any) -> Any:
-    """The vectorized recursion of the fixed law on a linear plant (``simulation.kernels.linear``)."""
+def _kernel(rt: Any, plant: Any, sig: Any, choice: Any = "auto") -> Any:
+    """The vectorized recursion of the fixed law on a linear plant (``simulation.kernels.linear``).
+
+    numpy whatever ``choice`` says: the fixed law has no compiled kernel (the recursion is BLAS work).
+    """
     if not isinstance(plant, DiscreteSystem):
         return None
     data = rt.kernel_data()

@@ -11,15 +11,15 @@ from ..options import GammaRule
 __all__ = ["KIND"]
 
 
-def _kernel(rt: Any, plant: Any, sig: Any) -> Any:
-    # the plain loop, with the runtime's redesign and prediction test compiled when that pays for
-    # the run (:func:`.tiering.use_compiled_self_tuning`: never a cold compilation)
+def _kernel(rt: Any, plant: Any, sig: Any, choice: Any = "auto") -> Any:
+    # the plain loop, with the runtime's redesign and prediction test compiled when the call asks
+    # for it (:func:`~previewctl.adaptive.kernels.tiering.self_tuning_compiled`)
     from ..adaptive.kernels import tiering
     from ..simulation.kernels import plain_loop
 
     if not isinstance(rt, SelfTuningRuntime):
         return None
-    if not tiering.use_compiled_self_tuning(sig.steps) or not rt.compile():
+    if not tiering.self_tuning_compiled(choice, sig.steps) or not rt.compile():
         return None
     return lambda bound: plain_loop(plant, rt, sig, bound)
 

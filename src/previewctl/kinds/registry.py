@@ -80,9 +80,11 @@ class Kind:
         ``runtime(controller) -> RuntimeController``; default
         ``controller.runtime()``.
     kernel : callable, optional
-        ``kernel(rt, plant, sig) -> Kernel | None``: a faster kernel of the
-        same loop (:mod:`previewctl.simulation.kernels`), or ``None`` for the
-        plain loop.
+        ``kernel(rt, plant, sig, choice) -> Kernel | None``: a faster kernel of
+        the same loop (:mod:`previewctl.simulation.kernels`), or ``None`` for
+        the plain loop; ``choice`` is :func:`~previewctl.simulate`'s ``kernel``
+        (``"auto"``, ``"numpy"`` or ``"numba"``), and the answer must depend on
+        the call only (the runtime, the plant, the signals' sizes, ``choice``).
     radius : callable, optional
         ``radius(rt, plant) -> float | None``: the closed loop's spectral
         radius when it is known before the run.
@@ -126,7 +128,7 @@ class Kind:
     types: tuple[type, ...] = ()
     owns: Callable[[Any], bool] | None = None
     runtime: Callable[[Any], Any] | None = None
-    kernel: Callable[[Any, Any, Any], Any] | None = None
+    kernel: Callable[[Any, Any, Any, Any], Any] | None = None
     radius: Callable[[Any, Any], float | None] | None = None
     start: Callable[[Any, str], Any] | None = None
     start_warning: Callable[[Any, Any], bool] | None = None

@@ -12,15 +12,14 @@ from .._limits import check_run, samples_of
 from ..errors import PreviewStartWarning
 from ..interop import as_plant
 from ..kinds import kind_of, runtime_of
-from ..options import OnDivergence, Start, check_option
+from ..options import Backend, OnDivergence, Start, check_option
 from ..runtime import RuntimeController
-from .kernels import fast_kernel, loop_radius, plain_loop
+from .kernels import check_kernel, fast_kernel, loop_radius, plain_loop
 from .plants import Dims, Plant, dims
 from .result import SimulationResult, channel_names, divergence_error, instability_error, make_result
 from .signals import Exogenous, check_bound, prepare, resolve_bound
 
 __all__ = ["simulate"]
-
 
 
 def check_runtime(rt: RuntimeController, dm: Dims) -> None:
@@ -91,6 +90,7 @@ def simulate(
     divergence_bound: float | Literal["auto"] = "auto",
     on_divergence: OnDivergence = "raise",
     fast: bool = True,
+    kernel: Backend = "auto",
     start: Start | None = None,
 ) -> SimulationResult:
     """Simulate ``plant`` in closed loop with ``controller`` tracking ``reference``.
@@ -173,18 +173,26 @@ def simulate(
         :func:`previewctl.walking.generate_walk` starts a walk. Only for a
         fixed design (a ``PreviewController`` or its ``PreviewRuntime``).
     fast : bool
-        Let :func:`~previewctl.simulation.kernels.fast_kernel` pick a faster
-        kernel for the runtime's law when there is one: for a
-        ``DiscreteSystem`` plant, the vectorized recursion of a fixed preview
-        law (:mod:`previewctl.simulation.kernels.recursion`) and, for runs of
-        ``FAST_ADAPTIVE_MIN_STEPS`` or more with numba installed, the compiled
-        adaptive loop when it pays for the run, its compilation or cache load
-        included (:mod:`previewctl.adaptive.kernels.tiering`), and for a
-        self-tuning controller the runtime's compiled redesign and step
-        (``SelfTuningRuntime.compile``) when they are in the process already or
-        numba's cache holds them and the run pays for loading it. They agree
+        Let the runtime's kind pick a faster kernel of the same loop
+        (:func:`~previewctl.simulation.kernels.fast_kernel`) when it has one:
+        for a ``DiscreteSystem`` plant, the vectorized recursion of a fixed
+        preview law (:mod:`previewctl.simulation.kernels.recursion`), the
+        compiled loop of a direct adaptive law (APC, MRAC), and for a
+        self-tuning controller the runtime's compiled redesign and prediction
+        test (``SelfTuningRuntime.compile``), as ``kernel`` decides. They agree
         with the plain loop to round-off. ``False`` always runs the plain loop
-        (with the runtime as given).
+        (with the runtime as given), whatever ``kernel`` says.
+    kernel : {"auto", "numpy", "numba"}
+        Whether compiled (numba) code may run, a pure function of the call
+        (:mod:`previewctl.adaptive.kernels.tiering`): ``"numpy"`` never;
+        ``"numba"`` the compiled route wherever the kind has one, whatever the
+        run's length (an ``ImportError`` without numba; numba compiles it on
+        first use or loads it from its on-disk cache); ``"auto"`` (default) the
+        compiled route when numba is installed and the run is long enough to
+        pay for a cold compilation: ``N (40 + 0.15 nz) us >= 10.3 s`` for an
+        adaptive law with an ``nz``-entry regressor (the servo's APC at
+        ``h = 7``: ``N >= 245 531``), ``N 20 us >= 60 s`` for the self-tuning
+        pieces. Never a function of what the process ran before.
 
     Returns
     -------
@@ -219,6 +227,7 @@ def simulate(
     dm = dims(plant)
     bound = check_bound(divergence_bound)
     _check_on_divergence(on_divergence)
+    choice = check_kernel(kernel)
     chosen = start is not None
     law_start = check_option("start", "positional" if start is None else start, Start)
     rt = _started(runtime_of(controller), law_start)
@@ -231,9 +240,9 @@ def simulate(
     if not chosen:
         _warn_if_the_window_moves(rt, sig)
     rt.reset()
-    kernel = fast_kernel(rt, plant, sig) if fast else None
+    run = fast_kernel(rt, plant, sig, choice) if fast else None
     with np.errstate(over="ignore", invalid="ignore"):
-        trace = plain_loop(plant, rt, sig, limit) if kernel is None else kernel(limit)
+        trace = plain_loop(plant, rt, sig, limit) if run is None else run(limit)
     res = make_result(trace, sig, dm.dt, loop_radius(rt, plant), channel_names(plant, controller))
     if on_divergence == "raise":
         if trace.diverged_at is not None:

@@ -90,8 +90,8 @@ import numpy as np
 
 from ..._validation import FloatArray
 from ...options import Backend, check_option, choices
-from ...system import DiscreteSystem
 from ...simulation.signals import Exogenous, check_bound, prepare, resolve_bound
+from ...system import DiscreteSystem
 from . import _compiled, _numpy
 from ._compiled import (
     B_DW,

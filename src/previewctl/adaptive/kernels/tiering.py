@@ -1,176 +1,112 @@
-"""When the compiled adaptive kernel pays: a cost estimate against the plain loop.
+"""Which route an adaptive run takes: a pure function of the call.
 
-The compiled adaptive loop (:mod:`._compiled`) runs a sample in about
-0.5 us where the plain loop needs 40-100 us, but its first call in a process
-must import numba (about 0.3 s of CPU) and either load the kernel from
-numba's on-disk cache (about 0.2 s) or, with a cold cache, compile it (about
-10 s of CPU here; ``docs/benchmarks.md``, section "cold start"). So
-:func:`use_compiled` compares the estimated costs of the two routes for the
-run at hand and picks the cheaper:
+:func:`previewctl.simulate` takes ``kernel="auto" | "numpy" | "numba"``
+(checked by :func:`previewctl.simulation.kernels.check_kernel`), and the
+adaptive kinds decide with the two functions here, from the call alone: the
+option, the run's length, the law's size and whether numba is installed. No
+count of what the process ran before, no look at numba's cache: the same call
+takes the same route in any process (``tests/test_tiering.py``).
 
-- plain: ``N * (PLAIN_BASE + PLAIN_PER_ENTRY * nz)`` (``nz`` the regressor's size);
-- compiled: ``N * COMPILED_STEP``, plus what the process still lacks: the numba
-  import (:data:`IMPORT_SECONDS`), the cache load (:data:`LOAD_SECONDS`) when a
-  cache entry of the kernel is on disk, the compilation (:data:`COMPILE_SECONDS`)
-  when it is not.
+- ``"numpy"``: never compiled code (the plain loop, one ``step`` per sample);
+- ``"numba"``: the compiled route on a linear plant, whatever the run's length
+  (an ``ImportError`` without numba); numba compiles it on first use, or loads
+  it from its own on-disk cache (``cache=True``);
+- ``"auto"``: the compiled route when numba is installed and the run is long
+  enough to pay for a *cold* compilation of it, i.e. when the estimated time
+  of the plain loop reaches that of numba's import and compilation:
 
-A cold compilation is also started once the plain-loop time already spent in
-this process on runs that the kernel could have taken reaches
-:data:`COMPILE_SECONDS` (many medium runs pay for it together), and
-:func:`compile_now` compiles (and caches) it on request, for example once
-after installation. No numba import happens unless the compiled route wins.
+  - direct adaptive laws (APC, MRAC): ``N (PLAIN_BASE + PLAIN_PER_ENTRY nz) >=
+    IMPORT_SECONDS + COMPILE_SECONDS`` (:func:`adaptive_compiled`; the servo's
+    APC at h = 7, ``nz = 13``: 245 531 samples and more);
+  - the self-tuning controller's compiled redesign and prediction test:
+    ``N SELF_TUNING_SAVING >= SELF_TUNING_COMPILE`` (:func:`self_tuning_compiled`:
+    3 million samples and more).
+
+A shorter run that should take the compiled route asks for it
+(``kernel="numba"``); :func:`compile_now` compiles the pieces ahead, once per
+machine, so that later processes load them from numba's cache in about a
+second. Both routes give the plain loop's numbers to round-off (1e-12 of each
+signal's scale in the tests), so the choice changes times, not results.
 """
 
 from __future__ import annotations
 
-import functools
-import hashlib
-import importlib.util
-import os
-import re
-import sys
-from pathlib import Path
+from typing import Any
+
+from ...simulation.kernels import check_kernel, numba_installed
 
 __all__ = [
-    "COMPILE_SECONDS", "compile_now", "estimated_costs", "use_compiled", "use_compiled_self_tuning",
+    "COMPILE_SECONDS", "IMPORT_SECONDS", "PLAIN_BASE", "PLAIN_PER_ENTRY", "SELF_TUNING_COMPILE",
+    "SELF_TUNING_SAVING", "adaptive_compiled", "compile_now", "self_tuning_compiled",
 ]
 
 PLAIN_BASE = 40e-6  # s per sample of the plain adaptive loop (servo, h = 7: 40-75 us)
 PLAIN_PER_ENTRY = 0.15e-6  # s per sample and regressor entry (cart-table, h = 320: about 90 us)
-COMPILED_STEP = 0.5e-6  # s per sample of the compiled loop (servo and cart-table, 0.5-1.3 us)
 IMPORT_SECONDS = 0.3  # importing numba and the kernel module
-LOAD_SECONDS = 0.25  # loading the compiled kernel from numba's cache
-COMPILE_SECONDS = 10.0  # compiling it with a cold cache
-
-_MODULE = Path(__file__).with_name("_compiled.py")
-#: estimated plain-loop seconds spent in this process on adaptive runs the kernel could have taken
-_spent = 0.0
+COMPILE_SECONDS = 10.0  # compiling the adaptive loop with a cold cache (docs/benchmarks.md, "cold start")
+SELF_TUNING_SAVING = 20e-6  # s per sample the compiled self-tuning pieces save (servo, h = 7: 8-90 us)
+SELF_TUNING_COMPILE = 60.0  # s to compile them with a cold cache (about a minute)
 
 
-def _numba_available() -> bool:
-    return "numba" in sys.modules or importlib.util.find_spec("numba") is not None
+def adaptive_compiled(choice: Any, steps: int, regressor_size: int) -> bool:
+    """Whether a direct adaptive run of ``steps`` samples takes the compiled loop.
 
+    Parameters
+    ----------
+    choice : {"auto", "numpy", "numba"}
+        :func:`previewctl.simulate`'s ``kernel``.
+    steps : int
+        The run's length ``N``.
+    regressor_size : int
+        ``nz``, the adapted gain's column count.
 
-def _compiled_in_process() -> bool:
-    mod = sys.modules.get(f"{__package__}._compiled")
-    return bool(mod is not None and mod.HAVE_NUMBA and getattr(mod.loop, "signatures", None))
+    Returns
+    -------
+    bool
+        ``"numba"``: ``True``; ``"numpy"``: ``False``; ``"auto"``: numba is installed and
+        ``N (PLAIN_BASE + PLAIN_PER_ENTRY nz) >= IMPORT_SECONDS + COMPILE_SECONDS``.
 
-
-def _cache_dirs(module: Path = _MODULE) -> list[Path]:
-    """Where numba may keep a kernel's cache, in its own order of preference.
-
-    ``NUMBA_CACHE_DIR`` when set (numba then uses only it), else ``__pycache__`` beside the
-    module, else the user-wide cache; outside the tree numba names the folder after the source
-    folder and the SHA-1 of its path (``numba.core.caching._CacheLocator``).
+    Examples
+    --------
+    >>> adaptive_compiled("numpy", 10**9, 13), adaptive_compiled("numba", 10, 13)
+    (False, True)
+    >>> adaptive_compiled("auto", 6000, 13)
+    False
     """
-    source_dir = str(module.parent.resolve())
-    sub = "_".join([os.path.basename(source_dir), hashlib.sha1(source_dir.encode()).hexdigest()])
-    chosen = os.environ.get("NUMBA_CACHE_DIR")
-    if chosen:
-        return [Path(chosen) / sub]
-    user = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "numba" / sub
-    return [module.parent / "__pycache__", user]
-
-
-@functools.cache
-def _def_line(module: Path, name: str) -> int | None:
-    """The line numba names ``name``'s cache after: its (one-line) decorator's, read once per process."""
-    try:
-        text = module.read_text()
-    except OSError:
-        return None
-    match = re.search(rf"^def {name}\(", text, re.M)
-    return None if match is None else text.count("\n", 0, match.start())
-
-
-def index_path(folder: Path, module: Path = _MODULE, name: str = "loop") -> Path | None:
-    """numba's index file of ``name`` in ``folder``: ``<module>.<name>-<first line>.py<XY>.nbi``."""
-    line = _def_line(module, name)
-    if line is None:
-        return None
-    return folder / f"{module.stem}.{name}-{line}.py{sys.version_info.major}{sys.version_info.minor}.nbi"
-
-
-def _cached_on_disk(module: Path = _MODULE, name: str = "loop") -> bool:
-    """A numba cache index of ``name`` for the current source exists (checked without importing numba).
-
-    numba stores the source's modification time in the index; an index older than the source
-    is stale and counts as absent.
-    """
-    try:
-        mtime = module.stat().st_mtime
-        for folder in _cache_dirs(module):
-            index = index_path(folder, module, name)
-            if index is not None and index.exists() and index.stat().st_mtime >= mtime:
-                return True
-    except OSError:
-        pass
-    return False
-
-
-def estimated_costs(steps: int, regressor_size: int) -> tuple[float, float]:
-    """Estimated seconds of ``(plain, compiled)`` for a run, given what this process already has."""
+    choice = check_kernel(choice)
+    if choice != "auto":
+        return choice == "numba"
     plain = steps * (PLAIN_BASE + PLAIN_PER_ENTRY * regressor_size)
-    compiled = steps * COMPILED_STEP
-    if not _compiled_in_process():
-        compiled += 0.0 if "numba" in sys.modules else IMPORT_SECONDS
-        compiled += LOAD_SECONDS if _cached_on_disk() else COMPILE_SECONDS
-    return plain, compiled
+    return numba_installed() and plain >= IMPORT_SECONDS + COMPILE_SECONDS
 
 
-def use_compiled(steps: int, regressor_size: int) -> bool:
-    """Whether the compiled kernel should run this adaptive run (and record the plain time if not)."""
-    global _spent
-    if not _numba_available():
-        return False
-    plain, compiled = estimated_costs(steps, regressor_size)
-    if compiled < plain or _spent + plain >= COMPILE_SECONDS:
-        return True
-    _spent += plain
-    return False
+def self_tuning_compiled(choice: Any, steps: int) -> bool:
+    """Whether a self-tuning run of ``steps`` samples compiles the runtime's redesign and prediction test.
 
+    ``"numba"``: ``True``; ``"numpy"``: ``False``; ``"auto"``: numba is installed and
+    ``N SELF_TUNING_SAVING >= SELF_TUNING_COMPILE``. A runtime compiled by its user
+    (:meth:`~previewctl.adaptive.SelfTuningRuntime.compile`) stays compiled: the choice is for the
+    runtime :func:`previewctl.simulate` makes of a design.
 
-#: the compiled pieces of the self-tuning runtime (:meth:`SelfTuningRuntime.compile`): the redesign
-#: and the prediction test, each with its numba cache
-SELF_TUNING_KERNELS: tuple[tuple[Path, str], ...] = (
-    (_MODULE.parent.parent.parent / "design" / "_compiled.py", "redesign"),
-    (_MODULE.parent.parent.parent / "adaptive" / "_self_tuning_compiled.py", "lookahead_error"),
-)
-SELF_TUNING_SAVING = 20e-6  # s per sample the compiled pieces save (servo, h = 7: 8-90 us)
-SELF_TUNING_LOAD = 1.0  # s to import numba and load the compiled pieces from numba's cache
-
-
-def _self_tuning_in_process() -> bool:
-    mod = sys.modules.get("previewctl.design._compiled")
-    return bool(mod is not None and mod.HAVE_NUMBA and getattr(mod.redesign, "signatures", None))
-
-
-def use_compiled_self_tuning(steps: int) -> bool:
-    """Whether ``simulate`` should compile a self-tuning runtime for a run of ``steps`` samples.
-
-    Yes when the compiled pieces are in this process already (someone called
-    :meth:`~previewctl.adaptive.SelfTuningRuntime.compile`), or when numba's cache holds them and
-    the run is long enough to pay for loading them (:data:`SELF_TUNING_LOAD` against
-    :data:`SELF_TUNING_SAVING` per sample). Never a cold compilation (about half a minute):
-    that is the user's call, once, by ``rt.compile()`` or :func:`compile_now`.
+    Examples
+    --------
+    >>> self_tuning_compiled("auto", 1000), self_tuning_compiled("numba", 1000)
+    (False, True)
     """
-    if not _numba_available():
-        return False
-    if _self_tuning_in_process():
-        return True
-    cached = all(_cached_on_disk(module, name) for module, name in SELF_TUNING_KERNELS)
-    return cached and steps * SELF_TUNING_SAVING > SELF_TUNING_LOAD
+    choice = check_kernel(choice)
+    if choice != "auto":
+        return choice == "numba"
+    return numba_installed() and steps * SELF_TUNING_SAVING >= SELF_TUNING_COMPILE
 
 
 def compile_now(*, self_tuning: bool = True) -> bool:
     """Compile the adaptive kernel and the self-tuning pieces (numba caches them); ``False`` without numba.
 
-    Later runs in this process, and first runs of later processes (from the
-    cache), then take the compiled route whenever it is the cheaper one.
-    ``self_tuning=False`` compiles the adaptive kernel only (about 10 s cold
-    against about a minute for both).
+    Later processes then load them from numba's cache (about a second) when a run asks for them
+    (``kernel="numba"``, or ``"auto"`` on a long run). ``self_tuning=False`` compiles the
+    adaptive kernel only (about 10 s cold against about a minute for both).
     """
-    if not _numba_available():
+    if not numba_installed():
         return False
     import numpy as np
 

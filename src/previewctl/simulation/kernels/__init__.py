@@ -27,34 +27,67 @@ is one interface between a runtime controller and the kernels:
   (:func:`~previewctl.simulation.simulate_batch`).
 
 The choice goes through the kind's declaration, so a new kind brings its
-kernel with it, and this layer names no controller class.
+kernel with it, and this layer names no controller class. It is a pure
+function of the call: the runtime, the plant, the signals' sizes and
+:func:`previewctl.simulate`'s ``kernel`` option (:func:`check_kernel`), never
+of what the process ran before (the adaptive kinds' rule:
+:mod:`previewctl.adaptive.kernels.tiering`).
 """
 
 from __future__ import annotations
 
+import importlib.util
+import sys
 from collections.abc import Callable
-from typing import Any
+from typing import Any, cast
 
 from ...kinds import kind_of
+from ...options import Backend, check_option
 from ...system import DiscreteSystem
 from ..result import Trace
 from ..signals import Signals
 from .plain import plain_loop
 
 __all__ = [
-    "Kernel", "fast_kernel", "feedback_radius", "kernel_data", "loop_radius", "plain_loop",
+    "Kernel", "check_kernel", "fast_kernel", "feedback_radius", "kernel_data", "loop_radius",
+    "numba_installed", "plain_loop",
 ]
 
 #: A kernel bound to its plant, law and signals: ``kernel(divergence_bound) -> Trace``.
 Kernel = Callable[[float], Trace]
 
 
-def fast_kernel(rt: Any, plant: Any, sig: Signals) -> Kernel | None:
+def numba_installed() -> bool:
+    """Whether numba can be imported (found without importing it)."""
+    return "numba" in sys.modules or importlib.util.find_spec("numba") is not None
+
+
+def check_kernel(kernel: Any) -> Backend:
+    """``simulate``'s ``kernel`` option, checked: one of ``"auto"``, ``"numpy"``, ``"numba"``.
+
+    ``"numba"`` without numba installed is an ``ImportError`` that says how to install it.
+
+    Examples
+    --------
+    >>> check_kernel("numpy")
+    'numpy'
+    >>> check_kernel("fortran")
+    Traceback (most recent call last):
+    ...
+    ValueError: kernel must be one of ('auto', 'numba', 'numpy'), got 'fortran'
+    """
+    choice = check_option("kernel", kernel, Backend)
+    if choice == "numba" and not numba_installed():
+        raise ImportError("kernel='numba' needs numba: pip install 'previewctl[fast]'")
+    return cast(Backend, choice)
+
+
+def fast_kernel(rt: Any, plant: Any, sig: Signals, kernel: Backend = "auto") -> Kernel | None:
     """A faster kernel for ``rt``'s law on ``plant``, or ``None`` (then the plain loop runs).
 
     The runtime's kind (:func:`previewctl.kinds.kind_of`) hands out its kernel
-    (``Kind.kernel``); a runtime of no registered kind, or a kind without a
-    kernel, runs in the plain loop.
+    (``Kind.kernel(rt, plant, sig, kernel)``); a runtime of no registered kind, or a
+    kind without a kernel, runs in the plain loop.
 
     Parameters
     ----------
@@ -62,12 +95,14 @@ def fast_kernel(rt: Any, plant: Any, sig: Signals) -> Kernel | None:
     plant : DiscreteSystem or NonlinearPlant
     sig : Signals
         The checked signals of the run.
+    kernel : {"auto", "numpy", "numba"}
+        The caller's choice (:func:`check_kernel`), passed on to the kind.
     """
     kind = kind_of(rt)
     if kind is None or kind.kernel is None:
         return None
-    kernel: Kernel | None = kind.kernel(rt, plant, sig)
-    return kernel
+    out: Kernel | None = kind.kernel(rt, plant, sig, kernel)
+    return out
 
 
 def kernel_data(rt: Any) -> object | None:
