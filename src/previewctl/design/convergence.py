@@ -74,6 +74,7 @@ __all__ = [
     "LevelLimit",
     "certified_stable",
     "level_bound",
+    "level_bounds",
     "limit_of",
     "powers_applied",
     "stein_sum",
@@ -160,6 +161,15 @@ def level_bound(lim: LevelLimit, X: FloatArray) -> float:
     return min(trace_bound, lim.z_cond * float(np.abs(lam).max()))
 
 
+def level_bounds(lim: LevelLimit, D: FloatArray) -> FloatArray:
+    """:func:`level_bound` of a stack of differences ``D[k] = X_k - X_inf`` at once."""
+    lam, V = np.linalg.eigh(0.5 * (D + D.transpose(0, 2, 1)))
+    a = np.abs(lam)
+    trace_bound = np.einsum("kj,kij,ia,kaj->k", a, V, lim.Z, V)
+    out: FloatArray = np.minimum(trace_bound, lim.z_cond * a.max(axis=1))
+    return out
+
+
 def w_tail_bound(lim: LevelLimit, T: FloatArray, X_prev: FloatArray, w_max: float) -> float | None:
     """Bound of ``||W_full - W_short||_2`` when the levels from ``c`` on are replaced by the limit.
 
@@ -187,9 +197,11 @@ def certified_stable(lim: LevelLimit, beta: float) -> bool:
     In the ``Z``-weighted norm ``||A||_Z^2 = 1 - 1/lambda_max(Z)``; a level's
     closed loop differs from ``A`` by ``G (K_j - K_inf) = -G Rb_j^{-1} G'
     Delta_j A``, of norm at most ``||M|| beta ||A||``, so its spectral radius is
-    at most ``sqrt(1 - 1/lambda_max(Z)) + sqrt(cond Z) ||M|| beta ||A||``.
+    at most ``sqrt(1 - 1/lambda_max(Z)) + sqrt(cond Z) ||M|| beta ||A||`` (``||A||_F`` in place of
+    ``||A||_2``, an upper bound).
     """
-    pert = math.sqrt(lim.z_cond) * lim.m_norm * beta * float(np.linalg.norm(lim.A, 2))
+    # ||A||_F >= ||A||_2: the bound stays a bound, without an SVD
+    pert = math.sqrt(lim.z_cond) * lim.m_norm * beta * math.sqrt(float(np.vdot(lim.A, lim.A)))
     return math.sqrt(1.0 - 1.0 / lim.z_max) + pert < 1.0 - STABILITY_MARGIN
 
 
@@ -211,20 +223,22 @@ def stein_sum(A: FloatArray, M: FloatArray, n: int) -> tuple[FloatArray, FloatAr
 
 
 def powers_applied(AT: FloatArray, N: FloatArray, count: int, out: FloatArray) -> None:
-    """``out[k] = AT^k N`` for ``k < count``, in blocks of ``B ~ sqrt(count)``.
+    """``out[k] = AT^k N`` for ``k < count``, by doubling.
 
-    The first block by the recursion, each next one as ``AT^B`` times the
-    previous block: about ``2 sqrt(count)`` small products instead of ``count``.
+    With ``out[0 .. s-1]`` known, the next ``s`` are ``AT^s`` times them (one product on the
+    ``(n0, s q)`` block) and ``AT^2s = (AT^s)^2``: about ``2 log2(count)`` products instead of
+    ``count``.
     """
     if count <= 0:
         return
     n0, q = N.shape
-    B = max(1, math.isqrt(count))
     out[0] = N
-    for j in range(1, min(B, count)):
-        out[j] = AT @ out[j - 1]
-    AT_B = np.linalg.matrix_power(AT, B)
-    for start in range(B, count, B):
-        stop = min(start + B, count)
-        prev = out[start - B : stop - B].transpose(1, 0, 2).reshape(n0, -1)
-        out[start:stop] = (AT_B @ prev).reshape(n0, stop - start, q).transpose(1, 0, 2)
+    power = AT
+    done = 1
+    while done < count:
+        step = min(done, count - done)
+        prev = out[:step].transpose(1, 0, 2).reshape(n0, step * q)
+        out[done : done + step] = (power @ prev).reshape(n0, step, q).transpose(1, 0, 2)
+        done += step
+        if done < count:
+            power = power @ power

@@ -84,6 +84,7 @@ from .convergence import (
     LevelLimit,
     certified_stable,
     level_bound,
+    level_bounds,
     limit_of,
     powers_applied,
     stein_sum,
@@ -102,6 +103,8 @@ from .solution import (
 __all__ = ["structured_hinf", "structured_lq"]
 
 _posv = lapack.dposv
+#: horizons from which the levels are formed at once (:meth:`_Levels._closed_form`); below, one by one
+CLOSED_FORM_MIN = 32
 
 
 def structured_lq(prob: PreviewProblem, *, warm: FloatArray | None = None) -> GainSolution:
@@ -300,6 +303,9 @@ class _Levels:
         self._RbYx = np.empty((L, m, N0))
         self._Phi, self._G = Phi, G
         self._done = -1
+        # the levels at once when there are enough of them to pay for finding the limit first
+        if searching and L >= CLOSED_FORM_MIN and self._closed_form(prob, X0, Bc, EcE):
+            return
         H = np.empty((m + N0 + q, m + N0 + q))
         for j in range(L):
             np.matmul(BcT @ X, Bc, out=H)
@@ -346,6 +352,145 @@ class _Levels:
             self.Kx_top = -self._RbYx[top]
             self.Ys_top = self._Hu[top, :, i_s].copy()
 
+    def _closed_form(self, prob: PreviewProblem, X0: FloatArray, Bc: FloatArray, EcE: FloatArray) -> bool:
+        """Every level needed at once, from the LQ limit: ``False`` (nothing set) when unsure.
+
+        With ``X_inf``, ``A``, ``Rb_inf`` the limit's data (:func:`~.convergence.limit_of`),
+        ``Delta_0 = X_0 - X_inf = F F'`` and ``S_j = sum_{i<j} A^i G Rb_inf^{-1} G' A'^i``, the
+        levels are ``X_j = X_inf + Delta_j``,
+
+        ``Delta_j = A'^j (I + Delta_0 S_j)^{-1} Delta_0 A^j = E_j' (I + F' S_j F)^{-1} E_j``,
+        ``E_j = F' A^j``:
+
+        the closed-form solution of the Riccati difference equation (the identity ``Delta_{j+1}
+        = A' Delta_j (I + M Delta_j)^{-1} A``, ``M = G Rb_inf^{-1} G'``, of :mod:`~.convergence`,
+        iterated). Only for ``Delta_0 >= 0`` (the servo's case), where ``I + F' S_j F`` is positive
+        definite and its Cholesky factor needs no pivoting; ``A^j`` and ``S_j`` come by doubling
+        and the factorizations run on the whole stack at once, so the levels cost some fifty numpy
+        calls on stacks of plant-sized matrices instead of a dozen per level (issue 25). The stack stops
+        where ``tr(A'^j |Delta_0| A^j Z)`` (a bound of the error of every later level when
+        ``Delta_0 >= 0``) reaches the target; the stop level is then the first of them that passes
+        the test of :meth:`_converged` (every level is screened, not every fourth), and the level
+        data are those of the loop, to round-off. ``False`` sends the design to the loop: no
+        trusted limit, an indefinite ``Delta_0``, no level of the stack that passes, or a horizon
+        that ends first.
+        """
+        G, L = prob.G, prob.L
+        N0 = prob.Phi.shape[0]
+        lim = limit_of(prob, X0)
+        if lim is None:
+            return False
+        D0 = X0 - lim.X
+        lam, V = np.linalg.eigh(0.5 * (D0 + D0.T))
+        target = LEVEL_RTOL * lim.x_norm
+        big = float(np.abs(lam).max(initial=0.0))
+        if not np.all(np.isfinite(lam)):
+            return False
+        keep = np.abs(lam) > 1e-15 * max(big, lim.x_norm)
+        # Delta_0 = F F' (round-off-sized eigenvalues dropped)
+        F = V[:, keep] * np.sqrt(np.abs(lam[keep]))
+        r = F.shape[1]
+        if r == 0 or not np.all(lam[keep] > 0):
+            # an indefinite Delta_0 (the integral form's game can lie below the LQ value in some
+            # directions): the levels can move far away before they converge, I + Delta_0 S_j nears
+            # singularity there, and the closed form loses digits the loop keeps (1e-12 of the
+            # levels, measured on a non-minimum-phase plant): the loop
+            return False
+        # powers A'^j (stored transposed: A'^(a+b) = A'^a A'^b is one product on the stack) up to a cap
+        # where the decay rho(A)^2 per level, with room for a transient, must have reached the target
+        rate = -2.0 * math.log(min(max(lim.radius, 1e-3), 0.999))
+        need = 1 + int(math.log(max(lim.z_cond * big, target) / target) / rate)
+        cap = min(L, 2 * need + 16)
+        AT = lim.A.T
+        PT = np.empty((cap + 1, N0, N0))
+        PT[0], PT[1] = np.eye(N0), AT
+        done = 1
+        while done < cap:
+            step = min(done, cap - done)
+            block = PT[1 : step + 1].reshape(-1, N0) @ PT[done]
+            PT[done + 1 : done + 1 + step] = block.reshape(step, N0, N0)
+            done += step
+        # E_j' = A'^j F; t_j = tr(A'^j Delta_0 A^j Z) bounds every level's error from j on
+        # (products of a stack and one matrix as one product of the stacked rows: numpy's broadcast
+        # matmul on small matrices runs a slow loop)
+        Et = (PT.reshape(-1, N0) @ F).reshape(cap + 1, N0, r)
+        ZEt = (lim.Z @ Et.transpose(1, 0, 2).reshape(N0, -1)).reshape(N0, cap + 1, r).transpose(1, 0, 2)
+        t = np.einsum("jar,jar->j", Et, ZEt)
+        passing = np.flatnonzero(t[1:] <= target)
+        if passing.size == 0:
+            # not converged within the horizon (or the cap): the loop runs every level, bit for bit the
+            # full recursion, as it did before the levels were formed at once
+            return False
+        C = min(L, int(passing[0]) + 1 + 4)  # a few more: the computed bound carries round-off
+        # S_j, j <= C, by doubling: S_(a+b) = S_b + A^b S_a A'^b
+        M = G @ np.linalg.solve(lim.Rb, G.T)
+        S = np.empty((C + 1, N0, N0))
+        S[0], S[1] = 0.0, M
+        done = 1
+        while done < C:
+            step = min(done, C - done)
+            # A^done S_k A'^done for k = 1..step: (S_k A'^done)' A'^done, S_k symmetric
+            SA = (S[1 : step + 1].reshape(-1, N0) @ PT[done]).reshape(step, N0, N0)
+            S[done + 1 : done + 1 + step] = S[done] + (
+                np.ascontiguousarray(SA.transpose(0, 2, 1)).reshape(-1, N0) @ PT[done]).reshape(step, N0, N0)
+            done += step
+        SF = (S.reshape(-1, N0) @ F).reshape(C + 1, N0, r)
+        K = (np.ascontiguousarray(SF.transpose(0, 2, 1)).reshape(-1, N0) @ F).reshape(C + 1, r, r)  # F' S_j F
+        K[:, np.arange(r), np.arange(r)] += 1.0
+        Ej = np.ascontiguousarray(Et[: C + 1].transpose(0, 2, 1))  # E_j = F' A^j (r, N0)
+        # K_j = I + F' S_j F is positive definite: its Cholesky factor L_j, column by column over
+        # the whole stack, and W_j = L_j^-1 E_j, Delta_j = W_j' W_j
+        Wt = Ej
+        with np.errstate(all="ignore"):
+            for k in range(r):
+                d = np.sqrt(K[:, k, k])
+                K[:, k:, k] /= d[:, None]
+                col = K[:, k + 1 :, k]
+                K[:, k + 1 :, k + 1 :] -= col[:, :, None] * col[:, None, :]
+                Wt[:, k] /= d[:, None]
+                Wt[:, k + 1 :] -= col[:, :, None] * Wt[:, k, None, :]
+        Dj = np.einsum("jra,jrb->jab", Wt, Wt)
+        if not np.all(np.isfinite(Dj)):
+            return False
+        Xs = lim.X + Dj
+        Xs[0] = X0
+        self.limit = lim
+        self._fill(Xs[:C], Bc, EcE)
+        # the first level whose bound reaches the target and whose W_c > 0: the screen of the loop
+        # (a lower bound of the bound) first, then the bounds of the screened levels at once
+        screens = np.sqrt(np.einsum("jab,jab->j", Dj[1:C], Dj[1:C])) * lim.screen
+        cand = np.flatnonzero(screens <= target) + 1
+        if cand.size:
+            betas = level_bounds(lim, Dj[cand])
+            for c, beta in zip(cand[betas <= target], betas[betas <= target], strict=True):
+                self._finish(int(c))
+                if float(np.linalg.eigvalsh(-0.5 * (self.D + self.D.T)).min()) > 0.0:
+                    self.beta, self.stop = float(beta), int(c)
+                    self.X, self.X_prev = Xs[c], Xs[c - 1]
+                    return True
+        # no level within those formed passes: the loop decides
+        self.limit = None
+        self._done = -1
+        return False
+
+    def _fill(self, Xs: FloatArray, Bc: FloatArray, EcE: FloatArray) -> None:
+        """The per-level data of the loop below for the levels ``X_0 .. X_{c-1}`` given at once."""
+        c = Xs.shape[0]
+        m = self._Hu.shape[1]
+        n0, k = Bc.shape
+        XB = (Xs.reshape(-1, n0) @ Bc).reshape(c, n0, k)
+        H = (np.ascontiguousarray(XB.transpose(0, 2, 1)).reshape(-1, n0) @ Bc).reshape(c, k, k)  # Bc' X_j Bc
+        H += EcE
+        self._Hss0 = H[0, self._is, self._is].copy()
+        self._Hu[:c] = H[:, :m]
+        self._Hxs[:c] = H[:, self._ix, self._is]
+        Rb, Yx = H[:, :m, :m], H[:, :m, self._ix]
+        if m == 1:
+            self._RbI[:c] = 1.0 / Rb
+        else:
+            self._RbI[:c] = np.linalg.inv(Rb)
+        np.matmul(self._RbI[:c], Yx, out=self._RbYx[:c])
+
     def _finish(self, c: int) -> None:
         """``Acs``, ``n0s`` of the levels ``0 .. c-1``, and ``D = -W_c``, ``T = T_c`` (all levels at once).
 
@@ -360,15 +505,19 @@ class _Levels:
         RbYx, RbI = self._RbYx[:c], self._RbI[:c]
         Ys = self._Hu[:c, :, i_s]
         self.Acs = self._Phi - self._G @ RbYx
-        self.n0s = self._Hxs[:c] - RbYx.transpose(0, 2, 1) @ Ys
+        if RbYx.shape[1] == 1:  # one input: an outer product per level, broadcast
+            self.n0s = self._Hxs[:c] - RbYx.transpose(0, 2, 1) * Ys
+        else:
+            self.n0s = self._Hxs[:c] - RbYx.transpose(0, 2, 1) @ Ys
         # the s_0 block of U^(1): the u-minimized core game block minus gamma^2
         D = self._Hss0 - self._g2I - Ys[0].T @ RbI[0] @ Ys[0]
         T = self.n0s[0]
         if c > 1:
             Ts = np.empty((c - 1, *T.shape))  # T_0 .. T_{c-2}
             Ts[0] = T
+            AcT = self.Acs.transpose(0, 2, 1)
             for j in range(1, c - 1):
-                np.matmul(self.Acs[j].T, Ts[j - 1], out=Ts[j])
+                np.matmul(AcT[j], Ts[j - 1], out=Ts[j])
             V = self._G.T @ Ts  # v_j = G' T_{j-1}, j = 1 .. c-1
             D = D - np.einsum("jmq,jmk,jkp->qp", V, RbI[1:], V)
             T = self.Acs[c - 1].T @ Ts[c - 2]
