@@ -188,9 +188,14 @@ def main() -> None:
             "LAPACK `gebal` and a few Newton steps on the convex balancing objective) and one SVD per",
             "test point; the LQ solve is the DARE (scipy's algorithm, `design.riccati.pencil_dare`,",
             "with the LAPACK routines called directly), one Newton step of polish with its Stein",
-            "solve, and the cross blocks by doubling; the H-infinity design adds the level recursion,",
-            "one LQ Riccati step per level up to the level where the convergence test stops it (about",
-            "130 levels on the servo at h >= 1000), each a dozen numpy calls on 5 x 7 matrices.",
+            "solve, and the cross blocks by doubling; the H-infinity design adds the core game's",
+            "DARE, the LQ limit of the levels (Newton from the game's solution, five steps here), the",
+            "levels up to the one where the convergence test stops them (134 on the servo at",
+            "h >= 1000), formed at once from that limit by the closed-form solution of the Riccati",
+            "difference equation (`structured._Levels._closed_form`: powers and Stein sums by",
+            "doubling, one Cholesky factorization over the stack; before, one LQ Riccati step of a",
+            "dozen numpy calls per level: 1.8 ms of the 2.9), and the products of the levels' closed",
+            "loops that the gains need (still one small product per level, twice).",
             "See docs/design.md (What the checks cost).",
         ]
     )

@@ -10,13 +10,15 @@ Used after :meth:`~previewctl.adaptive.self_tuning.SelfTuningRuntime.compile`:
   of the model in force, the update of
   :class:`~previewctl.adaptive.estimation.RegularizedRLS` and the push into the
   window's ring, in the same order of operations;
-- :func:`law` is ``SelfTuningRuntime._law`` without a disturbance: the velocity
-  form (integral) or the positional law (plain), the state the next step needs
-  updated in place.
+- :func:`law` is :func:`previewctl.adaptive._preview_law.preview_law` compiled: the same
+  function body the numpy route (``SelfTuningRuntime._law``) runs, one source for both
+  (issue 23, item 3); compiled it costs about 2 us more per sample on the servo than the
+  element-loop twin it replaced (4.1 against 2.2 us; the same at h = 320), for its temporaries.
 
-The sums run in another order than BLAS's, so the results agree with the numpy
-step to round-off, not to the last bit (``tests/test_self_tuning_compiled.py``).
-Without numba the functions stay plain Python (correct and slow).
+In :func:`lookahead_error` and :func:`learn` the sums run in another order than BLAS's, so
+the results agree with the numpy step to round-off, not to the last bit
+(``tests/test_self_tuning_compiled.py``). Without numba the functions stay plain Python
+(correct and slow).
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from .._numba import HAVE_NUMBA, typed
+from ._preview_law import preview_law
 
 __all__ = ["HAVE_NUMBA", "law", "learn", "lookahead_error"]
 
@@ -119,52 +122,6 @@ def learn(
         ring[1] = filled + 1
 
 
-@typed(":bbvvmmmVVVVV")
-def law(
-    integral: bool, first: bool, x: Any, y: Any, rw: Any, K_law: Any, Kd_flat: Any, x_prev: Any,
-    r_prev: Any, u_last: Any, esum: Any, u: Any,
-) -> None:
-    """``u(k)`` with the gains in force (``SelfTuningRuntime._law`` without a disturbance).
-
-    Integral: ``u = u(k-1) + K_law [x - x(k-1); e; r(k..k+h) - r(k-1..k+h-1)]`` with
-    ``u(k-1)`` the applied input (at ``first``, the positional offset ``sum_{i>=1} Kd[i]
-    r(i-1)``); plain: ``u = K_law [x; r(k..k+h)]``. Then ``x_prev``, ``r_prev`` and
-    ``u_last`` become this sample's, and ``esum`` gains ``e``.
-    """
-    n, m = x.shape[0], u.shape[0]
-    h1, p = rw.shape
-    if integral:
-        if first:
-            for i in range(m):
-                acc = 0.0
-                for c in range(p, h1 * p):
-                    acc += Kd_flat[i, c] * rw[(c - p) // p, (c - p) % p]
-                u_last[i] = acc
-        for i in range(m):
-            acc = 0.0
-            for j in range(n):
-                acc += K_law[i, j] * (x[j] - x_prev[j])
-            for j in range(p):
-                acc += K_law[i, n + j] * (y[j] - rw[0, j])
-            for t in range(h1):
-                for j in range(p):
-                    before = r_prev[j] if t == 0 else rw[t - 1, j]
-                    acc += K_law[i, n + p + t * p + j] * (rw[t, j] - before)
-            u[i] = u_last[i] + acc
-        for j in range(p):
-            esum[j] += y[j] - rw[0, j]
-    else:
-        for i in range(m):
-            acc = 0.0
-            for j in range(n):
-                acc += K_law[i, j] * x[j]
-            for t in range(h1):
-                for j in range(p):
-                    acc += K_law[i, n + t * p + j] * rw[t, j]
-            u[i] = acc
-    for j in range(n):
-        x_prev[j] = x[j]
-    for j in range(p):
-        r_prev[j] = rw[0, j]
-    for i in range(m):
-        u_last[i] = u[i]
+#: the preview law with the gains in force, compiled from the numpy route's own body; ``K_law`` and
+#: ``Kd_flat`` are C-ordered (the runtime keeps them so), ``rw`` any layout
+law = typed(":bbvvmOOVVVVVvv")(preview_law)

@@ -104,6 +104,7 @@ from ..errors import DesignError, InfeasibleGammaError
 from ..options import GammaRule, check_option
 from ..runtime import RuntimeBase, state_given
 from ..system import DiscreteSystem
+from ._preview_law import preview_law
 from .estimation import (
     ParameterEstimator,
     Parametrization,
@@ -484,6 +485,7 @@ class SelfTuningRuntime(RuntimeBase):
             except Infeasible:  # cannot happen for a design that exists; then the first redesign is cold
                 self._warm0 = None
         self._zero_n = np.zeros(sysm.n)
+        self._zero_m = np.zeros(sysm.m)  # the law's disturbance terms without a previewed disturbance
         self._no_w = np.zeros((0, sysm.n))  # the compiled prediction test's "no known terms"
         self.reset()
 
@@ -544,7 +546,7 @@ class SelfTuningRuntime(RuntimeBase):
         self._gains = _row(Kx, Ki, Kd, Kdist)
         # the law as one product: [Kx, Ki, Kd[0..h]] (integral) or [Kx, Kd[0..h]] (plain), row-major
         h1 = self.horizon + 1
-        kd = np.ascontiguousarray(Kd.transpose(1, 0, 2).reshape(self.m, h1 * p))
+        kd = np.array(Kd.transpose(1, 0, 2).reshape(self.m, h1 * p), dtype=float, order="C")  # a copy
         self._Kd_flat = kd
         self._K_law = np.hstack([Kx, Ki, kd]) if Ki is not None else np.hstack([Kx, kd])
         # what the gains were designed on: [A B], or theta for a parametrization
@@ -669,13 +671,10 @@ class SelfTuningRuntime(RuntimeBase):
                 code = self._consider(xv)
         else:
             pred_err = self._zero_n
-        u = self._law(xv, yv, rw, dw)
+        u = self._law(xv, yv, rw, dw)  # x_prev, r_prev, u_last become this sample's
         self._keep_records(code, pred_err)
-        self._x_prev = xv.copy()
-        self._r_prev = rw[0].copy()
         if dw is not None:
             self._d_prev = dw[0].copy()
-        self._u_last = u.copy()
         self._k += 1
         return u
 
@@ -699,7 +698,7 @@ class SelfTuningRuntime(RuntimeBase):
             pred_err = self._zero_n
         u = np.empty(self.m)
         law(self._integral, self._k == 0, xv, yv, rw, self._K_law, self._Kd_flat, self._x_prev, self._r_prev,
-            self._u_last, self._esum, u)
+            self._u_last, self._esum, u, self._zero_m, self._zero_m)
         self._keep_records(code, pred_err)
         self._k += 1
         return u
@@ -720,28 +719,23 @@ class SelfTuningRuntime(RuntimeBase):
         return dict(rec)
 
     def _law(self, xv: FloatArray, yv: FloatArray, rw: FloatArray, dw: FloatArray | None) -> FloatArray:
+        """``u(k)`` with the gains in force: :func:`~previewctl.adaptive._preview_law.preview_law`, the one
+        body of the law that :meth:`compile` hands to numba, plus the previewed disturbance's terms."""
         Kdist = self._Kdist
-        rflat = rw.ravel()
-        if not self._integral:
-            u = self._K_law @ np.concatenate((xv, rflat))
-            if Kdist is not None and dw is not None:
-                u = u + np.einsum("iml,il->m", Kdist, dw)
-            return np.asarray(u, dtype=float)
-        p = self.p
-        if self._k == 0:
-            # u(-1) = sum_{i>=1} Kd[i] r(i-1) (+ Kdist): the positional law's value, no start bump
-            self._u_last = self._Kd_flat[:, p:] @ rflat[:-p]
-            if Kdist is not None and dw is not None:
-                self._u_last = self._u_last + np.einsum("iml,il->m", Kdist[1:], dw[:-1])
-        # du = Kx (x(k) - x(k-1)) + Ki e(k) + sum_i Kd[i] (r(k+i) - r(k+i-1)) (+ Kdist terms)
-        e = yv - rw[0]
-        self._esum = self._esum + e
-        dr = rflat - np.concatenate((self._r_prev, rflat[:-p]))
-        du = self._K_law @ np.concatenate((xv - self._x_prev, e, dr))
+        dist = dist_first = self._zero_m
         if Kdist is not None and dw is not None:
-            dd = dw - np.vstack([self._d_prev[None, :], dw[:-1]])
-            du = du + np.einsum("iml,il->m", Kdist, dd)
-        return np.asarray(self._u_last + du, dtype=float)
+            if not self._integral:
+                dist = np.einsum("iml,il->m", Kdist, dw)
+            else:
+                # du gains sum_i Kdist[i] (d(k+i) - d(k+i-1)); u(-1) sum_{i>=1} Kdist[i] d(i-1)
+                dd = dw - np.vstack([self._d_prev[None, :], dw[:-1]])
+                dist = np.einsum("iml,il->m", Kdist, dd)
+                if self._k == 0:
+                    dist_first = np.einsum("iml,il->m", Kdist[1:], dw[:-1])
+        u = np.empty(self.m)
+        preview_law(self._integral, self._k == 0, xv, yv, rw, self._K_law, self._Kd_flat, self._x_prev,
+                    self._r_prev, self._u_last, self._esum, u, dist, dist_first)
+        return u
 
     # -- learning and redesign ----------------------------------------------------------
     def _consider(self, x_now: FloatArray) -> int:
