@@ -59,7 +59,7 @@ def design(prob: object, gamma: float, closed: bool, monkeypatch: pytest.MonkeyP
 
     with monkeypatch.context() as mp:
         mp.setattr(structured._Levels, "_closed_form", spy)
-        mp.setattr(structured, "CLOSED_FORM_MIN", 32 if closed else 10**9)
+        mp.setattr(structured, "CLOSED_FORM_MIN", structured.CLOSED_FORM_MIN if closed else 10**9)
         sol = structured.structured_hinf(prob, gamma)  # type: ignore[arg-type]
     return sol, seen
 

@@ -104,7 +104,7 @@ __all__ = ["structured_hinf", "structured_lq"]
 
 _posv = lapack.dposv
 #: horizons from which the levels are formed at once (:meth:`_Levels._closed_form`); below, one by one
-CLOSED_FORM_MIN = 32
+CLOSED_FORM_MIN = 64
 
 
 def structured_lq(prob: PreviewProblem, *, warm: FloatArray | None = None) -> GainSolution:
@@ -304,6 +304,7 @@ class _Levels:
         self._Phi, self._G = Phi, G
         self._done = -1
         # the levels at once when there are enough of them to pay for finding the limit first
+        self._lim0: LevelLimit | None = None  # the limit found by _closed_form, for the loop to reuse
         if searching and L >= CLOSED_FORM_MIN and self._closed_form(prob, X0, Bc, EcE):
             return
         H = np.empty((m + N0 + q, m + N0 + q))
@@ -334,7 +335,9 @@ class _Levels:
                         # the bound falls geometrically: reaching LEVEL_RTOL takes about as many
                         # levels again as reaching START_RTOL did; when fewer remain, stopping
                         # early cannot pay for finding the limit (a cost rule, not an accuracy one)
-                        lim = limit_of(prob, X) if L - c >= c else None
+                        lim = None
+                        if L - c >= c:
+                            lim = self._lim0 if self._lim0 is not None else limit_of(prob, X)
                         if lim is None:
                             searching = False  # no (trusted) limit: run every level
                         else:
@@ -377,7 +380,7 @@ class _Levels:
         """
         G, L = prob.G, prob.L
         N0 = prob.Phi.shape[0]
-        lim = limit_of(prob, X0)
+        lim = self._lim0 = limit_of(prob, X0)
         if lim is None:
             return False
         D0 = X0 - lim.X
