@@ -72,7 +72,9 @@ def test_levels_at_once_equal_the_loop_and_the_full_recursion(name: str, form: s
     kw = {**weights, "horizon": 800, "form": form}
     preview_d = kw.pop("preview_disturbance", False)
     if gamma is None:
-        gamma = 1.3 * pc.minimal_gamma(system, **kw, preview_disturbance=preview_d)
+        # 1.3 x the smallest level of a 50-sample preview: a longer preview never needs a larger one
+        short = {**kw, "horizon": 50}
+        gamma = 1.3 * pc.minimal_gamma(system, **short, preview_disturbance=preview_d)
     prob = build_problem(system, **kw, preview_disturbance=preview_d)
     at_once, seen = design(prob, gamma, True, monkeypatch)
     # the levels are formed at once when Delta_0 = X_0 - X_inf >= 0 (X_inf here by scipy's DARE, a

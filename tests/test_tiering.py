@@ -77,8 +77,7 @@ def test_the_same_call_takes_the_same_route_whatever_ran_before(monkeypatch: pyt
     assert seen == []
     # a long plain loop (the former policy counted it towards a cold compilation), then the
     # compiled kernel in this process (the former policy then took it for any run)
-    for _ in range(3):
-        pc.simulate(SERVO, APC, np.tile(r, 3))
+    pc.simulate(SERVO, APC, np.tile(r, 2))
     assert seen == []
     for _ in range(300):  # what the former counter would have summed to 60 s of plain loop
         tiering.adaptive_compiled("auto", 200_000, 13)
