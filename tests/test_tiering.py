@@ -122,6 +122,34 @@ def test_the_explicit_option_and_its_check(monkeypatch: pytest.MonkeyPatch) -> N
         pc.simulate(true, APC, r, kernel="numba")
 
 
+def test_a_kinds_kernel_hook_of_three_arguments_still_runs(monkeypatch: pytest.MonkeyPatch) -> None:
+    # a kind written for the former hook kernel(rt, plant, sig): called without the choice
+    import dataclasses
+
+    from previewctl import kinds
+    from previewctl.simulation.kernels import plain_loop
+
+    seen: list[str] = []
+
+    def old_hook(rt: Any, plant: Any, sig: Any) -> Any:
+        seen.append("old")
+        return lambda bound: plain_loop(plant, rt, sig, bound)
+
+    def new_hook(rt: Any, plant: Any, sig: Any, choice: Any) -> Any:
+        seen.append(choice)
+        return None
+
+    preview = kinds.get("preview")
+    ctrl = pc.design_preview(SERVO, Q=20, R=1, horizon=7)
+    ref = pc.simulate(SERVO, ctrl, np.ones(50), fast=False)
+    for hook in (old_hook, new_hook):
+        kind = dataclasses.replace(preview, kernel=hook)
+        monkeypatch.setattr(kernels, "kind_of", lambda obj, k=kind: k)
+        res = pc.simulate(SERVO, ctrl, np.ones(50), kernel="numpy")
+        np.testing.assert_array_equal(res.u, ref.u)  # both run the plain loop
+    assert seen == ["old", "numpy"]
+
+
 def test_a_campaigns_rows_do_not_depend_on_the_route(monkeypatch: pytest.MonkeyPatch) -> None:
     # an APC and an MRAC campaign with every case forced on the compiled loop, then on the plain one
     pytest.importorskip("numba")

@@ -85,6 +85,8 @@ class Kind:
         the plain loop; ``choice`` is :func:`~previewctl.simulate`'s ``kernel``
         (``"auto"``, ``"numpy"`` or ``"numba"``), and the answer must depend on
         the call only (the runtime, the plant, the signals' sizes, ``choice``).
+        A hook of three arguments (the former ``kernel(rt, plant, sig)``) is
+        called without ``choice``.
     radius : callable, optional
         ``radius(rt, plant) -> float | None``: the closed loop's spectral
         radius when it is known before the run.

@@ -36,7 +36,9 @@ of what the process ran before (the adaptive kinds' rule:
 
 from __future__ import annotations
 
+import functools
 import importlib.util
+import inspect
 import sys
 from collections.abc import Callable
 from typing import Any, cast
@@ -101,8 +103,23 @@ def fast_kernel(rt: Any, plant: Any, sig: Signals, kernel: Backend = "auto") -> 
     kind = kind_of(rt)
     if kind is None or kind.kernel is None:
         return None
-    out: Kernel | None = kind.kernel(rt, plant, sig, kernel)
+    hook: Callable[..., Any] = kind.kernel
+    out: Kernel | None = hook(rt, plant, sig, kernel) if _takes_choice(hook) else hook(rt, plant, sig)
     return out
+
+
+@functools.cache
+def _takes_choice(hook: Callable[..., Any]) -> bool:
+    """Whether a kind's ``kernel`` hook takes the caller's choice (a fourth positional argument);
+    a hook written for the former ``kernel(rt, plant, sig)`` is called without it."""
+    try:
+        params = list(inspect.signature(hook).parameters.values())
+    except (TypeError, ValueError):
+        return True
+    if any(p.kind is inspect.Parameter.VAR_POSITIONAL for p in params):
+        return True
+    positional = (inspect.Parameter.POSITIONAL_ONLY, inspect.Parameter.POSITIONAL_OR_KEYWORD)
+    return sum(p.kind in positional for p in params) >= 4
 
 
 def kernel_data(rt: Any) -> object | None:
