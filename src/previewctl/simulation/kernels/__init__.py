@@ -16,53 +16,80 @@ is one interface between a runtime controller and the kernels:
   ========================  =====================================================
   ``"preview"``             :mod:`.linear` + :mod:`.recursion` (the fixed law
                             folded into a linear recursion)
-  ``"apc"``, ``"mrac"``     :mod:`.adaptive` (numba :mod:`._adaptive_compiled`,
-                            numpy twin :mod:`._adaptive_numpy`) for long runs
+  ``"apc"``, ``"mrac"``     :mod:`previewctl.adaptive.kernels` (numba and
+                            numpy bodies of the adaptive loop) for long runs
   ``"self_tuning"``         :func:`plain_loop` with the runtime's compiled
                             redesign and prediction test
-                            (``SelfTuningRuntime.compile``) when
-                            :func:`.tiering.use_compiled_self_tuning`
+                            (``SelfTuningRuntime.compile``)
   ========================  =====================================================
 
   :mod:`.batch` runs many linear plants under fixed laws at once
   (:func:`~previewctl.simulation.simulate_batch`).
 
 The choice goes through the kind's declaration, so a new kind brings its
-kernel with it, and this layer names no controller class.
+kernel with it, and this layer names no controller class. It is a pure
+function of the call: the runtime, the plant, the signals' sizes and
+:func:`previewctl.simulate`'s ``kernel`` option (:func:`check_kernel`), never
+of what the process ran before (the adaptive kinds' rule:
+:mod:`previewctl.adaptive.kernels.tiering`).
 """
 
 from __future__ import annotations
 
+import functools
+import importlib.util
+import inspect
+import sys
 from collections.abc import Callable
-from typing import Any
+from typing import Any, cast
 
 from ...kinds import kind_of
+from ...options import Backend, check_option
 from ...system import DiscreteSystem
 from ..result import Trace
 from ..signals import Signals
-from . import tiering
 from .plain import plain_loop
 
 __all__ = [
-    "FAST_ADAPTIVE_MIN_STEPS", "Kernel", "fast_kernel", "feedback_radius", "kernel_data", "loop_radius",
-    "plain_loop", "tiering",
+    "Kernel", "check_kernel", "fast_kernel", "feedback_radius", "kernel_data", "loop_radius",
+    "numba_installed", "plain_loop",
 ]
 
 #: A kernel bound to its plant, law and signals: ``kernel(divergence_bound) -> Trace``.
 Kernel = Callable[[float], Trace]
 
-#: runs shorter than this always use the plain adaptive loop; longer ones use the compiled one
-#: when numba is installed and it pays for the run, compilation or cache load included
-#: (:func:`.tiering.use_compiled`)
-FAST_ADAPTIVE_MIN_STEPS = 5000
+
+def numba_installed() -> bool:
+    """Whether numba can be imported (found without importing it)."""
+    return "numba" in sys.modules or importlib.util.find_spec("numba") is not None
 
 
-def fast_kernel(rt: Any, plant: Any, sig: Signals) -> Kernel | None:
+def check_kernel(kernel: Any) -> Backend:
+    """``simulate``'s ``kernel`` option, checked: one of ``"auto"``, ``"numpy"``, ``"numba"``.
+
+    ``"numba"`` without numba installed is an ``ImportError`` that says how to install it.
+
+    Examples
+    --------
+    >>> check_kernel("numpy")
+    'numpy'
+    >>> check_kernel("fortran")
+    Traceback (most recent call last):
+    ...
+    ValueError: kernel must be one of ('auto', 'numba', 'numpy'), got 'fortran'
+    """
+    choice = check_option("kernel", kernel, Backend)
+    if choice == "numba" and not numba_installed():
+        raise ImportError("kernel='numba' needs numba: pip install 'previewctl[fast]'")
+    return cast(Backend, choice)
+
+
+def fast_kernel(rt: Any, plant: Any, sig: Signals, kernel: Backend = "auto") -> Kernel | None:
     """A faster kernel for ``rt``'s law on ``plant``, or ``None`` (then the plain loop runs).
 
     The runtime's kind (:func:`previewctl.kinds.kind_of`) hands out its kernel
-    (``Kind.kernel``); a runtime of no registered kind, or a kind without a
-    kernel, runs in the plain loop.
+    (``Kind.kernel(rt, plant, sig, kernel)``); a runtime of no registered kind, or a
+    kind without a kernel, runs in the plain loop.
 
     Parameters
     ----------
@@ -70,12 +97,29 @@ def fast_kernel(rt: Any, plant: Any, sig: Signals) -> Kernel | None:
     plant : DiscreteSystem or NonlinearPlant
     sig : Signals
         The checked signals of the run.
+    kernel : {"auto", "numpy", "numba"}
+        The caller's choice (:func:`check_kernel`), passed on to the kind.
     """
     kind = kind_of(rt)
     if kind is None or kind.kernel is None:
         return None
-    kernel: Kernel | None = kind.kernel(rt, plant, sig)
-    return kernel
+    hook: Callable[..., Any] = kind.kernel
+    out: Kernel | None = hook(rt, plant, sig, kernel) if _takes_choice(hook) else hook(rt, plant, sig)
+    return out
+
+
+@functools.cache
+def _takes_choice(hook: Callable[..., Any]) -> bool:
+    """Whether a kind's ``kernel`` hook takes the caller's choice (a fourth positional argument);
+    a hook written for the former ``kernel(rt, plant, sig)`` is called without it."""
+    try:
+        params = list(inspect.signature(hook).parameters.values())
+    except (TypeError, ValueError):
+        return True
+    if any(p.kind is inspect.Parameter.VAR_POSITIONAL for p in params):
+        return True
+    positional = (inspect.Parameter.POSITIONAL_ONLY, inspect.Parameter.POSITIONAL_OR_KEYWORD)
+    return sum(p.kind in positional for p in params) >= 4
 
 
 def kernel_data(rt: Any) -> object | None:
