@@ -243,7 +243,8 @@ class OutputFeedbackController:
         >>> servo = pc.models.servomechanism()
         >>> est = pc.design_kalman(servo, W=1e-4, V=1e-4)
         >>> ctrl = pc.design_preview(servo, Q=20, R=1, horizon=7, estimator=est)
-        >>> gm, pm, wg, wp = ct.margin(ctrl.closed_loop().loop)  # the state feedback's: 0.578, 33.8
+        >>> loop = ctrl.closed_loop().loop  # of high order: margins from the frequency response
+        >>> gm, pm, *_ = ct.stability_margins(loop, method="frd")  # the state feedback's: 0.578, 33.8
         >>> round(float(gm), 2), round(float(pm), 1)
         (1.28, 15.3)
         """
