@@ -11,7 +11,7 @@ from ..kinds import REQUIRED, Option
 from ..options import Law
 from ..system import DiscreteSystem
 
-__all__ = ["adaptive_dict", "common_options", "design_of", "kernel", "owns", "radius", "to_dict"]
+__all__ = ["adaptive_dict", "batch_kernel", "common_options", "design_of", "kernel", "owns", "radius", "to_dict"]
 
 
 def design_of(obj: Any) -> AdaptiveController:
@@ -41,6 +41,40 @@ def kernel(rt: Any, plant: Any, sig: Any) -> Any:
     from ..simulation.result import Trace
 
     return lambda bound: Trace(**adaptive_trace(plant, data, sig, bound))
+
+
+def batch_kernel(designs: Any, plants: Any, sig: Any, bound: float) -> Any:
+    """Many members at once (``simulate_batch``, the campaigns): :mod:`previewctl.simulation.kernels.adaptive_batch`.
+
+    The closed-loop radius of a member is known when its design never moves the feedback gains
+    (APC with ``adapt="preview"``): then the batched eigenvalues of the plants under ``K0``'s
+    feedback, NaN otherwise, as :func:`radius` says for one run.
+    """
+    from ..simulation.kernels.adaptive_batch import run
+    from ..simulation.kernels.batch import BatchRun
+    from ..simulation.kernels.linear import Mats, closed_loop_radius
+
+    ds = [design_of(d) for d in designs]
+    if not all(isinstance(d, AdaptiveController) for d in ds):
+        raise TypeError("the adaptive batch kernel runs AdaptiveController designs (APC, MRAC)")
+    rows, first, reasons = run(plants, ds, sig, bound)
+
+    def loop_radius() -> Any:
+        size = plants.size
+        gains = {id(d): d.fixed_feedback() for d in ds}
+        out = np.full(size, np.nan)
+        known = [i for i in range(size) if gains[id(ds[i if len(ds) > 1 else 0])] is not None]
+        if not known:
+            return out
+        picked = [gains[id(ds[i if len(ds) > 1 else 0])] for i in known]
+        Kx = np.stack([g[0] for g in picked])  # type: ignore[index]
+        Ki = None if picked[0][1] is None else np.stack([g[1] for g in picked])  # type: ignore[index]
+        sel = np.asarray(known)
+        mats = Mats(plants.A[sel], plants.B[sel], plants.C[sel], plants.D[sel], plants.E[sel])
+        out[sel] = closed_loop_radius(mats, Kx, Ki, sel.size)
+        return out
+
+    return BatchRun(rows, first, tuple(reasons), loop_radius)
 
 
 def radius(rt: Any, plant: Any) -> float | None:

@@ -105,8 +105,17 @@ class Kind:
         Extra figures of ``previewctl simulate``: ``"gains"`` (the recorded
         adaptive gains), ``"preview_gains"`` (initial and adapted).
     batch : bool
-        Fixed linear laws that :func:`~previewctl.simulation.simulate_batch`
-        runs many at once (a campaign's fast route).
+        Laws that :func:`~previewctl.simulation.simulate_batch` runs many at
+        once (a campaign's fast route): fixed linear laws
+        (:class:`~previewctl.simulation.kernels.linear.LinearLaw`) unless the
+        kind gives ``batch_kernel``.
+    batch_kernel : callable, optional
+        ``batch_kernel(designs, plants, sig, bound) -> BatchRun``: the kind's
+        own kernel of many members at once (one design, or one per member; a
+        :class:`~previewctl.simulation.PlantBatch`; the checked batch signals;
+        the divergence bound), returning
+        :class:`~previewctl.simulation.kernels.batch.BatchRun`; for a kind with
+        ``batch=True`` whose law is not a fixed linear one (APC, MRAC).
     adaptive : bool
         The law learns while it runs (campaign task sizes).
     reads_state : bool
@@ -136,6 +145,7 @@ class Kind:
     to_dict: Callable[[Any], dict[str, Any]] | None = None
     figures: tuple[str, ...] = ()
     batch: bool = False
+    batch_kernel: Callable[[Any, Any, Any, float], Any] | None = None
     adaptive: bool = False
     reads_state: bool = True
     wraps: bool = False

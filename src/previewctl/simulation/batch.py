@@ -21,7 +21,7 @@ Examples
 from __future__ import annotations
 
 import functools
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -87,8 +87,10 @@ class BatchResult:
         ``input_names``, ``output_names``, ``units``: the design model's, as
         :func:`~previewctl.simulate` names its runs); :meth:`member` carries
         them.
-    loop : (Mats, Kx, Ki)
-        The members' plants and gains, for the closed-loop radius.
+    loop : (Mats, Kx, Ki) or callable
+        The members' plants and gains, for the closed-loop radius (a fixed
+        linear law), or the function that computes it (a kind's batch kernel:
+        ``Kind.batch_kernel``).
 
     ``closed_loop_radius``, ``unstable`` and ``reasons`` are computed when
     first asked for (one eigenvalue problem per member, about a tenth of a
@@ -107,11 +109,13 @@ class BatchResult:
     diverged: FloatArray
     diverged_at: FloatArray
     run_reasons: tuple[str, ...]
-    loop: tuple[Mats, FloatArray, FloatArray | None] = field(repr=False)
+    loop: tuple[Mats, FloatArray, FloatArray | None] | Callable[[], FloatArray] = field(repr=False)
     names: dict[str, Any] = field(default_factory=dict, repr=False)
 
     @functools.cached_property
     def closed_loop_radius(self) -> FloatArray:
+        if callable(self.loop):  # a kind's batch kernel: NaN where the loop is not a fixed linear one
+            return readonly(np.asarray(self.loop(), dtype=float))
         mats, Kx, Ki = self.loop
         return readonly(closed_loop_radius(mats, Kx, Ki, self.size))
 
@@ -165,39 +169,49 @@ class BatchResult:
         return channel_label(self.names, key, channel)
 
 
-def _fixed(c: Any) -> bool:
-    """A design whose kind is a fixed linear law the batch kernels run (``Kind.batch``)."""
+def _batched(c: Any) -> bool:
+    """A design whose kind's laws the batch kernels run many at once (``Kind.batch``)."""
     kind = kind_of(c)
     return kind is not None and kind.batch and not hasattr(c, "step")
 
 
-def _designs(controller: Any, batch: PlantBatch) -> list[LinearLaw]:
-    """One design for all members or one per member, each fitting the plants."""
-    if _fixed(controller):
+def _designs(controller: Any, batch: PlantBatch) -> tuple[list[Any], Any]:
+    """One design for all members or one per member, each fitting the plants, and their kind."""
+    if _batched(controller):
         ctrls = [controller]
     elif isinstance(controller, Sequence) and controller:
         ctrls = list(controller)
     else:
         ctrls = []
-    if not ctrls or not all(_fixed(c) for c in ctrls):
+    if not ctrls or not all(_batched(c) for c in ctrls):
         raise TypeError(
-            "simulate_batch needs fixed designs: a PreviewController or a sequence of them, one per "
-            f"member; got {type(controller).__name__} (loop over simulate for runtime or adaptive "
-            "controllers)"
+            "simulate_batch needs designs of a kind it batches (a PreviewController, an APC or MRAC "
+            "AdaptiveController) or a sequence of them, one per member; got "
+            f"{type(controller).__name__} (loop over simulate for runtimes and the other kinds)"
         )
     if len(ctrls) not in (1, batch.size):
         raise ValueError(f"give one design or one per member ({batch.size}), got {len(ctrls)}")
+    kind = kind_of(ctrls[0])
+    others = [i for i, c in enumerate(ctrls) if kind_of(c) is not kind]
+    if others:
+        raise ValueError(f"design {others[0]} is of kind {kind_of(ctrls[others[0]]).name!r}, design 0 of "
+                         f"{kind.name!r}: one kind per batch")
+    if kind.batch_kernel is not None:
+        horizons = {c.horizon for c in ctrls}
+        if len(horizons) > 1:
+            raise ValueError(f"the designs of one batch need one horizon, got {sorted(horizons)}")
+        return ctrls, kind
     first, dm = ctrls[0], Dims(batch.n, batch.m, batch.p, batch.l, batch.dt)
     for i, c in enumerate(ctrls):
-        kind = (c.horizon, c.Ki is None, c.Kdist is None)
-        if kind != (first.horizon, first.Ki is None, first.Kdist is None):
+        shape = (c.horizon, c.Ki is None, c.Kdist is None)
+        if shape != (first.horizon, first.Ki is None, first.Kdist is None):
             raise ValueError(
                 f"design {i} differs from design 0 in horizon, form or disturbance preview: "
-                f"(horizon, plain, no d preview) = {kind} against "
+                f"(horizon, plain, no d preview) = {shape} against "
                 f"{(first.horizon, first.Ki is None, first.Kdist is None)}"
             )
         check_runtime(runtime_of(c), dm)
-    return ctrls
+    return ctrls, kind
 
 
 def _gains(ctrls: list[LinearLaw]) -> tuple[FloatArray, FloatArray | None]:
@@ -338,7 +352,7 @@ def simulate_batch(
     """
     exo = Exogenous.of(locals())  # the exogenous keywords, one bundle
     batch = plants if isinstance(plants, PlantBatch) else PlantBatch.from_systems(plants)
-    ctrls = _designs(controller, batch)
+    ctrls, kind = _designs(controller, batch)
     bound = check_bound(divergence_bound)
     size = batch.size
     check_run("simulate_batch", samples_of(steps, reference), n=batch.n, m=batch.m, p=batch.p, l=batch.l,
@@ -346,18 +360,25 @@ def simulate_batch(
     sig = prepare_batch(size, (batch.n, batch.m, batch.p, batch.l), ctrls[0].horizon, reference, exo)
     bound = resolve_bound(bound, sig)
     N = sig.steps
-    with np.errstate(over="ignore", invalid="ignore"):
-        if size <= PER_MEMBER_MAX:
+    loop: Any
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        if kind.batch_kernel is not None:  # the kind's own kernel (the adaptive laws)
+            run = kind.batch_kernel(ctrls, batch, sig, bound)
+            X, U, Y, YM = run.rows.x, run.rows.u, run.rows.y, run.rows.y_measured
+            first, reasons = np.asarray(run.first), list(run.reasons)
+            loop = run.radius if run.radius is not None else (lambda: np.full(size, np.nan))
+        elif size <= PER_MEMBER_MAX:
             (X, U, Y, YM), first, reasons = _one_by_one(batch, ctrls, sig, bound)
         else:
             X, U, Y, YM = _together(batch, ctrls, sig)
             first, reasons = _divergence(X, U, Y, bound)
+        if kind.batch_kernel is None:
+            loop = (Mats(batch.A, batch.B, batch.C, batch.D, batch.E), *_gains(ctrls))
         for i in np.flatnonzero(first >= 0):
             for a in (X, U, Y, YM):
                 a[first[i] :, :, i] = np.nan
         r = np.broadcast_to(time_major(sig.r), (N, batch.p, size))
         E = Y - r
-    Kx, Ki = _gains(ctrls)
     d = np.zeros((size, N, batch.l)) if sig.d is None else np.broadcast_to(sig.d, (size, N, batch.l))
     return BatchResult(
         t=readonly(np.arange(N) * batch.dt),
@@ -372,6 +393,6 @@ def simulate_batch(
         diverged=readonly(first >= 0, dtype=bool),
         diverged_at=readonly(first, dtype=int),
         run_reasons=tuple(reasons),
-        loop=(Mats(batch.A, batch.B, batch.C, batch.D, batch.E), Kx, Ki),
+        loop=loop,
         names=channel_names(ctrls[0].system, ctrls[0]),
     )

@@ -21,7 +21,7 @@ import numpy as np
 from ..._validation import FloatArray
 from .linear import Exo, Loop, Mats
 
-__all__: list[str] = []
+__all__ = ["BatchRun", "Rows"]
 
 #: one step of every member: out[i, b] = sum_j M[i, j, b] z[j, b] (measured faster than a
 #: product and a sum over j, and than a stacked matmul on (member, i, j))
@@ -49,6 +49,31 @@ class Rows:
     u: FloatArray
     y: FloatArray
     y_measured: FloatArray
+
+
+@dataclass(frozen=True, eq=False)
+class BatchRun:
+    """What a kind's batch kernel (``Kind.batch_kernel``) returns to
+    :func:`~previewctl.simulation.simulate_batch`.
+
+    Attributes
+    ----------
+    rows : Rows
+        Time-major ``x, u, y, y_measured`` ``(N, ., size)``, NaN from a member's first bad sample on.
+    first : ndarray of int, (size,)
+        Each member's first bad sample (-1: none), the plain loop's tests.
+    reasons : tuple of str
+        Why each member stopped (``""``: it did not).
+    radius : callable or None
+        ``radius() -> (size,)``: each member's closed-loop spectral radius when it is known before
+        the run (computed when first asked for; NaN for a member whose loop is not a fixed linear
+        one); ``None``: unknown for every member.
+    """
+
+    rows: Rows
+    first: FloatArray
+    reasons: tuple[str, ...]
+    radius: Callable[[], FloatArray] | None = None
 
 
 def _apply(M: FloatArray, V: FloatArray) -> FloatArray:
