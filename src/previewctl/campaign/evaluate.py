@@ -146,10 +146,11 @@ def _plant(plan: Plan, values: dict[str, float], blk: _Block, i: int) -> Any:
         return None
 
 
-def _fixed(
+def _batched(
     plan: Plan, index: int, rows: list[dict[str, float]], variants: FloatArray, seeds: list[int], blk: _Block
 ) -> None:
-    """Fixed preview designs: one simulate_batch over the cases that have a design."""
+    """A kind that simulate_batch runs (fixed preview designs, APC, MRAC): one call over the cases that
+    have a design."""
     d = plan.spec.designs[index]
     plants = [_plant(plan, v, blk, i) for i, v in enumerate(rows)]
     ctrls: list[Any]
@@ -178,8 +179,9 @@ def _fixed(
             blk.r[i] = plan.reference(rows[i])
     if not ok:
         return
-    # the batch kernel runs up to PER_MEMBER_MAX members one by one and more all at once: two
-    # algorithms, equal only to round-off. Padding a small group with copies of its first member
+    # the fixed batch kernel runs up to PER_MEMBER_MAX members one by one and more all at once: two
+    # algorithms, equal only to round-off (and a batch of one member sums in another order than a
+    # larger one in the adaptive kernel). Padding a small group with copies of its first member
     # sends every group through the same one, so that a case's row does not depend on the task size.
     members = ok + [ok[0]] * max(0, PER_MEMBER_MAX + 1 - len(ok))
     ny, nx = _noise_arrays(plan, [rows[i] for i in members], variants[members], [seeds[i] for i in members])
@@ -285,11 +287,14 @@ def _settled(blk: _Block, band: float) -> None:
             blk.error[i] = f"max |e| over the last {N - k} samples is {tail[i]:.3g} > stable_band x max |r|"
 
 
-def run_cases(plan: Plan, case_ids: FloatArray, params: FloatArray) -> Any:
+def run_cases(plan: Plan, case_ids: FloatArray, params: FloatArray, *, one_by_one: bool = False) -> Any:
     """The rows of the cases ``case_ids`` (their parameter rows ``params``) as a ``pyarrow.Table``.
 
     The rows come out in the order of ``case_ids``; each depends only on its case (its variant's
-    parameters and seed and its design), not on the other cases of the task.
+    parameters and seed and its design), not on the other cases of the task. A design whose kind
+    ``simulate_batch`` runs (``Kind.batch``: the fixed preview law, APC, MRAC) runs its cases in one
+    batch call, the others one ``simulate`` per case; ``one_by_one=True`` runs every adaptive design
+    case by case too (the reference route of the tests and benchmarks: the same rows to round-off).
     """
     import pyarrow as pa
 
@@ -305,8 +310,10 @@ def run_cases(plan: Plan, case_ids: FloatArray, params: FloatArray) -> Any:
         sel = np.flatnonzero(design_index == index)
         rows = [plan.values(params[i]) for i in sel]
         blk = _Block(sel.size, plan)
-        # a kind whose fixed linear laws simulate_batch runs many at once, or case by case
-        run = _fixed if spec.designs[index].batch else _adaptive
+        # a kind whose laws simulate_batch runs many at once, or case by case
+        design = spec.designs[index]
+        batched = design.batch and not (one_by_one and kinds.get(design.kind).batch_kernel is not None)
+        run = _batched if batched else _adaptive
         run(plan, int(index), rows, variant[sel], [seeds[i] for i in sel], blk)
         with np.errstate(invalid="ignore", over="ignore"):
             mets = batch_metrics(t, blk.y, blk.r, blk.u, spec.metrics, spec.settling_band)

@@ -307,7 +307,7 @@ def _check_task_memory(spec: CampaignSpec, nominal: DiscreteSystem, variants: in
     """Every design's tasks fit the memory limit (:func:`.guards.check_steps`), before any design."""
     steps = spec.steps if spec.steps is not None else round((spec.duration or 0.0) / nominal.dt) + 1
     for d in spec.designs:
-        auto = FIXED_TASK_CASES if d.kind == "preview" else max(1, ADAPTIVE_TASK_SAMPLES // max(1, steps))
+        auto = FIXED_TASK_CASES if d.batch else max(1, ADAPTIVE_TASK_SAMPLES // max(1, steps))
         size = min(spec.task_size or auto, variants)
         check_steps(spec, steps, nominal.dt, n=nominal.n, m=nominal.m, p=nominal.p, cases_per_task=size)
 
