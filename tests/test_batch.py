@@ -267,7 +267,7 @@ def test_plant_batch_checks() -> None:
 def test_simulate_batch_checks(ctrl: pc.PreviewController) -> None:
     plants = _servos(3, seed=8)
     r = _step(20)
-    with pytest.raises(TypeError, match="simulate_batch needs fixed designs"):
+    with pytest.raises(TypeError, match="simulate_batch needs designs of a kind it batches"):
         simulate_batch(plants, pc.PreviewRuntime(ctrl), r)
     with pytest.raises(ValueError, match=r"one design or one per member \(3\), got 2"):
         simulate_batch(plants, [ctrl, ctrl], r)

@@ -152,7 +152,10 @@ def _batched(
     """A kind that simulate_batch runs (fixed preview designs, APC, MRAC): one call over the cases that
     have a design."""
     d = plan.spec.designs[index]
-    plants = [_plant(plan, v, blk, i) for i, v in enumerate(rows)]
+    # the plants at once (a built-in model's vectorized constructor) when no case needs its own system
+    mats = plan.plant_matrices(rows) if d.on == "nominal" else None
+    plants: list[Any] = [True] * len(rows) if mats is not None else [
+        _plant(plan, v, blk, i) for i, v in enumerate(rows)]
     ctrls: list[Any]
     if d.on == "nominal":
         ctrls = [plan.designs[index] if p is not None else None for p in plants]
@@ -188,7 +191,11 @@ def _batched(
     dist = _disturbances(plan, [rows[i] for i in members])
     ref = blk.r[ok[0]] if same_ref else blk.r[members]
     bounds = _bounds(plan, len(members), [ref if same_ref else blk.r[members], ny, nx, *dist.values()])
-    batch = PlantBatch.from_systems([plants[i] for i in members])
+    if mats is not None:
+        A, B, C, D, E = (M[members] for M in mats)
+        batch = PlantBatch(A, B, C, D, E if E.shape[2] else None, dt=plan.dt)
+    else:
+        batch = PlantBatch.from_systems([plants[i] for i in members])
     design: Any = ctrls[ok[0]] if d.on == "nominal" else [ctrls[i] for i in members]
     sat = plan.spec.saturation
     res = simulate_batch(

@@ -24,7 +24,7 @@ import numpy as np
 from .. import kinds
 from .._validation import FloatArray
 from ..errors import ConfigError, DesignError
-from ..models import helicopter, servomechanism
+from ..models import helicopter, servo_variants, servomechanism
 from ..models.helicopter import HELICOPTER_PARAMETERS
 from ..options import Variant
 from ..simulation import NoiseSpec
@@ -37,11 +37,13 @@ __all__ = ["Plan", "make_plan"]
 
 #: the noise seed of a variant is this plus one for the state noise (the output noise has the seed)
 STATE_NOISE_OFFSET = 2**32
-#: ``[execution] task_size = "auto"``: the cases per task of a fixed preview design. Its cases run in one
-#: batch-kernel call, and a task costs about 8 ms on a Dask worker besides its cases (0.2 ms each on
-#: the servo): 2 to 4 % at this size, 14 % at 256 (docs/benchmarks.md)
+#: ``[execution] task_size = "auto"``: the cases per task of a design of a kind the batch kernels run
+#: (the fixed preview law, APC, MRAC). Its cases run in one batch-kernel call, and a task costs about
+#: 8 ms on a Dask worker besides its cases (0.2 ms each on the servo): 2 to 4 % at this size, 14 % at
+#: 256 (docs/benchmarks.md)
 FIXED_TASK_CASES = 1024
-#: ``task_size = "auto"`` for the adaptive designs (one simulate per case, 0.1-0.5 ms a sample): about
+#: ``task_size = "auto"`` for the other adaptive designs (the self-tuning controller: one simulate per
+#: case, 0.1-0.5 ms a sample): about
 #: this many samples per task, a few seconds, so that progress, load balance and a rerun after a lost
 #: worker stay fine-grained
 ADAPTIVE_TASK_SAMPLES = 20_000
@@ -150,6 +152,34 @@ class Plan:
                 )
         make = DiscreteSystem.from_continuous if ps.continuous else DiscreteSystem
         return make(mats["A"], mats["B"], mats["C"], mats.get("D"), mats.get("E"), dt=ps.fixed["dt"])
+
+    def plant_matrices(self, rows: list[dict[str, float]]) -> tuple[FloatArray, ...] | None:
+        """The true plants of many variants as stacked matrices ``(A, B, C, D, E)``, built at once.
+
+        For the built-in models with a vectorized constructor (the servo:
+        :func:`~previewctl.models.servo_variants`, one stacked zero-order hold, the numbers of
+        :meth:`plant` for each variant); ``None`` for the others, or when a variant cannot be built
+        (then each case is built by :meth:`plant`, and a failure is its own row's).
+        """
+        ps = self.spec.plant
+        if ps.model != "servo" or not rows:
+            return None
+        keys = ("stiffness", "inertia_motor", "inertia_load", "input_gain", "dt", "hold_scale")
+        cols: dict[str, list[float]] = {k: [] for k in keys}
+        for values in rows:
+            kw = {**ps.fixed, **{k[len("plant.") :]: v for k, v in values.items() if k.startswith("plant.")}}
+            if set(kw) - set(keys):
+                return None
+            for k in keys:
+                cols[k].append(float(kw.get(k, {"dt": 0.2, "hold_scale": 1.0}.get(k, np.nan))))
+        given = {k: np.array(v) for k, v in cols.items() if not np.isnan(v).any()}
+        scale = given.pop("hold_scale")
+        given["dt"] = given["dt"] * scale  # the hold lasts scale x dt; the controller samples at dt
+        try:
+            many = servo_variants(**given)
+        except ValueError:
+            return None
+        return many.A, many.B, many.C, many.D, many.E
 
     def reference(self, values: dict[str, float]) -> FloatArray:
         """The reference ``(N, p)`` of a variant."""

@@ -1,4 +1,5 @@
-"""Ready-made plant models of the paper: the servomechanism (4.1) and the 2DOF helicopter (4.2)."""
+"""Ready-made plant models of the paper: the servomechanism (4.1) and the 2DOF helicopter (4.2);
+many variants of the servo at once (:func:`servo_variants`, one stacked zero-order hold)."""
 
 from .helicopter import (
     HELICOPTER_DISCRETIZATIONS,
@@ -10,6 +11,7 @@ from .helicopter import (
     helicopter_nonlinear,
 )
 from .servo import SERVO_PAPER, PaperDesign, servomechanism
+from .variants import ModelVariants, servo_variants, zero_order_hold
 
 __all__ = [
     "HELICOPTER_DISCRETIZATIONS",
@@ -17,9 +19,12 @@ __all__ = [
     "HELICOPTER_VARIANTS",
     "SERVO_PAPER",
     "HelicopterParameters",
+    "ModelVariants",
     "PaperDesign",
     "helicopter",
     "helicopter_continuous",
     "helicopter_nonlinear",
+    "servo_variants",
     "servomechanism",
+    "zero_order_hold",
 ]
