@@ -11,7 +11,10 @@ samples of 0.2 s, noise 0.001), each timed by wall clock from the command's star
 * fixed-design, 1000 cases: the H-infinity design alone; ``"auto"`` runs it in process.
 
 Targets (issue 27): at most 0.6 x run_serial's wall time for the first, within 1.5 s of it for
-the second. Three rounds, medians. Run: ``python benchmarks/bench_campaign_e2e.py`` (a few
+the second. Since APC and MRAC run batched (``simulate_batch``), ``run_serial`` itself runs them
+batched; the first campaign is also timed by the case-by-case route of earlier versions in this
+process (``run_cases(..., one_by_one=True)`` over the same tasks: the ``run_serial`` the issue
+measured against), and the sweep is reported against both. Three rounds, medians. Run: ``python benchmarks/bench_campaign_e2e.py`` (a few
 minutes; ``--quick`` for a smoke run that writes nothing).
 """
 
@@ -31,7 +34,9 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _report import machine, write_section
 
-from previewctl.campaign import parse_campaign, run_serial
+from previewctl.campaign import make_plan, parse_campaign, run_serial
+from previewctl.campaign.evaluate import run_cases
+from previewctl.campaign.execute import plan_tasks
 
 HINF = {"name": "hinf", "kind": "preview", "Q": 20, "R": 1, "horizon": 7, "gamma": "minimal"}
 ADAPTIVE = [
@@ -98,6 +103,16 @@ def serial(raw: dict[str, Any]) -> float:
     return time.perf_counter() - t0
 
 
+def case_by_case(raw: dict[str, Any]) -> float:
+    """Wall seconds of the case-by-case route of earlier versions (one ``pc.simulate`` per adaptive
+    case) in this process, the plan included: the ``run_serial`` of the issue's measurement."""
+    t0 = time.perf_counter()
+    plan, params = make_plan(parse_campaign(raw))
+    for ids in plan_tasks(plan, np.arange(plan.cases, dtype=np.int64)):
+        run_cases(plan, ids, params[ids % plan.variants], one_by_one=True)
+    return time.perf_counter() - t0
+
+
 def serial_script(raw: dict[str, Any]) -> float:
     """Wall seconds of a new process running ``run_serial`` on the campaign file (a user's script:
     the interpreter and the imports included, as for the sweep)."""
@@ -119,16 +134,19 @@ def main() -> None:
     rounds, big, fixed = (1, 16, 40) if args.quick else (3, 1250, 1000)
     run_serial(parse_campaign(campaign(4, True)))  # warm up: imports, compilation
     cases = {"adaptive": campaign(big, True), "fixed": campaign(fixed, False)}
-    got: dict[str, dict[str, list[float]]] = {k: {"serial": [], "script": [], "sweep": []} for k in cases}
+    got: dict[str, dict[str, list[float]]] = {k: {"serial": [], "script": [], "sweep": [], "old": []}
+                                              for k in cases}
     notes: dict[str, str] = {}
     for _ in range(rounds):
         for key, raw in cases.items():
             got[key]["serial"].append(serial(raw))
+            if key == "adaptive":
+                got[key]["old"].append(case_by_case(raw))
             got[key]["script"].append(serial_script(raw))
             wall, text = sweep(raw)
             got[key]["sweep"].append(wall)
             notes[key] = next((ln for ln in text.splitlines() if ln.startswith("about ")), "")
-    med = {k: {r: float(np.median(v)) for r, v in d.items()} for k, d in got.items()}
+    med = {k: {r: float(np.median(v)) if v else float("nan") for r, v in d.items()} for k, d in got.items()}
     n_big = 4 * big
     a, f = med["adaptive"], med["fixed"]
     lines = [
@@ -138,16 +156,27 @@ def main() -> None:
         "process: interpreter, imports, plan, cluster, tasks, store) against `run_serial` on the same "
         f"campaign in the benchmark's process, medians of {rounds} rounds. {machine()}.",
         "",
-        "| campaign | `run_serial` (this process) | `run_serial` (a new process) | `sweep --no-report` | "
-        "sweep / run_serial | the sweep's choice |",
-        "|---|---|---|---|---|---|",
-        f"| {n_big} cases, 75 % adaptive (H-infinity, APC x 2, MRAC) | {a['serial']:.1f} s | {a['script']:.1f} s | "
-        f"{a['sweep']:.1f} s | {a['sweep'] / a['serial']:.2f} | {notes['adaptive']} |",
-        f"| {fixed} cases, fixed H-infinity | {f['serial']:.2f} s | {f['script']:.2f} s | {f['sweep']:.2f} s | "
+        "| campaign | case by case (earlier `run_serial`, this process) | `run_serial` (this process) | "
+        "`run_serial` (a new process) | `sweep --no-report` | sweep / case by case | sweep / run_serial | "
+        "the sweep's choice |",
+        "|---|---|---|---|---|---|---|---|",
+        f"| {n_big} cases, 75 % adaptive (H-infinity, APC x 2, MRAC) | {a['old']:.1f} s | {a['serial']:.2f} s | "
+        f"{a['script']:.2f} s | {a['sweep']:.2f} s | {a['sweep'] / a['old']:.2f} | {a['sweep'] / a['serial']:.2f} | "
+        f"{notes['adaptive']} |",
+        f"| {fixed} cases, fixed H-infinity | - | {f['serial']:.2f} s | {f['script']:.2f} s | {f['sweep']:.2f} s | - | "
         f"+{f['sweep'] - f['serial']:.2f} s | {notes['fixed']} |",
         "",
-        f"Targets of issue 27: at most 0.6 x for the first ({'met' if a['sweep'] <= 0.6 * a['serial'] else 'not met'}, "
-        f"{a['sweep'] / a['serial']:.2f}; rounds {', '.join(f'{s / r:.2f}' for s, r in zip(got['adaptive']['sweep'], got['adaptive']['serial'], strict=True))}), "
+        "Since APC and MRAC run batched, `run_serial` runs them batched too: the first campaign's "
+        f"`run_serial` is {a['old'] / a['serial']:.0f} x faster than the case-by-case route of earlier "
+        "versions, the one issue 27 measured the sweep against, and its whole work is now below a "
+        "LocalCluster's start-up, so the sweep runs it in process and pays the interpreter and the "
+        "imports on top of it.",
+        "",
+        f"Targets of issue 27: at most 0.6 x for the first: against the case-by-case `run_serial` "
+        f"{'met' if a['sweep'] <= 0.6 * a['old'] else 'not met'} ({a['sweep'] / a['old']:.2f}; rounds "
+        f"{', '.join(f'{s / r:.2f}' for s, r in zip(got['adaptive']['sweep'], got['adaptive']['old'], strict=True))}), "
+        f"against today's batched `run_serial` {'met' if a['sweep'] <= 0.6 * a['serial'] else 'not met'} "
+        f"({a['sweep'] / a['serial']:.2f}; a new process's `run_serial` takes {a['script']:.2f} s); "
         f"within 1.5 s for the second ({'met' if f['sweep'] - f['serial'] <= 1.5 else 'not met'}, "
         f"+{f['sweep'] - f['serial']:.2f} s against this process's run_serial; "
         f"+{f['sweep'] - f['script']:.2f} s against a new process's). A new process pays the interpreter and "

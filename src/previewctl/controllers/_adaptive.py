@@ -11,7 +11,9 @@ from ..kinds import REQUIRED, Option
 from ..options import Law
 from ..system import DiscreteSystem
 
-__all__ = ["adaptive_dict", "batch_kernel", "common_options", "design_of", "kernel", "owns", "radius", "to_dict"]
+__all__ = [
+    "adaptive_dict", "batch_kernel", "common_options", "design_of", "kernel", "owns", "radius", "to_dict",
+]
 
 
 def design_of(obj: Any) -> AdaptiveController:
@@ -44,7 +46,7 @@ def kernel(rt: Any, plant: Any, sig: Any) -> Any:
 
 
 def batch_kernel(designs: Any, plants: Any, sig: Any, bound: float) -> Any:
-    """Many members at once (``simulate_batch``, the campaigns): :mod:`previewctl.simulation.kernels.adaptive_batch`.
+    """Many members at once (``simulate_batch``): :mod:`previewctl.simulation.kernels.adaptive_batch`.
 
     The closed-loop radius of a member is known when its design never moves the feedback gains
     (APC with ``adapt="preview"``): then the batched eigenvalues of the plants under ``K0``'s

@@ -54,7 +54,9 @@ _ARRAYS = ("K0", "Gam", "gam_d", "Gp", "gp_d", "A_m", "M_dir", "P", "A_ref", "B_
 _SCALARS = ("mu", "radius", "sigma", "dead")
 
 
-def _laws(designs: Sequence[AdaptiveLaw], plant: Any, bound: float, size: int) -> tuple[LawData, dict[str, Any]]:
+def _laws(
+    designs: Sequence[AdaptiveLaw], plant: Any, bound: float, size: int
+) -> tuple[LawData, dict[str, Any]]:
     """The law of every member: the first design's :class:`LawData` (its structure) and the members'
     arrays ``(..., size)`` and scalars (a float when shared, else ``(size,)``)."""
     unique = {id(d): d for d in designs}
@@ -66,9 +68,11 @@ def _laws(designs: Sequence[AdaptiveLaw], plant: Any, bound: float, size: int) -
     blocks = first.blocks
     for key, data in datas.items():
         d = unique[key]
-        same = (d.kind, d.horizon) == (designs[0].kind, designs[0].horizon) and np.array_equal(data.blocks, blocks)
+        same = (d.kind, d.horizon) == (designs[0].kind, designs[0].horizon)
+        same = same and np.array_equal(data.blocks, blocks)
         diff = [f for f in _STRUCTURE if getattr(data, f) != getattr(first, f)]
-        if not same or diff or any(np.shape(getattr(data, a)) != np.shape(getattr(first, a)) for a in _ARRAYS):
+        shapes = any(np.shape(getattr(data, a)) != np.shape(getattr(first, a)) for a in _ARRAYS)
+        if not same or diff or shapes:
             what = diff[0] if diff else "kind, horizon or regressor layout"
             raise ValueError(
                 f"the adaptive designs of one batch differ in their structure ({what}): design "
@@ -97,7 +101,9 @@ def _signal(a: FloatArray | None) -> FloatArray | None:
     return None if a is None or not a.any() else time_major(a)
 
 
-def run(plants: Any, designs: Sequence[AdaptiveLaw], sig: Any, bound: float) -> tuple[Rows, FloatArray, list[str]]:
+def run(
+    plants: Any, designs: Sequence[AdaptiveLaw], sig: Any, bound: float
+) -> tuple[Rows, FloatArray, list[str]]:
     """Every member of ``plants`` under its adaptive design: time-major rows, first bad samples, reasons.
 
     Parameters
@@ -284,5 +290,6 @@ def run(plants: Any, designs: Sequence[AdaptiveLaw], sig: Any, bound: float) -> 
     for i in np.flatnonzero(first >= 0):
         for a in (X, U, Y, YM):
             a[first[i] :, :, i] = np.nan
-    reasons = [REASONS[int(c)].format(bound=bound) if f >= 0 else "" for c, f in zip(code, first, strict=True)]
+    reasons = [REASONS[int(c)].format(bound=bound) if f >= 0 else ""
+               for c, f in zip(code, first, strict=True)]
     return Rows(X, U, Y, YM), first, reasons
