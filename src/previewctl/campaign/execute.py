@@ -160,14 +160,15 @@ def plan_tasks(plan: Plan, todo: FloatArray, task_size: int | None = None) -> li
 
 
 #: the estimated cost of a case, in seconds: a fixed part and a part per sample, by design kind (the
-#: servo on this 2-core machine, run_serial; docs/campaigns.md). Fixed designs run in one batch-kernel
-#: call per task, and most of a case's time is its plant's construction; the adaptive kinds run one
-#: ``simulate`` per case. They order the tasks (slow ones first), start the time-left estimate (which
-#: then follows the finished tasks) and decide ``execution = "auto"``.
+#: servo on this 2-core machine, CPU time of ``run_cases`` at 151 and 601 samples, tasks of 1000 cases;
+#: docs/campaigns.md). Fixed designs, APC and MRAC run in one batch-kernel call per task (the noise
+#: draws, the plants and the metrics are most of a fixed case's time); the self-tuning controller runs
+#: one ``simulate`` per case. They order the tasks (slow ones first), start the time-left estimate
+#: (which then follows the finished tasks) and decide ``execution = "auto"``.
 CASE_COST: dict[str, tuple[float, float]] = {
-    "preview": (1.5e-4, 0.5e-6),
-    "apc": (2e-3, 35e-6),
-    "mrac": (1e-3, 32e-6),
+    "preview": (6e-5, 0.15e-6),
+    "apc": (5e-5, 0.3e-6),
+    "mrac": (4e-5, 0.27e-6),
     "self_tuning": (3e-3, 125e-6),
 }
 #: what a LocalCluster costs before its first task: start the workers, import and warm up (1-7 s here,

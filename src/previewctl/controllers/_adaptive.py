@@ -63,15 +63,15 @@ def batch_kernel(designs: Any, plants: Any, sig: Any, bound: float) -> Any:
 
     def loop_radius() -> Any:
         size = plants.size
-        gains = {id(d): d.fixed_feedback() for d in ds}
         out = np.full(size, np.nan)
-        known = [i for i in range(size) if gains[id(ds[i if len(ds) > 1 else 0])] is not None]
+        fixed = {id(d): d.fixed_feedback() for d in ds}
+        known = [(i, g) for i in range(size) if (g := fixed[id(ds[i if len(ds) > 1 else 0])]) is not None]
         if not known:
             return out
-        picked = [gains[id(ds[i if len(ds) > 1 else 0])] for i in known]
-        Kx = np.stack([g[0] for g in picked])  # type: ignore[index]
-        Ki = None if picked[0][1] is None else np.stack([g[1] for g in picked])  # type: ignore[index]
-        sel = np.asarray(known)
+        sel = np.array([i for i, _ in known])
+        Kx = np.stack([g[0] for _, g in known])
+        kis = [g[1] for _, g in known if g[1] is not None]
+        Ki = np.stack(kis) if kis else None
         mats = Mats(plants.A[sel], plants.B[sel], plants.C[sel], plants.D[sel], plants.E[sel])
         out[sel] = closed_loop_radius(mats, Kx, Ki, sel.size)
         return out

@@ -191,10 +191,13 @@ def _designs(controller: Any, batch: PlantBatch) -> tuple[list[Any], Any]:
         )
     if len(ctrls) not in (1, batch.size):
         raise ValueError(f"give one design or one per member ({batch.size}), got {len(ctrls)}")
-    kind = kind_of(ctrls[0])
-    others = [i for i, c in enumerate(ctrls) if kind_of(c) is not kind]
+    kinds = [kind_of(c) for c in ctrls]
+    kind = kinds[0]
+    assert kind is not None  # _batched: every design is of a registered kind
+    others = [i for i, k in enumerate(kinds) if k is not kind]
     if others:
-        raise ValueError(f"design {others[0]} is of kind {kind_of(ctrls[others[0]]).name!r}, design 0 of "
+        other = kinds[others[0]]
+        raise ValueError(f"design {others[0]} is of kind {other.name if other else None!r}, design 0 of "
                          f"{kind.name!r}: one kind per batch")
     if kind.batch_kernel is not None:
         horizons = {c.horizon for c in ctrls}
