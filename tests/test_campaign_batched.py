@@ -72,3 +72,38 @@ def test_an_uncertain_reference_and_disturbance_with_adaptive_designs() -> None:
                 disturbance={"kind": "input", "value": {"dist": "uniform", "low": -0.3, "high": 0.3},
                              "time": 10.0})
     _same(_rows(raw, False), _rows(raw, True))
+
+
+def test_the_plants_of_a_task_built_at_once_are_the_plants_built_one_by_one() -> None:
+    # Plan.plant_matrices (servo_variants: one stacked expm) against Plan.plant (servomechanism per
+    # variant), with a timing mismatch (hold_scale) drawn and a fixed parameter
+    raw = servo(plant={"model": "servo", "inertia_motor": 1.1,
+                       "stiffness": {"dist": "uniform", "low": 0.9, "high": 2.0},
+                       "input_gain": {"dist": "uniform", "low": -1.3, "high": -0.7},
+                       "hold_scale": {"dist": "uniform", "low": 0.9, "high": 1.1}}, campaign={"samples": 20})
+    plan, params = make_plan(parse_campaign(raw))
+    rows = [plan.values(p) for p in params]
+    mats = plan.plant_matrices(rows)
+    assert mats is not None
+    for i, values in enumerate(rows):
+        one = plan.plant(values)
+        for M, key in zip(mats, "ABCDE", strict=True):
+            np.testing.assert_allclose(M[i], getattr(one, key), rtol=0, atol=1e-12)
+    # the helicopter too, and a model without a vectorized constructor (the cart-table) case by case
+    heli, heli_params = make_plan(parse_campaign(servo(
+        plant={"model": "helicopter", "J_p": {"dist": "uniform", "low": 0.03, "high": 0.05},
+               "c_y": {"dist": "uniform", "low": 0.005, "high": 0.01}},
+        design=[{"name": "lq", "kind": "preview", "Q": 10, "R": 1, "horizon": 5}], reference={"kind": "step"},
+        campaign={"samples": 6})))
+    heli_rows = [heli.values(p) for p in heli_params]
+    mats = heli.plant_matrices(heli_rows)
+    assert mats is not None
+    for i, values in enumerate(heli_rows):
+        one = heli.plant(values)
+        for M, key in zip(mats, "ABCDE", strict=True):
+            np.testing.assert_allclose(M[i], getattr(one, key), rtol=0, atol=1e-12)
+    cart, cart_params = make_plan(parse_campaign(servo(
+        plant={"model": "cart_table", "zc": {"dist": "uniform", "low": 0.7, "high": 0.9}}, nominal={"zc": 0.8},
+        design=[{"name": "lq", "kind": "preview", "Q": 10, "R": 1e-6, "horizon": 50}], reference={"kind": "step"},
+        simulation={"duration": 1.0}, campaign={"samples": 2})))
+    assert cart.plant_matrices([cart.values(p) for p in cart_params]) is None

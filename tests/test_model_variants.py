@@ -58,3 +58,21 @@ def test_bad_input_names_the_argument() -> None:
         servo_variants(stiffness=[1.0, np.nan])
     with pytest.raises(ShapeError, match="member 1 overflows"):
         zero_order_hold(np.stack([np.eye(1), 1e4 * np.eye(1)]), np.ones((2, 1, 1)), dt=1.0)
+
+
+@pytest.mark.parametrize("variant", ["printed", "physical-no-l"])
+def test_helicopter_variants_equal_the_one_by_one_constructor(variant: str) -> None:
+    import dataclasses
+
+    rng = np.random.default_rng(2)
+    kw = {"J_p": rng.uniform(0.04, 0.06, 8), "c_y": rng.uniform(0.005, 0.01, 8), "k_py": 0.005}
+    dt = rng.uniform(0.4, 0.6, 8)
+    many = pc.models.helicopter_variants(variant=variant, dt=dt, **kw)
+    for i in range(8):
+        params = dataclasses.replace(pc.models.HELICOPTER_PARAMETERS, J_p=kw["J_p"][i], c_y=kw["c_y"][i], k_py=0.005)
+        one = pc.models.helicopter(variant=variant, dt=float(dt[i]), params=params)
+        for key in ("A", "B", "C", "D"):
+            np.testing.assert_allclose(getattr(many, key)[i], getattr(one, key), rtol=0, atol=1e-12)
+        assert many.system(i).output_names == one.output_names
+    with pytest.raises(ShapeError, match="'J_x' is not a helicopter parameter"):
+        pc.models.helicopter_variants(J_x=[1.0])

@@ -24,7 +24,7 @@ import numpy as np
 from .. import kinds
 from .._validation import FloatArray
 from ..errors import ConfigError, DesignError
-from ..models import helicopter, servo_variants, servomechanism
+from ..models import helicopter, helicopter_variants, servo_variants, servomechanism
 from ..models.helicopter import HELICOPTER_PARAMETERS
 from ..options import Variant
 from ..simulation import NoiseSpec
@@ -156,28 +156,29 @@ class Plan:
     def plant_matrices(self, rows: list[dict[str, float]]) -> tuple[FloatArray, ...] | None:
         """The true plants of many variants as stacked matrices ``(A, B, C, D, E)``, built at once.
 
-        For the built-in models with a vectorized constructor (the servo:
-        :func:`~previewctl.models.servo_variants`, one stacked zero-order hold, the numbers of
-        :meth:`plant` for each variant); ``None`` for the others, or when a variant cannot be built
-        (then each case is built by :meth:`plant`, and a failure is its own row's).
+        For the built-in models with a vectorized constructor (the servo and the helicopter:
+        :func:`~previewctl.models.servo_variants`, :func:`~previewctl.models.helicopter_variants`,
+        one stacked zero-order hold, the numbers of :meth:`plant` for each variant); ``None`` for
+        the others (the cart-table's matrices are a closed form, a user's are perturbed entry by
+        entry), or when a variant cannot be built (then each case is built by :meth:`plant`, and
+        a failure is its own row's).
         """
         ps = self.spec.plant
-        if ps.model != "servo" or not rows:
+        if ps.model not in ("servo", "helicopter") or not rows:
             return None
-        keys = ("stiffness", "inertia_motor", "inertia_load", "input_gain", "dt", "hold_scale")
-        cols: dict[str, list[float]] = {k: [] for k in keys}
-        for values in rows:
-            kw = {**ps.fixed, **{k[len("plant.") :]: v for k, v in values.items() if k.startswith("plant.")}}
-            if set(kw) - set(keys):
-                return None
-            for k in keys:
-                cols[k].append(float(kw.get(k, {"dt": 0.2, "hold_scale": 1.0}.get(k, np.nan))))
-        given = {k: np.array(v) for k, v in cols.items() if not np.isnan(v).any()}
-        scale = given.pop("hold_scale")
-        given["dt"] = given["dt"] * scale  # the hold lasts scale x dt; the controller samples at dt
+        drawn = {k[len("plant.") :] for k in rows[0] if k.startswith("plant.")}
+        given: dict[str, Any] = {k: float(v) for k, v in ps.fixed.items()}
+        # a drawn parameter is a column of the parameter rows (the same keys in every row of a plan)
+        given.update({k: np.array([v[f"plant.{k}"] for v in rows], dtype=float) for k in drawn})
+        scale = given.pop("hold_scale", 1.0)
+        # the hold lasts scale x dt; the controller samples at dt (as _model)
+        given["dt"] = np.asarray(given.get("dt", 0.2 if ps.model == "servo" else 0.5)) * scale
         try:
-            many = servo_variants(**given)
-        except ValueError:
+            if ps.model == "servo":
+                many = servo_variants(**given)
+            else:
+                many = helicopter_variants(variant=cast(Variant, ps.variant), **given)
+        except (ValueError, TypeError):
             return None
         return many.A, many.B, many.C, many.D, many.E
 

@@ -1,5 +1,6 @@
 """Ready-made plant models of the paper: the servomechanism (4.1) and the 2DOF helicopter (4.2);
-many variants of the servo at once (:func:`servo_variants`, one stacked zero-order hold)."""
+many variants at once (:func:`servo_variants`, :func:`helicopter_variants`: one stacked
+zero-order hold)."""
 
 from .helicopter import (
     HELICOPTER_DISCRETIZATIONS,
@@ -11,7 +12,7 @@ from .helicopter import (
     helicopter_nonlinear,
 )
 from .servo import SERVO_PAPER, PaperDesign, servomechanism
-from .variants import ModelVariants, servo_variants, zero_order_hold
+from .variants import ModelVariants, helicopter_variants, servo_variants, zero_order_hold
 
 __all__ = [
     "HELICOPTER_DISCRETIZATIONS",
@@ -24,6 +25,7 @@ __all__ = [
     "helicopter",
     "helicopter_continuous",
     "helicopter_nonlinear",
+    "helicopter_variants",
     "servo_variants",
     "servomechanism",
     "zero_order_hold",

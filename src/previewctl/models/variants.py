@@ -20,6 +20,7 @@ Pade approximant and scaling per block: the same numbers).
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
@@ -27,10 +28,13 @@ import numpy as np
 
 from .._validation import FloatArray, readonly
 from ..errors import ShapeError
+from ..options import Variant, check_option
 from ..system import DiscreteSystem
+from .helicopter import CHANNELS as HELICOPTER_CHANNELS
+from .helicopter import HELICOPTER_PARAMETERS, HelicopterParameters, helicopter_continuous
 from .servo import CHANNELS
 
-__all__ = ["ModelVariants", "servo_variants", "zero_order_hold"]
+__all__ = ["ModelVariants", "helicopter_variants", "servo_variants", "zero_order_hold"]
 
 
 def zero_order_hold(
@@ -142,6 +146,16 @@ def _column(name: str, value: Any, size: int | None) -> FloatArray:
     return arr
 
 
+def _columns(given: dict[str, Any]) -> tuple[int, dict[str, FloatArray]]:
+    """The keywords as columns of one length (numbers broadcast), and that length."""
+    lengths = {np.size(v) for v in given.values() if np.ndim(v) == 1}
+    if len(lengths) > 1:
+        raise ShapeError(f"the vectors of values must have one length (one value per variant), got "
+                         f"{sorted(lengths)}")
+    size = lengths.pop() if lengths else 1
+    return size, {k: np.broadcast_to(_column(k, v, size), (size,)) for k, v in given.items()}
+
+
 def servo_variants(
     *,
     dt: Any = 0.2,
@@ -179,14 +193,8 @@ def servo_variants(
     >>> many.A.shape, bool(np.abs(many.A[1] - one.A).max() < 1e-12)
     ((3, 4, 4), True)
     """
-    given = {"dt": dt, "stiffness": stiffness, "inertia_motor": inertia_motor, "inertia_load": inertia_load,
-             "input_gain": input_gain}
-    lengths = {np.size(v) for v in given.values() if np.ndim(v) == 1}
-    if len(lengths) > 1:
-        raise ShapeError(f"the vectors of values must have one length (one value per variant), got "
-                         f"{sorted(lengths)}")
-    size = lengths.pop() if lengths else 1
-    cols = {k: np.broadcast_to(_column(k, v, size), (size,)) for k, v in given.items()}
+    size, cols = _columns({"dt": dt, "stiffness": stiffness, "inertia_motor": inertia_motor,
+                           "inertia_load": inertia_load, "input_gain": input_gain})
     k, jm, jl = cols["stiffness"], cols["inertia_motor"], cols["inertia_load"]
     A = np.zeros((size, 4, 4))
     A[:, 0, 2] = A[:, 1, 3] = 1.0
@@ -198,3 +206,56 @@ def servo_variants(
     C = np.broadcast_to(np.array([[0.0, 1.0, 0.0, 0.0]]), (size, 1, 4))
     return ModelVariants(readonly(Ad), readonly(Bd), readonly(C), readonly(np.zeros((size, 1, 1))),
                          readonly(Ed), readonly(np.array(cols["dt"], dtype=float)), dict(CHANNELS))
+
+
+def helicopter_variants(*, variant: Variant = "printed", dt: Any = 0.5, **parameters: Any) -> ModelVariants:
+    """Variants of the 2DOF helicopter of section 4.2 (:func:`~previewctl.models.helicopter`), at once.
+
+    ``parameters`` are fields of :class:`~previewctl.models.HelicopterParameters` (Table 4), each a
+    number or a vector of one value per variant (the others at Table 4's values); variant ``i``
+    equals ``helicopter(variant=variant, dt=dt[i], params=replace(HELICOPTER_PARAMETERS, ...))``
+    with the zero-order hold (tested to 1e-12). The continuous matrices are built per variant
+    (appendix A, a few microseconds), the holds in one stacked exponential.
+
+    Parameters
+    ----------
+    variant : str
+        The reading of the input matrix (:mod:`previewctl.models.helicopter`).
+    dt : float or array_like, (size,)
+        Each variant's hold (s).
+    **parameters : float or array_like, (size,)
+        Fields of ``HelicopterParameters``.
+
+    Returns
+    -------
+    ModelVariants
+
+    Raises
+    ------
+    ShapeError
+        Vectors of different lengths, non-finite values, a ``dt`` that is not positive, or a name
+        that is not a field of ``HelicopterParameters``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import previewctl as pc
+    >>> many = pc.models.helicopter_variants(J_p=[0.045, 0.05])
+    >>> bool(np.abs(many.B[1] - pc.models.helicopter().B).max() < 1e-12)
+    True
+    """
+    check_option("variant", variant, Variant)
+    fields = {f.name for f in dataclasses.fields(HelicopterParameters)}
+    unknown = sorted(set(parameters) - fields)
+    if unknown:
+        raise ShapeError(f"{unknown[0]!r} is not a helicopter parameter (HelicopterParameters: "
+                         f"{', '.join(sorted(fields))})")
+    size, cols = _columns({"dt": dt, **parameters})
+    base = HELICOPTER_PARAMETERS
+    mats = [helicopter_continuous(variant=variant, params=dataclasses.replace(
+        base, **{k: float(v[i]) for k, v in cols.items() if k != "dt"})) for i in range(size)]
+    A, B, C = (np.stack([mat[j] for mat in mats]) for j in range(3))
+    Ad, Bd, Ed = zero_order_hold(A, B, dt=cols["dt"])
+    D = np.zeros((size, C.shape[1], B.shape[2]))
+    return ModelVariants(readonly(Ad), readonly(Bd), readonly(C), readonly(D), readonly(Ed),
+                         readonly(np.array(cols["dt"], dtype=float)), dict(HELICOPTER_CHANNELS))
