@@ -1,8 +1,11 @@
-"""Many linear plants (or designs) under fixed preview designs, simulated at once.
+"""Many linear plants (or designs) under fixed preview designs or adaptive laws, simulated at once.
 
 :func:`simulate_batch` runs the loop of :func:`~previewctl.simulation.simulate`
 for every member of a :class:`PlantBatch` (e.g. a Monte Carlo sample of
-mismatched plants) with one design for all or one design per member. The
+mismatched plants) with one design for all or one design per member: a
+fixed preview law (the linear recursion of :mod:`.kernels.batch`) or a kind
+that brings its own batch kernel (``Kind.batch_kernel``: APC and MRAC,
+:mod:`.kernels.adaptive_batch`). The
 result has a leading member axis; a member that diverges is flagged and its
 rows from that sample on are NaN, the others are unaffected.
 
@@ -300,22 +303,29 @@ def simulate_batch(
     u_max: Any = None,
     divergence_bound: float | Literal["auto"] = "auto",
 ) -> BatchResult:
-    """Simulate every member of a batch of linear plants under fixed preview designs.
+    """Simulate every member of a batch of linear plants under fixed preview designs or adaptive laws.
 
     Member ``i`` runs the loop of :func:`~previewctl.simulation.simulate`
     (the same results, up to round-off, as
     ``simulate(plants.system(i), design_i, reference_i, ...)``), all members
     at once: the time loop is outside and each step advances every member
-    with one elementwise product (see :mod:`previewctl.simulation.kernels.recursion`).
+    with one elementwise product (see :mod:`previewctl.simulation.kernels.recursion`);
+    under APC or MRAC each member adapts its own gains
+    (:mod:`previewctl.simulation.kernels.adaptive_batch`; the recorded gains
+    of a single run are not kept).
 
     Parameters
     ----------
     plants : PlantBatch or sequence of DiscreteSystem
         The plants (e.g. a Monte Carlo sample of mismatched models); a
         sequence is stacked with :meth:`PlantBatch.from_systems`.
-    controller : PreviewController or sequence of PreviewController
-        One design for all members, or one per member (same horizon, form
-        and disturbance preview; e.g. a sweep over weights).
+    controller : design or sequence of designs
+        A :class:`~previewctl.PreviewController` or an APC / MRAC
+        :class:`~previewctl.AdaptiveController` (a kind with ``batch=True``),
+        one for all members, or one per member of one kind (the same
+        horizon, form and disturbance preview; for the adaptive laws also
+        the same error model, law and adapted gains: e.g. a sweep over
+        ``Gamma`` or the weights).
     reference : array_like, (N,), (N, p) or (size, N, p)
         Shared by all members, or one per member (3-D). Held past its end.
     steps, x0, disturbance, noise, state_noise, input_disturbance, state_disturbance, u_min, u_max
@@ -340,7 +350,8 @@ def simulate_batch(
         Bad shapes (naming the argument, expected and actual shape) or a
         design that does not fit the plants.
     TypeError
-        A controller that is not a fixed design.
+        A controller of a kind that is not batched (a runtime, the self-tuning
+        controller: loop over ``simulate``).
 
     Examples
     --------
@@ -352,6 +363,11 @@ def simulate_batch(
     >>> res = simulate_batch(plants, ctrl, np.ones(300))
     >>> res.y.shape, res.unstable.tolist()  # the nominal design does not hold half or twice the load
     ((3, 300, 1), [True, False, True])
+    >>> apc = pc.design_apc(pc.models.servomechanism(), Q=20, R=1, horizon=7, Gamma=0.01)
+    >>> res = simulate_batch(plants, apc, np.ones(300))  # each member adapts its own gains
+    >>> one = pc.simulate(plants[1], apc, np.ones(300))
+    >>> bool(np.abs(res.u[1] - one.u).max() < 1e-9)
+    True
     """
     exo = Exogenous.of(locals())  # the exogenous keywords, one bundle
     batch = plants if isinstance(plants, PlantBatch) else PlantBatch.from_systems(plants)
