@@ -217,7 +217,9 @@ def main() -> None:
         f"- Target of issue 13, the campaign's throughput per core at least 80 % of `simulate_batch`'s on "
         f"the same cases in one process: {'met' if min(r1, r2) >= 0.8 else 'not met'} ({100 * r1:.0f} % with "
         f"1 worker, {100 * r2:.0f} % with 2, medians in CPU time). The campaign's tasks also compute the "
-        "metrics and build the Arrow rows, which the kernel alone does not.",
+        "metrics and build the Arrow rows, which the kernel alone does not; they build a task's plants "
+        "at once (`pc.models.servo_variants`, one stacked zero-order hold), which the kernel's baseline "
+        "builds one by one (`servomechanism` per case), hence the ratios above 1.",
     ]
     text = "\n".join(lines)
     print(text)

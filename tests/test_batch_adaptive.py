@@ -130,10 +130,12 @@ def test_apc_plain_form_on_a_mimo_plant_with_feedthrough() -> None:
     _equal_to_simulate(plants, apc, _step(90, 5, 2), noise=np.full((90, 2), 1e-3))
 
 
-def test_apc_with_disturbance_preview_on_a_lightly_damped_plant() -> None:
+@pytest.mark.parametrize("error_model", ["tracking", "nominal"])
+def test_apc_with_disturbance_preview_on_a_lightly_damped_plant(error_model: str) -> None:
     base = _oscillator(0.02, 2.0)
     nominal = pc.DiscreteSystem(base.A, base.B, base.C, E=base.B * 0.5, dt=0.1)
-    apc = pc.design_apc(nominal, Q=50, R=1, horizon=6, Gamma=0.01, preview_disturbance=True)
+    apc = pc.design_apc(nominal, Q=50, R=1, horizon=6, Gamma=0.01, preview_disturbance=True,
+                        error_model=error_model)
     plants = []
     for zeta, w in zip(np.linspace(0.005, 0.05, 9), np.linspace(1.6, 2.4, 9), strict=True):
         o = _oscillator(zeta, w)
@@ -190,6 +192,9 @@ def test_designs_of_another_structure_or_kind_are_refused() -> None:
         simulate_batch(plants, [a, a, pc.design_apc(nominal, Q=20, R=1, horizon=5, Gamma=0.01)], np.ones(20))
     with pytest.raises(ValueError, match="one kind per batch"):
         simulate_batch(plants, [a, a, pc.design_preview(nominal, Q=20, R=1, horizon=7)], np.ones(20))
+    other_dt = pc.design_apc(pc.models.servomechanism(dt=0.1), Q=20, R=1, horizon=7, Gamma=0.01)
+    with pytest.raises(ValueError, match="dt"):
+        simulate_batch(plants, other_dt, np.ones(20))
     st = pc.design_self_tuning(nominal, Q=20, R=1, horizon=7)
     with pytest.raises(TypeError, match="kind it batches"):
         simulate_batch(plants, st, np.ones(20))

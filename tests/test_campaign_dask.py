@@ -145,7 +145,9 @@ def _sweep(args: list[str], **kw: object) -> subprocess.Popen:
 
 def _campaign_file(tmp_path: Path, samples: int) -> Path:
     raw = servo(campaign={"samples": samples})
-    raw["design"] = [raw["design"][1]]  # APC: one simulate per case, slow enough to interrupt
+    # the self-tuning controller: one simulate per case, slow enough to interrupt (APC and MRAC run
+    # batched, a task of a few cases in milliseconds)
+    raw["design"] = [{"name": "st", "kind": "self_tuning", "Q": 20, "R": 1, "horizon": 7}]
     path = tmp_path / "campaign.toml"
     path.write_text(_toml(raw))
     return path

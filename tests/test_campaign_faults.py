@@ -23,7 +23,9 @@ from distributed import Client, LocalCluster
 from previewctl.campaign import parse_campaign, read_cases, run_campaign, run_serial
 
 ROOT = Path(__file__).resolve().parent.parent
-ADAPTIVE = [servo()["design"][1]]  # APC: one simulate per case, slow enough to kill workers mid-run
+#: the self-tuning controller: one simulate per case, slow enough to kill workers mid-run (APC and MRAC
+#: run batched, a task of a few cases in milliseconds)
+ADAPTIVE = [{"name": "st", "kind": "self_tuning", "Q": 20, "R": 1, "horizon": 7}]
 
 
 @pytest.fixture(scope="module")

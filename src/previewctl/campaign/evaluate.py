@@ -1,11 +1,14 @@
 """Run a task: a block of cases, on one worker; return their rows as an Arrow table.
 
-A fixed design on the nominal model runs all its cases of the task in one
-:func:`~previewctl.simulation.simulate_batch` call (the batch kernel: the
-time loop outside, every plant advanced at once, the design shared); a fixed
-design computed on each case's plant (``on = "plant"``) is designed per case
-and batched the same way; the adaptive controllers (APC, MRAC, self-tuning)
-run one :func:`~previewctl.simulate` per case (their laws are not batched).
+A design of a kind the batch kernels run (``Kind.batch``: the fixed preview
+law, APC and MRAC) on the nominal model runs all its cases of the task in one
+:func:`~previewctl.simulation.simulate_batch` call (the batch kernels: the
+time loop outside, every plant advanced at once, the design shared; the
+plants of a built-in model built at once, :meth:`.plan.Plan.plant_matrices`);
+a design computed on each case's plant (``on = "plant"``) is designed per
+case and batched the same way; the self-tuning controller runs one
+:func:`~previewctl.simulate` per case (its law is not batched), and so do
+APC and MRAC with ``run_cases(..., one_by_one=True)`` (the reference route).
 Each row has the case's parameters, design, seed, status, stability flags
 (``stable``, ``unstable`` and the closed loop's spectral radius
 ``closed_loop_radius``, as :class:`~previewctl.simulation.BatchResult`

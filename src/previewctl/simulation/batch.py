@@ -202,12 +202,15 @@ def _designs(controller: Any, batch: PlantBatch) -> tuple[list[Any], Any]:
         other = kinds[others[0]]
         raise ValueError(f"design {others[0]} is of kind {other.name if other else None!r}, design 0 of "
                          f"{kind.name!r}: one kind per batch")
+    dm = Dims(batch.n, batch.m, batch.p, batch.l, batch.dt)
     if kind.batch_kernel is not None:
         horizons = {c.horizon for c in ctrls}
         if len(horizons) > 1:
             raise ValueError(f"the designs of one batch need one horizon, got {sorted(horizons)}")
+        for c in {id(c): c for c in ctrls}.values():  # sizes and dt, once per distinct design
+            check_runtime(runtime_of(c), dm)
         return ctrls, kind
-    first, dm = ctrls[0], Dims(batch.n, batch.m, batch.p, batch.l, batch.dt)
+    first = ctrls[0]
     for i, c in enumerate(ctrls):
         shape = (c.horizon, c.Ki is None, c.Kdist is None)
         if shape != (first.horizon, first.Ki is None, first.Kdist is None):
