@@ -164,7 +164,7 @@ def main() -> None:
         f"{a['script']:.2f} s | {a['sweep']:.2f} s | {a['sweep'] / a['old']:.2f} | {a['sweep'] / a['serial']:.2f} | "
         f"{notes['adaptive']} |",
         f"| {fixed} cases, fixed H-infinity | - | {f['serial']:.2f} s | {f['script']:.2f} s | {f['sweep']:.2f} s | - | "
-        f"+{f['sweep'] - f['serial']:.2f} s | {notes['fixed']} |",
+        f"{f['sweep'] - f['serial']:+.2f} s | {notes['fixed']} |",
         "",
         "Since APC and MRAC run batched, `run_serial` runs them batched too: the first campaign's "
         f"`run_serial` is {a['old'] / a['serial']:.0f} x faster than the case-by-case route of earlier "
@@ -178,8 +178,8 @@ def main() -> None:
         f"against today's batched `run_serial` {'met' if a['sweep'] <= 0.6 * a['serial'] else 'not met'} "
         f"({a['sweep'] / a['serial']:.2f}; a new process's `run_serial` takes {a['script']:.2f} s); "
         f"within 1.5 s for the second ({'met' if f['sweep'] - f['serial'] <= 1.5 else 'not met'}, "
-        f"+{f['sweep'] - f['serial']:.2f} s against this process's run_serial; "
-        f"+{f['sweep'] - f['script']:.2f} s against a new process's). A new process pays the interpreter and "
+        f"{f['sweep'] - f['serial']:+.2f} s against this process's run_serial; "
+        f"{f['sweep'] - f['script']:+.2f} s against a new process's). A new process pays the interpreter and "
         "the imports (about 1 s here) before any case.",
     ]
     text = "\n".join(lines)
