@@ -130,11 +130,11 @@ def test_apc_plain_form_on_a_mimo_plant_with_feedthrough() -> None:
     _equal_to_simulate(plants, apc, _step(90, 5, 2), noise=np.full((90, 2), 1e-3))
 
 
-@pytest.mark.parametrize("error_model", ["tracking", "nominal"])
-def test_apc_with_disturbance_preview_on_a_lightly_damped_plant(error_model: str) -> None:
+@pytest.mark.parametrize(("error_model", "preview"), [("tracking", True), ("nominal", True), ("nominal", False)])
+def test_apc_with_disturbance_preview_on_a_lightly_damped_plant(error_model: str, preview: bool) -> None:
     base = _oscillator(0.02, 2.0)
     nominal = pc.DiscreteSystem(base.A, base.B, base.C, E=base.B * 0.5, dt=0.1)
-    apc = pc.design_apc(nominal, Q=50, R=1, horizon=6, Gamma=0.01, preview_disturbance=True,
+    apc = pc.design_apc(nominal, Q=50, R=1, horizon=6, Gamma=0.01, preview_disturbance=preview,
                         error_model=error_model)
     plants = []
     for zeta, w in zip(np.linspace(0.005, 0.05, 9), np.linspace(1.6, 2.4, 9), strict=True):
@@ -198,3 +198,24 @@ def test_designs_of_another_structure_or_kind_are_refused() -> None:
     st = pc.design_self_tuning(nominal, Q=20, R=1, horizon=7)
     with pytest.raises(TypeError, match="kind it batches"):
         simulate_batch(plants, st, np.ones(20))
+
+
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+def test_the_single_run_kernels_add_the_nominal_loops_disturbance_as_the_runtime_does(backend: str) -> None:
+    # error_model="nominal" without disturbance preview on a plant with E and a disturbance: the
+    # runtime's nominal loop adds E d(k) (it reads the d window the loop gives); so do the single-run
+    # kernels (simulate_adaptive_linear), as the batch does (reference: pc.simulate, the plain loop)
+    from previewctl.simulation.kernels.adaptive import HAVE_NUMBA, simulate_adaptive_linear
+
+    if backend == "numba" and not HAVE_NUMBA:
+        pytest.skip("numba is not installed")
+    base = _oscillator(0.02, 2.0)
+    plant = pc.DiscreteSystem(base.A, base.B, base.C, E=base.B * 0.5, dt=0.1)
+    apc = pc.design_apc(plant, Q=50, R=1, horizon=6, Gamma=0.01, error_model="nominal")
+    d = np.zeros((120, 1))
+    d[50:] = -0.5
+    ref = pc.simulate(plant, apc, _step(120), disturbance=d, fast=False)
+    out = simulate_adaptive_linear(plant, apc, _step(120), disturbance=d, backend=backend)
+    np.testing.assert_allclose(out["u"], ref.u, rtol=0, atol=TOL * np.abs(ref.u).max())
+    rt = apc.runtime()
+    assert rt.compile() is False  # the compiled step has no disturbance: the numpy step stays

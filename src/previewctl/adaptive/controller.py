@@ -350,6 +350,8 @@ class AdaptiveRuntime(RuntimeBase):
         kind = {"tracking": TRACKING, "model": MODEL, "nominal": NOMINAL}.get(d.error_model)
         if not self._lean or kind is None or "d" in self._slots:
             return False
+        if kind == NOMINAL and d.system.l:  # the nominal loop's E d(k): the compiled step has no d
+            return False
         if kind == MODEL and not (np.array_equal(d.A_m, self._model.A_m)):  # type: ignore[attr-defined]
             return False
         fn = compiled_step()

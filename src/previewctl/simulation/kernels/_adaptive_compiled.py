@@ -279,6 +279,9 @@ def loop(plant: PlantData, sig: SignalData, law: LawData, rec: Records) -> tuple
     model, normalized, active, integral = law.model, law.normalized, law.active, law.integral
     proj, ideal, gdiag, gpdiag = law.proj, law.ideal, law.gdiag, law.gpdiag
     ld, h1, stride, rec_g, lo, hi = law.ld, law.h1, law.stride, law.rec_g, law.lo, law.hi
+    # the nominal loop's E d(k): the design model's E on the plant's disturbance, previewed or not
+    # (as AdaptiveRuntime's model, which reads the d window the loop gives whenever the plant has one)
+    le = Ed.shape[1] if Ed.shape[1] == d_pad.shape[1] else 0
     mu, radius, sigma, dead, bound = law.mu, law.radius, law.sigma, law.dead, law.bound
     x, xv, xn = x0.copy(), np.zeros(n), np.zeros(n)
     ym, y, s = np.zeros(p), np.zeros(p), np.zeros(p)
@@ -398,9 +401,9 @@ def loop(plant: PlantData, sig: SignalData, law: LawData, rec: Records) -> tuple
                 for a in range(m):
                     acc2 += Bd[i, a] * um[a]
                 xm_next[i] = acc + acc2
-                if ld > 0:
+                if le > 0:
                     acc3 = 0.0
-                    for c in range(ld):
+                    for c in range(le):
                         acc3 += Ed[i, c] * d_pad[k, c]
                     xm_next[i] = xm_next[i] + acc3
             for i in range(nd):

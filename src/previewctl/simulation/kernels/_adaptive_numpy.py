@@ -33,6 +33,7 @@ def loop(plant: PlantData, sig: SignalData, law: LawData, rec: Records) -> tuple
     paper = not law.normalized and law.active
     proj, ideal, gdiag, gpdiag = law.proj, law.ideal, law.gdiag, law.gpdiag
     ld, h1, stride, rec_g = law.ld, law.h1, law.stride, law.rec_g
+    le = Ed.shape[1] > 0 and Ed.shape[1] == d_pad.shape[1] and bool(d_pad.any())
     mu, radius, sigma, dead, bound = law.mu, law.radius, law.sigma, law.dead, law.bound
     # the windows r(k..k+h), d(k..k+h) flattened sample by sample: row k of a strided view
     r_win = sliding_window_view(r_flat, h1 * p)[::p]
@@ -147,7 +148,8 @@ def loop(plant: PlantData, sig: SignalData, law: LawData, rec: Records) -> tuple
             xm = A_ref @ xm + B_ref @ r0
         elif model == 1:
             nxt = Ad @ xm + Bd @ (K0 @ regressor(xm, sm, k))
-            xm = nxt + Ed @ d_pad[k] if ld else nxt
+            # the design model's E d(k), previewed or not (as AdaptiveRuntime's nominal model)
+            xm = nxt + Ed @ d_pad[k] if le else nxt
         else:
             xm = xv
         E_prev, z_prev = Ek, zeta

@@ -264,7 +264,8 @@ def run(
             xm = step(_STEP, A_ref, xm) + step(_STEP, B_ref, np.broadcast_to(r0, (p, size)))
         elif model == 1:
             nxt = step(_STEP, Ad, xm) + step(_STEP, Bd, step(_STEP, K0, regressor(xm, sm, k)))
-            if ld and d_t is not None:
+            if d_t is not None and Ed.shape[1] == plants.l:
+                # the design model's E d(k), previewed or not (as AdaptiveRuntime's nominal model)
                 nxt = nxt + step(_STEP, Ed, np.ascontiguousarray(np.broadcast_to(d_t[k], (plants.l, size))))
             xm = nxt
         else:
