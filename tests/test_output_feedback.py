@@ -607,3 +607,30 @@ def test_a_copied_runtime_goes_on_as_the_original() -> None:
         rt.applied(u_mid)
         for twin in twins:
             twin.applied(u_mid)
+
+
+def test_a_campaign_estimator_table_passes_every_option_of_the_wrap() -> None:
+    # integrate (and the other with_estimator keywords) reach the campaign's design as they reach
+    # `previewctl simulate`'s: the design on the nominal plant is the Python call's
+    from previewctl.campaign import parse_campaign
+    from previewctl.campaign.plan import design_on
+
+    spec = parse_campaign({
+        "campaign": {"name": "of", "seed": 5, "samples": 2},
+        "plant": {"model": "servo", "inertia_load": {"dist": "uniform", "low": 0.9, "high": 1.1}},
+        "design": [{"name": "of", "kind": "preview", "Q": 20, "R": 1, "horizon": 7,
+                    "estimator": {"V": 1e-4, "W": 1e-5, "G": "B", "integrate": "estimate"}}],
+        "reference": {"kind": "step", "time": 1.0},
+        "simulation": {"duration": 10.0},
+    })
+    ctrl, _ = design_on(spec.designs[0], SERVO)
+    est = pc.design_kalman(SERVO, W=1e-5, V=1e-4, G=SERVO.B)
+    lq = pc.design_preview(SERVO, Q=20, R=1, horizon=7)
+    ref = pc.estimator.with_estimator(lq, est, integrate="estimate")
+    r = (np.arange(51) * 0.2 >= 1.0).astype(float)
+    a = pc.simulate(SERVO, ctrl, r, start="positional")
+    b = pc.simulate(SERVO, ref, r, start="positional")
+    np.testing.assert_array_equal(a.u, b.u)
+    measured = pc.simulate(SERVO, pc.estimator.with_estimator(lq, est, integrate="measurement"), r,
+                           start="positional")
+    assert not np.array_equal(a.u, measured.u)  # the option changed the law

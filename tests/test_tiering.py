@@ -22,7 +22,7 @@ from _campaign import servo as servo_campaign
 
 import previewctl as pc
 from previewctl.adaptive.kernels import loop, tiering
-from previewctl.campaign import parse_campaign, run_serial
+from previewctl.campaign import parse_campaign
 from previewctl.simulation import kernels
 
 # the numba kernels compile (cold: about a minute) in one xdist worker, once per run; the
@@ -151,26 +151,42 @@ def test_a_kinds_kernel_hook_of_three_arguments_still_runs(monkeypatch: pytest.M
 
 
 def test_a_campaigns_rows_do_not_depend_on_the_route(monkeypatch: pytest.MonkeyPatch) -> None:
-    # an APC and an MRAC campaign with every case forced on the compiled loop, then on the plain one
+    # an APC and an MRAC campaign case by case with every case forced on the compiled loop, then on
+    # the plain one, and batched (the campaigns' default route, adaptive.kernels.batch): one set of rows
     pytest.importorskip("numba")
+    import pyarrow as pa
+
+    from previewctl.campaign import make_plan
+    from previewctl.campaign.evaluate import run_cases
+    from previewctl.campaign.execute import plan_tasks
+
     raw = servo_campaign(campaign={"samples": 3}, design=[
         {"name": "apc", "kind": "apc", "Q": 20, "R": 1, "horizon": 7, "Gamma": 0.01},
         {"name": "mrac", "kind": "mrac", "Q": 20, "R": 1, "Gamma": 0.5},
     ])
-    spec = parse_campaign(raw)
+    plan, params = make_plan(parse_campaign(raw))
+    tasks = plan_tasks(plan, np.arange(plan.cases, dtype=np.int64), None)
+
+    def rows(one_by_one: bool) -> list[dict[str, Any]]:
+        return pa.concat_tables([run_cases(plan, ids, params[ids % plan.variants], one_by_one=one_by_one)
+                                 for ids in tasks]).to_pylist()
+
     seen = compiled_runs(monkeypatch)
     tables = {}
     for forced in (True, False):
         monkeypatch.setattr(tiering, "adaptive_compiled", lambda *a, forced=forced: forced)
-        tables[forced] = run_serial(spec).to_pylist()
+        tables[forced] = rows(one_by_one=True)
     assert len(seen) == 6  # every case of the first pass, none of the second
-    for a, b in zip(tables[True], tables[False], strict=True):
-        assert a.keys() == b.keys()
-        for key, x in a.items():
-            if isinstance(x, float):
-                assert x == pytest.approx(b[key], rel=1e-9, abs=1e-12, nan_ok=True), (a["case_id"], key)
-            else:
-                assert x == b[key], (a["case_id"], key)
+    tables["batched"] = rows(one_by_one=False)
+    assert len(seen) == 6  # the batched route runs no single-run kernel
+    for other in (False, "batched"):
+        for a, b in zip(tables[True], tables[other], strict=True):
+            assert a.keys() == b.keys()
+            for key, x in a.items():
+                if isinstance(x, float):
+                    assert x == pytest.approx(b[key], rel=1e-9, abs=1e-12, nan_ok=True), (other, a["case_id"], key)
+                else:
+                    assert x == b[key], (other, a["case_id"], key)
 
 
 def test_a_cold_first_call_of_a_medium_run_imports_no_numba(tmp_path: Path) -> None:

@@ -1,11 +1,14 @@
 """Run a task: a block of cases, on one worker; return their rows as an Arrow table.
 
-A fixed design on the nominal model runs all its cases of the task in one
-:func:`~previewctl.simulation.simulate_batch` call (the batch kernel: the
-time loop outside, every plant advanced at once, the design shared); a fixed
-design computed on each case's plant (``on = "plant"``) is designed per case
-and batched the same way; the adaptive controllers (APC, MRAC, self-tuning)
-run one :func:`~previewctl.simulate` per case (their laws are not batched).
+A design of a kind the batch kernels run (``Kind.batch``: the fixed preview
+law, APC and MRAC) on the nominal model runs all its cases of the task in one
+:func:`~previewctl.simulation.simulate_batch` call (the batch kernels: the
+time loop outside, every plant advanced at once, the design shared; the
+plants of a built-in model built at once, :meth:`.plan.Plan.plant_matrices`);
+a design computed on each case's plant (``on = "plant"``) is designed per
+case and batched the same way; the self-tuning controller runs one
+:func:`~previewctl.simulate` per case (its law is not batched), and so do
+APC and MRAC with ``run_cases(..., one_by_one=True)`` (the reference route).
 Each row has the case's parameters, design, seed, status, stability flags
 (``stable``, ``unstable`` and the closed loop's spectral radius
 ``closed_loop_radius``, as :class:`~previewctl.simulation.BatchResult`
@@ -150,12 +153,16 @@ def _plant(plan: Plan, values: dict[str, float], blk: _Block, i: int) -> Any:
         return None
 
 
-def _fixed(
+def _batched(
     plan: Plan, index: int, rows: list[dict[str, float]], variants: FloatArray, seeds: list[int], blk: _Block
 ) -> None:
-    """Fixed preview designs: one simulate_batch over the cases that have a design."""
+    """A kind that simulate_batch runs (fixed preview designs, APC, MRAC): one call over the cases that
+    have a design."""
     d = plan.spec.designs[index]
-    plants = [_plant(plan, v, blk, i) for i, v in enumerate(rows)]
+    # the plants at once (a built-in model's vectorized constructor) when no case needs its own system
+    mats = plan.plant_matrices(rows) if d.on == "nominal" else None
+    plants: list[Any] = [True] * len(rows) if mats is not None else [
+        _plant(plan, v, blk, i) for i, v in enumerate(rows)]
     ctrls: list[Any]
     if d.on == "nominal":
         ctrls = [plan.designs[index] if p is not None else None for p in plants]
@@ -182,15 +189,20 @@ def _fixed(
             blk.r[i] = plan.reference(rows[i])
     if not ok:
         return
-    # the batch kernel runs up to PER_MEMBER_MAX members one by one and more all at once: two
-    # algorithms, equal only to round-off. Padding a small group with copies of its first member
+    # the fixed batch kernel runs up to PER_MEMBER_MAX members one by one and more all at once: two
+    # algorithms, equal only to round-off (and a batch of one member sums in another order than a
+    # larger one in the adaptive kernel). Padding a small group with copies of its first member
     # sends every group through the same one, so that a case's row does not depend on the task size.
     members = ok + [ok[0]] * max(0, PER_MEMBER_MAX + 1 - len(ok))
     ny, nx = _noise_arrays(plan, [rows[i] for i in members], variants[members], [seeds[i] for i in members])
     dist = _disturbances(plan, [rows[i] for i in members])
     ref = blk.r[ok[0]] if same_ref else blk.r[members]
     bounds = _bounds(plan, len(members), [ref if same_ref else blk.r[members], ny, nx, *dist.values()])
-    batch = PlantBatch.from_systems([plants[i] for i in members])
+    if mats is not None:
+        A, B, C, D, E = (M[members] for M in mats)
+        batch = PlantBatch(A, B, C, D, E if E.shape[2] else None, dt=plan.dt)
+    else:
+        batch = PlantBatch.from_systems([plants[i] for i in members])
     design: Any = ctrls[ok[0]] if d.on == "nominal" else [ctrls[i] for i in members]
     sat = plan.spec.saturation
     res = simulate_batch(
@@ -291,11 +303,14 @@ def _settled(blk: _Block, band: float) -> None:
             blk.error[i] = f"max |e| over the last {N - k} samples is {tail[i]:.3g} > stable_band x max |r|"
 
 
-def run_cases(plan: Plan, case_ids: FloatArray, params: FloatArray) -> Any:
+def run_cases(plan: Plan, case_ids: FloatArray, params: FloatArray, *, one_by_one: bool = False) -> Any:
     """The rows of the cases ``case_ids`` (their parameter rows ``params``) as a ``pyarrow.Table``.
 
     The rows come out in the order of ``case_ids``; each depends only on its case (its variant's
-    parameters and seed and its design), not on the other cases of the task.
+    parameters and seed and its design), not on the other cases of the task. A design whose kind
+    ``simulate_batch`` runs (``Kind.batch``: the fixed preview law, APC, MRAC) runs its cases in one
+    batch call, the others one ``simulate`` per case; ``one_by_one=True`` runs every adaptive design
+    case by case too (the reference route of the tests and benchmarks: the same rows to round-off).
     """
     import pyarrow as pa
 
@@ -311,8 +326,10 @@ def run_cases(plan: Plan, case_ids: FloatArray, params: FloatArray) -> Any:
         sel = np.flatnonzero(design_index == index)
         rows = [plan.values(params[i]) for i in sel]
         blk = _Block(sel.size, plan)
-        # a kind whose fixed linear laws simulate_batch runs many at once, or case by case
-        run = _fixed if spec.designs[index].batch else _adaptive
+        # a kind whose laws simulate_batch runs many at once, or case by case
+        design = spec.designs[index]
+        batched = design.batch and not (one_by_one and kinds.get(design.kind).batch_kernel is not None)
+        run = _batched if batched else _adaptive
         run(plan, int(index), rows, variant[sel], [seeds[i] for i in sel], blk)
         with np.errstate(invalid="ignore", over="ignore"):
             mets = batch_metrics(t, blk.y, blk.r, blk.u, spec.metrics, spec.settling_band)

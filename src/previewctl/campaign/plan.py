@@ -24,7 +24,7 @@ import numpy as np
 from .. import kinds
 from .._validation import FloatArray
 from ..errors import ConfigError, DesignError
-from ..models import helicopter, servomechanism
+from ..models import helicopter, helicopter_variants, servo_variants, servomechanism
 from ..models.helicopter import HELICOPTER_PARAMETERS
 from ..options import Variant
 from ..simulation import NoiseSpec
@@ -37,11 +37,13 @@ __all__ = ["Plan", "make_plan"]
 
 #: the noise seed of a variant is this plus one for the state noise (the output noise has the seed)
 STATE_NOISE_OFFSET = 2**32
-#: ``[execution] task_size = "auto"``: the cases per task of a fixed preview design. Its cases run in one
-#: batch-kernel call, and a task costs about 8 ms on a Dask worker besides its cases (0.2 ms each on
-#: the servo): 2 to 4 % at this size, 14 % at 256 (docs/benchmarks.md)
+#: ``[execution] task_size = "auto"``: the cases per task of a design of a kind the batch kernels run
+#: (the fixed preview law, APC, MRAC). Its cases run in one batch-kernel call, and a task costs about
+#: 8 ms on a Dask worker besides its cases (0.2 ms each on the servo): 2 to 4 % at this size, 14 % at
+#: 256 (docs/benchmarks.md)
 FIXED_TASK_CASES = 1024
-#: ``task_size = "auto"`` for the adaptive designs (one simulate per case, 0.1-0.5 ms a sample): about
+#: ``task_size = "auto"`` for the other adaptive designs (the self-tuning controller: one simulate per
+#: case, 0.1-0.5 ms a sample): about
 #: this many samples per task, a few seconds, so that progress, load balance and a rerun after a lost
 #: worker stay fine-grained
 ADAPTIVE_TASK_SAMPLES = 20_000
@@ -151,6 +153,35 @@ class Plan:
         make = DiscreteSystem.from_continuous if ps.continuous else DiscreteSystem
         return make(mats["A"], mats["B"], mats["C"], mats.get("D"), mats.get("E"), dt=ps.fixed["dt"])
 
+    def plant_matrices(self, rows: list[dict[str, float]]) -> tuple[FloatArray, ...] | None:
+        """The true plants of many variants as stacked matrices ``(A, B, C, D, E)``, built at once.
+
+        For the built-in models with a vectorized constructor (the servo and the helicopter:
+        :func:`~previewctl.models.servo_variants`, :func:`~previewctl.models.helicopter_variants`,
+        one stacked zero-order hold, the numbers of :meth:`plant` for each variant); ``None`` for
+        the others (the cart-table's matrices are a closed form, a user's are perturbed entry by
+        entry), or when a variant cannot be built (then each case is built by :meth:`plant`, and
+        a failure is its own row's).
+        """
+        ps = self.spec.plant
+        if ps.model not in ("servo", "helicopter") or not rows:
+            return None
+        drawn = {k[len("plant.") :] for k in rows[0] if k.startswith("plant.")}
+        given: dict[str, Any] = {k: float(v) for k, v in ps.fixed.items()}
+        # a drawn parameter is a column of the parameter rows (the same keys in every row of a plan)
+        given.update({k: np.array([v[f"plant.{k}"] for v in rows], dtype=float) for k in drawn})
+        scale = given.pop("hold_scale", 1.0)
+        # the hold lasts scale x dt; the controller samples at dt (as _model)
+        given["dt"] = np.asarray(given.get("dt", 0.2 if ps.model == "servo" else 0.5)) * scale
+        try:
+            if ps.model == "servo":
+                many = servo_variants(**given)
+            else:
+                many = helicopter_variants(variant=cast(Variant, ps.variant), **given)
+        except (ValueError, TypeError):
+            return None
+        return many.A, many.B, many.C, many.D, many.E
+
     def reference(self, values: dict[str, float]) -> FloatArray:
         """The reference ``(N, p)`` of a variant."""
         ref = dict(self.spec.reference)
@@ -235,8 +266,7 @@ def design_on(d: DesignSpec, system: DiscreteSystem) -> tuple[Any, float | None]
         from ..estimator.table import parse_estimator
 
         est = parse_estimator(table, system, key=f"design ({d.label}).estimator")
-        ctrl = kinds.get("output_feedback").design(ctrl, est.design(system), disturbance=est.disturbance,
-                                                  channels=est.channels, x0_hat=est.x0_hat)
+        ctrl = kinds.get("output_feedback").design(ctrl, est.design(system), **est.wrap_options())
     return ctrl, kw.get("gamma")
 
 
@@ -307,7 +337,7 @@ def _check_task_memory(spec: CampaignSpec, nominal: DiscreteSystem, variants: in
     """Every design's tasks fit the memory limit (:func:`.guards.check_steps`), before any design."""
     steps = spec.steps if spec.steps is not None else round((spec.duration or 0.0) / nominal.dt) + 1
     for d in spec.designs:
-        auto = FIXED_TASK_CASES if d.kind == "preview" else max(1, ADAPTIVE_TASK_SAMPLES // max(1, steps))
+        auto = FIXED_TASK_CASES if d.batch else max(1, ADAPTIVE_TASK_SAMPLES // max(1, steps))
         size = min(spec.task_size or auto, variants)
         check_steps(spec, steps, nominal.dt, n=nominal.n, m=nominal.m, p=nominal.p, cases_per_task=size)
 

@@ -11,7 +11,9 @@ from ..kinds import REQUIRED, Option
 from ..options import Law
 from ..system import DiscreteSystem
 
-__all__ = ["adaptive_dict", "common_options", "design_of", "kernel", "owns", "radius", "to_dict"]
+__all__ = [
+    "adaptive_dict", "batch_kernel", "common_options", "design_of", "kernel", "owns", "radius", "to_dict",
+]
 
 
 def design_of(obj: Any) -> AdaptiveController:
@@ -38,6 +40,40 @@ def kernel(rt: Any, plant: Any, sig: Any, choice: Any = "auto") -> Any:
     from ..simulation.result import Trace
 
     return lambda bound: Trace(**adaptive_trace(plant, data, sig, bound, backend="numba"))
+
+
+def batch_kernel(designs: Any, plants: Any, sig: Any, bound: float) -> Any:
+    """Many members at once (``simulate_batch``): :mod:`previewctl.adaptive.kernels.batch`.
+
+    The closed-loop radius of a member is known when its design never moves the feedback gains
+    (APC with ``adapt="preview"``): then the batched eigenvalues of the plants under ``K0``'s
+    feedback, NaN otherwise, as :func:`radius` says for one run.
+    """
+    from ..adaptive.kernels.batch import run
+    from ..simulation.kernels.batch import BatchRun
+    from ..simulation.kernels.linear import Mats, closed_loop_radius
+
+    ds = [design_of(d) for d in designs]
+    if not all(isinstance(d, AdaptiveController) for d in ds):
+        raise TypeError("the adaptive batch kernel runs AdaptiveController designs (APC, MRAC)")
+    rows, first, reasons = run(plants, ds, sig, bound)
+
+    def loop_radius() -> Any:
+        size = plants.size
+        out = np.full(size, np.nan)
+        fixed = {id(d): d.fixed_feedback() for d in ds}
+        known = [(i, g) for i in range(size) if (g := fixed[id(ds[i if len(ds) > 1 else 0])]) is not None]
+        if not known:
+            return out
+        sel = np.array([i for i, _ in known])
+        Kx = np.stack([g[0] for _, g in known])
+        kis = [g[1] for _, g in known if g[1] is not None]
+        Ki = np.stack(kis) if kis else None
+        mats = Mats(plants.A[sel], plants.B[sel], plants.C[sel], plants.D[sel], plants.E[sel])
+        out[sel] = closed_loop_radius(mats, Kx, Ki, sel.size)
+        return out
+
+    return BatchRun(rows, first, tuple(reasons), loop_radius)
 
 
 def radius(rt: Any, plant: Any) -> float | None:
