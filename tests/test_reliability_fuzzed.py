@@ -46,7 +46,7 @@ def test_overflow_a_weight_matrix_near_the_float_limit_is_symmetrized_without_ov
 def test_overflow_a_design_failing_past_double_precision_says_so() -> None:
     # the servo's LQ design at Q/R = 1e30 fails in the arithmetic: the message says the weights are
     # too far apart for double precision, not only that the Riccati equation has no solution
-    with pytest.raises(DesignError, match=r"past the 1e\+15 that double precision resolves"):
+    with pytest.raises(DesignError, match=r"past the 1e\+15 \(or its inverse\) that double precision resolves"):
         pc.design_preview(SERVO, Q=1e30, R=1, horizon=5)
 
 
@@ -98,3 +98,22 @@ def test_overflow_a_subnormal_positive_config_number_is_refused() -> None:
     with pytest.raises(ConfigError, match=r"simulation\.duration: expected a positive number of at least"):
         number("simulation.duration", 5e-324, positive=True)
     assert number("simulation.duration", 1e-300, positive=True) == 1e-300
+
+
+def test_overflow_a_minimal_gamma_failing_past_double_precision_says_so() -> None:
+    # R = 1e308 against Q = 20: Q is 2e-307 of R, below what double precision resolves
+    with pytest.raises(DesignError, match=r"no gamma up to .* the weights are 2e-307 apart"):
+        pc.minimal_gamma(SERVO, Q=20, R=1e308, horizon=5)
+
+
+def test_size_a_walk_of_a_huge_step_time_names_the_timing(tmp_path: Path,
+                                                         capsys: pytest.CaptureFixture[str]) -> None:
+    # a single support of 1e12 s: the size error names the timing, not only the step count
+    from previewctl.cli import main
+
+    cfg = tmp_path / "long.toml"
+    cfg.write_text("[timing]\nsingle = 1e12\n[walk]\nn_steps = 8\n", encoding="utf-8")
+    assert main(["walk", str(cfg), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert "walk.n_steps = 8 with timing initial = 1, single = 1e+12," in err and "PiB" in err
+    assert not (tmp_path / "out").exists()

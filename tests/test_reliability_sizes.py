@@ -208,12 +208,14 @@ def test_a_walk_config_of_100000_steps_is_refused_before_its_plan_is_built(
     # the default timing: 1 + 1.5 + 0.2 + 100000 (0.8 + 0.2) s = 100002.7 s, at 5 ms 20000541 samples
     assert main(["walk", str(cfg), "--out", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err
-    assert "walk.n_steps = 100000: about 20000541 samples" in err and "GiB" in err
+    assert "walk.n_steps = 100000 with timing initial = 1, single = 0.8, double = 0.2, final = 1.5 s: " \
+        "about 20000541 samples" in err and "GiB" in err
     assert not (tmp_path / "out").exists()
 
 
 def test_the_walk_estimate_bounds_the_measured_peak() -> None:
     plan = walking.straight_walk(n_steps=30)
+    walking.generate_walk(walking.straight_walk(n_steps=2), zc=0.814)  # the imports, not measured
     res, peak = peak_of(lambda: walking.generate_walk(plan, zc=0.814))
     est = _limits.walk_bytes(len(res.t))
     # an upper bound, within a factor 2.5 (the closed loop through the kernel layer keeps less than

@@ -154,7 +154,7 @@ def _bisect_gamma(prob: PreviewProblem, rtol: float, gamma_max: float = 1e12) ->
         if hi > gamma_max:
             raise DesignError(
                 f"no gamma up to {gamma_max * unit:g} is feasible; check the assumptions "
-                "(pc.check_assumptions) and that the LQ design (gamma=None) exists"
+                f"(pc.check_assumptions) and that the LQ design (gamma=None) exists{_ratio_hint(prob)}"
             )
     lo = hi
     while (near := feasible_near(lo)) is not None:
@@ -289,15 +289,15 @@ RATIO_DIGITS = 1e15
 
 
 def _ratio_hint(prob: PreviewProblem) -> str:
-    """The hint a failed design adds when its weights are more than :data:`RATIO_DIGITS` apart."""
+    """The hint of a failed design whose weights are more than :data:`RATIO_DIGITS` apart (either way)."""
     r = float(np.abs(prob.R).max()) if prob.R.size else 1.0
     big = max(float(np.abs(prob.Q).max()) if prob.Q.size else 0.0,
               float(np.abs(prob.Qx).max()) if prob.Qx.size else 0.0)
-    if r <= 0.0 or big / r <= RATIO_DIGITS:
+    if r <= 0.0 or big <= 0.0 or 1.0 / RATIO_DIGITS <= big / r <= RATIO_DIGITS:
         return ""
     return (f"; the weights are {big / r:.3g} apart (largest of Q, Qx over R), past the {RATIO_DIGITS:.0e} "
-            "that double precision resolves: the design may exist but cannot be computed; bring the weights "
-            "closer (a common factor of Q, R and Qx changes nothing)")
+            "(or its inverse) that double precision resolves: the design may exist but cannot be computed; "
+            "bring the weights closer (a common factor of Q, R and Qx changes nothing)")
 
 
 # -- the fast redesign path (a self-tuning controller's re-estimates) ----------------------------

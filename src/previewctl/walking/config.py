@@ -217,9 +217,13 @@ def _check_walk_size(n_steps: Any, timing: StepTiming, dt: float) -> None:
     about 0.5 ms a step): the standing phases plus one single and one double support per step."""
     if isinstance(n_steps, int) and not isinstance(n_steps, bool):
         duration = timing.initial + timing.final + timing.double + n_steps * (timing.single + timing.double)
-        samples = math.floor(duration / dt) + 1
-        check_memory(f"walk.n_steps = {n_steps}: about {samples} samples ({duration:g} s at dt = {dt:g} s)",
-                     walk_bytes(samples), advice="plan fewer steps, or walk the plan in pieces")
+        samples = math.floor(min(duration / dt, 1e18)) + 1
+        what = (f"walk.n_steps = {n_steps} with timing initial = {timing.initial:g}, "
+                f"single = {timing.single:g}, double = {timing.double:g}, final = {timing.final:g} s: "
+                f"about {samples} samples "
+                f"({duration:g} s at dt = {dt:g} s)")
+        check_memory(what, walk_bytes(samples),
+                     advice="plan fewer or shorter steps, or walk the plan in pieces")
 
 
 def load_config(path: str | Path) -> WalkConfig:
