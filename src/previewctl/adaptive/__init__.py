@@ -13,12 +13,15 @@ from .controller import AdaptiveController, AdaptiveRuntime
 from .design import design_apc, design_mrac
 from .estimation import Parametrization
 from .laws import AdaptationLaw
+from .output_tuning import OutputSelfTuningController, OutputSelfTuningRuntime
 from .self_tuning import SelfTuningController, SelfTuningRuntime, design_self_tuning, redesign_log
 
 __all__ = [
     "AdaptationLaw",
     "AdaptiveController",
     "AdaptiveRuntime",
+    "OutputSelfTuningController",
+    "OutputSelfTuningRuntime",
     "Parametrization",
     "SelfTuningController",
     "SelfTuningRuntime",

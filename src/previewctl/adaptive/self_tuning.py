@@ -112,6 +112,7 @@ from .estimation import (
     f_test,
     lookahead_error,
 )
+from .output_tuning import OutputSelfTuningController, design_output_self_tuning
 
 __all__ = [
     "REDESIGN_CODES",
@@ -131,10 +132,14 @@ REDESIGN_CODES: dict[int, str] = {
     3: "skipped: the estimate does not predict the recent data better by the margin",
     4: "skipped: no design exists for the estimate (assumptions or Riccati checks failed)",
     5: "skipped: gamma is infeasible for the estimate (gamma_rule='keep' or no feasible level)",
-    6: "skipped: not enough data yet (fewer samples than the window, or than the early check needs)",
+    6: "skipped: not enough data yet (fewer samples than the window, or than the early check needs, or "
+       "moments that do not determine the model from outputs)",
     7: "skipped: early check (window not full): no significant mismatch of the model in force (F-test)",
     8: "skipped: early check (window not full): the gains in force stabilize the estimate",
-    9: "skipped: the data do not reject the model in force at the significance level (F-test)",
+    9: "skipped: the data do not reject the model in force at the significance level (F-test; from outputs, "
+       "the Wald test of the IV estimate)",
+    10: "skipped: the new gains and filter are unstable on a model the data cannot reject (from outputs)",
+    11: "skipped: the new design's peak input exceeds max_input_ratio times the design model's (from outputs)",
 }
 
 
@@ -252,7 +257,10 @@ def design_self_tuning(
     gamma_rule: GammaRule = "margin",
     early_check: float | None = 0.01,
     significance: float | None = 0.01,
-) -> SelfTuningController:
+    estimator: Any = None,
+    max_input_ratio: float = 4.0,
+    x0_hat: Any = None,
+) -> SelfTuningController | OutputSelfTuningController:
     """A self-tuning (certainty-equivalence) preview controller.
 
     The preview design of :func:`~previewctl.design_preview` redesigned
@@ -312,11 +320,29 @@ def design_self_tuning(
         Once the data have rejected the design model, later redesigns refine
         the estimate without it (requiring it of each intermediate model in
         force stalled a mismatched chain at 1.30x the oracle). ``None``: no
-        test (the behaviour before).
+        test (the behaviour before). With ``estimator``: the level of the Wald
+        test (I5) of the model in force against the IV estimate, and of the
+        confidence ellipsoid the new gains must be stable on (required).
+    estimator : KalmanEstimator, optional
+        From :func:`~previewctl.design_kalman` on ``system``: the controller
+        then reads the measured ``y`` only (``step(None, y, r_window)``),
+        identifies the plant's transfer function from ``u`` and ``y`` (an
+        instrumental-variable ARX estimate, SISO), and redesigns the preview
+        gains and the filter on it (an
+        :class:`~previewctl.adaptive.output_tuning.OutputSelfTuningController`;
+        ``docs/adaptive.md`` section 6). ``forgetting``, ``redesign_every``,
+        ``significance`` and ``gamma_rule`` apply; ``model``, ``held_rows``,
+        ``window``, ``lookahead``, ``margin``, ``tolerance``,
+        ``prior_weight`` and ``early_check`` are the state estimate's.
+    max_input_ratio : float >= 1
+        With ``estimator``: a redesign's peak input on a unit step of its own
+        model may be at most this multiple of the design model's.
+    x0_hat : array_like, optional
+        With ``estimator``: the filter's prior estimate ``x(0|-1)`` (zero).
 
     Returns
     -------
-    SelfTuningController
+    SelfTuningController or OutputSelfTuningController
 
     Raises
     ------
@@ -324,7 +350,11 @@ def design_self_tuning(
         The design model itself has no preview design.
     ValueError
         Bad estimator settings (naming the argument), or a parametrization
-        whose model at ``theta0`` differs from ``system``.
+        whose model at ``theta0`` differs from ``system``, or an
+        ``estimator`` designed on another model.
+    ShapeError
+        With ``estimator``: a filter of another size, or a design model that
+        is not single-input single-output and strictly proper.
 
     Examples
     --------
@@ -366,6 +396,11 @@ def design_self_tuning(
     rows = tuple(int(i) for i in np.atleast_1d(np.asarray(held_rows, dtype=int))) if len(held_rows) else ()
     if any(not 0 <= i < sysm.n for i in rows):
         raise ValueError(f"held_rows must be state indices in 0..{sysm.n - 1}, got {list(rows)}")
+    if estimator is not None and (model is not None or rows):
+        raise ValueError("model and held_rows are for the state-measuring estimate; with an estimator the "
+                         "transfer function is identified from u and y (leave them out)")
+    if estimator is None and x0_hat is not None:
+        raise ValueError("x0_hat is the Kalman filter's prior estimate: it needs estimator=")
     if model is not None:
         if not isinstance(model, Parametrization):
             raise TypeError(f"model must be a Parametrization or None, got {type(model).__name__}")
@@ -382,6 +417,13 @@ def design_self_tuning(
         bundle = PreviewSpec(Q=Q, R=R, horizon=horizon, form=form, Qx=Qx,
                              preview_disturbance=preview_disturbance)
         g_margin = float(gamma) / bundle.minimal_gamma(sysm, rtol=1e-4)
+    if estimator is not None:
+        spec = PreviewSpec(Q=Q, R=R, horizon=horizon, gamma=initial.gamma, form=form, method=method,
+                           Qx=Qx, preview_disturbance=preview_disturbance)
+        return design_output_self_tuning(
+            sysm, initial=initial, spec=spec, gamma_margin=g_margin, estimator=estimator, forgetting=lam,
+            redesign_every=every, significance=significance, max_input_ratio=max_input_ratio,
+            gamma_rule=gamma_rule, x0_hat=x0_hat)
     return SelfTuningController(
         system=sysm, initial=initial, Q=Q, R=R, horizon=initial.horizon, gamma=initial.gamma, form=form,
         Qx=Qx, preview_disturbance=preview_disturbance, method=method, model=model, held_rows=rows,

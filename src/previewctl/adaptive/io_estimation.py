@@ -1,0 +1,365 @@
+r"""Identification from inputs and outputs: an instrumental-variable ARX estimate anchored to a design model.
+
+The self-tuning controller that reads ``y`` only
+(:func:`~previewctl.design_self_tuning` with ``estimator=``) learns the plant's
+transfer function from the applied input ``u`` and the measured output ``y``,
+so that an error in ``C`` (a sensor gain, the gain a sampled transfer function
+puts in ``C``) is learned as well as one in ``A`` or ``B``. Guide:
+``docs/adaptive.md``, section 6; the equations are numbered (I1)-(I8) there
+and here.
+
+The model (SISO, strictly proper, order ``n`` of the design model)
+-------------------------------------------------------------------
+.. math::
+
+    y(k) + a_1 y(k-1) + \dots + a_n y(k-n) = b_1 u(k-1) + \dots + b_n u(k-n) + \varepsilon(k),
+    \qquad y(k) = \varphi(k)^T \theta + \varepsilon(k),                                  \tag{I1}
+
+``theta = [a_1..a_n, b_1..b_n]``, ``phi(k) = [-y(k-1)..-y(k-n), u(k-1)..u(k-n)]``:
+the difference equation of ``G(z) = (b_1 z^{n-1} + ... + b_n) / (z^n + a_1 z^{n-1}
++ ... + a_n)``. With white measurement noise ``v`` on ``y`` the equation error is
+``epsilon(k) = v(k) + a_1 v(k-1) + ... + a_n v(k-n)`` (a moving average of order
+``n``), correlated with ``phi(k)``: least squares is biased, and under feedback
+``u`` carries the noise too. The instruments
+
+.. math::
+
+    z(k) = [y(k-n-1) .. y(k-2n),\ u(k-n-1) .. u(k-2n),\ r(k-1),\ r(k-1+h)]                \tag{I2}
+
+are uncorrelated with ``epsilon(k)``: the outputs and inputs delayed past the
+order depend on ``v(k-n-1)`` and earlier only (the controller is causal), and
+the reference samples (the one the input ``u(k-1)`` was computed at, and the
+end of its preview window) are exogenous.
+
+The estimate (extended IV, two-stage least squares, forgetting ``lambda``)
+-------------------------------------------------------------------------
+With the weighted moments ``S_zz = sum w_t z z'``, ``S_zphi``, ``S_zy``
+(``w_t = lambda^(K - t)``):
+
+.. math::
+
+    \Pi = S_{zz}^{-1} S_{z\varphi}, \quad H = S_{z\varphi}^T \Pi, \quad
+    \hat\theta = H^{-1} \Pi^T S_{zy},                                                    \tag{I3}
+
+and, for ``epsilon = A(q) v`` with white ``v`` of variance ``sigma^2``
+(``sigma^2 = mean(w eps^2) / sum_i a_i^2``, ``a_0 = 1``), the covariance of the
+estimate is exactly
+
+.. math::
+
+    \operatorname{Cov}\hat\theta = \sigma^2 H^{-1} \Pi^T \Big(\sum_{i,j=0}^{n} a_i a_j
+        \lambda^{|i-j|} D_{i-j}\Big) \Pi H^{-1}, \qquad
+    D_d = \sum_t w_t^2 z(t) z(t-d)^T, \ D_{-d} = D_d^T,                                   \tag{I4}
+
+since ``sum_t w_t phi_hat(t) eps(t) = sum_s v(s) sum_i a_i w_{s+i} phi_hat(s+i)``
+(``phi_hat = Pi' z``; the moving average makes the noise terms of neighbouring
+samples correlated, which the ``D_d`` carry). Every moment is a running sum, so
+a sample costs ``n + 5`` outer products and a check a few small solves.
+
+The test and the set of models the data cannot reject
+-----------------------------------------------------
+.. math::
+
+    \chi^2 = (\hat\theta - \theta_f)^T (\operatorname{Cov}\hat\theta)^{-1} (\hat\theta - \theta_f)
+    \sim \chi^2_{2n} \text{ when } \theta_f \text{ is the plant},                         \tag{I5}
+
+and the confidence ellipsoid ``{theta : (theta - theta_hat)' Cov^-1 (theta -
+theta_hat) <= chi2_{2n}(1 - alpha)}``, whose extreme points along its principal
+axes (``theta_hat +- sqrt(chi2 mu_i) v_i``, ``mu_i, v_i`` the eigenpairs of
+``Cov``) are what :meth:`IVEstimate.extremes` gives.
+
+Coordinates anchored to the design model
+----------------------------------------
+For the design model ``(A, B, C)`` (observable) let ``T`` be the similarity to
+its observer canonical form, ``T = O_o^{-1} O`` with ``O``, ``O_o`` the
+observability matrices of ``(C, A)`` and of the canonical pair:
+
+.. math::
+
+    A_o(\theta) = \begin{bmatrix} -a_1 & 1 & & \\ \vdots & & \ddots & \\ -a_{n-1} & & & 1 \\
+                   -a_n & 0 & \cdots & 0 \end{bmatrix}, \quad B_o(\theta) = [b_1; \dots; b_n],
+    \quad C_o = [1, 0, \dots, 0],                                                         \tag{I6}
+
+.. math::
+
+    A(\theta) = T^{-1} A_o(\theta) T, \quad B(\theta) = T^{-1} B_o(\theta), \quad
+    C(\theta) = C_o T = C.                                                                 \tag{I7}
+
+So ``theta_0`` (the design model's coefficients, ``B_o = T B``) gives back the
+design model itself, and a model with the same transfer function as the design
+model is the design model in its own coordinates: the estimator's ``W`` and any
+``Qx`` keep their meaning. An error in ``C`` appears as the same factor on
+``B(theta)`` (the transfer function is what the data determine).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import special
+
+from .._validation import FloatArray, readonly
+from ..errors import ShapeError
+from ..system import DiscreteSystem
+
+__all__ = ["Anchor", "IVEstimate", "IVEstimator", "anchor", "wald_pvalue"]
+
+
+def _observer_form(theta: FloatArray, n: int) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """``(A_o, B_o, C_o)`` of eq (I6)."""
+    A = np.zeros((n, n))
+    A[:, 0] = -theta[:n]
+    A[: n - 1, 1:] = np.eye(n - 1)
+    C = np.zeros((1, n))
+    C[0, 0] = 1.0
+    return A, np.asarray(theta[n:], dtype=float).reshape(n, 1).copy(), C
+
+
+def _observability(C: FloatArray, A: FloatArray) -> FloatArray:
+    rows, M = [], C
+    for _ in range(A.shape[0]):
+        rows.append(M)
+        M = M @ A
+    return np.vstack(rows)
+
+
+@dataclass(frozen=True, eq=False)
+class Anchor:
+    """The observer-canonical coordinates of a SISO design model (eqs (I6)-(I7)).
+
+    Attributes
+    ----------
+    system : DiscreteSystem
+        The design model.
+    T : ndarray, (n, n)
+        ``x_o = T x``: the similarity to the observer canonical form.
+    theta0 : ndarray, (2 n,)
+        The design model's coefficients ``[a_1..a_n, b_1..b_n]`` of eq (I1).
+    """
+
+    system: DiscreteSystem
+    T: FloatArray
+    T_inv: FloatArray
+    theta0: FloatArray
+
+    @property
+    def n(self) -> int:
+        return self.system.n
+
+    def realize(self, theta: FloatArray) -> DiscreteSystem:
+        """The model of coefficients ``theta`` in the design model's coordinates, eq (I7).
+
+        ``realize(theta0)`` is the design model itself (the same object).
+        """
+        th = np.asarray(theta, dtype=float)
+        if np.array_equal(th, self.theta0):
+            return self.system
+        Ao, Bo, _ = _observer_form(th, self.n)
+        return self.system.with_matrices(A=self.T_inv @ Ao @ self.T, B=self.T_inv @ Bo)
+
+    def canonical(self, theta: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """``(A_o, B_o, C_o)`` of eq (I6): a realization of ``theta`` (for loop checks)."""
+        return _observer_form(np.asarray(theta, dtype=float), self.n)
+
+
+def anchor(system: DiscreteSystem) -> Anchor:
+    """The :class:`Anchor` of a SISO, strictly proper, observable design model.
+
+    Raises
+    ------
+    ShapeError
+        The model is not SISO, has a feedthrough ``D`` or a disturbance input.
+    ValueError
+        ``(C, A)`` is not observable (the transfer function has lower order than
+        the state: its coefficients do not determine a model in these coordinates).
+    """
+    if (system.m, system.p) != (1, 1):
+        raise ShapeError(f"the self-tuning controller from outputs identifies a single-input single-output "
+                         f"plant (m = p = 1) for now; the design model has (m, p) = ({system.m}, {system.p}). "
+                         "For several channels use the state-measuring design_self_tuning (no estimator) or a "
+                         "fixed design_preview(..., estimator=est)")
+    if np.any(system.D):
+        raise ShapeError("the self-tuning controller from outputs identifies a strictly proper plant; the "
+                         f"design model has a feedthrough D = {system.D.tolist()}")
+    if system.l:
+        raise ShapeError(f"the self-tuning controller from outputs identifies from u and y only; the design "
+                         f"model has a disturbance input E (l = {system.l}), which it would not see")
+    n = system.n
+    A, B, C = system.A, system.B, system.C
+    O = _observability(C, A)
+    sv = np.linalg.svd(O, compute_uv=False)
+    if sv[-1] <= 1e-9 * sv[0]:
+        raise ValueError(f"the design model is not observable from its output (the smallest singular value of "
+                         f"its observability matrix is {sv[-1]:.3g} of the largest): its transfer function has "
+                         f"lower order than n = {n}; use a minimal realization (control.minreal)")
+    a = np.real(np.poly(A))[1:]
+    Ao, _, Co = _observer_form(np.concatenate([a, np.zeros(n)]), n)
+    T = np.linalg.solve(_observability(Co, Ao), O)
+    T_inv = np.linalg.inv(T)
+    b = (T @ B).ravel()
+    return Anchor(system=system, T=readonly(T), T_inv=readonly(T_inv), theta0=readonly(np.concatenate([a, b])))
+
+
+@dataclass(frozen=True, eq=False)
+class IVEstimate:
+    """The IV estimate of eq (I3) with its covariance (I4).
+
+    Attributes
+    ----------
+    theta : ndarray, (2 n,)
+    cov : ndarray, (2 n, 2 n)
+    sigma2 : float
+        The white measurement noise variance the covariance assumes.
+    samples : float
+        The effective number of samples ``sum w_t``.
+    """
+
+    theta: FloatArray
+    cov: FloatArray
+    sigma2: float
+    samples: float
+
+    def chi2(self, theta_f: FloatArray) -> float:
+        """The statistic of eq (I5) for the model ``theta_f``."""
+        d = self.theta - theta_f
+        return float(d @ np.linalg.solve(self.cov, d))
+
+    def pvalue(self, theta_f: FloatArray) -> float:
+        """p-value of "``theta_f`` is the plant" (eq (I5))."""
+        return wald_pvalue(self.chi2(theta_f), self.theta.size)
+
+    def extremes(self, significance: float) -> FloatArray:
+        """The ellipsoid's extreme points along its principal axes, ``(2 q, q)`` rows (eq (I5))."""
+        q = self.theta.size
+        c = float(special.chdtri(q, significance))  # chi2_q(1 - alpha)
+        mu, V = np.linalg.eigh(0.5 * (self.cov + self.cov.T))
+        steps = V * np.sqrt(np.clip(mu, 0.0, None) * c)[None, :]
+        return np.vstack([self.theta + steps.T, self.theta - steps.T])
+
+
+def wald_pvalue(stat: float, dof: int) -> float:
+    """``P(chi2_dof > stat)``."""
+    return float(special.chdtrc(dof, max(stat, 0.0))) if math.isfinite(stat) else 0.0
+
+
+class IVEstimator:
+    """Running moments of eqs (I1)-(I4) for a SISO ARX model of order ``n``.
+
+    Parameters
+    ----------
+    n : int
+        The order (the design model's).
+    horizon : int
+        The preview length ``h`` (the instrument ``r(k-1+h)``).
+    forgetting : float in (0, 1]
+        ``lambda``.
+    """
+
+    def __init__(self, n: int, horizon: int, forgetting: float) -> None:
+        self.n, self.h, self.forgetting = int(n), int(horizon), float(forgetting)
+        self.nz = 2 * n + 2
+        self.reset()
+
+    def reset(self) -> None:
+        n, nz = self.n, self.nz
+        q = 2 * n
+        self._y: list[float] = []   # y(k), y(k-1), ... (newest first), 2n kept
+        self._u: list[float] = []
+        self._r: list[tuple[float, float]] = []  # (r(k), r(k+h)) at each step
+        self.Szz = np.zeros((nz, nz))
+        self.Szp = np.zeros((nz, q))
+        self.Szy = np.zeros(nz)
+        self.Spp = np.zeros((q, q))
+        self.Spy = np.zeros(q)
+        self.Syy = 0.0
+        self.Sw = 0.0
+        self.D = np.zeros((n + 1, nz, nz))
+        self._zs: list[FloatArray] = []  # the last n + 1 instruments, newest first (NaN-free samples only)
+        self.samples = 0
+
+    def update(self, y: float, r_now: float, r_end: float) -> None:
+        """Add sample ``k``: ``y(k)`` measured, ``(r(k), r(k+h))`` the window the law reads now.
+
+        The input ``u(k)`` comes later, through :meth:`applied`.
+        """
+        n = self.n
+        ys, us, rs = self._y, self._u, self._r
+        if len(ys) >= 2 * n and len(us) >= 2 * n and rs:
+            phi = np.concatenate([-np.asarray(ys[:n]), np.asarray(us[:n])])
+            z = np.concatenate([ys[n: 2 * n], us[n: 2 * n], rs[0]])
+            if np.isfinite(y) and np.all(np.isfinite(phi)) and np.all(np.isfinite(z)):
+                self._add(phi, z, y)
+            else:  # a missing sample breaks the moving-average chain of (I4)
+                self._zs.clear()
+        ys.insert(0, y)
+        rs.insert(0, (r_now, r_end))
+        del ys[2 * n:], rs[1:]
+
+    def applied(self, u: float) -> None:
+        """The input ``u(k)`` the plant received."""
+        self._u.insert(0, float(u))
+        del self._u[2 * self.n:]
+
+    def _add(self, phi: FloatArray, z: FloatArray, y: float) -> None:
+        lam = self.forgetting
+        lam2 = lam * lam
+        self.Szz *= lam
+        self.Szz += np.multiply.outer(z, z)
+        self.Szp *= lam
+        self.Szp += np.multiply.outer(z, phi)
+        self.Szy *= lam
+        self.Szy += z * y
+        self.Spp *= lam
+        self.Spp += np.multiply.outer(phi, phi)
+        self.Spy *= lam
+        self.Spy += phi * y
+        self.Syy = lam * self.Syy + y * y
+        self.Sw = lam * self.Sw + 1.0
+        zs = self._zs
+        zs.insert(0, z)
+        del zs[self.n + 1:]
+        # D_d = sum_t w_t^2 z(t) z(t-d)'   (I4)
+        self.D *= lam2
+        for d, zd in enumerate(zs):
+            self.D[d] += np.multiply.outer(z, zd)
+        self.samples += 1
+
+    def estimate(self) -> IVEstimate | None:
+        """Eqs (I3)-(I4), or ``None`` when the moments do not determine ``theta`` (too little excitation)."""
+        n, q = self.n, 2 * self.n
+        if self.Sw < 2.0 * (self.nz + q):
+            return None
+        Szz = self.Szz
+        ridge = 1e-12 * float(np.trace(Szz)) + 1e-300
+        try:
+            L = np.linalg.cholesky(Szz + ridge * np.eye(self.nz))
+        except np.linalg.LinAlgError:
+            return None
+        Pi = np.linalg.solve(L.T, np.linalg.solve(L, self.Szp))   # (I3)
+        H = self.Szp.T @ Pi
+        H = 0.5 * (H + H.T)
+        sv = np.linalg.svd(H, compute_uv=False)
+        if not (sv[-1] > 1e-10 * sv[0]):
+            return None
+        Hinv = np.linalg.inv(H)
+        theta = Hinv @ (Pi.T @ self.Szy)
+        rss = self.Syy - 2.0 * theta @ self.Spy + theta @ self.Spp @ theta
+        a = np.concatenate([[1.0], theta[:n]])
+        sigma2 = max(float(rss), 0.0) / self.Sw / float(a @ a)
+        # sum_{i,j} a_i a_j lambda^|i-j| D_{i-j}   (I4)
+        lam = self.forgetting
+        Mz = np.zeros((self.nz, self.nz))
+        for i in range(n + 1):
+            for j in range(n + 1):
+                d = i - j
+                Dd = self.D[d] if d >= 0 else self.D[-d].T
+                Mz += a[i] * a[j] * lam ** abs(d) * Dd
+        Om = Pi.T @ Mz @ Pi
+        cov = sigma2 * (Hinv @ Om @ Hinv)
+        cov = 0.5 * (cov + cov.T)
+        mu = np.linalg.eigvalsh(cov)
+        if not (mu[0] > 0.0 and np.all(np.isfinite(mu))):
+            return None
+        return IVEstimate(theta=theta, cov=cov, sigma2=sigma2, samples=float(self.Sw))

@@ -1,0 +1,461 @@
+r"""The self-tuning preview controller that reads the measured outputs only.
+
+:func:`~previewctl.design_self_tuning` with ``estimator=`` (a
+:class:`~previewctl.estimator.KalmanEstimator` from
+:func:`~previewctl.design_kalman` on the design model) returns an
+:class:`OutputSelfTuningController`. Its runtime reads ``y`` (``step(None, y,
+r_window)``; ``reads_state = False``, so :func:`~previewctl.simulate` never
+hands it the state) and, each sample ``k``:
+
+1. learns: the instrumental-variable moments of the ARX model
+   (:mod:`previewctl.adaptive.io_estimation`, eqs (I1)-(I4)) take ``y(k)``, the
+   inputs the plant received (``applied(u)``) and the reference;
+2. every ``redesign_every`` samples *considers* a redesign (below);
+3. controls: the Kalman filter of the model in force gives ``x_hat`` (eq (K5),
+   the current or the predictor form of the estimator), and the preview law of
+   the gains in force acts on it in velocity form,
+
+   .. math::
+
+       u(k) = u(k-1) + K_x (\hat x(k) - \hat x(k-1)) + K_i e(k)
+              + \sum_{i=0}^{h} K_d[i] (r(k+i) - r(k+i-1)),                           \tag{O3}
+
+   with ``u(k-1)`` the applied input and ``u(0)`` the positional law: while no
+   redesign happens it is the fixed output-feedback controller
+   ``design_preview(..., estimator=est)`` itself (equal to round-off, tested), and
+   a redesign moves only future increments (no bump).
+
+A redesign on the IV estimate ``theta_hat`` needs, in this order (the codes of
+``res.redesign``, :data:`~previewctl.adaptive.self_tuning.REDESIGN_CODES`):
+
+- enough data: the moments determine ``theta`` (code 6 otherwise);
+- **evidence**: the Wald test (I5) rejects the model in force at the level
+  ``significance`` (code 9 otherwise);
+- a design: the preview gains and the Kalman filter exist for the model of
+  ``theta_hat`` in the design model's coordinates (eq (I7); codes 4, 5);
+- **robust stability**: the new gains with the new filter give a stable loop
+  on ``theta_hat`` and on every extreme point of the confidence ellipsoid along
+  its principal axes, the models the data cannot reject at that level (code 10);
+- **a bounded input**: the new design's peak input on a unit step of its own
+  model is at most ``max_input_ratio`` times the design model's (code 11).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .._validation import FloatArray, real_array, vector, window
+from ..design.controller import PreviewController
+from ..design.spec import PreviewSpec
+from ..errors import DesignError, InfeasibleGammaError, ShapeError
+from ..estimator import KalmanEstimator, design_kalman, with_estimator
+from ..runtime import RuntimeBase
+from ..system import DiscreteSystem
+from .io_estimation import Anchor, IVEstimate, IVEstimator, anchor
+
+__all__ = ["OutputSelfTuningController", "OutputSelfTuningRuntime", "design_output_self_tuning",
+           "loop_radius", "step_peak"]
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class OutputSelfTuningController:
+    """A self-tuning preview controller from outputs (``design_self_tuning(..., estimator=est)``).
+
+    Attributes
+    ----------
+    system : DiscreteSystem
+        The design model.
+    initial : PreviewController
+        The preview design of the design model (the gains in force until the first redesign).
+    estimator : KalmanEstimator
+        The filter of the design model (the one in force until the first redesign).
+    anchor : Anchor
+        The design model's observer-canonical coordinates and coefficients (eqs (I6)-(I7)).
+    spec : PreviewSpec
+        The design bundle every redesign uses.
+    gamma, gamma_margin
+        The nominal H-infinity level (``None`` for LQ) and ``gamma / gamma_min`` of the design model.
+    forgetting, redesign_every, significance, max_input_ratio, gamma_rule
+        The estimator and the safeguards (:func:`~previewctl.design_self_tuning`).
+    noise_follows_B : bool
+        The filter's process noise enters with the input (``G = B``): a redesign uses the new ``B``.
+    peak_input : float
+        The design model's peak ``|u|`` on a unit step (the scale of ``max_input_ratio``).
+    x0_hat : ndarray or None
+        The prior estimate ``x(0|-1)``.
+    """
+
+    system: DiscreteSystem
+    initial: PreviewController
+    estimator: KalmanEstimator
+    anchor: Anchor
+    spec: PreviewSpec
+    gamma: float | None
+    gamma_margin: float | None
+    forgetting: float
+    redesign_every: int
+    significance: float
+    max_input_ratio: float
+    gamma_rule: str
+    noise_follows_B: bool
+    peak_input: float
+    x0_hat: FloatArray | None = None
+
+    @property
+    def m(self) -> int:
+        return self.system.m
+
+    @property
+    def horizon(self) -> int:
+        return int(self.initial.horizon)
+
+    @property
+    def form(self) -> str:
+        return str(self.spec.form)
+
+    @property
+    def fixed(self) -> Any:
+        """The fixed output-feedback controller it starts as (``design_preview(..., estimator=est)``)."""
+        return with_estimator(self.initial, self.estimator, x0_hat=self.x0_hat)
+
+    def __repr__(self) -> str:
+        kind = "LQ" if self.gamma is None else f"H-infinity gamma={self.gamma:g}"
+        return (f"OutputSelfTuningController({kind}, form={self.form!r}, horizon={self.horizon}, estimates the "
+                f"transfer function (IV, order {self.system.n}), {self.estimator.form} filter, "
+                f"significance={self.significance:g})")
+
+    def runtime(self) -> OutputSelfTuningRuntime:
+        """A fresh runtime (reads ``y`` only)."""
+        return OutputSelfTuningRuntime(self)
+
+    def filter_for(self, model: DiscreteSystem) -> KalmanEstimator:
+        """The Kalman filter of ``model`` with this controller's ``W``, ``V``, ``S`` and form."""
+        est = self.estimator
+        G = model.B if self.noise_follows_B else est.G
+        return design_kalman(model, W=est.W, V=est.V, S=est.S, G=G, form=est.form)  # type: ignore[arg-type]
+
+
+def _check_estimator(estimator: Any, sysm: DiscreteSystem) -> KalmanEstimator:
+    if not isinstance(estimator, KalmanEstimator):
+        raise TypeError(f"estimator must be a KalmanEstimator (from pc.design_kalman), got "
+                        f"{type(estimator).__name__}")
+    model = estimator.system
+    if (model.n, model.m, model.p) != (sysm.n, sysm.m, sysm.p):
+        raise ShapeError(f"the estimator's model has (n, m, p) = {(model.n, model.m, model.p)}, the design model "
+                         f"{(sysm.n, sysm.m, sysm.p)}: design the filter on the design model "
+                         "(pc.design_kalman(system, W=..., V=...)); disturbance states are not supported here")
+    if not all(np.array_equal(getattr(model, k), getattr(sysm, k)) for k in "ABCD"):
+        raise ValueError("the estimator's model is not the design model (its A, B, C or D differ): design the "
+                         "filter on the design model itself")
+    if not math.isclose(model.dt, sysm.dt, rel_tol=1e-9):
+        raise ValueError(f"the estimator samples at dt = {model.dt:g}, the design model at {sysm.dt:g}")
+    return estimator
+
+
+def design_output_self_tuning(
+    sysm: DiscreteSystem,
+    *,
+    initial: PreviewController,
+    spec: PreviewSpec,
+    gamma_margin: float | None,
+    estimator: Any,
+    forgetting: float,
+    redesign_every: int,
+    significance: float | None,
+    max_input_ratio: float,
+    gamma_rule: str,
+    x0_hat: Any = None,
+) -> OutputSelfTuningController:
+    """The :class:`OutputSelfTuningController` of checked arguments (:func:`~previewctl.design_self_tuning`).
+
+    Raises
+    ------
+    ShapeError
+        A design model that is not SISO and strictly proper, or an estimator of another size.
+    ValueError
+        An estimator on another model, an unobservable design model, bad settings.
+    """
+    est = _check_estimator(estimator, sysm)
+    anc = anchor(sysm)
+    if significance is None:
+        raise ValueError("significance must be a level in (0, 1) for the self-tuning controller from outputs: "
+                         "its redesigns rest on the Wald test at that level")
+    ratio = float(max_input_ratio) if isinstance(max_input_ratio, (int, float)) and not isinstance(
+        max_input_ratio, bool) else math.nan
+    if not ratio >= 1.0:
+        raise ValueError(f"max_input_ratio must be a number >= 1, got {max_input_ratio!r}")
+    x0 = None
+    if x0_hat is not None:
+        x0 = vector("x0_hat", real_array("x0_hat", x0_hat, "a real vector"), sysm.n).copy()
+        x0.setflags(write=False)
+    peak = step_peak(initial, est, sysm)
+    return OutputSelfTuningController(
+        system=sysm, initial=initial, estimator=est, anchor=anc, spec=spec, gamma=initial.gamma,
+        gamma_margin=gamma_margin, forgetting=forgetting, redesign_every=redesign_every,
+        significance=float(significance), max_input_ratio=ratio, gamma_rule=gamma_rule,
+        noise_follows_B=bool(np.array_equal(est.G, sysm.B)), peak_input=peak, x0_hat=x0,
+    )
+
+
+def _loop(ctrl: PreviewController, est: KalmanEstimator, A_p: FloatArray, B_p: FloatArray,
+          C_p: FloatArray) -> FloatArray:
+    """The state matrix of the plant ``(A_p, B_p, C_p)`` under the law of ``ctrl`` on the filter ``est``.
+
+    State ``[x_p; x(k|k-1); s(k-1)]``, reference zero: ``y = C_p x_p``, ``e = y - C x_hat``, eq (K5),
+    the law on ``x(k|k)`` (current) or ``x(k|k-1)`` (predictor), eq (K6).
+    """
+    model = est.system
+    n_p, n = A_p.shape[0], est.n
+    Kx, Ki = np.asarray(ctrl.Kx), ctrl.Ki
+    ns = 0 if Ki is None else C_p.shape[0]
+    W = n_p + n + ns
+    Xp = np.eye(W)[:n_p]
+    Xe = np.eye(W)[n_p:n_p + n]
+    y = C_p @ Xp
+    e = y - model.C @ Xe
+    xf = Xe + est.M @ e
+    xl = xf if est.form == "current" else Xe
+    u = Kx @ xl
+    rows_s: list[FloatArray] = []
+    if Ki is not None:
+        s_new = np.eye(W)[n_p + n:] + y
+        u = u + np.asarray(Ki) @ s_new
+        rows_s = [s_new]
+    cross = est.L - model.A @ est.M
+    return np.vstack([A_p @ Xp + B_p @ u, model.A @ xf + model.B @ u + cross @ e, *rows_s])
+
+
+def loop_radius(ctrl: PreviewController, est: KalmanEstimator, A_p: FloatArray, B_p: FloatArray,
+                C_p: FloatArray) -> float:
+    """Spectral radius of the loop of :func:`_loop` (plant, filter and law together)."""
+    F = _loop(ctrl, est, A_p, B_p, C_p)
+    return float(np.max(np.abs(np.linalg.eigvals(F))))
+
+
+def step_peak(ctrl: PreviewController, est: KalmanEstimator, plant: DiscreteSystem) -> float:
+    """Peak ``|u|`` of the law on the filter, on ``plant`` without noise, for a unit step of the reference.
+
+    The reference is 0 for ``h + 1`` samples, then 1; the run lasts until the loop has settled
+    (``ln(1e-4) / ln(radius)`` samples after the step, 50 to 5000).
+    """
+    rho = loop_radius(ctrl, est, plant.A, plant.B, plant.C)
+    if not rho < 1.0:
+        return math.inf
+    h1 = ctrl.horizon + 1
+    settle = int(min(max(math.log(1e-4) / math.log(max(rho, 1e-12)), 50.0), 5000.0))
+    N = h1 + settle
+    r = np.r_[np.zeros(h1), np.ones(N + h1)]
+    model = est.system
+    Kx, Ki, Kd = np.asarray(ctrl.Kx), ctrl.Ki, np.asarray(ctrl.Kd)
+    cross = est.L - model.A @ est.M
+    x = np.zeros(plant.n)
+    xe = np.zeros(est.n)
+    s = np.zeros(plant.p)
+    peak = 0.0
+    for k in range(N):
+        y = plant.C @ x
+        e = y - model.C @ xe
+        xf = xe + est.M @ e
+        xl = xf if est.form == "current" else xe
+        u = Kx @ xl + np.einsum("imp,ip->m", Kd, r[k:k + h1, None])
+        if Ki is not None:
+            s = s + y - r[k]
+            u = u + np.asarray(Ki) @ s
+        peak = max(peak, float(np.abs(u).max()))
+        x = plant.A @ x + plant.B @ u
+        xe = model.A @ xf + model.B @ u + cross @ e
+    return peak
+
+
+def _gains_row(ctrl: PreviewController) -> FloatArray:
+    parts = [np.asarray(ctrl.Kx)] + ([np.asarray(ctrl.Ki)] if ctrl.Ki is not None else [])
+    return np.hstack(parts + [np.hstack(list(np.asarray(ctrl.Kd)))])
+
+
+class OutputSelfTuningRuntime(RuntimeBase):
+    """The self-tuning preview controller from outputs at run time (module docstring).
+
+    ``step(x, y, r_window)`` ignores ``x`` (``None`` is the usual value);
+    :meth:`applied` gives the filter and the estimator the input the plant
+    received.
+
+    Attributes
+    ----------
+    controller : PreviewController
+        The preview design in force.
+    filter : KalmanEstimator
+        The filter in force.
+    log : list of (int, int, str)
+        ``(k, code, detail)`` of every redesign check.
+    """
+
+    reads_state = False
+
+    def __init__(self, design: OutputSelfTuningController) -> None:
+        if not isinstance(design, OutputSelfTuningController):
+            raise TypeError(f"design must be an OutputSelfTuningController, got {type(design).__name__}")
+        self.design = design
+        sysm = design.system
+        self.horizon, self.n, self.m, self.p, self.l = design.horizon, sysm.n, sysm.m, sysm.p, 0
+        self.dt: float | None = float(sysm.dt)
+        self._iv = IVEstimator(sysm.n, design.horizon, design.forgetting)
+        self.reset()
+
+    def __repr__(self) -> str:
+        return f"OutputSelfTuningRuntime({self.design!r})"
+
+    def reset(self) -> None:
+        d = self.design
+        self._iv.reset()
+        self._put(d.initial, d.estimator, d.anchor.theta0.copy(), d.gamma)
+        self._xp = np.zeros(self.n) if d.x0_hat is None else np.array(d.x0_hat, dtype=float)
+        self._xf = self._xp.copy()
+        self._e = np.zeros(self.p)
+        self._xl_prev = np.zeros(self.n)
+        self._r_prev = np.zeros((self.horizon + 1, self.p))
+        self._u_last = np.zeros(self.m)
+        self._esum = np.zeros(self.p)
+        self._k = 0
+        self._stepped = False
+        self._last: IVEstimate | None = None
+        self._pvalue = math.nan
+        self._rec: dict[str, Any] = {}
+        self.log: list[tuple[int, int, str]] = []
+
+    def _put(self, ctrl: PreviewController, est: KalmanEstimator, theta: FloatArray, gamma: float | None) -> None:
+        """Put a design and its filter in force."""
+        self.controller, self.filter = ctrl, est
+        self._theta_f = np.asarray(theta, dtype=float)
+        self._gamma_f = math.nan if gamma is None else float(gamma)
+        self._Kx = np.asarray(ctrl.Kx)
+        self._Ki = None if ctrl.Ki is None else np.asarray(ctrl.Ki)
+        self._Kd = np.asarray(ctrl.Kd)
+        self._gains = _gains_row(ctrl)
+        model = est.system
+        self._A, self._B, self._C = model.A, model.B, model.C
+        self._M = est.M
+        self._cross = est.L - model.A @ est.M
+        self._current = est.form == "current"
+
+    # -- one sample ---------------------------------------------------------------------------
+    def step(self, x: Any, y: Any, r_window: Any, d_window: Any = None) -> FloatArray:
+        """``u(k)`` from ``y(k)`` and the preview window ``r(k..k+h)``; ``x`` is not read.
+
+        A NaN ``y`` is a sample not measured: the filter predicts, the estimator skips it.
+        """
+        if self._stepped:  # no applied() since the last step: the plant got the u we returned
+            self.applied(self._u_last)
+        h1 = self.horizon + 1
+        yv = np.asarray(y, dtype=float).reshape(-1)
+        if yv.shape != (self.p,):
+            raise ShapeError(f"y must have shape ({self.p},), got {np.shape(y)}")
+        rw = window("r_window", r_window, h1, self.p)
+        missing = bool(np.isnan(yv).any())
+        self._iv.update(float(yv[0]), float(rw[0, 0]), float(rw[-1, 0]))
+        code = 0
+        if self._k > 0 and self._k % self.design.redesign_every == 0:
+            code = self._consider()
+        # the filter's measurement update (K5)
+        if missing:
+            self._e = np.zeros(self.p)
+            self._xf = self._xp.copy()
+            y_law = self._C @ self._xf
+        else:
+            self._e = yv - self._C @ self._xp
+            self._xf = self._xp + self._M @ self._e
+            y_law = yv
+        xl = self._xf if self._current else self._xp
+        e = y_law - rw[0]
+        if self._k == 0:  # the positional law
+            self._esum = e.copy()
+            u = self._Kx @ xl + np.einsum("imp,ip->m", self._Kd, rw)
+            if self._Ki is not None:
+                u = u + self._Ki @ self._esum
+        else:  # (O3): the increment with the gains in force
+            self._esum = self._esum + e
+            u = self._u_last + self._Kx @ (xl - self._xl_prev) + np.einsum("imp,ip->m", self._Kd, rw - self._r_prev)
+            if self._Ki is not None:
+                u = u + self._Ki @ e
+        self._xl_prev = np.array(xl)
+        self._r_prev = np.array(rw)
+        self._u_last = np.asarray(u, dtype=float)
+        self._stepped = True
+        self._k += 1
+        est = self._last
+        self._rec = {
+            "model_in_force": self._theta_f, "gains": self._gains, "gamma": self._gamma_f,
+            "redesign": float(code), "x_hat": np.array(xl), "p_value": self._pvalue,
+            "estimate": np.full(2 * self.n, math.nan) if est is None else est.theta,
+        }
+        return self._u_last.copy()
+
+    def applied(self, u: FloatArray) -> None:
+        """The input the plant received (after saturation): the filter and the estimator learn it."""
+        uv = np.asarray(u, dtype=float).reshape(-1)
+        if uv.shape != (self.m,):
+            raise ShapeError(f"u must have shape ({self.m},), got {np.shape(u)}")
+        # x(k+1|k) = A x(k|k) + B u(k) + (L - A M) e(k)   (K6)
+        self._xp = self._A @ self._xf + self._B @ uv + self._cross @ self._e
+        self._u_last = uv.copy()
+        self._iv.applied(float(uv[0]))
+        self._stepped = False
+
+    def record(self) -> dict[str, Any]:
+        """``estimate`` (the last IV ``theta``), ``model_in_force``, ``gains``, ``gamma``, ``redesign``,
+        ``x_hat`` and ``p_value`` (the last Wald test's)."""
+        return dict(self._rec)
+
+    def kernel_data(self) -> None:
+        """No fast kernel: the plain loop runs it."""
+        return None
+
+    # -- the redesign -------------------------------------------------------------------------
+    def _note(self, code: int, detail: str) -> int:
+        self.log.append((self._k, code, detail))
+        return code
+
+    def _consider(self) -> int:
+        d = self.design
+        est = self._iv.estimate()
+        if est is None:
+            return self._note(6, f"the moments do not determine the model yet ({self._iv.samples} samples)")
+        self._last = est
+        pval = est.pvalue(self._theta_f)
+        self._pvalue = pval
+        if not pval < d.significance:
+            return self._note(9, f"Wald test p = {pval:.3g} >= {d.significance:g}")
+        try:
+            cand = d.anchor.realize(est.theta)
+        except ValueError as exc:
+            return self._note(4, str(exc))
+        gamma = d.gamma
+        try:
+            try:
+                ctrl = d.spec.design(cand, gamma=gamma)
+            except InfeasibleGammaError:
+                if d.gamma_rule == "keep" or d.gamma_margin is None:
+                    raise
+                gamma = d.gamma_margin * d.spec.minimal_gamma(cand, rtol=1e-4)
+                ctrl = d.spec.design(cand, gamma=gamma)
+            filt = d.filter_for(cand)
+        except InfeasibleGammaError as exc:
+            return self._note(5, str(exc))
+        except DesignError as exc:
+            return self._note(4, str(exc))
+        # stable on the estimate and on the extreme models the data cannot reject
+        for theta in np.vstack([est.theta[None, :], est.extremes(d.significance)]):
+            A_o, B_o, C_o = d.anchor.canonical(theta)
+            rho = loop_radius(ctrl, filt, A_o, B_o, C_o)
+            if not rho < 1.0:
+                return self._note(10, f"p = {pval:.3g}; the new loop has radius {rho:.4g} on a model the data "
+                                      "cannot reject")
+        peak = step_peak(ctrl, filt, cand)
+        if not peak <= d.max_input_ratio * d.peak_input:
+            return self._note(11, f"p = {pval:.3g}; the new design's peak input {peak:.3g} exceeds "
+                                  f"{d.max_input_ratio:g} x {d.peak_input:.3g}")
+        self._put(ctrl, filt, est.theta.copy(), gamma)
+        return self._note(1, f"Wald test p = {pval:.3g} on {est.samples:.0f} samples")
