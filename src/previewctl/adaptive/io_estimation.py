@@ -24,12 +24,18 @@ the difference equation of ``G(z) = (b_1 z^{n-1} + ... + b_n) / (z^n + a_1 z^{n-
 
 .. math::
 
-    z(k) = [y(k-n-1) .. y(k-2n),\ u(k-n-1) .. u(k-2n),\ r(k-1),\ r(k-1+h)]                \tag{I2}
+    z(k) = [-\tilde y(k-1) .. -\tilde y(k-n),\ \tilde u(k-1) .. \tilde u(k-n)],             \tag{I2}
 
-are uncorrelated with ``epsilon(k)``: the outputs and inputs delayed past the
-order depend on ``v(k-n-1)`` and earlier only (the controller is causal), and
-the reference samples (the one the input ``u(k-1)`` was computed at, and the
-end of its preview window) are exogenous.
+the regressor of the *noise-free* closed loop of the model in force with the
+controller in force, simulated from the reference alone, are uncorrelated with
+``epsilon(k)`` (they are functions of the exogenous reference), and strongly
+correlated with ``phi(k)`` (the closed-loop IV of Gilson & Van den Hof 2005; the
+model in force only decides how efficient they are, not whether the estimate is
+consistent). The instruments delayed past the order (``y``, ``u`` at
+``k-n-1 .. k-2n``) are valid too, but weak on smooth, finely sampled signals: on
+the servo they gave standard errors of 0.5-2.5 in ``a_i`` and a Wald statistic
+at the true plant of 20-70 for 8 degrees of freedom (the weak-instrument regime,
+where the normal approximation fails).
 
 The estimate (extended IV, two-stage least squares, forgetting ``lambda``)
 -------------------------------------------------------------------------
@@ -54,7 +60,7 @@ estimate is exactly
 since ``sum_t w_t phi_hat(t) eps(t) = sum_s v(s) sum_i a_i w_{s+i} phi_hat(s+i)``
 (``phi_hat = Pi' z``; the moving average makes the noise terms of neighbouring
 samples correlated, which the ``D_d`` carry). Every moment is a running sum, so
-a sample costs ``n + 5`` outer products and a check a few small solves.
+a sample costs ``n + 4`` outer products and a check a few small solves.
 
 The test and the set of models the data cannot reject
 -----------------------------------------------------
@@ -247,27 +253,30 @@ def wald_pvalue(stat: float, dof: int) -> float:
 class IVEstimator:
     """Running moments of eqs (I1)-(I4) for a SISO ARX model of order ``n``.
 
+    The caller gives the instruments ``z(k)`` (eq (I2): the regressor of the noise-free
+    closed loop of the model in force, simulated from the reference).
+
     Parameters
     ----------
     n : int
         The order (the design model's).
-    horizon : int
-        The preview length ``h`` (the instrument ``r(k-1+h)``).
+    nz : int
+        The number of instruments (at least ``2 n``).
     forgetting : float in (0, 1]
         ``lambda``.
     """
 
-    def __init__(self, n: int, horizon: int, forgetting: float) -> None:
-        self.n, self.h, self.forgetting = int(n), int(horizon), float(forgetting)
-        self.nz = 2 * n + 2
+    def __init__(self, n: int, nz: int, forgetting: float) -> None:
+        self.n, self.nz, self.forgetting = int(n), int(nz), float(forgetting)
+        if self.nz < 2 * self.n:
+            raise ValueError(f"nz must be at least 2 n = {2 * self.n}, got {nz}")
         self.reset()
 
     def reset(self) -> None:
         n, nz = self.n, self.nz
         q = 2 * n
-        self._y: list[float] = []   # y(k), y(k-1), ... (newest first), 2n kept
+        self._y: list[float] = []   # y(k-1), y(k-2), ... (newest first), n kept
         self._u: list[float] = []
-        self._r: list[tuple[float, float]] = []  # (r(k), r(k+h)) at each step
         self.Szz = np.zeros((nz, nz))
         self.Szp = np.zeros((nz, q))
         self.Szy = np.zeros(nz)
@@ -276,31 +285,30 @@ class IVEstimator:
         self.Syy = 0.0
         self.Sw = 0.0
         self.D = np.zeros((n + 1, nz, nz))
-        self._zs: list[FloatArray] = []  # the last n + 1 instruments, newest first (NaN-free samples only)
+        self._zs: list[FloatArray] = []  # the last n + 1 instruments, newest first
         self.samples = 0
 
-    def update(self, y: float, r_now: float, r_end: float) -> None:
-        """Add sample ``k``: ``y(k)`` measured, ``(r(k), r(k+h))`` the window the law reads now.
+    def update(self, y: float, z: FloatArray) -> None:
+        """Add sample ``k``: ``y(k)`` measured and the instruments ``z(k)``.
 
-        The input ``u(k)`` comes later, through :meth:`applied`.
+        The input ``u(k)`` comes later, through :meth:`applied`. A NaN ``y`` (a missing sample)
+        is skipped, and so are the ``n`` samples whose regressors hold it.
         """
         n = self.n
-        ys, us, rs = self._y, self._u, self._r
-        if len(ys) >= 2 * n and len(us) >= 2 * n and rs:
+        ys, us = self._y, self._u
+        if len(ys) >= n and len(us) >= n:
             phi = np.concatenate([-np.asarray(ys[:n]), np.asarray(us[:n])])
-            z = np.concatenate([ys[n: 2 * n], us[n: 2 * n], rs[0]])
-            if np.isfinite(y) and np.all(np.isfinite(phi)) and np.all(np.isfinite(z)):
-                self._add(phi, z, y)
+            if math.isfinite(y) and np.all(np.isfinite(phi)) and np.all(np.isfinite(z)):
+                self._add(phi, np.asarray(z, dtype=float), y)
             else:  # a missing sample breaks the moving-average chain of (I4)
                 self._zs.clear()
-        ys.insert(0, y)
-        rs.insert(0, (r_now, r_end))
-        del ys[2 * n:], rs[1:]
+        ys.insert(0, float(y))
+        del ys[n:]
 
     def applied(self, u: float) -> None:
         """The input ``u(k)`` the plant received."""
         self._u.insert(0, float(u))
-        del self._u[2 * self.n:]
+        del self._u[self.n:]
 
     def _add(self, phi: FloatArray, z: FloatArray, y: float) -> None:
         lam = self.forgetting

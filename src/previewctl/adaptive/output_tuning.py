@@ -276,12 +276,49 @@ def _gains_row(ctrl: PreviewController) -> FloatArray:
     return np.hstack(parts + [np.hstack(list(np.asarray(ctrl.Kd)))])
 
 
+class _Law:
+    """The preview law in velocity form (O3) with its own memory: ``u(0)`` positional, then increments."""
+
+    def __init__(self) -> None:
+        self.reset()
+
+    def reset(self) -> None:
+        self.first = True
+        self.u = np.zeros(0)
+        self.x_prev = np.zeros(0)
+        self.r_prev = np.zeros(0)
+        self.esum = np.zeros(0)
+
+    def __call__(self, rt: OutputSelfTuningRuntime, xl: FloatArray, e: FloatArray, rw: FloatArray) -> FloatArray:
+        Kx, Ki, Kd = rt._Kx, rt._Ki, rt._Kd
+        if self.first:  # the positional law, eq (2)
+            self.esum = e.copy()
+            u = Kx @ xl + np.einsum("imp,ip->m", Kd, rw)
+            if Ki is not None:
+                u = u + Ki @ self.esum
+            self.first = False
+        else:  # (O3): the increment with the gains in force
+            self.esum = self.esum + e
+            u = self.u + Kx @ (xl - self.x_prev) + np.einsum("imp,ip->m", Kd, rw - self.r_prev)
+            if Ki is not None:
+                u = u + Ki @ e
+        self.x_prev = np.array(xl)
+        self.r_prev = np.array(rw)
+        self.u = np.asarray(u, dtype=float)
+        return self.u
+
+
 class OutputSelfTuningRuntime(RuntimeBase):
     """The self-tuning preview controller from outputs at run time (module docstring).
 
     ``step(x, y, r_window)`` ignores ``x`` (``None`` is the usual value);
     :meth:`applied` gives the filter and the estimator the input the plant
     received.
+
+    Beside the controller it runs the noise-free closed loop of the model in
+    force with the gains in force, driven by the same reference: its output and
+    input are the instruments (I2) of the estimate. On the model in force the
+    filter's innovation is zero, so that loop is the model's state under the law.
 
     Attributes
     ----------
@@ -302,7 +339,8 @@ class OutputSelfTuningRuntime(RuntimeBase):
         sysm = design.system
         self.horizon, self.n, self.m, self.p, self.l = design.horizon, sysm.n, sysm.m, sysm.p, 0
         self.dt: float | None = float(sysm.dt)
-        self._iv = IVEstimator(sysm.n, design.horizon, design.forgetting)
+        self._iv = IVEstimator(sysm.n, 2 * sysm.n, design.forgetting)
+        self._law, self._sim_law = _Law(), _Law()
         self.reset()
 
     def __repr__(self) -> str:
@@ -310,15 +348,18 @@ class OutputSelfTuningRuntime(RuntimeBase):
 
     def reset(self) -> None:
         d = self.design
+        n = self.n
         self._iv.reset()
+        self._law.reset()
+        self._sim_law.reset()
         self._put(d.initial, d.estimator, d.anchor.theta0.copy(), d.gamma)
-        self._xp = np.zeros(self.n) if d.x0_hat is None else np.array(d.x0_hat, dtype=float)
+        self._xp = np.zeros(n) if d.x0_hat is None else np.array(d.x0_hat, dtype=float)
         self._xf = self._xp.copy()
         self._e = np.zeros(self.p)
-        self._xl_prev = np.zeros(self.n)
-        self._r_prev = np.zeros((self.horizon + 1, self.p))
+        self._xs = np.zeros(n)  # the noise-free loop's model state
+        self._zy: list[float] = []  # its outputs and inputs, newest first (n kept): the instruments (I2)
+        self._zu: list[float] = []
         self._u_last = np.zeros(self.m)
-        self._esum = np.zeros(self.p)
         self._k = 0
         self._stepped = False
         self._last: IVEstimate | None = None
@@ -349,16 +390,26 @@ class OutputSelfTuningRuntime(RuntimeBase):
         """
         if self._stepped:  # no applied() since the last step: the plant got the u we returned
             self.applied(self._u_last)
-        h1 = self.horizon + 1
+        n, h1 = self.n, self.horizon + 1
         yv = np.asarray(y, dtype=float).reshape(-1)
         if yv.shape != (self.p,):
             raise ShapeError(f"y must have shape ({self.p},), got {np.shape(y)}")
         rw = window("r_window", r_window, h1, self.p)
         missing = bool(np.isnan(yv).any())
-        self._iv.update(float(yv[0]), float(rw[0, 0]), float(rw[-1, 0]))
+        # the instruments (I2): the noise-free loop's regressor
+        zy, zu = self._zy, self._zu
+        if len(zy) >= n:
+            self._iv.update(float(yv[0]), np.concatenate([-np.asarray(zy[:n]), np.asarray(zu[:n])]))
         code = 0
         if self._k > 0 and self._k % self.design.redesign_every == 0:
             code = self._consider()
+        # the noise-free loop, one sample (on the model in force its filter's innovation is zero)
+        ys = self._C @ self._xs
+        us = self._sim_law(self, self._xs, ys - rw[0], rw)
+        zy.insert(0, float(ys[0]))
+        zu.insert(0, float(us[0]))
+        del zy[n:], zu[n:]
+        self._xs = self._A @ self._xs + self._B @ us
         # the filter's measurement update (K5)
         if missing:
             self._e = np.zeros(self.p)
@@ -369,20 +420,8 @@ class OutputSelfTuningRuntime(RuntimeBase):
             self._xf = self._xp + self._M @ self._e
             y_law = yv
         xl = self._xf if self._current else self._xp
-        e = y_law - rw[0]
-        if self._k == 0:  # the positional law
-            self._esum = e.copy()
-            u = self._Kx @ xl + np.einsum("imp,ip->m", self._Kd, rw)
-            if self._Ki is not None:
-                u = u + self._Ki @ self._esum
-        else:  # (O3): the increment with the gains in force
-            self._esum = self._esum + e
-            u = self._u_last + self._Kx @ (xl - self._xl_prev) + np.einsum("imp,ip->m", self._Kd, rw - self._r_prev)
-            if self._Ki is not None:
-                u = u + self._Ki @ e
-        self._xl_prev = np.array(xl)
-        self._r_prev = np.array(rw)
-        self._u_last = np.asarray(u, dtype=float)
+        u = self._law(self, xl, y_law - rw[0], rw)
+        self._u_last = u.copy()
         self._stepped = True
         self._k += 1
         est = self._last
@@ -391,16 +430,17 @@ class OutputSelfTuningRuntime(RuntimeBase):
             "redesign": float(code), "x_hat": np.array(xl), "p_value": self._pvalue,
             "estimate": np.full(2 * self.n, math.nan) if est is None else est.theta,
         }
-        return self._u_last.copy()
+        return u.copy()
 
     def applied(self, u: FloatArray) -> None:
-        """The input the plant received (after saturation): the filter and the estimator learn it."""
+        """The input the plant received (after saturation): the filter, the law and the estimator learn it."""
         uv = np.asarray(u, dtype=float).reshape(-1)
         if uv.shape != (self.m,):
             raise ShapeError(f"u must have shape ({self.m},), got {np.shape(u)}")
         # x(k+1|k) = A x(k|k) + B u(k) + (L - A M) e(k)   (K6)
         self._xp = self._A @ self._xf + self._B @ uv + self._cross @ self._e
         self._u_last = uv.copy()
+        self._law.u = uv.copy()
         self._iv.applied(float(uv[0]))
         self._stepped = False
 

@@ -86,6 +86,19 @@ def design_from_config(cfg: Config) -> UserDesign:
     """
     d, sysm, kind = cfg.design, cfg.model, cfg.kind
     head = "design" if cfg.adaptive is None else "adaptive"
+    est = cfg.estimator
+    own: dict[str, Any] = {}
+    if est is not None and kind.takes_estimator:
+        # the kind reads y itself (the self-tuning controller from outputs): the filter goes to its design
+        if est.disturbance is not None:
+            raise ConfigError(f"estimator.disturbance: a {kind.name} design identifies the plant from u and y; "
+                              "disturbance states are for a fixed design read through a filter")
+        try:
+            own = {"estimator": est.design(sysm), "x0_hat": est.x0_hat}
+        except DesignError:
+            raise
+        except (ValueError, TypeError) as exc:
+            raise ConfigError(f"estimator: {exc}") from None
     try:
         kw: dict[str, Any] = {}
         gamma = gmin = None
@@ -93,13 +106,12 @@ def design_from_config(cfg: Config) -> UserDesign:
             gamma, gmin = d.bundle().resolve_gamma(sysm)
         for key in kind.bundle:
             kw[key] = gamma if key == "gamma" else getattr(d, key)
-        ctrl = kind.design(sysm, **kw, **d.options)
+        ctrl = kind.design(sysm, **kw, **d.options, **own)
     except DesignError:
         raise
     except (ValueError, TypeError) as exc:
         raise ConfigError(f"{head}: {exc}") from None
-    est = cfg.estimator
-    if est is None:
+    if est is None or own:
         return UserDesign(ctrl, kind.name, gamma, gmin)
     # [estimator]: the design read through a Kalman filter (the output-feedback kind wraps it)
     wrap = get("output_feedback")

@@ -4,7 +4,13 @@ from __future__ import annotations
 
 from typing import Any
 
-from ..adaptive import SelfTuningController, SelfTuningRuntime, design_self_tuning
+from ..adaptive import (
+    OutputSelfTuningController,
+    OutputSelfTuningRuntime,
+    SelfTuningController,
+    SelfTuningRuntime,
+    design_self_tuning,
+)
 from ..kinds import Kind, Option
 from ..options import GammaRule
 
@@ -23,7 +29,16 @@ def _kernel(rt: Any, plant: Any, sig: Any) -> Any:
     return lambda bound: plain_loop(plant, rt, sig, bound)
 
 
-def _to_dict(ctrl: SelfTuningController) -> dict[str, Any]:
+def _to_dict(ctrl: SelfTuningController | OutputSelfTuningController) -> dict[str, Any]:
+    if isinstance(ctrl, OutputSelfTuningController):
+        est = ctrl.estimator
+        return {"adaptive": {
+            "kind": "self_tuning", "estimates": "transfer function (IV ARX, from u and y)",
+            "forgetting": ctrl.forgetting, "redesign_every": ctrl.redesign_every,
+            "significance": ctrl.significance, "max_input_ratio": ctrl.max_input_ratio,
+            "gamma_rule": ctrl.gamma_rule, "theta0": ctrl.anchor.theta0.tolist(),
+        }, "estimator": {"form": est.form, "L": est.L.tolist(), "M": est.M.tolist(),
+                         "poles": [[float(z.real), float(z.imag)] for z in est.poles]}}
     return {"adaptive": {
         "kind": "self_tuning", "estimates": "[A B]" if ctrl.model is None else "parameters",
         "forgetting": ctrl.forgetting, "prior_weight": ctrl.prior_weight,
@@ -53,8 +68,15 @@ KIND = Kind(
                       positive=True, none=True),
         Option.number("significance", 'the level at which the data must reject the model in force before a '
                       'redesign (an F-test), or "none"', 0.01, positive=True, none=True),
+        Option.internal("estimator", "a KalmanEstimator: identify from u and y, read y only (a TOML file: the "
+                        "[estimator] table)", None),
+        Option.number("max_input_ratio", "with an estimator: a redesign's peak input on a unit step, at most "
+                      "this multiple of the design model's", 4.0, minimum=1.0),
+        Option.internal("x0_hat", "with an estimator: the filter's prior estimate x(0|-1) (a TOML file: "
+                        "[estimator] x0_hat)", None),
     ),
-    types=(SelfTuningController, SelfTuningRuntime),
+    types=(SelfTuningController, SelfTuningRuntime, OutputSelfTuningController, OutputSelfTuningRuntime),
+    takes_estimator=True,
     kernel=_kernel,
     preview=lambda ctrl: ctrl.initial,
     preview_gains=lambda ctrl, K: (ctrl.initial.Kd, float(ctrl.system.dt)),

@@ -115,6 +115,11 @@ class Kind:
         The design function takes another design, not a system (the
         output-feedback kind: a design read through an estimator); a TOML
         file reaches it through its ``[estimator]`` table.
+    takes_estimator : bool
+        The design function takes ``estimator=`` (and ``x0_hat=``) itself and
+        returns a controller that reads ``y`` only (the self-tuning
+        controller from outputs): a TOML ``[estimator]`` table goes to it,
+        not through the output-feedback kind.
     doc : str
         One line on the kind.
     """
@@ -139,6 +144,7 @@ class Kind:
     adaptive: bool = False
     reads_state: bool = True
     wraps: bool = False
+    takes_estimator: bool = False
     doc: str = ""
     #: where it was loaded from (an import path), set by :func:`get`
     source: str | None = field(default=None, compare=False)

@@ -1,0 +1,264 @@
+"""Self-tuning preview control from the measured outputs: the issue's measurement (issue 21, item 4).
+
+``pc.design_self_tuning(system, ..., estimator=est)`` reads the noisy measured output only,
+identifies the plant's transfer function from ``u`` and ``y`` (instrumental-variable ARX,
+docs/adaptive.md section 6) and redesigns the preview gains and the Kalman filter on it. Each
+case runs three controllers on the same true plant and the same noise draw:
+
+* **fixed**: ``design_preview(nominal, ..., estimator=design_kalman(nominal, ...))``;
+* **oracle**: the same output-feedback design of the true plant (same filter settings);
+* **self-tuning**: ``design_self_tuning(nominal, ..., estimator=...)`` with its defaults.
+
+The filter everywhere: ``W = 1e-2`` on the input (``G = B``), ``V = 1e-4`` (the noise's true
+variance). Noise: white, std 0.01 (1 % of the reference step) on the measured output only,
+20 seeded draws per case. The reference: the square wave 0/1 of period 200, 4000 samples.
+IAE = sum |y - r| with the true output, over the whole run and over its last quarter.
+
+The issue's criteria: on a nominal plant, the self-tuning IAE never more than 2 % above the fixed
+controller's in any draw, max |u| at most 1.2 x the fixed one's; on a mismatch, the last
+quarter's IAE within 10 % of the oracle's.
+
+The plants (none of them used to choose a default): the issue's transfer function ``1 / (z^2 +
+0.8 z)`` at 0.1 s (its gain lands in ``C``), the paper's servo measuring the load angle, a
+lightly damped 3-mass chain, an unstable pendulum, a non-minimum-phase plant; mismatches of
+30-60 % in ``A``, ``B`` and ``C``.
+
+Writes ``docs/output-self-tuning-study.md``. Run from the repository root (a few minutes)::
+
+    python examples/output_self_tuning_study.py            # --draws N, --docs DIR
+    python examples/output_self_tuning_study.py --quick    # smoke run: two cases, 1 draw, short, writes nothing
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import control as ct
+import numpy as np
+
+import previewctl as pc
+from previewctl._atomic import write_text
+
+ROOT = Path(__file__).resolve().parents[1]
+NOISE_STD = 0.01
+W_INPUT, V_OUTPUT = 1e-2, NOISE_STD**2
+NOMINAL_BOUND, INPUT_BOUND, ORACLE_BOUND = 1.02, 1.2, 1.10
+
+
+def tf_plant(num: list[float], den: list[float]) -> pc.DiscreteSystem:
+    return pc.DiscreteSystem.from_control(ct.tf(num, den, 0.1))
+
+
+def chain(k: float = 1.0, gain: float = 1.0, sensor: float = 1.0) -> pc.DiscreteSystem:
+    """Three masses, springs ``k``, dampers 0.02, force on mass 1, position of mass 3."""
+    K = k * np.array([[2.0, -1, 0], [-1, 2, -1], [0, -1, 1]])
+    A = np.block([[np.zeros((3, 3)), np.eye(3)], [-K, -0.02 * K / k]])
+    B = gain * np.array([[0, 0, 0, 1.0, 0, 0]]).T
+    C = sensor * np.array([[0, 0, 1.0, 0, 0, 0]])
+    return pc.DiscreteSystem.from_continuous(A, B, C, dt=0.1)
+
+
+def pendulum(a: float = 2.0, gain: float = 1.0, sensor: float = 1.0) -> pc.DiscreteSystem:
+    """An inverted pendulum (poles +-sqrt(a) rad/s) at 0.05 s, the angle measured."""
+    return pc.DiscreteSystem.from_continuous([[0, 1.0], [a, 0]], [[0], [gain]], [[sensor, 0]], dt=0.05)
+
+
+def nmp(K: float = 1.0, pole: float = 1.0) -> pc.DiscreteSystem:
+    """``K (1 - s) / ((s + pole)(s + 2))`` at 0.1 s."""
+    return pc.DiscreteSystem.from_control(ct.tf([-K, K], np.polymul([1.0, pole], [1.0, 2.0])), dt=0.1)
+
+
+def servo_sensor(gain: float) -> pc.DiscreteSystem:
+    s = pc.models.servomechanism()
+    return s.with_matrices(C=gain * s.C)
+
+
+@dataclass(frozen=True)
+class Case:
+    plant: str
+    variant: str
+    nominal: Callable[[], pc.DiscreteSystem]
+    true: Callable[[], pc.DiscreteSystem]
+    design: dict[str, Any]
+
+    @property
+    def is_nominal(self) -> bool:
+        return self.variant == "nominal"
+
+
+TF = {"Q": 10.0, "R": 1.0, "horizon": 10}
+SERVO = {"Q": 20.0, "R": 1.0, "horizon": 7}
+CHAIN = {"Q": 10.0, "R": 1.0, "horizon": 20}
+PEND = {"Q": 10.0, "R": 1.0, "horizon": 20}
+NMP = {"Q": 10.0, "R": 1.0, "horizon": 20}
+
+
+def cases() -> list[Case]:
+    tf0 = lambda: tf_plant([1.0], [1.0, 0.8, 0.0])  # noqa: E731
+    servo = pc.models.servomechanism
+    out = [
+        Case("1/(z^2+0.8z)", "nominal", tf0, tf0, TF),
+        Case("1/(z^2+0.8z)", "gain x0.7 (in C)", tf0, lambda: tf_plant([0.7], [1.0, 0.8, 0.0]), TF),
+        Case("1/(z^2+0.8z)", "gain x1.5 (in C)", tf0, lambda: tf_plant([1.5], [1.0, 0.8, 0.0]), TF),
+        Case("1/(z^2+0.8z)", "pole -0.8 -> -0.4 (A)", tf0, lambda: tf_plant([1.0], [1.0, 0.4, 0.0]), TF),
+        Case("servo", "nominal", servo, servo, SERVO),
+        Case("servo", "sensor gain x0.6 (C)", servo, lambda: servo_sensor(0.6), SERVO),
+        Case("servo", "sensor gain x1.4 (C)", servo, lambda: servo_sensor(1.4), SERVO),
+        Case("servo", "input gain x0.6 (B)", servo, lambda: servo(input_gain=-0.6), SERVO),
+        Case("servo", "stiffness x0.6 (A)", servo, lambda: servo(stiffness=0.75), SERVO),
+        Case("3-mass chain", "nominal", chain, chain, CHAIN),
+        Case("3-mass chain", "input gain x1.4 (B)", chain, lambda: chain(gain=1.4), CHAIN),
+        Case("3-mass chain", "sensor gain x0.7 (C)", chain, lambda: chain(sensor=0.7), CHAIN),
+        Case("3-mass chain", "springs x0.7 (A)", chain, lambda: chain(k=0.7), CHAIN),
+        Case("unstable pendulum", "nominal", pendulum, pendulum, PEND),
+        Case("unstable pendulum", "input gain x1.5 (B)", pendulum, lambda: pendulum(gain=1.5), PEND),
+        Case("unstable pendulum", "sensor gain x0.6 (C)", pendulum, lambda: pendulum(sensor=0.6), PEND),
+        Case("unstable pendulum", "a = 2 -> 3 (A)", pendulum, lambda: pendulum(a=3.0), PEND),
+        Case("non-minimum phase", "nominal", nmp, nmp, NMP),
+        Case("non-minimum phase", "gain x1.5", nmp, lambda: nmp(K=1.5), NMP),
+        Case("non-minimum phase", "gain x0.6", nmp, lambda: nmp(K=0.6), NMP),
+        Case("non-minimum phase", "pole 1 -> 0.6 (A)", nmp, lambda: nmp(pole=0.6), NMP),
+    ]
+    return out
+
+
+def square(steps: int, period: int = 200) -> np.ndarray:
+    base = np.r_[np.zeros(period // 2), np.ones(period // 2)]
+    return np.resize(base, steps)
+
+
+def filt(system: pc.DiscreteSystem) -> Any:
+    return pc.design_kalman(system, W=W_INPUT, V=V_OUTPUT, G=system.B)
+
+
+def run_case(case: Case, draws: int, steps: int) -> dict[str, Any]:
+    nominal, true = case.nominal(), case.true()
+    est = filt(nominal)
+    fixed = pc.design_preview(nominal, **case.design, estimator=est)
+    oracle = pc.design_preview(true, **case.design, estimator=filt(true))
+    st = pc.design_self_tuning(nominal, **case.design, estimator=est)
+    r = square(steps)
+    q = steps - steps // 4
+
+    def iae(res: Any, start: int = 0) -> float:
+        if res.diverged:
+            return np.inf
+        return float(np.abs(res.y[start:, 0] - r[start:]).sum())
+
+    rows = []
+    for seed in range(draws):
+        noise = pc.NoiseSpec(std=NOISE_STD, seed=1000 + seed)
+        kw = {"noise": noise, "on_divergence": "flag"}
+        rf = pc.simulate(true, fixed, r, start="positional", **kw)
+        ro = pc.simulate(true, oracle, r, start="positional", **kw)
+        rs = pc.simulate(true, st, r, **kw)
+        codes = np.asarray(rs.redesign, dtype=int)
+        first = np.flatnonzero(codes == 1)
+        rows.append({
+            "st_fixed": iae(rs) / iae(rf) if np.isfinite(iae(rf)) else np.nan,
+            "st_oracle_last": iae(rs, q) / iae(ro, q),
+            "fixed_oracle_last": iae(rf, q) / iae(ro, q) if np.isfinite(iae(rf, q)) else np.inf,
+            "umax_ratio": float(np.abs(rs.u).max() / np.abs(rf.u).max()) if not rf.diverged else np.nan,
+            "redesigns": int(first.size),
+            "first": int(first[0]) if first.size else -1,
+        })
+    return {"case": case, "rows": rows}
+
+
+def _fmt(v: float) -> str:
+    return "inf" if v == np.inf else ("-" if not np.isfinite(v) else f"{v:.3f}")
+
+
+def table(results: list[dict[str, Any]], draws: int, steps: int) -> str:
+    lines = [
+        f"| plant | variant | self-tuning / fixed, whole run: worst (median) | max abs u / fixed's: worst | "
+        f"last quarter / oracle: worst (median) | fixed / oracle, last quarter (median) | redesigns per run: "
+        f"median (max) | first redesign (median sample) |",
+        "|---|---|---:|---:|---:|---:|---:|---:|",
+    ]
+    for res in results:
+        c, rows = res["case"], res["rows"]
+        sf = np.array([x["st_fixed"] for x in rows])
+        so = np.array([x["st_oracle_last"] for x in rows])
+        fo = np.array([x["fixed_oracle_last"] for x in rows])
+        um = np.array([x["umax_ratio"] for x in rows])
+        nr = np.array([x["redesigns"] for x in rows])
+        first = [x["first"] for x in rows if x["first"] >= 0]
+        lines.append(
+            f"| {c.plant} | {c.variant} | {_fmt(np.nanmax(sf))} ({_fmt(np.nanmedian(sf))}) | "
+            f"{_fmt(np.nanmax(um))} | {_fmt(so.max())} ({_fmt(np.median(so))}) | {_fmt(np.median(fo))} | "
+            f"{int(np.median(nr))} ({nr.max()}) | {int(np.median(first)) if first else '-'} |")
+    return "\n".join(lines)
+
+
+def verdict(results: list[dict[str, Any]]) -> list[str]:
+    out = []
+    for res in results:
+        c, rows = res["case"], res["rows"]
+        if c.is_nominal:
+            sf = max(x["st_fixed"] for x in rows)
+            um = max(x["umax_ratio"] for x in rows)
+            ok = sf <= NOMINAL_BOUND and um <= INPUT_BOUND
+            out.append(f"- {c.plant}, nominal: worst {sf:.4f} x fixed, max |u| {um:.3f} x: "
+                       f"{'meets' if ok else 'misses'} the criterion")
+        else:
+            so = max(x["st_oracle_last"] for x in rows)
+            out.append(f"- {c.plant}, {c.variant}: worst last quarter {so:.3f} x oracle: "
+                       f"{'meets' if so <= ORACLE_BOUND else 'misses'} the criterion")
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--draws", type=int, default=20)
+    ap.add_argument("--steps", type=int, default=4000)
+    ap.add_argument("--docs", type=Path, default=ROOT / "docs")
+    ap.add_argument("--quick", action="store_true", help="two cases, 1 draw, 1200 samples; writes nothing")
+    args = ap.parse_args(argv)
+    selected = cases()
+    if args.quick:
+        selected = [c for c in selected if c.plant == "1/(z^2+0.8z)"][:2]
+        args.draws, args.steps = 1, 1200
+    t0 = time.perf_counter()
+    results = [run_case(c, args.draws, args.steps) for c in selected]
+    body = table(results, args.draws, args.steps)
+    lines = verdict(results)
+    elapsed = time.perf_counter() - t0
+    print(body)
+    print("\n".join(lines))
+    print(f"({elapsed:.0f} s)")
+    if args.quick:
+        return 0
+    text = "\n".join([
+        "# Self-tuning preview control from outputs: the measurement",
+        "",
+        "Generated by `examples/output_self_tuning_study.py` (do not edit by hand); the method is in",
+        "[adaptive.md](adaptive.md), section 6. "
+        f"{args.draws} noise draws per case (seeds 1000..{999 + args.draws}), {args.steps} samples of the "
+        "square wave 0/1 of period 200, white noise of std 0.01 on the measured output only; the filter "
+        "`design_kalman(model, W=1e-2, V=1e-4, G=B)` for every controller (on the nominal model for the fixed "
+        "and self-tuning ones, on the true plant for the oracle); `design_self_tuning`'s defaults.",
+        "",
+        "IAE = sum |y - r| of the true output. *self-tuning / fixed*: over the whole run, the worst "
+        "and the median draw; *last quarter / oracle*: the self-tuning IAE over the last "
+        f"{args.steps // 4} samples over the oracle's (the output-feedback design of the true plant).",
+        "",
+        body,
+        "",
+        "Against the issue's criteria (nominal: at most 1.02 x fixed in every draw and max |u| at most "
+        "1.2 x; mismatch: last quarter within 1.10 x the oracle):",
+        "",
+        *lines,
+        "",
+    ])
+    write_text(args.docs / "output-self-tuning-study.md", text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
