@@ -227,14 +227,15 @@ class IVEstimate:
     sigma2: float
     samples: float
 
-    def chi2(self, theta_f: FloatArray) -> float:
-        """The statistic of eq (I5) for the model ``theta_f``."""
+    def chi2(self, theta_f: FloatArray, cov_f: FloatArray | None = None) -> float:
+        """The statistic of eq (I5) for the model ``theta_f`` (itself estimated with ``cov_f``: (I5')."""
         d = self.theta - theta_f
-        return float(d @ np.linalg.solve(self.cov, d))
+        cov = self.cov if cov_f is None else self.cov + cov_f
+        return float(d @ np.linalg.solve(cov, d))
 
-    def pvalue(self, theta_f: FloatArray) -> float:
-        """p-value of "``theta_f`` is the plant" (eq (I5))."""
-        return wald_pvalue(self.chi2(theta_f), self.theta.size)
+    def pvalue(self, theta_f: FloatArray, cov_f: FloatArray | None = None) -> float:
+        """p-value of "``theta_f`` is the plant" (eq (I5), or (I5') for an estimated ``theta_f``)."""
+        return wald_pvalue(self.chi2(theta_f, cov_f), self.theta.size)
 
     def extremes(self, significance: float) -> FloatArray:
         """The ellipsoid's extreme points along its principal axes, ``(2 q, q)`` rows (eq (I5))."""

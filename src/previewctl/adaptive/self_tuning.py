@@ -123,6 +123,10 @@ __all__ = [
 ]
 
 GAMMA_RULES: tuple[str, ...] = get_args(GammaRule)
+#: the default forgetting factor of the state estimate (memory about 200 samples)
+STATE_FORGETTING = 0.995
+#: the default forgetting factor of the estimate from outputs (none: the Wald test's precision grows, docs/adaptive.md)
+OUTPUT_FORGETTING = 1.0
 
 #: ``res.redesign[k]``: what the check at sample ``k`` decided (0: no check at ``k``)
 REDESIGN_CODES: dict[int, str] = {
@@ -247,7 +251,7 @@ def design_self_tuning(
     method: Literal["structured", "augmented"] = "structured",
     model: Parametrization | None = None,
     held_rows: Any = (),
-    forgetting: float = 0.995,
+    forgetting: float | None = None,
     prior_weight: float = 1e-3,
     redesign_every: int = 10,
     window: int = 100,
@@ -281,8 +285,11 @@ def design_self_tuning(
         ``[A B]``; ``model.build(model.theta0)`` must be ``system``.
     held_rows : sequence of int
         Rows of ``[A B]`` known exactly (unstructured estimate only).
-    forgetting : float in (0, 1]
+    forgetting : float in (0, 1], optional
         ``lambda`` of the estimator (memory about ``1/(1-lambda)`` samples).
+        ``None``: 0.995 for the state estimate (``STATE_FORGETTING``), 1 (no
+        forgetting: a time-invariant plant, whose estimate keeps getting more
+        precise) with ``estimator`` (``OUTPUT_FORGETTING``).
     prior_weight : float > 0
         ``w`` of the prior information ``H_0 = w I`` (``[A B]``; for a
         parametrization ``w`` times the identity in relative parameter units,
@@ -370,7 +377,8 @@ def design_self_tuning(
     """
     sysm = _as_system(system)
     check_option("gamma_rule", gamma_rule, GammaRule)
-    lam = _check_forgetting(forgetting)
+    lam = _check_forgetting(
+        (STATE_FORGETTING if estimator is None else OUTPUT_FORGETTING) if forgetting is None else forgetting)
     if isinstance(prior_weight, bool) or not isinstance(prior_weight, (int, float)) or not prior_weight > 0:
         raise ValueError(f"prior_weight must be a positive number, got {prior_weight!r}")
     every = _positive_int("redesign_every", redesign_every)

@@ -55,7 +55,8 @@ KIND = Kind(
         Option.python("model", 'a Parametrization of the plant (from a file: "package.module:NAME"); '
                       "default: the unstructured [A B]", None),
         Option.integers("held_rows", "rows of [A B] held at the design model (unstructured estimate)", ()),
-        Option.number("forgetting", "the estimator's forgetting factor, in (0, 1]", 0.995, positive=True),
+        Option.number("forgetting", 'the estimator\'s forgetting factor, in (0, 1], or "none": 0.995 for the '
+                      "state estimate, 1 from outputs", None, positive=True, none=True),
         Option.number("prior_weight", "the weight of the design model as prior", 1e-3, minimum=0.0),
         Option.integer("redesign_every", "samples between two redesign checks", 10, minimum=1),
         Option.integer("window", "samples of the prediction test's window", 100, minimum=1),

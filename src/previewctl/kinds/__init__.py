@@ -3,8 +3,8 @@
 >>> import previewctl as pc
 >>> "apc" in pc.kinds.names() and "preview" in pc.kinds.names()
 True
->>> pc.kinds.get("self_tuning").option("forgetting").default
-0.995
+>>> pc.kinds.get("self_tuning").option("window").default
+100
 
 A kind of your own is a :class:`Kind` in a module of yours, registered with
 :func:`register` or named by its import path (``[design] kind =
