@@ -336,24 +336,45 @@ class IVEstimator:
         self.samples += 1
 
     def estimate(self) -> IVEstimate | None:
-        """Eqs (I3)-(I4), or ``None`` when the moments do not determine ``theta`` (too little excitation)."""
+        """Eqs (I3)-(I4), or ``None`` when the moments do not determine ``theta`` (too little excitation).
+
+        With as many instruments as parameters (``nz = 2 n``, the default of the runtime) eq (I3) is
+        ``theta_hat = S_zphi^-1 S_zy`` and (I4) ``sigma^2 S_zphi^-1 M S_zphi^-T``: no ``S_zz`` to invert.
+        Rows and columns are equilibrated first (each instrument and each regressor to unit RMS),
+        so that the small numerator coefficients of a finely sampled plant keep their digits.
+        """
         n, q = self.n, 2 * self.n
-        if self.Sw < 2.0 * (self.nz + q):
+        if self.Sw < 4.0 * (self.nz + q):
             return None
-        Szz = self.Szz
-        ridge = 1e-12 * float(np.trace(Szz)) + 1e-300
-        try:
-            L = np.linalg.cholesky(Szz + ridge * np.eye(self.nz))
-        except np.linalg.LinAlgError:
+        dz = np.sqrt(np.diag(self.Szz))
+        dp = np.sqrt(np.diag(self.Spp))
+        if not (np.all(dz > 0) and np.all(dp > 0) and np.all(np.isfinite(dz)) and np.all(np.isfinite(dp))):
             return None
-        Pi = np.linalg.solve(L.T, np.linalg.solve(L, self.Szp))   # (I3)
-        H = self.Szp.T @ Pi
-        H = 0.5 * (H + H.T)
-        sv = np.linalg.svd(H, compute_uv=False)
-        if not (sv[-1] > 1e-10 * sv[0]):
-            return None
-        Hinv = np.linalg.inv(H)
-        theta = Hinv @ (Pi.T @ self.Szy)
+        if self.nz == q:
+            S = self.Szp / dz[:, None] / dp[None, :]
+            sv = np.linalg.svd(S, compute_uv=False)
+            if not (sv[-1] > 1e-12 * sv[0]):
+                return None
+            # theta = S_zphi^-1 S_zy   (I3, square)
+            theta = np.linalg.solve(S, self.Szy / dz) / dp
+            G = np.linalg.inv(S) / dp[:, None]          # S_zphi^-1 Dz, in equilibrated rows
+            zscale = dz
+        else:
+            Szz = self.Szz / np.outer(dz, dz)
+            try:
+                L = np.linalg.cholesky(Szz)
+            except np.linalg.LinAlgError:
+                return None
+            Sp = self.Szp / dz[:, None] / dp[None, :]
+            Pi = np.linalg.solve(L.T, np.linalg.solve(L, Sp))   # (I3)
+            H = 0.5 * (Sp.T @ Pi + (Sp.T @ Pi).T)
+            sv = np.linalg.svd(H, compute_uv=False)
+            if not (sv[-1] > 1e-12 * sv[0]):
+                return None
+            Hinv = np.linalg.inv(H)
+            theta = Hinv @ (Pi.T @ (self.Szy / dz)) / dp
+            G = (Hinv @ Pi.T) / dp[:, None]
+            zscale = dz
         rss = self.Syy - 2.0 * theta @ self.Spy + theta @ self.Spp @ theta
         a = np.concatenate([[1.0], theta[:n]])
         sigma2 = max(float(rss), 0.0) / self.Sw / float(a @ a)
@@ -365,8 +386,8 @@ class IVEstimator:
                 d = i - j
                 Dd = self.D[d] if d >= 0 else self.D[-d].T
                 Mz += a[i] * a[j] * lam ** abs(d) * Dd
-        Om = Pi.T @ Mz @ Pi
-        cov = sigma2 * (Hinv @ Om @ Hinv)
+        Mz = Mz / np.outer(zscale, zscale)
+        cov = sigma2 * (G @ Mz @ G.T)
         cov = 0.5 * (cov + cov.T)
         mu = np.linalg.eigvalsh(cov)
         if not (mu[0] > 0.0 and np.all(np.isfinite(mu))):
