@@ -110,7 +110,11 @@ from .._validation import FloatArray, readonly
 from ..errors import ShapeError
 from ..system import DiscreteSystem
 
-__all__ = ["Anchor", "IVEstimate", "IVEstimator", "anchor", "wald_pvalue"]
+__all__ = ["MIN_SAMPLES_PER_PARAMETER", "Anchor", "IVEstimate", "IVEstimator", "anchor", "wald_pvalue"]
+
+#: the estimate (and so the test) needs this many samples per parameter: below it the chi-square law of
+#: (I5) is a poor approximation (the servo's nominal plant was rejected from 64 samples, 8 per parameter)
+MIN_SAMPLES_PER_PARAMETER = 20
 
 
 def _observer_form(theta: FloatArray, n: int) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -231,7 +235,10 @@ class IVEstimate:
         """The statistic of eq (I5) for the model ``theta_f`` (itself estimated with ``cov_f``: (I5')."""
         d = self.theta - theta_f
         cov = self.cov if cov_f is None else self.cov + cov_f
-        return float(d @ np.linalg.solve(cov, d))
+        try:
+            return float(d @ np.linalg.solve(cov, d))
+        except np.linalg.LinAlgError:  # pragma: no cover - estimate() refuses a singular covariance
+            return math.inf
 
     def pvalue(self, theta_f: FloatArray, cov_f: FloatArray | None = None) -> float:
         """p-value of "``theta_f`` is the plant" (eq (I5), or (I5') for an estimated ``theta_f``)."""
@@ -344,7 +351,7 @@ class IVEstimator:
         so that the small numerator coefficients of a finely sampled plant keep their digits.
         """
         n, q = self.n, 2 * self.n
-        if self.Sw < 4.0 * (self.nz + q):
+        if self.Sw < MIN_SAMPLES_PER_PARAMETER * q:
             return None
         dz = np.sqrt(np.diag(self.Szz))
         dp = np.sqrt(np.diag(self.Spp))
@@ -390,6 +397,6 @@ class IVEstimator:
         cov = sigma2 * (G @ Mz @ G.T)
         cov = 0.5 * (cov + cov.T)
         mu = np.linalg.eigvalsh(cov)
-        if not (mu[0] > 0.0 and np.all(np.isfinite(mu))):
-            return None
+        if not (np.all(np.isfinite(mu)) and mu[0] > 1e-14 * mu[-1] and np.all(np.isfinite(theta))):
+            return None  # numerically singular: the data do not determine some direction
         return IVEstimate(theta=theta, cov=cov, sigma2=sigma2, samples=float(self.Sw))

@@ -35,7 +35,8 @@ A redesign on the IV estimate ``theta_hat`` needs, in this order (the codes of
   ``theta_hat`` in the design model's coordinates (eq (I7); codes 4, 5);
 - **robust stability**: the new gains with the new filter give a stable loop
   on ``theta_hat`` and on every extreme point of the confidence ellipsoid along
-  its principal axes, the models the data cannot reject at that level (code 10);
+  its principal axes, the models the data cannot reject at that level (code
+  10 otherwise);
 - **a bounded input**: the new design's peak input on a unit step of its own
   model is at most ``max_input_ratio`` times the design model's (code 11).
 """
@@ -486,16 +487,16 @@ class OutputSelfTuningRuntime(RuntimeBase):
             return self._note(5, str(exc))
         except DesignError as exc:
             return self._note(4, str(exc))
-        # stable on the estimate and on the extreme models the data cannot reject
+        # stable on the estimate and on every extreme model the data cannot reject (I5)
         for theta in np.vstack([est.theta[None, :], est.extremes(d.significance)]):
-            A_o, B_o, C_o = d.anchor.canonical(theta)
-            rho = loop_radius(ctrl, filt, A_o, B_o, C_o)
+            rho = loop_radius(ctrl, filt, *d.anchor.canonical(theta))
             if not rho < 1.0:
                 return self._note(10, f"p = {pval:.3g}; the new loop has radius {rho:.4g} on a model the data "
                                       "cannot reject")
+        detail = f"Wald test p = {pval:.3g} on {est.samples:.0f} samples"
         peak = step_peak(ctrl, filt, cand)
         if not peak <= d.max_input_ratio * d.peak_input:
             return self._note(11, f"p = {pval:.3g}; the new design's peak input {peak:.3g} exceeds "
                                   f"{d.max_input_ratio:g} x {d.peak_input:.3g}")
         self._put(ctrl, filt, est.theta.copy(), gamma)
-        return self._note(1, f"Wald test p = {pval:.3g} on {est.samples:.0f} samples")
+        return self._note(1, detail)
