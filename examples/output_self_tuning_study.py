@@ -26,7 +26,7 @@ lightly damped 3-mass chain, an unstable pendulum, a non-minimum-phase plant; mi
 Writes ``docs/output-self-tuning-study.md``. Run from the repository root (a few minutes)::
 
     python examples/output_self_tuning_study.py            # --draws N, --docs DIR
-    python examples/output_self_tuning_study.py --quick    # smoke run: two cases, 1 draw, short, writes nothing
+    python examples/output_self_tuning_study.py --quick    # smoke run: two cases, 1 draw, writes nothing
 """
 
 from __future__ import annotations
@@ -176,9 +176,9 @@ def _fmt(v: float) -> str:
 
 def table(results: list[dict[str, Any]], draws: int, steps: int) -> str:
     lines = [
-        f"| plant | variant | self-tuning / fixed, whole run: worst (median) | max abs u / fixed's: worst | "
-        f"last quarter / oracle: worst (median) | fixed / oracle, last quarter (median) | redesigns per run: "
-        f"median (max) | first redesign (median sample) |",
+        "| plant | variant | self-tuning / fixed, whole run: worst (median) | max abs u / fixed's: worst | "
+        "last quarter / oracle: worst (median) | fixed / oracle, last quarter (median) | redesigns per run: "
+        "median (max) | first redesign (median sample) |",
         "|---|---|---:|---:|---:|---:|---:|---:|",
     ]
     for res in results:
@@ -218,12 +218,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--draws", type=int, default=20)
     ap.add_argument("--steps", type=int, default=4000)
     ap.add_argument("--docs", type=Path, default=ROOT / "docs")
-    ap.add_argument("--quick", action="store_true", help="two cases, 1 draw, 1200 samples; writes nothing")
+    ap.add_argument("--quick", action="store_true", help="two cases, 1 draw, 800 samples; writes nothing")
     args = ap.parse_args(argv)
     selected = cases()
     if args.quick:
         selected = [c for c in selected if c.plant == "1/(z^2+0.8z)"][:2]
-        args.draws, args.steps = 1, 1200
+        args.draws, args.steps = 1, 800
     t0 = time.perf_counter()
     results = [run_case(c, args.draws, args.steps) for c in selected]
     body = table(results, args.draws, args.steps)
@@ -241,8 +241,8 @@ def main(argv: list[str] | None = None) -> int:
         "[adaptive.md](adaptive.md), section 6. "
         f"{args.draws} noise draws per case (seeds 1000..{999 + args.draws}), {args.steps} samples of the "
         "square wave 0/1 of period 200, white noise of std 0.01 on the measured output only; the filter "
-        "`design_kalman(model, W=1e-2, V=1e-4, G=B)` for every controller (on the nominal model for the fixed "
-        "and self-tuning ones, on the true plant for the oracle); `design_self_tuning`'s defaults.",
+        "`design_kalman(model, W=1e-2, V=1e-4, G=B)` for every controller (on the nominal model for the "
+        "fixed and self-tuning ones, on the true plant for the oracle); `design_self_tuning`'s defaults.",
         "",
         "IAE = sum |y - r| of the true output. *self-tuning / fixed*: over the whole run, the worst "
         "and the median draw; *last quarter / oracle*: the self-tuning IAE over the last "

@@ -255,5 +255,5 @@ def test_an_estimator_table_with_the_self_tuning_kind() -> None:
     np.testing.assert_array_equal(a.u, b.u)
     assert pc.kinds.get("self_tuning").to_dict(des.controller)["adaptive"]["significance"] == 0.02
     bad = dict(data, estimator={"V": 1e-4, "W": 1e-2, "disturbance": "input"})
-    with pytest.raises(pc.ConfigError, match="estimator.disturbance: a self_tuning design identifies"):
+    with pytest.raises(pc.ConfigError, match=r"estimator\.disturbance: a self_tuning design identifies"):
         design_from_config(parse_config(bad))

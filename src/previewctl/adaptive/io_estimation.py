@@ -187,9 +187,9 @@ def anchor(system: DiscreteSystem) -> Anchor:
     """
     if (system.m, system.p) != (1, 1):
         raise ShapeError(f"the self-tuning controller from outputs identifies a single-input single-output "
-                         f"plant (m = p = 1) for now; the design model has (m, p) = ({system.m}, {system.p}). "
-                         "For several channels use the state-measuring design_self_tuning (no estimator) or a "
-                         "fixed design_preview(..., estimator=est)")
+                         f"plant (m = p = 1) for now; the design model has (m, p) = ({system.m}, "
+                         f"{system.p}). For several channels use the state-measuring design_self_tuning "
+                         "(no estimator) or a fixed design_preview(..., estimator=est)")
     if np.any(system.D):
         raise ShapeError("the self-tuning controller from outputs identifies a strictly proper plant; the "
                          f"design model has a feedthrough D = {system.D.tolist()}")
@@ -201,15 +201,16 @@ def anchor(system: DiscreteSystem) -> Anchor:
     O = _observability(C, A)
     sv = np.linalg.svd(O, compute_uv=False)
     if sv[-1] <= 1e-9 * sv[0]:
-        raise ValueError(f"the design model is not observable from its output (the smallest singular value of "
-                         f"its observability matrix is {sv[-1]:.3g} of the largest): its transfer function has "
-                         f"lower order than n = {n}; use a minimal realization (control.minreal)")
+        raise ValueError(f"the design model is not observable from its output (the smallest singular "
+                         f"value of its observability matrix is {sv[-1]:.3g} of the largest): its transfer "
+                         f"function has lower order than n = {n}; use a minimal realization")
     a = np.real(np.poly(A))[1:]
     Ao, _, Co = _observer_form(np.concatenate([a, np.zeros(n)]), n)
     T = np.linalg.solve(_observability(Co, Ao), O)
     T_inv = np.linalg.inv(T)
     b = (T @ B).ravel()
-    return Anchor(system=system, T=readonly(T), T_inv=readonly(T_inv), theta0=readonly(np.concatenate([a, b])))
+    theta0 = readonly(np.concatenate([a, b]))
+    return Anchor(system=system, T=readonly(T), T_inv=readonly(T_inv), theta0=theta0)
 
 
 @dataclass(frozen=True, eq=False)

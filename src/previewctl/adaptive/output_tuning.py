@@ -125,8 +125,8 @@ class OutputSelfTuningController:
 
     def __repr__(self) -> str:
         kind = "LQ" if self.gamma is None else f"H-infinity gamma={self.gamma:g}"
-        return (f"OutputSelfTuningController({kind}, form={self.form!r}, horizon={self.horizon}, estimates the "
-                f"transfer function (IV, order {self.system.n}), {self.estimator.form} filter, "
+        return (f"OutputSelfTuningController({kind}, form={self.form!r}, horizon={self.horizon}, "
+                f"estimates the transfer function (IV, order {self.system.n}), {self.estimator.form} filter, "
                 f"significance={self.significance:g})")
 
     def runtime(self) -> OutputSelfTuningRuntime:
@@ -146,12 +146,13 @@ def _check_estimator(estimator: Any, sysm: DiscreteSystem) -> KalmanEstimator:
                         f"{type(estimator).__name__}")
     model = estimator.system
     if (model.n, model.m, model.p) != (sysm.n, sysm.m, sysm.p):
-        raise ShapeError(f"the estimator's model has (n, m, p) = {(model.n, model.m, model.p)}, the design model "
-                         f"{(sysm.n, sysm.m, sysm.p)}: design the filter on the design model "
-                         "(pc.design_kalman(system, W=..., V=...)); disturbance states are not supported here")
+        raise ShapeError(f"the estimator's model has (n, m, p) = {(model.n, model.m, model.p)}, the design "
+                         f"model {(sysm.n, sysm.m, sysm.p)}: design the filter on the design model "
+                         "(pc.design_kalman(system, W=..., V=...)); disturbance states are not supported "
+                         "here")
     if not all(np.array_equal(getattr(model, k), getattr(sysm, k)) for k in "ABCD"):
-        raise ValueError("the estimator's model is not the design model (its A, B, C or D differ): design the "
-                         "filter on the design model itself")
+        raise ValueError("the estimator's model is not the design model (its A, B, C or D differ): design "
+                         "the filter on the design model itself")
     if not math.isclose(model.dt, sysm.dt, rel_tol=1e-9):
         raise ValueError(f"the estimator samples at dt = {model.dt:g}, the design model at {sysm.dt:g}")
     return estimator
@@ -183,8 +184,8 @@ def design_output_self_tuning(
     est = _check_estimator(estimator, sysm)
     anc = anchor(sysm)
     if significance is None:
-        raise ValueError("significance must be a level in (0, 1) for the self-tuning controller from outputs: "
-                         "its redesigns rest on the Wald test at that level")
+        raise ValueError("significance must be a level in (0, 1) for the self-tuning controller from "
+                         "outputs: its redesigns rest on the Wald test at that level")
     ratio = float(max_input_ratio) if isinstance(max_input_ratio, (int, float)) and not isinstance(
         max_input_ratio, bool) else math.nan
     if not ratio >= 1.0:
@@ -274,7 +275,7 @@ def step_peak(ctrl: PreviewController, est: KalmanEstimator, plant: DiscreteSyst
 
 def _gains_row(ctrl: PreviewController) -> FloatArray:
     parts = [np.asarray(ctrl.Kx)] + ([np.asarray(ctrl.Ki)] if ctrl.Ki is not None else [])
-    return np.hstack(parts + [np.hstack(list(np.asarray(ctrl.Kd)))])
+    return np.hstack([*parts, np.hstack(list(np.asarray(ctrl.Kd)))])
 
 
 class _Law:
@@ -290,7 +291,8 @@ class _Law:
         self.r_prev = np.zeros(0)
         self.esum = np.zeros(0)
 
-    def __call__(self, rt: OutputSelfTuningRuntime, xl: FloatArray, e: FloatArray, rw: FloatArray) -> FloatArray:
+    def __call__(self, rt: OutputSelfTuningRuntime, xl: FloatArray, e: FloatArray,
+                 rw: FloatArray) -> FloatArray:
         Kx, Ki, Kd = rt._Kx, rt._Ki, rt._Kd
         if self.first:  # the positional law, eq (2)
             self.esum = e.copy()
@@ -368,7 +370,8 @@ class OutputSelfTuningRuntime(RuntimeBase):
         self._rec: dict[str, Any] = {}
         self.log: list[tuple[int, int, str]] = []
 
-    def _put(self, ctrl: PreviewController, est: KalmanEstimator, theta: FloatArray, gamma: float | None) -> None:
+    def _put(self, ctrl: PreviewController, est: KalmanEstimator, theta: FloatArray,
+             gamma: float | None) -> None:
         """Put a design and its filter in force."""
         self.controller, self.filter = ctrl, est
         self._theta_f = np.asarray(theta, dtype=float)
@@ -491,8 +494,8 @@ class OutputSelfTuningRuntime(RuntimeBase):
         for theta in np.vstack([est.theta[None, :], est.extremes(d.significance)]):
             rho = loop_radius(ctrl, filt, *d.anchor.canonical(theta))
             if not rho < 1.0:
-                return self._note(10, f"p = {pval:.3g}; the new loop has radius {rho:.4g} on a model the data "
-                                      "cannot reject")
+                return self._note(10, f"p = {pval:.3g}; the new loop has radius {rho:.4g} on a model the "
+                                      "data cannot reject")
         detail = f"Wald test p = {pval:.3g} on {est.samples:.0f} samples"
         peak = step_peak(ctrl, filt, cand)
         if not peak <= d.max_input_ratio * d.peak_input:

@@ -80,7 +80,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Literal, get_args
+from typing import Any, Literal, get_args, overload
 
 import numpy as np
 
@@ -101,6 +101,7 @@ from ..design.solution import Infeasible, spectral_radius
 from ..design.spec import PreviewSpec
 from ..design.structured import core_game
 from ..errors import DesignError, InfeasibleGammaError
+from ..estimator import KalmanEstimator
 from ..options import GammaRule, check_option
 from ..runtime import RuntimeBase, state_given
 from ..system import DiscreteSystem
@@ -125,7 +126,7 @@ __all__ = [
 GAMMA_RULES: tuple[str, ...] = get_args(GammaRule)
 #: the default forgetting factor of the state estimate (memory about 200 samples)
 STATE_FORGETTING = 0.995
-#: the default forgetting factor of the estimate from outputs (none: the Wald test's precision grows, docs/adaptive.md)
+#: the default forgetting factor of the estimate from outputs (none: its precision grows; docs/adaptive.md)
 OUTPUT_FORGETTING = 1.0
 
 #: ``res.redesign[k]``: what the check at sample ``k`` decided (0: no check at ``k``)
@@ -143,7 +144,8 @@ REDESIGN_CODES: dict[int, str] = {
     9: "skipped: the data do not reject the model in force at the significance level (F-test; from outputs, "
        "the Wald test of the IV estimate)",
     10: "skipped: the new gains and filter are unstable on a model the data cannot reject (from outputs)",
-    11: "skipped: the new design's peak input exceeds max_input_ratio times the design model's (from outputs)",
+    11: "skipped: the new design's peak input exceeds max_input_ratio times the design model's "
+        "(from outputs)",
 }
 
 
@@ -235,6 +237,66 @@ def _fraction(name: str, value: Any) -> float:
     if not 0.0 <= v < 1.0:
         raise ValueError(f"{name} must be a number in [0, 1), got {value!r}")
     return v
+
+
+@overload
+def design_self_tuning(
+    system: Any,
+    *,
+    Q: Any,
+    R: Any,
+    horizon: int,
+    gamma: float | None = None,
+    form: Literal["plain", "integral"] = "integral",
+    Qx: Any = None,
+    preview_disturbance: bool = False,
+    method: Literal["structured", "augmented"] = "structured",
+    model: Parametrization | None = None,
+    held_rows: Any = (),
+    forgetting: float | None = None,
+    prior_weight: float = 1e-3,
+    redesign_every: int = 10,
+    window: int = 100,
+    lookahead: int = 20,
+    margin: float = 0.25,
+    tolerance: float = 1e-6,
+    gamma_rule: GammaRule = "margin",
+    early_check: float | None = 0.01,
+    significance: float | None = 0.01,
+    estimator: None = None,
+    max_input_ratio: float = 4.0,
+    x0_hat: Any = None,
+) -> SelfTuningController: ...
+
+
+@overload
+def design_self_tuning(
+    system: Any,
+    *,
+    Q: Any,
+    R: Any,
+    horizon: int,
+    gamma: float | None = None,
+    form: Literal["plain", "integral"] = "integral",
+    Qx: Any = None,
+    preview_disturbance: bool = False,
+    method: Literal["structured", "augmented"] = "structured",
+    model: Parametrization | None = None,
+    held_rows: Any = (),
+    forgetting: float | None = None,
+    prior_weight: float = 1e-3,
+    redesign_every: int = 10,
+    window: int = 100,
+    lookahead: int = 20,
+    margin: float = 0.25,
+    tolerance: float = 1e-6,
+    gamma_rule: GammaRule = "margin",
+    early_check: float | None = 0.01,
+    significance: float | None = 0.01,
+    estimator: KalmanEstimator,
+    max_input_ratio: float = 4.0,
+    x0_hat: Any = None,
+) -> OutputSelfTuningController: ...
 
 
 @accepts_models

@@ -91,8 +91,8 @@ def design_from_config(cfg: Config) -> UserDesign:
     if est is not None and kind.takes_estimator:
         # the kind reads y itself (the self-tuning controller from outputs): the filter goes to its design
         if est.disturbance is not None:
-            raise ConfigError(f"estimator.disturbance: a {kind.name} design identifies the plant from u and y; "
-                              "disturbance states are for a fixed design read through a filter")
+            raise ConfigError(f"estimator.disturbance: a {kind.name} design identifies the plant from u "
+                              "and y; disturbance states are for a fixed design read through a filter")
         try:
             own = {"estimator": est.design(sysm), "x0_hat": est.x0_hat}
         except DesignError:

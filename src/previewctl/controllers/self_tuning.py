@@ -69,8 +69,8 @@ KIND = Kind(
                       positive=True, none=True),
         Option.number("significance", 'the level at which the data must reject the model in force before a '
                       'redesign (an F-test), or "none"', 0.01, positive=True, none=True),
-        Option.internal("estimator", "a KalmanEstimator: identify from u and y, read y only (a TOML file: the "
-                        "[estimator] table)", None),
+        Option.internal("estimator", "a KalmanEstimator: identify from u and y, read y only (a TOML file: "
+                        "the [estimator] table)", None),
         Option.number("max_input_ratio", "with an estimator: a redesign's peak input on a unit step, at most "
                       "this multiple of the design model's", 4.0, minimum=1.0),
         Option.internal("x0_hat", "with an estimator: the filter's prior estimate x(0|-1) (a TOML file: "
