@@ -19,6 +19,6 @@ def test_output_self_tuning_study_quick() -> None:
     rows = [line.split("|") for line in proc.stdout.splitlines() if line.startswith("| 1/(z^2+0.8z) |")]
     assert [r[2].strip() for r in rows] == ["nominal", "gain x0.7 (in C)"]
     nominal, gain = rows
-    assert nominal[3].strip() == "1.000 (1.000)" and nominal[7].strip() == "0 (0)"
-    assert float(gain[3].split()[0]) < 1.0 and int(gain[7].split()[0]) >= 1
+    assert nominal[4].strip() == "1.000 (1.000)" and nominal[8].strip() == "0 (0)"
+    assert float(gain[4].split()[0]) < 1.0 and int(gain[8].split()[0]) >= 1
     assert (doc.read_bytes() if doc.exists() else None) == before  # --quick writes nothing

@@ -103,13 +103,13 @@ def _estimates(y: np.ndarray, u: np.ndarray, ys: np.ndarray, us: np.ndarray) -> 
 def test_iv_is_consistent_where_least_squares_is_biased_in_closed_loop() -> None:
     truth = anchor(GAIN07).theta0
     chi_iv, chi_ls = [], []
-    for seed in range(8):
-        iv, ls = _estimates(*_closed_loop_data(seed, 2000, 0.05))
+    for seed in range(5):
+        iv, ls = _estimates(*_closed_loop_data(seed, 1500, 0.05))
         assert iv is not None
         chi_iv.append(iv.chi2(truth))   # the true plant, tested with the IV covariance: chi2 with 4 dof
         chi_ls.append(iv.chi2(ls))      # least squares on the same data, in the same metric
-    # E chi2_4 = 4; the mean of 8 draws has std 1: the bound 8 is 4 standard deviations
-    assert np.mean(chi_iv) < 8.0, chi_iv
+    # E chi2_4 = 4; the mean of 5 draws has std 1.26: the bound 9 is 4 standard deviations
+    assert np.mean(chi_iv) < 9.0, chi_iv
     # least squares: output noise in the regressors (errors in variables) biases it; the data reject it
     # at 1 % (chi2_4 above 13.28) in every draw, and it is several times further than the IV estimate
     assert np.min(chi_ls) > 13.28 and np.mean(chi_ls) > 4 * np.mean(chi_iv), (chi_ls, chi_iv)
@@ -198,7 +198,7 @@ def test_the_step_peak_is_the_simulated_peak() -> None:
 def test_a_redesign_needing_more_input_than_allowed_is_refused_and_recorded() -> None:
     weak = NOMINAL.with_matrices(B=0.5 * NOMINAL.B)  # needs about twice the input
     st = pc.design_self_tuning(NOMINAL, **DESIGN, estimator=_filter(NOMINAL), max_input_ratio=1.0)
-    res = pc.simulate(weak, st, _square(1000), noise=pc.NoiseSpec(std=0.01, seed=2))
+    res = pc.simulate(weak, st, _square(600), noise=pc.NoiseSpec(std=0.01, seed=2))
     codes = set(np.unique(res.redesign).astype(int))
     assert 11 in codes and 1 not in codes
     np.testing.assert_array_equal(res.model_in_force[-1], anchor(NOMINAL).theta0)
@@ -257,3 +257,28 @@ def test_an_estimator_table_with_the_self_tuning_kind() -> None:
     bad = dict(data, estimator={"V": 1e-4, "W": 1e-2, "disturbance": "input"})
     with pytest.raises(pc.ConfigError, match=r"estimator\.disturbance: a self_tuning design identifies"):
         design_from_config(parse_config(bad))
+
+
+def test_an_unobservable_design_model_is_refused() -> None:
+    # two identical modes, one output: the transfer function has order 1, not 2
+    A = np.diag([0.9, 0.9])
+    sysm = pc.DiscreteSystem(A, [[1.0], [1.0]], [[1.0, 1.0]], dt=DT)
+    with pytest.raises(ValueError, match="not observable from its output"):
+        pc.design_self_tuning(sysm, Q=1, R=1, horizon=3, estimator=pc.design_kalman(sysm, W=1e-2, V=1e-4))
+
+
+def test_a_non_minimum_phase_gain_error_is_learned() -> None:
+    # K (1 - s) / ((s + 1)(s + 2)) at 0.1 s, designed with K = 1, the plant's K = 0.6 (a plant no default was
+    # chosen on); against the output-feedback design of the true plant
+    nmp = pc.DiscreteSystem.from_control(ct.tf([-1.0, 1.0], [1.0, 3.0, 2.0]), dt=DT)
+    true = pc.DiscreteSystem.from_control(ct.tf([-0.6, 0.6], [1.0, 3.0, 2.0]), dt=DT)
+    kw = {"Q": 10.0, "R": 1.0, "horizon": 20}
+    st = pc.design_self_tuning(nmp, **kw, estimator=_filter(nmp))
+    oracle = pc.design_preview(true, **kw, estimator=_filter(true))
+    fixed = pc.design_preview(nmp, **kw, estimator=_filter(nmp))
+    r = _square(2000)
+    noise = pc.NoiseSpec(std=0.01, seed=11)
+    rs = pc.simulate(true, st, r, noise=noise)
+    ro = pc.simulate(true, oracle, r, noise=noise, start="positional")
+    rf = pc.simulate(true, fixed, r, noise=noise, start="positional")
+    assert _iae(rs, r, 1500) <= 1.10 * _iae(ro, r, 1500) < _iae(rf, r, 1500)

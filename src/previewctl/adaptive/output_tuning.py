@@ -204,11 +204,12 @@ def design_output_self_tuning(
 
 
 def _loop(ctrl: PreviewController, est: KalmanEstimator, A_p: FloatArray, B_p: FloatArray,
-          C_p: FloatArray) -> FloatArray:
-    """The state matrix of the plant ``(A_p, B_p, C_p)`` under the law of ``ctrl`` on the filter ``est``.
+          C_p: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The plant ``(A_p, B_p, C_p)`` under the law of ``ctrl`` on the filter ``est``: ``(F, Cu, Bu)``.
 
-    State ``[x_p; x(k|k-1); s(k-1)]``, reference zero: ``y = C_p x_p``, ``e = y - C x_hat``, eq (K5),
-    the law on ``x(k|k)`` (current) or ``x(k|k-1)`` (predictor), eq (K6).
+    State ``X = [x_p; x(k|k-1); s(k-1)]``, reference zero: ``y = C_p x_p``, ``e = y - C x_hat``, eq
+    (K5), the law on ``x(k|k)`` (current) or ``x(k|k-1)`` (predictor), eq (K6). ``X(k+1) = F X(k)``,
+    ``u(k) = Cu X(k)``; an extra input ``v`` added to ``u`` enters the state as ``Bu v``.
     """
     model = est.system
     n_p, n = A_p.shape[0], est.n
@@ -228,13 +229,15 @@ def _loop(ctrl: PreviewController, est: KalmanEstimator, A_p: FloatArray, B_p: F
         u = u + np.asarray(Ki) @ s_new
         rows_s = [s_new]
     cross = est.L - model.A @ est.M
-    return np.vstack([A_p @ Xp + B_p @ u, model.A @ xf + model.B @ u + cross @ e, *rows_s])
+    F = np.vstack([A_p @ Xp + B_p @ u, model.A @ xf + model.B @ u + cross @ e, *rows_s])
+    Bu = np.vstack([B_p, model.B, np.zeros((ns, B_p.shape[1]))])
+    return F, u, Bu
 
 
 def loop_radius(ctrl: PreviewController, est: KalmanEstimator, A_p: FloatArray, B_p: FloatArray,
                 C_p: FloatArray) -> float:
-    """Spectral radius of the loop of :func:`_loop` (plant, filter and law together)."""
-    F = _loop(ctrl, est, A_p, B_p, C_p)
+    """Spectral radius of the loop of plant, filter and law (:func:`_loop`)."""
+    F = _loop(ctrl, est, A_p, B_p, C_p)[0]
     return float(np.max(np.abs(np.linalg.eigvals(F))))
 
 
@@ -244,32 +247,30 @@ def step_peak(ctrl: PreviewController, est: KalmanEstimator, plant: DiscreteSyst
     The reference is 0 for ``h + 1`` samples, then 1; the run lasts until the loop has settled
     (``ln(1e-4) / ln(radius)`` samples after the step, 50 to 5000).
     """
-    rho = loop_radius(ctrl, est, plant.A, plant.B, plant.C)
+    F, Cu, Bu = _loop(ctrl, est, plant.A, plant.B, plant.C)
+    rho = float(np.max(np.abs(np.linalg.eigvals(F))))
     if not rho < 1.0:
         return math.inf
     h1 = ctrl.horizon + 1
     settle = int(min(max(math.log(1e-4) / math.log(max(rho, 1e-12)), 50.0), 5000.0))
     N = h1 + settle
     r = np.r_[np.zeros(h1), np.ones(N + h1)]
-    model = est.system
-    Kx, Ki, Kd = np.asarray(ctrl.Kx), ctrl.Ki, np.asarray(ctrl.Kd)
-    cross = est.L - model.A @ est.M
-    x = np.zeros(plant.n)
-    xe = np.zeros(est.n)
-    s = np.zeros(plant.p)
+    Kd, Ki = np.asarray(ctrl.Kd), ctrl.Ki
+    # v(k) = sum_i Kd[i] r(k+i) - Ki r(k): what the reference adds to u; the error sum also gets -r(k)
+    kd = Kd.sum(axis=2)  # (h+1, m): the gains on a scalar reference
+    v = np.array([kd.T @ r[k:k + h1] for k in range(N)])
+    if Ki is not None:
+        v = v - r[:N, None] * np.asarray(Ki).sum(axis=1)[None, :]
+    ns = 0 if Ki is None else plant.p
+    Bs = np.zeros((F.shape[0], 1))
+    if ns:
+        Bs[-ns:, 0] = -1.0
+    X = np.zeros(F.shape[0])
     peak = 0.0
     for k in range(N):
-        y = plant.C @ x
-        e = y - model.C @ xe
-        xf = xe + est.M @ e
-        xl = xf if est.form == "current" else xe
-        u = Kx @ xl + np.einsum("imp,ip->m", Kd, r[k:k + h1, None])
-        if Ki is not None:
-            s = s + y - r[k]
-            u = u + np.asarray(Ki) @ s
+        u = Cu @ X + v[k]
         peak = max(peak, float(np.abs(u).max()))
-        x = plant.A @ x + plant.B @ u
-        xe = model.A @ xf + model.B @ u + cross @ e
+        X = F @ X + Bu @ v[k] + Bs[:, 0] * r[k]
     return peak
 
 
