@@ -81,7 +81,10 @@ KIND = Kind(
     kernel=_kernel,
     preview=lambda ctrl: ctrl.initial,
     preview_gains=lambda ctrl, K: (ctrl.initial.Kd, float(ctrl.system.dt)),
-    describe=lambda ctrl: "self-tuning preview control, redesigning the ",
+    describe=lambda ctrl: ("self-tuning preview control from the outputs (a Kalman filter, the transfer "
+                           "function identified from u and y), redesigning the "
+                           if isinstance(ctrl, OutputSelfTuningController)
+                           else "self-tuning preview control, redesigning the "),
     to_dict=_to_dict,
     figures=("redesigned_gains",),
     adaptive=True,
