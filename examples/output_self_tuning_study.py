@@ -92,6 +92,15 @@ class Case:
         return self.variant == "nominal"
 
 
+@dataclass(frozen=True)
+class Label:
+    """What a result says of its case (a worker returns it: a Case's lambdas do not pickle)."""
+
+    plant: str
+    variant: str
+    is_nominal: bool
+
+
 TF = {"Q": 10.0, "R": 1.0, "horizon": 10}
 SERVO = {"Q": 20.0, "R": 1.0, "horizon": 7}
 CHAIN = {"Q": 10.0, "R": 1.0, "horizon": 20}
@@ -169,7 +178,7 @@ def run_case(case: Case, draws: int, steps: int) -> dict[str, Any]:
             "redesigns": int(first.size),
             "first": int(first[0]) if first.size else -1,
         })
-    return {"case": case, "rows": rows}
+    return {"case": Label(case.plant, case.variant, case.is_nominal), "rows": rows}
 
 
 def run_index(index: int, draws: int, steps: int) -> dict[str, Any]:
@@ -183,7 +192,8 @@ def _fmt(v: float) -> str:
 
 def table(results: list[dict[str, Any]]) -> str:
     lines = [
-        "| plant | variant | self-tuning / fixed, whole run: worst (median) | max abs u / fixed's: worst | "
+        "| plant | variant | draws | self-tuning / fixed, whole run: worst (median) | max abs u / fixed's: worst "
+        "| "
         "last quarter / oracle: worst (median) | fixed / oracle, last quarter (median) | redesigns per run: "
         "median (max) | first redesign (median sample) |",
         "|---|---|---:|---:|---:|---:|---:|---:|---:|",
@@ -226,6 +236,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--mismatch-draws", type=int, default=None,
                     help="noise draws per mismatch (default: --draws)")
     ap.add_argument("--jobs", type=int, default=2, help="worker processes (a case each)")
+    ap.add_argument("--reduced", default="", help="plants (comma-separated) whose nominal case also runs "
+                    "--mismatch-draws draws")
     ap.add_argument("--steps", type=int, default=4000)
     ap.add_argument("--docs", type=Path, default=ROOT / "docs")
     ap.add_argument("--quick", action="store_true", help="two cases, 1 draw, 800 samples; writes nothing")
@@ -236,7 +248,8 @@ def main(argv: list[str] | None = None) -> int:
         selected = [c for c in selected if c.plant == "1/(z^2+0.8z)"][:2]
         args.draws, mismatch, args.steps, args.jobs = 1, 1, 800, 1
     t0 = time.perf_counter()
-    draws = [args.draws if c.is_nominal else mismatch for c in selected]
+    reduced = {p for p in args.reduced.split(",") if p}
+    draws = [args.draws if c.is_nominal and c.plant not in reduced else mismatch for c in selected]
     if args.jobs > 1:
         with ProcessPoolExecutor(args.jobs) as pool:
             keys = [(c.plant, c.variant) for c in cases()]

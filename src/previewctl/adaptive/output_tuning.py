@@ -29,8 +29,10 @@ A redesign on the IV estimate ``theta_hat`` needs, in this order (the codes of
 ``res.redesign``, :data:`~previewctl.adaptive.self_tuning.REDESIGN_CODES`):
 
 - enough data: the moments determine ``theta`` (code 6 otherwise);
-- **evidence**: the Wald test (I5) rejects the model in force at the level
-  ``significance`` (code 9 otherwise);
+- **evidence**: the Wald test (I5) rejects the model in force; the ``j``-th test
+  of the run at the level ``6 significance / (pi^2 j^2)``, so that the chance of
+  any false rejection over the whole run is at most ``significance`` (code 9
+  otherwise);
 - a design: the preview gains and the Kalman filter exist for the model of
   ``theta_hat`` in the design model's coordinates (eq (I7); codes 4, 5);
 - **robust stability**: the new gains with the new filter give a stable loop
@@ -367,6 +369,7 @@ class OutputSelfTuningRuntime(RuntimeBase):
         self._k = 0
         self._stepped = False
         self._last: IVEstimate | None = None
+        self._tests = 0
         self._pvalue = math.nan
         self._rec: dict[str, Any] = {}
         self.log: list[tuple[int, int, str]] = []
@@ -471,8 +474,12 @@ class OutputSelfTuningRuntime(RuntimeBase):
         self._last = est
         pval = est.pvalue(self._theta_f)
         self._pvalue = pval
-        if not pval < d.significance:
-            return self._note(9, f"Wald test p = {pval:.3g} >= {d.significance:g}")
+        # the j-th test of the run at the level 6 alpha / (pi^2 j^2): the levels sum to alpha, so the chance
+        # of any false rejection over the whole run is at most alpha (the union bound), not alpha per test
+        self._tests += 1
+        level = d.significance * 6.0 / (math.pi**2 * self._tests**2)
+        if not pval < level:
+            return self._note(9, f"Wald test p = {pval:.3g} >= {level:.3g} (test {self._tests})")
         try:
             cand = d.anchor.realize(est.theta)
         except ValueError as exc:
