@@ -193,7 +193,8 @@ def _fmt(v: float) -> str:
 def table(results: list[dict[str, Any]]) -> str:
     lines = [
         "| plant | variant | draws | self-tuning / fixed, whole run: worst (median) | "
-        "max abs u / fixed's: worst | last quarter / oracle: worst (median) | fixed / oracle, last quarter (median) | redesigns per run: "
+        "max abs u / fixed's: worst | last quarter / oracle: worst (median) | "
+        "fixed / oracle, last quarter (median) | redesigns per run: "
         "median (max) | first redesign (median sample) |",
         "|---|---|---:|---:|---:|---:|---:|---:|---:|",
     ]
