@@ -390,7 +390,8 @@ def design_self_tuning(
         the estimate without it (requiring it of each intermediate model in
         force stalled a mismatched chain at 1.30x the oracle). ``None``: no
         test (the behaviour before). With ``estimator``: the level of the Wald
-        test (I5) of the model in force against the IV estimate, and of the
+        tests (I5) of the model in force against the IV estimate over the whole
+        run (the ``j``-th at ``6 significance / (pi^2 j^2)``), and of the
         confidence ellipsoid the new gains must be stable on (required).
     estimator : KalmanEstimator, optional
         From :func:`~previewctl.design_kalman` on ``system``: the controller
