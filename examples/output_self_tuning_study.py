@@ -146,8 +146,8 @@ def filt(system: pc.DiscreteSystem) -> Any:
     return pc.design_kalman(system, W=W_INPUT, V=V_OUTPUT, G=system.B)
 
 
-def run_case(case: Case, draws: int, steps: int) -> dict[str, Any]:
-    """The three controllers on ``case``, ``draws`` noise draws (seeds 1000, 1001, ...)."""
+def run_case(case: Case, draws: int, steps: int, seed0: int = 1000) -> dict[str, Any]:
+    """The three controllers on ``case``, ``draws`` noise draws (seeds ``seed0``, ``seed0 + 1``, ...)."""
     nominal, true = case.nominal(), case.true()
     est = filt(nominal)
     fixed = pc.design_preview(nominal, **case.design, estimator=est)
@@ -163,7 +163,7 @@ def run_case(case: Case, draws: int, steps: int) -> dict[str, Any]:
 
     rows = []
     for seed in range(draws):
-        noise = pc.NoiseSpec(std=NOISE_STD, seed=1000 + seed)
+        noise = pc.NoiseSpec(std=NOISE_STD, seed=seed0 + seed)
         kw = {"noise": noise, "on_divergence": "flag"}
         rf = pc.simulate(true, fixed, r, start="positional", **kw)
         ro = pc.simulate(true, oracle, r, start="positional", **kw)
@@ -181,9 +181,9 @@ def run_case(case: Case, draws: int, steps: int) -> dict[str, Any]:
     return {"case": Label(case.plant, case.variant, case.is_nominal), "rows": rows}
 
 
-def run_index(index: int, draws: int, steps: int) -> dict[str, Any]:
+def run_index(index: int, draws: int, steps: int, seed0: int = 1000) -> dict[str, Any]:
     """:func:`run_case` of ``cases()[index]`` (a worker is sent the index: a lambda does not pickle)."""
-    return run_case(cases()[index], draws, steps)
+    return run_case(cases()[index], draws, steps, seed0)
 
 
 def _fmt(v: float) -> str:

@@ -112,8 +112,9 @@ from ..system import DiscreteSystem
 
 __all__ = ["MIN_SAMPLES_PER_PARAMETER", "Anchor", "IVEstimate", "IVEstimator", "anchor", "wald_pvalue"]
 
-#: the estimate (and so the test) needs this many samples per parameter: below it the chi-square law of
-#: (I5) is a poor approximation (the servo's nominal plant was rejected from 64 samples, 8 per parameter)
+#: the estimate (and so the test) needs this many samples per parameter with nonzero instruments (the
+#: noise-free loop at rest before the reference moves carries no information): the chi-square law of (I5)
+#: is asymptotic
 MIN_SAMPLES_PER_PARAMETER = 20
 
 
@@ -293,6 +294,7 @@ class IVEstimator:
         self.Spy = np.zeros(q)
         self.Syy = 0.0
         self.Sw = 0.0
+        self.Sz = 0.0
         self.D = np.zeros((n + 1, nz, nz))
         self._zs: list[FloatArray] = []  # the last n + 1 instruments, newest first
         self.samples = 0
@@ -334,6 +336,8 @@ class IVEstimator:
         self.Spy += phi * y
         self.Syy = lam * self.Syy + y * y
         self.Sw = lam * self.Sw + 1.0
+        # the samples the instruments see: before the reference moves the noise-free loop is at rest (z = 0)
+        self.Sz = lam * self.Sz + (1.0 if np.any(z) else 0.0)
         zs = self._zs
         zs.insert(0, z)
         del zs[self.n + 1:]
@@ -352,7 +356,7 @@ class IVEstimator:
         so that the small numerator coefficients of a finely sampled plant keep their digits.
         """
         n, q = self.n, 2 * self.n
-        if self.Sw < MIN_SAMPLES_PER_PARAMETER * q:
+        if self.Sz < MIN_SAMPLES_PER_PARAMETER * q:
             return None
         dz = np.sqrt(np.diag(self.Szz))
         dp = np.sqrt(np.diag(self.Spp))
