@@ -11,7 +11,8 @@ case runs three controllers on the same true plant and the same noise draw:
 
 The filter everywhere: ``W = 1e-2`` on the input (``G = B``), ``V = 1e-4`` (the noise's true
 variance). Noise: white, std 0.01 (1 % of the reference step) on the measured output only,
-20 seeded draws per case. The reference: the square wave 0/1 of period 200, 4000 samples.
+20 seeded draws per nominal case (docs/output-self-tuning-study.md: ``--mismatch-draws 5``).
+The reference: the square wave 0/1 of period 200, 4000 samples.
 IAE = sum |y - r| with the true output, over the whole run and over its last quarter.
 
 The issue's criteria: on a nominal plant, the self-tuning IAE never more than 2 % above the fixed
