@@ -14,6 +14,7 @@ from .controller import AdaptiveController, AdaptiveRuntime
 from .design import design_apc, design_mrac
 from .estimation import Parametrization
 from .laws import AdaptationLaw
+from .output_tuning import OutputSelfTuningController, OutputSelfTuningRuntime
 from .self_tuning import SelfTuningController, SelfTuningRuntime, design_self_tuning, redesign_log
 
 
@@ -30,6 +31,8 @@ __all__ = [
     "AdaptationLaw",
     "AdaptiveController",
     "AdaptiveRuntime",
+    "OutputSelfTuningController",
+    "OutputSelfTuningRuntime",
     "Parametrization",
     "SelfTuningController",
     "SelfTuningRuntime",

@@ -4,7 +4,13 @@ from __future__ import annotations
 
 from typing import Any
 
-from ..adaptive import SelfTuningController, SelfTuningRuntime, design_self_tuning
+from ..adaptive import (
+    OutputSelfTuningController,
+    OutputSelfTuningRuntime,
+    SelfTuningController,
+    SelfTuningRuntime,
+    design_self_tuning,
+)
 from ..kinds import Kind, Option
 from ..options import GammaRule
 
@@ -24,7 +30,16 @@ def _kernel(rt: Any, plant: Any, sig: Any, choice: Any = "auto") -> Any:
     return lambda bound: plain_loop(plant, rt, sig, bound)
 
 
-def _to_dict(ctrl: SelfTuningController) -> dict[str, Any]:
+def _to_dict(ctrl: SelfTuningController | OutputSelfTuningController) -> dict[str, Any]:
+    if isinstance(ctrl, OutputSelfTuningController):
+        est = ctrl.estimator
+        return {"adaptive": {
+            "kind": "self_tuning", "estimates": "transfer function (IV ARX, from u and y)",
+            "forgetting": ctrl.forgetting, "redesign_every": ctrl.redesign_every,
+            "significance": ctrl.significance, "max_input_ratio": ctrl.max_input_ratio,
+            "gamma_rule": ctrl.gamma_rule, "theta0": ctrl.anchor.theta0.tolist(),
+        }, "estimator": {"form": est.form, "L": est.L.tolist(), "M": est.M.tolist(),
+                         "poles": [[float(z.real), float(z.imag)] for z in est.poles]}}
     return {"adaptive": {
         "kind": "self_tuning", "estimates": "[A B]" if ctrl.model is None else "parameters",
         "forgetting": ctrl.forgetting, "prior_weight": ctrl.prior_weight,
@@ -41,7 +56,8 @@ KIND = Kind(
         Option.python("model", 'a Parametrization of the plant (from a file: "package.module:NAME"); '
                       "default: the unstructured [A B]", None),
         Option.integers("held_rows", "rows of [A B] held at the design model (unstructured estimate)", ()),
-        Option.number("forgetting", "the estimator's forgetting factor, in (0, 1]", 0.995, positive=True),
+        Option.number("forgetting", 'the estimator\'s forgetting factor, in (0, 1], or "none": 0.995 for the '
+                      "state estimate, 1 from outputs", None, positive=True, none=True),
         Option.number("prior_weight", "the weight of the design model as prior", 1e-3, minimum=0.0),
         Option.integer("redesign_every", "samples between two redesign checks", 10, minimum=1),
         Option.integer("window", "samples of the prediction test's window", 100, minimum=1),
@@ -54,12 +70,22 @@ KIND = Kind(
                       positive=True, none=True),
         Option.number("significance", 'the level at which the data must reject the model in force before a '
                       'redesign (an F-test), or "none"', 0.01, positive=True, none=True),
+        Option.internal("estimator", "a KalmanEstimator: identify from u and y, read y only (a TOML file: "
+                        "the [estimator] table)", None),
+        Option.number("max_input_ratio", "with an estimator: a redesign's peak input on a unit step, at most "
+                      "this multiple of the design model's", 4.0, minimum=1.0),
+        Option.internal("x0_hat", "with an estimator: the filter's prior estimate x(0|-1) (a TOML file: "
+                        "[estimator] x0_hat)", None),
     ),
-    types=(SelfTuningController, SelfTuningRuntime),
+    types=(SelfTuningController, SelfTuningRuntime, OutputSelfTuningController, OutputSelfTuningRuntime),
+    takes_estimator=True,
     kernel=_kernel,
     preview=lambda ctrl: ctrl.initial,
     preview_gains=lambda ctrl, K: (ctrl.initial.Kd, float(ctrl.system.dt)),
-    describe=lambda ctrl: "self-tuning preview control, redesigning the ",
+    describe=lambda ctrl: ("self-tuning preview control from the outputs (a Kalman filter, the transfer "
+                           "function identified from u and y), redesigning the "
+                           if isinstance(ctrl, OutputSelfTuningController)
+                           else "self-tuning preview control, redesigning the "),
     to_dict=_to_dict,
     figures=("redesigned_gains",),
     adaptive=True,

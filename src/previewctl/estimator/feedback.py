@@ -357,9 +357,14 @@ def with_estimator(
         raise TypeError(f"estimator must be a KalmanEstimator (from design_kalman), "
                         f"got {type(estimator).__name__}")
     kind = kind_of(controller)
+    # a design of a state-reading kind that already reads y through its own filter (the self-tuning
+    # controller from outputs carries an ``estimator``) is not wrapped a second time
+    own_filter = isinstance(getattr(controller, "estimator", None), KalmanEstimator)
     if kind is None or not kind.reads_state or isinstance(controller, OutputFeedbackController) \
-            or hasattr(controller, "step"):
+            or hasattr(controller, "step") or own_filter:
         name = "no registered kind" if kind is None else f"kind {kind.name!r}"
+        if own_filter:
+            name += ", which reads y through its own filter already"
         raise TypeError(f"controller must be a design whose kind reads the state (a PreviewController, "
                         f"an APC or MRAC design), got {type(controller).__name__} ({name})")
     sysm = controller.system
