@@ -8,10 +8,12 @@ from _campaign import SERVO, direct, same_rows, servo
 
 import previewctl as pc
 from previewctl.campaign import batch_metrics, parse_campaign, run_serial
+from previewctl.errors import NotAStepWarning
 
 METRIC_NAMES = SERVO["metrics"]["names"]
 
 
+@pytest.mark.filterwarnings("ignore::previewctl.errors.NotAStepWarning")  # unsettled cases compared too
 def test_every_row_equals_a_direct_simulate_of_its_case() -> None:
     # independent route: the plant built from the row's parameters with pc.models.servomechanism, the
     # designs with pc.design_preview / pc.design_apc on the nominal servo, pc.simulate with the row's seed,
@@ -132,7 +134,9 @@ def test_batch_metrics_of_two_outputs() -> None:
     y = r * (1 - np.exp(-t))[:, None] + 0.01 * rng.standard_normal((120, 2))
     u = rng.standard_normal((120, 2))
     out = batch_metrics(t, y[None], r[None], u[None], ("iae", "overshoot_pct", "settling_time", "max_abs_u"), 0.02)
-    m = pc.step_metrics(t, y, reference=r)
+    # the noise (0.01) is the whole 2 % band of the -0.5 step: its last sample is no steady state
+    with pytest.warns(NotAStepWarning, match=r"channel 1: the response has not settled"):
+        m = pc.step_metrics(t, y, reference=r)
     assert out["iae"][0] == pytest.approx(m.iae.sum(), rel=1e-12)
     assert out["overshoot_pct"][0] == pytest.approx(m.overshoot_pct.max(), rel=1e-12)
     assert out["settling_time"][0] == pytest.approx(np.max(m.settling_time), rel=1e-12)

@@ -3,6 +3,8 @@ stability columns closed_loop_radius / unstable, each against pc.simulate of the
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 from _campaign import direct, same_rows, servo, servo_designs
@@ -10,7 +12,7 @@ from _campaign import direct, same_rows, servo, servo_designs
 import previewctl as pc
 from previewctl.campaign import make_plan, parse_campaign, run_serial
 from previewctl.campaign.execute import plan_tasks
-from previewctl.errors import ConfigError
+from previewctl.errors import ConfigError, NotAStepWarning
 
 LQ = {"name": "lq", "kind": "preview", "Q": 20, "R": 1, "horizon": 7}
 #: springs 5x stiffer than the design model's (1.25): the nominal LQ loop is unstable (radius 1.21)
@@ -45,7 +47,9 @@ def test_an_input_disturbance_with_uncertain_size_and_time_equals_a_direct_simul
         w = np.zeros((101, 1))
         w[k0:] = row["disturbance.value"]
         res = direct(row, designs[row["design"]], input_disturbance=w)
-        m = pc.step_metrics(res.t, res.y[:, 0], reference=res.r[:, 0])
+        with warnings.catch_warnings():  # only the error integral is read here: a case that does not
+            warnings.simplefilter("ignore", NotAStepWarning)  # settle warns that it is no settled step
+            m = pc.step_metrics(res.t, res.y[:, 0], reference=res.r[:, 0])
         # ran to the end; "unstable" where the loop's radius (known for the fixed design and for APC,
         # whose feedback does not adapt) exceeds 1, as the direct run says
         assert row["status"] in (("unstable",) if res.unstable else ("ok", "unsettled"))

@@ -80,6 +80,7 @@ _LAZY: dict[str, str] = {
     "ConstraintError": "errors",
     "InfeasibleConstraintsError": "errors",
     "PreviewStartWarning": "errors",
+    "NotAStepWarning": "errors",
     "KalmanEstimator": "estimator",
     "KalmanFilterRuntime": "estimator",
     "design_kalman": "estimator",

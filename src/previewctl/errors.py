@@ -14,6 +14,7 @@ __all__ = [
     "EstimatorDesignError",
     "InfeasibleConstraintsError",
     "InfeasibleGammaError",
+    "NotAStepWarning",
     "PreviewStartWarning",
     "ShapeError",
     "SizeLimitError",
@@ -130,3 +131,15 @@ class PreviewStartWarning(UserWarning):
     """The reference (or previewed disturbance) moves inside the first preview window of a run
     that starts the positional law from zero: ``u(0)`` then acts as if the whole window had just
     jumped from zero (a jolt). ``simulate(..., start="rest")`` starts from rest instead."""
+
+
+class NotAStepWarning(UserWarning):
+    """:func:`previewctl.step_metrics` was given something that is not one settled step.
+
+    The reference changes more than once (a ramp, a staircase, a second step in the record), or
+    the response is still moving at the end of the record, where its last sample, the default
+    steady state, is no steady state (a record cut before the response settles, or after a
+    preview controller has started towards the next reference change). The figures are still
+    MATLAB's ``stepinfo`` definitions applied to the data, but they do not describe a step
+    response; the message says which case and what to pass instead.
+    """

@@ -28,13 +28,14 @@ record, extended to a step applied later).
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .errors import ShapeError
+from .errors import NotAStepWarning, ShapeError
 
 __all__ = ["StepMetrics", "step_metrics"]
 
@@ -43,6 +44,10 @@ Metric = float | FloatArray
 
 # A step smaller than this many ulps of the signal level counts as no step.
 _ZERO_STEP_ULPS = 8.0
+# A response whose last sample is the steady state has settled if it stays in the settling band
+# around it over at least this fraction of the record after the step, and this many samples.
+SETTLED_FRACTION = 0.05
+SETTLED_SAMPLES = 2
 
 
 @dataclass(frozen=True)
@@ -237,6 +242,21 @@ def step_metrics(
         response is then measured against the commanded step, and
         :math:`z_\infty = 0`).
 
+    Warns
+    -----
+    NotAStepWarning
+        If the input is not one settled step, with the reason: the
+        ``reference`` changes more than once (a ramp, a staircase, a second
+        step inside the record), or, when the steady state is the last
+        sample (no ``final_value``), the response stays in the settling band
+        around it over less than 5 % of the record after the step
+        (:data:`SETTLED_FRACTION`) or fewer than 2 samples: it is still
+        moving, as when the record is cut before the response settles or
+        after a preview controller has started towards the next reference
+        change. The figures are returned all the same (MATLAB's definitions
+        applied to the data); a real step keeps MATLAB's conventions and
+        gives no warning.
+
     Notes
     -----
     The tracking error is :math:`e_k = r_k - y_k` with a reference and
@@ -296,6 +316,14 @@ def step_metrics(
         )
         for j in range(n_ch)
     ]
+    reasons = [
+        why
+        for j in range(n_ch)
+        if (why := _not_a_step(tt, yy[:, j], None if rr is None else rr[:, j], columns[j]["step_size"],
+                               float(y_inf[j]), beta, final_value is None, j if not is_1d else None))
+    ]
+    if reasons:
+        warnings.warn("step_metrics: " + "; ".join(reasons), NotAStepWarning, stacklevel=2)
     values = {name: np.array([col[name] for col in columns]) for name in _FIELDS}
     if is_1d:
         return StepMetrics(**{name: float(v[0]) for name, v in values.items()})
@@ -357,6 +385,48 @@ def _channel(
         "ise_sum": ise_sum,
         "itae_sum": e_max * float((np.abs(np.arange(t.size) - k_s) * unit).sum()),
     }
+
+
+def _not_a_step(t: FloatArray, y: FloatArray, r: FloatArray | None, delta: float, y_inf: float,
+                beta: float, from_last: bool, channel: int | None) -> str | None:
+    """Why one channel is not a settled step response (:class:`NotAStepWarning`), or ``None``.
+
+    (a) The reference changes more than once: a ramp, a staircase, a second step. (b) With the
+    last sample as the steady state (``from_last``), the response is in the settling band
+    around it over less than :data:`SETTLED_FRACTION` of the record after the step, or fewer
+    than :data:`SETTLED_SAMPLES` samples: it is still moving, and the last sample is no steady
+    state (the overshoot is then relative to a sample in motion).
+    """
+    where = "" if channel is None else f"channel {channel}: "
+    if r is not None:
+        changes = np.flatnonzero(np.diff(r) != 0.0)
+        if changes.size > 1:
+            first, again = float(t[changes[0] + 1]), float(t[changes[1] + 1])
+            kind = ("a second step" if changes.size == 2 else
+                    f"{changes.size} changes of value in all, as a ramp or a staircase has")
+            return (f"{where}the reference is not one step: after its step at t = {first:g} it changes "
+                    f"again at t = {again:g} ({kind}); overshoot, rise, settling and peak are defined for "
+                    f"one step: end the record before t = {again:g}, or read only the error integrals")
+    if not from_last:
+        return None
+    outside = np.flatnonzero(np.abs(y - y_inf) > beta * abs(delta))
+    if outside.size == 0:
+        return None
+    k_in = int(outside[-1]) + 1  # the first sample of the final stay in the band
+    t_s = float(t[_step_index(r)])
+    span = float(t[-1]) - (t_s if t_s < t[-1] else float(t[0]))
+    stay = float(t[-1] - t[k_in])
+    if t.size - k_in >= SETTLED_SAMPLES and stay >= SETTLED_FRACTION * span:
+        return None
+    when = (f"only at its last sample, t = {float(t[-1]):g}" if k_in == t.size - 1 else
+            f"only from t = {float(t[k_in]):g} to {float(t[-1]):g}")
+    return (f"{where}the response has not settled by the end of the record: it stays within the "
+            f"{100 * beta:g} % band around its last sample (the steady state, as final_value is not "
+            f"given) {when}, {100 * stay / span:.2g} % of "
+            f"the record after the step (at least {100 * SETTLED_FRACTION:g} % and {SETTLED_SAMPLES} "
+            "samples are needed), so the figures are relative to a sample in motion: record until the "
+            "response settles (and end it before a next reference change, which a preview controller "
+            "starts towards early), or give final_value")
 
 
 def _step_index(r: FloatArray | None) -> int:

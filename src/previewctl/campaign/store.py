@@ -74,12 +74,24 @@ def _fsync_dir(path: Path) -> None:
             os.close(fd)
 
 
+def _discard(tmp: Path) -> None:
+    with contextlib.suppress(OSError):
+        tmp.unlink()
+
+
 def _write_tmp(path: Path, data: bytes) -> Path:
+    """``data`` in a new temporary file beside ``path``, flushed to disk; removed again if the write
+    is interrupted (Ctrl-C, an error): only a hard kill leaves a ``.tmp-*`` file, which the next
+    sweep removes (:func:`open_store`)."""
     tmp = path.with_name(f".tmp-{uuid.uuid4().hex[:8]}-{path.name}")
-    with open(tmp, "wb") as fh:
-        fh.write(data)
-        fh.flush()
-        os.fsync(fh.fileno())
+    try:
+        with open(tmp, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+    except BaseException:
+        _discard(tmp)
+        raise
     return tmp
 
 
@@ -90,8 +102,7 @@ def write_atomic(path: Path, data: bytes) -> Path:
     try:
         os.replace(tmp, path)
     except BaseException:
-        with contextlib.suppress(OSError):
-            tmp.unlink()
+        _discard(tmp)
         raise
     _fsync_dir(path.parent)
     return path
@@ -163,11 +174,17 @@ def write_part(root: Path, table: Any) -> Path:
         "fingerprint": fingerprint,
         "version": __version__,
     }
-    with open(root / "cases" / MANIFEST, "a", encoding="utf-8") as fh:
-        fh.write(json.dumps(entry) + "\n")
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, final)
+    try:
+        with open(root / "cases" / MANIFEST, "a", encoding="utf-8") as fh:
+            fh.write(json.dumps(entry) + "\n")
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, final)
+    except BaseException:
+        # interrupted (Ctrl-C) or failed before the rename: no part, no temporary file; a
+        # manifest line of a part that does not exist lists nothing
+        _discard(tmp)
+        raise
     _fsync_dir(final.parent)
     return final
 
