@@ -6,7 +6,7 @@ lateral ZMP inside a box of +-5 cm around each footstep's reference: moving foot
 same run, on the same QP of every step, OSQP warm-started from the previous step's solution shifted
 by one stage. Two walks: nominal, and pushed (a lateral CoM velocity impulse mid-walk). The servo
 at N = 7 with ``|u| <= 0.5``. Run: ``python benchmarks/bench_constrained.py`` (about a minute;
-``--quick`` for a smoke run at the smallest size that writes nothing).
+``--quick`` for a smoke run at the smallest size that writes nothing, on the interpreted solver).
 """
 
 from __future__ import annotations
@@ -51,14 +51,14 @@ def _osqp(ctrl: Any) -> Any:
     return solver
 
 
-def walk(h: int, n_steps: int, push: float, with_osqp: bool) -> dict[str, Any]:
+def walk(h: int, n_steps: int, push: float, with_osqp: bool, backend: str = "auto") -> dict[str, Any]:
     """One walk under the constrained controller; per-step times (us) of it, OSQP and the unconstrained law."""
     dt = 0.005
     model = pc.walking.cart_table(zc=0.8, dt=dt)
     plan = pc.walking.straight_walk(n_steps)
     ref = plan.zmp_reference(np.arange(0.0, plan.duration, dt))[:, 1]
     lim = pc.Constraints(model, y={"zmp": (ref - 0.05, ref + 0.05)})
-    ctrl = pc.design_constrained_preview(model, Q=1, R=1e-6, horizon=h, constraints=lim)
+    ctrl = pc.design_constrained_preview(model, Q=1, R=1e-6, horizon=h, constraints=lim, backend=backend)
     rt = ConstrainedPreviewRuntime(ctrl, initial="zero")
     free = PreviewRuntime(ctrl.preview)
     solver = _osqp(ctrl) if with_osqp else None
@@ -117,10 +117,10 @@ def walk(h: int, n_steps: int, push: float, with_osqp: bool) -> dict[str, Any]:
     }
 
 
-def servo(samples: int) -> np.ndarray:
+def servo(samples: int, backend: str = "auto") -> np.ndarray:
     s = pc.models.servomechanism()
     lim = pc.Constraints(s, u={"u": (-0.5, 0.5)})
-    ctrl = pc.design_constrained_preview(s, Q=20, R=1, horizon=7, constraints=lim)
+    ctrl = pc.design_constrained_preview(s, Q=20, R=1, horizon=7, constraints=lim, backend=backend)
     rt = ctrl.runtime()
     r = np.where((np.arange(samples) // 100) % 2 == 0, 1.0, 0.0)
     x = np.zeros(s.n)
@@ -149,10 +149,14 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="the smallest size, write nothing")
     args = ap.parse_args()
-    h, steps, ns = (40, 2, 300) if args.quick else (320, 6, 4000)
-    nominal = walk(h, steps, 0.0, True)
-    pushed = walk(h, steps, 0.1, True)
-    sv = servo(ns)
+    h, steps, ns = (20, 1, 100) if args.quick else (320, 6, 4000)
+    # --quick: the interpreted solver, the same lines as the compiled one (constrained/_compiled.py), so
+    # that a smoke run pays no numba compilation (16 s of CPU cold); the compiled route is the one
+    # tests/test_constrained.py holds equal to it (test_numpy_and_numba_routes_are_equal)
+    backend = "numpy" if args.quick else "auto"
+    nominal = walk(h, steps, 0.0, True, backend)
+    pushed = walk(h, steps, 0.1, True, backend)
+    sv = servo(ns, backend)
     header = [
         "| walk | N | median us | p99 us | max us | OSQP median us | OSQP p99 us | speed-up at the median |",
         "|---|---:|---:|---:|---:|---:|---:|---:|",

@@ -43,7 +43,8 @@ def test_bench_cold_start_quick() -> None:
 def test_bench_constrained_quick() -> None:
     pytest.importorskip("osqp")
     out = quick_run_writes_nothing("bench_constrained.py", 300)
-    assert "| nominal, footstep boxes +-5 cm | 40 |" in out and "| servo N = 7" in out
+    # the interpreted solver at h = 20 (the compiled one: tests/test_constrained.py, routes equal)
+    assert "| nominal, footstep boxes +-5 cm | 20 |" in out and "| servo N = 7" in out
 
 
 def test_bench_design_overhead_quick() -> None:

@@ -119,8 +119,12 @@ def test_minimal_gamma_and_infeasibility_unchanged(
     prob = build_problem(servo, **kw)
     with pytest.raises(Infeasible):
         structured_hinf(prob, g_short * (1 - 1e-6))
-    with pytest.raises(pc.InfeasibleGammaError, match="infeasible"):
-        pc.design_preview(servo, gamma=0.99 * g_short, **kw)
+    if form == "integral":
+        # the public refusal below the minimum: its core Riccati failure is confirmed on the dense
+        # augmented solve (order 406 here, 8-9 s of CPU), once; the plain form's decision is the
+        # structured_hinf refusal above, and the way from it to InfeasibleGammaError is the same code
+        with pytest.raises(pc.InfeasibleGammaError, match="infeasible"):
+            pc.design_preview(servo, gamma=0.99 * g_short, **kw)
     assert structured_hinf(prob, g_short).W is not None
 
 

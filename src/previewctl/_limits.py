@@ -13,6 +13,12 @@ The limit is 2 GiB unless the environment variable
 with a unit (``"500MB"``, ``"8GiB"``, ``"1.5 TB"``), or ``"none"`` for no
 limit (docs/reliability.md). It guards against a mistyped size; it is no
 promise that a call under it fits the machine.
+
+Time is guarded where it grows fastest: a dense Riccati equation of order
+``N`` (the plant's states, plus its outputs in the integral form, plus the
+preview slots on the augmented route) costs ``N^3``, and past
+``PREVIEWCTL_ORDER_LIMIT`` (default 1000) :func:`check_order` refuses it
+with the order, the limit and the estimated time.
 """
 
 from __future__ import annotations
@@ -24,13 +30,18 @@ from .errors import SizeLimitError
 
 __all__ = [
     "DEFAULT_LIMIT",
+    "DEFAULT_ORDER_LIMIT",
     "ENV",
+    "ORDER_ENV",
+    "REDUCE_ADVICE",
     "RUN_ADVICE",
     "augmented_design_bytes",
     "check_memory",
+    "check_order",
     "check_run",
     "format_bytes",
     "memory_limit",
+    "order_limit",
     "run_bytes",
     "samples_of",
     "structured_design_bytes",
@@ -93,6 +104,72 @@ def check_memory(what: str, nbytes: float, *, advice: str) -> None:
         raise SizeLimitError(
             f"{what} needs about {format_bytes(nbytes)} of memory, over the limit of {format_bytes(limit)}; "
             f"{advice} (or raise the limit: {ENV}=16GiB, or 'none')"
+        )
+
+
+# -- the order of a dense Riccati solve ---------------------------------------------------
+#: the environment variable that sets the largest order of a dense Riccati equation
+ORDER_ENV = "PREVIEWCTL_ORDER_LIMIT"
+#: the largest order when ``PREVIEWCTL_ORDER_LIMIT`` is not set
+DEFAULT_ORDER_LIMIT = 1000
+#: CPU seconds of one dense Riccati solve (scipy's QZ on the 2N x 2N pencil) at order 400, one core
+_SECONDS_AT_400 = 7.0
+
+
+#: what to do about a plant too large for a dense Riccati solve
+REDUCE_ADVICE = ("reduce the model first (a balanced truncation keeps its dominant dynamics: "
+                 "python-control's balred)")
+
+
+def order_limit() -> int | None:
+    """The largest order of a dense Riccati equation (``None``: no limit), read from
+    ``PREVIEWCTL_ORDER_LIMIT`` on every call: a positive integer or ``none``."""
+    raw = os.environ.get(ORDER_ENV)
+    if raw is None or not raw.strip():
+        return DEFAULT_ORDER_LIMIT
+    text = raw.strip().lower()
+    if text in ("none", "off", "unlimited", "inf"):
+        return None
+    if not text.isdigit() or int(text) <= 0:
+        raise SizeLimitError(f"{ORDER_ENV} = {raw!r} is not an order: give a positive integer (2000) or 'none'")
+    return int(text)
+
+
+def _duration(seconds: float) -> str:
+    if seconds < 120:
+        return f"{seconds:.2g} s"
+    if seconds < 7200:
+        return f"{seconds / 60:.2g} minutes"
+    return f"{seconds / 3600:.3g} hours"
+
+
+def check_order(what: str, order: int, *, advice: str) -> None:
+    """Raise :class:`SizeLimitError` if a dense Riccati equation of ``order`` exceeds :func:`order_limit`.
+
+    The dense solve (scipy's QZ of the ``2N x 2N`` pencil, then the
+    checks) takes time growing as the cube of the order ``N``: about 7 s of
+    one core at ``N = 400`` here, so about 15 minutes at 2000, with no
+    progress to show. Memory is not the issue (``N = 2000`` needs about
+    1.8 GiB); the limit guards against a model far larger than meant, and
+    the message says how to raise it.
+
+    Parameters
+    ----------
+    what : str
+        The request in the user's terms: ``"design_preview: the Riccati equation of order 2001
+        (2000 states + 1 output, integral form)"``.
+    order : int
+        The order ``N`` of the equation.
+    advice : str
+        What to do instead (a reduced model, the structured method, ...).
+    """
+    limit = order_limit()
+    if limit is not None and order > limit:
+        estimate = _SECONDS_AT_400 * (order / 400.0) ** 3
+        raise SizeLimitError(
+            f"{what}: order {order} is over the limit of {limit} for a dense Riccati solve, whose time grows "
+            f"as the cube of the order (about {_duration(estimate)} of one core here at {order}); {advice} "
+            f"(or raise the limit: {ORDER_ENV}={order}, or 'none')"
         )
 
 

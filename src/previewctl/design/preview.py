@@ -9,7 +9,14 @@ from typing import Any
 import numpy as np
 
 from .._docs import accepts_models
-from .._limits import augmented_design_bytes, check_memory, structured_design_bytes
+from .._limits import (
+    REDUCE_ADVICE,
+    augmented_design_bytes,
+    check_memory,
+    check_order,
+    order_limit,
+    structured_design_bytes,
+)
 from .._validation import GAMMA_MAX, FloatArray, check_gamma, check_horizon
 from ..errors import DesignError, InfeasibleGammaError, ShapeError
 from ..interop import as_system
@@ -102,6 +109,10 @@ def _solve_scaled(prob: PreviewProblem, gamma: float | None, method: Method) -> 
         check_memory(f"design_preview(method='augmented', horizon={h})",
                      augmented_design_bytes(prob.N0 + prob.L * prob.q),
                      advice="use method='structured' (the default), whose memory grows only linearly in h")
+        check_order(f"design_preview(method='augmented', horizon={h}): the augmented Riccati equation",
+                    prob.N0 + prob.L * prob.q,
+                    advice="use method='structured' (the default), whose Riccati equation has the plant's "
+                           "order only")
         return augmented_design(prob, gamma)
     check_memory(f"design_preview(horizon={h})",
                  structured_design_bytes(prob.L - 1, N0=prob.N0, q=prob.q, m=prob.m),
@@ -111,7 +122,9 @@ def _solve_scaled(prob: PreviewProblem, gamma: float | None, method: Method) -> 
     except Infeasible as exc:
         # the only numerical step that can fail silently is scipy's solve of the
         # core equation; confirm a failure there on the augmented route
-        if exc.condition == "riccati" and prob.N0 + prob.L * prob.q <= FALLBACK_MAX_ORDER:
+        limit = order_limit()
+        fallback = FALLBACK_MAX_ORDER if limit is None else min(FALLBACK_MAX_ORDER, limit)
+        if exc.condition == "riccati" and prob.N0 + prob.L * prob.q <= fallback:
             return augmented_design(prob, gamma)
         raise
 
@@ -264,6 +277,7 @@ def _checked_design(prob: PreviewProblem, g: float | None, method: Method) -> Pr
     """:func:`design_preview` on a built problem: the assumption checks, the solve, the errors."""
     # small dense work on one BLAS thread (previewctl.design.threads); the augmented route's
     # order grows with the horizon and keeps the default threads when it is large
+    check_core_order("design_preview", prob)
     order = _order(prob) if method == "augmented" else prob.N0
     with small_blas(order):
         report = assumptions_of(prob)
@@ -419,6 +433,18 @@ def _compiled_gains(
     )
 
 
+def check_core_order(what: str, prob: PreviewProblem) -> None:
+    """:func:`~previewctl._limits.check_order` of the core Riccati equation, before any check runs.
+
+    Its order ``N0`` is the plant's ``n`` (plain form) or ``n + p`` (integral form); the
+    assumption checks cost ``N0^3`` too, so the guard comes first.
+    """
+    n = prob.system.n
+    p = prob.N0 - n
+    detail = f"{n} states" if p == 0 else f"{n} states + {p} output{'s' * (p > 1)}, {prob.form} form"
+    check_order(f"{what}: the Riccati equation of this design ({detail})", prob.N0, advice=REDUCE_ADVICE)
+
+
 def _order(prob: PreviewProblem) -> int:
     """Order of the augmented system (6)."""
     return prob.N0 + prob.L * prob.q
@@ -504,6 +530,7 @@ def minimal_gamma(
     if not 0.0 < rt < 1.0:
         raise ValueError(f"rtol must be in (0, 1), got {rtol!r}")
     prob = _problem(system, Q, R, horizon, form, Qx, preview_disturbance)
+    check_core_order("minimal_gamma", prob)
     with small_blas(prob.N0):
         assumptions_of(prob).raise_if_failed()
         return _bisect_gamma(prob, rt)

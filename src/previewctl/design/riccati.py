@@ -25,6 +25,7 @@ import numpy as np
 import scipy.linalg as sla
 from scipy.linalg import lapack
 
+from .._limits import REDUCE_ADVICE, check_order
 from .._validation import FloatArray
 
 __all__ = ["RiccatiSolution", "pencil_dare", "riccati_residual", "solve_dare", "warm_dare"]
@@ -88,6 +89,9 @@ def solve_dare(
     ``dX - Acl' dX Acl = Res(X)`` with ``Acl = A + B K(X)`` and stops when the
     residual no longer decreases.
     """
+    # every dense Riccati equation (designs, Kalman filters, MRAC) passes here: its time grows as
+    # the cube of its order (the callers check first with their own words where they can)
+    check_order("a Riccati equation", A.shape[0], advice=REDUCE_ADVICE)
     with warnings.catch_warnings():
         # ill-conditioning is judged below by the residual and the closed loop
         warnings.simplefilter("ignore", sla.LinAlgWarning)

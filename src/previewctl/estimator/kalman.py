@@ -71,6 +71,7 @@ from typing import Any
 import numpy as np
 
 from .._docs import accepts_models
+from .._limits import REDUCE_ADVICE, check_order
 from .._validation import FloatArray, readonly
 from ..design.riccati import RESIDUAL_TOL, solve_dare
 from ..errors import EstimatorDesignError
@@ -306,6 +307,9 @@ def design_kalman(
     """
     sysm = as_system(system)
     form = check_option("form", form, EstimatorForm)  # type: ignore[assignment]
+    # the detectability and noise checks cost n^3 as the solve does: the guard comes first
+    check_order(f"design_kalman: the filtering Riccati equation (K2) of {sysm.n} states", sysm.n,
+                advice=REDUCE_ADVICE)
     noise = noise_model(sysm, W=W, V=V, S=S, G=G)
     A, C = sysm.A, sysm.C
     require_detectable(A, C)
