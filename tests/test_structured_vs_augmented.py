@@ -59,7 +59,7 @@ def test_servo_hinf(servo: pc.DiscreteSystem, form: str, h: int, factor: float) 
 
 
 @pytest.mark.parametrize("form", ["plain", "integral"])
-@pytest.mark.parametrize("h", [0, 1, 7, 100])
+@pytest.mark.parametrize("h", [0, 1, 7, 50])  # 50: the dense augmented reference of order N0 + 51 q (100: 6x its CPU)
 def test_mimo_lq_and_hinf(form: str, h: int) -> None:
     sys = mimo()
     kw = {"Q": np.diag([3.0, 1.0]), "R": np.diag([1.0, 0.5]), "horizon": h, "form": form}
