@@ -9,6 +9,7 @@ tests/test_threads.py does).
 
 from __future__ import annotations
 
+import contextlib
 import importlib.abc
 import importlib.util
 import os
@@ -97,10 +98,8 @@ class _PatchOnImport(importlib.abc.MetaPathFinder):
 
         def exec_and_patch(module: Any) -> None:
             exec_module(module)
-            try:
+            with contextlib.suppress(Exception):  # another numba's internals: compile as it does
                 patch(module)
-            except Exception:  # another numba: compile as it does  # pragma: no cover
-                pass
 
         spec.loader.exec_module = exec_and_patch  # type: ignore[method-assign]
         return spec

@@ -131,7 +131,8 @@ def order_limit() -> int | None:
     if text in ("none", "off", "unlimited", "inf"):
         return None
     if not text.isdigit() or int(text) <= 0:
-        raise SizeLimitError(f"{ORDER_ENV} = {raw!r} is not an order: give a positive integer (2000) or 'none'")
+        raise SizeLimitError(f"{ORDER_ENV} = {raw!r} is not an order: give a positive integer (2000) "
+                             "or 'none'")
     return int(text)
 
 
