@@ -45,13 +45,28 @@ def interactive_signals() -> None:
 
 
 BENCH = Path(__file__).resolve().parent.parent / "benchmarks"
+TESTS = Path(__file__).resolve().parent
+
+#: runs ``sys.argv[1]`` as ``python SCRIPT ARGS...`` would, numba's compilations locked first
+_LAUNCH = ("import runpy, sys; sys.path.insert(0, {tests!r}); import _numba_lock; _numba_lock.install(); "
+           "script = sys.argv[1]; sys.argv = sys.argv[1:]; sys.path.insert(0, __import__('os').path.dirname("
+           "script)); runpy.run_path(script, run_name='__main__')")
+
+
+def script_command(script: Path | str, *args: str) -> list[str]:
+    """The command that runs ``python script args...`` with the tests' numba compile lock (tests/_numba_lock.py).
+
+    A benchmark script that compiles a kernel then waits for a worker compiling the same one (and
+    loads its cache), instead of compiling it a second time at once.
+    """
+    return [sys.executable, "-c", _LAUNCH.format(tests=str(TESTS)), str(script), *args]
 
 
 def quick_run_writes_nothing(script: str, timeout: float) -> str:
     """Run ``benchmarks/script --quick``; check it succeeds and leaves docs/benchmarks.md as it was; its stdout."""
     doc = BENCH.parent / "docs" / "benchmarks.md"
     before = doc.read_bytes()
-    proc = subprocess.run([sys.executable, str(BENCH / script), "--quick"], capture_output=True, text=True,
+    proc = subprocess.run(script_command(BENCH / script, "--quick"), capture_output=True, text=True,
                           timeout=timeout)
     assert proc.returncode == 0, proc.stderr
     assert doc.read_bytes() == before  # --quick writes nothing

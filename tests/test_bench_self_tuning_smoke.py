@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+from _helpers import script_command
 
 # the numba kernels compile (cold: about a minute) in one xdist worker, once per run; the
 # other tests of the group load them from numba's cache (pyproject: --dist loadgroup)
@@ -23,7 +23,7 @@ def test_bench_self_tuning_quick() -> None:
     watched = [ROOT / "docs" / "benchmarks.md"]
     before = _unchanged(watched)
     proc = subprocess.run(
-        [sys.executable, str(ROOT / "benchmarks" / "bench_self_tuning.py"), "--quick"],
+        script_command(ROOT / "benchmarks" / "bench_self_tuning.py", "--quick"),
         capture_output=True, text=True, timeout=300,
     )
     assert proc.returncode == 0, proc.stderr
@@ -37,7 +37,7 @@ def test_self_tuning_study_quick() -> None:
     watched = [ROOT / "docs" / "adaptation-scenarios.md", ROOT / "docs" / "figures" / "self-tuning-study.png"]
     before = _unchanged(watched)
     proc = subprocess.run(
-        [sys.executable, str(ROOT / "examples" / "self_tuning_study.py"), "--quick"],
+        script_command(ROOT / "examples" / "self_tuning_study.py", "--quick"),
         capture_output=True, text=True, timeout=300,
     )
     assert proc.returncode == 0, proc.stderr
