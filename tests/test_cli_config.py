@@ -26,6 +26,7 @@ import pytest
 
 import previewctl as pc
 from previewctl.config import ConfigError, parse_config
+from previewctl.errors import NotAStepWarning
 from previewctl.models.helicopter import HELICOPTER_PARAMETERS
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
@@ -199,9 +200,13 @@ def test_simulate_example_metrics_are_the_librarys(runs: dict[str, Any], name: s
                                              else pytest.approx(res.closed_loop_radius, rel=1e-12))
     iae = 0.0
     for j, written in enumerate(metrics["channels"]):
-        m = pc.step_metrics(res.t, res.y[:, j], reference=res.r[:, j])
         # shape metrics only for a step-like reference (one change at most); the integrals always
         step = np.count_nonzero(np.diff(res.r[:, j])) <= 1
+        if step:
+            m = pc.step_metrics(res.t, res.y[:, j], reference=res.r[:, j])
+        else:  # the library says it is no step (the CLI's note says so instead)
+            with pytest.warns(NotAStepWarning, match="the reference is not one step"):
+                m = pc.step_metrics(res.t, res.y[:, j], reference=res.r[:, j])
         for field in dataclasses.fields(pc.StepMetrics):
             if step or field.name in INTEGRALS:
                 _close(written[field.name], getattr(m, field.name), f"{name} {written['channel']} {field.name}")

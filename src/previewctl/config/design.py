@@ -10,12 +10,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import warnings
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from ..errors import ConfigError, DesignError
+from ..errors import ConfigError, DesignError, NotAStepWarning
 from ..kinds import Kind, get
 from ..metrics import StepMetrics, step_metrics
 from ..simulation import SimulationResult
@@ -183,8 +184,11 @@ def channel_metrics(t: np.ndarray, y: np.ndarray, r: np.ndarray) -> dict[str, An
         note = "no step: the reference and the output end where they started; only the error integrals"
     else:
         note = NOT_A_STEP
-    # the error integrals against the reference do not depend on the step size
-    m = step_metrics(t, y, reference=r, final_value=1.0)
+    # the error integrals against the reference do not depend on the step size; the note says why
+    # the shape metrics are not given, so step_metrics' NotAStepWarning would only repeat it
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", NotAStepWarning)
+        m = step_metrics(t, y, reference=r, final_value=1.0)
     return {f: _finite(getattr(m, f)) if f in _INTEGRALS else None for f in _FIELDS} | {"note": note}
 
 
