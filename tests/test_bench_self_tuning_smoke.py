@@ -24,7 +24,7 @@ def test_bench_self_tuning_quick() -> None:
     before = _unchanged(watched)
     proc = subprocess.run(
         script_command(ROOT / "benchmarks" / "bench_self_tuning.py", "--quick"),
-        capture_output=True, text=True, timeout=300,
+        capture_output=True, text=True, timeout=900,  # a hang guard: a loaded machine took 303 s
     )
     assert proc.returncode == 0, proc.stderr
     assert "| self-tuning, nominal plant |" in proc.stdout
@@ -38,7 +38,7 @@ def test_self_tuning_study_quick() -> None:
     before = _unchanged(watched)
     proc = subprocess.run(
         script_command(ROOT / "examples" / "self_tuning_study.py", "--quick"),
-        capture_output=True, text=True, timeout=300,
+        capture_output=True, text=True, timeout=900,  # a hang guard: a loaded machine took 303 s
     )
     assert proc.returncode == 0, proc.stderr
     assert "| stiffness x2 |" in proc.stdout

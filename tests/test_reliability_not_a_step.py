@@ -95,3 +95,14 @@ def test_real_steps_keep_matlabs_conventions_without_a_warning(up_and_down: pc.S
     assert m.overshoot_pct == pytest.approx(12.4, abs=0.05)  # README / Table 1: 12.2 at the same design
     # a constant reference (disturbance rejection) and a negative step are steps too
     pc.step_metrics(t, np.exp(-t) - 1.0, reference=np.full(t.size, -1.0))
+
+
+def test_the_clis_metrics_carry_the_reason_as_a_note(up_and_down: pc.SimulationResult) -> None:
+    # metrics.json (config.design.channel_metrics): the figures of a response still moving, with the
+    # reason as the channel's note, and no warning on the terminal; a settled step has no note
+    from previewctl.config.design import channel_metrics
+
+    res = up_and_down
+    cut = channel_metrics(res.t[:75], res.y[:75, 0], res.r[:75, 0])
+    assert "has not settled" in cut["note"] and cut["overshoot_pct"] > 30.0
+    assert "note" not in channel_metrics(res.t[:70], res.y[:70, 0], res.r[:70, 0])

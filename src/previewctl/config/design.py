@@ -173,12 +173,20 @@ def channel_metrics(t: np.ndarray, y: np.ndarray, r: np.ndarray) -> dict[str, An
     The shape metrics (overshoot, rise, settling, peak) are given for a
     step-like reference only (:func:`step_like`: one step, or constant);
     otherwise, and for a channel with no step at all, only the error
-    integrals, with the shape fields ``None`` and a ``note`` saying why.
+    integrals, with the shape fields ``None`` and a ``note`` saying why. A
+    response still moving at the end of the run keeps its figures, with the
+    reason of :class:`~previewctl.errors.NotAStepWarning` as its ``note``.
     """
     if step_like(r):
         try:
-            m = step_metrics(t, y, reference=r)
-            return {f: _finite(getattr(m, f)) for f in _FIELDS}
+            with warnings.catch_warnings(record=True) as seen:
+                warnings.simplefilter("always", NotAStepWarning)
+                m = step_metrics(t, y, reference=r)
+            out = {f: _finite(getattr(m, f)) for f in _FIELDS}
+            # a response still moving at the end: the figures with the reason, as metrics.json's note
+            notes = [str(w.message).removeprefix("step_metrics: ") for w in seen
+                     if issubclass(w.category, NotAStepWarning)]
+            return out | ({"note": "; ".join(notes)} if notes else {})
         except ValueError:
             pass
         note = "no step: the reference and the output end where they started; only the error integrals"
