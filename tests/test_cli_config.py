@@ -10,8 +10,11 @@ started together, a few at a time, by one module fixture.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import io
 import json
+import os
 import re
 import shutil
 import subprocess
@@ -67,15 +70,31 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
             shutil.copy(path, folder / path.name)
     for name, text in BAD_CONFIGS.items():
         (folder / f"{name}.toml").write_text(text)
-    names = ["servo_design", *SIMULATE_EXAMPLES, *BAD_CONFIGS, "help_design", "help_simulate"]
+    names = ["servo_design", *SIMULATE_EXAMPLES]
 
     def run(name: str) -> subprocess.CompletedProcess[str]:
         return subprocess.run([sys.executable, "-m", "previewctl", *_command(name, folder)],
                               capture_output=True, text=True, timeout=300, cwd=folder)
 
+    def in_process(name: str) -> subprocess.CompletedProcess[str]:
+        # the refusals and the help run previewctl.cli.main in this process (the same messages and
+        # exit codes as the command, without a 1-2 s interpreter start each: about 20 s of CPU)
+        from previewctl.cli import main
+
+        args, out, err, here = _command(name, folder), io.StringIO(), io.StringIO(), os.getcwd()
+        os.chdir(folder)
+        try:
+            with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+                code = main(args)
+        finally:
+            os.chdir(here)
+        return subprocess.CompletedProcess(args, code, out.getvalue(), err.getvalue())
+
     with ThreadPoolExecutor(max_workers=3) as pool:
-        done = dict(zip(names, pool.map(run, names), strict=True))
-    return {"folder": folder, **done}
+        started = pool.map(run, names)
+        refused = {name: in_process(name) for name in [*BAD_CONFIGS, "help_design", "help_simulate"]}
+        done = dict(zip(names, started, strict=True))
+    return {"folder": folder, **done, **refused}
 
 
 # -- the same designs and runs, built by hand ---------------------------------------------------
