@@ -12,11 +12,16 @@ Run: ``python benchmarks/verify_long_horizon.py [--horizons 300 1000 2000]``.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
+
+# the augmented reference at h = 1000 and 2000 (order 1005, 2005) is past the default limit on a
+# dense Riccati order (docs/reliability.md): this verification asks for it on purpose
+os.environ.setdefault("PREVIEWCTL_ORDER_LIMIT", "none")
 
 import previewctl as pc
 
