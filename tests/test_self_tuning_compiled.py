@@ -16,6 +16,8 @@ Expected values come from second, independent routes:
 from __future__ import annotations
 
 import copy
+import importlib
+import importlib.util
 import pickle
 
 import numpy as np
@@ -23,10 +25,8 @@ import pytest
 import scipy.linalg as sla
 
 import previewctl as pc
-from previewctl.adaptive import _self_tuning_compiled as est_c
 from previewctl.adaptive.estimation import lookahead_error
 from previewctl.adaptive.self_tuning import _gains_row
-from previewctl.design import _compiled as kc
 from previewctl.design.augmentation import build_problem
 from previewctl.design.preview import _compiled_gains, _fast_design
 from previewctl.design.riccati import WARM_TOL
@@ -34,9 +34,25 @@ from previewctl.design.structured import core_game
 from previewctl.runtime import runtime_for
 from previewctl.simulation.kernels import tiering
 
+
 # the numba kernels compile (cold: about a minute) in one xdist worker, once per run; the
 # other tests of the group load them from numba's cache (pyproject: --dist loadgroup)
-pytestmark = [pytest.mark.skipif(not kc.HAVE_NUMBA, reason="numba is not installed"),
+class _Lazy:
+    """A compiled module, imported at its first use: importing it compiles its kernels (cold: tens of
+    seconds), which must happen in the xdist worker that runs this group, not while every worker
+    collects the tests."""
+
+    def __init__(self, name: str) -> None:
+        self._name = name
+
+    def __getattr__(self, attr: str) -> object:
+        return getattr(importlib.import_module(self._name), attr)
+
+
+kc = _Lazy("previewctl.design._compiled")
+est_c = _Lazy("previewctl.adaptive._self_tuning_compiled")
+
+pytestmark = [pytest.mark.skipif(importlib.util.find_spec("numba") is None, reason="numba is not installed"),
               pytest.mark.xdist_group("numba")]
 
 SERVO = pc.models.servomechanism()
@@ -216,7 +232,7 @@ def test_compiled_run_makes_the_numpy_decisions(gamma: float | None) -> None:
 def test_compile_says_false_where_it_does_not_apply(monkeypatch: pytest.MonkeyPatch) -> None:
     aug = pc.design_self_tuning(SERVO, Q=20, R=1, horizon=3, method="augmented")
     assert aug.runtime().compile() is False
-    monkeypatch.setattr(kc, "HAVE_NUMBA", False)
+    monkeypatch.setattr(importlib.import_module("previewctl.design._compiled"), "HAVE_NUMBA", False)
     assert pc.design_self_tuning(SERVO, Q=20, R=1, horizon=3).runtime().compile() is False
 
 
