@@ -81,6 +81,7 @@ _LAZY: dict[str, str] = {
     "InfeasibleConstraintsError": "errors",
     "PreviewStartWarning": "errors",
     "BindingLimitWarning": "errors",
+    "NotAStepWarning": "errors",
     "KalmanEstimator": "estimator",
     "KalmanFilterRuntime": "estimator",
     "design_kalman": "estimator",

@@ -15,6 +15,7 @@ __all__ = [
     "EstimatorDesignError",
     "InfeasibleConstraintsError",
     "InfeasibleGammaError",
+    "NotAStepWarning",
     "PreviewStartWarning",
     "ShapeError",
     "SizeLimitError",
@@ -139,3 +140,15 @@ class BindingLimitWarning(UserWarning):
     controller only where no limit binds, and the rest point is not such a place at every sample (a
     limit that excludes zero, or a moving window that leaves it). The message names the limit and the
     first such sample."""
+
+
+class NotAStepWarning(UserWarning):
+    """:func:`previewctl.step_metrics` was given something that is not one settled step.
+
+    The reference changes more than once (a ramp, a staircase, a second step in the record), or
+    the response is still moving at the end of the record, where its last sample, the default
+    steady state, is no steady state (a record cut before the response settles, or after a
+    preview controller has started towards the next reference change). The figures are still
+    MATLAB's ``stepinfo`` definitions applied to the data, but they do not describe a step
+    response; the message says which case and what to pass instead.
+    """

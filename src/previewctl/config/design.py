@@ -10,12 +10,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import warnings
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from ..errors import ConfigError, DesignError
+from ..errors import ConfigError, DesignError, NotAStepWarning
 from ..kinds import Kind, get
 from ..metrics import StepMetrics, step_metrics
 from ..simulation import SimulationResult
@@ -184,19 +185,30 @@ def channel_metrics(t: np.ndarray, y: np.ndarray, r: np.ndarray) -> dict[str, An
     The shape metrics (overshoot, rise, settling, peak) are given for a
     step-like reference only (:func:`step_like`: one step, or constant);
     otherwise, and for a channel with no step at all, only the error
-    integrals, with the shape fields ``None`` and a ``note`` saying why.
+    integrals, with the shape fields ``None`` and a ``note`` saying why. A
+    response still moving at the end of the run keeps its figures, with the
+    reason of :class:`~previewctl.errors.NotAStepWarning` as its ``note``.
     """
     if step_like(r):
         try:
-            m = step_metrics(t, y, reference=r)
-            return {f: _finite(getattr(m, f)) for f in _FIELDS}
+            with warnings.catch_warnings(record=True) as seen:
+                warnings.simplefilter("always", NotAStepWarning)
+                m = step_metrics(t, y, reference=r)
+            out = {f: _finite(getattr(m, f)) for f in _FIELDS}
+            # a response still moving at the end: the figures with the reason, as metrics.json's note
+            notes = [str(w.message).removeprefix("step_metrics: ") for w in seen
+                     if issubclass(w.category, NotAStepWarning)]
+            return out | ({"note": "; ".join(notes)} if notes else {})
         except ValueError:
             pass
         note = "no step: the reference and the output end where they started; only the error integrals"
     else:
         note = NOT_A_STEP
-    # the error integrals against the reference do not depend on the step size
-    m = step_metrics(t, y, reference=r, final_value=1.0)
+    # the error integrals against the reference do not depend on the step size; the note says why
+    # the shape metrics are not given, so step_metrics' NotAStepWarning would only repeat it
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", NotAStepWarning)
+        m = step_metrics(t, y, reference=r, final_value=1.0)
     return {f: _finite(getattr(m, f)) if f in _INTEGRALS else None for f in _FIELDS} | {"note": note}
 
 
