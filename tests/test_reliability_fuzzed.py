@@ -117,3 +117,42 @@ def test_size_a_walk_of_a_huge_step_time_names_the_timing(tmp_path: Path,
     err = capsys.readouterr().err
     assert "walk.n_steps = 8 with timing initial = 1, single = 1e+12," in err and "PiB" in err
     assert not (tmp_path / "out").exists()
+
+
+def test_obscure_a_ctrl_c_that_an_import_turns_into_an_import_error_exits_130(
+        monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    # seen on a fresh clone: SIGINT while numpy imported its C parts surfaced as numpy's ImportError
+    # ("Importing the numpy C-extensions failed"), a traceback instead of exit 130. A finder that does
+    # what numpy does: the signal lands inside the import, the import raises ImportError
+    import importlib.abc
+    import os
+    import signal
+    import sys
+
+    import _previewctl_entry
+
+    class Interrupted(importlib.abc.MetaPathFinder):
+        def find_spec(self, name: str, path: object, target: object = None) -> None:
+            if name == "previewctl.cli":
+                try:
+                    os.kill(os.getpid(), signal.SIGINT)
+                except KeyboardInterrupt as exc:
+                    raise ImportError("the C-extensions failed") from exc
+            return None
+
+    monkeypatch.delitem(sys.modules, "previewctl.cli", raising=False)
+    monkeypatch.setattr(sys, "meta_path", [Interrupted(), *sys.meta_path])
+    assert _previewctl_entry.main() == 130
+    assert capsys.readouterr().err == "previewctl: interrupted\n"
+    # a real ImportError (no signal) is not an interruption
+    monkeypatch.setattr(sys, "meta_path", [m for m in sys.meta_path if not isinstance(m, Interrupted)])
+
+    class Broken(importlib.abc.MetaPathFinder):
+        def find_spec(self, name: str, path: object, target: object = None) -> None:
+            if name == "previewctl.cli":
+                raise ImportError("broken")
+            return None
+
+    monkeypatch.setattr(sys, "meta_path", [Broken(), *sys.meta_path])
+    with pytest.raises(ImportError, match="broken"):
+        _previewctl_entry.main()
