@@ -269,11 +269,8 @@ def design_on(d: DesignSpec, system: DiscreteSystem) -> tuple[Any, float | None]
     if est is not None and kind.takes_estimator:
         # the kind reads y itself (the self-tuning controller from outputs): the filter goes to its
         # design, as config.design_from_config does
-        if est.disturbance is not None:
-            raise ConfigError(f"design ({d.label}).estimator.disturbance: a {kind.name} design identifies "
-                              "the plant from u and y; disturbance states are for a fixed design read "
-                              "through a filter")
-        return kind.design(system, **kw, estimator=est.design(system), x0_hat=est.x0_hat), kw.get("gamma")
+        own = est.own_options(system, kind.name, key=f"design ({d.label}).estimator")
+        return kind.design(system, **kw, **own), kw.get("gamma")
     ctrl = kind.design(system, **kw)
     if est is not None:  # read through a Kalman filter designed on the same model
         ctrl = kinds.get("output_feedback").design(ctrl, est.design(system), **est.wrap_options())

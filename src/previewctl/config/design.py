@@ -91,12 +91,9 @@ def design_from_config(cfg: Config) -> UserDesign:
     own: dict[str, Any] = {}
     if est is not None and kind.takes_estimator:
         # the kind reads y itself (the self-tuning controller from outputs): the filter goes to its design
-        if est.disturbance is not None:
-            raise ConfigError(f"estimator.disturbance: a {kind.name} design identifies the plant from u "
-                              "and y; disturbance states are for a fixed design read through a filter")
         try:
-            own = {"estimator": est.design(sysm), "x0_hat": est.x0_hat}
-        except DesignError:
+            own = est.own_options(sysm, kind.name)
+        except (DesignError, ConfigError):
             raise
         except (ValueError, TypeError) as exc:
             raise ConfigError(f"estimator: {exc}") from None

@@ -155,12 +155,21 @@ class PreviewProblem:
 WEIGHT_RATIO_MAX = 1e100
 
 
+def weight_scales(Q: FloatArray, R: FloatArray, Qx: FloatArray) -> tuple[str, float, float]:
+    """``(name, big, r)``: the weight (``"Q"`` or ``"Qx"``) with the largest entry, that entry and ``R``'s.
+
+    Their ratio ``big / r`` is what a common factor of the weights leaves unchanged.
+    """
+    q = float(np.abs(Q).max()) if Q.size else 0.0
+    qx = float(np.abs(Qx).max()) if Qx.size else 0.0
+    r = float(np.abs(R).max()) if R.size else 1.0
+    return ("Q", q, r) if q >= qx else ("Qx", qx, r)
+
+
 def _check_weight_ratio(Q: FloatArray, R: FloatArray, Qx: FloatArray) -> None:
     """Refuse weights whose ratio ``max(||Q||, ||Qx||) / ||R||`` is past :data:`WEIGHT_RATIO_MAX`."""
-    r = float(np.abs(R).max()) if R.size else 1.0
-    big = max(float(np.abs(Q).max()) if Q.size else 0.0, float(np.abs(Qx).max()) if Qx.size else 0.0)
+    name, big, r = weight_scales(Q, R, Qx)
     if r > 0.0 and big / r > WEIGHT_RATIO_MAX:
-        name = "Q" if Q.size and float(np.abs(Q).max()) >= big else "Qx"
         raise DesignError(
             f"the largest entry of {name} ({big:.3g}) is more than {WEIGHT_RATIO_MAX:.0e} times R's "
             f"({r:.3g}): that ratio overflows the design's arithmetic (the Riccati solution grows like "

@@ -23,7 +23,7 @@ from ..interop import as_system
 from ..options import Form, Method, check_option
 from ..system import DiscreteSystem
 from .assumptions import AssumptionCheck, AssumptionReport, assumptions_of
-from .augmentation import PreviewProblem, build_problem
+from .augmentation import PreviewProblem, build_problem, weight_scales
 from .augmented_riccati import augmented_design
 from .controller import PreviewController, named_gains
 from .riccati import WARM_TOL
@@ -304,9 +304,7 @@ RATIO_DIGITS = 1e15
 
 def _ratio_hint(prob: PreviewProblem) -> str:
     """The hint of a failed design whose weights are more than :data:`RATIO_DIGITS` apart (either way)."""
-    r = float(np.abs(prob.R).max()) if prob.R.size else 1.0
-    big = max(float(np.abs(prob.Q).max()) if prob.Q.size else 0.0,
-              float(np.abs(prob.Qx).max()) if prob.Qx.size else 0.0)
+    _, big, r = weight_scales(prob.Q, prob.R, prob.Qx)
     if r <= 0.0 or big <= 0.0 or 1.0 / RATIO_DIGITS <= big / r <= RATIO_DIGITS:
         return ""
     return (f"; the weights are {big / r:.3g} apart (largest of Q, Qx over R), past the {RATIO_DIGITS:.0e} "

@@ -85,6 +85,17 @@ class EstimatorSpec:
         return {"disturbance": self.disturbance, "channels": self.channels, "x0_hat": self.x0_hat,
                 "integrate": self.integrate}
 
+    def own_options(self, sysm: DiscreteSystem, kind: str, *, key: str = "estimator") -> dict[str, Any]:
+        """The keywords of a design that takes the filter itself (``Kind.takes_estimator``: the
+        self-tuning controller from outputs): the filter on the design model and ``x0_hat``.
+
+        Such a design identifies the plant from ``u`` and ``y``: disturbance states are refused.
+        """
+        if self.disturbance is not None:
+            raise ConfigError(f"{key}.disturbance: a {kind} design identifies the plant from u and y; "
+                              "disturbance states are for a fixed design read through a filter")
+        return {"estimator": self.design(sysm), "x0_hat": self.x0_hat}
+
     def model(self, sysm: DiscreteSystem) -> DiscreteSystem:
         """The estimator's model: the design model, with the disturbance states when asked for."""
         if self.disturbance is None:
