@@ -321,3 +321,31 @@ def test_ctrl_c_to_the_process_group_prints_no_worker_traceback(tmp_path: Path) 
     assert "interrupted: the finished tasks are stored" in text
     ids = read_cases(store).column("case_id").to_numpy()
     assert ids.size == np.unique(ids).size >= 3
+
+
+def _ignores_sigint() -> bool:
+    import signal as sig
+
+    return sig.getsignal(sig.SIGINT) == sig.SIG_IGN
+
+
+@pytest.mark.xdist_group("dask")
+@pytest.mark.skipif(sys.platform != "linux", reason="reads the forkserver's signal state in /proc")
+def test_the_forkserver_and_its_workers_ignore_sigint_from_birth() -> None:
+    # a Ctrl-C to the process group while the forkserver imports the library killed it (a traceback,
+    # then the nanny's "Failed to start process"; on a slow machine the cluster's start hung): it is
+    # spawned with SIGINT ignored, which exec keeps, and the driver's own handler comes back at once
+    import multiprocessing
+    import multiprocessing.forkserver as forkserver
+
+    from previewctl.campaign.execute import _start_forkserver
+
+    handler = signal.getsignal(signal.SIGINT)
+    _start_forkserver()
+    assert signal.getsignal(signal.SIGINT) is handler
+    pid = forkserver._forkserver._forkserver_pid
+    status = Path(f"/proc/{pid}/status").read_text()
+    ignored = int(next(line for line in status.splitlines() if line.startswith("SigIgn:")).split()[1], 16)
+    assert ignored & (1 << (signal.SIGINT - 1)), status
+    with multiprocessing.get_context("forkserver").Pool(1) as pool:  # a child it forks: a worker's birth
+        assert pool.apply(_ignores_sigint)

@@ -254,13 +254,10 @@ def connect(scheduler: str | None, n_workers: int | None, processes: bool, timeo
 
     workers = n_workers or os.cpu_count() or 1
     # SIGINT blocked in this thread while the cluster starts: the cluster's event-loop thread, born
-    # here, inherits the mask, and so do the worker processes its nannies spawn (now and on a restart):
-    # a Ctrl-C to the terminal's process group then reaches the driver only, not a worker importing
-    # the library (which would print a KeyboardInterrupt traceback)
+    # here, inherits the mask, so that the kernel hands a Ctrl-C to the main thread. (A mask does not
+    # survive the spawn of the forkserver: its workers ignore SIGINT through _start_forkserver.)
     masked = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-    config = dict(LOCAL_CLUSTER_CONFIG)
-    if "forkserver" in multiprocessing.get_all_start_methods():
-        config["distributed.worker.multiprocessing-method"] = "forkserver"
+    config = _cluster_config()
     try:
         with dask.config.set(config):
             if processes and config.get("distributed.worker.multiprocessing-method") == "forkserver":
@@ -277,6 +274,48 @@ def connect(scheduler: str | None, n_workers: int | None, processes: bool, timeo
     client = Client(cluster)
     client.register_plugin(_quiet_on_ctrl_c(), name="previewctl-quiet-on-ctrl-c")
     return client, cluster
+
+
+def _cluster_config() -> dict[str, Any]:
+    """The dask configuration of the LocalCluster a campaign starts (forkserver where there is one)."""
+    config = dict(LOCAL_CLUSTER_CONFIG)
+    if "forkserver" in multiprocessing.get_all_start_methods():
+        config["distributed.worker.multiprocessing-method"] = "forkserver"
+    return config
+
+
+def _start_forkserver() -> None:
+    """Start multiprocessing's forkserver (importing :data:`WORKER_PRELOAD`) with SIGINT ignored.
+
+    Called in the main thread before the LocalCluster starts in its own thread. A Ctrl-C to the
+    terminal's process group reaches every process of the campaign. The forkserver imports the
+    library for seconds before it installs its own handlers, and a signal mask does not survive its
+    spawn, so it would die of that Ctrl-C with a traceback, and the worker it was about to fork with
+    it (seen as the nanny's "Failed to start process"; on a slow machine the cluster's start then
+    hung for over a minute). An ignored SIGINT is kept across ``exec``: the forkserver, and every
+    worker it forks, ignore it from birth. The driver's own handler is restored at once (the spawn
+    takes milliseconds; a Ctrl-C inside them is lost). Does nothing outside the main thread, or
+    where there is no forkserver, or when it already runs.
+    """
+    import threading
+
+    config = _cluster_config()
+    if config.get("distributed.worker.multiprocessing-method") != "forkserver":
+        return
+    if threading.current_thread() is not threading.main_thread():
+        return
+    import multiprocessing.forkserver as forkserver
+
+    import dask
+    import distributed  # noqa: F401 - its defaults in dask's config first, or the set below would hide them
+
+    with dask.config.set(config):
+        _preload_forkserver()
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        forkserver.ensure_running()
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def _preload_forkserver() -> None:
@@ -296,8 +335,8 @@ def _quiet_on_ctrl_c() -> Any:
     They share the terminal's process group with the driver, so Ctrl-C reaches them too, and each
     would print a KeyboardInterrupt traceback; the driver alone handles it (it cancels the tasks and
     closes the cluster, which stops the workers). Registered with the scheduler, the plugin also
-    reaches the workers a nanny restarts. (The workers are born with SIGINT blocked, see
-    :func:`connect`; the plugin covers a cluster whose event loop was started elsewhere.)
+    reaches the workers a nanny restarts. (The workers a campaign's forkserver forks are born with
+    SIGINT ignored, see :func:`_start_forkserver`; the plugin covers the other start methods.)
     """
     from distributed import WorkerPlugin
 
@@ -465,6 +504,8 @@ def _run_starting(
 
     count = len(tasks)
     queue = list(tasks)
+    if processes:
+        _start_forkserver()
     pool = ThreadPoolExecutor(1, thread_name_prefix="previewctl-cluster-start")
     starting = pool.submit(_start_local, n_workers, processes)
     clock = _Clock(plan, queue, 1)
