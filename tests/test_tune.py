@@ -232,9 +232,11 @@ def test_cli_tune_serves_the_page_and_stops_on_ctrl_c(tmp_path: Path) -> None:
     import subprocess
     import sys
 
+    from _helpers import interactive_signals
+
     proc = subprocess.Popen([sys.executable, "-m", "previewctl", "tune", str(EXAMPLES / "servo_design.toml"),
                              "--no-browser", "--port", "0"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, cwd=tmp_path)
+                            text=True, cwd=tmp_path, preexec_fn=interactive_signals)  # a background suite ignores SIGINT
     try:
         assert proc.stdout is not None
         line = proc.stdout.readline()  # "previewctl tune: open http://127.0.0.1:PORT/?token=..."
@@ -252,7 +254,7 @@ def test_cli_tune_serves_the_page_and_stops_on_ctrl_c(tmp_path: Path) -> None:
         assert doc["document"]["reference"]["kind"] == "step"
     finally:
         proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=20)
+        _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
 
 
