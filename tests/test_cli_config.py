@@ -20,7 +20,6 @@ import shutil
 import subprocess
 import sys
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -63,7 +62,7 @@ def _command(name: str, folder: Path) -> list[str]:
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
-    """Every CLI run of this file, started together (three at a time), in a temporary folder."""
+    """Every CLI run of this file, in a temporary folder."""
     folder = tmp_path_factory.mktemp("cli_config")
     for path in EXAMPLES.glob("*"):
         if path.suffix in (".toml", ".csv"):
@@ -90,10 +89,10 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
             os.chdir(here)
         return subprocess.CompletedProcess(args, code, out.getvalue(), err.getvalue())
 
-    with ThreadPoolExecutor(max_workers=3) as pool:
-        started = pool.map(run, names)
-        refused = {name: in_process(name) for name in [*BAD_CONFIGS, "help_design", "help_simulate"]}
-        done = dict(zip(names, started, strict=True))
+    # one example in its own process, the command a user types (its exit code, its stdout); the
+    # others in this process (1-2 s of CPU less each: the interpreter and the imports)
+    done = {names[0]: run(names[0]), **{name: in_process(name) for name in names[1:]}}
+    refused = {name: in_process(name) for name in [*BAD_CONFIGS, "help_design", "help_simulate"]}
     return {"folder": folder, **done, **refused}
 
 
