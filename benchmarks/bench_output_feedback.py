@@ -115,8 +115,10 @@ def main(argv: list[str] | None = None) -> None:
         f"{d['kalman'] * 1e3:.2f} ms. Medians of {1 if args.quick else 15} rounds of batches of "
         f"{2 if args.quick else 10} calls, the three batches of a round in turn; the plant's cached checks "
         "(eigenvalues, balancing, detectability, the unit-circle test of a noise model) are warm, as in a "
-        "sweep or a second design of one plant. The filter's Riccati equation (a QZ solve of order "
-        "2 n + p) is most of `design_kalman`.",
+        "sweep or a second design of one plant. The filter's Riccati equation is solved from the stable "
+        "eigenvectors of its symplectic pencil (one `dggev` of order 2 n), accepted at round-off, where "
+        "the ordered QZ of order 2 n + p it replaced was 75 % of `design_kalman` (docs/estimation.md "
+        "section 1).",
         "",
         "The output-feedback sample is the folded path of `OutputFeedbackRuntime`: one product per sample "
         "(the previous time update and error sum, this update and the law), `applied(u)` a write of the "

@@ -395,3 +395,57 @@ def test_to_control_with_feedthrough_is_the_runtime_given_u() -> None:
     kest = design_kalman(withE, W=1e-2, V=1e-2, form="predictor").to_control()
     assert kest.ninputs == 3 and kest.input_labels[-1] == withE.disturbance_labels[0]
     np.testing.assert_allclose(kest.B[:, 2], [0.5])
+
+
+# -- the two routes of the solve: stable eigenvectors of the pencil, and the ordered QZ --------------------------
+
+
+@pytest.mark.parametrize("cross", [False, True], ids=["S=0", "S"])
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_the_eigenvector_route_is_taken_and_is_the_qz_solution(name: str, cross: bool, monkeypatch) -> None:
+    # two routes to one P: the stable generalized eigenvectors of the symplectic pencil (the default route,
+    # accepted at round-off) and, with that route switched off, the control design's ordered QZ of the
+    # extended pencil with its Newton steps; both the stabilizing solution, equal to 1e-10 (their difference
+    # is the equation's conditioning times round-off)
+    from previewctl.estimator import kalman
+    from previewctl.estimator._checks import noise_model
+
+    case = CASES[name]
+    S = cross_covariance(case) if cross else None
+    sysm = case.system
+    noise = noise_model(sysm, W=case.W, V=case.V, S=S, G=case.G)
+    sol = kalman._certified(sysm.A, sysm.C, noise, kalman._subspace_dare(sysm.A, sysm.C, noise))
+    assert sol is not None and sol.residual <= kalman.POLISH_TOL and sol.radius < 1.0  # the route is taken
+    fast = _design(case, S)
+    monkeypatch.setattr(kalman, "_subspace_dare", lambda *a: None)
+    qz = _design(case, S)
+    for f in ("P", "L", "M", "Z"):
+        assert _rel(getattr(fast, f), getattr(qz, f)) < TOL
+    np.testing.assert_allclose(np.sort_complex(fast.poles), np.sort_complex(qz.poles), atol=1e-12)
+    assert fast.poles.dtype == qz.poles.dtype  # complex poles stay complex, real ones real (numpy's eigvals)
+
+
+def test_an_inaccurate_eigenvector_solution_is_refined_or_replaced() -> None:
+    # where the eigenvectors are not accurate to round-off (a badly scaled model: the chain in units over
+    # ten decades; a slow filter, the servo with W = 1e-10 on its input) the QZ route or Newton steps from
+    # the eigenvector solution decide, and the result passes the same checks: the dual DARE to 1e-8, a
+    # residual at round-off (the slow servo's QZ solve alone fails to reorder its pencil)
+    from _estimation_plants import chain
+
+    from previewctl.estimator import kalman
+    from previewctl.estimator._checks import noise_model
+
+    ch = chain()
+    T = np.diag(10.0 ** np.arange(0, 12, 2))
+    Ti = np.linalg.inv(T)
+    scaled = pc.DiscreteSystem(T @ ch.A @ Ti, T @ ch.B, ch.C @ Ti, dt=0.1)
+    servo = pc.models.servomechanism()
+    for sysm, W, G in ((scaled, np.diag(np.diag(T) ** 2) * 1e-4, None), (servo, 1e-10, servo.B)):
+        noise = noise_model(sysm, W=W, V=1e-4, S=None, G=G)
+        sol = kalman._certified(sysm.A, sysm.C, noise, kalman._subspace_dare(sysm.A, sysm.C, noise))
+        assert sol is None or sol.residual > kalman.POLISH_TOL  # the eigenvectors alone are not accepted
+        est = design_kalman(sysm, W=W, V=1e-4, G=G)
+        assert est.residual < 1e-13 and np.abs(est.poles).max() < 1.0
+        if sysm is scaled:
+            P = sla.solve_discrete_are(sysm.A.T, sysm.C.T, noise.GWG, noise.V)
+            assert _rel(est.P, P) < 1e-8

@@ -19,6 +19,7 @@ which decides the control design's H1 and H2 the same way.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -82,12 +83,16 @@ def noise_model(sysm: DiscreteSystem, *, W: Any, V: Any, S: Any, G: Any) -> Nois
                              f"got {Gm.shape[0]} x {Gm.shape[1]}")
     q = Gm.shape[1]
     what = f"q = {q}, the columns of G" if G is not None else f"n = {n}, the states"
+    Wm = _scalar_weight(W, q, definite=False)
     try:
-        Wm = weight_matrix("W", W, q, definite=False)
+        if Wm is None:
+            Wm = weight_matrix("W", W, q, definite=False)
     except ShapeError as exc:
         raise ShapeError(f"{exc} (W is the process-noise covariance, of order {what})") from None
+    Vm = _scalar_weight(V, p, definite=True)
     try:
-        Vm = weight_matrix("V", V, p, definite=True)
+        if Vm is None:
+            Vm = weight_matrix("V", V, p, definite=True)
     except ShapeError as exc:
         raise ShapeError(f"{exc} (V is the measurement-noise covariance, of order p = {p}, the outputs; "
                          "a measurement without noise is not supported: give it a small variance)") from None
@@ -112,6 +117,21 @@ def noise_model(sysm: DiscreteSystem, *, W: Any, V: Any, S: Any, G: Any) -> Nois
             "(|S_ij|^2 <= W_ii V_jj at least)")
     A_s = sysm.A - Gm @ SVi @ sysm.C
     return NoiseModel(W=Wm, V=Vm, S=Sm, G=Gm, GWG=Gm @ Wm @ Gm.T, GS=Gm @ Sm, W_s=W_s, A_s=A_s)
+
+
+def _scalar_weight(value: Any, size: int, *, definite: bool) -> FloatArray | None:
+    """``w I`` for a finite real scalar ``w`` that :func:`weight_matrix` would accept, else ``None``.
+
+    The common case (``W=1e-4``) without the general reader's conversions; ``None`` sends every other
+    value (arrays, a negative or non-finite number, a bool) through :func:`weight_matrix` and its errors.
+    """
+    if type(value) is not float and type(value) is not int and not isinstance(value, np.floating):
+        return None
+    w = float(value)
+    # weight_matrix's own tests on w I: finite, w >= 0, and w > 1e-14 max(w, 1e-300) when definite
+    if not math.isfinite(w) or w < 0.0 or (definite and w <= 1e-14 * max(w, 1e-300)):
+        return None
+    return w * np.eye(size)
 
 
 def pbh_failures(

@@ -61,14 +61,19 @@ B. D. O. Anderson and J. B. Moore, *Optimal Filtering*, Prentice-Hall, 1979.
 S. W. Chan, G. C. Goodwin and K. S. Sin, "Convergence properties of the Riccati
 difference equation in optimal filtering of nonstabilizable systems", IEEE TAC 29(2), 1984.
 MathWorks, ``kalman`` reference page (Control System Toolbox), the discrete-time estimator.
+D. R. Vaughan, "A nonrecursive algebraic solution for the discrete Riccati equation", IEEE TAC 15(5), 1970.
+T. Pappas, A. J. Laub and N. R. Sandell, "On the numerical solution of the discrete-time algebraic Riccati
+equation", IEEE TAC 25(4), 1980.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
+from scipy.linalg import lapack
 
 from .._docs import accepts_models
 from .._limits import REDUCE_ADVICE, check_order
@@ -78,12 +83,13 @@ from ..errors import EstimatorDesignError
 from ..interop import as_system
 from ..options import EstimatorForm, check_option
 from ..system import DiscreteSystem
-from ._checks import noise_model, require_detectable, require_noise_on_circle
+from ._checks import NoiseModel, noise_model, require_detectable, require_noise_on_circle
 
 __all__ = ["POLISH_TOL", "KalmanEstimator", "design_kalman"]
 
-#: the QZ solution of (K2) is refined by Newton steps when its relative residual is above this (round-off
-#: of a well-conditioned equation); below it a step changes P by about as much, far under the tests' 1e-10
+#: a solution of (K2) (from the pencil's eigenvectors, or its QZ) is taken as it is when its relative residual is
+#: at most this (round-off of a well-conditioned equation), else refined by Newton steps or replaced by the QZ
+#: solve; below it a step changes P by about as much, far under the tests' 1e-10
 POLISH_TOL = 1e-13
 
 
@@ -229,10 +235,13 @@ def design_kalman(
         L = (A P C^T + G S)(C P C^T + V)^{-1}, \quad M = P C^T (C P C^T + V)^{-1},
         \quad Z = P - M C P,                                                         \tag{K3-K4}
 
-    solved as the dual control equation (``scipy.linalg.solve_discrete_are``
-    on ``(A', C', G W G', V)`` with the cross term ``s = G S``,
-    :func:`previewctl.design.riccati.solve_dare`), refined by Newton steps
-    when its residual is above round-off (``POLISH_TOL``), and checked
+    solved from the stable generalized eigenvectors of its symplectic pencil
+    (Vaughan 1970; Pappas, Laub & Sandell 1980), accepted when its relative
+    residual is at round-off (``POLISH_TOL``) with a stable ``A - L C``;
+    otherwise as the dual control equation (``scipy.linalg.solve_discrete_are``'s
+    ordered QZ on ``(A', C', G W G', V)`` with the cross term ``s = G S``,
+    :func:`previewctl.design.riccati.solve_dare`) or by Newton steps
+    (:func:`~previewctl.design.riccati.warm_dare`). Checked in every case
     (residual, ``|eig(A - L C)| < 1``).
 
     Parameters
@@ -319,13 +328,20 @@ def design_kalman(
     A, C = sysm.A, sysm.C
     require_detectable(A, C, system=sysm)
     require_noise_on_circle(noise, sysm)
-    # (K2) is the control DARE of the dual (A', C', G W G', V, G S): X = P, K = -L'. The QZ solution
-    # is refined by Newton steps only when its residual is above round-off (POLISH_TOL); the steps from it
-    # are warm_dare's, accepted at round-off with a stable A - L C (the stabilizing solution is unique)
-    dual = (A.T, C.T, noise.GWG, noise.V, noise.GS)
-    sol = solve_dare(*dual, newton_steps=0)
-    if sol is not None and not sol.residual <= POLISH_TOL:
-        sol = warm_dare(*dual, sol.X if np.all(np.isfinite(sol.X)) else None)
+    # (K2) from the stable generalized eigenvectors of its symplectic pencil, accepted at round-off with a
+    # stable A - L C (the stabilizing solution is unique); otherwise the control design's route: the dual
+    # control DARE (A', C', G W G', V, G S), X = P, K = -L', by ordered QZ, refined by Newton steps only
+    # above round-off (POLISH_TOL), the steps warm_dare's
+    sol = _certified(A, C, noise, _subspace_dare(A, C, noise))
+    if sol is None or not sol.residual <= POLISH_TOL or not sol.radius < 1.0:
+        dual = (A.T, C.T, noise.GWG, noise.V, noise.GS)
+        if sol is not None and sol.radius < 1.0:  # Newton steps from it, else the QZ solve with its steps
+            qz = warm_dare(*dual, sol.P)
+        else:
+            qz = solve_dare(*dual, newton_steps=0)
+            if qz is not None and not qz.residual <= POLISH_TOL:
+                qz = warm_dare(*dual, qz.X if np.all(np.isfinite(qz.X)) else None)
+        sol = None if qz is None else _certified(A, C, noise, qz.X)
     if sol is None or not np.isfinite(sol.residual) or sol.residual > RESIDUAL_TOL or not sol.radius < 1.0:
         detail = ("scipy could not solve it" if sol is None else
                   f"relative residual {sol.residual:.2g}, spectral radius of A - L C {sol.radius:.6g}")
@@ -333,19 +349,125 @@ def design_kalman(
             f"the filtering Riccati equation (K2) has no stabilizing solution that passes its checks "
             f"({detail}); the model may be nearly undetectable or have lightly excited modes near the "
             "unit circle: give those modes more process noise (W), or scale the model's states")
-    P = 0.5 * (sol.X + sol.X.T)
-    L = -sol.K.T
-    Vt = C @ P @ C.T + noise.V
-    Vt = 0.5 * (Vt + Vt.T)
+    P, L, Vt = sol.P, sol.L, sol.Vt
     # M = P C' (C P C' + V)^-1   (K3)
-    M = np.linalg.solve(Vt, C @ P).T
+    M = _solve(Vt, C @ P).T
     # Z = (I - M C) P (I - M C)' + M V M'   (K4, Joseph's form: symmetric and PSD in floating point)
     F = np.eye(sysm.n) - M @ C
     Z = F @ P @ F.T + M @ noise.V @ M.T
     Z = 0.5 * (Z + Z.T)
-    poles = np.linalg.eigvals(A - L @ C)
+    poles = sol.poles
     return KalmanEstimator(
         L=readonly(L), M=readonly(M), P=readonly(P), Z=readonly(Z), poles=readonly(poles, dtype=None),
         innovation_covariance=readonly(Vt), form=form, W=readonly(noise.W), V=readonly(noise.V),
         S=readonly(noise.S), G=readonly(noise.G), system=sysm, residual=float(sol.residual),
     )
+
+
+_ggev, _geev, _gesv = lapack.dggev, lapack.dgeev, lapack.dgesv
+
+
+def _solve(M: FloatArray, rhs: FloatArray) -> FloatArray:
+    """``M^-1 rhs`` by LAPACK ``gesv``, the routine of ``np.linalg.solve`` without its call overhead."""
+    x, info = _gesv(M, rhs)[2:]
+    if info != 0:
+        raise np.linalg.LinAlgError("singular matrix")
+    return np.asarray(x)
+
+
+def _subspace_dare(A: FloatArray, C: FloatArray, noise: NoiseModel) -> FloatArray | None:
+    r"""``P`` of (K2) from the stable generalized eigenvectors of its symplectic pencil; ``None`` if they fail.
+
+    With the cross term removed (``A_s = A - G S V^-1 C``, ``W_s = W - S V^-1 S'``, eq (K2) is the same
+    equation), (K2) is the control DARE of ``F = A_s'``, ``B = C'``, ``Q = G W_s G'``, ``R = V``, whose
+    pencil ``[[F, 0], [-Q, I]] - z [[I, C' V^-1 C], [0, F']]`` has ``n`` eigenvalues inside the unit circle
+    (the estimator's poles) and ``n`` outside, and ``P = U_2 U_1^-1`` for a basis ``[U_1; U_2]`` of the
+    stable ones' eigenvectors (Vaughan 1970; Pappas, Laub & Sandell 1980, who avoid ``A^-1`` with the
+    pencil). One LAPACK call (``dggev``) where the ordered QZ of
+    :func:`~previewctl.design.riccati.pencil_dare` takes a dozen; the eigenvectors of a complex pair
+    are stored as its real and imaginary parts, which span the same real subspace. Eigenvectors lose
+    accuracy where eigenvalues cluster: the caller accepts the result only at round-off
+    (:func:`_certified`), and solves by QZ otherwise.
+    """
+    n = A.shape[0]
+    if n == 0:
+        return np.zeros((0, 0))
+    try:
+        Gc = C.T @ _solve(noise.V, C)
+    except np.linalg.LinAlgError:  # pragma: no cover - V is checked positive definite
+        return None
+    Q = noise.GWG if noise.A_s is A else noise.G @ noise.W_s @ noise.G.T
+    F = noise.A_s.T
+    left = np.zeros((2 * n, 2 * n))
+    left[:n, :n] = F
+    left[n:, :n] = -Q
+    left[n:, n:] = np.eye(n)
+    right = np.zeros((2 * n, 2 * n))
+    right[:n, :n] = np.eye(n)
+    right[:n, n:] = Gc
+    right[n:, n:] = noise.A_s
+    ar, ai, be, _, vr, _, info = _ggev(left, right, compute_vl=0, compute_vr=1, overwrite_a=1, overwrite_b=1)
+    if info != 0:
+        return None
+    # |alpha| < |beta|: inside the circle (an infinite eigenvalue, beta = 0, is outside)
+    stable = np.hypot(ar, ai) < np.abs(be)
+    if int(stable.sum()) != n:  # eigenvalues on (or rounded onto) the circle: the QZ route decides
+        return None
+    U = vr[:, stable]
+    try:
+        X = _solve(U[:n].T, U[n:].T).T
+    except np.linalg.LinAlgError:
+        return None
+    return 0.5 * (X + X.T)
+
+
+class _Solution(NamedTuple):
+    P: FloatArray
+    L: FloatArray
+    Vt: FloatArray
+    residual: float
+    poles: FloatArray
+    radius: float
+
+
+def _certified(A: FloatArray, C: FloatArray, noise: NoiseModel, X: FloatArray | None) -> _Solution | None:
+    """``X`` with its gain (K3), the relative residual of (K2) and the poles of ``A - L C``; ``None`` if not finite.
+
+    The residual is :func:`~previewctl.design.riccati.riccati_residual`'s on the dual equation,
+    ``||Res(P)||_F / (||G W G'||_F + ||P||_F + ||A P A'||_F)``, and the poles are those of the estimator
+    (``est.poles``), so one eigenvalue computation gives both them and the stability certificate.
+    """
+    if X is None or not np.all(np.isfinite(X)):
+        return None
+    P = 0.5 * (X + X.T)
+    APC = A @ P @ C.T + noise.GS
+    Vt = C @ P @ C.T + noise.V
+    Vt = 0.5 * (Vt + Vt.T)
+    try:
+        # L = (A P C' + G S)(C P C' + V)^-1   (K3)
+        L = _solve(Vt, APC.T).T
+    except np.linalg.LinAlgError:
+        return None
+    APA = A @ P @ A.T
+    # Res(P) = A P A' + G W G' - L (A P C' + G S)' - P   (K2)
+    res = APA + noise.GWG - L @ APC.T - P
+    res = 0.5 * (res + res.T)
+    scale = _fro(noise.GWG) + _fro(P) + _fro(APA)
+    rel = _fro(res) / max(scale, 1e-300)
+    Acl = A - L @ C
+    if not np.all(np.isfinite(Acl)):
+        return None
+    if Acl.size:
+        wr, wi, *_, info = _geev(Acl, compute_vl=0, compute_vr=0)
+        if info != 0:
+            return None
+        # np.linalg.eigvals' convention: a real array when every eigenvalue is real
+        poles = wr + 1j * wi if np.any(wi) else np.array(wr)
+        radius = float(np.hypot(wr, wi).max())
+    else:
+        poles, radius = np.zeros(0), 0.0
+    return _Solution(P=P, L=L, Vt=Vt, residual=rel, poles=poles, radius=radius)
+
+
+def _fro(M: FloatArray) -> float:
+    return math.sqrt(float(np.vdot(M, M)))
