@@ -61,22 +61,30 @@ def _square(steps: int, p: int, period: int) -> np.ndarray:
 @pytest.mark.parametrize(("form", "est_form", "integrate"), [
     ("integral", "current", "measurement"), ("plain", "current", "measurement"),
     ("integral", "predictor", "measurement"), ("integral", "current", "estimate"),
-    ("integral", "predictor", "estimate"),
+    ("integral", "predictor", "estimate"), ("integral", "current", "filtered"),
+    ("integral", "predictor", "filtered"),
 ])
 def test_nominal_loop_radius_is_the_larger_of_the_law_and_the_filter(name: str, form: str, est_form: str,
                                                                      integrate: str) -> None:
-    # with the error sum of C x_hat too: s(k) = s(k-1) + C x(k) - C (x - x_hat), the error autonomous
+    # with the error sum of C x_hat too: s(k) = s(k-1) + C x(k) - C (x - x_hat), the error autonomous; the
+    # filtered sum adds the innovation's low-pass, whose input (the innovation) the nominal loop leaves
+    # autonomous too: its p poles at 1 - alpha = the law's radius (O3), so the loop's radius is unchanged
     plant, sf, of, est = _designs(name, form=form, est_form=est_form)
     of = with_estimator(sf, est, integrate=integrate)
     F = loop_matrix(of, plant)
     assert F is not None
-    expected = np.concatenate([np.linalg.eigvals(_state_feedback_loop(sf, plant)), est.poles])
+    lowpass = np.full(plant.p if integrate == "filtered" else 0, 1.0 - of.lowpass)
+    if integrate == "filtered":
+        assert of.lowpass == pytest.approx(1.0 - sf.spectral_radius, rel=1e-12)
+    expected = np.concatenate([np.linalg.eigvals(_state_feedback_loop(sf, plant)), est.poles, lowpass])
     got = np.linalg.eigvals(F)
     # the same spectrum (the separation principle): each eigenvalue of one found in the other
     assert max(np.min(np.abs(got[:, None] - expected[None]), axis=1)) < 1e-6
     res = pc.simulate(plant, of, np.ones((30, plant.p)), start="positional")
+    # the low-pass pole sits on the law's slowest one: a double eigenvalue, computed to about sqrt(eps)
+    rel = 1e-7 if integrate == "filtered" else 1e-9
     assert res.closed_loop_radius == pytest.approx(max(_radius(_state_feedback_loop(sf, plant)),
-                                                       float(np.abs(est.poles).max())), rel=1e-9)
+                                                       float(np.abs(est.poles).max())), rel=rel)
 
 
 def _state_feedback_loop(sf: Any, plant: Any) -> np.ndarray:
@@ -96,7 +104,8 @@ def _state_feedback_loop(sf: Any, plant: Any) -> np.ndarray:
     ("nonminimum-phase", "output", "plain", "auto"),
     ("nonminimum-phase", "output", "integral", "measurement"),  # the shift of y and r cancels in the sum
     ("nonminimum-phase", "output", "integral", "estimate"),
-    ("servo", None, "integral", "estimate"),
+    ("servo", None, "integral", "estimate"), ("servo", None, "integral", "measurement"),
+    ("mimo", None, "integral", "filtered"),
 ])
 def test_the_loop_matrix_is_the_runtimes_loop_on_a_mismatched_plant(name: str, disturbance: str | None,
                                                                      form: str, integrate: str) -> None:
@@ -110,7 +119,7 @@ def test_the_loop_matrix_is_the_runtimes_loop_on_a_mismatched_plant(name: str, d
     assert of.disturbance == disturbance
     F = loop_matrix(of, true)
     assert F is not None
-    npl, ne, ns = true.n, est.n, F.shape[0] - true.n - est.n
+    npl, ne, ns, p = true.n, est.n, F.shape[0] - true.n - est.n, true.p
     cols = []
     for j in range(F.shape[0]):
         z = np.zeros(F.shape[0])
@@ -119,13 +128,14 @@ def test_the_loop_matrix_is_the_runtimes_loop_on_a_mismatched_plant(name: str, d
         rt.reset()
         rt.filter.reset(z[npl:npl + ne])
         if ns:
-            rt.inner._esum[...] = z[npl + ne:]  # the error sum s(k-1)
+            rt.inner._esum[...] = z[npl + ne:npl + ne + p]  # the error sum s(k-1)
+            rt._eb[...] = z[npl + ne + p:]  # the filtered sum's e_bar(k-1)
         xp = z[:npl]
-        u = rt.step(None, true.C @ xp, np.zeros((8, 1)))
+        u = rt.step(None, true.C @ xp, np.zeros((8, true.p)))
         rt.applied(u)
         nxt = [true.A @ xp + true.B @ u, rt.filter.predicted]
         if ns:
-            nxt.append(rt.inner.error_sum)
+            nxt += [rt.inner.error_sum, rt._eb]
         cols.append(np.concatenate(nxt))
     np.testing.assert_allclose(np.column_stack(cols), F, rtol=0, atol=1e-12)
 
@@ -212,7 +222,7 @@ def test_integrating_the_estimate_keeps_the_noise_out_of_the_error_sum(name: str
     plant, _W, _V, Q, R, h = PLANTS[name]
     sf = pc.design_preview(plant, Q=Q, R=R, horizon=h)
     est = pc.design_kalman(plant, W=1e-5 * np.eye(plant.m), V=1e-4 * np.eye(plant.p), G=plant.B)
-    by_y, by_xhat = with_estimator(sf, est), with_estimator(sf, est, integrate="estimate")
+    by_y, by_xhat = with_estimator(sf, est, integrate="measurement"), with_estimator(sf, est, integrate="estimate")
     assert (by_y.integrate, by_xhat.integrate) == ("measurement", "estimate")
     r = _square(2000, plant.p, 400)
     ideal = np.abs(pc.simulate(plant, sf, r, start="positional").e).sum()
@@ -229,20 +239,21 @@ def test_integrate_auto_is_the_estimate_only_where_that_is_offset_free() -> None
     ctrl = pc.design_preview(SERVO, Q=20, R=1, horizon=7)
     plain = pc.design_kalman(SERVO, W=1e-4, V=1e-4)
     aug = with_disturbance_states(SERVO, where="input")
-    assert with_estimator(ctrl, plain).integrate == "measurement"
+    assert with_estimator(ctrl, plain).integrate == "filtered"
     assert with_estimator(ctrl, pc.design_kalman(aug, W=[1e-4] * 4 + [1e-6], V=1e-4)).integrate == "estimate"
-    # fewer disturbance states than outputs: the innovation need not vanish, so the measurement
+    # fewer disturbance states than outputs: the innovation need not vanish, so the filtered sum
     mimo = PLANTS["mimo"][0]
     one = with_disturbance_states(mimo, where="output", channels=[1])
     est_one = pc.design_kalman(one, W=[1e-3] * 4 + [1e-4], V=1e-4)
-    assert with_estimator(pc.design_preview(mimo, Q=10, R=1, horizon=5), est_one).integrate == "measurement"
+    assert with_estimator(pc.design_preview(mimo, Q=10, R=1, horizon=5), est_one).integrate == "filtered"
     with pytest.raises(ValueError, match=r"integrate must be one of"):
-        with_estimator(ctrl, plain, integrate="filtered")
+        with_estimator(ctrl, plain, integrate="smoothed")
 
 
 @pytest.mark.parametrize(("disturbance", "integrate", "offset_free"), [
     (None, "measurement", True), (None, "estimate", False), ("output", "estimate", True),
-    ("input", "estimate", True), ("output", "measurement", True),
+    ("input", "estimate", True), ("output", "measurement", True), (None, "filtered", True),
+    ("output", "filtered", True),
 ])
 def test_the_steady_offset_of_each_error_sum_is_the_loops_dc_gain(disturbance: str | None, integrate: str,
                                                                    offset_free: bool) -> None:
@@ -451,6 +462,7 @@ def test_an_estimator_for_a_kind_that_does_not_read_the_state_is_refused_or_infe
 @pytest.mark.parametrize(("est_form", "disturbance", "integrate"), [
     ("current", None, "auto"), ("predictor", None, "auto"), ("current", "input", "auto"),
     ("current", None, "estimate"), ("predictor", None, "estimate"), ("current", "input", "measurement"),
+    ("current", None, "measurement"), ("current", "input", "filtered"),
 ])
 def test_to_control_is_the_runtime(est_form: str, disturbance: str | None, integrate: str) -> None:
     import control as ct
@@ -521,7 +533,7 @@ _FOLDED = [("servo", "current", "integral", None), ("servo", "predictor", "integ
 
 
 @pytest.mark.parametrize(("name", "est_form", "form", "disturbance", "integrate", "wide"), [
-    *((*case, integrate, False) for case in _FOLDED for integrate in ("measurement", "estimate")),
+    *((*case, integrate, False) for case in _FOLDED for integrate in ("measurement", "estimate", "filtered")),
     # a long window (h = 800): the narrow rows of x(k|k), e(k), s(k) are a second product
     ("servo", "predictor", "integral", None, "estimate", True),
     ("nonminimum-phase", "current", "integral", "output", "measurement", True),

@@ -70,9 +70,9 @@ EstimatorForm = Literal["current", "predictor"]
 #: the output
 DisturbanceEntry = Literal["input", "output"]
 #: what the integral form's error sum of an output-feedback controller adds up: the measured y(k), the
-#: filter's output C x_hat, or "auto" (the estimate when the filter carries p disturbance states, the
-#: measurement otherwise: docs/estimation.md section 5)
-IntegrateSource = Literal["auto", "measurement", "estimate"]
+#: filter's output C x_hat, the filter's output plus the low-passed residual ("filtered"), or "auto" (the
+#: estimate when the filter carries p disturbance states, filtered otherwise: docs/estimation.md section 5)
+IntegrateSource = Literal["auto", "measurement", "estimate", "filtered"]
 
 # -- adaptive control -------------------------------------------------------------------
 #: the adaptation law: the paper's gradient law or the normalized one

@@ -45,7 +45,8 @@ def loop_matrix(design: OutputFeedbackController, plant: DiscreteSystem) -> Floa
     """The state matrix of ``plant`` under ``design`` (reference and disturbances zero), or ``None``.
 
     The state is ``[x_p; x(k|k-1); s(k-1)]`` (the error sum in the integral
-    form only). ``None`` when the law adapts its feedback, or when the plant
+    form only; with ``integrate="filtered"`` also the low-passed innovation
+    ``e_bar(k-1)``). ``None`` when the law adapts its feedback, or when the plant
     or the estimator's model has a direct feedthrough ``D``. One sample of the
     controller is :func:`~previewctl.estimator.feedback.law_on_estimate`, the
     runtime's own equations.
@@ -57,7 +58,7 @@ def loop_matrix(design: OutputFeedbackController, plant: DiscreteSystem) -> Floa
         return None
     Kx, Ki = gains
     ne, p, m = est.n, plant.p, plant.m
-    ns = 0 if Ki is None else p
+    ns = design.sum_size(Ki)  # s(k-1), and e_bar(k-1) with integrate="filtered"
     Kd = getattr(design.controller, "Kd", None)  # only the output-disturbance shift reads it at r = 0
     sel, W = signal_layout([("xp", plant.n), ("xe", ne), ("s", ns)])
     y = plant.C @ sel("xp", plant.n)
@@ -124,8 +125,9 @@ KIND = Kind(
         Option.integers("channels", "the inputs or outputs those states act on (default: all)", None),
         Option.array("x0_hat", "the prior estimate x(0|-1) (default zero)", None),
         Option.choice("integrate", 'what the error sum adds up: the measured y ("measurement"), the '
-                      'filter\'s output C x_hat ("estimate"), or "auto" (the estimate with p disturbance '
-                      'states)', "auto", IntegrateSource),
+                      'filter\'s output C x_hat ("estimate"), C x_hat plus the low-passed residual '
+                      '("filtered"), or "auto" (the estimate with p disturbance states, else filtered)',
+                      "auto", IntegrateSource),
     ),
     types=(OutputFeedbackController, OutputFeedbackRuntime),
     radius=_radius,

@@ -24,19 +24,28 @@ route to offset-free tracking, beside the integral form's error sum
 .. math::
 
     s(k) = s(k-1) + y_s(k) - r(k), \\qquad
-    y_s(k) = y(k) \\ (\\text{integrate="measurement"}) \\text{ or } C_a \\hat x
-    \\ (\\text{"estimate"}).                                                    \\tag{O3}
+    y_s(k) = y(k) \\ (\\text{integrate="measurement"}),\\ C_a \\hat x
+    \\ (\\text{"estimate"}) \\text{ or } C_a \\hat x + G_v \\bar e(k)
+    \\ (\\text{"filtered"}),                                                   \\tag{O3}
 
-The sum of the measurement is offset-free under any constant disturbance or
-model error that leaves the loop stable, and integrates the measurement
-noise; the sum of the filter's output (``C_a x(k|k) = y - V (C P C' + V)^-1 e``
-in the current form) filters it, and is offset-free when the innovation vanishes at steady state,
-which one disturbance state per output guarantees (``docs/estimation.md``
-section 5a). The default ``integrate="auto"`` is therefore
+with :math:`\\bar e(k) = (1 - \\alpha) \\bar e(k-1) + \\alpha e(k)` a low-pass of
+the innovation and :math:`G_v \\bar e` the low-passed residual
+:math:`y - C_a \\hat x` (:math:`G_v = V (C P C' + V)^{-1}` in the current
+form, :math:`I` in the predictor form). The sum of the measurement is
+offset-free under any constant disturbance or model error that leaves the loop
+stable, and integrates the measurement noise; the sum of the filter's output
+(``C_a x(k|k) = y - V (C P C' + V)^-1 e`` in the current form) filters it, and
+is offset-free only when the innovation vanishes at steady state, which one
+disturbance state per output guarantees; the filtered sum is the measurement
+below the corner :math:`\\alpha` (offset-free: :math:`\\bar e = e` at a steady
+state) and the estimate above it (``docs/estimation.md`` section 5a). Its
+corner is the state-feedback law's slowest pole,
+:math:`\\alpha = 1 - \\rho(\\text{law})` (the filter's when the law has none), so
+the correction settles as fast as the law itself. The default ``integrate="auto"`` is
 
 .. math::
 
-    \\text{"estimate" if } n_d = p \\text{, else "measurement"}.             \\tag{O4}
+    \\text{"estimate" if } n_d = p \\text{, else "filtered"}.                \\tag{O4}
 
 The combination of H-infinity gains with a Kalman filter is a
 certainty-equivalence design (the gains act on the estimate as if it were the
@@ -95,10 +104,15 @@ class OutputFeedbackController:
         The inputs or outputs those states act on.
     x0_hat : ndarray or None
         The prior estimate ``x(0|-1)`` (of the estimator's whole state); zero when ``None``.
-    integrate : {"measurement", "estimate"}
-        What the integral form's error sum adds up: the measured ``y(k)``, or
-        the filter's output ``C_a x_hat`` (eq (O3); ``"auto"`` of
-        :func:`with_estimator` resolved by (O4)).
+    integrate : {"measurement", "estimate", "filtered"}
+        What the integral form's error sum adds up: the measured ``y(k)``,
+        the filter's output ``C_a x_hat``, or the filter's output plus the
+        low-passed residual (eq (O3); ``"auto"`` of :func:`with_estimator`
+        resolved by (O4)).
+    lowpass : float
+        The corner ``alpha`` of the innovation's low-pass in the filtered
+        error sum, ``e_bar(k) = (1 - alpha) e_bar(k-1) + alpha e(k)``
+        (``integrate="filtered"``; zero otherwise).
     """
 
     controller: Any
@@ -107,6 +121,7 @@ class OutputFeedbackController:
     channels: tuple[int, ...] = ()
     x0_hat: FloatArray | None = None
     integrate: str = "measurement"
+    lowpass: float = 0.0
 
     @property
     def system(self) -> Any:
@@ -125,6 +140,25 @@ class OutputFeedbackController:
     def form(self) -> str:
         """The estimator's form: ``"current"`` or ``"predictor"``."""
         return self.estimator.form
+
+    @property
+    def residual_gain(self) -> FloatArray:
+        """``G_v`` of (O3): the map from the innovation ``e(k)`` to the residual ``y(k) - C_a x_hat``.
+
+        ``V (C P C' + V)^-1`` in the current form (``C_a x(k|k) = y - V (C P C' + V)^-1 e``, from
+        (K5)), the identity in the predictor form (``C_a x(k|k-1) = y - e``).
+        """
+        est = self.estimator
+        if est.form != "current":
+            return np.eye(est.p)
+        return np.asarray(np.linalg.solve(est.innovation_covariance, est.V).T)  # Vt symmetric: (Vt^-1 V)' = V Vt^-1
+
+    def sum_size(self, Ki: Any) -> int:
+        """Rows of the law's sum state: ``s(k)`` (p, the integral form), with ``e_bar(k)`` (p more) when filtered."""
+        if Ki is None:
+            return 0
+        p = self.estimator.p
+        return 2 * p if self.integrate == "filtered" else p
 
     def runtime(self) -> OutputFeedbackRuntime:
         """A fresh runtime (for :func:`previewctl.simulate` or your own loop)."""
@@ -159,7 +193,7 @@ class OutputFeedbackController:
         h = Kd.shape[0] - 1
         l = 0 if Kdist is None else Kdist.shape[2]
         le = model.l
-        ns = 0 if Ki is None else p
+        ns = self.sum_size(Ki)
         sel, width = signal_layout([("xe", ne), ("s", ns), ("wr", h * p), ("wd", h * l), ("y", p), ("ra", p),
                                     ("da", l)])
         nz = ne + ns + h * p + h * l
@@ -169,7 +203,7 @@ class OutputFeedbackController:
 
         xf, e, s_next, u = law_on_estimate(
             self, (Kx, Ki, Kd, Kdist), xe=sel("xe", ne), y=sel("y", p),
-            s_prev=sel("s", p) if Ki is not None else None,
+            s_prev=sel("s", ns) if ns else None,
             r_at=lambda i: ahead(i, "wr", "ra", p), d_at=lambda i: ahead(i, "wd", "da", l))
         rows = [np.zeros((ne, width))] + ([] if s_next is None else [s_next])
         d_now = ahead(0, "wd", "da", l) if l else np.zeros((0, width))
@@ -269,7 +303,7 @@ class OutputFeedbackController:
         A = np.block([[P.A + P.B @ Dy @ P.C, P.B @ Cc], [By @ P.C, Ac]])
         B = np.vstack([P.B @ Dr, Br])
         u_out = np.hstack([Dy @ P.C, Cc])
-        ne, ns = self.estimator.n, (p if getattr(self.controller, "Ki", None) is not None else 0)
+        ne, ns = self.estimator.n, self.sum_size(getattr(self.controller, "Ki", None))
         r_now = np.zeros((p, n + nz))
         if h:
             r_now[:, n + ne + ns: n + ne + ns + p] = np.eye(p)
@@ -396,9 +430,25 @@ def with_estimator(
         x0 = vector("x0_hat", real_array("x0_hat", x0_hat, "a real vector"), model.n).copy()
         x0.setflags(write=False)
     integrate = check_option("integrate", integrate, IntegrateSource)  # type: ignore[assignment]
-    if integrate == "auto":  # (O4): the estimate where it is offset-free (p disturbance states)
-        integrate = "estimate" if len(chans) == model.p else "measurement"
-    return OutputFeedbackController(controller, estimator, disturbance, chans, x0, integrate)
+    if integrate == "auto":  # (O4): the estimate where it is offset-free (p disturbance states), else filtered
+        integrate = "estimate" if len(chans) == model.p else "filtered"
+    lowpass = lowpass_corner(controller, estimator) if integrate == "filtered" else 0.0
+    return OutputFeedbackController(controller, estimator, disturbance, chans, x0, integrate, lowpass)
+
+
+def lowpass_corner(controller: Any, estimator: KalmanEstimator) -> float:
+    """The corner ``alpha`` of the filtered error sum (O3): ``1 - rho``, ``rho`` the law's slowest pole.
+
+    ``rho`` is the spectral radius of the state-feedback loop on the design model (the design's
+    ``spectral_radius``); for a law without one (an adaptive law), the filter's (``|est.poles|``).
+    The innovation's low-pass then settles as fast as the law's own slowest mode: a slower corner
+    would keep an offset longer than the state feedback takes to settle, a faster one lets more of
+    the measurement noise into the sum (docs/estimation.md section 5a).
+    """
+    rho = getattr(controller, "spectral_radius", None)
+    if not isinstance(rho, (int, float)) or not 0.0 <= float(rho) < 1.0:
+        rho = float(np.abs(estimator.poles).max()) if estimator.poles.size else 0.0
+    return float(min(max(1.0 - float(rho), 1e-6), 1.0))
 
 
 def _infer(sysm: Any, model: Any) -> tuple[str | None, Any]:
@@ -451,7 +501,8 @@ def law_on_estimate(
     of the controller: :meth:`OutputFeedbackController.linear_law`, the runtime's folded step and
     the loop matrix of :mod:`previewctl.controllers.output_feedback`. Each argument is the map
     (rows) from the caller's own signal vector to ``x(k|k-1)``, ``y(k)``, ``s(k-1)`` (``None`` in
-    the plain form), ``r(k+i)`` and ``d(k+i)``; ``gains`` is ``(Kx, Ki, Kd, Kdist)``.
+    the plain form; ``[s(k-1); e_bar(k-1)]`` with ``integrate="filtered"``, and so is ``s(k)``),
+    ``r(k+i)`` and ``d(k+i)``; ``gains`` is ``(Kx, Ki, Kd, Kdist)``.
     """
     Kx, Ki, Kd, Kdist = gains
     est = design.estimator
@@ -474,9 +525,18 @@ def law_on_estimate(
             u = u + Kdist[i] @ d_at(i)
     s_new = None
     if Ki is not None and s_prev is not None:
+        p = y.shape[0]
+        if design.integrate == "filtered":
+            # e_bar(k) = (1 - alpha) e_bar(k-1) + alpha e(k); y_s = C_a x_hat + G_v e_bar(k)   (O3)
+            alpha = design.lowpass
+            e_bar = (1.0 - alpha) * s_prev[p:] + alpha * e
+            y_sum = est.system.C @ xl + design.residual_gain @ e_bar
+            s_prev = s_prev[:p]
         # s(k) = s(k-1) + (y(k) - d) - (r(k) - d): the shift cancels in the error sum
         s_new = s_prev + y_sum - r_at(0)
         u = u + Ki @ s_new
+        if design.integrate == "filtered":
+            s_new = np.vstack([s_new, e_bar])
     if design.disturbance == "input":
         u = u - sel_d @ d_hat
     return xf, e, s_new, u
@@ -521,6 +581,10 @@ class OutputFeedbackRuntime:
         self._d: FloatArray | None = None
         self._model_l = design.estimator.system.l
         self._inner_applied = getattr(self.inner, "applied", None)
+        # the filtered error sum's low-passed innovation e_bar (O3), and its map to the residual
+        self._filtered = design.integrate == "filtered"
+        self._eb = np.zeros(self.p if self._filtered else 0)
+        self._Gv = design.residual_gain if self._filtered else None
         self._build_fold()
 
     # -- the fast path --------------------------------------------------------------------------
@@ -552,7 +616,7 @@ class OutputFeedbackRuntime:
         model = est.system
         ne, p, m = est.n, self.p, self.m
         h1, l = Kd.shape[0], self.l
-        ns = 0 if Ki is None else p
+        ns = d.sum_size(Ki)  # s(k-1), and e_bar(k-1) when filtered
         nz, no = ne + ns, ne + p + ns + m
         sel, width = signal_layout([("xe", ne), ("s", ns), ("y", p), ("rw", h1 * p), ("dw", h1 * l)])
         xf, e, s_next, u = law_on_estimate(
@@ -631,12 +695,13 @@ class OutputFeedbackRuntime:
             flt._xf[...] = o[:ne]
             flt._e[...] = o[ne:ne + p]
             flt._updated, flt._missing = True, ()
-            if ns:
-                self.inner._esum[...] = o[ne + p:ne + p + ns]
+            sums = o[ne + p:ne + p + ns]
         else:
             flt._updated = False
-            if ns:
-                self.inner._esum[...] = z[ne:]
+            sums = z[ne:]
+        if ns:  # s, then e_bar when filtered
+            self.inner._esum[...] = sums[:p]
+            self._eb[...] = sums[p:]
         self._fast_owns = False
 
     def _to_fast(self) -> None:
@@ -646,7 +711,9 @@ class OutputFeedbackRuntime:
         cur[1][...] = 0.0
         cur[4][:ne] = self._filter._xp
         if ns:
-            cur[4][ne:] = self.inner._esum
+            p = self._sizes[2]
+            cur[4][ne:ne + p] = self.inner._esum
+            cur[4][ne + p:] = self._eb
         self._z0_set = True
         self._fast_owns = True
 
@@ -664,6 +731,7 @@ class OutputFeedbackRuntime:
         """The filter back to ``x0_hat`` and the law to its start."""
         self.inner.reset()
         self._filter.reset(self.design.x0_hat)
+        self._eb[...] = 0.0
         self._stepped = False
         self._fast_owns = False
         self._xh = np.zeros(self.design.estimator.n)
@@ -748,6 +816,12 @@ class OutputFeedbackRuntime:
         y_law = np.asarray(y, dtype=float)
         if d.integrate == "estimate":  # the error sum reads the filter's output C_a x_hat   (O3)
             y_law = d.estimator.system.C @ xh
+        elif self._filtered:  # C_a x_hat + G_v e_bar(k), e_bar held on a channel not measured   (O3)
+            alpha, held = d.lowpass, list(flt._missing)
+            e_bar = (1.0 - alpha) * self._eb + alpha * flt._e
+            e_bar[held] = self._eb[held]
+            self._eb = e_bar
+            y_law = d.estimator.system.C @ xh + self._Gv @ e_bar
         elif np.isnan(y_law).any():  # the law's error sum reads y: the model's output where y is missing
             y_law = np.where(np.isnan(y_law), d.estimator.system.C @ xh, y_law)
         if d.disturbance == "output":  # the law sees the plant without the output disturbance: y - d, r - d

@@ -12,8 +12,9 @@
     channels = [0]          # which inputs or outputs (default: all)
     disturbance_W = 1e-2    # their random-walk variance (number or one per state)
     x0_hat = [0, 0, 0, 0]   # optional prior estimate before y(0) (the estimator's whole state)
-    integrate = "auto"      # the error sum adds up y ("measurement") or C x_hat ("estimate"); "auto":
-                            # the estimate with one disturbance state per output, else the measurement
+    integrate = "auto"      # the error sum adds up y ("measurement"), C x_hat ("estimate") or C x_hat plus
+                            # the low-passed residual ("filtered"); "auto": the estimate with one
+                            # disturbance state per output, else filtered
 
 The filter is :func:`~previewctl.design_kalman` on the design model (with
 :func:`~previewctl.estimator.with_disturbance_states` when ``disturbance`` is
@@ -58,9 +59,9 @@ ESTIMATOR_OPTIONS: tuple[Option, ...] = (
                  1e-2),
     Option.array("x0_hat", "the prior estimate before y(0), of the estimator's whole state (default zero)",
                  None),
-    Option.choice("integrate", 'the error sum adds up y ("measurement") or C x_hat ("estimate"); "auto": the '
-                  "estimate with one disturbance state per output, else the measurement", "auto",
-                  IntegrateSource),
+    Option.choice("integrate", 'the error sum adds up y ("measurement"), C x_hat ("estimate") or C x_hat plus '
+                  'the low-passed residual ("filtered"); "auto": the estimate with one disturbance state per '
+                  "output, else filtered", "auto", IntegrateSource),
 )
 ESTIMATOR_KEYS: tuple[str, ...] = tuple(o.name for o in ESTIMATOR_OPTIONS)
 _DEFAULT = {o.name: o.default for o in ESTIMATOR_OPTIONS}
