@@ -185,6 +185,7 @@ class MismatchRow:
     radius_of: float | None
     iae_sf: float
     fixed: Draws
+    fixed_offset: float  # the default's (the filtered sum's) steady |e| of a held step, max over outputs
     oracle: Draws
     apc: Draws
     wide: Draws
@@ -195,9 +196,9 @@ class MismatchRow:
     notes: list[str] = field(default_factory=list)
 
 
-#: the error sum of the integral form: the measured y (the default without disturbance states) or the
-#: filter's output C x_hat (docs/estimation.md section 5, (O3)-(O4))
-INTEGRATE = {"measurement": "sum y", "estimate": "sum C x_hat"}
+#: the error sum of the integral form: the measured y, the filter's output C x_hat, or C x_hat plus the
+#: low-passed residual (the default without disturbance states; docs/estimation.md section 5, (O3)-(O4))
+INTEGRATE = {"measurement": "sum y", "estimate": "sum C x_hat", "filtered": "filtered sum"}
 #: the label of the filter with one input-disturbance state per input (the default sum there: C x_hat)
 DISTURBED = "input disturbance states, sum C x_hat"
 
@@ -264,6 +265,7 @@ def mismatch_rows(
                 fixed.radius,
                 float(sf_run.iae[0]),
                 fixed,
+                steady_offset(plant, of) if _stable(fixed.radius) else float("nan"),
                 run(plant, oracle, r, seeds),
                 run(plant, apc, r, seeds),
                 run(plant, wide, r, seeds),
@@ -329,16 +331,17 @@ def limit_table(rows: Sequence[LimitRow]) -> str:
 def mismatch_table(rows: Sequence[MismatchRow]) -> str:
     out = [
         "| plant | mismatch | loop radius, state feedback | loop radius, output feedback | fixed OF / oracle OF "
-        "| fixed OF / state feedback | APC through the filter / fixed OF | fixed OF, W x100 / oracle OF "
+        "| its final abs(e) | fixed OF / state feedback | APC through the filter / fixed OF | fixed OF, W x100 / oracle OF "
         "| fixed OF summing C x_hat / oracle OF | its final abs(e), max over outputs "
         "| fixed OF with input disturbance states / oracle OF | its final abs(e) |",
-        "|---|---|---:|---:|---|---|---|---|---|---|---|---|",
+        "|---|---|---:|---:|---|---|---|---|---|---|---|---|---|",
     ]
     for w in rows:
         ratio_oracle = w.fixed.iae / w.oracle.iae
         out.append(
             f"| {w.plant} | {w.mismatch} | {_radius(w.radius_sf)} | {_radius(w.radius_of)} | "
-            f"{spread(ratio_oracle)} | {spread(w.fixed.iae / w.iae_sf)} | {spread(w.apc.iae / w.fixed.iae)} | "
+            f"{spread(ratio_oracle)} | {_offset(w.fixed_offset, w.radius_of, '.1g')} | "
+            f"{spread(w.fixed.iae / w.iae_sf)} | {spread(w.apc.iae / w.fixed.iae)} | "
             f"{spread(w.wide.iae / w.oracle.iae)}{_unstable(w.wide.radius)} | "
             f"{spread(w.by_estimate.iae / w.oracle.iae)}{_unstable(w.by_estimate.radius)} | "
             f"{_offset(w.by_estimate_offset, w.by_estimate.radius, '.2g')} | "
@@ -417,9 +420,10 @@ def findings(limit: Sequence[LimitRow], mism: Sequence[MismatchRow]) -> list[str
         lines.append(
             "- Summing C x_hat without disturbance states is not offset-free under a mismatch: with the "
             f"reference held, the steady |e| of the nominal filter's loop is {min(offs):.2g}-{max(offs):.2g} "
-            "(the loop's DC gain); summing y leaves none. That is why it is not the default (docs/estimation.md "
-            "section 5a): `integrate=\"auto\"` sums C x_hat only when the filter carries one disturbance state "
-            "per output."
+            "(the loop's DC gain); summing y or the filtered sum (the default) leaves none "
+            f"(the default's steady |e| at most {max([w.fixed_offset for w in mism if np.isfinite(w.fixed_offset)] or [np.nan]):.1g}). "
+            "That is why it is not the default (docs/estimation.md section 5a): `integrate=\"auto\"` sums "
+            "C x_hat only when the filter carries one disturbance state per output."
         )
         stable = [w for w in mism if _stable(w.disturbed.radius)]
         unstable_d = [w for w in mism if not _stable(w.disturbed.radius)]
@@ -431,7 +435,7 @@ def findings(limit: Sequence[LimitRow], mism: Sequence[MismatchRow]) -> list[str
             f"{max(doffs):.1g}, {len(stable)} of {len(mism)}), but the disturbance estimate takes up the model "
             f"error only at the pace its variance allows: {min(dr):.2f}-{max(dr):.2f} times the oracle "
             "(medians). The variance trades the noise on the nominal plant (the first table) against that "
-            "pace; summing y needs no such choice."
+            "pace; the filtered sum needs no such choice."
             + ("" if not unstable_d else " The extra states cost robustness too: the loop is unstable on "
                + "; ".join(f"{w.plant}, {w.mismatch} (radius {_radius(w.disturbed.radius)})" for w in unstable_d)
                + ", where the filter without them is stable.")
@@ -485,8 +489,9 @@ def document(
             f"  `pc.design_kalman(plant, W={W_INPUT:g} I, V={V_OUTPUT:g} I, G=B)` (process noise on the input;",
             "  V the true noise variance: the settings of [estimation.md](estimation.md) section 4), current",
             "  form; the output-feedback controller is `design_preview(..., estimator=est)`, whose error sum",
-            "  adds up the measured y (*sum y*, `integrate=\"auto\"` without disturbance states), and the same",
-            "  with `integrate=\"estimate\"` (*sum C x_hat*: the error sum reads the filter's output); for LQ",
+            "  adds up the filter's output plus the low-passed residual (*filtered sum*, `integrate=\"auto\"`",
+            "  without disturbance states), and the same with `integrate=\"measurement\"` (*sum y*) and",
+            "  `integrate=\"estimate\"` (*sum C x_hat*: the error sum reads the filter's output); for LQ",
             "  also the filter on the model with one input-disturbance state per input (`with_disturbance_states`,",
             f"  random-walk variance {DIST_W:g}, a setting of this study), where the default sums C x_hat.",
             f"- Reference: the square wave 0/1 of period 200 samples, {steps} samples (the 2x2 plant: 1 and",
@@ -504,7 +509,9 @@ def document(
             "",
             "## Mismatches (LQ)",
             "",
-            "The fixed designs are those of the nominal model. *Oracle OF* = the output-feedback design of",
+            "The fixed designs are those of the nominal model, with the default error sum (the filtered sum;",
+            "*its final abs(e)*: the steady error with the reference held, the loop's DC gain). *Oracle OF* =",
+            "the output-feedback design of",
             "the true plant with the same filter settings (what a user who knew the plant would run);",
             "*state feedback* = the nominal state-feedback design fed the true state of the mismatched",
             'plant, without noise; *APC through the filter* = `design_apc(nominal, ..., Gamma="rule",',

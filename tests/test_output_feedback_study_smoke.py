@@ -24,14 +24,16 @@ def test_output_feedback_study_quick() -> None:
     )
     assert proc.returncode == 0, proc.stderr
     out = proc.stdout
-    for law in ("LQ", "H-inf"):  # both error sums of each law (integrate="measurement" and "estimate")
+    for law in ("LQ", "H-inf"):  # the three error sums of each law (integrate="measurement", "estimate", "filtered")
         assert f"| non-minimum phase | {law}" in out
     assert "| non-minimum phase | LQ, sum y |" in out and "| non-minimum phase | LQ, sum C x_hat |" in out
+    assert "| non-minimum phase | LQ, filtered sum |" in out
     assert "| non-minimum phase | input gain x1.4 |" in out
     rows = [line for line in out.splitlines() if line.startswith("| non-minimum phase | ")]
-    # LQ: sum y, sum C x_hat, input disturbance states; H-inf: the two sums; one mismatch
-    assert len(rows) == 6 and all(row.split("|")[4].strip() != "all diverged" for row in rows[:5])
-    cells = rows[5].split("|")
-    # the steady offset on the mismatched plant: summing C x_hat leaves one, with disturbance states none
-    assert float(cells[-4]) > 1e-3 and float(cells[-2]) < 1e-9
+    # LQ: the three sums, input disturbance states; H-inf: the three sums; one mismatch
+    assert len(rows) == 8 and all(row.split("|")[4].strip() != "all diverged" for row in rows[:7])
+    cells = rows[7].split("|")
+    # the steady offset on the mismatched plant: the default (filtered sum) leaves none, summing C x_hat
+    # leaves one, with disturbance states none
+    assert float(cells[6]) < 1e-9 and float(cells[-4]) > 1e-3 and float(cells[-2]) < 1e-9
     assert _unchanged(watched) == before  # --quick writes nothing
