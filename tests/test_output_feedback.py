@@ -176,11 +176,11 @@ def test_a_state_feedback_runtime_refuses_no_state() -> None:
 
 
 # -- performance with noise on the measured output only ---------------------------------------------
-#: the issue asks 1.3; measured here with the error sum of y, the default without disturbance states (2000
-#: samples, 3 draws, V the sensor's variance, W = 1e-5 on the input): servo 1.30-1.43 (W 1e-5..1e-4), chain
-#: 1.01, unstable 1.14, non-minimum phase 1.14. The servo's bound is its measured value, not the issue's:
-#: its integral action sums the noisy y; summing C x_hat meets 1.3 (the next test, docs/estimation.md 5a).
-IAE_BOUND = {"servo": 1.45, "chain": 1.3, "unstable": 1.3, "nonminimum-phase": 1.3}
+#: the issue's 1.3, with the default error sum without disturbance states, the filtered sum (O3)-(O4)
+#: (2000 samples, V the sensor's variance, W = 1e-5 on the input; outside the tests, 20 draws, median [max]):
+#: servo 1.238 [1.255], chain 1.004 [1.006], unstable 1.148 [1.170], non-minimum phase (docs/estimation.md
+#: 5a). Summing y, the default before, gave the servo 1.298 [1.323] (11/20 within 1.3), and its bound was 1.45.
+IAE_BOUND = {"servo": 1.3, "chain": 1.3, "unstable": 1.3, "nonminimum-phase": 1.3}
 
 
 @pytest.mark.parametrize("name", sorted(IAE_BOUND))
@@ -236,10 +236,14 @@ def test_integrating_the_estimate_keeps_the_noise_out_of_the_error_sum(name: str
 
 
 def test_integrate_auto_is_the_estimate_only_where_that_is_offset_free() -> None:
+    # (O4): the estimate with one disturbance state per output (offset-free there), else the filtered sum,
+    # whose corner is the law's slowest pole
     ctrl = pc.design_preview(SERVO, Q=20, R=1, horizon=7)
     plain = pc.design_kalman(SERVO, W=1e-4, V=1e-4)
     aug = with_disturbance_states(SERVO, where="input")
     assert with_estimator(ctrl, plain).integrate == "filtered"
+    assert with_estimator(ctrl, plain).lowpass == pytest.approx(1.0 - ctrl.spectral_radius, rel=1e-12)
+    assert with_estimator(ctrl, plain, integrate="measurement").lowpass == 0.0
     assert with_estimator(ctrl, pc.design_kalman(aug, W=[1e-4] * 4 + [1e-6], V=1e-4)).integrate == "estimate"
     # fewer disturbance states than outputs: the innovation need not vanish, so the filtered sum
     mimo = PLANTS["mimo"][0]
@@ -292,6 +296,30 @@ def test_offset_free_by_the_integral_form() -> None:
     est = pc.design_kalman(SERVO, W=1e-4, V=1e-4)
     integral = pc.design_preview(SERVO, Q=20, R=1, horizon=7, estimator=est)
     assert abs(_steady(integral, plant, input_disturbance=0.3) - 1.0) < 1e-6
+
+
+@pytest.mark.parametrize("name", ["unstable", "nonminimum-phase"])
+@pytest.mark.parametrize("error", ["B x1.3", "C x0.7"])
+def test_the_default_error_sum_is_offset_free_under_a_disturbance_and_a_gain_error(name: str, error: str) -> None:
+    # the default without disturbance states (the filtered sum, (O4)) on plants no default was chosen on: a
+    # constant input disturbance and a gain error in B or in C leave no steady error, where summing C x_hat
+    # (the control) leaves one; the run's last error against the loop's DC gain (python-control), two routes
+    import control as ct
+
+    plant = PLANTS[name][0]
+    est = pc.design_kalman(plant, W=1e-5, V=1e-4, G=plant.B)
+    of = pc.design_preview(plant, Q=10, R=1, horizon=20, estimator=est)
+    assert of.integrate == "filtered"
+    true = plant.with_matrices(B=1.3 * plant.B) if error.startswith("B") else plant.with_matrices(C=0.7 * plant.C)
+    by_estimate = with_estimator(of.controller, est, integrate="estimate")
+    for ctrl, offset_free in ((of, True), (by_estimate, False)):
+        res = pc.simulate(true, ctrl, np.ones(3000), start="positional", input_disturbance=0.05)
+        assert res.closed_loop_radius < 1.0
+        if offset_free:
+            assert abs(res.e[-1, 0]) < 1e-8
+            assert abs(np.real(np.ravel(ct.dcgain(ctrl.closed_loop(true).system)))[-1]) < 1e-8  # [y; u; e] from r
+        else:
+            assert abs(res.e[-1, 0]) > 1e-3
 
 
 def test_a_disturbance_state_removes_the_disturbance_and_the_gain_error() -> None:

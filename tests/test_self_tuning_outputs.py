@@ -119,7 +119,10 @@ def test_iv_is_consistent_where_least_squares_is_biased_in_closed_loop() -> None
 @pytest.mark.parametrize(("form", "est_form"), [("integral", "current"), ("plain", "predictor")])
 def test_without_a_redesign_it_is_the_fixed_output_feedback_controller(form: str, est_form: str) -> None:
     est = _filter(NOMINAL, form=est_form)
-    fixed = pc.design_preview(NOMINAL, **DESIGN, form=form, estimator=est)
+    # the self-tuning runtime's error sum reads the measured y: the fixed controller that sums y, not the
+    # default's filtered sum (docs/estimation.md section 5a)
+    fixed = pc.estimator.with_estimator(pc.design_preview(NOMINAL, **DESIGN, form=form), est,
+                                        integrate="measurement")
     st = pc.design_self_tuning(NOMINAL, **DESIGN, form=form, estimator=est)
     assert isinstance(st, OutputSelfTuningController)
     r = _square(1200)
@@ -177,7 +180,7 @@ def test_the_robust_stability_check_is_the_true_loops_radius(est_form: str) -> N
     ctrl = pc.design_preview(servo, Q=20, R=1, horizon=7)
     est = pc.design_kalman(servo, W=1e-2, V=1e-4, G=servo.B, form=est_form)
     for plant in (servo, pc.models.servomechanism(input_gain=-1.5), pc.models.servomechanism(stiffness=0.6)):
-        F = loop_matrix(pc.estimator.with_estimator(ctrl, est), plant)
+        F = loop_matrix(pc.estimator.with_estimator(ctrl, est, integrate="measurement"), plant)  # sums y
         expected = float(np.abs(np.linalg.eigvals(F)).max())
         assert loop_radius(ctrl, est, plant.A, plant.B, plant.C) == pytest.approx(expected, rel=1e-10)
         # realization-free: the observer-canonical realization of the same transfer function

@@ -336,5 +336,5 @@ def test_an_estimator_from_the_panel_reproduces(table: dict[str, Any], tmp_path:
     plain = s.run(default_document())
     assert out["summary"] != plain["summary"]
     bad = copy.deepcopy(doc)
-    bad["estimator"]["integrate"] = "filtered"
+    bad["estimator"]["integrate"] = "smoothed"
     assert s.run(bad)["error"].startswith('estimator.integrate: expected one of "auto", "measurement"')

@@ -76,6 +76,7 @@ __all__ = [
     "OutputFeedbackController",
     "OutputFeedbackRuntime",
     "law_on_estimate",
+    "lowpass_corner",
     "signal_layout",
     "with_estimator",
 ]
@@ -151,10 +152,11 @@ class OutputFeedbackController:
         est = self.estimator
         if est.form != "current":
             return np.eye(est.p)
-        return np.asarray(np.linalg.solve(est.innovation_covariance, est.V).T)  # Vt symmetric: (Vt^-1 V)' = V Vt^-1
+        # Vt symmetric: (Vt^-1 V)' = V Vt^-1
+        return np.asarray(np.linalg.solve(est.innovation_covariance, est.V).T)
 
     def sum_size(self, Ki: Any) -> int:
-        """Rows of the law's sum state: ``s(k)`` (p, the integral form), with ``e_bar(k)`` (p more) when filtered."""
+        """Rows of the law's sum state: ``s(k)`` (p, integral form), and ``e_bar(k)`` (p) when filtered."""
         if Ki is None:
             return 0
         p = self.estimator.p
@@ -357,10 +359,14 @@ def with_estimator(
         measurement noise); ``"estimate"``, the filter's output
         ``C_a x_hat`` (the noise filtered; offset-free when the filter's
         model carries one disturbance state per output, otherwise only on
-        the nominal model). ``"auto"`` (default): ``"estimate"`` when the
-        filter has ``p`` disturbance states, ``"measurement"`` otherwise, so
-        the default is always offset-free (O4). (The integral form needs
-        ``D = 0``, so ``C_a x_hat`` is the whole model output.)
+        the nominal model); ``"filtered"``, ``C_a x_hat + G_v e_bar(k)``
+        with ``e_bar`` the innovation low-passed at the law's slowest pole
+        (:func:`lowpass_corner`): the measurement below that corner, so
+        offset-free as ``"measurement"`` is, the estimate above it.
+        ``"auto"`` (default): ``"estimate"`` when the filter has ``p``
+        disturbance states, ``"filtered"`` otherwise, so the default is
+        always offset-free (O4). (The integral form needs ``D = 0``, so
+        ``C_a x_hat`` is the whole model output.)
 
     Returns
     -------
@@ -430,7 +436,7 @@ def with_estimator(
         x0 = vector("x0_hat", real_array("x0_hat", x0_hat, "a real vector"), model.n).copy()
         x0.setflags(write=False)
     integrate = check_option("integrate", integrate, IntegrateSource)  # type: ignore[assignment]
-    if integrate == "auto":  # (O4): the estimate where it is offset-free (p disturbance states), else filtered
+    if integrate == "auto":  # (O4): the estimate where offset-free (p disturbance states), else filtered
         integrate = "estimate" if len(chans) == model.p else "filtered"
     lowpass = lowpass_corner(controller, estimator) if integrate == "filtered" else 0.0
     return OutputFeedbackController(controller, estimator, disturbance, chans, x0, integrate, lowpass)
@@ -444,6 +450,16 @@ def lowpass_corner(controller: Any, estimator: KalmanEstimator) -> float:
     The innovation's low-pass then settles as fast as the law's own slowest mode: a slower corner
     would keep an offset longer than the state feedback takes to settle, a faster one lets more of
     the measurement noise into the sum (docs/estimation.md section 5a).
+
+    Examples
+    --------
+    >>> import previewctl as pc
+    >>> from previewctl.estimator.feedback import lowpass_corner
+    >>> servo = pc.models.servomechanism()
+    >>> ctrl = pc.design_preview(servo, Q=20, R=1, horizon=7)
+    >>> alpha = lowpass_corner(ctrl, pc.design_kalman(servo, W=1e-5, V=1e-4, G=servo.B))
+    >>> round(alpha, 4), round(1 - ctrl.spectral_radius, 4)
+    (0.0944, 0.0944)
     """
     rho = getattr(controller, "spectral_radius", None)
     if not isinstance(rho, (int, float)) or not 0.0 <= float(rho) < 1.0:
@@ -584,7 +600,7 @@ class OutputFeedbackRuntime:
         # the filtered error sum's low-passed innovation e_bar (O3), and its map to the residual
         self._filtered = design.integrate == "filtered"
         self._eb = np.zeros(self.p if self._filtered else 0)
-        self._Gv = design.residual_gain if self._filtered else None
+        self._Gv = design.residual_gain if self._filtered else np.zeros((0, 0))
         self._build_fold()
 
     # -- the fast path --------------------------------------------------------------------------

@@ -87,9 +87,9 @@ from ._checks import NoiseModel, noise_model, require_detectable, require_noise_
 
 __all__ = ["POLISH_TOL", "KalmanEstimator", "design_kalman"]
 
-#: a solution of (K2) (from the pencil's eigenvectors, or its QZ) is taken as it is when its relative residual is
-#: at most this (round-off of a well-conditioned equation), else refined by Newton steps or replaced by the QZ
-#: solve; below it a step changes P by about as much, far under the tests' 1e-10
+#: a solution of (K2) (from the pencil's eigenvectors, or its QZ) is taken as it is when its relative
+#: residual is at most this (round-off of a well-conditioned equation), else refined by Newton steps or
+#: replaced by the QZ solve; below it a step changes P by about as much, far under the tests' 1e-10
 POLISH_TOL = 1e-13
 
 
@@ -376,7 +376,7 @@ def _solve(M: FloatArray, rhs: FloatArray) -> FloatArray:
 
 
 def _subspace_dare(A: FloatArray, C: FloatArray, noise: NoiseModel) -> FloatArray | None:
-    r"""``P`` of (K2) from the stable generalized eigenvectors of its symplectic pencil; ``None`` if they fail.
+    r"""``P`` of (K2) from the stable generalized eigenvectors of its symplectic pencil, or ``None``.
 
     With the cross term removed (``A_s = A - G S V^-1 C``, ``W_s = W - S V^-1 S'``, eq (K2) is the same
     equation), (K2) is the control DARE of ``F = A_s'``, ``B = C'``, ``Q = G W_s G'``, ``R = V``, whose
@@ -431,7 +431,7 @@ class _Solution(NamedTuple):
 
 
 def _certified(A: FloatArray, C: FloatArray, noise: NoiseModel, X: FloatArray | None) -> _Solution | None:
-    """``X`` with its gain (K3), the relative residual of (K2) and the poles of ``A - L C``; ``None`` if not finite.
+    """``X`` with its gain (K3), the residual of (K2) and the poles of ``A - L C``; ``None`` if not finite.
 
     The residual is :func:`~previewctl.design.riccati.riccati_residual`'s on the dual equation,
     ``||Res(P)||_F / (||G W G'||_F + ||P||_F + ||A P A'||_F)``, and the poles are those of the estimator

@@ -59,9 +59,9 @@ ESTIMATOR_OPTIONS: tuple[Option, ...] = (
                  1e-2),
     Option.array("x0_hat", "the prior estimate before y(0), of the estimator's whole state (default zero)",
                  None),
-    Option.choice("integrate", 'the error sum adds up y ("measurement"), C x_hat ("estimate") or C x_hat plus '
-                  'the low-passed residual ("filtered"); "auto": the estimate with one disturbance state per '
-                  "output, else filtered", "auto", IntegrateSource),
+    Option.choice("integrate", 'the error sum adds up y ("measurement"), C x_hat ("estimate") or C x_hat '
+                  'plus the low-passed residual ("filtered"); "auto": the estimate with one disturbance '
+                  "state per output, else filtered", "auto", IntegrateSource),
 )
 ESTIMATOR_KEYS: tuple[str, ...] = tuple(o.name for o in ESTIMATOR_OPTIONS)
 _DEFAULT = {o.name: o.default for o in ESTIMATOR_OPTIONS}
