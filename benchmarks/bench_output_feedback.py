@@ -95,7 +95,7 @@ def main(argv: list[str] | None = None) -> None:
     cart = pc.walking.cart_table(zc=0.814, dt=0.005)
     rows = [step_ratio("servo", pc.models.servomechanism(), 7, steps, rounds),
             step_ratio("cart-table", cart, 20 if args.quick else 320, steps, rounds)]
-    d = design_ratio(1 if args.quick else 15, 2 if args.quick else 10)
+    d = design_ratio(1 if args.quick else 31, 2 if args.quick else 10)
     lines = ["| plant | h | state feedback: step + applied (us) | output feedback (us) | ratio |",
              "|---|---|---|---|---|"]
     for r in rows:
@@ -112,7 +112,7 @@ def main(argv: list[str] | None = None) -> None:
         f"`design_preview(servo, Q=20, R=1, horizon=1000)`: {d['without'] * 1e3:.2f} ms without an estimator, "
         f"{d['with'] * 1e3:.2f} ms with `estimator=design_kalman(servo, W=1e-4, V=1e-4)` "
         f"(median of the per-round ratios {d['ratio']:.2f}; the issue's bound 1.5); `design_kalman` alone "
-        f"{d['kalman'] * 1e3:.2f} ms. Medians of {1 if args.quick else 15} rounds of batches of "
+        f"{d['kalman'] * 1e3:.2f} ms. Medians of {1 if args.quick else 31} rounds of batches of "
         f"{2 if args.quick else 10} calls, the three batches of a round in turn; the plant's cached checks "
         "(eigenvalues, balancing, detectability, the unit-circle test of a noise model) are warm, as in a "
         "sweep or a second design of one plant. The filter's Riccati equation is solved from the stable "
