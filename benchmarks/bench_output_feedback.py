@@ -17,6 +17,7 @@ ratios (2 shared cores).
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
 import time
@@ -92,6 +93,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--quick", action="store_true", help="a smoke run: few steps, nothing written")
     args = parser.parse_args(argv)
     steps, rounds = (100, 1) if args.quick else (5000, 7)
+    load = os.getloadavg()[0]  # the machine is shared: the ratios are the figures to read
     cart = pc.walking.cart_table(zc=0.814, dt=0.005)
     rows = [step_ratio("servo", pc.models.servomechanism(), 7, steps, rounds),
             step_ratio("cart-table", cart, 20 if args.quick else 320, steps, rounds)]
@@ -105,7 +107,7 @@ def main(argv: list[str] | None = None) -> None:
         "## Output feedback (`benchmarks/bench_output_feedback.py`)",
         "",
         f"Machine: {machine()}. Medians of {rounds} alternating rounds of {steps} samples; "
-        "`OPENBLAS_NUM_THREADS` as set by the caller.",
+        f"`OPENBLAS_NUM_THREADS` as set by the caller; load average {load:.1f} at the start.",
         "",
         *lines,
         "",
