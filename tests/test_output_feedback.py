@@ -252,6 +252,9 @@ def test_integrate_auto_is_the_estimate_only_where_that_is_offset_free() -> None
     assert with_estimator(pc.design_preview(mimo, Q=10, R=1, horizon=5), est_one).integrate == "filtered"
     with pytest.raises(ValueError, match=r"integrate must be one of"):
         with_estimator(ctrl, plain, integrate="smoothed")
+    # a filtered sum built by hand without its corner would be the estimate's sum: refused
+    with pytest.raises(ValueError, match=r"lowpass must be in \(0, 1\] with integrate='filtered'"):
+        pc.estimator.OutputFeedbackController(ctrl, plain, integrate="filtered")
 
 
 @pytest.mark.parametrize(("disturbance", "integrate", "offset_free"), [

@@ -124,6 +124,12 @@ class OutputFeedbackController:
     integrate: str = "measurement"
     lowpass: float = 0.0
 
+    def __post_init__(self) -> None:
+        # a filtered sum without a corner would never move e_bar: the estimate's sum, not offset-free
+        if self.integrate == "filtered" and not 0.0 < self.lowpass <= 1.0:
+            raise ValueError(f"lowpass must be in (0, 1] with integrate='filtered', got {self.lowpass!r} "
+                             "(with_estimator sets it: lowpass_corner)")
+
     @property
     def system(self) -> Any:
         """The design model (the controller's)."""
