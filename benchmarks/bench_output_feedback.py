@@ -17,6 +17,7 @@ ratios (2 shared cores).
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
 import time
@@ -92,10 +93,11 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--quick", action="store_true", help="a smoke run: few steps, nothing written")
     args = parser.parse_args(argv)
     steps, rounds = (100, 1) if args.quick else (5000, 7)
+    load = os.getloadavg()[0]  # the machine is shared: the ratios are the figures to read
     cart = pc.walking.cart_table(zc=0.814, dt=0.005)
     rows = [step_ratio("servo", pc.models.servomechanism(), 7, steps, rounds),
             step_ratio("cart-table", cart, 20 if args.quick else 320, steps, rounds)]
-    d = design_ratio(1 if args.quick else 15, 2 if args.quick else 10)
+    d = design_ratio(1 if args.quick else 31, 2 if args.quick else 10)
     lines = ["| plant | h | state feedback: step + applied (us) | output feedback (us) | ratio |",
              "|---|---|---|---|---|"]
     for r in rows:
@@ -105,18 +107,20 @@ def main(argv: list[str] | None = None) -> None:
         "## Output feedback (`benchmarks/bench_output_feedback.py`)",
         "",
         f"Machine: {machine()}. Medians of {rounds} alternating rounds of {steps} samples; "
-        "`OPENBLAS_NUM_THREADS` as set by the caller.",
+        f"`OPENBLAS_NUM_THREADS` as set by the caller; load average {load:.1f} at the start.",
         "",
         *lines,
         "",
         f"`design_preview(servo, Q=20, R=1, horizon=1000)`: {d['without'] * 1e3:.2f} ms without an estimator, "
         f"{d['with'] * 1e3:.2f} ms with `estimator=design_kalman(servo, W=1e-4, V=1e-4)` "
         f"(median of the per-round ratios {d['ratio']:.2f}; the issue's bound 1.5); `design_kalman` alone "
-        f"{d['kalman'] * 1e3:.2f} ms. Medians of {1 if args.quick else 15} rounds of batches of "
+        f"{d['kalman'] * 1e3:.2f} ms. Medians of {1 if args.quick else 31} rounds of batches of "
         f"{2 if args.quick else 10} calls, the three batches of a round in turn; the plant's cached checks "
         "(eigenvalues, balancing, detectability, the unit-circle test of a noise model) are warm, as in a "
-        "sweep or a second design of one plant. The filter's Riccati equation (a QZ solve of order "
-        "2 n + p) is most of `design_kalman`.",
+        "sweep or a second design of one plant. The filter's Riccati equation is solved from the stable "
+        "eigenvectors of its symplectic pencil (one `dggev` of order 2 n), accepted at round-off, where "
+        "the ordered QZ of order 2 n + p it replaced was 75 % of `design_kalman` (docs/estimation.md "
+        "section 1).",
         "",
         "The output-feedback sample is the folded path of `OutputFeedbackRuntime`: one product per sample "
         "(the previous time update and error sum, this update and the law), `applied(u)` a write of the "
