@@ -5,7 +5,8 @@ identifies the plant's transfer function from ``u`` and ``y`` (instrumental-vari
 docs/adaptive.md section 6) and redesigns the preview gains and the Kalman filter on it. Each
 case runs three controllers on the same true plant and the same noise draw:
 
-* **fixed**: ``design_preview(nominal, ..., estimator=design_kalman(nominal, ...))``;
+* **fixed**: ``design_preview(nominal, ..., estimator=design_kalman(nominal, ...))`` with the
+  measured ``y`` in its error sum (``integrate="measurement"``, as the self-tuning runtime sums it);
 * **oracle**: the same output-feedback design of the true plant (same filter settings);
 * **self-tuning**: ``design_self_tuning(nominal, ..., estimator=...)`` with its defaults.
 
@@ -151,9 +152,12 @@ def run_case(case: Case, draws: int, steps: int, seed0: int = 1000) -> dict[str,
     """The three controllers on ``case``, ``draws`` noise draws (seeds ``seed0``, ``seed0 + 1``, ...)."""
     nominal, true = case.nominal(), case.true()
     est = filt(nominal)
-    fixed = pc.design_preview(nominal, **case.design, estimator=est)
-    oracle = pc.design_preview(true, **case.design, estimator=filt(true))
     st = pc.design_self_tuning(nominal, **case.design, estimator=est)
+    # the self-tuning runtime's error sum reads the measured y: the fixed controller and the oracle
+    # sum it too (integrate="measurement"), so that only the model differs (docs/estimation.md 5a)
+    fixed = st.fixed
+    oracle = pc.estimator.with_estimator(pc.design_preview(true, **case.design), filt(true),
+                                         integrate="measurement")
     r = square(steps)
     q = steps - steps // 4
 

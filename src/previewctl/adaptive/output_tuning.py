@@ -122,8 +122,9 @@ class OutputSelfTuningController:
 
     @property
     def fixed(self) -> Any:
-        """The fixed output-feedback controller it starts as (``design_preview(..., estimator=est)``)."""
-        return with_estimator(self.initial, self.estimator, x0_hat=self.x0_hat)
+        """The fixed output-feedback controller it starts as: ``with_estimator(initial, est,
+        integrate="measurement")`` (its runtime's error sum reads the measured ``y``)."""
+        return with_estimator(self.initial, self.estimator, x0_hat=self.x0_hat, integrate="measurement")
 
     def __repr__(self) -> str:
         kind = "LQ" if self.gamma is None else f"H-infinity gamma={self.gamma:g}"
