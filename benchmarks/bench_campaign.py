@@ -18,7 +18,8 @@ tasks' wall time and the workers' CPU time (the cluster's start-up is given apar
 worker with Dask's default worker settings, to show what those settings change. Three rounds of
 all of them, each route's CPU time against the batch kernel's of its round (the load of the
 shared machine drifts), medians reported. The per-task overhead is the slope of the workers' CPU
-time against the number of tasks: the same 2048 cases in tasks of 8 and of 1024 on one worker. Prints the numbers and writes its section of docs/benchmarks.md.
+time against the number of tasks: the same 2048 cases in tasks of 8 and of 1024 on one worker (the
+1-worker cluster of the last round). Prints the numbers and writes its section of docs/benchmarks.md.
 Run: ``python benchmarks/bench_campaign.py`` (a few minutes; ``--quick`` for a smoke run that
 writes nothing).
 """
@@ -26,10 +27,12 @@ writes nothing).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -97,10 +100,10 @@ def _cpu() -> float:
     return time.process_time()
 
 
-def dask_run(spec: Any, workers: int, task_size: int, *, defaults: bool = False) -> tuple[float, float, float]:
-    """On a new LocalCluster of process workers (the campaign's settings, or Dask's ``defaults``):
-    wall seconds per case of run_campaign's tasks, the workers' CPU seconds per case (all their
-    threads), and the cluster's start-up time."""
+@contextlib.contextmanager
+def local_cluster(workers: int, *, defaults: bool = False) -> Iterator[tuple[Any, float]]:
+    """A new LocalCluster of process workers (the campaign's settings, or Dask's ``defaults``), warmed
+    up as run_campaign warms its own, and its start-up time."""
     import dask
     from distributed import Client, LocalCluster
 
@@ -110,20 +113,28 @@ def dask_run(spec: Any, workers: int, task_size: int, *, defaults: bool = False)
             silence_logs=40) as cluster, Client(cluster) as client:
         start = time.perf_counter() - t0
         client.run(_warm_up)  # as run_campaign does: the imports are start-up, not the tasks' CPU
-        with tempfile.TemporaryDirectory() as store:
-            before = client.run(_cpu)
-            run = run_campaign(spec, store, client=client, task_size=task_size)
-            after = client.run(_cpu)
+        yield client, start
+
+
+def dask_run(client: Any, spec: Any, task_size: int) -> tuple[float, float]:
+    """On the cluster of ``client``: wall seconds per case of run_campaign's tasks and the workers' CPU
+    seconds per case (all their threads)."""
+    with tempfile.TemporaryDirectory() as store:
+        before = client.run(_cpu)
+        run = run_campaign(spec, store, client=client, task_size=task_size)
+        after = client.run(_cpu)
     cpu = sum(after[w] - before[w] for w in after)
-    return (run.elapsed - run.start_up) / run.ran, cpu / run.ran, start
+    return (run.elapsed - run.start_up) / run.ran, cpu / run.ran
 
 
-def _defaults_run(spec: Any, task: int) -> tuple[float, float, float]:
-    """dask_run with Dask's default worker settings; a nanny started so leaves MALLOC_TRIM_THRESHOLD_
-    in this process's environment, where the next clusters' workers would inherit it: removed again."""
+def _defaults_run(spec: Any, task: int) -> tuple[float, float]:
+    """dask_run on 1 worker with Dask's default worker settings; a nanny started so leaves
+    MALLOC_TRIM_THRESHOLD_ in this process's environment, where the next clusters' workers would inherit
+    it: removed again."""
     saved = os.environ.get("MALLOC_TRIM_THRESHOLD_")
     try:
-        return dask_run(spec, 1, task, defaults=True)
+        with local_cluster(1, defaults=True) as (client, _):
+            return dask_run(client, spec, task)
     finally:
         if saved is None:
             os.environ.pop("MALLOC_TRIM_THRESHOLD_", None)
@@ -147,19 +158,22 @@ def main() -> None:
     starts: dict[int, list[float]] = {1: [], 2: []}
     # rounds of every route, each against the batch kernel timed before and after it in the same
     # round: the load of the shared machine drifts over minutes, a round's ratios see the same load
-    for _ in range(rounds):
+    small = parse_campaign(campaign(over_cases, 8))
+    for r in range(rounds):
         t_b, c_b = batch_kernel(spec, task)
         t0, c0 = time.perf_counter(), time.process_time()
         run_serial(spec)  # the plan included, as a user's call
         got = {"serial": ((time.perf_counter() - t0) / cases, (time.process_time() - c0) / cases)}
-        t, c, st = dask_run(spec, 1, task)
-        got["w1"] = (t, c)
-        starts[1].append(st)
-        t, c, st = dask_run(spec, 2, task)
-        got["w2"] = (t, c)
-        starts[2].append(st)
-        t, c, _ = _defaults_run(spec, task)
-        got["defaults"] = (t, c)
+        with local_cluster(1) as (client, st):
+            got["w1"] = dask_run(client, spec, task)
+            starts[1].append(st)
+            if r == rounds - 1:  # the per-task overhead: the same cases in small and large tasks, one worker
+                _, c_small = dask_run(client, small, 8)
+                _, c_big = dask_run(client, small, task)
+        with local_cluster(2) as (client, st):
+            got["w2"] = dask_run(client, spec, task)
+            starts[2].append(st)
+        got["defaults"] = _defaults_run(spec, task)
         t_b2, c_b2 = batch_kernel(spec, task)
         got["batch"] = ((t_b + t_b2) / 2, (c_b + c_b2) / 2)
         for k, (t, c) in got.items():
@@ -168,9 +182,6 @@ def main() -> None:
             ratio[k].append(got["batch"][1] / c)
     med = {k: (float(np.median(wall[k])), float(np.median(cpu[k])), float(np.median(ratio[k]))) for k in names}
     c_batch = med["batch"][1]
-    small = parse_campaign(campaign(over_cases, 8))
-    _, c_small, _ = dask_run(small, 1, 8)
-    _, c_big, _ = dask_run(small, 1, task)
     n_small, n_big = -(-over_cases // 8), -(-over_cases // task)
     overhead = (c_small - c_big) * over_cases / (n_small - n_big)
     labels = {

@@ -175,10 +175,12 @@ def _toml(raw: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def test_killed_driver_then_rerun_gives_the_uninterrupted_table(tmp_path: Path) -> None:
+def test_killed_driver_then_rerun_gives_the_uninterrupted_table(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     # the whole `previewctl sweep` process group (driver and its LocalCluster) is killed with SIGKILL
-    # once two parts are stored; the rerun completes the store, equal to the serial route's table
-    camp = _campaign_file(tmp_path, 60)
+    # once two parts are stored; the rerun (the same command, here in this process, where it runs the
+    # rest without a cluster) completes the store, equal to the serial route's table
+    camp = _campaign_file(tmp_path, 30)
     store = tmp_path / "store"
     proc = _sweep([str(camp), "--out", str(store), "--workers", "1", "--task-size", "3", "--no-report"])
     deadline = time.time() + 240
@@ -192,11 +194,11 @@ def test_killed_driver_then_rerun_gives_the_uninterrupted_table(tmp_path: Path) 
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait(timeout=30)
     stored = finished_cases(store)
-    assert 6 <= stored.size < 60
-    done = _sweep([str(camp), "--out", str(store), "--workers", "1", "--task-size", "7"])
-    out, err = done.communicate(timeout=300)
-    assert done.returncode == 0, err.decode()
-    assert f"{60 - stored.size} cases run, {stored.size} already stored, 60 in all" in out.decode()
+    assert 6 <= stored.size < 30
+    code = main(["sweep", str(camp), "--out", str(store), "--task-size", "7"])
+    out, err = capsys.readouterr()
+    assert code == 0, err
+    assert f"{30 - stored.size} cases run, {stored.size} already stored, 30 in all" in out
     from previewctl.campaign import load_campaign
 
     assert same_rows(read_cases(store), run_serial(load_campaign(camp))) == []

@@ -72,18 +72,31 @@ def test_the_clock_scales_each_kind_by_its_finished_tasks() -> None:
     assert left == pytest.approx((3 * cost[6] + 0.5 * cost[2]) / 2)
 
 
-def test_cli_in_a_log_file_says_where_it_runs_and_prints_lines_without_carriage_returns(
-        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    from test_campaign_dask import _toml
+#: what a sweep that runs in this process must not import: the Dask stack (the LocalCluster's route only)
+#: and the other commands' packages (previewctl.cli imports them on use)
+NOT_IN_PROCESS = ("dask", "distributed", "tornado", "matplotlib", "previewctl.walking", "previewctl.config")
 
-    from previewctl.cli import main
+
+def test_cli_in_a_log_file_says_where_it_runs_prints_lines_and_imports_no_dask(tmp_path: Path) -> None:
+    # a new process, as a user runs it: its stderr a pipe (a log file: no carriage returns), and the
+    # modules it loaded read from its sys.modules at the end (the in-process route's start-up is imports)
+    import subprocess
+    import sys
+
+    from test_campaign_dask import _toml
 
     path = tmp_path / "c.toml"
     path.write_text(_toml(servo(campaign={"samples": 3})))
-    assert main(["sweep", str(path), "--out", str(tmp_path / "s"), "--no-report", "--task-size", "2"]) == 0
-    out, err = capsys.readouterr()
+    code = ("import sys; from previewctl.cli import main; code = main(sys.argv[1:]); "
+            f"print('loaded:', sorted(m for m in sys.modules if m.split('.')[0] in {NOT_IN_PROCESS!r} "
+            f"or m.startswith({NOT_IN_PROCESS!r}))); sys.exit(code)")
+    proc = subprocess.run([sys.executable, "-c", code, "sweep", str(path), "--out", str(tmp_path / "s"),
+                           "--no-report", "--task-size", "2"], capture_output=True, text=True, timeout=300)
+    out, err = proc.stdout, proc.stderr
+    assert proc.returncode == 0, err
     assert "\r" not in err and "\r" not in out
     assert "s of work on one core: running in this process (below the ~4 s a LocalCluster takes" in err
     assert "6/6 cases" in err  # the last progress line, always printed
     assert "6 cases run, 0 already stored, 6 in all; " in out and "from start to end (" in out
+    assert "loaded: []" in out, out
     assert read_cases(tmp_path / "s").num_rows == 6

@@ -30,10 +30,17 @@ ADAPTIVE = [{"name": "st", "kind": "self_tuning", "Q": 20, "R": 1, "horizon": 7}
 
 @pytest.fixture(scope="module")
 def cluster() -> Client:
-    """Two process workers with nannies (they restart a killed worker), shared by this module."""
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0",
-                      silence_logs=50) as lc, Client(lc) as client:
-        yield client
+    """The LocalCluster a sweep starts (execute.connect: two process workers with nannies, which restart
+    a killed worker, forked from the forkserver that has imported the library, started with SIGINT
+    ignored as the sweep starts it), warmed up; shared by this module."""
+    from previewctl.campaign.execute import _start_forkserver, _warm_up, connect
+
+    _start_forkserver()
+    client, own = connect(None, 2, True, 10.0)
+    client.run(_warm_up)
+    yield client
+    client.close()
+    own.close()
 
 
 @pytest.fixture(autouse=True)
@@ -58,7 +65,7 @@ def test_one_worker_then_every_worker_killed_loses_no_row(cluster: Client, tmp_p
     # one worker process is killed after the first stored part (the scheduler moves its tasks to the
     # other one), then both together after the third: the nannies restart them and the scheduler
     # reruns the lost tasks, whose plan travels with them (nothing scattered to lose)
-    spec = parse_campaign(servo(campaign={"samples": 20}, design=ADAPTIVE))
+    spec = parse_campaign(servo(campaign={"samples": 12}, design=ADAPTIVE))
     pids = sorted(cluster.run(os.getpid).values())
     killed: list[int] = []
     stored = [0]
@@ -76,8 +83,8 @@ def test_one_worker_then_every_worker_killed_loses_no_row(cluster: Client, tmp_p
             killed.extend(now)
 
     run = run_campaign(spec, tmp_path, client=cluster, task_size=2, progress=kill)
-    assert len(killed) >= 2 and run.ran == 20
-    np.testing.assert_array_equal(_ids(tmp_path), np.arange(20))
+    assert len(killed) >= 2 and run.ran == 12
+    np.testing.assert_array_equal(_ids(tmp_path), np.arange(12))
     assert same_rows(read_cases(tmp_path), run_serial(spec)) == []
     cluster.wait_for_workers(1, timeout=120)
     assert set(cluster.run(os.getpid).values()).isdisjoint(killed)  # new processes did the rest

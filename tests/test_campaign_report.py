@@ -13,7 +13,14 @@ pytest.importorskip("pyarrow")
 pytest.importorskip("matplotlib")
 
 from previewctl.campaign import parse_campaign, read_cases, run_campaign, summarize, write_report
-from previewctl.campaign.report import _channel_units, _plan, ecdf_figure, stability_figure, worst_figure
+from previewctl.campaign.report import (
+    _channel_units,
+    _plan,
+    ecdf_figure,
+    parameter_label,
+    stability_figure,
+    worst_figure,
+)
 from previewctl.campaign.store import read_info
 
 NAMES = ["iae", "settling_time", "max_abs_u", "u_energy", "overshoot_pct"]
@@ -58,8 +65,11 @@ def test_ecdf_curves_end_at_the_fraction_that_finished_and_axes_have_units(store
 
 def test_stability_view_covers_every_sampled_parameter(store: Path) -> None:
     table = read_cases(store)
-    fig = stability_figure(table, ["plant.stiffness", "plant.inertia_load", "plant.input_gain"])
-    assert [ax.get_xlabel() for ax in fig.axes] == ["plant.stiffness", "plant.inertia_load", "plant.input_gain"]
+    plan = _plan(read_info(store))[0]
+    fig = stability_figure(table, ["plant.stiffness", "plant.inertia_load", "plant.input_gain"], plan)
+    # the servo is normalized (docs/models.md): its parameters have no unit
+    assert [ax.get_xlabel() for ax in fig.axes] == ["plant.stiffness [-]", "plant.inertia_load [-]",
+                                                    "plant.input_gain [-]"]
     assert fig.axes[0].get_ylabel() == "stable fraction of the cases [-]"
     # each curve's points are stable fractions of their bins: the mean over the bins weighted by their
     # counts is the design's stable fraction (bins of equal counts: a plain mean up to ties)
@@ -113,3 +123,87 @@ def test_a_step_inside_the_first_preview_window_gives_no_start_warning(tmp_path:
     row = read_cases(tmp_path).to_pylist()[traces[0]["case_id"]]
     e = np.abs(np.array([t["y"] - t["r"] for t in traces]))
     assert float(np.trapezoid(e, [t["t"] for t in traces])) == pytest.approx(row["iae"], rel=1e-8)
+
+
+def _snapshot(fig: object) -> list[dict]:
+    return [{"xlabel": ax.get_xlabel(), "ylabel": ax.get_ylabel(),
+             "lines": [(ln.get_label(), np.asarray(ln.get_ydata(), dtype=float).copy()) for ln in ax.get_lines()]}
+            for ax in fig.axes]  # type: ignore[attr-defined]
+
+
+def test_the_figures_the_report_saves_have_units_and_curves_that_end_at_the_finished_fraction(
+        store: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    # the figures as write_report saves them (captured at the save), not built here: every axis that
+    # carries data has a label with a unit in brackets, the ECDF of every design ends at the fraction of
+    # its cases that finished (counted here from the rows), below 1 for some, the stability map has an
+    # axis per sampled parameter and a curve per design, the worst cases an output and an input panel
+    import re
+
+    from previewctl import _atomic
+
+    saved: dict[str, list[dict]] = {}
+    real = _atomic.savefig
+
+    def record(fig, path, **kw):  # type: ignore[no-untyped-def]
+        saved[Path(path).stem] = _snapshot(fig)
+        return real(fig, path, **kw)
+
+    monkeypatch.setattr(_atomic, "savefig", record)
+    write_report(store, worst=1)
+    assert set(saved) == {"ecdf", "stability_map", "worst_cases"}
+    unit = re.compile(r"^\S.* \[[^\]]+\]$")
+    for name, axes in saved.items():
+        for ax in axes:
+            assert unit.match(ax["xlabel"]) or (name == "worst_cases" and ax is not axes[-1]), (name, ax["xlabel"])
+        assert unit.match(axes[0]["ylabel"]), (name, axes[0]["ylabel"])
+    rows = read_cases(store).to_pylist()
+    designs = list(dict.fromkeys(r["design"] for r in rows))
+    ends = []
+    for ax, m in zip(saved["ecdf"], NAMES, strict=True):
+        curves = {label.split(":")[0]: y for label, y in ax["lines"]}
+        assert set(curves) == set(designs), (m, list(curves))
+        for d in designs:
+            mine = [r for r in rows if r["design"] == d]
+            ok = {"ok"} if m == "settling_time" else {"ok", "unsettled"}
+            finished = sum(r["status"] in ok and np.isfinite(r[m]) for r in mine)
+            y = curves[d]
+            assert (y.size == 0 and finished == 0) or y[-1] == pytest.approx(finished / len(mine)), (m, d)
+            ends.append(finished / len(mine))
+    assert min(ends) < 1.0  # the oracle's failed designs and the unsettled cases are left out of the rise
+    sampled = ["plant.stiffness", "plant.inertia_load", "plant.input_gain"]
+    assert [ax["xlabel"] for ax in saved["stability_map"]] == [f"{c} [-]" for c in sampled]
+    assert [label for label, _ in saved["stability_map"][0]["lines"]] == designs
+    worst = saved["worst_cases"]
+    assert [ax["ylabel"] for ax in worst] == ["theta_L [rad]", "u [units of u]"] * len(designs)
+    assert worst[-1]["xlabel"] == "t [s]"
+
+
+def test_parameter_labels_carry_the_units_of_every_model_and_signal() -> None:
+    # the units of HelicopterParameters (Table 4, SI; its docstring), of the cart-table (zc in m), the
+    # models' channel tables for the reference, the noise and an input disturbance; a ratio is [-]
+    from types import SimpleNamespace
+
+    import previewctl as pc
+
+    def plan(plant: dict, nominal: object, **tables: object) -> SimpleNamespace:
+        raw = servo(plant=plant, **tables)
+        return SimpleNamespace(spec=parse_campaign(raw), nominal=nominal)
+
+    heli = plan({"model": "helicopter", "J_p": {"dist": "uniform", "low": 0.045, "high": 0.055}},
+                pc.models.helicopter())
+    assert parameter_label("plant.J_p", heli) == "plant.J_p [kg·m²]"
+    assert parameter_label("plant.hold_scale", heli) == "plant.hold_scale [-]"
+    assert parameter_label("reference.value", heli) == "reference.value [rad]"  # theta, the first output
+    assert parameter_label("reference.time", heli) == "reference.time [s]"
+    walk = plan({"model": "cart_table", "dt": 0.005, "zc": {"dist": "uniform", "low": 0.7, "high": 0.9}},
+                pc.walking.cart_table(zc=0.814, dt=0.005))
+    assert parameter_label("plant.zc", walk) == "plant.zc [m]"
+    assert parameter_label("noise.std", walk) == "noise.std [m]"
+    A = [[0.9, 0.1], [0.0, 0.8]]
+    mats = plan({"A": A, "B": [[0.0], [1.0]], "C": [[1.0, 0.0]], "dt": 0.1,
+                 "perturbation": [{"matrix": "A", "entries": "nonzero", "mode": "absolute",
+                                   "dist": "uniform", "low": -0.05, "high": 0.05}]},
+                pc.DiscreteSystem(A, [[0.0], [1.0]], [[1.0, 0.0]], dt=0.1),
+                disturbance={"kind": "input", "value": {"dist": "uniform", "low": 0.0, "high": 0.1}})
+    assert parameter_label("plant.A[0,1]", mats) == "plant.A[0,1] [units of A[0,1]]"
+    assert parameter_label("disturbance.value", mats) == "disturbance.value [units of u[0]]"

@@ -15,35 +15,24 @@ import sys
 import threading
 import time
 import warnings
-from collections.abc import Iterator
+from collections.abc import Iterator, MutableMapping
 from pathlib import Path
-from typing import Any, cast
+from typing import TYPE_CHECKING, Any, ClassVar, cast
 
 import click
 import numpy as np
 
 from . import _atomic
 from ._version import __version__
-from .campaign.cli import sweep
-from .config import (
-    Config,
-    ConfigError,
-    UserDesign,
-    describe,
-    design_dict,
-    design_from_config,
-    gains_dict,
-    load_config,
-    metrics_dict,
-    summary_lines,
-)
 from .design import design_preview, minimal_gamma
 from .design.assumptions import check_assumptions
-from .errors import DesignError, SizeLimitError
+from .errors import ConfigError, DesignError, SizeLimitError
 from .models import SERVO_PAPER, servomechanism
 from .options import Form
 from .simulation import SimulationError, SimulationResult, simulate
-from .walking.cli import walk
+
+if TYPE_CHECKING:
+    from .config import Config, UserDesign
 
 __all__ = ["main"]
 
@@ -70,6 +59,8 @@ def example(name: str, form_name: str, horizon: int, json_out: Path | None) -> N
     finds the minimal gamma, and compares the structured route with the
     augmented Riccati solve.
     """
+    from .config import gains_dict
+
     form = cast(Form, form_name)
     servo = servomechanism()
     Q, R, g = SERVO_PAPER.Q, SERVO_PAPER.R, SERVO_PAPER.gamma
@@ -125,6 +116,8 @@ def reproduce_cmd(which: str, out_dir: Path) -> None:
 
 # -- a user's own system: previewctl design / simulate CONFIG -----------------------------
 def _load(path: Path) -> Config:
+    from .config import load_config
+
     try:
         return load_config(path)
     except ConfigError as exc:
@@ -137,6 +130,8 @@ def _echo_array(label: str, values: Any) -> None:
 
 
 def _echo_gains(cfg: Config, des: UserDesign) -> None:
+    from .config import describe, design_dict
+
     gains = design_dict(cfg, des)
     click.echo(f"system: {cfg.model!r}" + (f" (model {cfg.system.model!r})" if cfg.system.model else ""))
     click.echo(f"design: {describe(cfg, des)}")
@@ -184,6 +179,8 @@ def design_cmd(config: Path, json_out: Path | None) -> None:
     ...). Prints Kx, Ki, Kd, the closed-loop poles and the gamma used. See
     docs/cli.md and examples/*.toml.
     """
+    from .config import design_dict, design_from_config
+
     if json_out is not None:
         _atomic.check_outputs([json_out], [config])
     cfg = _load(config)
@@ -262,6 +259,8 @@ def simulate_cmd(config: Path, out_dir: Path | None) -> None:
     each output, the IAE sum), OUT/simulation.csv, OUT/gains.json and the
     figures response.png, overview.png (and gains.png for adaptive designs).
     """
+    from .config import describe, design_dict, design_from_config, metrics_dict, summary_lines
+
     out_dir = Path("results") / config.stem if out_dir is None else out_dir
     _atomic.check_outputs([out_dir / f for f in _SIMULATE_FILES], [config])
     cfg = _load(config)
@@ -353,8 +352,41 @@ def tune_cmd(config: Path | None, port: int, no_browser: bool) -> None:
         session.close()
 
 
-cli.add_command(walk)
-cli.add_command(sweep)
+class _LazyCommands(MutableMapping[str, click.Command]):
+    """The top-level group's commands, ``walk`` and ``sweep`` imported when first looked up.
+
+    Their modules import the walking package and the campaign package (a tenth of a second
+    together): ``previewctl sweep`` does not pay for ``walk``, nor ``design`` for either. The
+    names are listed (``--help``, ``cli.commands``) without importing anything.
+    """
+
+    LAZY: ClassVar[dict[str, tuple[str, str]]] = {"walk": ("previewctl.walking.cli", "walk"), "sweep": ("previewctl.campaign.cli", "sweep")}
+
+    def __init__(self, loaded: MutableMapping[str, click.Command]) -> None:
+        self._loaded = dict(loaded)
+
+    def __getitem__(self, name: str) -> click.Command:
+        if name not in self._loaded and name in self.LAZY:
+            import importlib
+
+            module, attr = self.LAZY[name]
+            self._loaded[name] = getattr(importlib.import_module(module), attr)
+        return self._loaded[name]
+
+    def __setitem__(self, name: str, command: click.Command) -> None:
+        self._loaded[name] = command
+
+    def __delitem__(self, name: str) -> None:
+        del self._loaded[name]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter({**self._loaded, **dict.fromkeys(self.LAZY)})
+
+    def __len__(self) -> int:
+        return len(set(self._loaded) | set(self.LAZY))
+
+
+cli.commands = _LazyCommands(cli.commands)
 
 
 #: exit codes of an interrupted run: 128 + the signal number, as a shell reports it

@@ -270,6 +270,46 @@ def metric_label(name: str, y_unit: str, u_unit: str) -> str:
     return f"{name} [{METRIC_UNITS.get(name, '-').format(y=y_unit, u=u_unit)}]"
 
 
+#: the units of the built-in models' parameters (the servo is normalized: its parameters have none;
+#: the helicopter's are Table 4's, SI; the cart-table's CoM height and gravity), by model and key
+PARAMETER_UNITS: dict[str, dict[str, str]] = {
+    "servo": {"stiffness": "-", "inertia_motor": "-", "inertia_load": "-", "input_gain": "-"},
+    "helicopter": {"k_pp": "N/V", "k_yy": "N/V", "k_yp": "N·m/V", "k_py": "N·m/V", "J_p": "kg·m²",
+                   "J_y": "kg·m²", "c_p": "kg·m²/s", "c_y": "kg·m²/s", "m": "kg", "l": "m", "h": "m",
+                   "R_c": "m", "g": "m/s²"},
+    "cart_table": {"zc": "m", "g": "m/s²"},
+}
+
+
+def parameter_label(column: str, plan: Any) -> str:
+    """``"plant.zc [m]"``: a sampled parameter's axis label with its unit (``[-]`` for a ratio, a
+    relative perturbation or a normalized model's parameter; ``units of ...`` where the model gives none)."""
+    spec = plan.spec
+    y_unit, u_unit = _channel_units(plan)
+    table, _, key = column.partition(".")
+    unit = "-"
+    if table == "plant":
+        if key == "hold_scale":
+            unit = "-"
+        elif key == "dt":
+            unit = "s"
+        elif "[" in key:  # a matrix entry's perturbation: relative (a ratio) or absolute (the entry's units)
+            matrix = key.split("[")[0]
+            mode = next((p.mode for p in spec.plant.perturbations if p.matrix == matrix), "relative")
+            unit = "-" if mode == "relative" else f"units of {key}"
+        else:
+            unit = PARAMETER_UNITS.get(spec.plant.model, {}).get(key, "-")
+    elif key == "time":
+        unit = "s"
+    elif table == "reference":
+        unit = f"{y_unit}/s" if key == "slope" else y_unit
+    elif table == "disturbance":
+        unit = u_unit if spec.disturbance.get("kind", "input") == "input" else "units of d"
+    elif table == "noise":
+        unit = y_unit if key == "std" else "units of x"
+    return f"{column} [{unit}]"
+
+
 def _finished(status: Any, metric: str) -> Any:
     """The cases whose ``metric`` counts: run to the end (ok, unsettled); settled only for settling_time."""
     if metric == "settling_time":
@@ -317,9 +357,10 @@ def ecdf_figure(table: Any, names: list[str], units: tuple[str, str]) -> Any:
     return fig
 
 
-def stability_figure(table: Any, params: list[str]) -> Any:
+def stability_figure(table: Any, params: list[str], plan: Any) -> Any:
     """The stable fraction of the cases along every sampled parameter (ten bins of equal counts), one
-    curve per design: which parameters the stability depends on."""
+    curve per design: which parameters the stability depends on (each axis with the parameter's unit,
+    :func:`parameter_label`)."""
     import matplotlib.pyplot as plt
 
     cols = table.to_pydict()
@@ -339,7 +380,7 @@ def stability_figure(table: Any, params: list[str]) -> Any:
             ok = status[sel] == "ok"
             frac = [ok[k == j].mean() if np.any(k == j) else np.nan for j in range(edges.size - 1)]
             ax.plot(0.5 * (edges[1:] + edges[:-1]), frac, "o-", ms=3, label=lab)
-        ax.set_xlabel(c)
+        ax.set_xlabel(parameter_label(c, plan))
         ax.set_ylim(-0.02, 1.02)
         ax.grid(alpha=0.3)
     axes[0][0].set_ylabel("stable fraction of the cases [-]")
@@ -396,7 +437,7 @@ def _figures(
         c for c in table.column_names if c.split(".")[0] in ("plant", "reference", "disturbance", "noise")
     ]
     if params:
-        made.append(("stability_map", stability_figure(table, params)))
+        made.append(("stability_map", stability_figure(table, params, plan)))
     if runs:
         made.append(("worst_cases", worst_figure(runs, names[0], plan)))
     out = []
