@@ -12,8 +12,9 @@ cases of a fixed design). Timed, in this process:
   ``task_size`` (the baseline of the issue's target: no metrics, no table);
 * ``run_serial``: the campaign's own tasks (batch kernel, metrics, Arrow rows) in a loop, no Dask;
 
-and on a ``LocalCluster`` with the settings ``run_campaign`` starts its own with
-(``execute.LOCAL_CLUSTER_CONFIG``; process workers, one thread each): 1 and 2 workers, the
+and on the ``LocalCluster`` ``run_campaign`` starts (``execute.connect``: its settings,
+``execute.LOCAL_CLUSTER_CONFIG``; process workers, one thread each, forked from a forkserver that has
+imported the library): 1 and 2 workers, the
 tasks' wall time and the workers' CPU time (the cluster's start-up is given apart); then 1
 worker with Dask's default worker settings, to show what those settings change. Three rounds of
 all of them, each route's CPU time against the batch kernel's of its round (the load of the
@@ -40,7 +41,7 @@ import numpy as np
 
 import previewctl as pc
 from previewctl.campaign import make_plan, parse_campaign, run_campaign, run_serial
-from previewctl.campaign.execute import LOCAL_CLUSTER_CONFIG, _warm_up
+from previewctl.campaign.execute import _start_forkserver, _warm_up, connect
 from previewctl.campaign.plan import FIXED_TASK_CASES
 from previewctl.simulation import NoiseSpec, PlantBatch, simulate_batch
 
@@ -102,17 +103,30 @@ def _cpu() -> float:
 
 @contextlib.contextmanager
 def local_cluster(workers: int, *, defaults: bool = False) -> Iterator[tuple[Any, float]]:
-    """A new LocalCluster of process workers (the campaign's settings, or Dask's ``defaults``), warmed
-    up as run_campaign warms its own, and its start-up time."""
+    """A new LocalCluster of process workers, warmed up as run_campaign warms its own, and its start-up
+    time: the one run_campaign starts (``execute.connect``: the campaign's settings, the workers forked
+    from a forkserver that has imported the library), or one with Dask's ``defaults`` (each worker
+    spawned, importing the library itself)."""
     import dask
     from distributed import Client, LocalCluster
 
     t0 = time.perf_counter()
-    with dask.config.set({} if defaults else LOCAL_CLUSTER_CONFIG), LocalCluster(
+    if not defaults:
+        _start_forkserver()  # as run_campaign starts it, before the cluster
+        client, cluster = connect(None, workers, True, 60.0)
+        try:
+            start = time.perf_counter() - t0
+            client.run(_warm_up)  # as run_campaign does: the imports are start-up, not the tasks' CPU
+            yield client, start
+        finally:
+            client.close()
+            cluster.close()
+        return
+    with dask.config.set({}), LocalCluster(
             n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
             silence_logs=40) as cluster, Client(cluster) as client:
         start = time.perf_counter() - t0
-        client.run(_warm_up)  # as run_campaign does: the imports are start-up, not the tasks' CPU
+        client.run(_warm_up)
         yield client, start
 
 

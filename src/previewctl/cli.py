@@ -360,7 +360,10 @@ class _LazyCommands(MutableMapping[str, click.Command]):
     names are listed (``--help``, ``cli.commands``) without importing anything.
     """
 
-    LAZY: ClassVar[dict[str, tuple[str, str]]] = {"walk": ("previewctl.walking.cli", "walk"), "sweep": ("previewctl.campaign.cli", "sweep")}
+    LAZY: ClassVar[dict[str, tuple[str, str]]] = {
+        "walk": ("previewctl.walking.cli", "walk"),
+        "sweep": ("previewctl.campaign.cli", "sweep"),
+    }
 
     def __init__(self, loaded: MutableMapping[str, click.Command]) -> None:
         self._loaded = dict(loaded)
