@@ -107,7 +107,8 @@ def test_a_scheduler_that_does_not_answer_fails_within_seconds(tmp_path: Path) -
 
 
 def test_report_tables_and_worst_cases(clients: dict, tmp_path: Path) -> None:
-    spec = parse_campaign(servo(campaign={"samples": 6}))
+    # the metrics it reads (every metric's value is checked against a direct run in test_campaign_run.py)
+    spec = parse_campaign(servo(campaign={"samples": 6}, metrics={"names": ["iae", "overshoot_pct"]}))
     run_campaign(spec, tmp_path, client=clients[2], task_size=4)
     path = write_report(tmp_path)
     text = path.read_text()
