@@ -238,7 +238,8 @@ def main() -> None:
         f"of {task}): {overhead * 1e3:.2f} ms per task, {overhead / task * 1e6:.1f} us per case at tasks "
         f"of {task}, {100 * overhead / task / c_batch:.1f} % of a case's CPU time.",
         f"- LocalCluster start-up: {np.median(starts[1]):.1f} s (1 worker), {np.median(starts[2]):.1f} s "
-        "(2 workers), not in the rates.",
+        "(2 workers), not in the rates (the forkserver, which imports the library once, is started by the "
+        "first cluster of this process and forks the workers of the later ones; a sweep starts its own).",
         f"- Target of issue 13, the campaign's throughput per core at least 80 % of `simulate_batch`'s on "
         f"the same cases in one process: {'met' if min(r1, r2) >= 0.8 else 'not met'} ({100 * r1:.0f} % with "
         f"1 worker, {100 * r2:.0f} % with 2, medians in CPU time). The campaign's tasks also compute the "
