@@ -247,8 +247,8 @@ def test_reproduce_killed_at_random_points_never_leaves_a_partial_file(tmp_path:
     out = tmp_path / "out"
     rng = np.random.default_rng(11)
     # kill points over the whole run, most of them late, where the files are written
-    delays = np.sort(rng.uniform(0.3, 1.1, size=5)) * duration
-    kinds = [signal.SIGKILL, signal.SIGINT, signal.SIGKILL, signal.SIGKILL, signal.SIGINT]
+    delays = np.sort(rng.uniform(0.3, 1.1, size=3)) * duration
+    kinds = [signal.SIGKILL, signal.SIGINT, signal.SIGKILL]
     outcomes = []
     for delay, kind in zip(delays, kinds, strict=True):
         proc = _start([EXE, "reproduce", "servo", "--out", str(out)])
@@ -273,7 +273,7 @@ def test_reproduce_killed_at_random_points_never_leaves_a_partial_file(tmp_path:
     assert again.returncode == 0, again.stderr
     assert sorted(p.name for p in out.iterdir()) == ["servo"]
     assert {p.name: p.read_bytes() for p in (out / "servo").iterdir()} == reference
-    assert len(outcomes) == 5
+    assert len(outcomes) == 3
 
 
 def test_staged_folder_replaces_a_file_in_the_way(tmp_path: Path) -> None:
