@@ -243,8 +243,8 @@ class OutputFeedbackController:
         >>> est = pc.design_kalman(servo, W=1e-4, V=1e-4)
         >>> ctrl = pc.design_preview(servo, Q=20, R=1, horizon=7, estimator=est)
         >>> K = ctrl.to_control()
-        >>> K.ninputs, K.noutputs, K.nstates        # y, r_ahead; x_hat (4), s (1), 7 delays
-        (2, 1, 12)
+        >>> K.ninputs, K.noutputs, K.nstates        # y, r_ahead; x_hat (4), s (1), the low-pass (1), 7 delays
+        (2, 1, 13)
         """
         import control
 
@@ -288,7 +288,7 @@ class OutputFeedbackController:
         >>> loop = ctrl.closed_loop().loop  # of high order: margins from the frequency response
         >>> gm, pm, *_ = ct.stability_margins(loop, method="frd")  # the state feedback's: 0.578, 33.8
         >>> round(float(gm), 2), round(float(pm), 1)
-        (1.28, 15.3)
+        (1.29, 15.7)
         """
         import control
 
