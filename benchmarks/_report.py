@@ -42,6 +42,14 @@ def machine() -> str:
     )
 
 
+def load() -> str:
+    """The machine's 1-minute load average (``os.getloadavg``), for the text of a section."""
+    try:
+        return f"{os.getloadavg()[0]:.1f}"
+    except OSError:  # pragma: no cover - not on every platform
+        return "unknown"
+
+
 def _runs(fn: Callable[[], object], repeat: int, budget: float, clock: Callable[[], float]) -> list[float]:
     """Times of ``fn`` by ``clock`` over up to ``repeat`` runs, stopping once ``budget`` seconds are spent."""
     times: list[float] = []

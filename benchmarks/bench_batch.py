@@ -41,10 +41,10 @@ import previewctl as pc
 from previewctl.simulation import PlantBatch, simulate_batch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _report import machine, write_section
+from _report import load, machine, write_section
 from bench_simulate import cart_sample, servo_reference, servo_sample, sway
 
-TARGET = 1.0  # issue 14: simulate_batch at least the plain vectorized numpy loop
+TARGET = 1.1  # issue 25 (issue 14: 1.0): simulate_batch at least 1.1x the plain vectorized numpy loop
 
 
 def _cpu(fn: Callable[[], object]) -> float:
@@ -115,13 +115,18 @@ def case(name: str, systems: list[pc.DiscreteSystem], ctrl: pc.PreviewController
             times[key].append(_cpu(fn))
     med = {key: statistics.median(v) for key, v in times.items()}
     base = min(loops, key=lambda key: med[key])
+    # the ratio of each round (the baseline and simulate_batch a few ms apart, under the same load)
+    rounds = [b / a for a, b in zip(times["batch"], times[base], strict=True)]
     row = {"name": name, "size": plants.size, "N": r.shape[0], "h": ctrl.horizon, "batch": med["batch"],
            "base": base, "numpy": med[base], "radius": med["radius"], "other": med[next(k for k in loops if k != base)],
            "diff": diffs[base], "diverged": int(np.sum(res.diverged))}
     row["ratio"] = row["numpy"] / row["batch"]
+    row["round_ratio"] = statistics.median(rounds)
+    row["round_range"] = (min(rounds), max(rounds))
     steps = row["size"] * row["N"]
     print(f"| {name} | {row['size']} x {row['N']} | {row['batch'] * 1e3:.1f} ms | {steps / row['batch']:.3g} | "
           f"{row['numpy'] * 1e3:.1f} ms ({base}) | {steps / row['numpy']:.3g} | {row['ratio']:.2f} | "
+          f"{row['round_ratio']:.2f} ({row['round_range'][0]:.2f}-{row['round_range'][1]:.2f}) | "
           f"{row['other'] * 1e3:.1f} ms | {row['diff']:.1e} | {row['diverged']} |", flush=True)
     return row
 
@@ -131,6 +136,7 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="short runs, write nothing")
     args = ap.parse_args()
     size, N, repeat = (20, 250, 1) if args.quick else (1000, 1000, 9)
+    load_start = load()
     servo = pc.models.servomechanism()
     servo_ctrl = pc.design_preview(servo, Q=20, R=1, horizon=7)
     from bench_simulate import cart_table
@@ -143,6 +149,8 @@ def main() -> None:
     if args.quick:
         return
     worst = min(r["ratio"] for r in rows)
+    worst_round = min(r["round_ratio"] for r in rows)
+    load_end = load()
     lines = [
         "## `simulate_batch` against a plain vectorized numpy loop",
         "",
@@ -156,19 +164,22 @@ def main() -> None:
         f"baseline. CPU time, medians of {repeat} alternated runs; *diff* is max |a - b| / max(max |b|, 1) "
         "over x, u, y of the members that did not diverge.",
         "",
-        f"Machine: {machine()}.",
+        f"Machine: {machine()}; load average {load_start} at the start, {load_end} at the end "
+        "(2 cores shared with other jobs).",
         "",
         "| case | members x steps | `simulate_batch` | plant-steps/s | numpy loop (layout) | plant-steps/s | "
-        "ratio | radius when asked | other layout | diff | diverged |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "ratio | ratio per round: median (range) | radius when asked | other layout | diff | diverged |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
         *(f"| {r['name']} | {r['size']} x {r['N']} | {r['batch'] * 1e3:.1f} ms | "
           f"{r['size'] * r['N'] / r['batch']:.3g} | {r['numpy'] * 1e3:.1f} ms ({r['base']}) | "
-          f"{r['size'] * r['N'] / r['numpy']:.3g} | {r['ratio']:.2f} | {r['radius'] * 1e3:.1f} ms | "
+          f"{r['size'] * r['N'] / r['numpy']:.3g} | {r['ratio']:.2f} | "
+          f"{r['round_ratio']:.2f} ({r['round_range'][0]:.2f}-{r['round_range'][1]:.2f}) | {r['radius'] * 1e3:.1f} ms | "
           f"{r['other'] * 1e3:.1f} ms | {r['diff']:.1e} | {r['diverged']} |" for r in rows),
         "",
-        f"Target of issue 14: `simulate_batch` at least the plain vectorized numpy loop (ratio >= {TARGET:g}; "
-        f"it was 0.65, 1.51e7 against 2.33e7 plant-steps/s on the servo): worst ratio {worst:.2f}, "
-        f"**{'met' if worst >= TARGET else 'not met'}**. The step of `simulate_batch` is one product "
+        f"Target of issue 25: `simulate_batch` at least {TARGET:g} x the plain vectorized numpy loop (issue 14 "
+        f"asked for 1; it was 0.65, 1.51e7 against 2.33e7 plant-steps/s on the servo): worst ratio of the "
+        f"medians {worst:.2f}, worst median of the per-round ratios {worst_round:.2f}, "
+        f"**{'met' if min(worst, worst_round) >= TARGET else 'not met'}**. The step of `simulate_batch` is one product "
         "over `[v(k); z(k)]` per sample (the input beside the state, the folded closed loop), the error "
         "sum's reference added on its channel only, and its divergence test one pass over x. The margin is "
         "thin: over the runs made for issue 14 on this loaded machine the worst ratio ranged from 0.93 to "

@@ -230,8 +230,9 @@ def _gains(ctrls: list[LinearLaw]) -> tuple[FloatArray, FloatArray | None]:
 
 def _together(
     batch: PlantBatch, ctrls: list[LinearLaw], sig: BatchSignals
-) -> list[FloatArray]:
-    """All members in one time loop: time-major rows ``(N, ., size)`` of x, u, y, y_m."""
+) -> tuple[list[FloatArray], FloatArray | None]:
+    """All members in one time loop: time-major rows ``(N, ., size)`` of x, u, y, y_m, and the
+    loop's energy per member when it summed it (:attr:`~.kernels.batch.Rows.energy`)."""
     N = sig.steps
     mats = Mats(batch.A, batch.B, batch.C, batch.D, batch.E)
     exo = Exo(sig.x0, sig.r, sig.d, sig.noise_y, sig.noise_x, sig.w_u, sig.w_x)
@@ -242,7 +243,7 @@ def _together(
     Kx, Ki = _gains(ctrls)
     loop = fold(mats, Kx, Ki, ff, exo, batch.size)
     rows = batch_loop.run(loop, mats, exo, sig.u_lo, sig.u_hi, saturated(sig.u_lo, sig.u_hi))
-    return [rows.x, rows.u, rows.y, rows.y_measured]
+    return [rows.x, rows.u, rows.y, rows.y_measured], rows.energy
 
 
 def _one_by_one(
@@ -264,14 +265,24 @@ def _one_by_one(
     return out, first, reasons
 
 
-def _divergence(X: FloatArray, U: FloatArray, Y: FloatArray, bound: float) -> tuple[FloatArray, list[str]]:
-    """:func:`~.linear.first_bad` on time-major rows, searched only in the members that may be bad."""
+def _divergence(
+    X: FloatArray, U: FloatArray, Y: FloatArray, bound: float, energy: FloatArray | None = None
+) -> tuple[FloatArray, list[str]]:
+    """:func:`~.linear.first_bad` on time-major rows, searched only in the members that may be bad.
+
+    ``energy``: the loop's own sum of squares per member (x, u, C x and its inputs, an upper bound
+    of ``sum_k |x(k)|^2``; finite only when u and y are), in place of a pass over the rows.
+    """
     size = X.shape[2]
     # sum_k |x(k)|^2 <= bound^2 bounds every entry (one pass over X); NaN, inf and a sum that
     # overflows, like a member close to the bound, only send it to the exact search below
-    sq = np.einsum("nib,nib->ib", X, X).sum(axis=0)
-    ok = np.isfinite(sq) & (sq <= bound * bound)
-    ok &= np.isfinite(U.sum(axis=(0, 1))) & np.isfinite(Y.sum(axis=(0, 1)))
+    if energy is not None:
+        # y = C x + D (u + w_u) (+ noise, checked finite): finite when x and u are
+        ok = np.isfinite(energy) & (energy <= bound * bound)
+    else:
+        sq = np.einsum("nib,nib->ib", X, X).sum(axis=0)
+        ok = np.isfinite(sq) & (sq <= bound * bound)
+        ok &= np.isfinite(U.sum(axis=(0, 1))) & np.isfinite(Y.sum(axis=(0, 1)))
     first, reasons = np.full(size, -1), [""] * size
     suspects = np.flatnonzero(~ok)
     if suspects.size:
@@ -392,8 +403,8 @@ def simulate_batch(
         elif size <= PER_MEMBER_MAX:
             (X, U, Y, YM), first, reasons = _one_by_one(batch, ctrls, sig, bound)
         else:
-            X, U, Y, YM = _together(batch, ctrls, sig)
-            first, reasons = _divergence(X, U, Y, bound)
+            (X, U, Y, YM), energy = _together(batch, ctrls, sig)
+            first, reasons = _divergence(X, U, Y, bound, energy)
         if kind.batch_kernel is None:
             loop = (Mats(batch.A, batch.B, batch.C, batch.D, batch.E), *_gains(ctrls))
         for i in np.flatnonzero(first >= 0):
