@@ -67,7 +67,7 @@ import numpy as np
 from .._validation import FloatArray
 from .augmentation import PreviewProblem
 from .riccati import _polish, _stein, solve_dare
-from .solution import STABILITY_MARGIN, spectral_radius
+from .solution import STABILITY_MARGIN
 
 __all__ = [
     "LEVEL_RTOL",
@@ -110,6 +110,8 @@ class LevelLimit:
     """``min(1, cond(Z) / sqrt(N0))``: :func:`level_bound` is at least this times ``||X - X_inf||_F``."""
     radius: float
     """Spectral radius of ``A``."""
+    poles: FloatArray
+    """The eigenvalues of ``A`` (the closed-loop poles of the LQ limit)."""
 
 
 def limit_of(prob: PreviewProblem, X_guess: FloatArray) -> LevelLimit | None:
@@ -128,6 +130,10 @@ def limit_of(prob: PreviewProblem, X_guess: FloatArray) -> LevelLimit | None:
         Z = _stein(A.T, np.eye(A.shape[0]))  # Z = A Z A' + I (Kronecker solve up to order 12)
         z_eig = np.linalg.eigvalsh(0.5 * (Z + Z.T))
         M = G @ np.linalg.solve(Rb, G.T)
+        # M and X are symmetric positive semi-definite: their 2-norms are their largest eigenvalues
+        m_norm = float(np.abs(np.linalg.eigvalsh(0.5 * (M + M.T))).max(initial=0.0))
+        x_norm = float(np.abs(np.linalg.eigvalsh(sol.X)).max(initial=0.0))
+        poles = np.linalg.eigvals(A)
     except (np.linalg.LinAlgError, ValueError):
         return None
     if not (np.all(np.isfinite(Z)) and z_eig[0] >= 1.0 - 1e-8):
@@ -140,10 +146,11 @@ def limit_of(prob: PreviewProblem, X_guess: FloatArray) -> LevelLimit | None:
         Z=Z,
         z_max=float(z_eig[-1]),
         z_cond=float(z_eig[-1] / z_eig[0]),
-        m_norm=float(np.linalg.norm(M, 2)),
-        x_norm=float(np.linalg.norm(sol.X, 2)),
+        m_norm=m_norm,
+        x_norm=x_norm,
         screen=min(1.0, float(z_eig[-1] / z_eig[0]) / math.sqrt(A.shape[0])),
-        radius=spectral_radius(A),
+        radius=float(np.abs(poles).max(initial=0.0)),
+        poles=poles,
     )
 
 

@@ -301,8 +301,9 @@ class _Levels:
         self._Hxs = np.empty((L, N0, q))
         self._RbI = np.empty((L, m, m))
         self._RbYx = np.empty((L, m, N0))
-        self._Phi, self._G = Phi, G
+        self._Phi, self._G, self._L = Phi, G, L
         self._done = -1
+        self.V: FloatArray | None = None
         # the levels at once when there are enough of them to pay for finding the limit first
         self._lim0: LevelLimit | None = None  # the limit found by _closed_form, for the loop to reuse
         if searching and L >= CLOSED_FORM_MIN and self._closed_form(prob, X0, Bc, EcE):
@@ -495,12 +496,15 @@ class _Levels:
         np.matmul(self._RbI[:c], Yx, out=self._RbYx[:c])
 
     def _finish(self, c: int) -> None:
-        """``Acs``, ``n0s`` of the levels ``0 .. c-1``, and ``D = -W_c``, ``T = T_c`` (all levels at once).
+        """``Acs``, ``n0s`` of the levels ``0 .. c-1``, ``D = -W_c``, ``T = T_c``, ``V`` (all levels at once).
 
         ``A_{c,j} = Phi - G Rb_j^-1 Yx_j``; ``N_0^{(j)} = H_j[x, s] - (Rb_j^-1 Yx_j)' Ys_j`` (``= Ac' X
         Psi + (Cz + Dz Kx)' Hs``); ``D_1`` the ``s_0`` block of ``U^(1)`` minus ``gamma^2``, ``T_1 =
         N_0^{(0)}``, then ``D_j = D_{j-1} - v' Rb_j^-1 v`` with ``v = G' T_{j-1}`` and ``T_j = A_{c,j}'
-        T_{j-1}``.
+        T_{j-1}``. When the recursion stopped early (``c < L``) also ``V[i] = A_{c,c-1}' ... A_{c,i+1}'
+        N_0^{(i)}`` (:func:`_assemble_converged`): one pass over the levels gives both, the columns
+        ``[N_0^{(0)} .. N_0^{(j-1)}]`` multiplied by ``A_{c,j}'`` at level ``j``, the first of them
+        being ``T_j`` (issue 25: before, a second pass of matrix products; 0.2 ms of a 2 ms design).
         """
         if c == self._done:
             return
@@ -515,15 +519,31 @@ class _Levels:
         # the s_0 block of U^(1): the u-minimized core game block minus gamma^2
         D = self._Hss0 - self._g2I - Ys[0].T @ RbI[0] @ Ys[0]
         T = self.n0s[0]
+        N0, q = T.shape
+        self.V = None
         if c > 1:
-            Ts = np.empty((c - 1, *T.shape))  # T_0 .. T_{c-2}
-            Ts[0] = T
+            Ts = np.empty((c - 1, N0, q))  # T_0 .. T_{c-2}
             AcT = self.Acs.transpose(0, 2, 1)
-            for j in range(1, c - 1):
-                np.matmul(AcT[j], Ts[j - 1], out=Ts[j])
-            V = self._G.T @ Ts  # v_j = G' T_{j-1}, j = 1 .. c-1
-            D = D - np.einsum("jmq,jmk,jkp->qp", V, RbI[1:], V)
-            T = self.Acs[c - 1].T @ Ts[c - 2]
+            if c < self._L:
+                # cols[:, i q : (i + 1) q] holds N_0^{(i)} times the closed loops A_{c,j}' of the
+                # levels j = i+1 .. j_now: after level j the first block is T_j
+                cols = np.ascontiguousarray(self.n0s.transpose(1, 0, 2)).reshape(N0, c * q)
+                Ts[0] = T
+                for j in range(1, c):
+                    cols[:, : j * q] = AcT[j] @ cols[:, : j * q]
+                    if j < c - 1:
+                        Ts[j] = cols[:, :q]
+                T = cols[:, :q].copy()
+                self.V = cols.reshape(N0, c, q).transpose(1, 0, 2)
+            else:
+                Ts[0] = T
+                for j in range(1, c - 1):
+                    np.matmul(AcT[j], Ts[j - 1], out=Ts[j])
+                T = self.Acs[c - 1].T @ Ts[c - 2]
+            V = self._G.T @ Ts  # v_j = G' T_{j-1}, j = 1 .. c-1, (c-1, m, q)
+            # sum_j v_j' Rb_j^-1 v_j as one product of the stacked rows
+            RV = V * RbI[1:] if V.shape[1] == 1 else RbI[1:] @ V
+            D = D - V.reshape(-1, q).T @ RV.reshape(-1, q)
         self.D, self.T = D, T
         self._done = c
 
@@ -580,7 +600,11 @@ def _assemble_converged(prob: PreviewProblem, lv: _Levels, g2: float, gains: boo
     if not certified_stable(lim, lv.beta):
         return None
     RbG = np.linalg.solve(Rb, G.T)
-    S, _ = stein_sum(A, G @ RbG, L - c)
+    M = G @ RbG
+    # S_{L-c} = S_{L-1-c} + A^(L-1-c) M A'^(L-1-c); A^(L-1-c) is also the tail's power
+    S, A_pow = stein_sum(A, M, L - 1 - c)
+    S = S + A_pow @ M @ A_pow.T
+    S = 0.5 * (S + S.T)
     Wc = -0.5 * (lv.D + lv.D.T)
     T = lv.T
     W = Wc + T.T @ S @ T
@@ -602,20 +626,17 @@ def _assemble_converged(prob: PreviewProblem, lv: _Levels, g2: float, gains: boo
         powers_applied(AT, N, L - c, P_cross)
         K_slots[0] = -np.linalg.solve(Rb, G.T @ X @ Psi + Dz.T @ Hs)
         K_slots[1 : L - c] = -np.einsum("mn,jnq->jmq", RbG, P_cross[: L - 1 - c])
-        # the tail: V_i for i = c-1 .. 0, then one power of A' for all of them
-        # B_i = A_{c,c-1}' ... A_{c,i+1}' (B_{c-1} = I), one product each, then all V_i at once
-        Bs = np.empty((c, N0, N0))
-        Bs[c - 1] = np.eye(N0)
-        for i in range(c - 2, -1, -1):
-            np.matmul(Bs[i + 1], lv.Acs[i + 1].T, out=Bs[i])
-        V = np.einsum("inm,imq->inq", Bs, lv.n0s[:c])
+        # the tail: V_i for i = c-1 .. 0 (formed with T_c by _finish), then one power of A' for all
+        V = lv.V
+        if V is None:  # c = 1: no closed loop between the bottom level and the top
+            V = lv.n0s[:c]
         Vs = V[::-1].transpose(1, 0, 2).reshape(N0, c * q)  # i = c-1, ..., 0
-        ATp = np.linalg.matrix_power(AT, L - 1 - c)
+        ATp = A_pow.T  # A'^(L-1-c), from the Stein sum's doubling
         tail_k = (-RbG @ ATp @ Vs).reshape(m, c, q).transpose(1, 0, 2)
         tail_p = (AT @ ATp @ Vs).reshape(N0, c, q).transpose(1, 0, 2)
         K_slots[L - c :] = tail_k
         P_cross[L - c :] = tail_p
-    return lim.K, K_slots, X, P_cross, W, np.linalg.eigvals(A)
+    return lim.K, K_slots, X, P_cross, W, lim.poles
 
 
 def _assemble_full(
