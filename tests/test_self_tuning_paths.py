@@ -3,8 +3,9 @@
 Issue 25 changed two things without changing what is computed:
 
 - :class:`~previewctl.adaptive.estimation.ParameterEstimator` re-linearizes the user's model
-  (``2 q + 1`` builds) only when the estimate has moved since the last linearization (a
-  linearization at the same ``theta`` is the same), updates by two matrix products and a
+  (``2 q + 1`` builds) only when the estimate has moved since the last linearization by more
+  than ``RELINEARIZE_RTOL`` (1e-5 relative: the linearization in force is then within a
+  second-order term, ~1e-10, of the new one), updates by two matrix products and a
   Cholesky solve instead of ``einsum`` and an LU solve;
 - :class:`~previewctl.adaptive.estimation.RegularizedRLS` solves ``G H^-1`` once per sample, for
   the records and the redesign check of that sample together.
@@ -150,6 +151,16 @@ def test_a_parameter_estimator_rebuilds_only_when_the_estimate_moved() -> None:
     assert len(calls) == 14
     # the linearization in force describes the model at its point: [A B] there, to round-off
     np.testing.assert_allclose(est.estimate(), base.matrices(est.theta), atol=1e-12)
+    # a move within RELINEARIZE_RTOL keeps the linearization; its first-order model at the moved
+    # estimate is the model there to second order (~0.5 |d2[A B]| move^2, far below 1e-9 here)
+    here = est.theta.copy()
+    est.theta = here * (1.0 + 0.5 * estimation.RELINEARIZE_RTOL)
+    est.relinearize()
+    assert len(calls) == 14
+    np.testing.assert_allclose(est.estimate(), base.matrices(est.theta), rtol=0, atol=1e-9)
+    est.theta = here * (1.0 + 3.0 * estimation.RELINEARIZE_RTOL)
+    est.relinearize()
+    assert len(calls) == 21
 
 
 def test_rls_estimate_is_solved_once_per_sample() -> None:

@@ -59,6 +59,12 @@ __all__ = ["ParameterEstimator", "Parametrization", "RegularizedRLS", "f_test", 
 
 _posv = lapack.dposv
 
+#: :meth:`ParameterEstimator.relinearize` rebuilds the linearization only once the estimate has moved
+#: by more than this since the last one (largest ``|theta_i - theta_c,i| / max(|theta_c,i|, 1)``, the
+#: scale of the finite-difference steps): the first-order model in force is then within about
+#: ``0.5 |d2[A B]/dtheta2| (1e-5)^2``, some 1e-10 relative, of the model at the estimate
+RELINEARIZE_RTOL = 1e-5
+
 
 def _check_forgetting(forgetting: Any) -> float:
     lam = float(forgetting) if isinstance(forgetting, (int, float, np.floating)) else math.nan
@@ -256,6 +262,8 @@ class ParameterEstimator:
         self.H = np.array(self.H0, copy=True)
         self.samples = 0
         self._H0_rest = (1.0 - self.forgetting) * self.H0  # (1 - lambda) H0 of every update
+        self._prior_pull = self._H0_rest @ self.model.theta0  # (1 - lambda) H0 theta0 of every update
+        self._lo, self._hi = self.model.bounds
         self._theta_c: FloatArray | None = None
         self.relinearize()
 
@@ -263,12 +271,19 @@ class ParameterEstimator:
         """Recompute ``Theta(theta_c)`` and its sensitivities at the current estimate.
 
         The user's model is built ``2 q + 1`` times for it (the central differences of
-        :meth:`Parametrization.sensitivities`); when the estimate has not moved since the last
-        linearization (the same ``theta``, to the last bit), the linearization in force is that
-        one and nothing is rebuilt (``build`` is taken to be a function of ``theta``).
+        :meth:`Parametrization.sensitivities`). When the estimate has moved by at most
+        :data:`RELINEARIZE_RTOL` since the last linearization (relative, per parameter, on the
+        scale of the finite-difference steps), the linearization in force is kept: its first-order
+        model at the estimate differs from the new linearization's by a second-order term, about
+        1e-10 relative (``build`` is taken to be a smooth function of ``theta``). On the servo with
+        0.7 times its input gain the estimate moves some 1.6e-6 between checks once it has
+        settled: 172 of the run's 399 checks rebuild the model (before, every one whose estimate
+        had moved at all), with the same runs to 1e-9 (tests/test_self_tuning_paths.py).
         """
-        if self._theta_c is not None and np.array_equal(self.theta, self._theta_c):
-            return
+        if self._theta_c is not None:
+            move = np.abs(self.theta - self._theta_c) / np.maximum(np.abs(self._theta_c), 1.0)
+            if float(move.max(initial=0.0)) <= RELINEARIZE_RTOL:
+                return
         self._theta_c = self.theta.copy()
         self._base, self._sens = self.model.sensitivities(self._theta_c)
         q, n, r = self._sens.shape
@@ -278,22 +293,23 @@ class ParameterEstimator:
         self._sens_theta = self._sens.reshape(q, n * r)
 
     def update(self, phi: FloatArray, target: FloatArray) -> None:
-        lam = self.forgetting
-        q = self.theta.shape[0]
+        theta = self.theta
+        q = theta.shape[0]
         J = (self._sens_phi @ phi).reshape(-1, q)  # (n, q): J[:, i] = dTheta/dtheta_i phi
-        pred = self._base @ phi + J @ (self.theta - self._theta_c)
-        eps = target - pred
+        eps = target - self._base @ phi - J @ (theta - self._theta_c)
         H = self.H
-        H *= lam
+        H *= self.forgetting
         H += self._H0_rest
-        H += J.T @ J
-        rhs = J.T @ eps + (1.0 - lam) * (self.H0 @ (self.model.theta0 - self.theta))
+        JT = J.T
+        H += JT @ J
+        # J' eps + (1 - lambda) H0 (theta0 - theta)
+        rhs = JT @ eps + self._prior_pull - self._H0_rest @ theta
         # H >= (1 - lambda) H0 + J'J is symmetric positive definite: Cholesky (LAPACK posv)
         step, info = _posv(H, rhs)[1:]
         if info != 0:  # pragma: no cover - H0 = 0 and no excitation: as the plain solve would
             step = np.linalg.solve(H, rhs)
-        lo, hi = self.model.bounds
-        self.theta = np.clip(self.theta + step, lo, hi)
+        # clipped to the bounds (np.maximum / np.minimum: a fraction of np.clip's call cost)
+        self.theta = np.minimum(np.maximum(theta + step, self._lo), self._hi)
         self.samples += 1
 
     def estimate(self) -> FloatArray:
