@@ -31,6 +31,7 @@ import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before numpy loads BLAS
 
 import argparse
+import statistics
 import sys
 import time
 from collections.abc import Callable
@@ -54,20 +55,25 @@ HORIZONS = (10, 1000, 3000)
 TARGET_OFF, TARGET_DARE, TARGET_HINF = 1.5, 2.0, 3.0
 
 
-def best_times(tasks: dict[str, Callable[[], object]], runs: int) -> dict[str, float]:
-    """The smallest CPU time of each task over ``runs`` rounds, the tasks alternating in each.
+def round_times(tasks: dict[str, Callable[[], object]], runs: int) -> dict[str, list[float]]:
+    """The CPU time of each task in each of ``runs`` rounds, the tasks alternating in each.
 
     The order turns by one task per round, so that no task always follows the same one (a task
     after one that freed megabytes pays the page faults of its first allocations).
     """
-    best = dict.fromkeys(tasks, float("inf"))
+    times: dict[str, list[float]] = {name: [] for name in tasks}
     names = list(tasks)
     for k in range(runs):
         for name in names[k % len(names) :] + names[: k % len(names)]:
             t0 = time.process_time()
             tasks[name]()
-            best[name] = min(best[name], time.process_time() - t0)
-    return best
+            times[name].append(time.process_time() - t0)
+    return times
+
+
+def best_times(tasks: dict[str, Callable[[], object]], runs: int) -> dict[str, float]:
+    """The smallest CPU time of each task over ``runs`` alternating rounds (:func:`round_times`)."""
+    return {name: min(v) for name, v in round_times(tasks, runs).items()}
 
 
 def checks_off(system: pc.DiscreteSystem, h: int) -> PreviewController:
@@ -108,13 +114,21 @@ def run(horizons: tuple[int, ...], runs: int) -> list[dict[str, Any]]:
             "checks, new system": new_system,
             "checks, kept": lambda prob=prob: assumptions_of(prob),
         }
-        t.update(best_times(hinf, max(runs // 4, 3)))
+        per_round = round_times(hinf, max(runs // 2, 3))
+        t.update({name: min(v) for name, v in per_round.items()})
+        # the H-infinity design against the LQ design of the same round (the two a few ms apart,
+        # under the same load): the median and the quartiles of those ratios
+        ratios = sorted(a / b for a, b in zip(per_round["H-infinity"], per_round["LQ"], strict=True))
+        q1, q3 = ratios[len(ratios) // 4], ratios[(3 * len(ratios)) // 4]
+        t.update({"hinf_round": statistics.median(ratios), "hinf_q1": q1, "hinf_q3": q3,
+                  "hinf_med": statistics.median(per_round["H-infinity"]), "lq_med": statistics.median(per_round["LQ"])})
         row = {"h": h, **t}
         rows.append(row)
         print(
             f"h = {h:>4}: design {_ms(t['design'])}, checks off {_ms(t['checks off'])} "
             f"(x{t['design'] / t['checks off']:.2f}), DARE {_ms(t['DARE'])} (x{t['design'] / t['DARE']:.2f}), "
-            f"H-infinity {_ms(t['H-infinity'])} (x{t['H-infinity'] / t['LQ']:.2f} the LQ design); "
+            f"H-infinity {_ms(t['H-infinity'])} (x{t['H-infinity'] / t['LQ']:.2f} the LQ design; per round "
+            f"x{t['hinf_round']:.2f}, quartiles {t['hinf_q1']:.2f}-{t['hinf_q3']:.2f}); "
             f"checks {_ms(t['checks, new system'])} on a new system, {_ms(t['checks, kept'])} kept",
             flush=True,
         )
@@ -128,14 +142,17 @@ def _ms(t: float) -> str:
 def table(rows: list[dict[str, Any]]) -> str:
     lines = [
         "| h | `design_preview` LQ | checks off | design / checks off | DARE of the core | design / DARE "
-        "| H-infinity | H-infinity / LQ | checks, new system | checks, kept |",
-        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "| H-infinity | H-infinity / LQ | H-infinity / LQ per round: median (quartiles) | medians: H-infinity, LQ "
+        "| checks, new system | checks, kept |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
         lines.append(
             f"| {r['h']} | {_ms(r['design'])} | {_ms(r['checks off'])} | {r['design'] / r['checks off']:.2f} "
             f"| {_ms(r['DARE'])} | {r['design'] / r['DARE']:.2f} | {_ms(r['H-infinity'])} "
-            f"| {r['H-infinity'] / r['LQ']:.2f} | {_ms(r['checks, new system'])} | {_ms(r['checks, kept'])} |"
+            f"| {r['H-infinity'] / r['LQ']:.2f} | {r['hinf_round']:.2f} ({r['hinf_q1']:.2f}-{r['hinf_q3']:.2f}) "
+            f"| {_ms(r['hinf_med'])}, {_ms(r['lq_med'])} "
+            f"| {_ms(r['checks, new system'])} | {_ms(r['checks, kept'])} |"
         )
     return "\n".join(lines)
 
@@ -152,10 +169,12 @@ def main() -> None:
     if args.quick:
         print(table(run((10, 100), runs=3)))
         return
+    load_start = _load()
     rows = run(HORIZONS, args.runs)
     off = max(r["design"] / r["checks off"] for r in rows)
     dare = max(r["design"] / r["DARE"] for r in rows)
     hinf = max(r["H-infinity"] / r["LQ"] for r in rows)
+    hinf_round = max(r["hinf_round"] for r in rows)
     body = "\n".join(
         [
             "## What the checks add to a design",
@@ -170,18 +189,21 @@ def main() -> None:
             "run), *kept*: the same checks once stored. The best CPU time of",
             f"{args.runs} alternating runs of the LQ design and its two baselines (the order turning each",
             "round), then of the H-infinity design, the LQ design again (the H-infinity ratio's",
-            f"baseline) and the checks ({max(args.runs // 4, 3)} runs); OpenBLAS on one thread, one",
+            f"baseline) and the checks ({max(args.runs // 2, 3)} rounds); OpenBLAS on one thread, one",
             "process; the machine is shared with other jobs, so the best run is the steadiest figure and",
-            "the ratios are within one run.",
+            "the ratios are within one run. *per round*: the H-infinity design's time over the LQ",
+            "design's of the same round (the two a few milliseconds apart, under the same load), the",
+            "median and the quartiles of those ratios; *medians*: of each design's times.",
             "",
-            f"Machine: {machine()}; load average {_load()} during the run.",
+            f"Machine: {machine()}; load average {load_start} at the start, {_load()} at the end of the run "
+            "(2 cores shared with other jobs).",
             "",
             table(rows),
             "",
             f"Targets of issue 25: `design_preview` at most {TARGET_OFF:g} x the design with the checks off: "
             f"{_verdict(off, TARGET_OFF)}; at most {TARGET_DARE:g} x the DARE of the core: "
-            f"{_verdict(dare, TARGET_DARE)}; H-infinity at most {TARGET_HINF:g} x the LQ design: "
-            f"{_verdict(hinf, TARGET_HINF)}.",
+            f"{_verdict(dare, TARGET_DARE)}; H-infinity at most {TARGET_HINF:g} x the LQ design: best times "
+            f"{_verdict(hinf, TARGET_HINF)}, median of the per-round ratios {_verdict(hinf_round, TARGET_HINF)}.",
             "",
             "Where the time goes: the checks of a new system are one eigenvalue decomposition of `A`,",
             "four balancings (the plant and the core, each first `A` alone and then with `B` and `C`:",
@@ -195,7 +217,10 @@ def main() -> None:
             "difference equation (`structured._Levels._closed_form`: powers and Stein sums by",
             "doubling, one Cholesky factorization over the stack; before, one LQ Riccati step of a",
             "dozen numpy calls per level: 1.8 ms of the 2.9), and the products of the levels' closed",
-            "loops that the gains need (still one small product per level, twice).",
+            "loops that the gains need: one pass, one small product per level, gives the last sample's",
+            "cross block and the tail blocks together (before this issue's last change, two passes;",
+            "with the LQ limit's poles kept and the tail's power of A' from the Stein sum's doubling,",
+            "0.3-0.4 ms less).",
             "See docs/design.md (What the checks cost).",
         ]
     )

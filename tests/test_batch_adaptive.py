@@ -196,8 +196,8 @@ def test_designs_of_another_structure_or_kind_are_refused() -> None:
     with pytest.raises(ValueError, match="dt"):
         simulate_batch(plants, other_dt, np.ones(20))
     st = pc.design_self_tuning(nominal, Q=20, R=1, horizon=7)
-    with pytest.raises(TypeError, match="kind it batches"):
-        simulate_batch(plants, st, np.ones(20))
+    with pytest.raises(TypeError, match="kind it batches"):  # a runtime, not a design
+        simulate_batch(plants, st.runtime(), np.ones(20))
 
 
 @pytest.mark.parametrize("backend", ["numpy", "numba"])

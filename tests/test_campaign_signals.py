@@ -190,15 +190,15 @@ def test_rows_carry_the_radius_of_their_loop() -> None:
 
 # -- tasks ---------------------------------------------------------------------------------------
 def test_auto_task_sizes_follow_the_design_kind() -> None:
-    # task_size = "auto": 1024 cases of a design the batch kernels run (fixed, APC: one batch-kernel
-    # call), 20000 // steps cases of one run case by case (self-tuning; 101 samples: 198); a task never
+    # task_size = "auto": 1024 cases of a design the batch kernels run (fixed, APC, and since issue 25
+    # the self-tuning controller: one batch-kernel call), 20000 // steps cases of one run case by case
+    # (the self-tuning controller from outputs, with an estimator; 101 samples: 198); a task never
     # mixes designs, and every case is in one task
     designs = [*servo()["design"], {"name": "st", "kind": "self_tuning", "Q": 20, "R": 1, "horizon": 7}]
     plan, _ = make_plan(parse_campaign(servo(campaign={"samples": 2100, "sampling": "random"}, design=designs)))
-    assert plan.spec.task_size is None and [plan.task_size(i) for i in range(3)] == [1024, 1024, 198]
+    assert plan.spec.task_size is None and [plan.task_size(i) for i in range(3)] == [1024, 1024, 1024]
     tasks = plan_tasks(plan, np.arange(plan.cases))
-    assert [t.size for t in tasks[:6]] == [1024, 1024, 52] * 2
-    assert [t.size for t in tasks[6:]] == [198] * 10 + [120]
+    assert [t.size for t in tasks] == [1024, 1024, 52] * 3
     assert all(np.unique(t // plan.variants).size == 1 for t in tasks)
     np.testing.assert_array_equal(np.concatenate(tasks), np.arange(plan.cases))
     fixed, _ = make_plan(parse_campaign(servo(execution={"task_size": 500})))

@@ -30,6 +30,20 @@ def _kernel(rt: Any, plant: Any, sig: Any, choice: Any = "auto") -> Any:
     return lambda bound: plain_loop(plant, rt, sig, bound)
 
 
+def _batch_kernel(designs: Any, plants: Any, sig: Any, bound: float) -> Any:
+    """Many members at once (``simulate_batch``, campaigns): the lockstep loop of
+    :mod:`previewctl.adaptive.kernels.batch_self_tuning`, each member's own redesign checks (the
+    controller from outputs member by member)."""
+    from ..adaptive.kernels.batch_self_tuning import run
+    from ..simulation.kernels.batch import BatchRun
+
+    if not all(isinstance(d, (SelfTuningController, OutputSelfTuningController)) for d in designs):
+        raise TypeError("the self-tuning batch kernel runs SelfTuningController or "
+                        "OutputSelfTuningController designs")
+    rows, first, reasons, _logs = run(plants, list(designs), sig, bound)
+    return BatchRun(rows, first, tuple(reasons), None)
+
+
 def _to_dict(ctrl: SelfTuningController | OutputSelfTuningController) -> dict[str, Any]:
     if isinstance(ctrl, OutputSelfTuningController):
         est = ctrl.estimator
@@ -80,6 +94,8 @@ KIND = Kind(
     types=(SelfTuningController, SelfTuningRuntime, OutputSelfTuningController, OutputSelfTuningRuntime),
     takes_estimator=True,
     kernel=_kernel,
+    batch=True,
+    batch_kernel=_batch_kernel,
     preview=lambda ctrl: ctrl.initial,
     preview_gains=lambda ctrl, K: (ctrl.initial.Kd, float(ctrl.system.dt)),
     describe=lambda ctrl: ("self-tuning preview control from the outputs (a Kalman filter, the transfer "

@@ -189,7 +189,7 @@ def _designs(controller: Any, batch: PlantBatch) -> tuple[list[Any], Any]:
     if not ctrls or not all(_batched(c) for c in ctrls):
         raise TypeError(
             "simulate_batch needs designs of a kind it batches (a PreviewController, an APC or MRAC "
-            "AdaptiveController) or a sequence of them, one per member; got "
+            "AdaptiveController, a SelfTuningController) or a sequence of them, one per member; got "
             f"{type(controller).__name__} (loop over simulate for runtimes and the other kinds)"
         )
     if len(ctrls) not in (1, batch.size):
@@ -326,7 +326,10 @@ def simulate_batch(
     with one elementwise product (see :mod:`previewctl.simulation.kernels.recursion`);
     under APC or MRAC each member adapts its own gains
     (:mod:`previewctl.adaptive.kernels.batch`; the recorded gains
-    of a single run are not kept).
+    of a single run are not kept); under a self-tuning controller each
+    member estimates its plant and redesigns by its own checks
+    (:mod:`previewctl.adaptive.kernels.batch_self_tuning`: the learning and
+    the law in lockstep, the checks member by member; the records are not kept).
 
     Parameters
     ----------
@@ -334,8 +337,9 @@ def simulate_batch(
         The plants (e.g. a Monte Carlo sample of mismatched models); a
         sequence is stacked with :meth:`PlantBatch.from_systems`.
     controller : design or sequence of designs
-        A :class:`~previewctl.PreviewController` or an APC / MRAC
-        :class:`~previewctl.AdaptiveController` (a kind with ``batch=True``),
+        A :class:`~previewctl.PreviewController`, an APC / MRAC
+        :class:`~previewctl.AdaptiveController` or a self-tuning controller
+        (a kind with ``batch=True``),
         one for all members, or one per member of one kind (the same
         horizon, form and disturbance preview; for the adaptive laws also
         the same error model, law and adapted gains: e.g. a sweep over
@@ -364,8 +368,8 @@ def simulate_batch(
         Bad shapes (naming the argument, expected and actual shape) or a
         design that does not fit the plants.
     TypeError
-        A controller of a kind that is not batched (a runtime, the self-tuning
-        controller: loop over ``simulate``).
+        A controller of a kind that is not batched, or a runtime (loop over
+        ``simulate``).
 
     Examples
     --------

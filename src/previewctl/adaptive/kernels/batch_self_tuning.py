@@ -1,0 +1,257 @@
+r"""Many linear plants under self-tuning preview controllers, simulated in lockstep.
+
+:func:`run` advances the plain loop of :func:`~previewctl.simulation.simulate` with a
+:class:`~previewctl.adaptive.self_tuning.SelfTuningRuntime` for every member of a batch
+together. What runs every sample is vectorized over the members (the member the last axis,
+as in :mod:`.batch`): the plant, the measured signals, the estimator's update
+
+.. math::
+
+    M_b(k) = \lambda M_b(k-1) + (1 - \lambda) M_{0} + [\phi_b; x_b(k)]\, \phi_b^T,
+    \qquad M = [H; G],
+
+(:class:`~previewctl.adaptive.estimation.RegularizedRLS`, each member's ``M`` a slice of one
+stacked array), the window's ring and the preview law with each member's gains in force. What
+runs every ``redesign_every`` samples is the runtime's own code, member by member: each member
+keeps its :class:`SelfTuningRuntime`, whose estimator and ring *are* the member's slices of the
+stacked arrays, and its redesign check (``_consider``: the prediction tests, the F-tests, the
+redesign and its fall-backs) reads them as in a single run. The redesign decisions are
+therefore those of the case-by-case route, and the rows equal to round-off (the law's products
+sum in another order than one run's BLAS calls).
+
+The lockstep route takes the state-measuring controller without a disturbance input; a
+``Parametrization`` estimate updates member by member (its own code) inside the same loop.
+Anything else (the controller from outputs, a plant with a disturbance input) runs member by
+member through :func:`~previewctl.simulation.kernels.plain_loop`, the case-by-case route itself.
+The records of one run (estimates, gains, redesign codes) are not kept; the runtimes' logs are
+returned beside the rows.
+"""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from ..._validation import FloatArray
+from ...simulation.kernels.batch import Rows, time_major
+from ...simulation.kernels.plain import plain_loop, state_problem
+from ..estimation import RegularizedRLS
+from ..self_tuning import SelfTuningController, SelfTuningRuntime
+
+__all__ = ["lockstep", "run"]
+
+_REASONS = (
+    "the state is not finite",
+    "|x| exceeded divergence_bound = {bound:g}",
+    "the controller returned a non-finite u",
+    "the output is not finite",
+)
+
+
+def lockstep(plants: Any, designs: Sequence[Any]) -> bool:
+    """Whether :func:`run` takes the lockstep route (else member by member through the plain loop)."""
+    return plants.l == 0 and all(type(d) is SelfTuningController and d.system.l == 0 for d in designs)
+
+
+def _runtimes(designs: Sequence[Any], size: int) -> list[SelfTuningRuntime]:
+    """A fresh runtime per member: one built per distinct design, the members' copies reset.
+
+    A copy shares the design's read-only data (the problem template, the warm start) and gets
+    its own estimator, ring and gains (``reset`` allocates them).
+    """
+    built: dict[int, SelfTuningRuntime] = {}
+    out = []
+    for i in range(size):
+        d = designs[i if len(designs) > 1 else 0]
+        if id(d) not in built:
+            built[id(d)] = d.runtime()
+            out.append(built[id(d)])
+            continue
+        rt = copy.copy(built[id(d)])
+        rt._est = copy.copy(rt._est)
+        rt.reset()
+        out.append(rt)
+    return out
+
+
+Result = tuple[Rows, FloatArray, list[str], list[Any]]
+
+
+def _one_by_one(plants: Any, designs: Sequence[Any], sig: Any, bound: float) -> Result:
+    """Each member by :func:`plain_loop` with its own fresh runtime: the case-by-case route."""
+    size, N = plants.size, sig.steps
+    sizes = (plants.n, plants.m, plants.p, plants.l)
+    out = [np.full((N, c, size), np.nan) for c in (plants.n, plants.m, plants.p, plants.p)]
+    first, reasons, logs = np.full(size, -1), [""] * size, []
+    for i in range(size):
+        rt = designs[i if len(designs) > 1 else 0].runtime()
+        tr = plain_loop(plants.system(i), rt, sig.member(i, sizes), bound)
+        k = tr.x.shape[0]
+        for a, rows in zip(out, (tr.x, tr.u, tr.y, tr.y_measured), strict=True):
+            a[:k, :, i] = rows
+        if tr.diverged_at is not None:
+            first[i], reasons[i] = tr.diverged_at, tr.reason
+        logs.append(list(getattr(rt, "log", [])))
+    return Rows(*out), first, reasons, logs
+
+
+def _signal(a: FloatArray | None) -> FloatArray | None:
+    """``(Bs, N, c)`` to a contiguous time-major ``(N, c, Bs)`` (``None``: zero)."""
+    return None if a is None or not a.any() else time_major(a)
+
+
+def run(plants: Any, designs: Sequence[Any], sig: Any, bound: float) -> Result:
+    """Every member of ``plants`` under its self-tuning design: rows, first bad samples, reasons, logs.
+
+    Parameters
+    ----------
+    plants : PlantBatch
+    designs : sequence of SelfTuningController or OutputSelfTuningController
+        One design for all members (a sequence of one) or one per member (one horizon and form).
+    sig : BatchSignals
+        The checked signals of :func:`~previewctl.simulation.signals.prepare_batch`.
+    bound : float
+        The divergence bound on ``max |x(k)|``.
+
+    Returns
+    -------
+    rows : Rows
+        ``x, u, y, y_measured`` as ``(N, ., size)``, NaN from a member's first bad sample on.
+    first : ndarray of int, (size,)
+        The first bad sample of each member, -1 for none.
+    reasons : list of str
+        Why each member stopped (``""`` for none), the plain loop's words.
+    logs : list of list
+        Each member's runtime log ``(k, code, detail)`` of its redesign checks.
+    """
+    if not lockstep(plants, designs):
+        return _one_by_one(plants, designs, sig, bound)
+    size, n, m, p = plants.size, plants.n, plants.m, plants.p
+    N = sig.steps
+    rts = _runtimes(designs, size)
+    d0 = rts[0].design
+    if any(rt.design.form != d0.form or rt.horizon != d0.horizon for rt in rts):
+        raise ValueError("the self-tuning designs of one batch need one form and one horizon")
+    integral, h1, every = d0.form == "integral", d0.horizon + 1, [rt.design.redesign_every for rt in rts]
+    r_len = n + m
+    # the members' estimators and rings as slices of stacked arrays (the runtime reads its slice)
+    rls = [i for i, rt in enumerate(rts) if isinstance(rt._est, RegularizedRLS)]
+    others = [i for i in range(size) if i not in set(rls)]
+    Ms = np.stack([rts[i]._est._M for i in rls]) if rls else np.zeros((0, r_len + n, r_len))
+    M0s = np.stack([rts[i]._est._M0 for i in rls]) if rls else Ms
+    lam = np.array([rts[i]._est.forgetting for i in rls])[:, None, None]
+    for j, i in enumerate(rls):
+        est = rts[i]._est
+        est._M, est.H, est.G = Ms[j], Ms[j, :r_len], Ms[j, r_len:]
+    W = rts[0]._W
+    if any(rt._W != W for rt in rts):
+        raise ValueError("the self-tuning designs of one batch need one window")
+    bufs = np.zeros((size, 2 * W, 2 * n + m))
+    ring = np.array([0, 0, W], dtype=np.int64)
+    for i, rt in enumerate(rts):
+        rt._buf, rt._ring = bufs[i], ring
+    K = np.stack([rt._K_law for rt in rts])  # (S, m, c): the gains in force
+    Kd0 = np.stack([np.ascontiguousarray(rt._Kd_flat[:, p:]) for rt in rts])  # u(-1)'s gains
+    # the plants and signals, member (or shared signal) last
+    A, Bm, C, D = (time_major(M) for M in (plants.A, plants.B, plants.C, plants.D))
+    has_D = bool(D.any())
+    r_t = time_major(sig.r_pad)  # (N + h, p, Bs)
+    ny, nx, wu, wx = (_signal(a) for a in (sig.noise_y, sig.noise_x, sig.w_u, sig.w_x))
+    lo, hi = sig.u_lo[:, None], sig.u_hi[:, None]
+    clip = bool(np.isfinite(sig.u_lo).any() or np.isfinite(sig.u_hi).any())
+
+    X, U = np.empty((N, n, size)), np.empty((N, m, size))
+    Y, YM = np.empty((N, p, size)), np.empty((N, p, size))
+    first = np.full(size, -1, dtype=np.int64)
+    reasons = [""] * size
+    alive = np.ones(size, dtype=bool)
+
+    def stop(bad: FloatArray, k: int, why: Any) -> None:
+        for i in np.flatnonzero(alive & bad):
+            first[i] = k
+            reasons[i] = why(i) if callable(why) else _REASONS[why].format(bound=bound)
+            alive[i] = False
+
+    x = np.ascontiguousarray(np.broadcast_to(sig.x0.T, (n, size)))
+    u_prev = np.zeros((m, size))
+    x_prev, r_prev, u_last = np.zeros((n, size)), np.zeros((p, size)), np.zeros((m, size))
+    phi = np.empty((size, r_len))
+    z = np.empty((len(rls), r_len + n))
+    with np.errstate(all="ignore"):
+        for k in range(N):
+            big = np.abs(x).max(axis=0)
+            ok = big <= bound  # NaN fails it
+            if not ok.all():
+                stop(~ok, k, lambda i, x=x: state_problem(x[:, i], bound))
+                if not alive.any():
+                    break
+            ym = np.einsum("ijb,jb->ib", C, x)
+            if has_D:
+                ym = ym + np.einsum("ijb,jb->ib", D, u_prev)
+            if ny is not None:
+                ym = ym + ny[k]
+            xm = x + nx[k] if nx is not None else x
+            rw = np.broadcast_to(r_t[k : k + h1], (h1, p, size))
+            # -- SelfTuningRuntime.step, every member ---------------------------------------
+            if k > 0:
+                phi[:, :n], phi[:, n:] = x_prev.T, u_last.T
+                if rls:
+                    # M = lam M + (1 - lam) [H0; G0] + [phi; x] phi'   (RegularizedRLS.update)
+                    z[:, :r_len], z[:, r_len:] = phi[rls], xm[:, rls].T
+                    Ms *= lam
+                    Ms += M0s
+                    Ms += z[:, :, None] * phi[rls][:, None, :]
+                for i in others:
+                    rts[i]._est.update(phi[i].copy(), xm[:, i].copy())
+                pos = int(ring[0])
+                bufs[:, pos, :r_len] = phi
+                bufs[:, pos + W] = bufs[:, pos]
+                ring[0] = pos + 1 if pos + 1 < W else 0
+                if ring[1] < W:
+                    ring[1] += 1
+                for i in np.flatnonzero(alive):
+                    if k % every[i]:
+                        continue
+                    rt = rts[i]
+                    rt._k = k
+                    if isinstance(rt._est, RegularizedRLS):
+                        rt._est.samples = k
+                        rt._est.changed()
+                    if rt._consider(np.ascontiguousarray(xm[:, i])) == 1:
+                        K[i] = rt._K_law
+            # the preview law with each member's gains (preview_law, vectorized)
+            rflat = rw.reshape(h1 * p, size)
+            if integral:
+                if k == 0:
+                    u_last = np.einsum("bmc,cb->mb", Kd0, rflat[:-p])
+                e = ym - rw[0]
+                dr = rflat - np.concatenate((r_prev, rflat[:-p]))
+                u = u_last + np.einsum("bmc,cb->mb", K, np.concatenate((xm - x_prev, e, dr)))
+            else:
+                u = np.einsum("bmc,cb->mb", K, np.concatenate((xm, rflat)))
+            x_prev, r_prev = xm.copy(), rw[0].copy()
+            # -- the plants ---------------------------------------------------------------------
+            fin = np.isfinite(u).all(axis=0)
+            if not fin.all():
+                stop(~fin, k, 2)
+            uk = np.minimum(np.maximum(u, lo), hi) if clip else u
+            u_last = uk  # applied(u): the estimator learns the input after saturation
+            upk = uk + wu[k] if wu is not None else uk
+            yk = np.einsum("ijb,jb->ib", C, x)
+            if has_D:
+                yk = yk + np.einsum("ijb,jb->ib", D, upk)
+            fin = np.isfinite(yk).all(axis=0)
+            if not fin.all():
+                stop(~fin, k, 3)
+            X[k], U[k], Y[k], YM[k] = x, uk, yk, ym
+            if k + 1 < N:
+                nxt = np.einsum("ijb,jb->ib", A, x) + np.einsum("ijb,jb->ib", Bm, upk)
+                x = nxt + wx[k] if wx is not None else nxt
+            u_prev = upk
+    for i in np.flatnonzero(first >= 0):
+        for a in (X, U, Y, YM):
+            a[first[i] :, :, i] = np.nan
+    return Rows(X, U, Y, YM), first, reasons, [rt.log for rt in rts]
