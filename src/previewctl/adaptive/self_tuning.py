@@ -600,6 +600,9 @@ class SelfTuningRuntime(RuntimeBase):
         self._zero_n = np.zeros(sysm.n)
         self._zero_m = np.zeros(sysm.m)  # the law's disturbance terms without a previewed disturbance
         self._no_w = np.zeros((0, sysm.n))  # the compiled prediction test's "no known terms"
+        # the next check's prediction test of the model in force, when computed outside (the batched
+        # kernel, for every member at once: adaptive.kernels.batch_self_tuning); used once
+        self._j_force: float | None = None
         self.reset()
 
     def __repr__(self) -> str:
@@ -870,7 +873,9 @@ class SelfTuningRuntime(RuntimeBase):
         Wd = rows[:, n + m :] if self.l else None
         scale = np.sqrt(np.mean(X * X, axis=0)) + 1e-12 * (1.0 + float(np.abs(X).max()))
         energy = float(np.sum((X / scale) ** 2)) * d.lookahead
-        j_force = self._lookahead(self._A_f, self._B_f, X, U, Wd, scale)
+        given, self._j_force = self._j_force, None
+        # the batched kernel may have computed the model in force's test for every member at once
+        j_force = given if given is not None else self._lookahead(self._A_f, self._B_f, X, U, Wd, scale)
         if not j_force > d.tolerance * energy:
             return self._note(k, 2, f"error {j_force:.3g} <= {d.tolerance:g} x energy {energy:.3g}")
         ab = self._est.estimate()

@@ -98,6 +98,43 @@ def _one_by_one(plants: Any, designs: Sequence[Any], sig: Any, bound: float) -> 
     return Rows(*out), first, reasons, logs
 
 
+def force_errors(rts: Sequence[SelfTuningRuntime], members: FloatArray, x_now: FloatArray) -> FloatArray:
+    """The prediction test of the model in force (:func:`~previewctl.adaptive.estimation.lookahead_error`)
+    of every member in ``members`` at once, on the window its next check reads.
+
+    The members run in lockstep, so their windows are the same rows of their rings; the states, the
+    scales and the models are each member's own, the operations those of ``lookahead_error`` with a
+    member axis in front (the sums in another order: equal to round-off). ``x_now``: ``(n, size)``.
+    """
+    rt0 = rts[0]
+    n, m, W = rt0.n, rt0.m, rt0._W
+    pos, filled = int(rt0._ring[0]), int(rt0._ring[1])
+    rows = slice(pos + W - filled, pos + W) if filled < W else slice(pos + 1, pos + W)
+    bufs = np.stack([rts[i]._buf[rows] for i in members])  # (B, T - 1, 2n + m)
+    X = np.concatenate([bufs[:, :, :n], x_now[:, members].T[:, None, :]], axis=1)  # (B, T, n)
+    U = bufs[:, :, n : n + m]
+    scale = np.sqrt(np.mean(X * X, axis=1)) + 1e-12 * (1.0 + np.abs(X).max(axis=(1, 2)))[:, None]
+    steps = rt0.design.lookahead
+    T = X.shape[1]
+    S = T - steps
+    if S < 1:
+        return np.full(len(members), np.nan)
+    inv = 1.0 / scale  # (B, n)
+    A = np.stack([rts[i]._A_f for i in members])
+    B = np.stack([rts[i]._B_f for i in members])
+    AsT = (A * scale[:, None, :] * inv[:, :, None]).transpose(0, 2, 1)
+    drive = (U @ B.transpose(0, 2, 1)) * inv[:, None, :]
+    Xs = X * inv[:, None, :]
+    Z = Xs[:, :S]
+    total = np.zeros(len(members))
+    for j in range(steps):
+        Z = Z @ AsT
+        Z += drive[:, j : j + S]
+        err = Z - Xs[:, j + 1 : j + 1 + S]
+        total += np.einsum("bsn,bsn->b", err, err)
+    return total
+
+
 def _signal(a: FloatArray | None) -> FloatArray | None:
     """``(Bs, N, c)`` to a contiguous time-major ``(N, c, Bs)`` (``None``: zero)."""
     return None if a is None or not a.any() else time_major(a)
@@ -135,7 +172,8 @@ def run(plants: Any, designs: Sequence[Any], sig: Any, bound: float) -> Result:
     d0 = rts[0].design
     if any(rt.design.form != d0.form or rt.horizon != d0.horizon for rt in rts):
         raise ValueError("the self-tuning designs of one batch need one form and one horizon")
-    integral, h1, every = d0.form == "integral", d0.horizon + 1, [rt.design.redesign_every for rt in rts]
+    integral, h1 = d0.form == "integral", d0.horizon + 1
+    every = np.array([rt.design.redesign_every for rt in rts])
     r_len = n + m
     # the members' estimators and rings as slices of stacked arrays (the runtime reads its slice)
     rls = [i for i, rt in enumerate(rts) if isinstance(rt._est, RegularizedRLS)]
@@ -212,9 +250,13 @@ def run(plants: Any, designs: Sequence[Any], sig: Any, bound: float) -> Result:
                 ring[0] = pos + 1 if pos + 1 < W else 0
                 if ring[1] < W:
                     ring[1] += 1
-                for i in np.flatnonzero(alive):
-                    if k % every[i]:
-                        continue
+                # the members whose check is due: the model in force's prediction test of all of them
+                # at once (one lookahead for all), then each member's own check
+                checked = np.flatnonzero(alive & (k % every == 0))
+                if checked.size and len({rts[i].design.lookahead for i in checked}) == 1:
+                    for i, j_force in zip(checked, force_errors(rts, checked, xm), strict=True):
+                        rts[i]._j_force = float(j_force)
+                for i in checked:
                     rt = rts[i]
                     rt._k = k
                     if isinstance(rt._est, RegularizedRLS):
@@ -222,6 +264,7 @@ def run(plants: Any, designs: Sequence[Any], sig: Any, bound: float) -> Result:
                         rt._est.changed()
                     if rt._consider(np.ascontiguousarray(xm[:, i])) == 1:
                         K[i] = rt._K_law
+                    rt._j_force = None
             # the preview law with each member's gains (preview_law, vectorized)
             rflat = rw.reshape(h1 * p, size)
             if integral:
