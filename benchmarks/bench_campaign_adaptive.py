@@ -1,8 +1,10 @@
-"""Adaptive campaigns at batch speed: the batched APC and MRAC laws against the case-by-case route.
+"""Adaptive campaigns at batch speed: the batched APC, MRAC and self-tuning laws against the case-by-case route.
 
 The servo campaign of ``bench_campaign.py`` (stiffness, load inertia and input gain from a Latin
 hypercube, a unit step at 2 s, 151 samples of 0.2 s, noise 0.001) under APC (``Q = 20, R = 1,
-h = 7, Gamma = 0.01``), 1000 cases, and the same under MRAC. Timed in this process, in CPU
+h = 7, Gamma = 0.01``), 1000 cases, and the same under MRAC and under the self-tuning controller
+(``Q = 20, R = 1, h = 7``, its defaults; the batched route the lockstep kernel of
+``adaptive/kernels/batch_self_tuning.py``, each member's own redesign checks). Timed in this process, in CPU
 seconds (``time.process_time``), the plan (draws and designs) not timed:
 
 * the case-by-case route of earlier versions: ``run_cases(..., one_by_one=True)`` (one
@@ -30,7 +32,7 @@ from typing import Any
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _report import machine, write_section
+from _report import load, machine, write_section
 
 import previewctl as pc
 from previewctl.campaign import make_plan, parse_campaign
@@ -41,6 +43,12 @@ from previewctl.simulation import NoiseSpec, simulate_batch
 DESIGNS = {
     "apc": {"name": "apc", "kind": "apc", "Q": 20, "R": 1, "horizon": 7, "Gamma": 0.01},
     "mrac": {"name": "mrac", "kind": "mrac", "Q": 20, "R": 1, "Gamma": 0.01},
+    "self_tuning": {"name": "st", "kind": "self_tuning", "Q": 20, "R": 1, "horizon": 7},
+}
+LABELS = {
+    "apc": "APC (`apc`, Gamma = 0.01)",
+    "mrac": "MRAC (`mrac`, Gamma = 0.01)",
+    "self_tuning": "self-tuning (`self_tuning`, defaults: a check every 10 samples)",
 }
 
 
@@ -123,6 +131,7 @@ def main() -> None:
     args = ap.parse_args()
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     cases, rounds = (24, 1) if args.quick else (1000, 3)
+    load_start = load()
     lines = [
         "## Adaptive campaigns: the batched laws against the case-by-case route",
         "",
@@ -153,7 +162,8 @@ def main() -> None:
             ratio.append(c_slow / c_fast)
             diff = max(diff, largest_difference(fast_rows, slow_rows))
         speed[name] = float(np.median(ratio))
-        lines.append(f"| {name.upper()} (`{DESIGNS[name]['kind']}`, Gamma = 0.01) | "
+        print(f"{name}: rounds {', '.join(f'{r:.2f}' for r in ratio)}", flush=True)
+        lines.append(f"| {LABELS[name]} | "
                      f"{cases / np.median(base):.0f} | {cases / np.median(fast):.0f} | {speed[name]:.1f} x "
                      f"({min(ratio):.1f}-{max(ratio):.1f}) | {diff:.1e} |")
     plan, params = make_plan(parse_campaign(campaign(cases, "apc")))
@@ -169,7 +179,11 @@ def main() -> None:
         f"{np.median(np.array(k_loop) / np.array(k_batch)):.0f} x.",
         f"- Target of issue 25, an APC campaign of 1000 servo cases at least 5 x faster per CPU-second than "
         f"the case-by-case route with the same rows to 1e-9: {'met' if speed['apc'] >= 5 else 'not met'} "
-        f"({speed['apc']:.1f} x).",
+        f"({speed['apc']:.1f} x); a self-tuning one at least 3 x with the same redesign decisions: "
+        f"{'met' if speed['self_tuning'] >= 3 else 'not met'} ({speed['self_tuning']:.1f} x; the decisions "
+        "are tested equal member by member in tests/test_batch_self_tuning.py, the rows here).",
+        f"- Load average of the machine (2 cores shared with other jobs): {load_start} at the start, "
+        f"{load()} at the end.",
     ]
     text = "\n".join(lines)
     print(text)
