@@ -34,7 +34,9 @@ from __future__ import annotations
 
 import argparse
 import os
+import statistics
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -226,6 +228,33 @@ def run(N: int, repeat: int) -> dict[str, Any]:
     return out
 
 
+def param_rounds(N: int, rounds: int) -> dict[str, tuple[float, float, float]]:
+    """The parametrized model against the unstructured estimate in ``pc.simulate`` (numpy route), per round.
+
+    Each round runs the two on the same plant one after the other (the order turning), CPU time; the
+    ratio of each round is read under one load. Returns, per plant, the median ratio and its range.
+    """
+    r = square(N)
+    servo = pc.models.servomechanism()
+    st = pc.design_self_tuning(servo, **DESIGN)
+    st_model = pc.design_self_tuning(servo, **DESIGN, model=servo_model())
+    out = {}
+    for name, plant in (("nominal plant", servo), ("input gain x0.7", pc.models.servomechanism(input_gain=-0.7))):
+        ratios = []
+        for k in range(rounds):
+            t = {}
+            for which in (("base", "model") if k % 2 == 0 else ("model", "base")):
+                design = st if which == "base" else st_model
+                c0 = time.process_time()
+                pc.simulate(plant, design, r, fast=False)
+                t[which] = time.process_time() - c0
+            ratios.append(t["model"] / t["base"])
+        out[name] = (statistics.median(ratios), min(ratios), max(ratios))
+        print(f"parametrized / unstructured, {name}: median {out[name][0]:.2f} "
+              f"(range {out[name][1]:.2f}-{out[name][2]:.2f}) over {rounds} rounds", flush=True)
+    return out
+
+
 def servo_model() -> pc.adaptive.Parametrization:
     """The servo's three physical parameters (stiffness, load inertia, input gain) as the user's model."""
     return pc.adaptive.Parametrization(
@@ -303,10 +332,17 @@ def main() -> None:
         print(table(out))
         return
     out = run(4000, repeat=5)
+    rounds = param_rounds(4000, 15)
     forced = out["user"][2]
     every = out["every10_compiled"]
     met = every is not None and every >= TARGET
     ec, en = out["extra_compiled"], out["extra_numpy"]
+    sims = {s["name"]: s for s in out["sim"]}
+    # issue 25: the parametrized model at most 2x the unstructured estimate per sample in pc.simulate
+    # (its default route at this length is the numpy one: adaptive.kernels.tiering)
+    param = max(v[0] for v in rounds.values())
+    param_c = max(sims[k.replace("parametrized model, ", "")]["compiled"] / sims[k]["compiled"]
+                  for k in sims if k.startswith("parametrized"))
     body = "\n".join(
         [
             "## Self-tuning preview control: samples per second and the cost of a redesign",
@@ -352,6 +388,17 @@ def main() -> None:
             f"run: {out['every10_sim_compiled']:.3g} samples/s compiled (numpy: "
             f"{out['every10_sim_numpy']:.3g}). "
             + ("**Met.**" if met and out["every10_sim_compiled"] >= TARGET else "**Not met.**"),
+            "",
+            "The parametrized model against the unstructured estimate, measured again in 15 rounds of the "
+            "two runs one after the other (numpy route, the order turning), the median of the per-round "
+            "ratios (range): " + "; ".join(f"{k} {v[0]:.2f} ({v[1]:.2f}-{v[2]:.2f})" for k, v in rounds.items())
+            + " (the table's *time / `[A B]`'s* columns are ratios of best times taken apart).",
+            "",
+            f"Target of issue 25: the user's parametrized model at most 2x the unstructured estimate per "
+            f"sample in `pc.simulate` (its route at this length is the numpy one): {param:.2f} at worst "
+            "(the per-round medians), "
+            f"**{'met' if param <= 2.0 else 'not met'}**; compiled (`rt.compile()`, where the "
+            f"unstructured estimate also learns compiled and the parametrized one does not) {param_c:.2f}.",
             "",
             "Reading: real time is not the issue (a redesign takes well under a millisecond compiled,",
             "one or two numpy, against a 200 ms sample period); throughput for studies is. With the compiled",

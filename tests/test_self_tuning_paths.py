@@ -4,15 +4,16 @@ Issue 25 changed two things without changing what is computed:
 
 - :class:`~previewctl.adaptive.estimation.ParameterEstimator` re-linearizes the user's model
   (``2 q + 1`` builds) only when the estimate has moved since the last linearization by more
-  than ``RELINEARIZE_RTOL`` (1e-5 relative: the linearization in force is then within a
-  second-order term, ~1e-10, of the new one), updates by two matrix products and a
-  Cholesky solve instead of ``einsum`` and an LU solve;
+  than ``RELINEARIZE_RTOL`` (1e-4 relative: the linearization in force is then within a
+  second-order term, ``0.5 |d2[A B]| 1e-8``, of the new one), updates by two matrix products and
+  a Cholesky solve instead of ``einsum`` and an LU solve;
 - :class:`~previewctl.adaptive.estimation.RegularizedRLS` solves ``G H^-1`` once per sample, for
   the records and the redesign check of that sample together.
 
 The reference is the code before the change, kept verbatim below (``_ReferenceEstimator`` and
 ``_reference_estimate``), run on the same plants in the same test: the redesign decisions must
-be identical and ``u`` and the estimates equal to round-off (``1e-9`` relative). The plants:
+be identical and ``u`` and the estimates equal to ``1e-8`` relative (the bound of the kept
+linearization's second-order term; measured 1.1e-9 at worst, on the noisy case). The plants:
 the servo's three-parameter model on the nominal plant, a weaker input and a stiffer, heavier
 load (with measurement noise), and a two-parameter model of a plant of this file (a cart with
 friction, unstable under the nominal design's guess of the friction sign).
@@ -131,8 +132,8 @@ def test_same_runs_as_the_paths_replaced(case: str, monkeypatch: pytest.MonkeyPa
     if case != "servo model, nominal plant":
         assert (ref.redesign == 1).any()  # the premise: the runs redesign
     np.testing.assert_array_equal(new.redesign, ref.redesign)
-    np.testing.assert_allclose(new.u, ref.u, rtol=0, atol=1e-9 * np.abs(ref.u).max())
-    np.testing.assert_allclose(new.estimate, ref.estimate, rtol=0, atol=1e-9 * np.abs(ref.estimate).max())
+    np.testing.assert_allclose(new.u, ref.u, rtol=0, atol=1e-8 * np.abs(ref.u).max())
+    np.testing.assert_allclose(new.estimate, ref.estimate, rtol=0, atol=1e-8 * np.abs(ref.estimate).max())
 
 
 def test_a_parameter_estimator_rebuilds_only_when_the_estimate_moved() -> None:
@@ -152,12 +153,12 @@ def test_a_parameter_estimator_rebuilds_only_when_the_estimate_moved() -> None:
     # the linearization in force describes the model at its point: [A B] there, to round-off
     np.testing.assert_allclose(est.estimate(), base.matrices(est.theta), atol=1e-12)
     # a move within RELINEARIZE_RTOL keeps the linearization; its first-order model at the moved
-    # estimate is the model there to second order (~0.5 |d2[A B]| move^2, far below 1e-9 here)
+    # estimate is the model there to second order (~0.5 |d2[A B]| move^2, below 1e-8 here)
     here = est.theta.copy()
     est.theta = here * (1.0 + 0.5 * estimation.RELINEARIZE_RTOL)
     est.relinearize()
     assert len(calls) == 14
-    np.testing.assert_allclose(est.estimate(), base.matrices(est.theta), rtol=0, atol=1e-9)
+    np.testing.assert_allclose(est.estimate(), base.matrices(est.theta), rtol=0, atol=1e-8)
     est.theta = here * (1.0 + 3.0 * estimation.RELINEARIZE_RTOL)
     est.relinearize()
     assert len(calls) == 21

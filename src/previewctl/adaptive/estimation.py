@@ -62,8 +62,8 @@ _posv = lapack.dposv
 #: :meth:`ParameterEstimator.relinearize` rebuilds the linearization only once the estimate has moved
 #: by more than this since the last one (largest ``|theta_i - theta_c,i| / max(|theta_c,i|, 1)``, the
 #: scale of the finite-difference steps): the first-order model in force is then within about
-#: ``0.5 |d2[A B]/dtheta2| (1e-5)^2``, some 1e-10 relative, of the model at the estimate
-RELINEARIZE_RTOL = 1e-5
+#: ``0.5 |d2[A B]/dtheta2| (1e-4)^2``, some 1e-8 relative, of the model at the estimate
+RELINEARIZE_RTOL = 1e-4
 
 
 def _check_forgetting(forgetting: Any) -> float:
@@ -275,10 +275,11 @@ class ParameterEstimator:
         :data:`RELINEARIZE_RTOL` since the last linearization (relative, per parameter, on the
         scale of the finite-difference steps), the linearization in force is kept: its first-order
         model at the estimate differs from the new linearization's by a second-order term, about
-        1e-10 relative (``build`` is taken to be a smooth function of ``theta``). On the servo with
+        1e-8 relative (``build`` is taken to be a smooth function of ``theta``). On the servo with
         0.7 times its input gain the estimate moves some 1.6e-6 between checks once it has
-        settled: 172 of the run's 399 checks rebuild the model (before, every one whose estimate
-        had moved at all), with the same runs to 1e-9 (tests/test_self_tuning_paths.py).
+        settled: 8 of the run's 399 checks rebuild the model (before, every one whose estimate
+        had moved at all), with the same redesign decisions and ``u`` within 1e-8 of the route
+        before (tests/test_self_tuning_paths.py; measured 1.1e-9 of ``max |u|`` at worst).
         """
         if self._theta_c is not None:
             move = np.abs(self.theta - self._theta_c) / np.maximum(np.abs(self._theta_c), 1.0)
