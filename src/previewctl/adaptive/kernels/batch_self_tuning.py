@@ -177,12 +177,12 @@ def run(plants: Any, designs: Sequence[Any], sig: Any, bound: float) -> Result:
     r_len = n + m
     # the members' estimators and rings as slices of stacked arrays (the runtime reads its slice)
     rls = [i for i, rt in enumerate(rts) if isinstance(rt._est, RegularizedRLS)]
+    ests = [e for e in (rts[i]._est for i in rls) if isinstance(e, RegularizedRLS)]
     others = [i for i in range(size) if i not in set(rls)]
-    Ms = np.stack([rts[i]._est._M for i in rls]) if rls else np.zeros((0, r_len + n, r_len))
-    M0s = np.stack([rts[i]._est._M0 for i in rls]) if rls else Ms
-    lam = np.array([rts[i]._est.forgetting for i in rls])[:, None, None]
-    for j, i in enumerate(rls):
-        est = rts[i]._est
+    Ms = np.stack([e._M for e in ests]) if ests else np.zeros((0, r_len + n, r_len))
+    M0s = np.stack([e._M0 for e in ests]) if ests else Ms
+    lam = np.array([e.forgetting for e in ests])[:, None, None]
+    for j, est in enumerate(ests):
         est._M, est.H, est.G = Ms[j], Ms[j, :r_len], Ms[j, r_len:]
     W = rts[0]._W
     if any(rt._W != W for rt in rts):
@@ -254,16 +254,16 @@ def run(plants: Any, designs: Sequence[Any], sig: Any, bound: float) -> Result:
                 # at once (one lookahead for all), then each member's own check
                 checked = np.flatnonzero(alive & (k % every == 0))
                 if checked.size and len({rts[i].design.lookahead for i in checked}) == 1:
-                    for i, j_force in zip(checked, force_errors(rts, checked, xm), strict=True):
-                        rts[i]._j_force = float(j_force)
-                for i in checked:
-                    rt = rts[i]
+                    for b, j_force in zip(checked, force_errors(rts, checked, xm), strict=True):
+                        rts[int(b)]._j_force = float(j_force)
+                for b in checked:
+                    rt = rts[int(b)]
                     rt._k = k
                     if isinstance(rt._est, RegularizedRLS):
                         rt._est.samples = k
                         rt._est.changed()
-                    if rt._consider(np.ascontiguousarray(xm[:, i])) == 1:
-                        K[i] = rt._K_law
+                    if rt._consider(np.ascontiguousarray(xm[:, b])) == 1:
+                        K[b] = rt._K_law
                     rt._j_force = None
             # the preview law with each member's gains (preview_law, vectorized)
             rflat = rw.reshape(h1 * p, size)
@@ -294,7 +294,7 @@ def run(plants: Any, designs: Sequence[Any], sig: Any, bound: float) -> Result:
                 nxt = np.einsum("ijb,jb->ib", A, x) + np.einsum("ijb,jb->ib", Bm, upk)
                 x = nxt + wx[k] if wx is not None else nxt
             u_prev = upk
-    for i in np.flatnonzero(first >= 0):
+    for b in np.flatnonzero(first >= 0):
         for a in (X, U, Y, YM):
-            a[first[i] :, :, i] = np.nan
+            a[first[b] :, :, b] = np.nan
     return Rows(X, U, Y, YM), first, reasons, [rt.log for rt in rts]
