@@ -15,7 +15,7 @@ def test_bench_batch_quick() -> None:
     rows = [line for line in out.splitlines() if line.startswith("| servo mismatch") or line.startswith("| cart")]
     assert len(rows) == 2
     for row in rows:
-        diff = float(row.split("|")[9])
+        diff = float(row.split("|")[10])  # the columns of bench_batch.case's line
         assert diff < 1e-10, row
 
 
