@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import functools
 import os
+import statistics
 import sys
 import time
 from collections.abc import Callable
@@ -55,6 +56,22 @@ def cpu_median(fn: Callable[[], object], repeat: int, budget: float = 20.0) -> f
     return min(times)
 
 
+def interleaved(a: Callable[[], object], b: Callable[[], object], repeat: int,
+                budget: float = 20.0) -> tuple[float, float, float]:
+    """Best CPU times of ``a`` and ``b`` run in turn (the order turning each round), and the median
+    of the per-round ratios ``a / b`` (the two a few ms apart, under the same load)."""
+    ta: list[float] = []
+    tb: list[float] = []
+    for k in range(max(repeat, 1)):
+        for fn, out in ((a, ta), (b, tb)) if k % 2 == 0 else ((b, tb), (a, ta)):
+            t0 = time.process_time()
+            fn()
+            out.append(time.process_time() - t0)
+        if sum(ta) + sum(tb) > budget:
+            break
+    return min(ta), min(tb), statistics.median(x / y for x, y in zip(ta, tb, strict=True))
+
+
 def rel(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.abs(a - b).max() / max(np.abs(b).max(), 1e-300))
 
@@ -80,7 +97,8 @@ def run(horizons: list[int], full_max: int, repeat: int) -> list[dict]:
         reps = repeat if h <= 10_000 else max(3, repeat // 4)
         hinf = lambda h=h: pc.design_preview(servo, Q=Q, R=R, horizon=h, gamma=GAMMA)  # noqa: E731
         lq = lambda h=h: pc.design_preview(servo, Q=Q, R=R, horizon=h)  # noqa: E731
-        row: dict = {"h": h, "hinf": cpu_median(hinf, reps), "lq": cpu_median(lq, reps)}
+        t_hinf, t_lq, per_round = interleaved(hinf, lq, 2 * reps)
+        row: dict = {"h": h, "hinf": t_hinf, "lq": t_lq, "round": per_round}
         row["levels"] = structured_hinf(build_problem(servo, Q=Q, R=R, horizon=h, form="integral"), GAMMA).levels
         if h <= full_max:
             full_reps = reps if h <= 2000 else 1
@@ -107,8 +125,9 @@ def _line(r: dict) -> str:
 
 def table(rows: list[dict]) -> str:
     out = [
-        "| h | H-inf (converged) | levels run | full recursion | ratio full / converged | LQ design | H-inf / LQ | gain diff | P diff | W diff |",
-        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "| h | H-inf (converged) | levels run | full recursion | ratio full / converged | LQ design | H-inf / LQ "
+        "| H-inf / LQ per round | gain diff | P diff | W diff |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
         lv = str(r["levels"]) if r["levels"] is not None else "all"
@@ -118,7 +137,8 @@ def table(rows: list[dict]) -> str:
         else:
             full, diffs = "not run | ", " | | "
         out.append(
-            f"| {r['h']} | {_t(r['hinf'])} | {lv} | {full} | {_t(r['lq'])} | {r['hinf'] / r['lq']:.2g} | {diffs} |"
+            f"| {r['h']} | {_t(r['hinf'])} | {lv} | {full} | {_t(r['lq'])} | {r['hinf'] / r['lq']:.2g} "
+            f"| {r['round']:.2f} | {diffs} |"
         )
     return "\n".join(out)
 
@@ -135,14 +155,18 @@ def main() -> None:
     by_h = {r["h"]: r for r in rows}
     growth = by_h[100_000]["hinf"] / by_h[1000]["hinf"]
     vs_lq = by_h[1000]["hinf"] / by_h[1000]["lq"]
+    vs_lq_round = by_h[1000]["round"]
     threads = os.environ.get("OPENBLAS_NUM_THREADS", "default")
     mid = [r["hinf"] / r["lq"] for r in rows if 300 <= r["h"] <= 30_000]
+    mid_round = [r["round"] for r in rows if 300 <= r["h"] <= 30_000]
     body = "\n".join(
         [
             "## H-infinity design against the horizon: stopping the level recursion at convergence",
             "",
             "`benchmarks/bench_hinf.py`: the servomechanism of section 4.1, integral form, Q = 20,",
             f"R = 1, gamma = {GAMMA}; `pc.design_preview` with its checks, CPU time, the best of up to 15 runs, one process,",
+            "the H-infinity and the LQ design run in turn (30 rounds up to h = 1e4; *per round*: the median",
+            "of the per-round ratios H-inf / LQ, the two a few ms apart under the same load),",
             f"OPENBLAS_NUM_THREADS={threads}. *H-inf (converged)*: the structured route, which stops the",
             "level recursion at the level the convergence test allows (*levels run*; docs/design.md,",
             "section 3.1) and finishes with the LQ block recursion; *full recursion*: the same design",
@@ -155,9 +179,10 @@ def main() -> None:
             table(rows),
             "",
             f"H-inf at h = 1e5 / at h = 1e3: **{growth:.2f}** (target <= 3); H-inf / LQ design at h = 1000:",
-            f"**{vs_lq:.2f}** (target <= 3). From h = 300 to 3e4, where both designs do the same work",
-            f"at every horizon, H-inf / LQ ranges {min(mid):.2g}-{max(mid):.2g} in this run: that spread is the",
-            "noise of the shared machine on ratios of a few milliseconds.",
+            f"**{vs_lq_round:.2f}** per round (best times: {vs_lq:.2f}; target <= 3). From h = 300 to 3e4, where",
+            f"both designs do the same work at every horizon, H-inf / LQ ranges {min(mid_round):.2f}-"
+            f"{max(mid_round):.2f} per round ({min(mid):.2g}-{max(mid):.2g} from the best times) in this run: the",
+            "spread of the best times is the noise of the shared machine on ratios of a few milliseconds.",
         ]
     )
     print(body)
