@@ -181,11 +181,14 @@ def main() -> None:
         f"medians {worst:.2f}, worst median of the per-round ratios {worst_round:.2f}, "
         f"**{'met' if min(worst, worst_round) >= TARGET else 'not met'}**. The step of `simulate_batch` is one product "
         "over `[v(k); z(k)]` per sample (the input beside the state, the folded closed loop), the error "
-        "sum's reference added on its channel only, and its divergence test one pass over x. The margin is "
-        "thin: over the runs made for issue 14 on this loaded machine the worst ratio ranged from 0.93 to "
-        "1.07 while the radius was computed with every run (the loop is at numpy's pace for an "
-        "elementwise product per step); the radius, about a tenth of a servo batch, is now computed "
-        "when first asked for.",
+        "sum's reference added on its channel only, and its divergence screen one pass over the loop's "
+        "contiguous rows (issue 25; before, passes over the strided x, u and y: 5 ms of a 25 ms servo "
+        "batch, now 2). The margin is thin and moves with the load: over the runs made for issue 14 the "
+        "worst ratio ranged from 0.93 to 1.07, over those for issue 25 (load 5-12) from 0.81 to 1.15, "
+        "the per-round ratios of one run from 0.3 to 1.3. The loop writes some 64 MB per servo batch "
+        "(8 rows of 1000 x 1000) against the numpy loop's 48 MB: it is paced by memory, which the other "
+        "jobs of the machine share, more than by its Python steps (1000 against the numpy loop's 5000); "
+        "the radius, about a tenth of a servo batch, is computed when first asked for.",
     ]
     print(f"written to {write_section('batch-vs-numpy', chr(10).join(lines))}")
 
