@@ -321,7 +321,7 @@ class ParameterEstimator:
 def lookahead_error(
     A: FloatArray, B: FloatArray, X: FloatArray, U: FloatArray, W: FloatArray | None, steps: int,
     scale: FloatArray,
-) -> float:
+) -> Any:
     """Sum of squared ``1..steps``-step-ahead prediction errors over a window, scaled per state.
 
     Parameters
@@ -339,24 +339,40 @@ def lookahead_error(
         with ``s + M <= T - 1``.
     scale : ndarray, (n,)
         Positive per-state scale the errors are divided by.
+
+    Returns
+    -------
+    float, or ndarray (b,)
+        The sum; with a leading axis of ``b`` windows on every argument (``A (b, n, n)``,
+        ``X (b, T, n)``, ``scale (b, n)``, ...: the batched self-tuning kernel's members, one
+        window each) the ``b`` sums, by the same operations.
     """
-    T = X.shape[0]
+    T = X.shape[-2]
     S = T - steps
     if S < 1:
-        return math.nan
+        return math.nan if X.ndim == 2 else np.full(X.shape[0], math.nan)
     # in scaled states (x / scale): A_s = diag(1/s) A diag(s), the input terms divided by s
     inv = 1.0 / scale
-    AsT = (A * scale[None, :] * inv[:, None]).T
-    drive = (U @ B.T if W is None else U @ B.T + W) * inv  # (T - 1, n), the scaled B u (+ E d)
-    Xs = X * inv
-    Z = Xs[:S]  # rows are the predictions from each start
-    total = 0.0
+    AsT = np.swapaxes(A * scale[..., None, :] * inv[..., :, None], -1, -2)
+    BT = np.swapaxes(B, -1, -2)
+    drive = (U @ BT if W is None else U @ BT + W) * inv[..., None, :]  # (T - 1, n), the scaled B u (+ E d)
+    Xs = X * inv[..., None, :]
+    Z = Xs[..., :S, :]  # rows are the predictions from each start
+    if X.ndim == 2:
+        total = 0.0
+        for j in range(steps):
+            Z = Z @ AsT
+            Z += drive[j : j + S]
+            err = Z - Xs[j + 1 : j + 1 + S]
+            total += float(np.vdot(err, err))
+        return total
+    totals = np.zeros(X.shape[0])
     for j in range(steps):
         Z = Z @ AsT
-        Z += drive[j : j + S]
-        err = Z - Xs[j + 1 : j + 1 + S]
-        total += float(np.vdot(err, err))
-    return total
+        Z += drive[:, j : j + S]
+        err = Z - Xs[:, j + 1 : j + 1 + S]
+        totals += np.einsum("bsn,bsn->b", err, err)
+    return totals
 
 
 def f_test(

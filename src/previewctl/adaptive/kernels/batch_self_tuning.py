@@ -38,7 +38,7 @@ import numpy as np
 from ..._validation import FloatArray
 from ...simulation.kernels.batch import Rows, time_major
 from ...simulation.kernels.plain import plain_loop, state_problem
-from ..estimation import RegularizedRLS
+from ..estimation import RegularizedRLS, lookahead_error
 from ..self_tuning import SelfTuningController, SelfTuningRuntime
 
 __all__ = ["lockstep", "run"]
@@ -103,8 +103,8 @@ def force_errors(rts: Sequence[SelfTuningRuntime], members: FloatArray, x_now: F
     of every member in ``members`` at once, on the window its next check reads.
 
     The members run in lockstep, so their windows are the same rows of their rings; the states, the
-    scales and the models are each member's own, the operations those of ``lookahead_error`` with a
-    member axis in front (the sums in another order: equal to round-off). ``x_now``: ``(n, size)``.
+    scales and the models are each member's own, given to ``lookahead_error`` with a member axis in
+    front (its sums then run in another order: equal to round-off). ``x_now``: ``(n, size)``.
     """
     rt0 = rts[0]
     n, m, W = rt0.n, rt0.m, rt0._W
@@ -114,25 +114,10 @@ def force_errors(rts: Sequence[SelfTuningRuntime], members: FloatArray, x_now: F
     X = np.concatenate([bufs[:, :, :n], x_now[:, members].T[:, None, :]], axis=1)  # (B, T, n)
     U = bufs[:, :, n : n + m]
     scale = np.sqrt(np.mean(X * X, axis=1)) + 1e-12 * (1.0 + np.abs(X).max(axis=(1, 2)))[:, None]
-    steps = rt0.design.lookahead
-    T = X.shape[1]
-    S = T - steps
-    if S < 1:
-        return np.full(len(members), np.nan)
-    inv = 1.0 / scale  # (B, n)
     A = np.stack([rts[i]._A_f for i in members])
     B = np.stack([rts[i]._B_f for i in members])
-    AsT = (A * scale[:, None, :] * inv[:, :, None]).transpose(0, 2, 1)
-    drive = (U @ B.transpose(0, 2, 1)) * inv[:, None, :]
-    Xs = X * inv[:, None, :]
-    Z = Xs[:, :S]
-    total = np.zeros(len(members))
-    for j in range(steps):
-        Z = Z @ AsT
-        Z += drive[:, j : j + S]
-        err = Z - Xs[:, j + 1 : j + 1 + S]
-        total += np.einsum("bsn,bsn->b", err, err)
-    return total
+    out: FloatArray = lookahead_error(A, B, X, U, None, rt0.design.lookahead, scale)
+    return out
 
 
 def _signal(a: FloatArray | None) -> FloatArray | None:
