@@ -128,26 +128,9 @@ def _signal(a: FloatArray | None) -> FloatArray | None:
 def run(plants: Any, designs: Sequence[Any], sig: Any, bound: float) -> Result:
     """Every member of ``plants`` under its self-tuning design: rows, first bad samples, reasons, logs.
 
-    Parameters
-    ----------
-    plants : PlantBatch
-    designs : sequence of SelfTuningController or OutputSelfTuningController
-        One design for all members (a sequence of one) or one per member (one horizon and form).
-    sig : BatchSignals
-        The checked signals of :func:`~previewctl.simulation.signals.prepare_batch`.
-    bound : float
-        The divergence bound on ``max |x(k)|``.
-
-    Returns
-    -------
-    rows : Rows
-        ``x, u, y, y_measured`` as ``(N, ., size)``, NaN from a member's first bad sample on.
-    first : ndarray of int, (size,)
-        The first bad sample of each member, -1 for none.
-    reasons : list of str
-        Why each member stopped (``""`` for none), the plain loop's words.
-    logs : list of list
-        Each member's runtime log ``(k, code, detail)`` of its redesign checks.
+    The arguments and the first three results as :func:`previewctl.adaptive.kernels.batch.run`'s
+    (``designs``: ``SelfTuningController`` or ``OutputSelfTuningController``, one horizon, form and
+    window); ``logs``: each member's runtime log ``(k, code, detail)`` of its redesign checks.
     """
     if not lockstep(plants, designs):
         return _one_by_one(plants, designs, sig, bound)
