@@ -28,7 +28,7 @@ import previewctl as pc
 from previewctl.design.augmentation import build_problem
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _report import best_cpu_time, machine, write_section
+from _report import best_cpu_time, load, machine, write_section
 
 Q, R, GAMMA = 20.0, 1.0, 27.36
 
@@ -132,6 +132,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="small horizons, write nothing")
     args = ap.parse_args()
+    load_start = load()
     if args.quick:
         rows = run({"LQ": [10], "Hinf": [10]}, [10, 50], repeat=3)
         print(table(rows))
@@ -155,7 +156,8 @@ def main() -> None:
             "",
             f"Machine: {machine()}. Times are the best CPU time (`time.process_time`) of up to 50",
             "runs for the structured route, of one run (three up to h = 100) for the baselines; the",
-            "machine is shared with other jobs, so the best run is the steadiest figure.",
+            "machine is shared with other jobs, so the best run is the steadiest figure. Load average "
+            f"{load_start} at the start of the run, {load()} at the end (2 cores shared).",
             "",
             table(rows),
             "",
