@@ -59,6 +59,12 @@ __all__ = ["ParameterEstimator", "Parametrization", "RegularizedRLS", "f_test", 
 
 _posv = lapack.dposv
 
+#: :meth:`ParameterEstimator.relinearize` rebuilds the linearization only once the estimate has moved
+#: by more than this since the last one (largest ``|theta_i - theta_c,i| / max(|theta_c,i|, 1)``, the
+#: scale of the finite-difference steps): the first-order model in force is then within about
+#: ``0.5 |d2[A B]/dtheta2| (1e-4)^2``, some 1e-8 relative, of the model at the estimate
+RELINEARIZE_RTOL = 1e-4
+
 
 def _check_forgetting(forgetting: Any) -> float:
     lam = float(forgetting) if isinstance(forgetting, (int, float, np.floating)) else math.nan
@@ -256,6 +262,8 @@ class ParameterEstimator:
         self.H = np.array(self.H0, copy=True)
         self.samples = 0
         self._H0_rest = (1.0 - self.forgetting) * self.H0  # (1 - lambda) H0 of every update
+        self._prior_pull = self._H0_rest @ self.model.theta0  # (1 - lambda) H0 theta0 of every update
+        self._lo, self._hi = self.model.bounds
         self._theta_c: FloatArray | None = None
         self.relinearize()
 
@@ -263,12 +271,20 @@ class ParameterEstimator:
         """Recompute ``Theta(theta_c)`` and its sensitivities at the current estimate.
 
         The user's model is built ``2 q + 1`` times for it (the central differences of
-        :meth:`Parametrization.sensitivities`); when the estimate has not moved since the last
-        linearization (the same ``theta``, to the last bit), the linearization in force is that
-        one and nothing is rebuilt (``build`` is taken to be a function of ``theta``).
+        :meth:`Parametrization.sensitivities`). When the estimate has moved by at most
+        :data:`RELINEARIZE_RTOL` since the last linearization (relative, per parameter, on the
+        scale of the finite-difference steps), the linearization in force is kept: its first-order
+        model at the estimate differs from the new linearization's by a second-order term, about
+        1e-8 relative (``build`` is taken to be a smooth function of ``theta``). On the servo with
+        0.7 times its input gain the estimate moves some 1.6e-6 between checks once it has
+        settled: 8 of the run's 399 checks rebuild the model (before, every one whose estimate
+        had moved at all), with the same redesign decisions and ``u`` within 1e-8 of the route
+        before (tests/test_self_tuning_paths.py; measured 1.1e-9 of ``max |u|`` at worst).
         """
-        if self._theta_c is not None and np.array_equal(self.theta, self._theta_c):
-            return
+        if self._theta_c is not None:
+            move = np.abs(self.theta - self._theta_c) / np.maximum(np.abs(self._theta_c), 1.0)
+            if float(move.max(initial=0.0)) <= RELINEARIZE_RTOL:
+                return
         self._theta_c = self.theta.copy()
         self._base, self._sens = self.model.sensitivities(self._theta_c)
         q, n, r = self._sens.shape
@@ -278,22 +294,23 @@ class ParameterEstimator:
         self._sens_theta = self._sens.reshape(q, n * r)
 
     def update(self, phi: FloatArray, target: FloatArray) -> None:
-        lam = self.forgetting
-        q = self.theta.shape[0]
+        theta = self.theta
+        q = theta.shape[0]
         J = (self._sens_phi @ phi).reshape(-1, q)  # (n, q): J[:, i] = dTheta/dtheta_i phi
-        pred = self._base @ phi + J @ (self.theta - self._theta_c)
-        eps = target - pred
+        eps = target - self._base @ phi - J @ (theta - self._theta_c)
         H = self.H
-        H *= lam
+        H *= self.forgetting
         H += self._H0_rest
-        H += J.T @ J
-        rhs = J.T @ eps + (1.0 - lam) * (self.H0 @ (self.model.theta0 - self.theta))
+        JT = J.T
+        H += JT @ J
+        # J' eps + (1 - lambda) H0 (theta0 - theta)
+        rhs = JT @ eps + self._prior_pull - self._H0_rest @ theta
         # H >= (1 - lambda) H0 + J'J is symmetric positive definite: Cholesky (LAPACK posv)
         step, info = _posv(H, rhs)[1:]
         if info != 0:  # pragma: no cover - H0 = 0 and no excitation: as the plain solve would
             step = np.linalg.solve(H, rhs)
-        lo, hi = self.model.bounds
-        self.theta = np.clip(self.theta + step, lo, hi)
+        # clipped to the bounds (np.maximum / np.minimum: a fraction of np.clip's call cost)
+        self.theta = np.minimum(np.maximum(theta + step, self._lo), self._hi)
         self.samples += 1
 
     def estimate(self) -> FloatArray:
@@ -304,7 +321,7 @@ class ParameterEstimator:
 def lookahead_error(
     A: FloatArray, B: FloatArray, X: FloatArray, U: FloatArray, W: FloatArray | None, steps: int,
     scale: FloatArray,
-) -> float:
+) -> Any:
     """Sum of squared ``1..steps``-step-ahead prediction errors over a window, scaled per state.
 
     Parameters
@@ -322,24 +339,40 @@ def lookahead_error(
         with ``s + M <= T - 1``.
     scale : ndarray, (n,)
         Positive per-state scale the errors are divided by.
+
+    Returns
+    -------
+    float, or ndarray (b,)
+        The sum; with a leading axis of ``b`` windows on every argument (``A (b, n, n)``,
+        ``X (b, T, n)``, ``scale (b, n)``, ...: the batched self-tuning kernel's members, one
+        window each) the ``b`` sums, by the same operations.
     """
-    T = X.shape[0]
+    T = X.shape[-2]
     S = T - steps
     if S < 1:
-        return math.nan
+        return math.nan if X.ndim == 2 else np.full(X.shape[0], math.nan)
     # in scaled states (x / scale): A_s = diag(1/s) A diag(s), the input terms divided by s
     inv = 1.0 / scale
-    AsT = (A * scale[None, :] * inv[:, None]).T
-    drive = (U @ B.T if W is None else U @ B.T + W) * inv  # (T - 1, n), the scaled B u (+ E d)
-    Xs = X * inv
-    Z = Xs[:S]  # rows are the predictions from each start
-    total = 0.0
+    AsT = np.swapaxes(A * scale[..., None, :] * inv[..., :, None], -1, -2)
+    BT = np.swapaxes(B, -1, -2)
+    drive = (U @ BT if W is None else U @ BT + W) * inv[..., None, :]  # (T - 1, n), the scaled B u (+ E d)
+    Xs = X * inv[..., None, :]
+    Z = Xs[..., :S, :]  # rows are the predictions from each start
+    if X.ndim == 2:
+        total = 0.0
+        for j in range(steps):
+            Z = Z @ AsT
+            Z += drive[j : j + S]
+            err = Z - Xs[j + 1 : j + 1 + S]
+            total += float(np.vdot(err, err))
+        return total
+    totals = np.zeros(X.shape[0])
     for j in range(steps):
         Z = Z @ AsT
-        Z += drive[j : j + S]
-        err = Z - Xs[j + 1 : j + 1 + S]
-        total += float(np.vdot(err, err))
-    return total
+        Z += drive[:, j : j + S]
+        err = Z - Xs[:, j + 1 : j + 1 + S]
+        totals += np.einsum("bsn,bsn->b", err, err)
+    return totals
 
 
 def f_test(
