@@ -1,11 +1,13 @@
-"""The kernel choice is a pure function of the call (issue 23, item 4).
+"""The kernel choice is a function of the call and of numba's cache files (issue 23, item 4).
 
 ``simulate(..., kernel="auto" | "numpy" | "numba")``: the route depends on the option, the run's
-length, the law's size and whether numba is installed, never on what the process ran before. The
+length, the law's size, whether numba is installed and, in one band of lengths, whether numba's
+on-disk cache holds the compiled adaptive loop; never on what the process ran before. The
 decisions are checked, not timed: the rule's closed form (:mod:`previewctl.adaptive.kernels.tiering`),
-the same decisions before and after a long plain loop and a compiled run in this process, and the
-same decisions in a fresh interpreter; the routes give the plain loop's numbers (second route:
-``fast=False``) and a campaign's rows do not depend on the route.
+the same decisions before and after a long plain loop and a compiled run in this process, the
+same decisions in a fresh interpreter with the same cache and the cold rule with an empty one; the
+routes give the plain loop's numbers (second route: ``fast=False``) and a campaign's rows do not
+depend on the route.
 """
 
 from __future__ import annotations
@@ -32,8 +34,16 @@ pytestmark = pytest.mark.xdist_group("numba")
 SERVO = pc.models.servomechanism()
 APC = pc.design_apc(SERVO, Q=20, R=1, horizon=7, gamma=27.36, Gamma=0.125)
 #: (kernel, steps, regressor size) calls whose decisions are compared across process histories
-CALLS = [(k, n, nz) for k in ("auto", "numpy", "numba") for n in (100, 6000, 245_530, 245_531, 10**7)
+CALLS = [(k, n, nz) for k in ("auto", "numpy", "numba") for n in (100, 6000, 40_000, 245_530, 245_531, 10**7)
          for nz in (13, 650)]
+
+
+def closed_form(kernel: str, n: int, nz: int, cached: bool) -> bool:
+    """The rule, written out: T = N (40 + 0.15 nz) us; compiled from 10.3 s, or from 1.5 s when cached."""
+    if kernel != "auto":
+        return kernel == "numba"
+    plain = n * (40e-6 + 0.15e-6 * nz)
+    return plain >= 10.3 or (plain >= 1.5 and cached)
 
 
 def decisions() -> list[bool]:
@@ -55,8 +65,9 @@ def compiled_runs(monkeypatch: pytest.MonkeyPatch) -> list[int]:
 
 
 def test_the_rule_in_closed_form(monkeypatch: pytest.MonkeyPatch) -> None:
-    # auto: N (40 + 0.15 nz) us >= 0.3 + 10 s, i.e. N >= 10.3 / 41.95e-6 = 245530.4 for nz = 13
+    # a cold cache: auto: N (40 + 0.15 nz) us >= 0.3 + 10 s, i.e. N >= 10.3 / 41.95e-6 = 245530.4 for nz = 13
     monkeypatch.setattr(tiering, "numba_installed", lambda: True)
+    monkeypatch.setattr(tiering, "adaptive_cached", lambda: False)
     assert not tiering.adaptive_compiled("auto", 245_530, 13)
     assert tiering.adaptive_compiled("auto", 245_531, 13)
     # nz = 650 (the cart-table at h = 320): 10.3 / (40e-6 + 97.5e-6) = 74909.1
@@ -64,14 +75,36 @@ def test_the_rule_in_closed_form(monkeypatch: pytest.MonkeyPatch) -> None:
     # self-tuning: N 20 us >= 60 s, N >= 3e6
     assert not tiering.self_tuning_compiled("auto", 2_999_999) and tiering.self_tuning_compiled("auto", 3_000_000)
     assert tiering.adaptive_compiled("numba", 1, 13) and not tiering.adaptive_compiled("numpy", 10**9, 13)
+    # the band where numba's cache is asked: from 1.5 s of plain loop, N >= 1.5 / 41.95e-6 = 35756.9
+    asked: list[int] = []
+    for cached in (False, True):
+        asked.clear()
+        monkeypatch.setattr(tiering, "adaptive_cached", lambda c=cached: asked.append(1) or c)
+        assert not tiering.adaptive_compiled("auto", 35_756, 13) and not asked  # below the band: not asked
+        assert tiering.adaptive_compiled("auto", 35_757, 13) is cached
+        # nz = 650: 1.5 / 137.5e-6 = 10909.1
+        assert not tiering.adaptive_compiled("auto", 10_909, 650)
+        assert tiering.adaptive_compiled("auto", 10_910, 650) is cached
+        assert tiering.adaptive_compiled("auto", 245_531, 13)  # a cold compilation pays: cached or not
+        assert not tiering.adaptive_compiled("numpy", 10**6, 13) and tiering.adaptive_compiled("numba", 1, 13)
+        for k, n, nz in CALLS:
+            assert tiering.adaptive_compiled(k, n, nz) is closed_form(k, n, nz, cached), (k, n, nz, cached)
     monkeypatch.setattr(tiering, "numba_installed", lambda: False)
+    asked.clear()
     assert not tiering.adaptive_compiled("auto", 10**9, 13) and not tiering.self_tuning_compiled("auto", 10**9)
+    assert not tiering.adaptive_compiled("auto", 40_000, 13) and not asked
 
 
-def test_the_same_call_takes_the_same_route_whatever_ran_before(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_the_same_call_takes_the_same_route_whatever_ran_before(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
     pytest.importorskip("numba")
+    # numba's cache holds the loop (compiled into it here if it did not): the band's answer is "cached"
+    assert tiering.compile_now(self_tuning=False)
+    assert tiering.adaptive_cached()
     seen = compiled_runs(monkeypatch)
     before = decisions()
+    assert before[: len(CALLS)] == [closed_form(k, n, nz, True) for k, n, nz in CALLS]
     r = np.sign(np.sin(np.arange(6000) * 2 * np.pi / 200))
     pc.simulate(SERVO, APC, r)  # auto, 6000 samples: the plain loop
     assert seen == []
@@ -95,6 +128,15 @@ def test_the_same_call_takes_the_same_route_whatever_ran_before(monkeypatch: pyt
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == str(before)
+    # with an empty cache the band takes the plain loop (the cold rule), the rest decides the same
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, env=env)
+    assert out.returncode == 0, out.stderr
+    cold = [closed_form(k, n, nz, False) for k, n, nz in CALLS] + before[len(CALLS):]
+    assert out.stdout.strip() == str(cold) != str(before)
+    # in this process (the cache warm), an "auto" run in the band takes the compiled loop
+    pc.simulate(SERVO, APC, np.ones(40_000))
+    assert seen == [1, 1]
 
 
 def test_the_explicit_option_and_its_check(monkeypatch: pytest.MonkeyPatch) -> None:

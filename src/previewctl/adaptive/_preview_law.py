@@ -36,18 +36,26 @@ def preview_law(
     disturbance's terms (zeros without one). ``u`` is written; ``x_prev``, ``r_prev``,
     ``u_last`` become this sample's, and ``esum`` gains ``e(k) = y(k) - r(k)``.
     """
-    p = y.shape[0]
-    rflat = np.ascontiguousarray(rw).reshape(-1)
+    n, p = x.shape[0], y.shape[0]
+    # the regressor is written into one new vector through ufuncs with an output: no other
+    # temporary (numba allocates each one; a concatenation costs it about 0.5 us, docs/architecture.md)
+    v = np.empty(K_law.shape[1])
     if integral:
         if first:
-            u_last[:] = np.ascontiguousarray(Kd_flat[:, p:]) @ rflat[:-p] + dist_first
-        e = y - rw[0]
+            r_before = np.ascontiguousarray(rw[:-1]).reshape(-1)  # r(0..h-1)
+            u_last[:] = np.ascontiguousarray(Kd_flat[:, p:]) @ r_before + dist_first
+        np.subtract(x, x_prev, v[:n])
+        e = v[n : n + p]
+        np.subtract(y, rw[0], e)
         esum += e
-        dr = rflat - np.concatenate((r_prev, rflat[:-p]))
-        du = K_law @ np.concatenate((x - x_prev, e, dr)) + dist
-        u[:] = u_last + du
+        dr = v[n + p :].reshape(rw.shape)  # r(k..k+h) - r(k-1..k+h-1), row by row
+        np.subtract(rw[0], r_prev, dr[0])
+        np.subtract(rw[1:], rw[:-1], dr[1:])
+        np.add(u_last, K_law @ v + dist, u)
     else:
-        u[:] = K_law @ np.concatenate((x, rflat)) + dist
+        v[:n] = x
+        v[n:].reshape(rw.shape)[:, :] = rw
+        np.add(K_law @ v, dist, u)
     x_prev[:] = x
     r_prev[:] = rw[0]
     u_last[:] = u

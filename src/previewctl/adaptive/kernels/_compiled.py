@@ -22,7 +22,7 @@ from ..._numba import inline as _inline
 from ..._numba import jit as _jit
 from ..._validation import FloatArray
 
-__all__ = ["HAVE_NUMBA", "LawData", "PlantData", "Records", "SignalData", "loop"]
+__all__ = ["HAVE_NUMBA", "LawData", "PlantData", "Records", "SignalData", "cached", "loop"]
 
 
 # codes shared by the two implementations
@@ -463,3 +463,25 @@ def loop(plant: PlantData, sig: SignalData, law: LawData, rec: Records) -> tuple
     return -1, 0
 
 
+
+
+def cached() -> bool:
+    """Whether numba's on-disk cache holds :func:`loop` compiled from this source for this machine.
+
+    A question about files, answered by numba's own cache object of :func:`loop` (no cache path
+    rebuilt here): its index exists, is of this numba version, is not older than this source file
+    (numba's stamp), and holds an entry for this bytecode and this CPU (numba's index key). It
+    compiles and loads nothing. ``False`` without numba, and if numba's cache internals are not
+    the ones this reads (then :mod:`.tiering` decides as for a cold cache).
+    """
+    if not HAVE_NUMBA:
+        return False
+    try:
+        cache = loop._cache  # type: ignore[attr-defined]
+        index = cache._cache_file._load_index()  # {} when absent, of another version or stale
+        if not index:
+            return False
+        _, magic, code = cache._index_key(None, loop.targetctx.codegen())  # type: ignore[attr-defined]
+        return any(key[1] == magic and key[2] == code for key in index)
+    except Exception:  # noqa: BLE001 - numba's private cache API moved: no answer, decide as cold
+        return False
