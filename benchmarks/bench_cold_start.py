@@ -3,10 +3,12 @@
 Each measurement is a fresh interpreter (``NUMBA_CACHE_DIR`` pointing at a new empty folder for
 the cold runs, at the folder the cold run filled for the warm ones) that runs APC on the servo
 (h = 7, Gamma = 0.01) for N samples with ``pc.simulate`` (the route the rule of
-``previewctl.adaptive.kernels.tiering`` picks: compiled from N = 245 531 on) and then with ``fast=False`` (the plain loop),
+``previewctl.adaptive.kernels.tiering`` picks: compiled from N = 245 531 on, and from N = 35 757 on
+when numba's cache already holds the loop) and then with ``fast=False`` (the plain loop),
 and reports the CPU time of each call. The ratio first-call / plain-loop is the number to read:
 the rule's promise is that it never exceeds 1 by more than a small margin (the compiled route is
-taken only where even a cold compilation pays), and that long runs get the compiled speed.
+taken only where a cold compilation pays, or a warm cache's load), and that long runs, and
+medium ones with a warm cache, get the compiled speed.
 
 Run: ``python benchmarks/bench_cold_start.py`` (2-3 minutes; ``--quick`` for a smoke run that
 writes nothing). Writes its section of docs/benchmarks.md.
@@ -37,7 +39,9 @@ r = np.sign(np.sin(np.arange({N}) * 2 * np.pi / 200))
 t0 = time.process_time(); first = pc.simulate(s, d, r); t_first = time.process_time() - t0
 t0 = time.process_time(); plain = pc.simulate(s, d, r, fast=False); t_plain = time.process_time() - t0
 diff = float(np.abs(first.u - plain.u).max() / np.abs(plain.u).max())
-print(json.dumps({{"first": t_first, "plain": t_plain, "numba": "numba" in sys.modules, "diff": diff}}))
+# the compiled route imports the kernel's loop module (asking numba's cache imports numba, not it)
+compiled = "previewctl.adaptive.kernels.loop" in sys.modules
+print(json.dumps({{"first": t_first, "plain": t_plain, "numba": compiled, "diff": diff}}))
 """
 
 
@@ -52,8 +56,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="one small run, write nothing")
     args = ap.parse_args()
-    sizes = [5000] if args.quick else [5000, 50_000, 300_000]
+    sizes = [5000] if args.quick else [5000, 30_000, 50_000, 300_000]
     rows = []
+    load0 = os.getloadavg()[0]
     for N in sizes:
         with tempfile.TemporaryDirectory() as cache:
             for state in ("cold", "warm"):
@@ -78,13 +83,15 @@ def main() -> None:
         "`pc.simulate` (the route `adaptive.kernels.tiering` picks) then `fast=False` (the plain loop) "
         "on the same run, CPU time of each call. *cold*: an empty numba cache "
         "(`NUMBA_CACHE_DIR`); *warm*: the kernel compiled into it beforehand. *route*: whether the first "
-        "call took the compiled kernel (numba imported) or the plain loop: a pure function of the call "
+        "call took the compiled kernel or the plain loop: a function of the call and of numba's cache files "
         "(`kernel=\"auto\"`: compiled when N (40 + 0.15 nz) us reaches the 10.3 s of a cold compilation, "
-        "here N >= 245 531), the same with a cold or a warm cache. Before any rule, a cold "
+        "here N >= 245 531; from 1.5 s, N >= 35 757, when numba's cache holds the loop: "
+        "`tiering.adaptive_cached`, which imports numba to ask, so a cold cache costs such a run numba's "
+        "import). Before any rule, a cold "
         "first call of 5000 samples compiled: 6.4 s CPU (26 s wall on a loaded machine) where the plain "
         "loop needs 0.27 s.",
         "",
-        f"Machine: {machine()}.",
+        f"Machine: {machine()}; load average {load0:.1f} at the start, {os.getloadavg()[0]:.1f} at the end.",
         "",
         "| N | cache | first call | plain loop | ratio | route | largest difference |",
         "|---:|---|---:|---:|---:|---|---:|",

@@ -341,8 +341,20 @@ def test_a_users_kind_runs_in_a_campaign_in_process_and_on_dask_workers(user_kin
 
 
 # -- the generic layers name no controller class ---------------------------------------------
+def _defined_controller_classes() -> set[str]:
+    """Every design and runtime class the package defines (``class ...Controller`` / ``...Runtime``),
+    the runtime protocol aside: a kind added later is checked without an edit here."""
+    out = set()
+    for path in ROOT.rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.ClassDef) and node.name.endswith(("Controller", "Runtime")):
+                out.add(node.name)
+    return out - {"RuntimeController"}
+
+
 CONCRETE = {"PreviewController", "AdaptiveController", "SelfTuningController", "PreviewRuntime",
-            "IncrementalPreviewRuntime", "AdaptiveRuntime", "SelfTuningRuntime", "RestStart"}
+            "IncrementalPreviewRuntime", "AdaptiveRuntime", "SelfTuningRuntime", "RestStart",
+            *_defined_controller_classes()}
 
 
 def _named(path: Path) -> list[str]:
@@ -358,6 +370,9 @@ def test_the_generic_layers_name_no_controller_class() -> None:
     files = [*ROOT.glob("simulation/**/*.py"), *ROOT.glob("config/*.py"), *ROOT.glob("campaign/*.py"),
              ROOT / "cli.py", ROOT / "plots.py", *ROOT.glob("kinds/*.py"), *ROOT.glob("tune/*.py")]
     assert len(files) > 20
+    # the kinds' classes found in the package, the later ones included
+    assert {"ConstrainedPreviewController", "OutputFeedbackRuntime", "OutputSelfTuningController",
+            "AntiWindupRuntime"} <= CONCRETE
     found = [hit for f in files for hit in _named(f)]
     assert not found, found
 

@@ -317,3 +317,41 @@ def test_compiled_step_takes_any_array_layout() -> None:
         x = states[:, k]  # a strided view
         ua, ub = a.step(x, SERVO.C @ x, window), b.step(x, SERVO.C @ x, window)
         np.testing.assert_allclose(ub, ua, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("integral", [True, False])
+def test_the_one_preview_law_against_its_formula_numpy_and_compiled(integral: bool) -> None:
+    # adaptive/_preview_law.preview_law, run as it is and compiled (_self_tuning_compiled.law), on a
+    # random MIMO law (m = 2, p = 2, n = 3, h = 4) with strided windows and a disturbance term,
+    # against the law written from its formula: integral u(k) = u(k-1) + K [x - x(k-1); y - r(k);
+    # r(k..k+h) - r(k-1..k+h-1)] + dist (u(-1) = sum_{i>=1} Kd[i] r(i-1) + dist_first at k = 0),
+    # plain u(k) = K [x; r(k..k+h)] + dist
+    from previewctl.adaptive._preview_law import preview_law
+
+    rng = np.random.default_rng(23)
+    n, m, p, h1 = 3, 2, 2, 5
+    Kd_flat = rng.standard_normal((m, h1 * p))
+    K_law = np.hstack([rng.standard_normal((m, n + p)) if integral else rng.standard_normal((m, n)), Kd_flat])
+    dist, dist_first = rng.standard_normal(m), rng.standard_normal(m)
+    for route in (preview_law, est_c.law):
+        x_prev, r_prev, u_last, esum = np.zeros(n), np.zeros(p), np.zeros(m), np.zeros(p)
+        xp_ref, rp_ref, ul_ref, es_ref = x_prev.copy(), r_prev.copy(), u_last.copy(), esum.copy()
+        for k in range(4):
+            x, y = rng.standard_normal(n), rng.standard_normal(p)
+            rw = np.asfortranarray(rng.standard_normal((h1, 2 * p)))[:, ::2]  # strided rows and columns
+            u = np.empty(m)
+            route(integral, k == 0, x, y, rw, K_law, Kd_flat, x_prev, r_prev, u_last, esum, u, dist, dist_first)
+            if integral:
+                if k == 0:
+                    ul_ref = sum(Kd_flat[:, i * p : (i + 1) * p] @ rw[i - 1] for i in range(1, h1)) + dist_first
+                dr = np.vstack([rw[0] - rp_ref, rw[1:] - rw[:-1]]).ravel()
+                ref = ul_ref + K_law @ np.concatenate([x - xp_ref, y - rw[0], dr]) + dist
+                es_ref = es_ref + (y - rw[0])
+            else:
+                ref = K_law @ np.concatenate([x, rw.ravel()]) + dist
+            np.testing.assert_allclose(u, ref, rtol=1e-13, atol=1e-13)
+            np.testing.assert_allclose(esum, es_ref, rtol=0, atol=1e-14)
+            np.testing.assert_array_equal(x_prev, x)
+            np.testing.assert_array_equal(r_prev, rw[0])
+            np.testing.assert_array_equal(u_last, u)
+            xp_ref, rp_ref, ul_ref = x.copy(), rw[0].copy(), u.copy()

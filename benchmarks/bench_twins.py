@@ -1,0 +1,302 @@
+"""One source per law (issue 23, item 3): what a numpy-style body costs when numba compiles it.
+
+Two laws, each timed per call from Python, the routes alternated round by round in one process
+(the median of the per-round ratios is what to read on this shared machine):
+
+- the self-tuning runtime's fixed preview law (servo, ``design_self_tuning(Q=20, R=1)``, integral
+  form, h = 7 and h = 320): the one source ``adaptive/_preview_law.preview_law`` compiled
+  (``_self_tuning_compiled.law``) against the element-loop twin it replaced (written here, as it was
+  before issue 23: the baseline) and against the first one-source body (written here: numpy
+  concatenations); the numpy route, ``preview_law`` run as it is, against that first body run as
+  it is;
+- the APC step from a user's loop (servo, h = 7, ``Gamma = 0.01``, the tracking error model):
+  ``AdaptiveRuntime.step`` after ``compile()`` (the element-loop body ``_step_compiled.step``: the
+  baseline) against the same runtime with a numpy-style body of the same law (written here,
+  ``numpy_style_step``) compiled by numba in its place, and that body run by Python against the
+  numpy step (``_lean_step``): the one-source candidate in each direction.
+
+Run: ``python benchmarks/bench_twins.py`` (about a minute; ``--quick`` for a smoke run that
+writes nothing). Writes its section of docs/benchmarks.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import statistics
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import previewctl as pc
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _report import machine, write_section
+
+
+def former_twin(
+    integral: bool, first: bool, x: Any, y: Any, rw: Any, K_law: Any, Kd_flat: Any, x_prev: Any,
+    r_prev: Any, u_last: Any, esum: Any, u: Any,
+) -> None:  # pragma: no cover - compiled
+    """The element-loop twin of the preview law, as ``_self_tuning_compiled.law`` was before issue 23."""
+    n, m = x.shape[0], u.shape[0]
+    h1, p = rw.shape
+    if integral:
+        if first:
+            for i in range(m):
+                acc = 0.0
+                for c in range(p, h1 * p):
+                    acc += Kd_flat[i, c] * rw[(c - p) // p, (c - p) % p]
+                u_last[i] = acc
+        for i in range(m):
+            acc = 0.0
+            for j in range(n):
+                acc += K_law[i, j] * (x[j] - x_prev[j])
+            for j in range(p):
+                acc += K_law[i, n + j] * (y[j] - rw[0, j])
+            for t in range(h1):
+                for j in range(p):
+                    before = r_prev[j] if t == 0 else rw[t - 1, j]
+                    acc += K_law[i, n + p + t * p + j] * (rw[t, j] - before)
+            u[i] = u_last[i] + acc
+        for j in range(p):
+            esum[j] += y[j] - rw[0, j]
+    else:
+        for i in range(m):
+            acc = 0.0
+            for j in range(n):
+                acc += K_law[i, j] * x[j]
+            for t in range(h1):
+                for j in range(p):
+                    acc += K_law[i, n + t * p + j] * rw[t, j]
+            u[i] = acc
+    for j in range(n):
+        x_prev[j] = x[j]
+    for j in range(p):
+        r_prev[j] = rw[0, j]
+    for i in range(m):
+        u_last[i] = u[i]
+
+
+def first_body(
+    integral: bool, first: bool, x: Any, y: Any, rw: Any, K_law: Any, Kd_flat: Any, x_prev: Any,
+    r_prev: Any, u_last: Any, esum: Any, u: Any, dist: Any, dist_first: Any,
+) -> None:
+    """The first one-source body of the preview law (issue 23): numpy concatenations."""
+    p = y.shape[0]
+    rflat = np.ascontiguousarray(rw).reshape(-1)
+    if integral:
+        if first:
+            u_last[:] = np.ascontiguousarray(Kd_flat[:, p:]) @ rflat[:-p] + dist_first
+        e = y - rw[0]
+        esum += e
+        dr = rflat - np.concatenate((r_prev, rflat[:-p]))
+        du = K_law @ np.concatenate((x - x_prev, e, dr)) + dist
+        u[:] = u_last + du
+    else:
+        u[:] = K_law @ np.concatenate((x, rflat)) + dist
+    x_prev[:] = x
+    r_prev[:] = rw[0]
+    u_last[:] = u
+
+
+def numpy_style_step(
+    kind: int, integral: bool, update: bool, x: Any, y: Any, rw: Any, K: Any, K0: Any, s: Any, z: Any,
+    z_prev: Any, E: Any, E_prev: Any, state: Any, A_m: Any, B_m: Any, Mn: Any, gdiag: Any, pdiag: Any,
+    proj: float, mu: float, sigma: float, slots: Any, r_all: bool, Knew: Any, u: Any, s_m: Any, A: Any,
+    B: Any, C: Any, z_m: Any,
+) -> None:
+    """The lean APC step (tracking error model) in numpy style: ``_step_compiled.step``'s arguments.
+
+    ``eps = E - A_m E(k-1)``, ``K <- K - mu (Mn eps) (Gamma z(k-1))' / (1 + z(k-1)' Gamma z(k-1))``,
+    leakage, radial projection, ``u = K z``; the ideal servo's state is ``x(k-1)``.
+    """
+    n, p = x.shape[0], y.shape[0]
+    x0, s0, r0, r1 = int(slots[0]), int(slots[2]), int(slots[4]), int(slots[5])
+    if integral:
+        s += y - rw[:p]
+        z[s0 : s0 + p] = s
+    z[x0 : x0 + n] = x
+    z[r0 : r1 if r_all else r0 + p] = rw if r_all else rw[:p]
+    E[:p] = y - rw[:p]
+    E[p:] = x - state
+    if update:
+        Gz = gdiag * z_prev
+        scale = mu / (1.0 + z_prev @ Gz)
+        Knew[:, :] = K - scale * np.outer(Mn @ (E - A_m @ E_prev), Gz)
+        if sigma != 0.0:
+            Knew -= sigma * (K - K0)
+        if proj >= 0.0:
+            D = Knew - K0
+            size = math.sqrt(max(float(((D * D) @ pdiag).sum()), 0.0))
+            if size > proj:
+                Knew[:, :] = K0 + D * (proj / size)
+        K[:, :] = Knew
+    u[:] = K @ z
+    state[:] = x
+    z_prev[:] = z
+    E_prev[:] = E
+
+
+def _per_call(fn: Callable[[], object], calls: int) -> float:
+    t0 = time.perf_counter()
+    for _ in range(calls):
+        fn()
+    return (time.perf_counter() - t0) / calls
+
+
+def rounds(routes: dict[str, Callable[[], object]], calls: int, repeat: int) -> dict[str, list[float]]:
+    """Seconds per call of each route, the routes alternated in each of ``repeat`` rounds."""
+    for fn in routes.values():  # compile / warm outside the timing
+        fn()
+    out: dict[str, list[float]] = {k: [] for k in routes}
+    for _ in range(repeat):
+        for k, fn in routes.items():
+            out[k].append(_per_call(fn, calls))
+    return out
+
+
+def ratio(times: dict[str, list[float]], a: str, b: str) -> float:
+    """Median over the rounds of ``a / b``."""
+    return statistics.median(x / y for x, y in zip(times[a], times[b], strict=True))
+
+
+def law_case(h: int, calls: int, repeat: int, numba: Any) -> dict[str, Any]:
+    from previewctl._numba import typed
+    from previewctl.adaptive import _self_tuning_compiled as stc
+    from previewctl.adaptive._preview_law import preview_law
+
+    servo = pc.models.servomechanism()
+    rt = pc.design_self_tuning(servo, Q=20, R=1, horizon=h).runtime()
+    K_law, Kd_flat = rt._K_law, rt._Kd_flat  # type: ignore[attr-defined]
+    rng = np.random.default_rng(0)
+    x, y, rw = rng.standard_normal(4), rng.standard_normal(1), rng.standard_normal((h + 1, 1))
+    state = [rng.standard_normal(4), rng.standard_normal(1), rng.standard_normal(1), rng.standard_normal(1)]
+    u, z = np.empty(1), np.zeros(1)
+    args = (True, False, x, y, rw, K_law, Kd_flat, *state, u)
+    twin = typed(":bbvvmmmVVVVV")(former_twin)
+    first_c = numba.njit(first_body)
+    # all the routes give the same u (checked; the former twin sums in another order: round-off)
+    outs = []
+    for fn, extra in ((twin, ()), (stc.law, (z, z)), (first_c, (z, z)), (preview_law, (z, z))):
+        st = [a.copy() for a in state]
+        fn(True, False, x, y, rw, K_law, Kd_flat, *st, u, *extra)
+        outs.append(u.copy())
+    spread = float(np.abs(np.array(outs) - outs[0]).max() / np.abs(outs[0]).max())
+    routes = {
+        "twin": lambda: twin(*args),
+        "one": lambda: stc.law(*args, z, z),
+        "first": lambda: first_c(*args, z, z),
+        "one_py": lambda: preview_law(*args, z, z),
+        "first_py": lambda: first_body(*args, z, z),
+    }
+    t = rounds(routes, calls, repeat)
+    med = {k: statistics.median(v) for k, v in t.items()}
+    return {"h": h, **med, "r_one": ratio(t, "one", "twin"), "r_first": ratio(t, "first", "twin"),
+            "r_py": ratio(t, "one_py", "first_py"), "spread": spread}
+
+
+def step_case(steps: int, repeat: int, numba: Any) -> dict[str, Any]:
+    servo = pc.models.servomechanism()
+    design = pc.design_apc(servo, Q=20, R=1, horizon=7, gamma=27.36, Gamma=0.01)
+    h1 = design.horizon + 1
+    r = np.sign(np.sin(np.arange(steps + h1) * 2 * np.pi / 200))[:, None]
+    plant = servo.with_matrices(B=0.8 * servo.B)  # the law adapts: the update runs every step
+    A, B, C = plant.A, plant.B, plant.C
+    styled = numba.njit(cache=False)(numpy_style_step)
+
+    def runtime(body: str) -> Any:
+        rt = design.runtime()
+        if body != "numpy":
+            assert rt.compile()
+            if body == "styled":
+                rt._cstep = styled  # type: ignore[attr-defined]
+            elif body == "styled_py":
+                rt._cstep = numpy_style_step  # type: ignore[attr-defined]
+        return rt
+
+    def run(body: str) -> np.ndarray:
+        rt = runtime(body)
+        x = np.zeros(4)
+        us = np.empty(steps)
+        for k in range(steps):
+            u = rt.step(x, C @ x, r[k : k + h1])
+            us[k] = u[0]
+            x = A @ x + B @ u
+        return us
+
+    ref = run("compiled")
+    spread = max(float(np.abs(run(b) - ref).max() / np.abs(ref).max()) for b in ("styled", "numpy", "styled_py"))
+    routes = {b: (lambda b=b: run(b)) for b in ("compiled", "styled", "numpy", "styled_py")}
+    t = rounds(routes, 1, repeat)
+    med = {k: statistics.median(v) / steps for k, v in t.items()}
+    return {**med, "r_styled": ratio(t, "styled", "compiled"), "r_py": ratio(t, "styled_py", "numpy"),
+            "spread": spread}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="short runs, write nothing")
+    args = ap.parse_args()
+    try:
+        import numba
+    except ImportError:
+        print("numba is not installed: nothing to compare")
+        return
+    calls, repeat, steps = (200, 2, 200) if args.quick else (3000, 15, 2000)
+    load0 = os.getloadavg()[0]
+    laws = [law_case(h, calls, repeat, numba) for h in (7, 320)]
+    for c in laws:
+        print(f"| {c['h']} | {c['twin'] * 1e6:.2f} us | {c['one'] * 1e6:.2f} us | {c['r_one']:.2f} | "
+              f"{c['first'] * 1e6:.2f} us | {c['r_first']:.2f} | {c['one_py'] * 1e6:.2f} us | "
+              f"{c['first_py'] * 1e6:.2f} us | {c['r_py']:.2f} | {c['spread']:.1e} |", flush=True)
+    st = step_case(steps, max(repeat // 3, 2), numba)
+    print(f"| step | {st['compiled'] * 1e6:.2f} us | {st['styled'] * 1e6:.2f} us | {st['r_styled']:.2f} | "
+          f"{st['numpy'] * 1e6:.2f} us | {st['styled_py'] * 1e6:.2f} us | {st['r_py']:.2f} | {st['spread']:.1e} |",
+          flush=True)
+    load1 = os.getloadavg()[0]
+    if args.quick:
+        return
+    lines = [
+        "## One source per law: a numpy-style body compiled by numba, against the element-loop twin",
+        "",
+        "`benchmarks/bench_twins.py` (issue 23, item 3): per call from Python, the routes alternated in "
+        f"{repeat} rounds of {calls} calls, medians; the ratio is the median of the per-round ratios. "
+        "The self-tuning runtime's preview law (servo, `design_self_tuning(Q=20, R=1)`, integral form): "
+        "*one source*, `adaptive/_preview_law.preview_law` compiled (`_self_tuning_compiled.law`, a new "
+        "vector written through ufuncs with an output); *element-loop twin*, the compiled twin it replaced "
+        "(the baseline); *first body*, the first one-source body (numpy concatenations) compiled; the numpy "
+        "route, `preview_law` run by Python against the first body run by Python.",
+        "",
+        f"Machine: {machine()}; load average {load0:.1f} at the start, {load1:.1f} at the end.",
+        "",
+        "| h | element-loop twin | one source | / twin | first body | / twin | numpy: one source | "
+        "numpy: first body | / first | largest difference |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+        *(f"| {c['h']} | {c['twin'] * 1e6:.2f} us | {c['one'] * 1e6:.2f} us | {c['r_one']:.2f} | "
+          f"{c['first'] * 1e6:.2f} us | {c['r_first']:.2f} | {c['one_py'] * 1e6:.2f} us | "
+          f"{c['first_py'] * 1e6:.2f} us | {c['r_py']:.2f} | {c['spread']:.1e} |" for c in laws),
+        "",
+        "The APC step from a user's loop (servo, h = 7, `Gamma = 0.01`, tracking error model, the plant's "
+        f"input gain 0.8x so that the law adapts every step; per step of {steps}-step loops, plant included): "
+        "`AdaptiveRuntime.step` after `compile()` (the element-loop body `_step_compiled.step`, the baseline) "
+        "against the same runtime with a numpy-style body of the same law (`numpy_style_step`, in the "
+        "benchmark) compiled by numba in its place; and that body run by Python against the numpy step "
+        "(`_lean_step`).",
+        "",
+        "| compiled: element loops | compiled: numpy style | / element loops | numpy step | numpy-style body "
+        "in Python | / numpy step | largest difference |",
+        "|---:|---:|---:|---:|---:|---:|---:|",
+        f"| {st['compiled'] * 1e6:.2f} us | {st['styled'] * 1e6:.2f} us | {st['r_styled']:.2f} | "
+        f"{st['numpy'] * 1e6:.2f} us | {st['styled_py'] * 1e6:.2f} us | {st['r_py']:.2f} | {st['spread']:.1e} |",
+    ]
+    print(f"written to {write_section('twins', chr(10).join(lines))}")
+
+
+if __name__ == "__main__":
+    main()
