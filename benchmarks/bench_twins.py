@@ -1,7 +1,9 @@
 """One source per law (issue 23, item 3): what a numpy-style body costs when numba compiles it.
 
-Two laws, each timed per call from Python, the routes alternated round by round in one process
-(the median of the per-round ratios is what to read on this shared machine):
+Two laws, each timed per call from Python, the routes alternated round by round in one process;
+each route's figure is its best round (``timeit``'s choice: on this shared machine a round's time
+counts the waits for a core, and the best round is the steadiest figure), the ratio that of the
+best rounds:
 
 - the self-tuning runtime's fixed preview law (servo, ``design_self_tuning(Q=20, R=1)``, integral
   form, h = 7 and h = 320): the one source ``adaptive/_preview_law.preview_law`` compiled
@@ -24,7 +26,6 @@ from __future__ import annotations
 import argparse
 import math
 import os
-import statistics
 import sys
 import time
 from collections.abc import Callable
@@ -162,8 +163,8 @@ def rounds(routes: dict[str, Callable[[], object]], calls: int, repeat: int) -> 
 
 
 def ratio(times: dict[str, list[float]], a: str, b: str) -> float:
-    """Median over the rounds of ``a / b``."""
-    return statistics.median(x / y for x, y in zip(times[a], times[b], strict=True))
+    """``a / b`` of the best rounds."""
+    return min(times[a]) / min(times[b])
 
 
 def law_case(h: int, calls: int, repeat: int, numba: Any) -> dict[str, Any]:
@@ -196,7 +197,7 @@ def law_case(h: int, calls: int, repeat: int, numba: Any) -> dict[str, Any]:
         "first_py": lambda: first_body(*args, z, z),
     }
     t = rounds(routes, calls, repeat)
-    med = {k: statistics.median(v) for k, v in t.items()}
+    med = {k: min(v) for k, v in t.items()}
     return {"h": h, **med, "r_one": ratio(t, "one", "twin"), "r_first": ratio(t, "first", "twin"),
             "r_py": ratio(t, "one_py", "first_py"), "spread": spread}
 
@@ -234,7 +235,7 @@ def step_case(steps: int, repeat: int, numba: Any) -> dict[str, Any]:
     spread = max(float(np.abs(run(b) - ref).max() / np.abs(ref).max()) for b in ("styled", "numpy", "styled_py"))
     routes = {b: (lambda b=b: run(b)) for b in ("compiled", "styled", "numpy", "styled_py")}
     t = rounds(routes, 1, repeat)
-    med = {k: statistics.median(v) / steps for k, v in t.items()}
+    med = {k: min(v) / steps for k, v in t.items()}
     return {**med, "r_styled": ratio(t, "styled", "compiled"), "r_py": ratio(t, "styled_py", "numpy"),
             "spread": spread}
 
@@ -266,12 +267,14 @@ def main() -> None:
         "## One source per law: a numpy-style body compiled by numba, against the element-loop twin",
         "",
         "`benchmarks/bench_twins.py` (issue 23, item 3): per call from Python, the routes alternated in "
-        f"{repeat} rounds of {calls} calls, medians; the ratio is the median of the per-round ratios. "
+        f"{repeat} rounds of {calls} calls, the best round of each (the steadiest figure on this shared "
+        "machine), the ratio that of the best rounds. "
         "The self-tuning runtime's preview law (servo, `design_self_tuning(Q=20, R=1)`, integral form): "
-        "*one source*, `adaptive/_preview_law.preview_law` compiled (`_self_tuning_compiled.law`, a new "
-        "vector written through ufuncs with an output); *element-loop twin*, the compiled twin it replaced "
+        "*one source*, `adaptive/_preview_law.preview_law` compiled (`_self_tuning_compiled.law`: one new "
+        "vector, written by two vector primitives that numba compiles as element loops); *element-loop twin*, the compiled twin it replaced "
         "(the baseline); *first body*, the first one-source body (numpy concatenations) compiled; the numpy "
-        "route, `preview_law` run by Python against the first body run by Python.",
+        "route, `preview_law` run by Python against the first body run by Python. The differences are "
+        "those of the sums' order (BLAS's against a loop's).",
         "",
         f"Machine: {machine()}; load average {load0:.1f} at the start, {load1:.1f} at the end.",
         "",

@@ -3,8 +3,15 @@
 :func:`preview_law` is the fixed preview law with the gains in force, written with numpy
 calls that numba also compiles: :class:`~previewctl.adaptive.self_tuning.SelfTuningRuntime`
 runs it as it is (the numpy route), and :mod:`._self_tuning_compiled` hands the same function
-to ``numba.njit`` (after :meth:`~previewctl.adaptive.self_tuning.SelfTuningRuntime.compile`).
-This module does not import numba.
+to numba (after :meth:`~previewctl.adaptive.self_tuning.SelfTuningRuntime.compile`).
+
+Numba's numpy-style code pays for every new array (an allocation and reference counts) and
+takes generic paths on tiny arrays (its N-d ``concatenate``, a BLAS call for a 1 x 13
+product): written with concatenations, the compiled law took 3.5x the element-loop twin it
+replaced. So the law writes its regressor into one new vector through two vector primitives,
+:func:`subtract` and :func:`gemv_add`: numpy calls when Python runs them, element loops when
+numba compiles the law (:func:`register_primitives`; docs/architecture.md, "What `duplicates`
+still reports"). This module imports numba only in :func:`register_primitives`.
 """
 
 from __future__ import annotations
@@ -13,7 +20,17 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["preview_law"]
+__all__ = ["gemv_add", "preview_law", "register_primitives", "subtract"]
+
+
+def subtract(a: Any, b: Any, out: Any) -> None:
+    """``out = a - b`` (vectors or matrices of one shape); numba compiles it as an element loop."""
+    np.subtract(a, b, out)
+
+
+def gemv_add(K: Any, v: Any, c: Any, base: Any, out: Any) -> None:
+    """``out = base + (K v + c)``; numba compiles it as an element loop (no BLAS call, no temporary)."""
+    np.add(base, K @ v + c, out)
 
 
 def preview_law(
@@ -37,25 +54,59 @@ def preview_law(
     ``u_last`` become this sample's, and ``esum`` gains ``e(k) = y(k) - r(k)``.
     """
     n, p = x.shape[0], y.shape[0]
-    # the regressor is written into one new vector through ufuncs with an output: no other
-    # temporary (numba allocates each one; a concatenation costs it about 0.5 us, docs/architecture.md)
+    # the regressor is written into one new vector by the two primitives above: numpy calls here,
+    # element loops compiled (_self_tuning_compiled), so that numba allocates no other temporary
     v = np.empty(K_law.shape[1])
     if integral:
         if first:
             r_before = np.ascontiguousarray(rw[:-1]).reshape(-1)  # r(0..h-1)
-            u_last[:] = np.ascontiguousarray(Kd_flat[:, p:]) @ r_before + dist_first
-        np.subtract(x, x_prev, v[:n])
+            gemv_add(np.ascontiguousarray(Kd_flat[:, p:]), r_before, dist_first, np.zeros(u.shape[0]), u_last)
+        subtract(x, x_prev, v[:n])
         e = v[n : n + p]
-        np.subtract(y, rw[0], e)
+        subtract(y, rw[0], e)
         esum += e
         dr = v[n + p :].reshape(rw.shape)  # r(k..k+h) - r(k-1..k+h-1), row by row
-        np.subtract(rw[0], r_prev, dr[0])
-        np.subtract(rw[1:], rw[:-1], dr[1:])
-        np.add(u_last, K_law @ v + dist, u)
+        subtract(rw[0], r_prev, dr[0])
+        subtract(rw[1:], rw[:-1], dr[1:])
+        gemv_add(K_law, v, dist, u_last, u)
     else:
         v[:n] = x
         v[n:].reshape(rw.shape)[:, :] = rw
-        np.add(K_law @ v, dist, u)
+        gemv_add(K_law, v, dist, np.zeros(u.shape[0]), u)
     x_prev[:] = x
     r_prev[:] = rw[0]
     u_last[:] = u
+
+
+def register_primitives() -> None:
+    """Give numba element loops for :func:`subtract` and :func:`gemv_add` (imports numba).
+
+    Called by :mod:`._self_tuning_compiled` before it compiles :func:`preview_law`. The loops live
+    in this file so that numba's cache of the compiled law, stamped with this file, goes stale
+    whenever they change.
+    """
+    from numba.extending import overload
+
+    @overload(subtract)
+    def _subtract(a: Any, b: Any, out: Any) -> Any:
+        if a.ndim == 1:
+            def vec(a: Any, b: Any, out: Any) -> None:
+                for i in range(out.shape[0]):
+                    out[i] = a[i] - b[i]
+            return vec
+
+        def mat(a: Any, b: Any, out: Any) -> None:
+            for i in range(out.shape[0]):
+                for j in range(out.shape[1]):
+                    out[i, j] = a[i, j] - b[i, j]
+        return mat
+
+    @overload(gemv_add)
+    def _gemv_add(K: Any, v: Any, c: Any, base: Any, out: Any) -> Any:
+        def impl(K: Any, v: Any, c: Any, base: Any, out: Any) -> None:
+            for i in range(K.shape[0]):
+                acc = 0.0
+                for j in range(K.shape[1]):
+                    acc += K[i, j] * v[j]
+                out[i] = base[i] + (acc + c[i])
+        return impl

@@ -12,8 +12,11 @@ Used after :meth:`~previewctl.adaptive.self_tuning.SelfTuningRuntime.compile`:
   window's ring, in the same order of operations;
 - :func:`law` is :func:`previewctl.adaptive._preview_law.preview_law` compiled: the same
   function body the numpy route (``SelfTuningRuntime._law``) runs, one source for both
-  (issue 23, item 3); compiled it costs about 2 us more per sample on the servo than the
-  element-loop twin it replaced (4.1 against 2.2 us; the same at h = 320), for its temporaries.
+  (issue 23, item 3), its two vector primitives given element loops first
+  (:func:`~previewctl.adaptive._preview_law.register_primitives`); compiled it costs about
+  0.6 us more a call on the servo than the element-loop twin it replaced (1.36 against 0.74 us
+  at h = 7, 1.1x at h = 320; ``benchmarks/bench_twins.py``): its one new vector and the two
+  disturbance arguments.
 
 In :func:`lookahead_error` and :func:`learn` the sums run in another order than BLAS's, so
 the results agree with the numpy step to round-off, not to the last bit
@@ -28,8 +31,8 @@ from typing import Any
 
 import numpy as np
 
-from .._numba import HAVE_NUMBA, typed
-from ._preview_law import preview_law
+from .._numba import HAVE_NUMBA, numba, typed
+from ._preview_law import preview_law, register_primitives
 
 __all__ = ["HAVE_NUMBA", "law", "learn", "lookahead_error"]
 
@@ -121,6 +124,9 @@ def learn(
     if filled < W:
         ring[1] = filled + 1
 
+
+if numba is not None:
+    register_primitives()
 
 #: the preview law with the gains in force, compiled from the numpy route's own body; ``K_law`` and
 #: ``Kd_flat`` are C-ordered (the runtime keeps them so), ``rw`` any layout

@@ -483,5 +483,5 @@ def cached() -> bool:
             return False
         _, magic, code = cache._index_key(None, loop.targetctx.codegen())  # type: ignore[attr-defined]
         return any(key[1] == magic and key[2] == code for key in index)
-    except Exception:  # noqa: BLE001 - numba's private cache API moved: no answer, decide as cold
+    except Exception:  # numba's private cache API moved: no answer, decide as for a cold cache
         return False
