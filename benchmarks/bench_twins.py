@@ -1,6 +1,6 @@
 """One source per law (issue 23, item 3): what a numpy-style body costs when numba compiles it.
 
-Two laws, each timed per call from Python, the routes alternated round by round in one process;
+Three laws, each timed per call from Python, the routes alternated round by round in one process;
 each route's figure is its best round (``timeit``'s choice: on this shared machine a round's time
 counts the waits for a core, and the best round is the steadiest figure), the ratio that of the
 best rounds:
@@ -11,6 +11,10 @@ best rounds:
   before issue 23: the baseline) and against the first one-source body (written here: numpy
   concatenations); the numpy route, ``preview_law`` run as it is, against that first body run as
   it is;
+- the self-tuning prediction test (servo, a 100-sample window, 20 steps ahead): the element-loop
+  twin ``_self_tuning_compiled.lookahead_error`` (the baseline) against the numpy route's body
+  (``adaptive.estimation.lookahead_error``, written here with the known terms as a zero-row array,
+  ``numpy_lookahead``) compiled by numba, and against the numpy route;
 - the APC step from a user's loop (servo, h = 7, ``Gamma = 0.01``, the tracking error model):
   ``AdaptiveRuntime.step`` after ``compile()`` (the element-loop body ``_step_compiled.step``: the
   baseline) against the same runtime with a numpy-style body of the same law (written here,
@@ -144,6 +148,29 @@ def numpy_style_step(
     E_prev[:] = E
 
 
+def numpy_lookahead(A: Any, B: Any, X: Any, U: Any, W: Any, steps: int, scale: Any) -> float:
+    """``adaptive.estimation.lookahead_error``'s body, ``W`` always an array (zero rows: no known terms)."""
+    T = X.shape[0]
+    S = T - steps
+    if S < 1:
+        return math.nan
+    inv = 1.0 / scale
+    AsT = np.ascontiguousarray((A * scale[None, :] * inv[:, None]).T)
+    drive = U @ B.T
+    if W.shape[0]:
+        drive = drive + W
+    drive = drive * inv
+    Xs = X * inv
+    Z = np.ascontiguousarray(Xs[:S])
+    total = 0.0
+    for j in range(steps):
+        Z = Z @ AsT
+        Z += drive[j : j + S]
+        err = Z - Xs[j + 1 : j + 1 + S]
+        total += float(np.sum(err * err))
+    return total
+
+
 def _per_call(fn: Callable[[], object], calls: int) -> float:
     t0 = time.perf_counter()
     for _ in range(calls):
@@ -202,6 +229,28 @@ def law_case(h: int, calls: int, repeat: int, numba: Any) -> dict[str, Any]:
             "r_py": ratio(t, "one_py", "first_py"), "spread": spread}
 
 
+def lookahead_case(calls: int, repeat: int, numba: Any) -> dict[str, Any]:
+    from previewctl.adaptive import _self_tuning_compiled as stc
+    from previewctl.adaptive.estimation import lookahead_error
+
+    servo = pc.models.servomechanism()
+    rng = np.random.default_rng(5)
+    X, U = rng.standard_normal((101, 4)), rng.standard_normal((100, 1))  # a 100-sample window
+    scale, no_w, steps = np.sqrt(np.mean(X * X, axis=0)), np.zeros((0, 4)), 20  # the default lookahead
+    A, B = servo.A, servo.B
+    styled = numba.njit(cache=False)(numpy_lookahead)
+    ref = lookahead_error(A, B, X, U, None, steps, scale)
+    got = [stc.lookahead_error(A, B, X, U, no_w, steps, scale), styled(A, B, X, U, no_w, steps, scale)]
+    routes = {
+        "loops": lambda: stc.lookahead_error(A, B, X, U, no_w, steps, scale),
+        "styled": lambda: styled(A, B, X, U, no_w, steps, scale),
+        "numpy": lambda: lookahead_error(A, B, X, U, None, steps, scale),
+    }
+    t = rounds(routes, max(calls // 10, 20), repeat)
+    return {**{k: min(v) for k, v in t.items()}, "r_styled": ratio(t, "styled", "loops"),
+            "r_numpy": ratio(t, "numpy", "loops"), "spread": max(abs(g - ref) / abs(ref) for g in got)}
+
+
 def step_case(steps: int, repeat: int, numba: Any) -> dict[str, Any]:
     servo = pc.models.servomechanism()
     design = pc.design_apc(servo, Q=20, R=1, horizon=7, gamma=27.36, Gamma=0.01)
@@ -256,6 +305,9 @@ def main() -> None:
         print(f"| {c['h']} | {c['twin'] * 1e6:.2f} us | {c['one'] * 1e6:.2f} us | {c['r_one']:.2f} | "
               f"{c['first'] * 1e6:.2f} us | {c['r_first']:.2f} | {c['one_py'] * 1e6:.2f} us | "
               f"{c['first_py'] * 1e6:.2f} us | {c['r_py']:.2f} | {c['spread']:.1e} |", flush=True)
+    la = lookahead_case(calls, repeat, numba)
+    print(f"| lookahead | {la['loops'] * 1e6:.1f} us | {la['styled'] * 1e6:.1f} us | {la['r_styled']:.2f} | "
+          f"{la['numpy'] * 1e6:.1f} us | {la['r_numpy']:.2f} | {la['spread']:.1e} |", flush=True)
     st = step_case(steps, max(repeat // 3, 2), numba)
     print(f"| step | {st['compiled'] * 1e6:.2f} us | {st['styled'] * 1e6:.2f} us | {st['r_styled']:.2f} | "
           f"{st['numpy'] * 1e6:.2f} us | {st['styled_py'] * 1e6:.2f} us | {st['r_py']:.2f} | {st['spread']:.1e} |",
@@ -284,6 +336,17 @@ def main() -> None:
         *(f"| {c['h']} | {c['twin'] * 1e6:.2f} us | {c['one'] * 1e6:.2f} us | {c['r_one']:.2f} | "
           f"{c['first'] * 1e6:.2f} us | {c['r_first']:.2f} | {c['one_py'] * 1e6:.2f} us | "
           f"{c['first_py'] * 1e6:.2f} us | {c['r_py']:.2f} | {c['spread']:.1e} |" for c in laws),
+        "",
+        "The self-tuning prediction test (`lookahead_error`, servo, n = 4, a 100-sample window, 20 steps "
+        "ahead): the element-loop twin `_self_tuning_compiled.lookahead_error` (the baseline) against the "
+        "numpy route's body (`adaptive.estimation.lookahead_error`, the known terms as a zero-row array) "
+        "compiled by numba, and the numpy route itself.",
+        "",
+        "| compiled: element loops | compiled: numpy style | / element loops | numpy route | / element loops "
+        "| largest difference |",
+        "|---:|---:|---:|---:|---:|---:|",
+        f"| {la['loops'] * 1e6:.1f} us | {la['styled'] * 1e6:.1f} us | {la['r_styled']:.2f} | "
+        f"{la['numpy'] * 1e6:.1f} us | {la['r_numpy']:.2f} | {la['spread']:.1e} |",
         "",
         "The APC step from a user's loop (servo, h = 7, `Gamma = 0.01`, tracking error model, the plant's "
         f"input gain 0.8x so that the law adapts every step; per step of {steps}-step loops, plant included): "

@@ -23,7 +23,7 @@ def test_bench_twins_quick() -> None:
     )
     assert proc.returncode == 0, proc.stderr
     rows = [line for line in proc.stdout.splitlines() if line.startswith("| ")]
-    assert [r.split(" | ")[0] for r in rows] == ["| 7", "| 320", "| step"]
+    assert [r.split(" | ")[0] for r in rows] == ["| 7", "| 320", "| lookahead", "| step"]
     # every route gives the same input to round-off (the last column: the largest relative difference)
     assert all(float(r.rstrip(" |").split(" | ")[-1]) < 1e-12 for r in rows)
     assert (doc.read_text() if doc.exists() else None) == before  # --quick writes nothing

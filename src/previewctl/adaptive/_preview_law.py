@@ -7,10 +7,10 @@ to numba (after :meth:`~previewctl.adaptive.self_tuning.SelfTuningRuntime.compil
 
 Numba's numpy-style code pays for every new array (an allocation and reference counts) and
 takes generic paths on tiny arrays (its N-d ``concatenate``, a BLAS call for a 1 x 13
-product): written with concatenations, the compiled law took 3.5x the element-loop twin it
-replaced. So the law writes its regressor into one new vector through two vector primitives,
-:func:`subtract` and :func:`gemv_add`: numpy calls when Python runs them, element loops when
-numba compiles the law (:func:`register_primitives`; docs/architecture.md, "What `duplicates`
+product): written with concatenations, the compiled law took 2.0-3.5x the element-loop twin
+it replaced at h = 7. So the law writes its regressor into one new vector through two vector
+primitives, :func:`subtract` and :func:`gemv_add`: numpy calls when Python runs them, element
+loops when numba compiles the law (:func:`register_primitives`; docs/architecture.md, "What `duplicates`
 still reports"). This module imports numba only in :func:`register_primitives`.
 """
 
