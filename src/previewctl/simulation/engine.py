@@ -183,16 +183,18 @@ def simulate(
         with the plain loop to round-off. ``False`` always runs the plain loop
         (with the runtime as given), whatever ``kernel`` says.
     kernel : {"auto", "numpy", "numba"}
-        Whether compiled (numba) code may run, a pure function of the call
-        (:mod:`previewctl.adaptive.kernels.tiering`): ``"numpy"`` never;
+        Whether compiled (numba) code may run, a function of the call and of
+        numba's cache files (:mod:`previewctl.adaptive.kernels.tiering`): ``"numpy"`` never;
         ``"numba"`` the compiled route wherever the kind has one, whatever the
         run's length (an ``ImportError`` without numba; numba compiles it on
         first use or loads it from its on-disk cache); ``"auto"`` (default) the
         compiled route when numba is installed and the run is long enough to
         pay for a cold compilation: ``N (40 + 0.15 nz) us >= 10.3 s`` for an
         adaptive law with an ``nz``-entry regressor (the servo's APC at
-        ``h = 7``: ``N >= 245 531``), ``N 20 us >= 60 s`` for the self-tuning
-        pieces. Never a function of what the process ran before.
+        ``h = 7``: ``N >= 245 531``), or from ``1.5 s`` when numba's on-disk
+        cache already holds the compiled loop (``N >= 35 757``);
+        ``N 20 us >= 60 s`` for the self-tuning pieces. Never a function of
+        what the process ran before.
 
     Returns
     -------
