@@ -195,7 +195,7 @@ def ratio(times: dict[str, list[float]], a: str, b: str) -> float:
 
 
 def law_case(h: int, calls: int, repeat: int, numba: Any) -> dict[str, Any]:
-    from previewctl._numba import typed
+    from previewctl import _numba
     from previewctl.adaptive import _self_tuning_compiled as stc
     from previewctl.adaptive._preview_law import preview_law
 
@@ -207,7 +207,10 @@ def law_case(h: int, calls: int, repeat: int, numba: Any) -> dict[str, Any]:
     state = [rng.standard_normal(4), rng.standard_normal(1), rng.standard_normal(1), rng.standard_normal(1)]
     u, z = np.empty(1), np.zeros(1)
     args = (True, False, x, y, rw, K_law, Kd_flat, *state, u)
-    twin = typed(":bbvvmmmVVVVV")(former_twin)
+    # the twin's own explicit signature (previewctl._numba's letters), without numba's cache: the
+    # benchmark writes nothing beside itself
+    kinds = _numba._kinds()
+    twin = numba.njit(numba.types.void(*(kinds[c] for c in "bbvvmmmVVVVV")), cache=False)(former_twin)
     first_c = numba.njit(first_body)
     # all the routes give the same u (checked; the former twin sums in another order: round-off)
     outs = []
@@ -298,7 +301,7 @@ def main() -> None:
     except ImportError:
         print("numba is not installed: nothing to compare")
         return
-    calls, repeat, steps = (200, 2, 200) if args.quick else (3000, 15, 2000)
+    calls, repeat, steps = (200, 2, 200) if args.quick else (1000, 45, 1000)
     load0 = os.getloadavg()[0]
     laws = [law_case(h, calls, repeat, numba) for h in (7, 320)]
     for c in laws:
@@ -326,7 +329,8 @@ def main() -> None:
         "vector, written by two vector primitives that numba compiles as element loops); *element-loop twin*, the compiled twin it replaced "
         "(the baseline); *first body*, the first one-source body (numpy concatenations) compiled; the numpy "
         "route, `preview_law` run by Python against the first body run by Python. The differences are "
-        "those of the sums' order (BLAS's against a loop's).",
+        "those of the sums' order (BLAS's against a loop's). The ratios of one run move by up to 2x at "
+        "load averages above 5 on this machine; docs/architecture.md reads them over several runs.",
         "",
         f"Machine: {machine()}; load average {load0:.1f} at the start, {load1:.1f} at the end.",
         "",

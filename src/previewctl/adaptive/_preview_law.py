@@ -7,11 +7,12 @@ to numba (after :meth:`~previewctl.adaptive.self_tuning.SelfTuningRuntime.compil
 
 Numba's numpy-style code pays for every new array (an allocation and reference counts) and
 takes generic paths on tiny arrays (its N-d ``concatenate``, a BLAS call for a 1 x 13
-product): written with concatenations, the compiled law took 2.0-3.5x the element-loop twin
+product): written with concatenations, the compiled law took 1.8-3.5x the element-loop twin
 it replaced at h = 7. So the law writes its regressor into one new vector through two vector
 primitives, :func:`subtract` and :func:`gemv_add`: numpy calls when Python runs them, element
-loops when numba compiles the law (:func:`register_primitives`; docs/architecture.md, "What `duplicates`
-still reports"). This module imports numba only in :func:`register_primitives`.
+loops when numba compiles the law (:func:`register_primitives`); compiled it takes 1.6x the
+twin (docs/architecture.md, "What `duplicates` still reports"). This module imports numba
+only in :func:`register_primitives`.
 """
 
 from __future__ import annotations
@@ -104,9 +105,17 @@ def register_primitives() -> None:
     @overload(gemv_add)
     def _gemv_add(K: Any, v: Any, c: Any, base: Any, out: Any) -> Any:
         def impl(K: Any, v: Any, c: Any, base: Any, out: Any) -> None:
+            # four partial sums, as BLAS's dot does: the long rows of h = 320 do not wait on one
+            # accumulator (the order differs from numpy's by round-off only)
+            top = 4 * (K.shape[1] // 4)
             for i in range(K.shape[0]):
-                acc = 0.0
-                for j in range(K.shape[1]):
-                    acc += K[i, j] * v[j]
-                out[i] = base[i] + (acc + c[i])
+                s0, s1, s2, s3 = 0.0, 0.0, 0.0, 0.0
+                for j in range(0, top, 4):
+                    s0 += K[i, j] * v[j]
+                    s1 += K[i, j + 1] * v[j + 1]
+                    s2 += K[i, j + 2] * v[j + 2]
+                    s3 += K[i, j + 3] * v[j + 3]
+                for j in range(top, K.shape[1]):
+                    s0 += K[i, j] * v[j]
+                out[i] = base[i] + (((s0 + s1) + (s2 + s3)) + c[i])
         return impl

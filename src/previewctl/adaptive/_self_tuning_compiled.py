@@ -13,10 +13,10 @@ Used after :meth:`~previewctl.adaptive.self_tuning.SelfTuningRuntime.compile`:
 - :func:`law` is :func:`previewctl.adaptive._preview_law.preview_law` compiled: the same
   function body the numpy route (``SelfTuningRuntime._law``) runs, one source for both
   (issue 23, item 3), its two vector primitives given element loops first
-  (:func:`~previewctl.adaptive._preview_law.register_primitives`); compiled it costs 0.6-1.1 us
-  more a call on the servo than the element-loop twin it replaced (1.4-1.8x at h = 7, 1.1x at
-  h = 320; ``benchmarks/bench_twins.py``): its one new vector, its views and the two disturbance
-  arguments.
+  (:func:`~previewctl.adaptive._preview_law.register_primitives`); compiled it costs about
+  0.5 us more a call on the servo than the element-loop twin it replaced (1.6x at h = 7, 1.3x at
+  h = 320 in the quieter runs of ``benchmarks/bench_twins.py``): its one new vector, its views
+  and the two disturbance arguments.
 
 In :func:`lookahead_error` and :func:`learn` the sums run in another order than BLAS's, so
 the results agree with the numpy step to round-off, not to the last bit
