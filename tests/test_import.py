@@ -64,3 +64,11 @@ def test_lazy_subpackages_load_on_use() -> None:
     out = _fresh("import previewctl as pc, sys; pc.walking.generate_walk; pc.plots.plot_response; "
                  "print('matplotlib' in sys.modules or 'previewctl.plots' in sys.modules)")
     assert out == "True"
+
+
+def test_the_numpy_and_batched_adaptive_routes_import_no_numba() -> None:
+    # a campaign's worker and a short adaptive run read the kernels' codes and records
+    # (adaptive/kernels/_data.py) without importing numba (0.1 s of CPU in each new process)
+    code = ("import sys; import previewctl.adaptive.kernels.batch, previewctl.adaptive.kernels.loop, "
+            "previewctl.adaptive.kernels._numpy; print('numba' in sys.modules)")
+    assert _fresh(code) == "False"

@@ -169,7 +169,7 @@ CASE_COST: dict[str, tuple[float, float]] = {
     "preview": (6e-5, 0.15e-6),
     "apc": (5e-5, 0.3e-6),
     "mrac": (4e-5, 0.27e-6),
-    "self_tuning": (3e-3, 125e-6),
+    "self_tuning": (8e-4, 31e-6),  # batched (adaptive.kernels.batch_self_tuning): a quarter of one by one
 }
 #: what a LocalCluster costs before its first task: start the workers, import and warm up (1-7 s here,
 #: with the load of the shared machine); ``execution = "auto"`` runs in this process when the

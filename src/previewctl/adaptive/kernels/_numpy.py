@@ -14,7 +14,7 @@ import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
 from ..._validation import FloatArray
-from ._compiled import B_R0, B_RW, B_S, B_X, LawData, PlantData, Records, SignalData
+from ._data import B_R0, B_RW, B_S, B_X, LawData, PlantData, Records, SignalData
 
 __all__ = ["loop"]
 

@@ -41,7 +41,7 @@ import numpy as np
 
 from ..._validation import FloatArray
 from ...simulation.kernels.batch import Rows, _einsum, time_major
-from ._compiled import B_R0, B_RW, B_S, B_X, REASONS, LawData
+from ._data import B_R0, B_RW, B_S, B_X, REASONS, LawData
 from .loop import AdaptiveLaw, _check_fit, law_data
 
 __all__ = ["run"]

@@ -90,10 +90,11 @@ import numpy as np
 
 from ..._validation import FloatArray
 from ...options import Backend, check_option, choices
+from ...simulation.kernels import numba_installed
 from ...simulation.signals import Exogenous, check_bound, prepare, resolve_bound
 from ...system import DiscreteSystem
-from . import _compiled, _numpy
-from ._compiled import (
+from . import _numpy
+from ._data import (
     B_DW,
     B_R0,
     B_RW,
@@ -111,7 +112,7 @@ __all__ = ["BACKENDS", "HAVE_NUMBA", "Backend", "adaptive_trace", "simulate_adap
 
 BACKENDS: tuple[str, ...] = choices(Backend)
 #: True when numba is importable: ``backend="auto"`` then runs the compiled kernel.
-HAVE_NUMBA: bool = _compiled.HAVE_NUMBA
+HAVE_NUMBA: bool = numba_installed()
 
 
 # -- setting up ---------------------------------------------------------------------------------
@@ -307,6 +308,8 @@ def adaptive_trace(
     )
     rec = Records(X, U, Y, YM, G.reshape(G.shape[0], m * nz), EPE, LYAP, LYAPP, COND)
     if compiled:
+        from . import _compiled  # imports numba: only on the compiled route
+
         stop, code = _compiled.loop(plant_data, sig_data, law, rec)
     else:
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):

@@ -60,8 +60,14 @@ Kernel = Callable[[float], Trace]
 
 
 def numba_installed() -> bool:
-    """Whether numba can be imported (found without importing it)."""
-    return "numba" in sys.modules or importlib.util.find_spec("numba") is not None
+    """Whether numba can be imported (found without importing it; ``sys.modules["numba"] = None``,
+    Python's way to block an import, says no)."""
+    if "numba" in sys.modules:
+        return sys.modules["numba"] is not None
+    try:
+        return importlib.util.find_spec("numba") is not None
+    except (ImportError, ValueError):
+        return False
 
 
 def check_kernel(kernel: Any) -> Backend:
