@@ -110,12 +110,17 @@ from .._validation import FloatArray, readonly
 from ..errors import ShapeError
 from ..system import DiscreteSystem
 
-__all__ = ["MIN_SAMPLES_PER_PARAMETER", "Anchor", "IVEstimate", "IVEstimator", "anchor", "wald_pvalue"]
+__all__ = ["GAIN_FIT", "MIN_SAMPLES_PER_PARAMETER", "Anchor", "GainEstimate", "GainEstimator", "IVEstimate",
+           "IVEstimator", "anchor", "wald_pvalue"]
 
 #: the estimate (and so the test) needs this many samples per parameter with nonzero instruments (the
 #: noise-free loop at rest before the reference moves carries no information): the chi-square law of (I5)
 #: is asymptotic
 MIN_SAMPLES_PER_PARAMETER = 20
+
+#: the gain model (I9) is taken to describe the data when its residual variance is at most this many times
+#: the measurement noise variance the IV estimate gives (eq (I11))
+GAIN_FIT = 1.5
 
 
 def _observer_form(theta: FloatArray, n: int) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -405,3 +410,101 @@ class IVEstimator:
         if not (np.all(np.isfinite(mu)) and mu[0] > 1e-14 * mu[-1] and np.all(np.isfinite(theta))):
             return None  # numerically singular: the data do not determine some direction
         return IVEstimate(theta=theta, cov=cov, sigma2=sigma2, samples=float(self.Sw))
+
+
+@dataclass(frozen=True, eq=False)
+class GainEstimate:
+    """The output-error estimate of the gain model (I9): ``g_hat`` with its variance (I10).
+
+    Attributes
+    ----------
+    g : float
+        ``g_hat``.
+    var : float
+        Its variance ``s^2 / sum w^2``.
+    s2 : float
+        The residual variance ``mean (y - g_hat w)^2`` (the noise variance if the model holds).
+    samples : float
+        The effective number of samples.
+    """
+
+    g: float
+    var: float
+    s2: float
+    samples: float
+
+    def chi2(self, g_f: float) -> float:
+        """The Wald statistic of "``g_f`` is the plant's gain", ``chi2_1`` under that hypothesis (I10)."""
+        return (self.g - g_f) ** 2 / self.var
+
+    def pvalue(self, g_f: float) -> float:
+        """``P(F_{1, N-1} > chi2)``: with ``s^2`` estimated, the square of a Student ``t`` with ``N - 1`` dof."""
+        stat = self.chi2(g_f)
+        if not math.isfinite(stat):
+            return 0.0
+        return float(special.fdtrc(1, max(self.samples - 1.0, 1.0), max(stat, 0.0)))
+
+    def interval(self, significance: float) -> tuple[float, float]:
+        """The gains the data cannot reject at ``significance``: ``g_hat +- sqrt(chi2_1(1 - alpha) var)``."""
+        half = math.sqrt(float(special.chdtri(1, significance)) * self.var)
+        return self.g - half, self.g + half
+
+
+class GainEstimator:
+    r"""Running moments of the gain model (I9)-(I10).
+
+    .. math::
+
+        y(k) = g\, w(k) + v(k), \qquad w(k) = C x_w(k), \quad x_w(k+1) = A x_w(k) + B u(k),   \tag{I9}
+
+    ``w`` the design model's output driven by the applied input from rest: the family of plants
+    ``(A, g B, C)``, which holds a gain error in ``B`` and one in ``C`` alike (the same transfer
+    function). ``w(k)`` depends on ``u`` up to ``k - 1`` only (strictly proper), so on the noise up
+    to ``k - 1`` whatever the feedback: with white ``v`` the least-squares estimate
+
+    .. math::
+
+        \hat g = \frac{\sum w_t w(t) y(t)}{\sum w_t w(t)^2}, \qquad
+        \operatorname{Var} \hat g = \frac{s^2}{\sum w(t)^2}                                    \tag{I10}
+
+    is consistent in closed loop (its error is a martingale over the sum of squares), with one
+    parameter instead of ``2 n``.
+    """
+
+    def __init__(self, system: DiscreteSystem, forgetting: float) -> None:
+        self.A, self.B, self.C = system.A, system.B[:, 0], system.C[0]
+        self.forgetting = float(forgetting)
+        self.reset()
+
+    def reset(self) -> None:
+        self.x = np.zeros(self.A.shape[0])
+        self.Sww = self.Swy = self.Syy = self.Sw = self.Sz = 0.0
+        self.alive = True  # False once x_w has overflowed (an unstable model driven by another plant's input)
+
+    def update(self, y: float) -> None:
+        """Add ``y(k)`` (a NaN is skipped); the input comes through :meth:`applied`."""
+        w = float(self.C @ self.x)
+        if self.alive and math.isfinite(y) and math.isfinite(w):
+            lam = self.forgetting
+            self.Sww = lam * self.Sww + w * w
+            self.Swy = lam * self.Swy + w * y
+            self.Syy = lam * self.Syy + y * y
+            self.Sw = lam * self.Sw + 1.0
+            self.Sz = lam * self.Sz + (1.0 if w != 0.0 else 0.0)
+
+    def applied(self, u: float) -> None:
+        """``x_w(k+1) = A x_w(k) + B u(k)`` (I9)."""
+        if self.alive:
+            self.x = self.A @ self.x + self.B * float(u)
+            if not np.max(np.abs(self.x)) < 1e100:
+                self.alive = False
+
+    def estimate(self) -> GainEstimate | None:
+        """Eq (I10), or ``None`` before the model's output has moved."""
+        if not (self.alive and self.Sz >= MIN_SAMPLES_PER_PARAMETER and self.Sww > 0.0
+                and math.isfinite(self.Sww)):
+            return None
+        g = self.Swy / self.Sww
+        # the residual variance over the samples where the model's output has moved (before, y is noise)
+        s2 = max(self.Syy - 2.0 * g * self.Swy + g * g * self.Sww, 0.0) / self.Sw
+        return GainEstimate(g=g, var=s2 / self.Sww, s2=s2, samples=self.Sz)

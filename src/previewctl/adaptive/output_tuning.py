@@ -58,7 +58,7 @@ from ..errors import DesignError, InfeasibleGammaError, ShapeError
 from ..estimator import KalmanEstimator, design_kalman, with_estimator
 from ..runtime import RuntimeBase
 from ..system import DiscreteSystem
-from .io_estimation import Anchor, IVEstimate, IVEstimator, anchor
+from .io_estimation import GAIN_FIT, Anchor, GainEstimate, GainEstimator, IVEstimate, IVEstimator, anchor
 
 __all__ = ["OutputSelfTuningController", "OutputSelfTuningRuntime", "design_output_self_tuning",
            "loop_radius", "step_peak"]
@@ -346,6 +346,7 @@ class OutputSelfTuningRuntime(RuntimeBase):
         self.horizon, self.n, self.m, self.p, self.l = design.horizon, sysm.n, sysm.m, sysm.p, 0
         self.dt: float | None = float(sysm.dt)
         self._iv = IVEstimator(sysm.n, 2 * sysm.n, design.forgetting)
+        self._gain = GainEstimator(sysm, design.forgetting)
         self._law, self._sim_law = _Law(), _Law()
         self.reset()
 
@@ -356,9 +357,11 @@ class OutputSelfTuningRuntime(RuntimeBase):
         d = self.design
         n = self.n
         self._iv.reset()
+        self._gain.reset()
         self._law.reset()
         self._sim_law.reset()
         self._put(d.initial, d.estimator, d.anchor.theta0.copy(), d.gamma)
+        self._g_f: float | None = 1.0  # the gain (I9) of the model in force; None once it is not a gain model
         self._xp = np.zeros(n) if d.x0_hat is None else np.array(d.x0_hat, dtype=float)
         self._xf = self._xp.copy()
         self._e = np.zeros(self.p)
@@ -408,6 +411,7 @@ class OutputSelfTuningRuntime(RuntimeBase):
         zy, zu = self._zy, self._zu
         if len(zy) >= n:
             self._iv.update(float(yv[0]), np.concatenate([-np.asarray(zy[:n]), np.asarray(zu[:n])]))
+        self._gain.update(float(yv[0]))
         code = 0
         if self._k > 0 and self._k % self.design.redesign_every == 0:
             code = self._consider()
@@ -450,6 +454,7 @@ class OutputSelfTuningRuntime(RuntimeBase):
         self._u_last = uv.copy()
         self._law.u = uv.copy()
         self._iv.applied(float(uv[0]))
+        self._gain.applied(float(uv[0]))
         self._stepped = False
 
     def record(self) -> dict[str, Any]:
@@ -466,24 +471,18 @@ class OutputSelfTuningRuntime(RuntimeBase):
         self.log.append((self._k, code, detail))
         return code
 
-    def _consider(self) -> int:
-        d = self.design
-        est = self._iv.estimate()
-        if est is None:
-            return self._note(6, f"the moments do not determine the model yet ({self._iv.samples} samples)")
-        self._last = est
-        pval = est.pvalue(self._theta_f)
-        self._pvalue = pval
-        # the j-th test of the run at the level 6 alpha / (pi^2 j^2): the levels sum to alpha, so the chance
-        # of any false rejection over the whole run is at most alpha (the union bound), not alpha per test
+    def _level(self) -> float:
+        """The level of the next test: the ``j``-th of the run at ``6 alpha / (pi^2 j^2)``.
+
+        The levels sum to ``alpha``, so the chance of any false rejection over the whole run (both
+        models' tests) is at most ``alpha`` (the union bound), not ``alpha`` per test.
+        """
         self._tests += 1
-        level = d.significance * 6.0 / (math.pi**2 * self._tests**2)
-        if not pval < level:
-            return self._note(9, f"Wald test p = {pval:.3g} >= {level:.3g} (test {self._tests})")
-        try:
-            cand = d.anchor.realize(est.theta)
-        except ValueError as exc:
-            return self._note(4, str(exc))
+        return self.design.significance * 6.0 / (math.pi**2 * self._tests**2)
+
+    def _design(self, cand: DiscreteSystem) -> tuple[PreviewController, KalmanEstimator, float | None] | int:
+        """The preview gains and the filter of ``cand``, or the code (4, 5) of why there are none."""
+        d = self.design
         gamma = d.gamma
         try:
             try:
@@ -498,6 +497,35 @@ class OutputSelfTuningRuntime(RuntimeBase):
             return self._note(5, str(exc))
         except DesignError as exc:
             return self._note(4, str(exc))
+        return ctrl, filt, gamma
+
+    def _consider(self) -> int:
+        d = self.design
+        est = self._iv.estimate()
+        if est is not None:
+            self._last = est
+        if self._g_f is not None:
+            # the gain model (I9) while the model in force is one of it and it describes the data (I11)
+            gest = self._gain.estimate()
+            if gest is not None:
+                noise = self._noise_variance(est)
+                if gest.s2 <= GAIN_FIT * noise:
+                    return self._consider_gain(gest, noise)
+        if est is None:
+            return self._note(6, f"the moments do not determine the model yet ({self._iv.samples} samples)")
+        pval = est.pvalue(self._theta_f)
+        self._pvalue = pval
+        level = self._level()
+        if not pval < level:
+            return self._note(9, f"Wald test p = {pval:.3g} >= {level:.3g} (test {self._tests})")
+        try:
+            cand = d.anchor.realize(est.theta)
+        except ValueError as exc:
+            return self._note(4, str(exc))
+        made = self._design(cand)
+        if isinstance(made, int):
+            return made
+        ctrl, filt, gamma = made
         # stable on the estimate and on every extreme model the data cannot reject (I5)
         for theta in np.vstack([est.theta[None, :], est.extremes(d.significance)]):
             rho = loop_radius(ctrl, filt, *d.anchor.canonical(theta))
@@ -510,4 +538,43 @@ class OutputSelfTuningRuntime(RuntimeBase):
             return self._note(11, f"p = {pval:.3g}; the new design's peak input {peak:.3g} exceeds "
                                   f"{d.max_input_ratio:g} x {d.peak_input:.3g}")
         self._put(ctrl, filt, est.theta.copy(), gamma)
+        self._g_f = None
         return self._note(1, detail)
+
+    def _noise_variance(self, est: IVEstimate | None) -> float:
+        """The measurement noise variance the gain model's residual is held against (I11)."""
+        return float(self.design.estimator.V[0, 0])
+
+    def _consider_gain(self, gest: GainEstimate, noise: float) -> int:
+        """The redesign rule on the gain model (I9)-(I11): the same steps, one parameter."""
+        d = self.design
+        g_f = float(self._g_f)  # type: ignore[arg-type]
+        pval = gest.pvalue(g_f)
+        self._pvalue = pval
+        level = self._level()
+        if not pval < level:
+            return self._note(9, f"gain model: Wald test p = {pval:.3g} >= {level:.3g} (test {self._tests}; "
+                                 f"g = {gest.g:.4g}, s2 = {gest.s2 / noise:.3g} V)")
+        sysm = d.system
+        cand = sysm.with_matrices(B=gest.g * sysm.B)
+        made = self._design(cand)
+        if isinstance(made, int):
+            return made
+        ctrl, filt, gamma = made
+        lo, hi = gest.interval(d.significance)
+        for g in (gest.g, lo, hi):
+            rho = loop_radius(ctrl, filt, sysm.A, g * sysm.B, sysm.C)
+            if not rho < 1.0:
+                return self._note(10, f"gain model: p = {pval:.3g}; the new loop has radius {rho:.4g} at the "
+                                      f"gain {g:.4g}, which the data cannot reject")
+        peak = step_peak(ctrl, filt, cand)
+        if not peak <= d.max_input_ratio * d.peak_input:
+            return self._note(11, f"gain model: p = {pval:.3g}; the new design's peak input {peak:.3g} "
+                                  f"exceeds {d.max_input_ratio:g} x {d.peak_input:.3g}")
+        n = self.n
+        theta = d.anchor.theta0.copy()
+        theta[n:] *= gest.g
+        self._put(ctrl, filt, theta, gamma)
+        self._g_f = gest.g
+        return self._note(1, f"gain model: g = {gest.g:.4g}, Wald test p = {pval:.3g} on "
+                             f"{gest.samples:.0f} samples")
