@@ -58,6 +58,7 @@ from ..errors import DesignError, InfeasibleGammaError, ShapeError
 from ..estimator import KalmanEstimator, design_kalman, with_estimator
 from ..runtime import RuntimeBase
 from ..system import DiscreteSystem
+from .output_error import oe_estimate
 from .io_estimation import GAIN_FIT, Anchor, GainEstimate, GainEstimator, IVEstimate, IVEstimator, anchor
 
 __all__ = ["OutputSelfTuningController", "OutputSelfTuningRuntime", "design_output_self_tuning",
@@ -362,6 +363,9 @@ class OutputSelfTuningRuntime(RuntimeBase):
         self._sim_law.reset()
         self._put(d.initial, d.estimator, d.anchor.theta0.copy(), d.gamma)
         self._g_f: float | None = 1.0  # the gain (I9) of the model in force; None once it is not a gain model
+        self._uh: list[float] = []  # the applied inputs and the measured outputs (the output-error estimate)
+        self._yh: list[float] = []
+        self._oe: IVEstimate | None = None
         self._xp = np.zeros(n) if d.x0_hat is None else np.array(d.x0_hat, dtype=float)
         self._xf = self._xp.copy()
         self._e = np.zeros(self.p)
@@ -412,6 +416,7 @@ class OutputSelfTuningRuntime(RuntimeBase):
         if len(zy) >= n:
             self._iv.update(float(yv[0]), np.concatenate([-np.asarray(zy[:n]), np.asarray(zu[:n])]))
         self._gain.update(float(yv[0]))
+        self._yh.append(float(yv[0]))
         code = 0
         if self._k > 0 and self._k % self.design.redesign_every == 0:
             code = self._consider()
@@ -455,6 +460,7 @@ class OutputSelfTuningRuntime(RuntimeBase):
         self._law.u = uv.copy()
         self._iv.applied(float(uv[0]))
         self._gain.applied(float(uv[0]))
+        self._uh.append(float(uv[0]))
         self._stepped = False
 
     def record(self) -> dict[str, Any]:
@@ -500,24 +506,49 @@ class OutputSelfTuningRuntime(RuntimeBase):
         return ctrl, filt, gamma
 
     def _consider(self) -> int:
-        d = self.design
         est = self._iv.estimate()
         if est is not None:
             self._last = est
+        noise = self._noise_variance()
         if self._g_f is not None:
             # the gain model (I9) while the model in force is one of it and it describes the data (I11)
             gest = self._gain.estimate()
-            if gest is not None:
-                noise = self._noise_variance(est)
-                if gest.s2 <= GAIN_FIT * noise:
-                    return self._consider_gain(gest, noise)
+            if gest is not None and gest.s2 <= GAIN_FIT * noise:
+                return self._consider_gain(gest, noise)
+        # the output-error model (I12) when the gain model does not fit: the efficient estimate
+        oe = self._output_error()
+        if oe is not None and oe.sigma2 <= GAIN_FIT * noise:
+            return self._consider_estimate(oe, "output-error model: ", dominate=True)
+        misfit = "" if oe is None else f" (the output-error model leaves s2 = {oe.sigma2 / noise:.3g} V)"
         if est is None:
-            return self._note(6, f"the moments do not determine the model yet ({self._iv.samples} samples)")
+            return self._note(6, f"the moments do not determine the model yet ({self._iv.samples} samples)"
+                                 f"{misfit}")
+        return self._consider_estimate(est, misfit.strip() + " " if misfit else "")
+
+    def _output_error(self) -> IVEstimate | None:
+        """The output-error estimate (I12)-(I14) on the whole run, from the last one or the model in force."""
+        start = self._theta_f if self._oe is None else self._oe.theta
+        y = np.asarray(self._yh)
+        u = np.r_[np.asarray(self._uh), np.zeros(y.size - len(self._uh))]
+        oe = oe_estimate(start, self.n, u, y)
+        if oe is not None:
+            self._oe = oe
+        return oe
+
+    def _consider_estimate(self, est: IVEstimate, label: str, dominate: bool = False) -> int:
+        """The redesign rule on an estimate of ``theta`` and its covariance (IV or output error).
+
+        ``dominate``: the robust-stability gate asks the new loop to be stable on the estimate and on
+        every extreme model on which the loop in force is stable (the switch loses stability on no
+        model the data cannot reject), instead of on every extreme.
+        """
+        d = self.design
+        self._last = est
         pval = est.pvalue(self._theta_f)
         self._pvalue = pval
         level = self._level()
         if not pval < level:
-            return self._note(9, f"Wald test p = {pval:.3g} >= {level:.3g} (test {self._tests})")
+            return self._note(9, f"{label}Wald test p = {pval:.3g} >= {level:.3g} (test {self._tests})")
         try:
             cand = d.anchor.realize(est.theta)
         except ValueError as exc:
@@ -527,21 +558,23 @@ class OutputSelfTuningRuntime(RuntimeBase):
             return made
         ctrl, filt, gamma = made
         # stable on the estimate and on every extreme model the data cannot reject (I5)
-        for theta in np.vstack([est.theta[None, :], est.extremes(d.significance)]):
-            rho = loop_radius(ctrl, filt, *d.anchor.canonical(theta))
-            if not rho < 1.0:
-                return self._note(10, f"p = {pval:.3g}; the new loop has radius {rho:.4g} on a model the "
-                                      "data cannot reject")
-        detail = f"Wald test p = {pval:.3g} on {est.samples:.0f} samples"
+        for i, theta in enumerate(np.vstack([est.theta[None, :], est.extremes(d.significance)])):
+            model = d.anchor.canonical(theta)
+            rho = loop_radius(ctrl, filt, *model)
+            if not rho < 1.0 and (not dominate or i == 0
+                                  or loop_radius(self.controller, self.filter, *model) < 1.0):
+                return self._note(10, f"{label}p = {pval:.3g}; the new loop has radius {rho:.4g} on a model "
+                                      "the data cannot reject")
+        detail = f"{label}Wald test p = {pval:.3g} on {est.samples:.0f} samples"
         peak = step_peak(ctrl, filt, cand)
         if not peak <= d.max_input_ratio * d.peak_input:
-            return self._note(11, f"p = {pval:.3g}; the new design's peak input {peak:.3g} exceeds "
+            return self._note(11, f"{label}p = {pval:.3g}; the new design's peak input {peak:.3g} exceeds "
                                   f"{d.max_input_ratio:g} x {d.peak_input:.3g}")
         self._put(ctrl, filt, est.theta.copy(), gamma)
         self._g_f = None
         return self._note(1, detail)
 
-    def _noise_variance(self, est: IVEstimate | None) -> float:
+    def _noise_variance(self) -> float:
         """The measurement noise variance the gain model's residual is held against (I11)."""
         return float(self.design.estimator.V[0, 0])
 
