@@ -133,12 +133,12 @@ def oe_estimate(theta: FloatArray, n: int, u: FloatArray, y: FloatArray, *,
     scale = np.sqrt(np.sum(Jk * Jk, axis=0))
     if not np.all(scale > 0):
         return None
-    H = (Jk / scale).T @ (Jk / scale)
-    sv = np.linalg.svd(H, compute_uv=False)
-    if not sv[-1] > 1e-16 * sv[0]:  # exactly singular; a poorly determined direction gets its large variance
+    # from the singular values of J itself (the condition of J'J is their ratio squared)
+    _, sv, Vt = np.linalg.svd(Jk / scale, full_matrices=False)
+    if not sv[-1] > 1e-12 * sv[0]:
         return None
     s2 = sse / (N - q)
     # Cov theta = s^2 (J'J)^-1   (I14)
-    cov = s2 * np.linalg.inv(H) / np.outer(scale, scale)
+    cov = s2 * (Vt.T / sv**2) @ Vt / np.outer(scale, scale)
     cov = 0.5 * (cov + cov.T)
     return IVEstimate(theta=th, cov=cov, sigma2=s2, samples=float(N))
