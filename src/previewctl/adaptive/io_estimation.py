@@ -505,6 +505,8 @@ class GainEstimator:
                 and math.isfinite(self.Sww)):
             return None
         g = self.Swy / self.Sww
-        # the residual variance over the samples where the model's output has moved (before, y is noise)
+        # the residual variance (every sample: before the model's output moves, y is the noise alone)
         s2 = max(self.Syy - 2.0 * g * self.Swy + g * g * self.Sww, 0.0) / self.Sw
-        return GainEstimate(g=g, var=s2 / self.Sww, s2=s2, samples=self.Sz)
+        # noise-free data: round-off of the running sums (a relative 1e-10 of the output) is the floor
+        floor = 1e-20 * self.Syy / self.Sw
+        return GainEstimate(g=g, var=max(s2, floor) / self.Sww, s2=s2, samples=self.Sz)

@@ -138,7 +138,7 @@ def oe_estimate(theta: FloatArray, n: int, u: FloatArray, y: FloatArray, *,
     if not sv[-1] > 1e-12 * sv[0]:
         return None
     s2 = sse / (N - q)
-    # Cov theta = s^2 (J'J)^-1   (I14)
-    cov = s2 * (Vt.T / sv**2) @ Vt / np.outer(scale, scale)
+    # Cov theta = s^2 (J'J)^-1   (I14); noise-free data: round-off (1e-10 of the output) is the floor
+    cov = max(s2, 1e-20 * float(np.mean(y[keep] ** 2))) * (Vt.T / sv**2) @ Vt / np.outer(scale, scale)
     cov = 0.5 * (cov + cov.T)
     return IVEstimate(theta=th, cov=cov, sigma2=s2, samples=float(N))

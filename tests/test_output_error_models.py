@@ -1,0 +1,169 @@
+"""The gain model (I9)-(I11) and the output-error model (I12)-(I14) of the self-tuning controller from outputs.
+
+Expected values: the gain of the true plant over the design model's (closed form: ``(A, g B, C)`` and
+``(A, B, g C)`` have the transfer function ``g G``, so without noise ``y = g w`` exactly); the true
+plant's difference-equation coefficients (``anchor(true).theta0``, its observer canonical form) for the
+output-error estimate; the chi-square laws of the Wald statistics at the true plant; the runtime against
+the fixed output-feedback controller ``design_preview(..., estimator=est)`` (equal on the nominal plant)
+and against the output-feedback design of the true plant (the oracle) on a mismatch. The 20-draw
+measurement is ``examples/output_self_tuning_study.py``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import control as ct
+import numpy as np
+import pytest
+
+import previewctl as pc
+from previewctl.adaptive.io_estimation import GainEstimator, anchor
+from previewctl.adaptive.output_error import oe_estimate
+
+SERVO = {"Q": 20.0, "R": 1.0, "horizon": 7}
+CHAIN = {"Q": 10.0, "R": 1.0, "horizon": 20}
+
+
+def _filter(system: pc.DiscreteSystem) -> Any:
+    return pc.design_kalman(system, W=1e-2, V=1e-4, G=system.B)
+
+
+def _square(steps: int, period: int = 200) -> np.ndarray:
+    return np.resize(np.r_[np.zeros(period // 2), np.ones(period // 2)], steps)
+
+
+def _iae(res: Any, r: np.ndarray, start: int = 0) -> float:
+    return float(np.abs(res.y[start:, 0] - r[start:]).sum())
+
+
+def chain(k: float = 1.0) -> pc.DiscreteSystem:
+    """Three masses, springs ``k``, dampers 0.02, force on mass 1, position of mass 3 (a lightly damped plant)."""
+    K = k * np.array([[2.0, -1, 0], [-1, 2, -1], [0, -1, 1]])
+    A = np.block([[np.zeros((3, 3)), np.eye(3)], [-K, -0.02 * K / k]])
+    return pc.DiscreteSystem.from_continuous(A, np.array([[0, 0, 0, 1.0, 0, 0]]).T,
+                                             np.array([[0, 0, 1.0, 0, 0, 0]]), dt=0.1)
+
+
+def _fixed_loop(nominal: pc.DiscreteSystem, true: pc.DiscreteSystem, design: dict[str, Any], steps: int,
+                std: float, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """The measured ``y`` and applied ``u`` of the fixed output-feedback controller on ``true``."""
+    fixed = pc.design_preview(nominal, **design, estimator=_filter(nominal))
+    res = pc.simulate(true, fixed, _square(steps), noise=pc.NoiseSpec(std=std, seed=seed), start="positional",
+                      on_divergence="flag")  # a slowly unstable loop: its data are what the estimate sees
+    return res.y_measured[:, 0], res.u[:, 0]
+
+
+def _gain(nominal: pc.DiscreteSystem, y: np.ndarray, u: np.ndarray) -> Any:
+    g = GainEstimator(nominal, 1.0)
+    for yk, uk in zip(y, u, strict=True):
+        g.update(float(yk))
+        g.applied(float(uk))
+    return g.estimate()
+
+
+# -- the gain model (I9)-(I10) ----------------------------------------------------------------------
+@pytest.mark.parametrize(("true", "g"), [(pc.models.servomechanism().with_matrices(
+    C=0.6 * pc.models.servomechanism().C), 0.6), (pc.models.servomechanism(input_gain=-0.6), 0.6)])
+def test_without_noise_the_gain_model_is_exact(true: pc.DiscreteSystem, g: float) -> None:
+    servo = pc.models.servomechanism()
+    y, u = _fixed_loop(servo, true, SERVO, 600, 0.0)
+    est = _gain(servo, y, u)
+    assert est.g == pytest.approx(g, rel=1e-10)  # closed form: y = g w
+    assert est.s2 <= 1e-14 * np.mean(y**2)  # round-off of the running sums
+
+
+def test_the_gain_estimate_is_consistent_in_closed_loop() -> None:
+    servo = pc.models.servomechanism()
+    true = servo.with_matrices(C=0.6 * servo.C)
+    stats = []
+    for seed in range(5):
+        y, u = _fixed_loop(servo, true, SERVO, 1000, 0.01, seed)
+        est = _gain(servo, y, u)
+        stats.append(est.chi2(0.6))
+        # the residual variance is the noise's (std 0.01)
+        assert est.s2 == pytest.approx(1e-4, rel=0.15)
+    # chi2_1 at the true gain: mean 1, the mean of 5 draws has std 0.63; the bound is 4 of them
+    assert np.mean(stats) < 3.6, stats
+
+
+# -- the output-error model (I12)-(I14) -------------------------------------------------------------
+@pytest.mark.parametrize(("nominal", "true", "design"), [
+    (pc.DiscreteSystem.from_control(ct.tf([1.0], [1.0, 0.8, 0.0], 0.1)),
+     pc.DiscreteSystem.from_control(ct.tf([1.0], [1.0, 0.4, 0.0], 0.1)), {"Q": 10.0, "R": 1.0, "horizon": 10}),
+    (chain(), chain(0.85), CHAIN),
+])
+def test_without_noise_output_error_finds_the_true_coefficients(nominal: pc.DiscreteSystem,
+                                                                 true: pc.DiscreteSystem,
+                                                                 design: dict[str, Any]) -> None:
+    y, u = _fixed_loop(nominal, true, design, 600, 0.0)
+    # Gauss-Newton from the design model's coefficients to the true plant's (its observer canonical form)
+    est = oe_estimate(anchor(nominal).theta0, nominal.n, u, y, iterations=30)
+    assert est is not None
+    truth = anchor(true).theta0
+    np.testing.assert_allclose(est.theta, truth, rtol=0, atol=1e-6 * np.abs(truth).max())
+
+
+def test_the_output_error_estimate_is_consistent_in_closed_loop() -> None:
+    nominal = pc.DiscreteSystem.from_control(ct.tf([1.0], [1.0, 0.8, 0.0], 0.1))
+    true = pc.DiscreteSystem.from_control(ct.tf([1.0], [1.0, 0.4, 0.0], 0.1))
+    truth = anchor(true).theta0
+    stats = []
+    for seed in range(5):
+        y, u = _fixed_loop(nominal, true, {"Q": 10.0, "R": 1.0, "horizon": 10}, 1000, 0.01, seed)
+        est = oe_estimate(anchor(nominal).theta0, 2, u, y)
+        assert est is not None and est.sigma2 == pytest.approx(1e-4, rel=0.15)
+        stats.append(est.chi2(truth))
+    # chi2_4 at the true plant: mean 4, the mean of 5 draws has std 1.26; the bound is 4 of them
+    assert np.mean(stats) < 9.1, stats
+
+
+# -- the runtime: the issue's own plants ------------------------------------------------------------
+@pytest.mark.parametrize(("nominal", "design"), [(pc.models.servomechanism(), SERVO), (chain(), CHAIN)])
+def test_on_the_nominal_servo_and_chain_it_is_the_fixed_controller(nominal: pc.DiscreteSystem,
+                                                                   design: dict[str, Any]) -> None:
+    est = _filter(nominal)
+    fixed = pc.design_preview(nominal, **design, estimator=est)
+    st = pc.design_self_tuning(nominal, **design, estimator=est)
+    r = _square(1200)
+    for seed in range(2):
+        noise = pc.NoiseSpec(std=0.01, seed=seed)
+        a = pc.simulate(nominal, fixed, r, noise=noise, start="positional")
+        b = pc.simulate(nominal, st, r, noise=noise)
+        assert not np.any(b.redesign == 1)
+        np.testing.assert_allclose(b.u, a.u, rtol=0, atol=1e-9 * np.abs(a.u).max())
+
+
+@pytest.mark.parametrize(("true", "route"), [
+    (pc.models.servomechanism().with_matrices(C=1.4 * pc.models.servomechanism().C), "gain model"),
+    (pc.models.servomechanism(stiffness=0.75), "output-error model"),
+])
+def test_a_servo_mismatch_the_fixed_design_cannot_stabilize_is_learned(true: pc.DiscreteSystem,
+                                                                       route: str) -> None:
+    # sensor gain x1.4 (C) and stiffness x0.6 (A): the fixed output-feedback design diverges on both
+    servo = pc.models.servomechanism()
+    st = pc.design_self_tuning(servo, **SERVO, estimator=_filter(servo))
+    fixed = pc.design_preview(servo, **SERVO, estimator=_filter(servo))
+    oracle = pc.design_preview(true, **SERVO, estimator=_filter(true))
+    r = _square(1200)
+    noise = pc.NoiseSpec(std=0.01, seed=3)
+    rf = pc.simulate(true, fixed, r, noise=noise, start="positional", on_divergence="flag")
+    assert rf.diverged
+    rt = st.runtime()
+    rs = pc.simulate(true, rt, r, noise=noise)
+    ro = pc.simulate(true, oracle, r, noise=noise, start="positional")
+    assert not rs.diverged and _iae(rs, r, 900) <= 1.10 * _iae(ro, r, 900)
+    assert any(code == 1 and detail.startswith(route) for _, code, detail in rt.log)
+
+
+def test_the_chains_springs_are_learned_from_the_output_error_model() -> None:
+    true = chain(0.7)
+    st = pc.design_self_tuning(chain(), **CHAIN, estimator=_filter(chain()))
+    oracle = pc.design_preview(true, **CHAIN, estimator=_filter(true))
+    r = _square(1200)
+    noise = pc.NoiseSpec(std=0.01, seed=5)
+    rt = st.runtime()
+    rs = pc.simulate(true, rt, r, noise=noise)
+    ro = pc.simulate(true, oracle, r, noise=noise, start="positional")
+    assert not rs.diverged and _iae(rs, r, 900) <= 1.10 * _iae(ro, r, 900)
+    assert any(code == 1 and detail.startswith("output-error model") for _, code, detail in rt.log)
