@@ -1,8 +1,9 @@
 """Self-tuning preview control from the measured outputs: the issue's measurement (issue 21, item 4).
 
 ``pc.design_self_tuning(system, ..., estimator=est)`` reads the noisy measured output only,
-identifies the plant's transfer function from ``u`` and ``y`` (instrumental-variable ARX,
-docs/adaptive.md section 6) and redesigns the preview gains and the Kalman filter on it. Each
+identifies the plant's transfer function from ``u`` and ``y`` (a gain model, an output-error model,
+an instrumental-variable ARX model: the first that describes the data; docs/adaptive.md section 6)
+and redesigns the preview gains and the Kalman filter on it. Each
 case runs three controllers on the same true plant and the same noise draw:
 
 * **fixed**: ``design_preview(nominal, ..., estimator=design_kalman(nominal, ...))``;
@@ -50,6 +51,8 @@ ROOT = Path(__file__).resolve().parents[1]
 NOISE_STD = 0.01
 W_INPUT, V_OUTPUT = 1e-2, NOISE_STD**2
 NOMINAL_BOUND, INPUT_BOUND, ORACLE_BOUND = 1.02, 1.2, 1.10
+#: how the runtime's log names the model of a redesign (docs/adaptive.md, section 6)
+MODELS = ("gain model", "output-error model", "ARX model")
 
 
 def tf_plant(num: list[float], den: list[float]) -> pc.DiscreteSystem:
@@ -168,9 +171,11 @@ def run_case(case: Case, draws: int, steps: int, seed0: int = 1000) -> dict[str,
         kw = {"noise": noise, "on_divergence": "flag"}
         rf = pc.simulate(true, fixed, r, start="positional", **kw)
         ro = pc.simulate(true, oracle, r, start="positional", **kw)
-        rs = pc.simulate(true, st, r, **kw)
+        rt = st.runtime()
+        rs = pc.simulate(true, rt, r, **kw)
         codes = np.asarray(rs.redesign, dtype=int)
         first = np.flatnonzero(codes == 1)
+        made = [detail for _, code, detail in rt.log if code == 1]
         rows.append({
             "st_fixed": iae(rs) / iae(rf) if np.isfinite(iae(rf)) else np.nan,
             "st_oracle_last": iae(rs, q) / iae(ro, q),
@@ -178,6 +183,7 @@ def run_case(case: Case, draws: int, steps: int, seed0: int = 1000) -> dict[str,
             "umax_ratio": float(np.abs(rs.u).max() / np.abs(rf.u).max()) if not rf.diverged else np.nan,
             "redesigns": int(first.size),
             "first": int(first[0]) if first.size else -1,
+            "by_model": [sum(m.startswith(p) for m in made) for p in MODELS],
         })
     return {"case": Label(case.plant, case.variant, case.is_nominal), "rows": rows}
 
@@ -185,6 +191,12 @@ def run_case(case: Case, draws: int, steps: int, seed0: int = 1000) -> dict[str,
 def run_index(index: int, draws: int, steps: int, seed0: int = 1000) -> dict[str, Any]:
     """:func:`run_case` of ``cases()[index]`` (a worker is sent the index: a lambda does not pickle)."""
     return run_case(cases()[index], draws, steps, seed0)
+
+
+def _nan(f: Callable[[np.ndarray], float], a: np.ndarray) -> float:
+    """``f`` over the finite-or-inf entries (nan: a ratio over a diverged fixed run), nan if none."""
+    a = a[~np.isnan(a)]
+    return float(f(a)) if a.size else np.nan
 
 
 def _fmt(v: float) -> str:
@@ -196,8 +208,9 @@ def table(results: list[dict[str, Any]]) -> str:
         "| plant | variant | draws | self-tuning / fixed, whole run: worst (median) | "
         "max abs u / fixed's: worst | last quarter / oracle: worst (median) | "
         "fixed / oracle, last quarter (median) | redesigns per run: "
-        "median (max) | first redesign (median sample) |",
-        "|---|---|---:|---:|---:|---:|---:|---:|---:|",
+        "median (max) | first redesign (median sample) | redesigns on the gain / output-error / ARX model "
+        "(all draws) |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---|",
     ]
     for res in results:
         c, rows = res["case"], res["rows"]
@@ -207,10 +220,12 @@ def table(results: list[dict[str, Any]]) -> str:
         um = np.array([x["umax_ratio"] for x in rows])
         nr = np.array([x["redesigns"] for x in rows])
         first = [x["first"] for x in rows if x["first"] >= 0]
+        by = np.sum([x["by_model"] for x in rows], axis=0)
         lines.append(
-            f"| {c.plant} | {c.variant} | {len(rows)} | {_fmt(np.nanmax(sf))} ({_fmt(np.nanmedian(sf))}) | "
-            f"{_fmt(np.nanmax(um))} | {_fmt(so.max())} ({_fmt(np.median(so))}) | {_fmt(np.median(fo))} | "
-            f"{int(np.median(nr))} ({nr.max()}) | {int(np.median(first)) if first else '-'} |")
+            f"| {c.plant} | {c.variant} | {len(rows)} | {_fmt(_nan(np.max, sf))} ({_fmt(_nan(np.median, sf))}) | "
+            f"{_fmt(_nan(np.max, um))} | {_fmt(so.max())} ({_fmt(np.median(so))}) | {_fmt(np.median(fo))} | "
+            f"{int(np.median(nr))} ({nr.max()}) | {int(np.median(first)) if first else '-'} | "
+            f"{' / '.join(str(int(b)) for b in by)} |")
     return "\n".join(lines)
 
 
@@ -275,7 +290,9 @@ def main(argv: list[str] | None = None) -> int:
         f"{args.steps} samples of the "
         "square wave 0/1 of period 200, white noise of std 0.01 on the measured output only; the filter "
         "`design_kalman(model, W=1e-2, V=1e-4, G=B)` for every controller (on the nominal model for the "
-        "fixed and self-tuning ones, on the true plant for the oracle); `design_self_tuning`'s defaults.",
+        "fixed and self-tuning ones, on the true plant for the oracle); `design_self_tuning`'s defaults. "
+        "A diverged run (|y| past the simulator's bound) has IAE inf; a ratio over a diverged fixed run "
+        "is shown as -.",
         "",
         "IAE = sum |y - r| of the true output. *self-tuning / fixed*: over the whole run, the worst "
         "and the median draw; *last quarter / oracle*: the self-tuning IAE over the last "

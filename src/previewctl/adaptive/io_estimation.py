@@ -1,4 +1,4 @@
-r"""Identification from inputs and outputs: an instrumental-variable ARX estimate anchored to a design model.
+r"""Identification from inputs and outputs: a gain model and an IV ARX estimate, anchored to a design model.
 
 The self-tuning controller that reads ``y`` only
 (:func:`~previewctl.design_self_tuning` with ``estimator=``) learns the plant's
@@ -96,6 +96,20 @@ design model itself, and a model with the same transfer function as the design
 model is the design model in its own coordinates: the estimator's ``W`` and any
 ``Qx`` keep their meaning. An error in ``C`` appears as the same factor on
 ``B(theta)`` (the transfer function is what the data determine).
+
+The gain model (one parameter)
+------------------------------
+:class:`GainEstimator`, eqs (I9)-(I10): the plants ``(A, g B, C)`` of the design model, which hold a
+gain error in ``B`` and one in ``C`` alike. The runtime tests it first, while the model in force is
+one of them and it describes the data,
+
+.. math::
+
+    s^2 = \frac{1}{N} \sum_t (y(t) - \hat g w(t))^2 \le \texttt{GAIN\_FIT}\, V,                   \tag{I11}
+
+``V`` the measurement noise variance of the design's Kalman filter: a 1-dimensional confidence
+interval instead of a ``2 n``-dimensional ellipsoid, whose directions are what the shift-form
+coefficients of a finely sampled plant cannot pin down.
 """
 
 from __future__ import annotations
@@ -119,7 +133,7 @@ __all__ = ["GAIN_FIT", "MIN_SAMPLES_PER_PARAMETER", "Anchor", "GainEstimate", "G
 MIN_SAMPLES_PER_PARAMETER = 20
 
 #: the gain model (I9) is taken to describe the data when its residual variance is at most this many times
-#: the measurement noise variance the IV estimate gives (eq (I11))
+#: the measurement noise variance of the filter (its ``V``; eq (I11))
 GAIN_FIT = 1.5
 
 
@@ -438,7 +452,7 @@ class GainEstimate:
         return (self.g - g_f) ** 2 / self.var
 
     def pvalue(self, g_f: float) -> float:
-        """``P(F_{1, N-1} > chi2)``: with ``s^2`` estimated, the square of a Student ``t`` with ``N - 1`` dof."""
+        """``P(F_{1, N-1} > chi2)``: with ``s^2`` estimated, the square of a Student ``t`` (``N - 1`` dof)."""
         stat = self.chi2(g_f)
         if not math.isfinite(stat):
             return 0.0

@@ -28,7 +28,8 @@ servo, 924 on the 3-mass chain). Gauss-Newton from the model in force, with the 
 
 .. math::
 
-    \operatorname{Cov}\hat\theta = s^2 (J^T J)^{-1}, \qquad s^2 = \frac{\sum (y - \hat y)^2}{N - 2 n}. \tag{I14}
+    \operatorname{Cov}\hat\theta = s^2 (J^T J)^{-1}, \qquad
+    s^2 = \frac{\sum (y - \hat y)^2}{N - 2 n}.                                                    \tag{I14}
 
 Open-loop simulation of an unstable ``A(q)`` amplifies round-off by ``max |pole|^N``: the estimate is
 offered only while that stays below :data:`GROWTH_LIMIT` (an unstable plant, the inverted pendulum,
@@ -38,7 +39,6 @@ for its first few hundred samples).
 from __future__ import annotations
 
 import numpy as np
-from scipy import signal
 
 from .._validation import FloatArray
 from .io_estimation import MIN_SAMPLES_PER_PARAMETER, IVEstimate
@@ -52,6 +52,8 @@ GROWTH_LIMIT = 1e6
 
 def _simulate(theta: FloatArray, n: int, u: FloatArray) -> tuple[FloatArray, FloatArray] | None:
     """``y_hat`` of (I12) and the Jacobian (I13), ``(N,)`` and ``(N, 2 n)``; ``None`` if it overflows."""
+    from scipy import signal  # deferred: scipy.signal is slow to import (tests/test_import.py)
+
     a = np.r_[1.0, theta[:n]]
     b = np.r_[0.0, theta[n:]]
     with np.errstate(all="ignore"):
@@ -101,7 +103,7 @@ def oe_estimate(theta: FloatArray, n: int, u: FloatArray, y: FloatArray, *,
     keep = np.isfinite(y)
     N = int(keep.sum())
     q = 2 * n
-    if N < MIN_SAMPLES_PER_PARAMETER * q or _growth(th, n, u.size) > GROWTH_LIMIT:
+    if MIN_SAMPLES_PER_PARAMETER * q > N or _growth(th, n, u.size) > GROWTH_LIMIT:
         return None
     sim = _simulate(th, n, u)
     if sim is None:

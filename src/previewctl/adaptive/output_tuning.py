@@ -25,22 +25,32 @@ hands it the state) and, each sample ``k``:
    ``design_preview(..., estimator=est)`` itself (equal to round-off, tested), and
    a redesign moves only future increments (no bump).
 
-A redesign on the IV estimate ``theta_hat`` needs, in this order (the codes of
-``res.redesign``, :data:`~previewctl.adaptive.self_tuning.REDESIGN_CODES`):
+Each check uses the first of three models of the plant that describes the data (docs/adaptive.md,
+section 6, defends the order):
 
-- enough data: the moments determine ``theta`` (code 6 otherwise);
-- **evidence**: the Wald test (I5) rejects the model in force; the ``j``-th test
-  of the run at the level ``6 significance / (pi^2 j^2)``, so that the chance of
-  any false rejection over the whole run is at most ``significance`` (code 9
-  otherwise);
-- a design: the preview gains and the Kalman filter exist for the model of
-  ``theta_hat`` in the design model's coordinates (eq (I7); codes 4, 5);
-- **robust stability**: the new gains with the new filter give a stable loop
-  on ``theta_hat`` and on every extreme point of the confidence ellipsoid along
-  its principal axes, the models the data cannot reject at that level (code
-  10 otherwise);
-- **a bounded input**: the new design's peak input on a unit step of its own
-  model is at most ``max_input_ratio`` times the design model's (code 11).
+a. the **gain model** (I9)-(I11) (:class:`~previewctl.adaptive.io_estimation.GainEstimator`), the
+   design model with its transfer function times ``g``, while the model in force is one of them and
+   its residual variance is at most ``GAIN_FIT = 1.5`` times the filter's ``V``;
+b. the **output-error model** (I12)-(I14) (:func:`~previewctl.adaptive.output_error.oe_estimate`),
+   the whole transfer function, when its residual variance is within the same bound;
+c. the **IV ARX estimate** (I1)-(I5) otherwise.
+
+A redesign on the estimate needs, in this order (the codes of ``res.redesign``,
+:data:`~previewctl.adaptive.self_tuning.REDESIGN_CODES`):
+
+- enough data: the moments determine the model (code 6 otherwise);
+- **evidence**: the Wald test (I5), or (I10) for the gain, rejects the model in force; the ``j``-th
+  test of the run at the level ``6 significance / (pi^2 j^2)``, so that the chance of any false
+  rejection over the whole run is at most ``significance`` (code 9 otherwise);
+- a design: the preview gains and the Kalman filter exist for the model of the estimate in the design
+  model's coordinates (eq (I7); codes 4, 5);
+- **robust stability**: the new gains with the new filter give a stable loop on the estimate and on
+  the models the data cannot reject at that level (code 10 otherwise): the ends of the gain's
+  interval; every extreme point of the IV ellipsoid along its principal axes; for the output-error
+  ellipsoid, every extreme point on which the loop in force is stable (the switch loses stability on
+  no model the data cannot reject);
+- **a bounded input**: the new design's peak input on a unit step of its own model is at most
+  ``max_input_ratio`` times the design model's (code 11).
 """
 
 from __future__ import annotations
@@ -58,8 +68,8 @@ from ..errors import DesignError, InfeasibleGammaError, ShapeError
 from ..estimator import KalmanEstimator, design_kalman, with_estimator
 from ..runtime import RuntimeBase
 from ..system import DiscreteSystem
-from .output_error import oe_estimate
 from .io_estimation import GAIN_FIT, Anchor, GainEstimate, GainEstimator, IVEstimate, IVEstimator, anchor
+from .output_error import oe_estimate
 
 __all__ = ["OutputSelfTuningController", "OutputSelfTuningRuntime", "design_output_self_tuning",
            "loop_radius", "step_peak"]
@@ -523,7 +533,7 @@ class OutputSelfTuningRuntime(RuntimeBase):
         if est is None:
             return self._note(6, f"the moments do not determine the model yet ({self._iv.samples} samples)"
                                  f"{misfit}")
-        return self._consider_estimate(est, misfit.strip() + " " if misfit else "")
+        return self._consider_estimate(est, "ARX model (IV): ", suffix=misfit)
 
     def _output_error(self) -> IVEstimate | None:
         """The output-error estimate (I12)-(I14) on the whole run, from the last one or the model in force."""
@@ -535,12 +545,14 @@ class OutputSelfTuningRuntime(RuntimeBase):
             self._oe = oe
         return oe
 
-    def _consider_estimate(self, est: IVEstimate, label: str, dominate: bool = False) -> int:
+    def _consider_estimate(self, est: IVEstimate, label: str, dominate: bool = False,
+                           suffix: str = "") -> int:
         """The redesign rule on an estimate of ``theta`` and its covariance (IV or output error).
 
-        ``dominate``: the robust-stability gate asks the new loop to be stable on the estimate and on
-        every extreme model on which the loop in force is stable (the switch loses stability on no
-        model the data cannot reject), instead of on every extreme.
+        ``dominate``: when the loop in force is unstable on the estimate, the robust-stability gate asks
+        the new loop to be stable on the estimate and on every extreme model on which the loop in force
+        is stable (the switch loses stability on no model the data cannot reject), instead of on every
+        extreme.
         """
         d = self.design
         self._last = est
@@ -548,7 +560,8 @@ class OutputSelfTuningRuntime(RuntimeBase):
         self._pvalue = pval
         level = self._level()
         if not pval < level:
-            return self._note(9, f"{label}Wald test p = {pval:.3g} >= {level:.3g} (test {self._tests})")
+            return self._note(9, f"{label}Wald test p = {pval:.3g} >= {level:.3g} (test {self._tests})"
+                                 f"{suffix}")
         try:
             cand = d.anchor.realize(est.theta)
         except ValueError as exc:
@@ -557,25 +570,29 @@ class OutputSelfTuningRuntime(RuntimeBase):
         if isinstance(made, int):
             return made
         ctrl, filt, gamma = made
-        # stable on the estimate and on every extreme model the data cannot reject (I5)
-        for i, theta in enumerate(np.vstack([est.theta[None, :], est.extremes(d.significance)])):
-            model = d.anchor.canonical(theta)
+        # stable on the estimate and on every extreme model the data cannot reject (I5); when the loop in
+        # force is unstable on the estimate (the output-error model: keeping it is not the safe choice),
+        # on every extreme on which the loop in force is stable
+        models = [d.anchor.canonical(theta) for theta in np.vstack([est.theta[None, :],
+                                                                     est.extremes(d.significance)])]
+        dominate = dominate and not loop_radius(self.controller, self.filter, *models[0]) < 1.0
+        for i, model in enumerate(models):
             rho = loop_radius(ctrl, filt, *model)
             if not rho < 1.0 and (not dominate or i == 0
                                   or loop_radius(self.controller, self.filter, *model) < 1.0):
                 return self._note(10, f"{label}p = {pval:.3g}; the new loop has radius {rho:.4g} on a model "
-                                      "the data cannot reject")
-        detail = f"{label}Wald test p = {pval:.3g} on {est.samples:.0f} samples"
+                                      f"the data cannot reject{suffix}")
+        detail = f"{label}Wald test p = {pval:.3g} on {est.samples:.0f} samples{suffix}"
         peak = step_peak(ctrl, filt, cand)
         if not peak <= d.max_input_ratio * d.peak_input:
             return self._note(11, f"{label}p = {pval:.3g}; the new design's peak input {peak:.3g} exceeds "
-                                  f"{d.max_input_ratio:g} x {d.peak_input:.3g}")
+                                  f"{d.max_input_ratio:g} x {d.peak_input:.3g}{suffix}")
         self._put(ctrl, filt, est.theta.copy(), gamma)
         self._g_f = None
         return self._note(1, detail)
 
     def _noise_variance(self) -> float:
-        """The measurement noise variance the gain model's residual is held against (I11)."""
+        """The measurement noise variance a model's residual is held against (I11): the filter's ``V``."""
         return float(self.design.estimator.V[0, 0])
 
     def _consider_gain(self, gest: GainEstimate, noise: float) -> int:
