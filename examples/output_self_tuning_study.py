@@ -222,7 +222,8 @@ def table(results: list[dict[str, Any]]) -> str:
         first = [x["first"] for x in rows if x["first"] >= 0]
         by = np.sum([x["by_model"] for x in rows], axis=0)
         lines.append(
-            f"| {c.plant} | {c.variant} | {len(rows)} | {_fmt(_nan(np.max, sf))} ({_fmt(_nan(np.median, sf))}) | "
+            f"| {c.plant} | {c.variant} | {len(rows)} | "
+            f"{_fmt(_nan(np.max, sf))} ({_fmt(_nan(np.median, sf))}) | "
             f"{_fmt(_nan(np.max, um))} | {_fmt(so.max())} ({_fmt(np.median(so))}) | {_fmt(np.median(fo))} | "
             f"{int(np.median(nr))} ({nr.max()}) | {int(np.median(first)) if first else '-'} | "
             f"{' / '.join(str(int(b)) for b in by)} |")

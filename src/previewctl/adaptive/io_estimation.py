@@ -440,12 +440,16 @@ class GainEstimate:
         The residual variance ``mean (y - g_hat w)^2`` (the noise variance if the model holds).
     samples : float
         The effective number of samples.
+    s2_fit : float
+        The residual variance over the samples since the reference first moved (eq (I11): before,
+        ``y`` is mostly noise and would dilute a misfit).
     """
 
     g: float
     var: float
     s2: float
     samples: float
+    s2_fit: float = math.nan
 
     def chi2(self, g_f: float) -> float:
         """The Wald statistic of "``g_f`` is the plant's gain", ``chi2_1`` under that hypothesis (I10)."""
@@ -493,10 +497,14 @@ class GainEstimator:
     def reset(self) -> None:
         self.x = np.zeros(self.A.shape[0])
         self.Sww = self.Swy = self.Syy = self.Sw = self.Sz = 0.0
+        self.Fww = self.Fwy = self.Fyy = self.Fn = 0.0  # the same sums since the reference first moved
         self.alive = True  # False once x_w has overflowed (an unstable model driven by another plant's input)
 
-    def update(self, y: float) -> None:
-        """Add ``y(k)`` (a NaN is skipped); the input comes through :meth:`applied`."""
+    def update(self, y: float, moved: bool = True) -> None:
+        """Add ``y(k)`` (a NaN is skipped); the input comes through :meth:`applied`.
+
+        ``moved``: the reference has moved (the samples of the fit statistic ``s2_fit``).
+        """
         w = float(self.C @ self.x)
         if self.alive and math.isfinite(y) and math.isfinite(w):
             lam = self.forgetting
@@ -505,6 +513,11 @@ class GainEstimator:
             self.Syy = lam * self.Syy + y * y
             self.Sw = lam * self.Sw + 1.0
             self.Sz = lam * self.Sz + (1.0 if w != 0.0 else 0.0)
+            if moved:
+                self.Fww = lam * self.Fww + w * w
+                self.Fwy = lam * self.Fwy + w * y
+                self.Fyy = lam * self.Fyy + y * y
+                self.Fn = lam * self.Fn + 1.0
 
     def applied(self, u: float) -> None:
         """``x_w(k+1) = A x_w(k) + B u(k)`` (I9)."""
@@ -514,8 +527,8 @@ class GainEstimator:
                 self.alive = False
 
     def estimate(self) -> GainEstimate | None:
-        """Eq (I10), or ``None`` before the model's output has moved."""
-        if not (self.alive and self.Sz >= MIN_SAMPLES_PER_PARAMETER and self.Sww > 0.0
+        """Eq (I10), or ``None`` before 20 samples since the reference first moved."""
+        if not (self.alive and self.Fn >= MIN_SAMPLES_PER_PARAMETER and self.Sww > 0.0
                 and math.isfinite(self.Sww)):
             return None
         g = self.Swy / self.Sww
@@ -523,4 +536,5 @@ class GainEstimator:
         s2 = max(self.Syy - 2.0 * g * self.Swy + g * g * self.Sww, 0.0) / self.Sw
         # noise-free data: round-off of the running sums (a relative 1e-10 of the output) is the floor
         floor = 1e-20 * self.Syy / self.Sw
-        return GainEstimate(g=g, var=max(s2, floor) / self.Sww, s2=s2, samples=self.Sz)
+        s2_fit = max(self.Fyy - 2.0 * g * self.Fwy + g * g * self.Fww, 0.0) / self.Fn
+        return GainEstimate(g=g, var=max(s2, floor) / self.Sww, s2=s2, samples=self.Sz, s2_fit=s2_fit)

@@ -96,6 +96,20 @@ def oe_estimate(theta: FloatArray, n: int, u: FloatArray, y: FloatArray, *,
     IVEstimate or None
         ``theta``, its covariance (I14) and ``s^2`` (as ``sigma2``), or ``None`` when the data do not
         determine ``theta`` (too few samples, a simulation that overflows, a singular Jacobian).
+
+    Examples
+    --------
+    ``y(k) + 0.4 y(k-1) = u(k-2)`` without noise, from the coefficients of ``1 / (z^2 + 0.8 z)``:
+
+    >>> import numpy as np
+    >>> from previewctl.adaptive.output_error import oe_estimate
+    >>> u = np.random.default_rng(0).standard_normal(400)
+    >>> y = np.zeros(400)
+    >>> for k in range(2, 400):
+    ...     y[k] = -0.4 * y[k - 1] + u[k - 2]
+    >>> est = oe_estimate(np.array([0.8, 0.0, 0.0, 1.0]), 2, u, y, iterations=20)
+    >>> np.round(est.theta, 6) + 0.0
+    array([0.4, 0. , 0. , 1. ])
     """
     th = np.asarray(theta, dtype=float).copy()
     u = np.asarray(u, dtype=float)

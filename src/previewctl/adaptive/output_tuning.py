@@ -60,6 +60,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from scipy import special
 
 from .._validation import FloatArray, real_array, vector, window
 from ..design.controller import PreviewController
@@ -68,7 +69,16 @@ from ..errors import DesignError, InfeasibleGammaError, ShapeError
 from ..estimator import KalmanEstimator, design_kalman, with_estimator
 from ..runtime import RuntimeBase
 from ..system import DiscreteSystem
-from .io_estimation import GAIN_FIT, Anchor, GainEstimate, GainEstimator, IVEstimate, IVEstimator, anchor
+from .io_estimation import (
+    GAIN_FIT,
+    MIN_SAMPLES_PER_PARAMETER,
+    Anchor,
+    GainEstimate,
+    GainEstimator,
+    IVEstimate,
+    IVEstimator,
+    anchor,
+)
 from .output_error import oe_estimate
 
 __all__ = ["OutputSelfTuningController", "OutputSelfTuningRuntime", "design_output_self_tuning",
@@ -425,7 +435,7 @@ class OutputSelfTuningRuntime(RuntimeBase):
         zy, zu = self._zy, self._zu
         if len(zy) >= n:
             self._iv.update(float(yv[0]), np.concatenate([-np.asarray(zy[:n]), np.asarray(zu[:n])]))
-        self._gain.update(float(yv[0]))
+        self._gain.update(float(yv[0]), moved=self._iv.Sz > 0)
         self._yh.append(float(yv[0]))
         code = 0
         if self._k > 0 and self._k % self.design.redesign_every == 0:
@@ -520,13 +530,15 @@ class OutputSelfTuningRuntime(RuntimeBase):
         if est is not None:
             self._last = est
         noise = self._noise_variance()
+        oe = self._output_error()
         if self._g_f is not None:
-            # the gain model (I9) while the model in force is one of it and it describes the data (I11)
+            # the gain model (I9) while the model in force is one of it and it describes the data: its
+            # residual is the noise (I11) and the output-error model does not fit significantly better
             gest = self._gain.estimate()
-            if gest is not None and gest.s2 <= GAIN_FIT * noise:
+            if gest is not None and gest.s2_fit <= GAIN_FIT * noise and (
+                    oe is None or not self._nested_misfit(gest, oe)):
                 return self._consider_gain(gest, noise)
         # the output-error model (I12) when the gain model does not fit: the efficient estimate
-        oe = self._output_error()
         if oe is not None and oe.sigma2 <= GAIN_FIT * noise:
             return self._consider_estimate(oe, "output-error model: ", dominate=True)
         misfit = "" if oe is None else f" (the output-error model leaves s2 = {oe.sigma2 / noise:.3g} V)"
@@ -535,8 +547,25 @@ class OutputSelfTuningRuntime(RuntimeBase):
                                  f"{misfit}")
         return self._consider_estimate(est, "ARX model (IV): ", suffix=misfit)
 
+    def _nested_misfit(self, gest: GainEstimate, oe: IVEstimate) -> bool:
+        """The F-test of the gain model inside the output-error model rejects it at ``significance`` (I15).
+
+        ``F = ((SSE_g - SSE_oe) / (2 n - 1)) / (SSE_oe / (N - 2 n))`` against ``F(2 n - 1, N - 2 n)``:
+        the plants ``(A, g B, C)`` are output-error models with ``2 n - 1`` constraints.
+        """
+        q = 2 * self.n
+        N = oe.samples
+        sse_oe = oe.sigma2 * (N - q)
+        sse_g = gest.s2 * self._gain.Sw
+        if not sse_oe > 0.0:
+            return sse_g > 0.0
+        F = max(sse_g - sse_oe, 0.0) / (q - 1) / (sse_oe / (N - q))
+        return float(special.fdtrc(q - 1, N - q, F)) < self.design.significance
+
     def _output_error(self) -> IVEstimate | None:
         """The output-error estimate (I12)-(I14) on the whole run, from the last one or the model in force."""
+        if self._iv.Sz < MIN_SAMPLES_PER_PARAMETER * 2 * self.n:
+            return None  # 20 samples per parameter after the reference has moved, as the IV estimate
         start = self._theta_f if self._oe is None else self._oe.theta
         y = np.asarray(self._yh)
         u = np.r_[np.asarray(self._uh), np.zeros(y.size - len(self._uh))]
@@ -549,10 +578,9 @@ class OutputSelfTuningRuntime(RuntimeBase):
                            suffix: str = "") -> int:
         """The redesign rule on an estimate of ``theta`` and its covariance (IV or output error).
 
-        ``dominate``: when the loop in force is unstable on the estimate, the robust-stability gate asks
-        the new loop to be stable on the estimate and on every extreme model on which the loop in force
-        is stable (the switch loses stability on no model the data cannot reject), instead of on every
-        extreme.
+        ``dominate``: when the loop in force is unstable on the estimate and on every extreme model, the
+        robust-stability gate asks the new loop to be stable on the estimate only (the data reject a
+        stable loop in force; keeping it is not the safe choice), instead of on every extreme.
         """
         d = self.design
         self._last = est
@@ -571,15 +599,14 @@ class OutputSelfTuningRuntime(RuntimeBase):
             return made
         ctrl, filt, gamma = made
         # stable on the estimate and on every extreme model the data cannot reject (I5); when the loop in
-        # force is unstable on the estimate (the output-error model: keeping it is not the safe choice),
-        # on every extreme on which the loop in force is stable
+        # force is unstable on all of them (the output-error model: keeping it is not the safe choice),
+        # on the estimate
         models = [d.anchor.canonical(theta) for theta in np.vstack([est.theta[None, :],
                                                                      est.extremes(d.significance)])]
-        dominate = dominate and not loop_radius(self.controller, self.filter, *models[0]) < 1.0
+        dominate = dominate and all(not loop_radius(self.controller, self.filter, *m) < 1.0 for m in models)
         for i, model in enumerate(models):
             rho = loop_radius(ctrl, filt, *model)
-            if not rho < 1.0 and (not dominate or i == 0
-                                  or loop_radius(self.controller, self.filter, *model) < 1.0):
+            if not rho < 1.0 and (not dominate or i == 0):
                 return self._note(10, f"{label}p = {pval:.3g}; the new loop has radius {rho:.4g} on a model "
                                       f"the data cannot reject{suffix}")
         detail = f"{label}Wald test p = {pval:.3g} on {est.samples:.0f} samples{suffix}"
@@ -604,7 +631,7 @@ class OutputSelfTuningRuntime(RuntimeBase):
         level = self._level()
         if not pval < level:
             return self._note(9, f"gain model: Wald test p = {pval:.3g} >= {level:.3g} (test {self._tests}; "
-                                 f"g = {gest.g:.4g}, s2 = {gest.s2 / noise:.3g} V)")
+                                 f"g = {gest.g:.4g}, s2 = {gest.s2_fit / noise:.3g} V)")
         sysm = d.system
         cand = sysm.with_matrices(B=gest.g * sysm.B)
         made = self._design(cand)
