@@ -125,7 +125,7 @@ def test_on_the_nominal_servo_and_chain_it_is_the_fixed_controller(nominal: pc.D
     est = _filter(nominal)
     fixed = pc.design_preview(nominal, **design, estimator=est)
     st = pc.design_self_tuning(nominal, **design, estimator=est)
-    r = _square(1200)
+    r = _square(800)  # the 20-draw, 4000-sample measurement is the study's
     for seed in range(2):
         noise = pc.NoiseSpec(std=0.01, seed=seed)
         a = pc.simulate(nominal, fixed, r, noise=noise, start="positional")

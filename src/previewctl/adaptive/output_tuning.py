@@ -29,8 +29,9 @@ Each check uses the first of three models of the plant that describes the data (
 section 6, defends the order):
 
 a. the **gain model** (I9)-(I11) (:class:`~previewctl.adaptive.io_estimation.GainEstimator`), the
-   design model with its transfer function times ``g``, while the model in force is one of them and
-   its residual variance is at most ``GAIN_FIT = 1.5`` times the filter's ``V``;
+   design model with its transfer function times ``g``, while the model in force is one of them, its
+   residual variance since the reference moved is at most ``GAIN_FIT = 1.5`` times the filter's ``V``
+   and the F-test of it inside the output-error model (I15) does not reject it;
 b. the **output-error model** (I12)-(I14) (:func:`~previewctl.adaptive.output_error.oe_estimate`),
    the whole transfer function, when its residual variance is within the same bound;
 c. the **IV ARX estimate** (I1)-(I5) otherwise.
@@ -46,9 +47,9 @@ A redesign on the estimate needs, in this order (the codes of ``res.redesign``,
   model's coordinates (eq (I7); codes 4, 5);
 - **robust stability**: the new gains with the new filter give a stable loop on the estimate and on
   the models the data cannot reject at that level (code 10 otherwise): the ends of the gain's
-  interval; every extreme point of the IV ellipsoid along its principal axes; for the output-error
-  ellipsoid, every extreme point on which the loop in force is stable (the switch loses stability on
-  no model the data cannot reject);
+  interval; every extreme point of the ellipsoid along its principal axes (IV or output error); on
+  the estimate alone when the loop in force is unstable on the output-error estimate and on every
+  one of its extremes (the data reject a stable loop in force);
 - **a bounded input**: the new design's peak input on a unit step of its own model is at most
   ``max_input_ratio`` times the design model's (code 11).
 """
@@ -149,8 +150,8 @@ class OutputSelfTuningController:
     def __repr__(self) -> str:
         kind = "LQ" if self.gamma is None else f"H-infinity gamma={self.gamma:g}"
         return (f"OutputSelfTuningController({kind}, form={self.form!r}, horizon={self.horizon}, "
-                f"estimates the transfer function (IV, order {self.system.n}), {self.estimator.form} filter, "
-                f"significance={self.significance:g})")
+                f"estimates the transfer function (gain, output-error or IV ARX model, order "
+                f"{self.system.n}), {self.estimator.form} filter, significance={self.significance:g})")
 
     def runtime(self) -> OutputSelfTuningRuntime:
         """A fresh runtime (reads ``y`` only)."""
@@ -530,15 +531,19 @@ class OutputSelfTuningRuntime(RuntimeBase):
         if est is not None:
             self._last = est
         noise = self._noise_variance()
-        oe = self._output_error()
+        oe: IVEstimate | None = None
         if self._g_f is not None:
             # the gain model (I9) while the model in force is one of it and it describes the data: its
-            # residual is the noise (I11) and the output-error model does not fit significantly better
+            # residual is the noise (I11) and, before a redesign on it, the output-error model does not
+            # fit significantly better (I15)
             gest = self._gain.estimate()
-            if gest is not None and gest.s2_fit <= GAIN_FIT * noise and (
-                    oe is None or not self._nested_misfit(gest, oe)):
-                return self._consider_gain(gest, noise)
+            if gest is not None and gest.s2_fit <= GAIN_FIT * noise:
+                code, oe = self._consider_gain(gest, noise)
+                if code is not None:
+                    return code
         # the output-error model (I12) when the gain model does not fit: the efficient estimate
+        if oe is None:
+            oe = self._output_error()
         if oe is not None and oe.sigma2 <= GAIN_FIT * noise:
             return self._consider_estimate(oe, "output-error model: ", dominate=True)
         misfit = "" if oe is None else f" (the output-error model leaves s2 = {oe.sigma2 / noise:.3g} V)"
@@ -622,16 +627,26 @@ class OutputSelfTuningRuntime(RuntimeBase):
         """The measurement noise variance a model's residual is held against (I11): the filter's ``V``."""
         return float(self.design.estimator.V[0, 0])
 
-    def _consider_gain(self, gest: GainEstimate, noise: float) -> int:
-        """The redesign rule on the gain model (I9)-(I11): the same steps, one parameter."""
-        d = self.design
+    def _consider_gain(self, gest: GainEstimate, noise: float) -> tuple[int | None, IVEstimate | None]:
+        """The redesign rule on the gain model (I9)-(I11): the same steps, one parameter.
+
+        Returns the code and the output-error estimate if one was made; the code is ``None`` when the
+        output-error model rejects the gain model (I15): the check goes on with the other models.
+        """
         g_f = float(self._g_f)  # type: ignore[arg-type]
         pval = gest.pvalue(g_f)
         self._pvalue = pval
         level = self._level()
         if not pval < level:
             return self._note(9, f"gain model: Wald test p = {pval:.3g} >= {level:.3g} (test {self._tests}; "
-                                 f"g = {gest.g:.4g}, s2 = {gest.s2_fit / noise:.3g} V)")
+                                 f"g = {gest.g:.4g}, s2 = {gest.s2_fit / noise:.3g} V)"), None
+        oe = self._output_error()
+        if oe is not None and self._nested_misfit(gest, oe):
+            return None, oe
+        return self._redesign_gain(gest, pval), oe
+
+    def _redesign_gain(self, gest: GainEstimate, pval: float) -> int:
+        d = self.design
         sysm = d.system
         cand = sysm.with_matrices(B=gest.g * sysm.B)
         made = self._design(cand)
