@@ -15,7 +15,7 @@ output,
 depends on ``u`` up to ``k - 1`` (strictly proper), so on the noise up to ``k - 1`` whatever the
 feedback: with white ``v`` the residual at the plant's ``theta`` is ``v`` itself, and the
 least-squares estimate is consistent in closed loop with the noise model right (``H = 1``: white
-measurement noise; Ljung 1999, section 13.4, the direct method). It is the efficient estimate for that
+measurement noise; Ljung 1999, chapter 13, the direct method). It is the efficient estimate for that
 noise (the equation error of the ARX form is ``A(q) v``, ``sum a_i^2`` times the variance: 64 on the
 servo, 924 on the 3-mass chain). Gauss-Newton from the model in force, with the sensitivities
 

@@ -31,7 +31,8 @@ section 6, defends the order):
 a. the **gain model** (I9)-(I11) (:class:`~previewctl.adaptive.io_estimation.GainEstimator`), the
    design model with its transfer function times ``g``, while the model in force is one of them, its
    residual variance since the reference moved is at most ``GAIN_FIT = 1.5`` times the filter's ``V``
-   and the F-test of it inside the output-error model (I15) does not reject it;
+   and, before a redesign on it, the F-test of it inside the output-error model (I15) does not
+   reject it;
 b. the **output-error model** (I12)-(I14) (:func:`~previewctl.adaptive.output_error.oe_estimate`),
    the whole transfer function, when its residual variance is within the same bound;
 c. the **IV ARX estimate** (I1)-(I5) otherwise.
