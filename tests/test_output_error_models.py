@@ -167,3 +167,19 @@ def test_the_chains_springs_are_learned_from_the_output_error_model() -> None:
     ro = pc.simulate(true, oracle, r, noise=noise, start="positional")
     assert not rs.diverged and _iae(rs, r, 900) <= 1.10 * _iae(ro, r, 900)
     assert any(code == 1 and detail.startswith("output-error model") for _, code, detail in rt.log)
+
+
+@pytest.mark.parametrize("v_scale", [0.25, 4.0])
+def test_a_filter_v_off_the_noise_does_not_make_the_nominal_plant_redesign(v_scale: float) -> None:
+    # the model-choice rule (I11) reads the filter's V; the nominal guarantee must not: with V a quarter or
+    # four times the noise's variance the nominal chain stays the fixed output-feedback controller
+    nominal = chain()
+    est = pc.design_kalman(nominal, W=1e-2, V=1e-4 * v_scale, G=nominal.B)
+    fixed = pc.design_preview(nominal, **CHAIN, estimator=est)
+    st = pc.design_self_tuning(nominal, **CHAIN, estimator=est)
+    r = _square(800)
+    noise = pc.NoiseSpec(std=0.01, seed=8)
+    a = pc.simulate(nominal, fixed, r, noise=noise, start="positional")
+    b = pc.simulate(nominal, st, r, noise=noise)
+    assert not np.any(b.redesign == 1)
+    np.testing.assert_allclose(b.u, a.u, rtol=0, atol=1e-9 * np.abs(a.u).max())
