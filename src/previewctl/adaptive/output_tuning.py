@@ -486,8 +486,8 @@ class OutputSelfTuningRuntime(RuntimeBase):
         self._stepped = False
 
     def record(self) -> dict[str, Any]:
-        """``estimate`` (the last IV ``theta``), ``model_in_force``, ``gains``, ``gamma``, ``redesign``,
-        ``x_hat`` and ``p_value`` (the last Wald test's)."""
+        """``estimate`` (the last estimate's ``theta``, IV or output error), ``model_in_force``,
+        ``gains``, ``gamma``, ``redesign``, ``x_hat`` and ``p_value`` (the last test's)."""
         return dict(self._rec)
 
     def kernel_data(self) -> None:
