@@ -25,22 +25,34 @@ hands it the state) and, each sample ``k``:
    ``design_preview(..., estimator=est)`` itself (equal to round-off, tested), and
    a redesign moves only future increments (no bump).
 
-A redesign on the IV estimate ``theta_hat`` needs, in this order (the codes of
-``res.redesign``, :data:`~previewctl.adaptive.self_tuning.REDESIGN_CODES`):
+Each check uses the first of three models of the plant that describes the data (docs/adaptive.md,
+section 6, defends the order):
 
-- enough data: the moments determine ``theta`` (code 6 otherwise);
-- **evidence**: the Wald test (I5) rejects the model in force; the ``j``-th test
-  of the run at the level ``6 significance / (pi^2 j^2)``, so that the chance of
-  any false rejection over the whole run is at most ``significance`` (code 9
-  otherwise);
-- a design: the preview gains and the Kalman filter exist for the model of
-  ``theta_hat`` in the design model's coordinates (eq (I7); codes 4, 5);
-- **robust stability**: the new gains with the new filter give a stable loop
-  on ``theta_hat`` and on every extreme point of the confidence ellipsoid along
-  its principal axes, the models the data cannot reject at that level (code
-  10 otherwise);
-- **a bounded input**: the new design's peak input on a unit step of its own
-  model is at most ``max_input_ratio`` times the design model's (code 11).
+a. the **gain model** (I9)-(I11) (:class:`~previewctl.adaptive.io_estimation.GainEstimator`), the
+   design model with its transfer function times ``g``, while the model in force is one of them, its
+   residual variance since the reference moved is at most ``GAIN_FIT = 1.5`` times the filter's ``V``
+   and, before a redesign on it, the F-test of it inside the output-error model (I15) does not
+   reject it;
+b. the **output-error model** (I12)-(I14) (:func:`~previewctl.adaptive.output_error.oe_estimate`),
+   the whole transfer function, when its residual variance is within the same bound;
+c. the **IV ARX estimate** (I1)-(I5) otherwise.
+
+A redesign on the estimate needs, in this order (the codes of ``res.redesign``,
+:data:`~previewctl.adaptive.self_tuning.REDESIGN_CODES`):
+
+- enough data: the moments determine the model (code 6 otherwise);
+- **evidence**: the Wald test (I5), or (I10) for the gain, rejects the model in force; the ``j``-th
+  test of the run at the level ``6 significance / (pi^2 j^2)``, so that the chance of any false
+  rejection over the whole run is at most ``significance`` (code 9 otherwise);
+- a design: the preview gains and the Kalman filter exist for the model of the estimate in the design
+  model's coordinates (eq (I7); codes 4, 5);
+- **robust stability**: the new gains with the new filter give a stable loop on the estimate and on
+  the models the data cannot reject at that level (code 10 otherwise): the ends of the gain's
+  interval; every extreme point of the ellipsoid along its principal axes (IV or output error); on
+  the estimate alone when the loop in force is unstable on the output-error estimate and on every
+  one of its extremes (the data reject a stable loop in force);
+- **a bounded input**: the new design's peak input on a unit step of its own model is at most
+  ``max_input_ratio`` times the design model's (code 11).
 """
 
 from __future__ import annotations
@@ -50,6 +62,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from scipy import special
 
 from .._validation import FloatArray, real_array, vector, window
 from ..design.controller import PreviewController
@@ -58,7 +71,17 @@ from ..errors import DesignError, InfeasibleGammaError, ShapeError
 from ..estimator import KalmanEstimator, design_kalman, with_estimator
 from ..runtime import RuntimeBase
 from ..system import DiscreteSystem
-from .io_estimation import Anchor, IVEstimate, IVEstimator, anchor
+from .io_estimation import (
+    GAIN_FIT,
+    MIN_SAMPLES_PER_PARAMETER,
+    Anchor,
+    GainEstimate,
+    GainEstimator,
+    IVEstimate,
+    IVEstimator,
+    anchor,
+)
+from .output_error import oe_estimate
 
 __all__ = ["OutputSelfTuningController", "OutputSelfTuningRuntime", "design_output_self_tuning",
            "loop_radius", "step_peak"]
@@ -129,8 +152,8 @@ class OutputSelfTuningController:
     def __repr__(self) -> str:
         kind = "LQ" if self.gamma is None else f"H-infinity gamma={self.gamma:g}"
         return (f"OutputSelfTuningController({kind}, form={self.form!r}, horizon={self.horizon}, "
-                f"estimates the transfer function (IV, order {self.system.n}), {self.estimator.form} filter, "
-                f"significance={self.significance:g})")
+                f"estimates the transfer function (gain, output-error or IV ARX model, order "
+                f"{self.system.n}), {self.estimator.form} filter, significance={self.significance:g})")
 
     def runtime(self) -> OutputSelfTuningRuntime:
         """A fresh runtime (reads ``y`` only)."""
@@ -347,6 +370,7 @@ class OutputSelfTuningRuntime(RuntimeBase):
         self.horizon, self.n, self.m, self.p, self.l = design.horizon, sysm.n, sysm.m, sysm.p, 0
         self.dt: float | None = float(sysm.dt)
         self._iv = IVEstimator(sysm.n, 2 * sysm.n, design.forgetting)
+        self._gain = GainEstimator(sysm, design.forgetting)
         self._law, self._sim_law = _Law(), _Law()
         self.reset()
 
@@ -357,9 +381,14 @@ class OutputSelfTuningRuntime(RuntimeBase):
         d = self.design
         n = self.n
         self._iv.reset()
+        self._gain.reset()
         self._law.reset()
         self._sim_law.reset()
         self._put(d.initial, d.estimator, d.anchor.theta0.copy(), d.gamma)
+        self._g_f: float | None = 1.0  # the gain (I9) of the model in force; None once it is not a gain model
+        self._uh: list[float] = []  # the applied inputs and the measured outputs (the output-error estimate)
+        self._yh: list[float] = []
+        self._oe: IVEstimate | None = None
         self._xp = np.zeros(n) if d.x0_hat is None else np.array(d.x0_hat, dtype=float)
         self._xf = self._xp.copy()
         self._e = np.zeros(self.p)
@@ -409,6 +438,8 @@ class OutputSelfTuningRuntime(RuntimeBase):
         zy, zu = self._zy, self._zu
         if len(zy) >= n:
             self._iv.update(float(yv[0]), np.concatenate([-np.asarray(zy[:n]), np.asarray(zu[:n])]))
+        self._gain.update(float(yv[0]), moved=self._iv.Sz > 0)
+        self._yh.append(float(yv[0]))
         code = 0
         if self._k > 0 and self._k % self.design.redesign_every == 0:
             code = self._consider()
@@ -451,11 +482,13 @@ class OutputSelfTuningRuntime(RuntimeBase):
         self._u_last = uv.copy()
         self._law.u = uv.copy()
         self._iv.applied(float(uv[0]))
+        self._gain.applied(float(uv[0]))
+        self._uh.append(float(uv[0]))
         self._stepped = False
 
     def record(self) -> dict[str, Any]:
-        """``estimate`` (the last IV ``theta``), ``model_in_force``, ``gains``, ``gamma``, ``redesign``,
-        ``x_hat`` and ``p_value`` (the last Wald test's)."""
+        """``estimate`` (the last estimate's ``theta``, IV or output error), ``model_in_force``,
+        ``gains``, ``gamma``, ``redesign``, ``x_hat`` and ``p_value`` (the last test's)."""
         return dict(self._rec)
 
     def kernel_data(self) -> None:
@@ -467,24 +500,18 @@ class OutputSelfTuningRuntime(RuntimeBase):
         self.log.append((self._k, code, detail))
         return code
 
-    def _consider(self) -> int:
-        d = self.design
-        est = self._iv.estimate()
-        if est is None:
-            return self._note(6, f"the moments do not determine the model yet ({self._iv.samples} samples)")
-        self._last = est
-        pval = est.pvalue(self._theta_f)
-        self._pvalue = pval
-        # the j-th test of the run at the level 6 alpha / (pi^2 j^2): the levels sum to alpha, so the chance
-        # of any false rejection over the whole run is at most alpha (the union bound), not alpha per test
+    def _level(self) -> float:
+        """The level of the next test: the ``j``-th of the run at ``6 alpha / (pi^2 j^2)``.
+
+        The levels sum to ``alpha``, so the chance of any false rejection over the whole run (both
+        models' tests) is at most ``alpha`` (the union bound), not ``alpha`` per test.
+        """
         self._tests += 1
-        level = d.significance * 6.0 / (math.pi**2 * self._tests**2)
-        if not pval < level:
-            return self._note(9, f"Wald test p = {pval:.3g} >= {level:.3g} (test {self._tests})")
-        try:
-            cand = d.anchor.realize(est.theta)
-        except ValueError as exc:
-            return self._note(4, str(exc))
+        return self.design.significance * 6.0 / (math.pi**2 * self._tests**2)
+
+    def _design(self, cand: DiscreteSystem) -> tuple[PreviewController, KalmanEstimator, float | None] | int:
+        """The preview gains and the filter of ``cand``, or the code (4, 5) of why there are none."""
+        d = self.design
         gamma = d.gamma
         try:
             try:
@@ -499,16 +526,149 @@ class OutputSelfTuningRuntime(RuntimeBase):
             return self._note(5, str(exc))
         except DesignError as exc:
             return self._note(4, str(exc))
-        # stable on the estimate and on every extreme model the data cannot reject (I5)
-        for theta in np.vstack([est.theta[None, :], est.extremes(d.significance)]):
-            rho = loop_radius(ctrl, filt, *d.anchor.canonical(theta))
-            if not rho < 1.0:
-                return self._note(10, f"p = {pval:.3g}; the new loop has radius {rho:.4g} on a model the "
-                                      "data cannot reject")
-        detail = f"Wald test p = {pval:.3g} on {est.samples:.0f} samples"
+        return ctrl, filt, gamma
+
+    def _consider(self) -> int:
+        est = self._iv.estimate()
+        if est is not None:
+            self._last = est
+        noise = self._noise_variance()
+        oe: IVEstimate | None = None
+        if self._g_f is not None:
+            # the gain model (I9) while the model in force is one of it and it describes the data: its
+            # residual is the noise (I11) and, before a redesign on it, the output-error model does not
+            # fit significantly better (I15)
+            gest = self._gain.estimate()
+            if gest is not None and gest.s2_fit <= GAIN_FIT * noise:
+                code, oe = self._consider_gain(gest, noise)
+                if code is not None:
+                    return code
+        # the output-error model (I12) when the gain model does not fit: the efficient estimate
+        if oe is None:
+            oe = self._output_error()
+        if oe is not None and oe.sigma2 <= GAIN_FIT * noise:
+            return self._consider_estimate(oe, "output-error model: ", dominate=True)
+        misfit = "" if oe is None else f" (the output-error model leaves s2 = {oe.sigma2 / noise:.3g} V)"
+        if est is None:
+            return self._note(6, f"the moments do not determine the model yet ({self._iv.samples} samples)"
+                                 f"{misfit}")
+        return self._consider_estimate(est, "ARX model (IV): ", suffix=misfit)
+
+    def _nested_misfit(self, gest: GainEstimate, oe: IVEstimate) -> bool:
+        """The F-test of the gain model inside the output-error model rejects it at ``significance`` (I15).
+
+        ``F = ((SSE_g - SSE_oe) / (2 n - 1)) / (SSE_oe / (N - 2 n))`` against ``F(2 n - 1, N - 2 n)``:
+        the plants ``(A, g B, C)`` are output-error models with ``2 n - 1`` constraints.
+        """
+        q = 2 * self.n
+        N = oe.samples
+        sse_oe = oe.sigma2 * (N - q)
+        sse_g = gest.s2 * self._gain.Sw
+        if not sse_oe > 0.0:
+            return sse_g > 0.0
+        F = max(sse_g - sse_oe, 0.0) / (q - 1) / (sse_oe / (N - q))
+        return float(special.fdtrc(q - 1, N - q, F)) < self.design.significance
+
+    def _output_error(self) -> IVEstimate | None:
+        """The output-error estimate (I12)-(I14) on the whole run, from the last one or the model in force."""
+        if self._iv.Sz < MIN_SAMPLES_PER_PARAMETER * 2 * self.n:
+            return None  # 20 samples per parameter after the reference has moved, as the IV estimate
+        start = self._theta_f if self._oe is None else self._oe.theta
+        y = np.asarray(self._yh)
+        u = np.r_[np.asarray(self._uh), np.zeros(y.size - len(self._uh))]
+        oe = oe_estimate(start, self.n, u, y)
+        if oe is not None:
+            self._oe = oe
+        return oe
+
+    def _consider_estimate(self, est: IVEstimate, label: str, dominate: bool = False,
+                           suffix: str = "") -> int:
+        """The redesign rule on an estimate of ``theta`` and its covariance (IV or output error).
+
+        ``dominate``: when the loop in force is unstable on the estimate and on every extreme model, the
+        robust-stability gate asks the new loop to be stable on the estimate only (the data reject a
+        stable loop in force; keeping it is not the safe choice), instead of on every extreme.
+        """
+        d = self.design
+        self._last = est
+        pval = est.pvalue(self._theta_f)
+        self._pvalue = pval
+        level = self._level()
+        if not pval < level:
+            return self._note(9, f"{label}Wald test p = {pval:.3g} >= {level:.3g} (test {self._tests})"
+                                 f"{suffix}")
+        try:
+            cand = d.anchor.realize(est.theta)
+        except ValueError as exc:
+            return self._note(4, str(exc))
+        made = self._design(cand)
+        if isinstance(made, int):
+            return made
+        ctrl, filt, gamma = made
+        # stable on the estimate and on every extreme model the data cannot reject (I5); when the loop in
+        # force is unstable on all of them (the output-error model: keeping it is not the safe choice),
+        # on the estimate
+        models = [d.anchor.canonical(theta) for theta in np.vstack([est.theta[None, :],
+                                                                     est.extremes(d.significance)])]
+        dominate = dominate and all(not loop_radius(self.controller, self.filter, *m) < 1.0 for m in models)
+        for i, model in enumerate(models):
+            rho = loop_radius(ctrl, filt, *model)
+            if not rho < 1.0 and (not dominate or i == 0):
+                return self._note(10, f"{label}p = {pval:.3g}; the new loop has radius {rho:.4g} on a model "
+                                      f"the data cannot reject{suffix}")
+        detail = f"{label}Wald test p = {pval:.3g} on {est.samples:.0f} samples{suffix}"
         peak = step_peak(ctrl, filt, cand)
         if not peak <= d.max_input_ratio * d.peak_input:
-            return self._note(11, f"p = {pval:.3g}; the new design's peak input {peak:.3g} exceeds "
-                                  f"{d.max_input_ratio:g} x {d.peak_input:.3g}")
+            return self._note(11, f"{label}p = {pval:.3g}; the new design's peak input {peak:.3g} exceeds "
+                                  f"{d.max_input_ratio:g} x {d.peak_input:.3g}{suffix}")
         self._put(ctrl, filt, est.theta.copy(), gamma)
+        self._g_f = None
         return self._note(1, detail)
+
+    def _noise_variance(self) -> float:
+        """The measurement noise variance a model's residual is held against (I11): the filter's ``V``."""
+        return float(self.design.estimator.V[0, 0])
+
+    def _consider_gain(self, gest: GainEstimate, noise: float) -> tuple[int | None, IVEstimate | None]:
+        """The redesign rule on the gain model (I9)-(I11): the same steps, one parameter.
+
+        Returns the code and the output-error estimate if one was made; the code is ``None`` when the
+        output-error model rejects the gain model (I15): the check goes on with the other models.
+        """
+        g_f = float(self._g_f)  # type: ignore[arg-type]
+        pval = gest.pvalue(g_f)
+        self._pvalue = pval
+        level = self._level()
+        if not pval < level:
+            return self._note(9, f"gain model: Wald test p = {pval:.3g} >= {level:.3g} (test {self._tests}; "
+                                 f"g = {gest.g:.4g}, s2 = {gest.s2_fit / noise:.3g} V)"), None
+        oe = self._output_error()
+        if oe is not None and self._nested_misfit(gest, oe):
+            return None, oe
+        return self._redesign_gain(gest, pval), oe
+
+    def _redesign_gain(self, gest: GainEstimate, pval: float) -> int:
+        d = self.design
+        sysm = d.system
+        cand = sysm.with_matrices(B=gest.g * sysm.B)
+        made = self._design(cand)
+        if isinstance(made, int):
+            return made
+        ctrl, filt, gamma = made
+        lo, hi = gest.interval(d.significance)
+        for g in (gest.g, lo, hi):
+            rho = loop_radius(ctrl, filt, sysm.A, g * sysm.B, sysm.C)
+            if not rho < 1.0:
+                return self._note(10, f"gain model: p = {pval:.3g}; the new loop has radius {rho:.4g} at the "
+                                      f"gain {g:.4g}, which the data cannot reject")
+        peak = step_peak(ctrl, filt, cand)
+        if not peak <= d.max_input_ratio * d.peak_input:
+            return self._note(11, f"gain model: p = {pval:.3g}; the new design's peak input {peak:.3g} "
+                                  f"exceeds {d.max_input_ratio:g} x {d.peak_input:.3g}")
+        n = self.n
+        theta = d.anchor.theta0.copy()
+        theta[n:] *= gest.g
+        self._put(ctrl, filt, theta, gamma)
+        self._g_f = gest.g
+        return self._note(1, f"gain model: g = {gest.g:.4g}, Wald test p = {pval:.3g} on "
+                             f"{gest.samples:.0f} samples")
