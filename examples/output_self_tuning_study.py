@@ -295,7 +295,9 @@ def main(argv: list[str] | None = None) -> int:
         f"{args.steps} samples of the "
         "square wave 0/1 of period 200, white noise of std 0.01 on the measured output only; the filter "
         "`design_kalman(model, W=1e-2, V=1e-4, G=B)` for every controller (on the nominal model for the "
-        "fixed and self-tuning ones, on the true plant for the oracle); `design_self_tuning`'s defaults. "
+        "fixed and self-tuning ones, on the true plant for the oracle); `design_self_tuning`'s defaults; "
+        "the fixed controller and the oracle sum the measured y in their error sums "
+        "(`integrate=\"measurement\"`), as the self-tuning runtime does. "
         "A diverged run (|y| past the simulator's bound) has IAE inf; a ratio over a diverged fixed run "
         "is shown as -.",
         "",

@@ -4,7 +4,8 @@ Expected values: the gain of the true plant over the design model's (closed form
 ``(A, B, g C)`` have the transfer function ``g G``, so without noise ``y = g w`` exactly); the true
 plant's difference-equation coefficients (``anchor(true).theta0``, its observer canonical form) for the
 output-error estimate; the chi-square laws of the Wald statistics at the true plant; the runtime against
-the fixed output-feedback controller ``design_preview(..., estimator=est)`` (equal on the nominal plant)
+the fixed output-feedback controller ``design_preview(..., estimator=est)`` summing the measured ``y``
+(``integrate="measurement"``, as the self-tuning runtime does; equal on the nominal plant)
 and against the output-feedback design of the true plant (the oracle) on a mismatch. The 20-draw
 measurement is ``examples/output_self_tuning_study.py``.
 """
@@ -45,10 +46,16 @@ def chain(k: float = 1.0) -> pc.DiscreteSystem:
                                              np.array([[0, 0, 1.0, 0, 0, 0]]), dt=0.1)
 
 
+
+def _sums_y(nominal: pc.DiscreteSystem, design: dict[str, Any], est: Any) -> Any:
+    """The fixed output-feedback controller whose error sum reads the measured ``y``, as the
+    self-tuning runtime's does (``integrate="measurement"``; the library's default low-passes it)."""
+    return pc.estimator.with_estimator(pc.design_preview(nominal, **design), est, integrate="measurement")
+
 def _fixed_loop(nominal: pc.DiscreteSystem, true: pc.DiscreteSystem, design: dict[str, Any], steps: int,
                 std: float, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """The measured ``y`` and applied ``u`` of the fixed output-feedback controller on ``true``."""
-    fixed = pc.design_preview(nominal, **design, estimator=_filter(nominal))
+    fixed = _sums_y(nominal, design, _filter(nominal))
     res = pc.simulate(true, fixed, _square(steps), noise=pc.NoiseSpec(std=std, seed=seed), start="positional",
                       on_divergence="flag")  # a slowly unstable loop: its data are what the estimate sees
     return res.y_measured[:, 0], res.u[:, 0]
@@ -123,7 +130,7 @@ def test_the_output_error_estimate_is_consistent_in_closed_loop() -> None:
 def test_on_the_nominal_servo_and_chain_it_is_the_fixed_controller(nominal: pc.DiscreteSystem,
                                                                    design: dict[str, Any]) -> None:
     est = _filter(nominal)
-    fixed = pc.design_preview(nominal, **design, estimator=est)
+    fixed = _sums_y(nominal, design, est)
     st = pc.design_self_tuning(nominal, **design, estimator=est)
     r = _square(800)  # the 20-draw, 4000-sample measurement is the study's
     for seed in range(2):
@@ -143,8 +150,8 @@ def test_a_servo_mismatch_the_fixed_design_cannot_stabilize_is_learned(true: pc.
     # sensor gain x1.4 (C) and stiffness x0.6 (A): the fixed output-feedback design diverges on both
     servo = pc.models.servomechanism()
     st = pc.design_self_tuning(servo, **SERVO, estimator=_filter(servo))
-    fixed = pc.design_preview(servo, **SERVO, estimator=_filter(servo))
-    oracle = pc.design_preview(true, **SERVO, estimator=_filter(true))
+    fixed = _sums_y(servo, SERVO, _filter(servo))
+    oracle = _sums_y(true, SERVO, _filter(true))
     r = _square(1200)
     noise = pc.NoiseSpec(std=0.01, seed=3)
     rf = pc.simulate(true, fixed, r, noise=noise, start="positional", on_divergence="flag")
@@ -159,7 +166,7 @@ def test_a_servo_mismatch_the_fixed_design_cannot_stabilize_is_learned(true: pc.
 def test_the_chains_springs_are_learned_from_the_output_error_model() -> None:
     true = chain(0.7)
     st = pc.design_self_tuning(chain(), **CHAIN, estimator=_filter(chain()))
-    oracle = pc.design_preview(true, **CHAIN, estimator=_filter(true))
+    oracle = _sums_y(true, CHAIN, _filter(true))
     r = _square(1200)
     noise = pc.NoiseSpec(std=0.01, seed=5)
     rt = st.runtime()
@@ -175,7 +182,7 @@ def test_a_filter_v_off_the_noise_does_not_make_the_nominal_plant_redesign(v_sca
     # four times the noise's variance the nominal chain stays the fixed output-feedback controller
     nominal = chain()
     est = pc.design_kalman(nominal, W=1e-2, V=1e-4 * v_scale, G=nominal.B)
-    fixed = pc.design_preview(nominal, **CHAIN, estimator=est)
+    fixed = _sums_y(nominal, CHAIN, est)
     st = pc.design_self_tuning(nominal, **CHAIN, estimator=est)
     r = _square(800)
     noise = pc.NoiseSpec(std=0.01, seed=8)
