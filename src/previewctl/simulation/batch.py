@@ -246,23 +246,34 @@ def _together(
     return [rows.x, rows.u, rows.y, rows.y_measured], rows.energy
 
 
-def _one_by_one(
-    batch: PlantBatch, ctrls: list[LinearLaw], sig: BatchSignals, bound: float
+def member_by_member(
+    batch: Any, sig: Any, run: Callable[[int, Any, Any], Any]
 ) -> tuple[list[FloatArray], FloatArray, list[str]]:
-    """Each member by the single-run vectorized path: time-major rows (NaN after a divergence),
-    the first bad sample of each member (-1: none) and why."""
+    """Each member of ``batch`` by ``run(i, system_i, signals_i)`` (a trace with ``x, u, y,
+    y_measured, diverged_at, reason``): time-major rows ``(N, ., size)`` (NaN after a
+    divergence), the first bad sample of each member (-1: none) and why. The one-by-one route of
+    the batch kernels (here and :mod:`previewctl.adaptive.kernels.batch_self_tuning`)."""
     sizes = (batch.n, batch.m, batch.p, batch.l)
     out = [np.full((sig.steps, c, batch.size), np.nan) for c in (batch.n, batch.m, batch.p, batch.p)]
     first, reasons = np.full(batch.size, -1), [""] * batch.size
     for i in range(batch.size):
-        ctrl = ctrls[i if len(ctrls) > 1 else 0]
-        tr = simulate_linear(batch.system(i), ctrl, sig.member(i, sizes), bound)
+        tr = run(i, batch.system(i), sig.member(i, sizes))
         k = tr.x.shape[0]
         for a, rows in zip(out, (tr.x, tr.u, tr.y, tr.y_measured), strict=True):
             a[:k, :, i] = rows
         if tr.diverged_at is not None:
             first[i], reasons[i] = tr.diverged_at, tr.reason
     return out, first, reasons
+
+
+def _one_by_one(
+    batch: PlantBatch, ctrls: list[LinearLaw], sig: BatchSignals, bound: float
+) -> tuple[list[FloatArray], FloatArray, list[str]]:
+    """Each member by the single-run vectorized path (:func:`member_by_member`)."""
+    def run(i: int, plant: Any, member: Any) -> Any:
+        return simulate_linear(plant, ctrls[i if len(ctrls) > 1 else 0], member, bound)
+
+    return member_by_member(batch, sig, run)
 
 
 def _divergence(

@@ -36,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from ..._validation import FloatArray
+from ...simulation.batch import member_by_member
 from ...simulation.kernels.batch import Rows, time_major
 from ...simulation.kernels.plain import plain_loop, state_problem
 from ..estimation import RegularizedRLS, lookahead_error
@@ -82,19 +83,15 @@ Result = tuple[Rows, FloatArray, list[str], list[Any]]
 
 def _one_by_one(plants: Any, designs: Sequence[Any], sig: Any, bound: float) -> Result:
     """Each member by :func:`plain_loop` with its own fresh runtime: the case-by-case route."""
-    size, N = plants.size, sig.steps
-    sizes = (plants.n, plants.m, plants.p, plants.l)
-    out = [np.full((N, c, size), np.nan) for c in (plants.n, plants.m, plants.p, plants.p)]
-    first, reasons, logs = np.full(size, -1), [""] * size, []
-    for i in range(size):
+    logs: list[Any] = []
+
+    def run(i: int, plant: Any, member: Any) -> Any:
         rt = designs[i if len(designs) > 1 else 0].runtime()
-        tr = plain_loop(plants.system(i), rt, sig.member(i, sizes), bound)
-        k = tr.x.shape[0]
-        for a, rows in zip(out, (tr.x, tr.u, tr.y, tr.y_measured), strict=True):
-            a[:k, :, i] = rows
-        if tr.diverged_at is not None:
-            first[i], reasons[i] = tr.diverged_at, tr.reason
+        tr = plain_loop(plant, rt, member, bound)
         logs.append(list(getattr(rt, "log", [])))
+        return tr
+
+    out, first, reasons = member_by_member(plants, sig, run)
     return Rows(*out), first, reasons, logs
 
 
