@@ -340,6 +340,67 @@ def test_a_users_kind_runs_in_a_campaign_in_process_and_on_dask_workers(user_kin
                                   np.array(rows.column("iae").to_pylist()))
 
 
+# -- every built-in kind through the command line and a campaign ---------------------------------
+#: each built-in kind's [design] table (its own options) and, for output feedback, the [estimator]
+#: it is read through; a kind added to the registry without an entry here fails the first test
+EVERY_KIND: dict[str, tuple[dict[str, Any], dict[str, Any] | None]] = {
+    "preview": ({"horizon": 7}, None),
+    "apc": ({"horizon": 7, "Gamma": 0.01}, None),
+    "mrac": ({"Gamma": 0.5}, None),
+    "self_tuning": ({"horizon": 7, "forgetting": 0.99}, None),
+    "constrained": ({"horizon": 7, "constraints": {"u": {"u": [-0.5, 0.5]}}}, None),
+    "output_feedback": ({"horizon": 7}, {"W": 1e-4, "V": 1e-4}),
+}
+
+
+def test_every_builtin_kind_has_a_row_here() -> None:
+    assert sorted(EVERY_KIND) == sorted(kinds.BUILTIN)
+
+
+def _value(v: Any) -> str:
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{k} = {_value(x)}" for k, x in v.items()) + " }"
+    return json.dumps(v) if isinstance(v, (list, str)) else repr(v)
+
+
+@pytest.mark.parametrize("name", sorted(EVERY_KIND))
+def test_every_builtin_kind_runs_through_the_cli_and_a_campaign(name: str, tmp_path: Path) -> None:
+    # issue 23: what a user's kind does (above), each built-in kind does with no code: `previewctl design`
+    # from a [design] kind = ... file (the gains file names the kind) and a campaign's rows (the kind's
+    # name in them; the constrained kind's hard limit |u| <= 0.5 holds in every case). The numbers of
+    # each kind's route are held against the Python calls in its own tests (test_campaign_*.py,
+    # test_constrained_everywhere.py, test_output_feedback.py)
+    from previewctl.cli import main
+
+    table, estimator = EVERY_KIND[name]
+    keys = {k: v for k, v in table.items() if k == "horizon"}
+    options = {k: v for k, v in table.items() if k != "horizon"}
+    kind = "preview" if name == "output_feedback" else name
+    lines = ["[system]", 'model = "servo"', "[design]", f'kind = "{kind}"', "Q = 20", "R = 1",
+             *(f"{k} = {_value(v)}" for k, v in keys.items())]
+    if options:
+        lines.append(f"options = {_value(options)}")
+    if estimator:
+        lines += ["[estimator]", *(f"{k} = {_value(v)}" for k, v in estimator.items())]
+    cfg = tmp_path / "design.toml"
+    cfg.write_text("\n".join(lines) + "\n")
+    assert main(["design", str(cfg), "--json-out", str(tmp_path / "gains.json")]) == 0
+    assert json.loads((tmp_path / "gains.json").read_text())["design"] == name
+
+    design = {"name": name, "kind": kind, "Q": 20, "R": 1, **table}
+    if estimator:
+        design["estimator"] = estimator
+    campaign = {"campaign": {"name": "every-kind", "seed": 5, "samples": 2},
+                "plant": {"model": "servo", "stiffness": {"dist": "uniform", "low": 0.9, "high": 1.5}},
+                "design": [design], "reference": {"kind": "step", "time": 0.2},
+                "simulation": {"steps": 40}, "metrics": {"names": ["iae", "max_abs_u"]}}
+    rows = pc.campaign.run_serial(campaign)
+    assert rows.num_rows == 2 and set(rows.column("controller").to_pylist()) == {name}
+    assert np.all(np.isfinite(rows.column("iae").to_numpy()))
+    if name == "constrained":
+        assert np.all(rows.column("max_abs_u").to_numpy() <= 0.5 + 1e-8)
+
+
 # -- the generic layers name no controller class ---------------------------------------------
 def _defined_controller_classes() -> set[str]:
     """Every design and runtime class the package defines (``class ...Controller`` / ``...Runtime``),
