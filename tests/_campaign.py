@@ -74,3 +74,25 @@ def direct(row: dict[str, Any], design: Any, *, steps: int = 101, noise: float =
     r = np.where(np.arange(steps) * 0.2 >= 2.0, 1.0, 0.0)  # the step of [reference] at 2 s
     return pc.simulate(plant, design, r, noise=NoiseSpec(noise, seed=row["seed"]), u_min=-u_lim, u_max=u_lim,
                        on_divergence="flag", **signals)
+
+
+def toml_text(raw: dict) -> str:
+    """A tiny TOML writer for the test configs and campaigns (tables, arrays of tables, inline tables, numbers)."""
+    def value(v: object) -> str:
+        if isinstance(v, dict):
+            return "{ " + ", ".join(f"{k} = {value(x)}" for k, x in v.items()) + " }"
+        if isinstance(v, list):
+            return "[" + ", ".join(value(x) for x in v) + "]"
+        if isinstance(v, str):
+            return f'"{v}"'
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        return repr(v)
+
+    lines = []
+    for name, tab in raw.items():
+        items = tab if isinstance(tab, list) else [tab]
+        for item in items:
+            lines.append(f"[[{name}]]" if isinstance(tab, list) else f"[{name}]")
+            lines += [f"{k} = {value(v)}" for k, v in item.items()]
+    return "\n".join(lines) + "\n"

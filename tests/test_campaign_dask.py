@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from _campaign import same_rows, servo
+from _campaign import toml_text as _toml  # also imported from here by test_campaign_execution and _faults
 from _helpers import interactive_signals
 
 pytest.importorskip("distributed")
@@ -152,28 +153,6 @@ def _campaign_file(tmp_path: Path, samples: int) -> Path:
     path = tmp_path / "campaign.toml"
     path.write_text(_toml(raw))
     return path
-
-
-def _toml(raw: dict) -> str:
-    """A tiny TOML writer for the test campaigns (tables, arrays of tables, inline tables, numbers)."""
-    def value(v: object) -> str:
-        if isinstance(v, dict):
-            return "{ " + ", ".join(f"{k} = {value(x)}" for k, x in v.items()) + " }"
-        if isinstance(v, list):
-            return "[" + ", ".join(value(x) for x in v) + "]"
-        if isinstance(v, str):
-            return f'"{v}"'
-        if isinstance(v, bool):
-            return "true" if v else "false"
-        return repr(v)
-
-    lines = []
-    for name, tab in raw.items():
-        items = tab if isinstance(tab, list) else [tab]
-        for item in items:
-            lines.append(f"[[{name}]]" if isinstance(tab, list) else f"[{name}]")
-            lines += [f"{k} = {value(v)}" for k, v in item.items()]
-    return "\n".join(lines) + "\n"
 
 
 def test_killed_driver_then_rerun_gives_the_uninterrupted_table(

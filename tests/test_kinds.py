@@ -357,12 +357,6 @@ def test_every_builtin_kind_has_a_row_here() -> None:
     assert sorted(EVERY_KIND) == sorted(kinds.BUILTIN)
 
 
-def _value(v: Any) -> str:
-    if isinstance(v, dict):
-        return "{ " + ", ".join(f"{k} = {_value(x)}" for k, x in v.items()) + " }"
-    return json.dumps(v) if isinstance(v, (list, str)) else repr(v)
-
-
 @pytest.mark.parametrize("name", sorted(EVERY_KIND))
 def test_every_builtin_kind_runs_through_the_cli_and_a_campaign(name: str, tmp_path: Path) -> None:
     # issue 23: what a user's kind does (above), each built-in kind does with no code: `previewctl design`
@@ -370,20 +364,20 @@ def test_every_builtin_kind_runs_through_the_cli_and_a_campaign(name: str, tmp_p
     # name in them; the constrained kind's hard limit |u| <= 0.5 holds in every case). The numbers of
     # each kind's route are held against the Python calls in its own tests (test_campaign_*.py,
     # test_constrained_everywhere.py, test_output_feedback.py)
+    from _campaign import toml_text
+
     from previewctl.cli import main
 
     table, estimator = EVERY_KIND[name]
-    keys = {k: v for k, v in table.items() if k == "horizon"}
-    options = {k: v for k, v in table.items() if k != "horizon"}
     kind = "preview" if name == "output_feedback" else name
-    lines = ["[system]", 'model = "servo"', "[design]", f'kind = "{kind}"', "Q = 20", "R = 1",
-             *(f"{k} = {_value(v)}" for k, v in keys.items())]
-    if options:
-        lines.append(f"options = {_value(options)}")
+    options = {k: v for k, v in table.items() if k != "horizon"}
+    raw: dict[str, Any] = {"system": {"model": "servo"},
+                           "design": {"kind": kind, "Q": 20, "R": 1, **{k: v for k, v in table.items() if k == "horizon"},
+                                      **({"options": options} if options else {})}}
     if estimator:
-        lines += ["[estimator]", *(f"{k} = {_value(v)}" for k, v in estimator.items())]
+        raw["estimator"] = estimator
     cfg = tmp_path / "design.toml"
-    cfg.write_text("\n".join(lines) + "\n")
+    cfg.write_text(toml_text(raw))
     assert main(["design", str(cfg), "--json-out", str(tmp_path / "gains.json")]) == 0
     assert json.loads((tmp_path / "gains.json").read_text())["design"] == name
 
