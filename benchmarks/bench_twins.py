@@ -6,10 +6,11 @@ counts the waits for a core, and the best round is the steadiest figure), the ra
 best rounds:
 
 - the self-tuning runtime's fixed preview law (servo, ``design_self_tuning(Q=20, R=1)``, integral
-  form, h = 7 and h = 320): the one source ``adaptive/_preview_law.preview_law`` compiled
-  (``_self_tuning_compiled.law``) against the element-loop twin it replaced (written here, as it was
-  before issue 23: the baseline) and against the first one-source body (written here: numpy
-  concatenations); the numpy route, ``preview_law`` run as it is, against that first body run as
+  form, h = 7 and h = 320): the element-loop twin ``_self_tuning_compiled.law`` (the baseline, in
+  force) against the one-source candidate, the numpy route's body ``adaptive/_preview_law.preview_law``
+  compiled by numba with its two vector primitives given element loops (``register_primitives``,
+  here), and against the first one-source body (written here: numpy concatenations); the numpy
+  route, ``preview_law`` run as it is, against that first body run as
   it is;
 - the self-tuning prediction test (servo, a 100-sample window, 20 steps ahead): the element-loop
   twin ``_self_tuning_compiled.lookahead_error`` (the baseline) against the numpy route's body
@@ -44,48 +45,47 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _report import machine, write_section
 
 
-def former_twin(
-    integral: bool, first: bool, x: Any, y: Any, rw: Any, K_law: Any, Kd_flat: Any, x_prev: Any,
-    r_prev: Any, u_last: Any, esum: Any, u: Any,
-) -> None:  # pragma: no cover - compiled
-    """The element-loop twin of the preview law, as ``_self_tuning_compiled.law`` was before issue 23."""
-    n, m = x.shape[0], u.shape[0]
-    h1, p = rw.shape
-    if integral:
-        if first:
-            for i in range(m):
-                acc = 0.0
-                for c in range(p, h1 * p):
-                    acc += Kd_flat[i, c] * rw[(c - p) // p, (c - p) % p]
-                u_last[i] = acc
-        for i in range(m):
-            acc = 0.0
-            for j in range(n):
-                acc += K_law[i, j] * (x[j] - x_prev[j])
-            for j in range(p):
-                acc += K_law[i, n + j] * (y[j] - rw[0, j])
-            for t in range(h1):
-                for j in range(p):
-                    before = r_prev[j] if t == 0 else rw[t - 1, j]
-                    acc += K_law[i, n + p + t * p + j] * (rw[t, j] - before)
-            u[i] = u_last[i] + acc
-        for j in range(p):
-            esum[j] += y[j] - rw[0, j]
-    else:
-        for i in range(m):
-            acc = 0.0
-            for j in range(n):
-                acc += K_law[i, j] * x[j]
-            for t in range(h1):
-                for j in range(p):
-                    acc += K_law[i, n + t * p + j] * rw[t, j]
-            u[i] = acc
-    for j in range(n):
-        x_prev[j] = x[j]
-    for j in range(p):
-        r_prev[j] = rw[0, j]
-    for i in range(m):
-        u_last[i] = u[i]
+def register_primitives() -> None:
+    """Give numba element loops for ``_preview_law``'s ``subtract`` and ``gemv_add`` (the candidate).
+
+    The one-source candidate of issue 23: with these, numba compiles the numpy route's own body
+    ``preview_law`` with no temporary but its one regressor vector.
+    """
+    from numba.extending import overload
+
+    from previewctl.adaptive._preview_law import gemv_add, subtract
+
+    @overload(subtract)
+    def _subtract(a: Any, b: Any, out: Any) -> Any:
+        if a.ndim == 1:
+            def vec(a: Any, b: Any, out: Any) -> None:
+                for i in range(out.shape[0]):
+                    out[i] = a[i] - b[i]
+            return vec
+
+        def mat(a: Any, b: Any, out: Any) -> None:
+            for i in range(out.shape[0]):
+                for j in range(out.shape[1]):
+                    out[i, j] = a[i, j] - b[i, j]
+        return mat
+
+    @overload(gemv_add)
+    def _gemv_add(K: Any, v: Any, c: Any, base: Any, out: Any) -> Any:
+        def impl(K: Any, v: Any, c: Any, base: Any, out: Any) -> None:
+            # four partial sums, as BLAS's dot does: the long rows of h = 320 do not wait on one
+            # accumulator (the order differs from numpy's by round-off only)
+            top = 4 * (K.shape[1] // 4)
+            for i in range(K.shape[0]):
+                s0, s1, s2, s3 = 0.0, 0.0, 0.0, 0.0
+                for j in range(0, top, 4):
+                    s0 += K[i, j] * v[j]
+                    s1 += K[i, j + 1] * v[j + 1]
+                    s2 += K[i, j + 2] * v[j + 2]
+                    s3 += K[i, j + 3] * v[j + 3]
+                for j in range(top, K.shape[1]):
+                    s0 += K[i, j] * v[j]
+                out[i] = base[i] + (((s0 + s1) + (s2 + s3)) + c[i])
+        return impl
 
 
 def first_body(
@@ -207,21 +207,22 @@ def law_case(h: int, calls: int, repeat: int, numba: Any) -> dict[str, Any]:
     state = [rng.standard_normal(4), rng.standard_normal(1), rng.standard_normal(1), rng.standard_normal(1)]
     u, z = np.empty(1), np.zeros(1)
     args = (True, False, x, y, rw, K_law, Kd_flat, *state, u)
-    # the twin's own explicit signature (previewctl._numba's letters), without numba's cache: the
-    # benchmark writes nothing beside itself
+    # the candidate with the twin's own explicit signature (previewctl._numba's letters), without
+    # numba's cache: the benchmark writes nothing beside itself
+    register_primitives()
     kinds = _numba._kinds()
-    twin = numba.njit(numba.types.void(*(kinds[c] for c in "bbvvmmmVVVVV")), cache=False)(former_twin)
+    one = numba.njit(numba.types.void(*(kinds[c] for c in "bbvvmOOVVVVVvv")), cache=False)(preview_law)
     first_c = numba.njit(first_body)
-    # all the routes give the same u (checked; the former twin sums in another order: round-off)
+    # all the routes give the same u (checked; the twin sums in another order: round-off)
     outs = []
-    for fn, extra in ((twin, ()), (stc.law, (z, z)), (first_c, (z, z)), (preview_law, (z, z))):
+    for fn in (stc.law, one, first_c, preview_law):
         st = [a.copy() for a in state]
-        fn(True, False, x, y, rw, K_law, Kd_flat, *st, u, *extra)
+        fn(True, False, x, y, rw, K_law, Kd_flat, *st, u, z, z)
         outs.append(u.copy())
     spread = float(np.abs(np.array(outs) - outs[0]).max() / np.abs(outs[0]).max())
     routes = {
-        "twin": lambda: twin(*args),
-        "one": lambda: stc.law(*args, z, z),
+        "twin": lambda: stc.law(*args, z, z),
+        "one": lambda: one(*args, z, z),
         "first": lambda: first_c(*args, z, z),
         "one_py": lambda: preview_law(*args, z, z),
         "first_py": lambda: first_body(*args, z, z),
@@ -325,9 +326,10 @@ def main() -> None:
         f"{repeat} rounds of {calls} calls, the best round of each (the steadiest figure on this shared "
         "machine), the ratio that of the best rounds. "
         "The self-tuning runtime's preview law (servo, `design_self_tuning(Q=20, R=1)`, integral form): "
-        "*one source*, `adaptive/_preview_law.preview_law` compiled (`_self_tuning_compiled.law`: one new "
-        "vector, written by two vector primitives that numba compiles as element loops); *element-loop twin*, the compiled twin it replaced "
-        "(the baseline); *first body*, the first one-source body (numpy concatenations) compiled; the numpy "
+        "*element-loop twin*, `_self_tuning_compiled.law`, the compiled law in force (the baseline); "
+        "*one source*, the candidate issue 23 tried: the numpy route's body `adaptive/_preview_law.preview_law` "
+        "compiled by numba (one new vector, written by two vector primitives given element loops, "
+        "`register_primitives` in the benchmark); *first body*, the first one-source body (numpy concatenations) compiled; the numpy "
         "route, `preview_law` run by Python against the first body run by Python. The differences are "
         "those of the sums' order (BLAS's against a loop's). The ratios of one run move by up to 2x at "
         "load averages above 5 on this machine; docs/architecture.md reads them over several runs.",

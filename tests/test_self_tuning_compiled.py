@@ -320,8 +320,9 @@ def test_compiled_step_takes_any_array_layout() -> None:
 
 
 @pytest.mark.parametrize("integral", [True, False])
-def test_the_one_preview_law_against_its_formula_numpy_and_compiled(integral: bool) -> None:
-    # adaptive/_preview_law.preview_law, run as it is and compiled (_self_tuning_compiled.law), on a
+def test_the_preview_law_against_its_formula_numpy_and_compiled(integral: bool) -> None:
+    # adaptive/_preview_law.preview_law (the numpy route) and its element-loop twin
+    # (_self_tuning_compiled.law, compiled), on a
     # random MIMO law (m = 2, p = 2, n = 3, h = 4) with strided windows and a disturbance term,
     # against the law written from its formula: integral u(k) = u(k-1) + K [x - x(k-1); y - r(k);
     # r(k..k+h) - r(k-1..k+h-1)] + dist (u(-1) = sum_{i>=1} Kd[i] r(i-1) + dist_first at k = 0),

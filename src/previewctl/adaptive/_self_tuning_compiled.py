@@ -10,15 +10,15 @@ Used after :meth:`~previewctl.adaptive.self_tuning.SelfTuningRuntime.compile`:
   of the model in force, the update of
   :class:`~previewctl.adaptive.estimation.RegularizedRLS` and the push into the
   window's ring, in the same order of operations;
-- :func:`law` is :func:`previewctl.adaptive._preview_law.preview_law` compiled: the same
-  function body the numpy route (``SelfTuningRuntime._law``) runs, one source for both
-  (issue 23, item 3), its two vector primitives given element loops first
-  (:func:`~previewctl.adaptive._preview_law.register_primitives`); compiled it costs about
-  0.5 us more a call on the servo than the element-loop twin it replaced (1.6x at h = 7, 1.3x at
-  h = 320 in the quieter runs of ``benchmarks/bench_twins.py``): its one new vector, its views
-  and the two disturbance arguments.
+- :func:`law` is :func:`previewctl.adaptive._preview_law.preview_law` (the numpy route's
+  law) written with explicit loops: a compiled twin, argued in docs/architecture.md ("What
+  `duplicates` still reports"). Issue 23 tried the one source (the numpy body compiled, its
+  two vector primitives given element loops): 1.3-2.5x this twin's time a call at h = 7 and
+  1.1-2.2x at h = 320 over the runs measured (``benchmarks/bench_twins.py``, which keeps that
+  candidate), so the twin stays; the two are tested equal to the law's formula
+  (``tests/test_self_tuning_compiled.py``).
 
-In :func:`lookahead_error` and :func:`learn` the sums run in another order than BLAS's, so
+In :func:`lookahead_error`, :func:`learn` and :func:`law` the sums run in another order than BLAS's, so
 the results agree with the numpy step to round-off, not to the last bit
 (``tests/test_self_tuning_compiled.py``). Without numba the functions stay plain Python
 (correct and slow).
@@ -31,8 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from .._numba import HAVE_NUMBA, numba, typed
-from ._preview_law import preview_law, register_primitives
+from .._numba import HAVE_NUMBA, typed
 
 __all__ = ["HAVE_NUMBA", "law", "learn", "lookahead_error"]
 
@@ -125,9 +124,53 @@ def learn(
         ring[1] = filled + 1
 
 
-if numba is not None:
-    register_primitives()
+@typed(":bbvvmOOVVVVVvv")
+def law(
+    integral: bool, first: bool, x: Any, y: Any, rw: Any, K_law: Any, Kd_flat: Any, x_prev: Any,
+    r_prev: Any, u_last: Any, esum: Any, u: Any, dist: Any, dist_first: Any,
+) -> None:
+    """:func:`~previewctl.adaptive._preview_law.preview_law` in element loops: the same arguments.
 
-#: the preview law with the gains in force, compiled from the numpy route's own body; ``K_law`` and
-#: ``Kd_flat`` are C-ordered (the runtime keeps them so), ``rw`` any layout
-law = typed(":bbvvmOOVVVVVvv")(preview_law)
+    Integral form ``u(k) = u(k-1) + K_law [x(k) - x(k-1); e(k); r(k..k+h) - r(k-1..k+h-1)] + dist``
+    (at ``first``, ``u(-1) = sum_{i>=1} Kd[i] r(i-1) + dist_first``), plain form
+    ``u(k) = K_law [x(k); r(k..k+h)] + dist``; ``x_prev``, ``r_prev``, ``u_last`` become this
+    sample's and ``esum`` gains ``e(k) = y(k) - r(k)``.
+    """
+    n, m = x.shape[0], u.shape[0]
+    h1, p = rw.shape
+    if integral:
+        if first:
+            for i in range(m):
+                acc = 0.0
+                for t in range(h1 - 1):
+                    for j in range(p):
+                        acc += Kd_flat[i, (t + 1) * p + j] * rw[t, j]
+                u_last[i] = acc + dist_first[i]
+        for i in range(m):
+            acc = 0.0
+            for j in range(n):
+                acc += K_law[i, j] * (x[j] - x_prev[j])
+            for j in range(p):
+                acc += K_law[i, n + j] * (y[j] - rw[0, j])
+            for t in range(h1):
+                for j in range(p):
+                    before = r_prev[j] if t == 0 else rw[t - 1, j]
+                    acc += K_law[i, n + p + t * p + j] * (rw[t, j] - before)
+            u[i] = u_last[i] + (acc + dist[i])
+        for j in range(p):
+            esum[j] += y[j] - rw[0, j]
+    else:
+        for i in range(m):
+            acc = 0.0
+            for j in range(n):
+                acc += K_law[i, j] * x[j]
+            for t in range(h1):
+                for j in range(p):
+                    acc += K_law[i, n + t * p + j] * rw[t, j]
+            u[i] = acc + dist[i]
+    for j in range(n):
+        x_prev[j] = x[j]
+    for j in range(p):
+        r_prev[j] = rw[0, j]
+    for i in range(m):
+        u_last[i] = u[i]

@@ -835,8 +835,8 @@ class SelfTuningRuntime(RuntimeBase):
         return dict(rec)
 
     def _law(self, xv: FloatArray, yv: FloatArray, rw: FloatArray, dw: FloatArray | None) -> FloatArray:
-        """``u(k)`` with the gains in force: :func:`~previewctl.adaptive._preview_law.preview_law`, the one
-        body of the law that :meth:`compile` hands to numba, plus the previewed disturbance's terms."""
+        """``u(k)`` with the gains in force: :func:`~previewctl.adaptive._preview_law.preview_law` (the
+        numpy route; :meth:`compile` runs its element-loop twin), plus the previewed disturbance's terms."""
         Kdist = self._Kdist
         dist = dist_first = self._zero_m
         if Kdist is not None and dw is not None:
