@@ -108,6 +108,29 @@ class RegularizedRLS:
         self._theta: FloatArray | None = None  # the estimate of the data so far, once computed
         self.samples = 0
 
+    @property
+    def moments(self) -> FloatArray:
+        """``[H; G]``, the live storage :meth:`update` writes (a compiled update writes it in place, then
+        calls :meth:`changed`)."""
+        return self._M
+
+    @property
+    def increment(self) -> FloatArray:
+        """``(1 - lambda) [H_0; G_0]``, what each :meth:`update` adds besides the sample."""
+        return self._M0
+
+    def adopt(self, storage: FloatArray) -> None:
+        """Keep ``[H; G]`` in ``storage`` from now on (a slice of a batch's stacked array), its values copied.
+
+        ``storage`` must have the shape of :attr:`moments`; ``H`` and ``G`` become views of it.
+        """
+        if storage.shape != self._M.shape:
+            raise ValueError(f"storage must have shape {self._M.shape}, got {storage.shape}")
+        storage[...] = self._M
+        r = self.H0.shape[0]
+        self._M, self.H, self.G = storage, storage[:r], storage[r:]
+        self._theta = None
+
     def changed(self) -> None:
         """Say that ``H`` and ``G`` changed outside :meth:`update` (a compiled update of ``[H; G]``)."""
         self._theta = None

@@ -804,8 +804,8 @@ class SelfTuningRuntime(RuntimeBase):
             pred_err = np.empty(self.n)
             est = self._est
             assert isinstance(est, RegularizedRLS)
-            learn(xv, self._x_prev, self._u_last, self._phi, self._AB_f, est._M, est._M0, est.forgetting,
-                  self._buf, self._ring, pred_err)
+            learn(xv, self._x_prev, self._u_last, self._phi, self._AB_f, est.moments, est.increment,
+                  est.forgetting, self._buf, self._ring, pred_err)
             est.samples += 1
             est.changed()
             if self._k % self.design.redesign_every == 0:

@@ -144,11 +144,11 @@ def run(plants: Any, designs: Sequence[Any], sig: Any, bound: float) -> Result:
     rls = [i for i, rt in enumerate(rts) if isinstance(rt._est, RegularizedRLS)]
     ests = [e for e in (rts[i]._est for i in rls) if isinstance(e, RegularizedRLS)]
     others = [i for i in range(size) if i not in set(rls)]
-    Ms = np.stack([e._M for e in ests]) if ests else np.zeros((0, r_len + n, r_len))
-    M0s = np.stack([e._M0 for e in ests]) if ests else Ms
+    Ms = np.stack([e.moments for e in ests]) if ests else np.zeros((0, r_len + n, r_len))
+    M0s = np.stack([e.increment for e in ests]) if ests else Ms
     lam = np.array([e.forgetting for e in ests])[:, None, None]
     for j, est in enumerate(ests):
-        est._M, est.H, est.G = Ms[j], Ms[j, :r_len], Ms[j, r_len:]
+        est.adopt(Ms[j])
     W = rts[0]._W
     if any(rt._W != W for rt in rts):
         raise ValueError("the self-tuning designs of one batch need one window")
