@@ -224,6 +224,26 @@ def test_regularized_rls_recovers_a_consistent_model_and_bounds_its_covariance()
     assert np.all(np.isfinite(est.estimate()))
 
 
+def test_regularized_rls_in_adopted_storage_is_the_same_estimator() -> None:
+    # two estimators fed the same samples, one re-seated into a slice of a stacked array (as the
+    # batched self-tuning kernel does): equal estimates bit for bit, the storage written in place
+    rng = np.random.default_rng(8)
+    theta = rng.standard_normal((2, 3))
+    a, b = (RegularizedRLS(np.zeros((2, 3)), forgetting=0.95, prior=1e-3 * np.eye(3)) for _ in range(2))
+    stack = np.zeros((2, 5, 3))
+    b.adopt(stack[1])
+    np.testing.assert_array_equal(stack[1], a.moments)
+    for _ in range(30):
+        phi = rng.standard_normal(3)
+        a.update(phi, theta @ phi)
+        b.update(phi, theta @ phi)
+    np.testing.assert_array_equal(b.estimate(), a.estimate())
+    np.testing.assert_array_equal(stack[1], a.moments)
+    np.testing.assert_array_equal(a.increment, (1 - 0.95) * np.vstack([a.H0, a.theta0 @ a.H0]))
+    with pytest.raises(ValueError, match=r"storage must have shape \(5, 3\), got \(3, 3\)"):
+        b.adopt(np.zeros((3, 3)))
+
+
 def test_lookahead_error_is_zero_for_the_true_model() -> None:
     rng = np.random.default_rng(4)
     A, B = SERVO.A, SERVO.B
