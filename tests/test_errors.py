@@ -27,7 +27,7 @@ def test_weights_must_be_definite(servo: pc.DiscreteSystem) -> None:
         pc.design_preview(sys, Q=[[1, 1], [0, 1]], R=1, horizon=3)
     # positive yet numerically singular: the message says which bound (not "smallest eigenvalue 1e-320")
     with pytest.raises(pc.ShapeError, match=r"R must be positive definite: its smallest eigenvalue 1e-320 is "
-                                            r"not above 1e-300 .*scale the weights by a common factor"):
+                                            r"not above 1e-300 .*multiply the weights by a common factor"):
         pc.design_preview(servo, Q=1, R=1e-320, horizon=3)
     with pytest.raises(pc.ShapeError, match=r"R must be positive definite: its smallest eigenvalue 1e-20 is "
                                             r"not above 1e-14 of its largest entry \(1\): numerically singular"):

@@ -121,13 +121,15 @@ def weight_matrix(name: str, value: Any, size: int, *, definite: bool) -> FloatA
         mat = 0.5 * mat + 0.5 * mat.T  # not 0.5 * (mat + mat.T): that overflows past 9e307
         eig_min = float(np.linalg.eigvalsh(mat).min()) if size else 0.0
     if definite and eig_min <= 1e-14 * scale:
-        if eig_min > 0.0:  # positive, yet numerically singular: say which bound it is under
-            bound = ("1e-300 (past it its inverse and the Riccati solution overflow double precision)"
-                     if scale <= 1e-300 else f"1e-14 of its largest entry ({scale:.3g}): numerically singular"
-                     )
+        if eig_min > 0.0:  # positive, yet numerically singular: say which bound it is under, and what helps
+            if scale <= 1e-300:
+                bound, fix = ("1e-300 (past it its inverse and the Riccati solution overflow double "
+                              "precision)", "multiply the weights by a common factor (no gain changes)")
+            else:
+                bound, fix = (f"1e-14 of its largest entry ({scale:.3g}): numerically singular",
+                              "raise that eigenvalue (a weight on every input)")
             raise ShapeError(f"{name} must be positive definite: its smallest eigenvalue {eig_min:.3g} is "
-                             f"not above {bound}; scale the weights by a common factor (the gains do not "
-                             "change) or raise that eigenvalue")
+                             f"not above {bound}; {fix}")
         raise ShapeError(f"{name} must be positive definite (smallest eigenvalue {eig_min:.3g})")
     if not definite and eig_min < -1e-12 * scale:
         raise ShapeError(f"{name} must be positive semi-definite (smallest eigenvalue {eig_min:.3g})")
