@@ -3,12 +3,15 @@
 The reference for every member is ``simulate(plant_i, design_i, r_i, fast=False)``,
 the plain loop through ``PreviewRuntime.step`` (the loop written out in the
 ``previewctl.simulation`` docstring); the batch must agree with it to 1e-12
-relative (round-off), on both batch routes (one member at a time for small
-batches, one time loop for all members above ``PER_MEMBER_MAX``), and flag the
-same divergence at the same sample.
+relative (round-off), on every batch route (one member at a time for small
+batches, one time loop for all members above ``PER_MEMBER_MAX``, its step in
+numpy or compiled by numba), and flag the same divergence at the same sample.
 """
 
 from __future__ import annotations
+
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -67,11 +70,28 @@ def _assert_member_equals(res: BatchResult, i: int, ref: SimulationResult, tol: 
     np.testing.assert_array_equal(mem.t, ref.t)
 
 
-@pytest.fixture(params=[3, 12], ids=["one-by-one", "together"])
-def size(request: pytest.FixtureRequest) -> int:
-    # 3 <= PER_MEMBER_MAX runs each member alone, 12 > PER_MEMBER_MAX runs one time loop
-    assert (request.param <= batch_module.PER_MEMBER_MAX) == (request.param == 3)
-    return int(request.param)
+def _route(monkeypatch: pytest.MonkeyPatch, compiled: bool) -> None:
+    """``kernel="auto"`` compiles every batch of one time loop (``compiled``) or none."""
+    if compiled:
+        pytest.importorskip("numba")
+    monkeypatch.setattr(batch_module, "COMPILED_FROM", 0 if compiled else 10**18)
+
+
+@pytest.fixture(params=["one-by-one", "together", "compiled"])
+def size(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> int:
+    # 3 <= PER_MEMBER_MAX runs each member alone, 12 > PER_MEMBER_MAX runs one time loop, whose
+    # unsaturated step is numpy's or its compiled twin
+    _route(monkeypatch, request.param == "compiled")
+    size = 3 if request.param == "one-by-one" else 12
+    assert (size <= batch_module.PER_MEMBER_MAX) == (request.param == "one-by-one")
+    return size
+
+
+@pytest.fixture(params=["numpy", "compiled"])
+def step(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> str:
+    # the step of the one time loop of the batches above PER_MEMBER_MAX
+    _route(monkeypatch, request.param == "compiled")
+    return str(request.param)
 
 
 # -- two routes to the same answer: batch versus per-plant plain loop ----------------
@@ -145,13 +165,96 @@ def test_one_design_per_member_plain_and_integral() -> None:
         assert np.abs(np.diff(res.u, axis=0)).max(axis=(1, 2)).min() > 1e-3
 
 
-def test_both_routes_agree(monkeypatch: pytest.MonkeyPatch, ctrl: pc.PreviewController) -> None:
+def test_both_routes_agree(monkeypatch: pytest.MonkeyPatch, ctrl: pc.PreviewController, step: str) -> None:
     plants = _servos(20, seed=3)
     together = simulate_batch(plants, ctrl, _step())
     monkeypatch.setattr(batch_module, "PER_MEMBER_MAX", 1000)
     alone = simulate_batch(plants, ctrl, _step())
     np.testing.assert_allclose(together.x, alone.x, rtol=0, atol=TOL * np.abs(alone.x).max())
     np.testing.assert_allclose(together.u, alone.u, rtol=0, atol=TOL * np.abs(alone.u).max())
+
+
+def _nmp_unstable(a: float, feedthrough: float) -> pc.DiscreteSystem:
+    # an open-loop unstable plant (pole 1.1 a, a = 1: poles 1.1, 0.6), C adj(zI - A) B = -1.5 z + 2.25:
+    # a zero at z = 1.5 (non-minimum phase), and a feedthrough D
+    A = np.array([[1.1 * a, 0.2], [0.0, 0.6]])
+    return pc.DiscreteSystem(A, [[1.0], [0.5]], [[1.0, -5.0]], [[feedthrough]], dt=0.1)
+
+
+@pytest.mark.parametrize("case", ["mimo", "nmp-feedthrough", "design-per-member"])
+def test_compiled_step_equals_the_numpy_step(case: str) -> None:
+    # the two steps of the one time loop (kernel="numba" and "numpy") against each other (1e-12,
+    # round-off: the same products in the same order) and a few members against simulate's plain
+    # loop, on plants other than the servo: the helicopter (MIMO, gains in B and C varied), an
+    # unstable non-minimum-phase plant with a feedthrough and per-member signals (every signal
+    # and start per member: the compiled step's per-member branches), one design per member
+    pytest.importorskip("numba")
+    rng = np.random.default_rng(11)
+    size, steps = 10, 120
+    options: dict = {}
+    if case == "mimo":
+        nominal = pc.models.helicopter()
+        design: object = pc.design_preview(nominal, Q=np.diag([20.0, 20.0]), R=np.eye(2), horizon=5)
+        plants = [pc.DiscreteSystem(nominal.A, nominal.B * g, nominal.C * c, dt=nominal.dt)
+                  for g, c in zip(rng.uniform(0.9, 1.1, size), rng.uniform(0.95, 1.05, size), strict=True)]
+        r = np.column_stack([_step(steps), 0.5 * _step(steps, at=60)])
+        options = {"noise": NoiseSpec(0.01, seed=3)}
+    elif case == "nmp-feedthrough":
+        design = pc.design_preview(_nmp_unstable(1.0, 0.0), Q=10, R=1, horizon=6)
+        plants = [_nmp_unstable(a, 0.02) for a in rng.uniform(0.97, 1.03, size)]
+        r = np.cumsum(rng.standard_normal((size, steps, 1)) * 0.05, axis=1)
+        options = {"x0": rng.standard_normal((size, 2)) * 0.1, "input_disturbance": rng.standard_normal(
+            (size, steps, 1)) * 0.01, "state_disturbance": rng.standard_normal((size, steps, 2)) * 1e-3}
+    else:
+        servo = pc.models.servomechanism()
+        design = [pc.design_preview(servo, Q=q, R=1, horizon=H) for q in np.geomspace(1, 400, size)]
+        plants = _servos(size, seed=12)
+        r = _step(steps)
+    numpy_step = simulate_batch(plants, design, r, kernel="numpy", **options)
+    compiled = simulate_batch(plants, design, r, kernel="numba", **options)
+    assert not numpy_step.diverged.any()
+    for key in ("x", "u", "y", "y_measured"):
+        a, b = getattr(compiled, key), getattr(numpy_step, key)
+        np.testing.assert_allclose(a, b, rtol=0, atol=TOL * np.abs(b).max(), err_msg=key)
+    for i in (0, size - 1):
+        member_options = {k: (v[i] if isinstance(v, np.ndarray) else v) for k, v in options.items()}
+        if isinstance(options.get("noise"), NoiseSpec):
+            member_options["noise"] = compiled.y_measured[i] - compiled.y[i]
+        ctrl_i = design[i] if isinstance(design, list) else design
+        ref = simulate(plants[i], ctrl_i, r[i] if r.ndim == 3 else r, fast=False, start="positional",
+                       **member_options)
+        _assert_member_equals(compiled, i, ref)
+
+
+def test_compiled_step_flags_the_same_divergence(ctrl: pc.PreviewController) -> None:
+    # a diverging member through the compiled step (at any size with kernel="numba"): the first bad
+    # sample is the plain loop's, the others unaffected
+    pytest.importorskip("numba")
+    plants = _servos(5, seed=6)
+    plants[2] = pc.models.servomechanism(input_gain=1.0)  # the sign of b reversed: unstable loop
+    res = simulate_batch(plants, ctrl, np.ones(300), kernel="numba")
+    ref = simulate(plants[2], ctrl, np.ones(300), fast=False, on_divergence="flag")
+    assert res.diverged.tolist() == [False, False, True, False, False]
+    assert int(res.diverged_at[2]) == ref.diverged_at
+    _assert_member_equals(res, 2, ref, tol=1e-10)
+    _assert_member_equals(res, 4, simulate(plants[4], ctrl, np.ones(300), fast=False))
+
+
+def test_kernel_choice() -> None:
+    # "auto" compiles from COMPILED_FROM member-steps: a small batch in a new process imports no
+    # numba (the tests' batches, a campaign's small tasks); "numba" without numba says how to get it
+    code = ("import sys, numpy as np, previewctl as pc; from previewctl.simulation import batch, simulate_batch; "
+            "s = pc.models.servomechanism(); c = pc.design_preview(s, Q=20, R=1, horizon=7); "
+            "simulate_batch([s] * 20, c, np.ones(200)); print(20 * 200 < batch.COMPILED_FROM, 'numba' in sys.modules); "
+            "sys.modules['numba'] = None\n"
+            "try:\n    simulate_batch([s] * 20, c, np.ones(200), kernel='numba')\n"
+            "except ImportError as e:\n    print(e)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.splitlines() == ["True False", "kernel='numba' needs numba: pip install 'previewctl[fast]'"]
+    with pytest.raises(ValueError, match="kernel must be one of"):
+        simulate_batch(_servos(3, seed=1), pc.design_preview(pc.models.servomechanism(), Q=20, R=1, horizon=H),
+                       _step(), kernel="cuda")
 
 
 def test_plant_batch_from_arrays_equals_from_systems(ctrl: pc.PreviewController) -> None:
@@ -187,7 +290,7 @@ def test_divergence_is_flagged_per_member(size: int, ctrl: pc.PreviewController)
     assert int(res.diverged_at[0]) == -1
 
 
-def test_bound_close_to_the_signals_is_searched_exactly(ctrl: pc.PreviewController) -> None:
+def test_bound_close_to_the_signals_is_searched_exactly(ctrl: pc.PreviewController, step: str) -> None:
     # the batch's quick test (sum over the run of |x(k)|^2 <= bound^2) is only sufficient: with the
     # bound just above the largest state it fails for every member, and the exact per-sample search
     # must find that none exceeds it (reference: simulate with the same bound, member by member)
@@ -205,7 +308,7 @@ def test_bound_close_to_the_signals_is_searched_exactly(ctrl: pc.PreviewControll
     assert res_t.diverged.any()
 
 
-def test_together_plain_form_without_exogenous_inputs() -> None:
+def test_together_plain_form_without_exogenous_inputs(step: str) -> None:
     # the one-loop route with nothing added to the state (plain form, no disturbances: c = 0)
     servo = pc.models.servomechanism()
     design = pc.design_preview(servo, Q=20, R=1, horizon=H, form="plain")
@@ -215,7 +318,7 @@ def test_together_plain_form_without_exogenous_inputs() -> None:
         _assert_member_equals(res, i, simulate(plants[i], design, _step(), fast=False))
 
 
-def test_overflow_without_warnings() -> None:
+def test_overflow_without_warnings(step: str) -> None:
     # bound = inf: only non-finite values count; x = 10^k overflows float64 at k = 309
     plants = PlantBatch(np.array([[[0.5]], [[10.0]]] * 6), [[1.0]], [[1.0]], dt=0.1)
     design = pc.design_preview(pc.DiscreteSystem([[0.5]], [[1.0]], [[1.0]], dt=0.1), Q=1, R=1, horizon=2)

@@ -33,8 +33,10 @@ import numpy as np
 from .._limits import check_run, samples_of
 from .._validation import FloatArray, readonly
 from ..kinds import kind_of, runtime_of
+from ..options import Backend
 from .engine import check_runtime
 from .kernels import batch as batch_loop
+from .kernels import check_kernel, numba_installed
 from .kernels.batch import time_major
 from .kernels.linear import (
     Exo,
@@ -56,6 +58,12 @@ __all__ = ["BatchResult", "simulate_batch"]
 #: Python steps); above, one time loop advances all members together. Measured
 #: on the servo, N = 1000: 3.3 ms against 4.8 ms at 8 members, 6.7 against 4.9 at 16
 PER_MEMBER_MAX = 8
+
+#: from this many member-steps (members x samples) ``kernel="auto"`` runs the unsaturated loop of a
+#: batch compiled (:mod:`.kernels._batch_compiled`), when numba is installed: below, the numpy
+#: step's time (about 20 ns a member-step on the servo) does not pay numba's import in a new
+#: process (0.3 s of CPU) nor, with a cold cache, its compilation (about 1 s; docs/benchmarks.md)
+COMPILED_FROM = 500_000
 
 
 @dataclass(frozen=True, eq=False)
@@ -229,7 +237,7 @@ def _gains(ctrls: list[LinearLaw]) -> tuple[FloatArray, FloatArray | None]:
 
 
 def _together(
-    batch: PlantBatch, ctrls: list[LinearLaw], sig: BatchSignals
+    batch: PlantBatch, ctrls: list[LinearLaw], sig: BatchSignals, compiled: bool
 ) -> tuple[list[FloatArray], FloatArray | None]:
     """All members in one time loop: time-major rows ``(N, ., size)`` of x, u, y, y_m, and the
     loop's energy per member when it summed it (:attr:`~.kernels.batch.Rows.energy`)."""
@@ -242,7 +250,7 @@ def _together(
         ff = ff + preview_sum_batch(np.stack(kdist), sig.d_pad, N)
     Kx, Ki = _gains(ctrls)
     loop = fold(mats, Kx, Ki, ff, exo, batch.size)
-    rows = batch_loop.run(loop, mats, exo, sig.u_lo, sig.u_hi, saturated(sig.u_lo, sig.u_hi))
+    rows = batch_loop.run(loop, mats, exo, sig.u_lo, sig.u_hi, saturated(sig.u_lo, sig.u_hi), compiled)
     return [rows.x, rows.u, rows.y, rows.y_measured], rows.energy
 
 
@@ -327,6 +335,7 @@ def simulate_batch(
     u_min: Any = None,
     u_max: Any = None,
     divergence_bound: float | Literal["auto"] = "auto",
+    kernel: Backend = "auto",
 ) -> BatchResult:
     """Simulate every member of a batch of linear plants under fixed preview designs or adaptive laws.
 
@@ -368,6 +377,14 @@ def simulate_batch(
         ``diverged_at[i]``) and does not stop the others. Each member's
         closed-loop spectral radius is reported (``closed_loop_radius``,
         ``unstable``).
+    kernel : {"auto", "numpy", "numba"}
+        The route of a fixed law's unsaturated loop over more than ``PER_MEMBER_MAX`` members
+        (the others, and the adaptive and self-tuning laws, run in numpy whatever it says):
+        ``"numpy"`` the numpy step, ``"numba"`` its compiled twin (:mod:`.kernels._batch_compiled`;
+        at any size, the small batches included; an ``ImportError`` without numba), ``"auto"``
+        compiled from ``COMPILED_FROM`` member-steps (``size x N``) when numba is installed. The
+        two agree to round-off; the first compiled batch of a process pays numba's import (and
+        with a cold cache its compilation).
 
     Returns
     -------
@@ -399,6 +416,7 @@ def simulate_batch(
     True
     """
     exo = Exogenous.of(locals())  # the exogenous keywords, one bundle
+    choice = check_kernel(kernel)
     batch = plants if isinstance(plants, PlantBatch) else PlantBatch.from_systems(plants)
     ctrls, kind = _designs(controller, batch)
     bound = check_bound(divergence_bound)
@@ -415,10 +433,12 @@ def simulate_batch(
             X, U, Y, YM = run.rows.x, run.rows.u, run.rows.y, run.rows.y_measured
             first, reasons = np.asarray(run.first), list(run.reasons)
             loop = run.radius if run.radius is not None else (lambda: np.full(size, np.nan))
-        elif size <= PER_MEMBER_MAX:
+        elif size <= PER_MEMBER_MAX and choice != "numba":
             (X, U, Y, YM), first, reasons = _one_by_one(batch, ctrls, sig, bound)
         else:
-            (X, U, Y, YM), energy = _together(batch, ctrls, sig)
+            compiled = choice == "numba" or (
+                choice == "auto" and size * N >= COMPILED_FROM and numba_installed())
+            (X, U, Y, YM), energy = _together(batch, ctrls, sig, compiled)
             first, reasons = _divergence(X, U, Y, bound, energy)
         if kind.batch_kernel is None:
             loop = (Mats(batch.A, batch.B, batch.C, batch.D, batch.E), *_gains(ctrls))

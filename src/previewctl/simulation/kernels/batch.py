@@ -92,8 +92,31 @@ def _apply(M: FloatArray, V: FloatArray) -> FloatArray:
     return out
 
 
-def _folded(loop: Loop, C: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-    r"""No saturation: ``z``, ``u`` and ``C x`` of every step from one product per step.
+def _step_matrix(loop: Loop, C: FloatArray) -> FloatArray:
+    """``G`` of :func:`_folded` per member, time-major ``(nz + m + p, m + nz, size)``."""
+    size, nz, m = loop.Bz.shape
+    n, p = C.shape[2], C.shape[1]
+    G = np.zeros((size, nz + m + p, m + nz))
+    G[:, :nz, :m] = loop.Bz
+    G[:, :nz, m:] = loop.Az + loop.Bz @ loop.Ku
+    G[:, nz : nz + m, :m] = np.eye(m)
+    G[:, nz : nz + m, m:] = loop.Ku
+    G[:, nz + m :, m : m + n] = np.broadcast_to(C, (size, p, n))
+    return time_major(G)
+
+
+def _live(loop: Loop) -> tuple[FloatArray, int, int]:
+    """``c(k)`` time-major on the channels ``lo .. hi - 1`` of ``z`` where it is not zero, ``lo``, ``hi``."""
+    ct = time_major(loop.c)
+    live = np.flatnonzero(np.any(ct != 0.0, axis=(0, 2)))
+    lo, hi = (int(live[0]), int(live[-1]) + 1) if live.size else (0, 0)
+    return np.ascontiguousarray(ct[:, lo:hi]), lo, hi
+
+
+def _folded(
+    loop: Loop, C: FloatArray, compiled: bool = False
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    r"""No saturation: ``x``, ``u`` and ``C x`` of every step from one product per step.
 
     The rows ``R[k] = [v(k); z(k); u(k-1); C x(k-1)]`` hold the input beside
     the state, so that a step is one elementwise product-and-sum over
@@ -112,29 +135,34 @@ def _folded(loop: Loop, C: FloatArray) -> tuple[FloatArray, FloatArray, FloatArr
     ``-r(k)``). The squares of all the rows are then summed per member in one
     pass over the contiguous ``R`` (:attr:`Rows.energy`: simulate_batch's divergence
     screen, measured 2 ms on a 1000 x 1000 servo batch against 5 ms for the
-    passes over the strided x, u and y views; issue 25). Returns time-major
-    views ``(N, ., size)`` of ``z``, ``u``, ``C x`` and the energy ``(size,)``.
+    passes over the strided x, u and y views; issue 25).
+
+    ``compiled``: the same step by :func:`._batch_compiled.folded` (numba), entry by entry of
+    ``G``: the entries zero in every member skipped, those every member shares (the design's
+    gains, ``C``) one number times a row; its energy sums ``|z|^2 + |u|^2 + |C x|^2``. Returns
+    time-major views ``(N, ., size)`` of ``x``, ``u``, ``C x`` and the energy ``(size,)``.
     """
     size, nz, m = loop.Bz.shape
     N = loop.v.shape[1]
     n, p = C.shape[2], C.shape[1]
-    Cb = np.broadcast_to(C, (size, p, n))
-    G = np.zeros((size, nz + m + p, m + nz))
-    G[:, :nz, :m] = loop.Bz
-    G[:, :nz, m:] = loop.Az + loop.Bz @ loop.Ku
-    G[:, nz : nz + m, :m] = np.eye(m)
-    G[:, nz : nz + m, m:] = loop.Ku
-    G[:, nz + m :, m : m + n] = Cb
-    Gt = time_major(G)
+    Gt = _step_matrix(loop, C)
+    cs, lo, hi = _live(loop)
+    if compiled:
+        from . import _batch_compiled  # imports numba: only on this route
+
+        first = Gt[:, :, :1]
+        kinds = np.where(np.all(Gt == first, axis=2), np.where(first[:, :, 0] == 0.0, _batch_compiled.ZERO,
+                                                                _batch_compiled.SHARED), _batch_compiled.OWN)
+        out = np.empty((N, n + m + p, size))
+        energy = np.empty(size)
+        _batch_compiled.folded(Gt, kinds.astype(np.int64), time_major(loop.v), cs, lo,
+                               np.ascontiguousarray(loop.z0.T), n, out, energy)
+        return out[:, :n], out[:, n : n + m], out[:, n + m :], energy
     R = np.empty((N + 1, m + nz + m + p, size))
     R[:N, :m] = time_major(loop.v)
     R[N, :m] = 0.0
     R[0, m : m + nz] = loop.z0.T
     R[0, m + nz :] = 0.0  # u(-1), C x(-1): not outputs, zero for the energy
-    ct = time_major(loop.c)
-    live = np.flatnonzero(np.any(ct != 0.0, axis=(0, 2)))
-    lo, hi = (int(live[0]), int(live[-1]) + 1) if live.size else (0, 0)
-    cs = np.ascontiguousarray(ct[:, lo:hi])
     step = _einsum()
     for k in range(N):
         nxt = R[k + 1, m:]
@@ -143,7 +171,7 @@ def _folded(loop: Loop, C: FloatArray) -> tuple[FloatArray, FloatArray, FloatArr
             nxt[lo:hi] += cs[k]
     flat = R.reshape(-1, size)
     energy = step("ib,ib->b", flat, flat)
-    return R[:N, m : m + nz], R[1:, m + nz : m + nz + m], R[1:, m + nz + m :], energy
+    return R[:N, m : m + n], R[1:, m + nz : m + nz + m], R[1:, m + nz + m :], energy
 
 
 def _clipped(loop: Loop, lo: FloatArray, hi: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -169,8 +197,14 @@ def _clipped(loop: Loop, lo: FloatArray, hi: FloatArray) -> tuple[FloatArray, Fl
     return Z[:N], U
 
 
-def run(loop: Loop, mats: Mats, exo: Exo, lo: FloatArray, hi: FloatArray, clip: bool) -> Rows:
-    """``u = sat(Ku z + v(k))``, ``z+ = Az z + Bz u + c(k)`` for all members, then the outputs."""
+def run(
+    loop: Loop, mats: Mats, exo: Exo, lo: FloatArray, hi: FloatArray, clip: bool, compiled: bool = False
+) -> Rows:
+    """``u = sat(Ku z + v(k))``, ``z+ = Az z + Bz u + c(k)`` for all members, then the outputs.
+
+    ``compiled``: the unsaturated loop by its numba twin (:func:`_folded`); a saturated one runs
+    in numpy either way.
+    """
     n = mats.A.shape[1]
     energy = None
     if clip:
@@ -178,8 +212,7 @@ def run(loop: Loop, mats: Mats, exo: Exo, lo: FloatArray, hi: FloatArray, clip: 
         X = Z[:, :n]
         Cx = _apply(time_major(mats.C), X)
     else:
-        Z, U, Cx, energy = _folded(loop, mats.C)
-        X = Z[:, :n]
+        X, U, Cx, energy = _folded(loop, mats.C, compiled)
     ny = None if exo.noise_y is None else time_major(exo.noise_y)
     if not np.any(mats.D != 0.0):
         return Rows(X, U, Cx, Cx if ny is None else Cx + ny, energy)
