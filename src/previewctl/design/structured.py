@@ -306,6 +306,8 @@ class _Levels:
         self.V: FloatArray | None = None
         # the levels at once when there are enough of them to pay for finding the limit first
         self._lim0: LevelLimit | None = None  # the limit found by _closed_form, for the loop to reuse
+        # the closed form's stacks (Delta_j, S_j, A'^j), for _finish's products of the closed loops
+        self._cf: tuple[FloatArray, FloatArray, FloatArray] | None = None
         if searching and L >= CLOSED_FORM_MIN and self._closed_form(prob, X0, Bc, EcE):
             return
         H = np.empty((m + N0 + q, m + N0 + q))
@@ -459,6 +461,7 @@ class _Levels:
         Xs = lim.X + Dj
         Xs[0] = X0
         self.limit = lim
+        self._cf = (Dj, S, PT)
         self._fill(Xs[:C], Bc, EcE)
         # the first level whose bound reaches the target and whose W_c > 0: the screen of the loop
         # (a lower bound of the bound) first, then the bounds of the screened levels at once
@@ -475,6 +478,7 @@ class _Levels:
         # no level within those formed passes: the loop decides
         self.limit = None
         self._done = -1
+        self._cf = None
         return False
 
     def _fill(self, Xs: FloatArray, Bc: FloatArray, EcE: FloatArray) -> None:
@@ -511,7 +515,6 @@ class _Levels:
         i_s = self._is
         RbYx, RbI = self._RbYx[:c], self._RbI[:c]
         Ys = self._Hu[:c, :, i_s]
-        self.Acs = self._Phi - self._G @ RbYx
         if RbYx.shape[1] == 1:  # one input: an outer product per level, broadcast
             self.n0s = self._Hxs[:c] - RbYx.transpose(0, 2, 1) * Ys
         else:
@@ -521,31 +524,75 @@ class _Levels:
         T = self.n0s[0]
         N0, q = T.shape
         self.V = None
+        if self._cf is not None and 1 < c < self._L:
+            Ts, T = self._products_closed_form(c)
+        else:
+            self.Acs = self._Phi - self._G @ RbYx
+            if c > 1:
+                Ts, T = self._products(c)
         if c > 1:
-            Ts = np.empty((c - 1, N0, q))  # T_0 .. T_{c-2}
-            AcT = self.Acs.transpose(0, 2, 1)
-            if c < self._L:
-                # cols[:, i q : (i + 1) q] holds N_0^{(i)} times the closed loops A_{c,j}' of the
-                # levels j = i+1 .. j_now: after level j the first block is T_j
-                cols = np.ascontiguousarray(self.n0s.transpose(1, 0, 2)).reshape(N0, c * q)
-                Ts[0] = T
-                for j in range(1, c):
-                    cols[:, : j * q] = AcT[j] @ cols[:, : j * q]
-                    if j < c - 1:
-                        Ts[j] = cols[:, :q]
-                T = cols[:, :q].copy()
-                self.V = cols.reshape(N0, c, q).transpose(1, 0, 2)
-            else:
-                Ts[0] = T
-                for j in range(1, c - 1):
-                    np.matmul(AcT[j], Ts[j - 1], out=Ts[j])
-                T = self.Acs[c - 1].T @ Ts[c - 2]
             V = self._G.T @ Ts  # v_j = G' T_{j-1}, j = 1 .. c-1, (c-1, m, q)
             # sum_j v_j' Rb_j^-1 v_j as one product of the stacked rows
             RV = V * RbI[1:] if V.shape[1] == 1 else RbI[1:] @ V
             D = D - V.reshape(-1, q).T @ RV.reshape(-1, q)
         self.D, self.T = D, T
         self._done = c
+
+    def _products(self, c: int) -> tuple[FloatArray, FloatArray]:
+        """``T_0 .. T_{c-2}`` and ``T_c`` (and ``V`` when ``c < L``) from the closed loops, level by level."""
+        T = self.n0s[0]
+        N0, q = T.shape
+        Ts = np.empty((c - 1, N0, q))  # T_0 .. T_{c-2}
+        AcT = self.Acs.transpose(0, 2, 1)
+        if c < self._L:
+            # cols[:, i q : (i + 1) q] holds N_0^{(i)} times the closed loops A_{c,j}' of the
+            # levels j = i+1 .. j_now: after level j the first block is T_j
+            cols = np.ascontiguousarray(self.n0s.transpose(1, 0, 2)).reshape(N0, c * q)
+            Ts[0] = T
+            for j in range(1, c):
+                cols[:, : j * q] = AcT[j] @ cols[:, : j * q]
+                if j < c - 1:
+                    Ts[j] = cols[:, :q]
+            T = cols[:, :q].copy()
+            self.V = cols.reshape(N0, c, q).transpose(1, 0, 2)
+        else:
+            Ts[0] = T
+            for j in range(1, c - 1):
+                np.matmul(AcT[j], Ts[j - 1], out=Ts[j])
+            T = self.Acs[c - 1].T @ Ts[c - 2]
+        return Ts, T
+
+    def _products_closed_form(self, c: int) -> tuple[FloatArray, FloatArray]:
+        """:meth:`_products` from the closed form's stacks, without a pass over the levels.
+
+        The closed loop of level ``j`` is ``A_{c,j} = (I + M Delta_j)^{-1} A`` (``K_j - K_inf =
+        -Rb_j^{-1} G' Delta_j A`` and the push-through identity), and a product of consecutive
+        ones is, by induction with ``Delta_{j+1} = A' Delta_j A_{c,j}`` and ``S_{n+1} = M + A S_n A'``,
+
+        ``A_{c,a} A_{c,a+1} ... A_{c,a+n-1} = (I + S_n Delta_a)^{-1} A^n``,
+
+        so ``T_j = A'^j (I + Delta_1 S_j)^{-1} N_0^{(0)}`` and ``V_i = A'^{c-1-i} (I + Delta_{i+1}
+        S_{c-1-i})^{-1} N_0^{(i)}``: one stacked solve of ``2c - 1`` plant-sized systems and one
+        stacked product, in place of ``c`` products of growing width (issue 25: 0.2 ms of a 1.8 ms
+        design at h = 1000). ``Delta_j >= 0`` and ``S_j >= 0`` here (the closed form's case), so
+        ``I + Delta S`` has its eigenvalues in ``[1, inf)``.
+        """
+        Dj, S, PT = self._cf  # type: ignore[misc]
+        n0s = self.n0s
+        N0, q = n0s.shape[1], n0s.shape[2]
+        up = np.arange(c - 1, -1, -1)  # c-1-i for i = 0 .. c-1
+        # (I + Delta_{i+1} S_{c-1-i}), i < c, and (I + Delta_1 S_j), j < c - 1, stacked
+        lhs = np.empty((2 * c - 1, N0, N0))
+        np.matmul(Dj[1 : c + 1], S[up], out=lhs[:c])
+        lhs[c:] = (Dj[1] @ S[: c - 1].transpose(1, 0, 2).reshape(N0, -1)).reshape(N0, c - 1, N0).transpose(1, 0, 2)
+        lhs[:, np.arange(N0), np.arange(N0)] += 1.0
+        rhs = np.empty((2 * c - 1, N0, q))
+        rhs[:c] = n0s
+        rhs[c:] = n0s[0]
+        y = np.linalg.solve(lhs, rhs)
+        out = np.einsum("jab,jbq->jaq", PT[np.concatenate([up, np.arange(c - 1)])], y)
+        self.V = out[:c]
+        return out[c:], out[0].copy()
 
     def _converged(self, c: int, X: FloatArray) -> bool:
         lim = self.limit
