@@ -118,7 +118,9 @@ def limit_of(prob: PreviewProblem, X_guess: FloatArray) -> LevelLimit | None:
     """The stabilizing LQ solution of the core, polished from a level near it; ``None`` if unsure."""
     Phi, G, Cz, Dz = prob.Phi, prob.G, prob.Cz, prob.Dz
     Q, R, S = Cz.T @ Cz, Dz.T @ Dz, Cz.T @ Dz
-    sol = _polish(Phi, G, Q, R, S, X_guess, 6)
+    # Newton from the guess without the closed loop's test at each step: the result is accepted
+    # only with a stable closed loop and a residual at round-off, the solve below decides otherwise
+    sol = _polish(Phi, G, Q, R, S, X_guess, 6, guard=False)
     if sol is None or sol.residual > 1e-14 or sol.radius >= 1.0 - STABILITY_MARGIN:
         sol = solve_dare(Phi, G, Q, R, S)
     # a solution of the DARE with a stable closed loop is the stabilizing one

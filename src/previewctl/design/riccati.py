@@ -113,7 +113,16 @@ def _polish(
     S: FloatArray,
     X: FloatArray,
     newton_steps: int,
+    guard: bool = True,
 ) -> RiccatiSolution | None:
+    """Newton steps from ``X`` (:func:`solve_dare`'s polish), stopping when the residual no longer decreases.
+
+    ``guard``: stop before a step whose closed loop ``A + B K`` is not Schur stable (where the
+    Stein equation of the step may have no solution). ``guard=False`` leaves that test to the
+    caller, who accepts the result only with a stable closed loop and a residual at round-off
+    (:func:`~previewctl.design.convergence.limit_of`): a solution of the DARE with a stable closed
+    loop is the stabilizing one whatever the path to it, and the step saves an eigenvalue problem.
+    """
     if not np.all(np.isfinite(X)):
         return None
     X = 0.5 * (X + X.T)
@@ -124,7 +133,7 @@ def _polish(
             if rel < 1e-15:
                 break
             Acl = A + B @ K
-            if _radius(Acl) >= 1.0:
+            if guard and _radius(Acl) >= 1.0:
                 break
             dX = _stein(Acl, res)
             Xn = X + dX

@@ -455,7 +455,7 @@ class _Levels:
                 K[:, k + 1 :, k + 1 :] -= col[:, :, None] * col[:, None, :]
                 Wt[:, k] /= d[:, None]
                 Wt[:, k + 1 :] -= col[:, :, None] * Wt[:, k, None, :]
-        Dj = np.einsum("jra,jrb->jab", Wt, Wt)
+        Dj = Wt.transpose(0, 2, 1) @ Wt
         if not np.all(np.isfinite(Dj)):
             return False
         Xs = lim.X + Dj
@@ -525,16 +525,16 @@ class _Levels:
         N0, q = T.shape
         self.V = None
         if self._cf is not None and 1 < c < self._L:
-            Ts, T = self._products_closed_form(c)
+            downdate, T = self._closed_form_products(c)
+            D = D - downdate
         else:
             self.Acs = self._Phi - self._G @ RbYx
             if c > 1:
                 Ts, T = self._products(c)
-        if c > 1:
-            V = self._G.T @ Ts  # v_j = G' T_{j-1}, j = 1 .. c-1, (c-1, m, q)
-            # sum_j v_j' Rb_j^-1 v_j as one product of the stacked rows
-            RV = V * RbI[1:] if V.shape[1] == 1 else RbI[1:] @ V
-            D = D - V.reshape(-1, q).T @ RV.reshape(-1, q)
+                V = self._G.T @ Ts  # v_j = G' T_{j-1}, j = 1 .. c-1, (c-1, m, q)
+                # sum_j v_j' Rb_j^-1 v_j as one product of the stacked rows
+                RV = V * RbI[1:] if V.shape[1] == 1 else RbI[1:] @ V
+                D = D - V.reshape(-1, q).T @ RV.reshape(-1, q)
         self.D, self.T = D, T
         self._done = c
 
@@ -562,37 +562,37 @@ class _Levels:
             T = self.Acs[c - 1].T @ Ts[c - 2]
         return Ts, T
 
-    def _products_closed_form(self, c: int) -> tuple[FloatArray, FloatArray]:
-        """:meth:`_products` from the closed form's stacks, without a pass over the levels.
+    def _closed_form_products(self, c: int) -> tuple[FloatArray, FloatArray]:
+        """:meth:`_products`' sums and products from the closed form's stacks, without a pass over the levels.
 
-        The closed loop of level ``j`` is ``A_{c,j} = (I + M Delta_j)^{-1} A`` (``K_j - K_inf =
-        -Rb_j^{-1} G' Delta_j A`` and the push-through identity), and a product of consecutive
-        ones is, by induction with ``Delta_{j+1} = A' Delta_j A_{c,j}`` and ``S_{n+1} = M + A S_n A'``,
+        The closed loop of level ``j`` is ``A_{c,j} = (I + M Delta_j)^{-1} A`` and its input weight
+        ``G Rb_j^{-1} G' = (I + M Delta_j)^{-1} M`` (``K_j - K_inf = -Rb_j^{-1} G' Delta_j A``,
+        ``Rb_j = Rb_inf + G' Delta_j G`` and the push-through identity). By induction on ``n``, with
+        ``Delta_{j+1} = A' Delta_j A_{c,j}`` and ``S_{n+1} = M + A S_n A'``, the products of
+        consecutive closed loops and their Gramians are
 
-        ``A_{c,a} A_{c,a+1} ... A_{c,a+n-1} = (I + S_n Delta_a)^{-1} A^n``,
+        ``Pi_{a,n} = A_{c,a} ... A_{c,a+n-1} = (I + S_n Delta_a)^{-1} A^n``,
+        ``sum_{k<n} Pi_{a,k} G Rb_{a+k}^{-1} G' Pi_{a,k}' = (I + S_n Delta_a)^{-1} S_n``,
 
-        so ``T_j = A'^j (I + Delta_1 S_j)^{-1} N_0^{(0)}`` and ``V_i = A'^{c-1-i} (I + Delta_{i+1}
-        S_{c-1-i})^{-1} N_0^{(i)}``: one stacked solve of ``2c - 1`` plant-sized systems and one
-        stacked product, in place of ``c`` products of growing width (issue 25: 0.2 ms of a 1.8 ms
-        design at h = 1000). ``Delta_j >= 0`` and ``S_j >= 0`` here (the closed form's case), so
-        ``I + Delta S`` has its eigenvalues in ``[1, inf)``.
+        so ``V_i = A'^{c-1-i} (I + Delta_{i+1} S_{c-1-i})^{-1} N_0^{(i)}``, ``T_c = V_0`` and the
+        downdate of ``D`` is ``sum_{j=1}^{c-1} v_j' Rb_j^{-1} v_j = N' S_{c-1} (I + Delta_1
+        S_{c-1})^{-1} N`` (``N = N_0^{(0)}``): one stacked solve of ``c`` plant-sized systems and
+        one stacked product, in place of ``c`` products of growing width (issue 25: 0.25 of a
+        1.8 ms design at h = 1000). ``Delta_j >= 0`` and ``S_j >= 0`` here (the closed form's
+        case), so the eigenvalues of ``I + Delta S`` are real and at least 1. Returns the downdate
+        and ``T_c``; sets ``V``.
         """
         Dj, S, PT = self._cf  # type: ignore[misc]
         n0s = self.n0s
-        N0, q = n0s.shape[1], n0s.shape[2]
+        N0 = n0s.shape[1]
         up = np.arange(c - 1, -1, -1)  # c-1-i for i = 0 .. c-1
-        # (I + Delta_{i+1} S_{c-1-i}), i < c, and (I + Delta_1 S_j), j < c - 1, stacked
-        lhs = np.empty((2 * c - 1, N0, N0))
-        np.matmul(Dj[1 : c + 1], S[up], out=lhs[:c])
-        lhs[c:] = (Dj[1] @ S[: c - 1].transpose(1, 0, 2).reshape(N0, -1)).reshape(N0, c - 1, N0).transpose(1, 0, 2)
+        # (I + Delta_{i+1} S_{c-1-i}) y_i = N_0^{(i)}, i < c
+        lhs = np.matmul(Dj[1 : c + 1], S[up])
         lhs[:, np.arange(N0), np.arange(N0)] += 1.0
-        rhs = np.empty((2 * c - 1, N0, q))
-        rhs[:c] = n0s
-        rhs[c:] = n0s[0]
-        y = np.linalg.solve(lhs, rhs)
-        out = np.einsum("jab,jbq->jaq", PT[np.concatenate([up, np.arange(c - 1)])], y)
-        self.V = out[:c]
-        return out[c:], out[0].copy()
+        y = np.linalg.solve(lhs, n0s)
+        self.V = PT[up] @ y
+        downdate = (S[c - 1] @ n0s[0]).T @ y[0]
+        return downdate, self.V[0].copy()
 
     def _converged(self, c: int, X: FloatArray) -> bool:
         lim = self.limit
