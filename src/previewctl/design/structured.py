@@ -428,33 +428,41 @@ class _Levels:
             # full recursion, as it did before the levels were formed at once
             return False
         C = min(L, int(passing[0]) + 1 + 4)  # a few more: the computed bound carries round-off
-        # S_j, j <= C, by doubling: S_(a+b) = S_b + A^b S_a A'^b
-        M = G @ np.linalg.solve(lim.Rb, G.T)
+        # S_j = sum_{i<j} A^i M A'^i, j <= C, M = G Rb^-1 G' = Gh Gh' (Gh = G Lr'^-1, Rb = Lr Lr'):
+        # the prefix sums of h_i h_i', h_i = A^i Gh = (A'^i)' Gh, and with them K_j = I + F' S_j F,
+        # the prefix sums of (F' h_i)(F' h_i)' (issue 25: before, S_j by doubling and F' S_j F from it)
+        m = G.shape[1]
+        if m == 1:
+            rb = float(lim.Rb[0, 0])
+            if not rb > 0.0:
+                return False
+            Gh = G / math.sqrt(rb)
+        else:
+            try:
+                Lr = np.linalg.cholesky(lim.Rb)
+            except np.linalg.LinAlgError:
+                return False
+            Gh = np.linalg.solve(Lr, G.T).T
+        h = (Gh.T @ PT[:C].transpose(1, 0, 2).reshape(N0, -1)).reshape(m, C, N0).transpose(1, 2, 0)
         S = np.empty((C + 1, N0, N0))
-        S[0], S[1] = 0.0, M
-        done = 1
-        while done < C:
-            step = min(done, C - done)
-            # A^done S_k A'^done for k = 1..step: (S_k A'^done)' A'^done, S_k symmetric
-            SA = (S[1 : step + 1].reshape(-1, N0) @ PT[done]).reshape(step, N0, N0)
-            S[done + 1 : done + 1 + step] = S[done] + (
-                np.ascontiguousarray(SA.transpose(0, 2, 1)).reshape(-1, N0) @ PT[done]).reshape(step, N0, N0)
-            done += step
-        SF = (S.reshape(-1, N0) @ F).reshape(C + 1, N0, r)
-        K = (np.ascontiguousarray(SF.transpose(0, 2, 1)).reshape(-1, N0) @ F).reshape(C + 1, r, r)  # F' S_j F
+        S[0] = 0.0
+        np.cumsum(h * h.transpose(0, 2, 1) if m == 1 else h @ h.transpose(0, 2, 1), axis=0, out=S[1:])
+        u = (F.T @ h.transpose(1, 0, 2).reshape(N0, -1)).reshape(r, C, m).transpose(1, 0, 2)  # F' h_i
+        K = np.empty((C + 1, r, r))  # F' S_j F, then I + F' S_j F
+        K[0] = 0.0
+        np.cumsum(u * u.transpose(0, 2, 1) if m == 1 else u @ u.transpose(0, 2, 1), axis=0, out=K[1:])
         K[:, np.arange(r), np.arange(r)] += 1.0
-        Ej = np.ascontiguousarray(Et[: C + 1].transpose(0, 2, 1))  # E_j = F' A^j (r, N0)
-        # K_j = I + F' S_j F is positive definite: its Cholesky factor L_j, column by column over
-        # the whole stack, and W_j = L_j^-1 E_j, Delta_j = W_j' W_j
-        Wt = Ej
-        with np.errstate(all="ignore"):
-            for k in range(r):
-                d = np.sqrt(K[:, k, k])
-                K[:, k:, k] /= d[:, None]
-                col = K[:, k + 1 :, k]
-                K[:, k + 1 :, k + 1 :] -= col[:, :, None] * col[:, None, :]
-                Wt[:, k] /= d[:, None]
-                Wt[:, k + 1 :] -= col[:, :, None] * Wt[:, k, None, :]
+        Ej = Et[: C + 1].transpose(0, 2, 1)  # E_j = F' A^j (r, N0)
+        # K_j = I + F' S_j F is positive definite: its Cholesky factors L_j (over the whole stack),
+        # W_j = L_j^-1 E_j by forward substitution (one row of all levels at a time), Delta_j = W_j' W_j
+        try:
+            Lk = np.linalg.cholesky(K)
+        except np.linalg.LinAlgError:
+            return False
+        Wt = np.empty((C + 1, r, N0))
+        Wt[:, 0] = Ej[:, 0] / Lk[:, 0, 0, None]
+        for k in range(1, r):
+            Wt[:, k] = (Ej[:, k] - (Lk[:, k, None, :k] @ Wt[:, :k])[:, 0]) / Lk[:, k, k, None]
         Dj = Wt.transpose(0, 2, 1) @ Wt
         if not np.all(np.isfinite(Dj)):
             return False
