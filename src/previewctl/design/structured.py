@@ -406,28 +406,39 @@ class _Levels:
         # where the decay rho(A)^2 per level, with room for a transient, must have reached the target
         rate = -2.0 * math.log(min(max(lim.radius, 1e-3), 0.999))
         need = 1 + int(math.log(max(lim.z_cond * big, target) / target) / rate)
+        # first up to need + 16 levels, then, if no level passes there, up to the cap (issue 25: the
+        # servo's first passing level is within the first part, 137 of need = 169)
         cap = min(L, 2 * need + 16)
         AT = lim.A.T
         PT = np.empty((cap + 1, N0, N0))
         PT[0], PT[1] = np.eye(N0), AT
+        Et = np.empty((cap + 1, N0, r))
+        t = np.empty(cap + 1)
         done = 1
-        while done < cap:
-            step = min(done, cap - done)
-            block = PT[1 : step + 1].reshape(-1, N0) @ PT[done]
-            PT[done + 1 : done + 1 + step] = block.reshape(step, N0, N0)
-            done += step
-        # E_j' = A'^j F; t_j = tr(A'^j Delta_0 A^j Z) bounds every level's error from j on
-        # (products of a stack and one matrix as one product of the stacked rows: numpy's broadcast
-        # matmul on small matrices runs a slow loop)
-        Et = (PT.reshape(-1, N0) @ F).reshape(cap + 1, N0, r)
-        ZEt = (lim.Z @ Et.transpose(1, 0, 2).reshape(N0, -1)).reshape(N0, cap + 1, r).transpose(1, 0, 2)
-        t = np.einsum("jar,jar->j", Et, ZEt)
-        passing = np.flatnonzero(t[1:] <= target)
+        passing = np.empty(0, dtype=np.intp)
+        for part in (min(cap, need + 16), cap):
+            first = done + 1 if done > 1 else 0
+            while done < part:
+                step = min(done, part - done)
+                block = PT[1 : step + 1].reshape(-1, N0) @ PT[done]
+                PT[done + 1 : done + 1 + step] = block.reshape(step, N0, N0)
+                done += step
+            # E_j' = A'^j F; t_j = tr(A'^j Delta_0 A^j Z) bounds every level's error from j on
+            # (products of a stack and one matrix as one product of the stacked rows: numpy's broadcast
+            # matmul on small matrices runs a slow loop)
+            n = done + 1 - first
+            Et[first : done + 1] = (PT[first : done + 1].reshape(-1, N0) @ F).reshape(n, N0, r)
+            ZEt = (lim.Z @ Et[first : done + 1].transpose(1, 0, 2).reshape(N0, -1)).reshape(N0, n, r).transpose(1, 0, 2)
+            t[first : done + 1] = np.einsum("jar,jar->j", Et[first : done + 1], ZEt)
+            passing = np.flatnonzero(t[1 : done + 1] <= target)
+            if passing.size or done >= cap:
+                break
         if passing.size == 0:
             # not converged within the horizon (or the cap): the loop runs every level, bit for bit the
             # full recursion, as it did before the levels were formed at once
             return False
-        C = min(L, int(passing[0]) + 1 + 4)  # a few more: the computed bound carries round-off
+        # a few more: the computed bound carries round-off (within the powers formed)
+        C = min(L, int(passing[0]) + 1 + 4, done)
         # S_j = sum_{i<j} A^i M A'^i, j <= C, M = G Rb^-1 G' = Gh Gh' (Gh = G Lr'^-1, Rb = Lr Lr'):
         # the prefix sums of h_i h_i', h_i = A^i Gh = (A'^i)' Gh, and with them K_j = I + F' S_j F,
         # the prefix sums of (F' h_i)(F' h_i)' (issue 25: before, S_j by doubling and F' S_j F from it)
