@@ -28,8 +28,11 @@ that writes nothing). Writes the section "batch-vs-numpy" of docs/benchmarks.md.
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
+import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -39,6 +42,7 @@ import numpy as np
 
 import previewctl as pc
 from previewctl.simulation import PlantBatch, simulate_batch
+from previewctl.simulation import batch as batch_module
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _report import load, machine, write_section
@@ -106,9 +110,12 @@ def case(name: str, systems: list[pc.DiscreteSystem], ctrl: pc.PreviewController
     loops = numpy_loops(plants, ctrl, r)
     res = simulate_batch(plants, ctrl, r)
     diffs = {key: agreement(res, fn()) for key, fn in loops.items()}
-    times: dict[str, list[float]] = {"batch": [], "radius": [], **{key: [] for key in loops}}
+    res_np = simulate_batch(plants, ctrl, r, kernel="numpy")
+    steps_diff = agreement(res, (res_np.x, res_np.u, res_np.y))  # the two steps of simulate_batch
+    times: dict[str, list[float]] = {"batch": [], "numpy step": [], "radius": [], **{key: [] for key in loops}}
     for _ in range(repeat):  # alternate, so all see the same machine
         times["batch"].append(_cpu(lambda: simulate_batch(plants, ctrl, r)))
+        times["numpy step"].append(_cpu(lambda: simulate_batch(plants, ctrl, r, kernel="numpy")))
         fresh = simulate_batch(plants, ctrl, r)
         times["radius"].append(_cpu(lambda fresh=fresh: fresh.closed_loop_radius))  # computed when asked
         for key, fn in loops.items():
@@ -119,16 +126,48 @@ def case(name: str, systems: list[pc.DiscreteSystem], ctrl: pc.PreviewController
     rounds = [b / a for a, b in zip(times["batch"], times[base], strict=True)]
     row = {"name": name, "size": plants.size, "N": r.shape[0], "h": ctrl.horizon, "batch": med["batch"],
            "base": base, "numpy": med[base], "radius": med["radius"], "other": med[next(k for k in loops if k != base)],
-           "diff": diffs[base], "diverged": int(np.sum(res.diverged))}
+           "diff": diffs[base], "diverged": int(np.sum(res.diverged)), "numpy_step": med["numpy step"],
+           "steps_diff": steps_diff}
     row["ratio"] = row["numpy"] / row["batch"]
     row["round_ratio"] = statistics.median(rounds)
     row["round_range"] = (min(rounds), max(rounds))
+    step_rounds = [b / a for a, b in zip(times["numpy step"], times[base], strict=True)]
+    row["step_round_ratio"] = statistics.median(step_rounds)
     steps = row["size"] * row["N"]
     print(f"| {name} | {row['size']} x {row['N']} | {row['batch'] * 1e3:.1f} ms | {steps / row['batch']:.3g} | "
           f"{row['numpy'] * 1e3:.1f} ms ({base}) | {steps / row['numpy']:.3g} | {row['ratio']:.2f} | "
           f"{row['round_ratio']:.2f} ({row['round_range'][0]:.2f}-{row['round_range'][1]:.2f}) | "
-          f"{row['other'] * 1e3:.1f} ms | {row['diff']:.1e} | {row['diverged']} |", flush=True)
+          f"{row['other'] * 1e3:.1f} ms | {row['diff']:.1e} | {row['diverged']} | "
+          f"{row['numpy_step'] * 1e3:.1f} ms ({row['step_round_ratio']:.2f}) | {row['steps_diff']:.1e} |", flush=True)
     return row
+
+
+_FIRST = """
+import time
+t0 = time.process_time()
+import numpy as np, previewctl as pc
+from previewctl.simulation import simulate_batch
+s = pc.models.servomechanism(); c = pc.design_preview(s, Q=20, R=1, horizon=7)
+plants, r = [s] * 20, np.ones(50)
+simulate_batch(plants, c, r, kernel="numpy")
+t1 = time.process_time()
+simulate_batch(plants, c, r, kernel="numba")
+t2 = time.process_time()
+print(t2 - t1, t1 - t0)
+"""
+
+
+def first_batch() -> tuple[float, float]:
+    """CPU seconds of the first compiled batch of a new process (its cost past a numpy batch's):
+    with an empty numba cache (compilation) and with that cache warm (numba's import, the load)."""
+    with tempfile.TemporaryDirectory() as cache:
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+        costs = []
+        for _ in range(2):  # cold, then warm
+            out = subprocess.run([sys.executable, "-c", _FIRST], capture_output=True, text=True, env=env,
+                                 check=True, timeout=600)
+            costs.append(float(out.stdout.split()[0]))
+    return costs[0], costs[1]
 
 
 def main() -> None:
@@ -148,6 +187,7 @@ def main() -> None:
     ]
     if args.quick:
         return
+    cold, warm = first_batch()
     worst = min(r["ratio"] for r in rows)
     worst_round = min(r["round_ratio"] for r in rows)
     load_end = load()
@@ -168,27 +208,36 @@ def main() -> None:
         "(2 cores shared with other jobs).",
         "",
         "| case | members x steps | `simulate_batch` | plant-steps/s | numpy loop (layout) | plant-steps/s | "
-        "ratio | ratio per round: median (range) | radius when asked | other layout | diff | diverged |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "ratio | ratio per round: median (range) | radius when asked | other layout | diff | diverged | "
+        "`kernel=\"numpy\"` (ratio per round) | diff of the two steps |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
         *(f"| {r['name']} | {r['size']} x {r['N']} | {r['batch'] * 1e3:.1f} ms | "
           f"{r['size'] * r['N'] / r['batch']:.3g} | {r['numpy'] * 1e3:.1f} ms ({r['base']}) | "
           f"{r['size'] * r['N'] / r['numpy']:.3g} | {r['ratio']:.2f} | "
           f"{r['round_ratio']:.2f} ({r['round_range'][0]:.2f}-{r['round_range'][1]:.2f}) | {r['radius'] * 1e3:.1f} ms | "
-          f"{r['other'] * 1e3:.1f} ms | {r['diff']:.1e} | {r['diverged']} |" for r in rows),
+          f"{r['other'] * 1e3:.1f} ms | {r['diff']:.1e} | {r['diverged']} | "
+          f"{r['numpy_step'] * 1e3:.1f} ms ({r['step_round_ratio']:.2f}) | {r['steps_diff']:.1e} |" for r in rows),
         "",
         f"Target of issue 25: `simulate_batch` at least {TARGET:g} x the plain vectorized numpy loop (issue 14 "
         f"asked for 1; it was 0.65, 1.51e7 against 2.33e7 plant-steps/s on the servo): worst ratio of the "
         f"medians {worst:.2f}, worst median of the per-round ratios {worst_round:.2f}, "
-        f"**{'met' if min(worst, worst_round) >= TARGET else 'not met'}**. The step of `simulate_batch` is one product "
-        "over `[v(k); z(k)]` per sample (the input beside the state, the folded closed loop), the error "
-        "sum's reference added on its channel only, and its divergence screen one pass over the loop's "
-        "contiguous rows (issue 25; before, passes over the strided x, u and y: 5 ms of a 25 ms servo "
-        "batch, now 2). The margin is thin and moves with the load: over the runs made for issue 14 the "
-        "worst ratio ranged from 0.93 to 1.07, over those for issue 25 (load 5-12) from 0.81 to 1.15, "
-        "the per-round ratios of one run from 0.3 to 1.3. The loop writes some 64 MB per servo batch "
-        "(8 rows of 1000 x 1000) against the numpy loop's 48 MB: it is paced by memory, which the other "
-        "jobs of the machine share, more than by its Python steps (1000 against the numpy loop's 5000); "
-        "the radius, about a tenth of a servo batch, is computed when first asked for.",
+        f"**{'met' if min(worst, worst_round) >= TARGET else 'not met'}**. At these sizes (above "
+        f"`COMPILED_FROM` = {batch_module.COMPILED_FROM:,} member-steps) `simulate_batch` runs its unsaturated "
+        "loop compiled (`simulation/kernels/_batch_compiled.folded`, numba): the step's matrix `G` per member "
+        "entry by entry over the contiguous member axis, the entries zero in every member skipped and those "
+        "every member shares (the design's gains, `C`, the error sum's identity) one number times a row, "
+        "the state kept in one work array, each sample's x, u, C x written straight into the result and their "
+        "squares summed on the way (the divergence screen). On the servo 24 of the step's 42 entries are "
+        "read per member, against the numpy step's 42 and the numpy loop's 24 (plus its four calls a sample). "
+        "The numpy step (`kernel=\"numpy\"`, the route without numba and below `COMPILED_FROM`) is still about "
+        "the numpy loop's speed (its column; issue 25 measured 0.93 and 0.92 per round on the servo before the "
+        "compiled step). The two steps give the same numbers to round-off (*diff of the two steps*; "
+        "tests/test_batch.py runs every route of the batch both ways to 1e-12). "
+        f"One-time costs, in new processes (CPU): the first compiled batch costs {cold:.2f} s more than a numpy "
+        f"batch with an empty numba cache (compilation) and {warm:.2f} s with the cache warm (numba's import "
+        "and the cache's load): a process pays it once, and a batch below `COMPILED_FROM` (the test suite's, a "
+        "campaign's small tasks) never imports numba. The radius, about a tenth of a servo batch, is computed "
+        "when first asked for.",
     ]
     print(f"written to {write_section('batch-vs-numpy', chr(10).join(lines))}")
 

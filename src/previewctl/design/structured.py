@@ -428,8 +428,9 @@ class _Levels:
             # matmul on small matrices runs a slow loop)
             n = done + 1 - first
             Et[first : done + 1] = (PT[first : done + 1].reshape(-1, N0) @ F).reshape(n, N0, r)
-            ZEt = (lim.Z @ Et[first : done + 1].transpose(1, 0, 2).reshape(N0, -1)).reshape(N0, n, r).transpose(1, 0, 2)
-            t[first : done + 1] = np.einsum("jar,jar->j", Et[first : done + 1], ZEt)
+            Enew = Et[first : done + 1]
+            ZEt = (lim.Z @ Enew.transpose(1, 0, 2).reshape(N0, -1)).reshape(N0, n, r).transpose(1, 0, 2)
+            t[first : done + 1] = np.einsum("jar,jar->j", Enew, ZEt)
             passing = np.flatnonzero(t[1 : done + 1] <= target)
             if passing.size or done >= cap:
                 break
@@ -443,6 +444,7 @@ class _Levels:
         # the prefix sums of h_i h_i', h_i = A^i Gh = (A'^i)' Gh, and with them K_j = I + F' S_j F,
         # the prefix sums of (F' h_i)(F' h_i)' (issue 25: before, S_j by doubling and F' S_j F from it)
         m = G.shape[1]
+        Gh: FloatArray
         if m == 1:
             rb = float(lim.Rb[0, 0])
             if not rb > 0.0:
@@ -541,7 +543,7 @@ class _Levels:
         # the s_0 block of U^(1): the u-minimized core game block minus gamma^2
         D = self._Hss0 - self._g2I - Ys[0].T @ RbI[0] @ Ys[0]
         T = self.n0s[0]
-        N0, q = T.shape
+        q = T.shape[1]
         self.V = None
         if self._cf is not None and 1 < c < self._L:
             downdate, T = self._closed_form_products(c)

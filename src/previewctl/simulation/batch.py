@@ -33,7 +33,6 @@ import numpy as np
 from .._limits import check_run, samples_of
 from .._validation import FloatArray, readonly
 from ..kinds import kind_of, runtime_of
-from ..options import Backend
 from .engine import check_runtime
 from .kernels import batch as batch_loop
 from .kernels import check_kernel, numba_installed
@@ -335,7 +334,7 @@ def simulate_batch(
     u_min: Any = None,
     u_max: Any = None,
     divergence_bound: float | Literal["auto"] = "auto",
-    kernel: Backend = "auto",
+    kernel: Any = "auto",  # a Backend, checked by check_kernel (Any: callers pass signals as **arrays)
 ) -> BatchResult:
     """Simulate every member of a batch of linear plants under fixed preview designs or adaptive laws.
 
