@@ -104,3 +104,27 @@ def test_short_horizons_keep_the_loop(monkeypatch: pytest.MonkeyPatch) -> None:
     assert seen == [False]
     full = structured.structured_hinf(prob, 27.36, converge=False)
     assert np.array_equal(sol.K, full.K) and np.array_equal(sol.W, full.W)
+
+
+@pytest.mark.parametrize("name", ["servo", "mimo"])
+def test_closed_loop_products_in_closed_form_equal_the_pass(name: str) -> None:
+    # the products of the levels' closed loops that the gains and W need, V_i = A_{c,c-1}' ...
+    # A_{c,i+1}' N_0^(i), T_c = V_0 and the downdate sum_j v_j' Rb_j^-1 v_j of W_c, from the closed
+    # form's identities (A_{c,a} ... A_{c,a+n-1} = (I + S_n Delta_a)^-1 A^n and its Gramian) against
+    # the pass over the same levels' closed loops, one product per level (_products); two routes on
+    # the same level data, so round-off apart. Plants: the servo (one input, one previewed signal)
+    # and the MIMO plant (two inputs, three previewed channels: a reference per output and d)
+    system, weights, gamma = CASES[name]
+    kw = {**weights, "horizon": 800, "form": "integral"}
+    preview_d = kw.pop("preview_disturbance", False)
+    if gamma is None:
+        gamma = 1.3 * pc.minimal_gamma(system, **{**kw, "horizon": 50}, preview_disturbance=preview_d)
+    prob = build_problem(system, **kw, preview_disturbance=preview_d)
+    lv = structured._Levels(prob, structured.core_game(prob, gamma).X, gamma**2, True)
+    assert lv._cf is not None and 1 < lv.stop < prob.L  # the closed form ran and stopped early
+    c = lv.stop
+    closed = (lv.V.copy(), lv.T.copy(), lv.D.copy())
+    lv._cf, lv._done = None, -1  # the same levels, the products by the pass
+    lv._finish(c)
+    for a, b in zip(closed, (lv.V, lv.T, lv.D), strict=True):
+        assert rel_diff(a, b) < 1e-12
