@@ -77,6 +77,7 @@ __all__ = [
     "level_bounds",
     "limit_of",
     "powers_applied",
+    "powers_rows",
     "stein_sum",
     "w_tail_bound",
 ]
@@ -231,23 +232,32 @@ def stein_sum(A: FloatArray, M: FloatArray, n: int) -> tuple[FloatArray, FloatAr
     return 0.5 * (S_r + S_r.T), P_r
 
 
-def powers_applied(AT: FloatArray, N: FloatArray, count: int, out: FloatArray) -> None:
-    """``out[k] = AT^k N`` for ``k < count``, by doubling.
+def powers_rows(A: FloatArray, Nt: FloatArray, count: int, out: FloatArray) -> None:
+    """``out[k q : (k + 1) q] = Nt A^k`` for ``k < count`` (``Nt`` is ``(q, n0)``), by doubling.
 
-    With ``out[0 .. s-1]`` known, the next ``s`` are ``AT^s`` times them (one product on the
-    ``(n0, s q)`` block) and ``AT^2s = (AT^s)^2``: about ``2 log2(count)`` products instead of
-    ``count``.
+    With the first ``s`` row blocks known, the next ``s`` are they times ``A^s`` (one product of
+    contiguous rows, written straight into ``out``) and ``A^2s = (A^s)^2``: about ``2 log2(count)``
+    products instead of ``count``, and no copy between them. ``out`` is ``(>= count q, n0)``, C-ordered.
     """
     if count <= 0:
         return
-    n0, q = N.shape
-    out[0] = N
-    power = AT
+    q = Nt.shape[0]
+    out[:q] = Nt
+    power = A
     done = 1
     while done < count:
         step = min(done, count - done)
-        prev = out[:step].transpose(1, 0, 2).reshape(n0, step * q)
-        out[done : done + step] = (power @ prev).reshape(n0, step, q).transpose(1, 0, 2)
+        np.matmul(out[: step * q], power, out=out[done * q : (done + step) * q])
         done += step
         if done < count:
             power = power @ power
+
+
+def powers_applied(AT: FloatArray, N: FloatArray, count: int, out: FloatArray) -> None:
+    """``out[k] = AT^k N`` for ``k < count``, by doubling (:func:`powers_rows` on the transposes)."""
+    if count <= 0:
+        return
+    n0, q = N.shape
+    rows = np.empty((count * q, n0))
+    powers_rows(AT.T, N.T, count, rows)
+    out[:count] = rows.reshape(count, q, n0).transpose(0, 2, 1)

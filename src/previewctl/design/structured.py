@@ -86,7 +86,7 @@ from .convergence import (
     level_bound,
     level_bounds,
     limit_of,
-    powers_applied,
+    powers_rows,
     stein_sum,
     w_tail_bound,
 )
@@ -685,25 +685,31 @@ def _assemble_converged(prob: PreviewProblem, lv: _Levels, g2: float, gains: boo
         if margin > -e_w:
             return None  # within the bound of the threshold: let the full recursion decide
         check_w(W, g2)  # raises: the full W is below the threshold too
-    K_slots = np.empty((L, m, q))
-    P_cross = np.empty((L, N0, q))
-    if gains:
-        AT = A.T
-        N = AT @ X @ Psi + (Cz + Dz @ lim.K).T @ Hs
-        # the LQ part: P_cross[k] = A'^k N, k = 0 .. L-1-c
-        powers_applied(AT, N, L - c, P_cross)
-        K_slots[0] = -np.linalg.solve(Rb, G.T @ X @ Psi + Dz.T @ Hs)
-        K_slots[1 : L - c] = -np.einsum("mn,jnq->jmq", RbG, P_cross[: L - 1 - c])
-        # the tail: V_i for i = c-1 .. 0 (formed with T_c by _finish), then one power of A' for all
-        V = lv.V
-        if V is None:  # c = 1: no closed loop between the bottom level and the top
-            V = lv.n0s[:c]
-        Vs = V[::-1].transpose(1, 0, 2).reshape(N0, c * q)  # i = c-1, ..., 0
-        ATp = A_pow.T  # A'^(L-1-c), from the Stein sum's doubling
-        tail_k = (-RbG @ ATp @ Vs).reshape(m, c, q).transpose(1, 0, 2)
-        tail_p = (AT @ ATp @ Vs).reshape(N0, c, q).transpose(1, 0, 2)
-        K_slots[L - c :] = tail_k
-        P_cross[L - c :] = tail_p
+    if not gains:
+        return lim.K, np.empty((L, m, q)), X, np.empty((L, N0, q)), W, lim.poles
+    AT = A.T
+    N = AT @ X @ Psi + (Cz + Dz @ lim.K).T @ Hs
+    # the blocks transposed, one row block each (Pt[k] = P_cross[k]', Kt[k] = K_slots[k]'): for one
+    # previewed channel (q = 1) the rows are the blocks' own memory, so the powers are written where
+    # the result is read, with no strided copy of the 8 N0 L bytes between the doubling's products
+    # (issue 25: the servo at h = 1e5, 6.2 ms against 8.1 with the copies)
+    Pt = np.empty((L, q, N0))
+    Kt = np.empty((L, q, m))
+    rows, krows = Pt.reshape(L * q, N0), Kt.reshape(L * q, m)
+    # the LQ part: P_cross[k]' = N' A^k, k = 0 .. L-1-c, and K_slots[k + 1]' = -P_cross[k]' G Rb^-1
+    powers_rows(A, N.T, L - c, rows)
+    Kt[0] = -np.linalg.solve(Rb, G.T @ X @ Psi + Dz.T @ Hs).T
+    np.matmul(rows[: (L - 1 - c) * q], -RbG.T, out=krows[q : (L - c) * q])
+    # the tail: V_i for i = c-1 .. 0 (formed with T_c by _finish), then one power of A' for all
+    V = lv.V
+    if V is None:  # c = 1: no closed loop between the bottom level and the top
+        V = lv.n0s[:c]
+    Vs = V[::-1].transpose(1, 0, 2).reshape(N0, c * q)  # i = c-1, ..., 0
+    ATp = A_pow.T  # A'^(L-1-c), from the Stein sum's doubling
+    Kt[L - c :] = (-RbG @ ATp @ Vs).reshape(m, c, q).transpose(1, 2, 0)
+    Pt[L - c :] = (AT @ ATp @ Vs).reshape(N0, c, q).transpose(1, 2, 0)
+    K_slots = np.ascontiguousarray(Kt.transpose(0, 2, 1))  # a view when m = 1 or q = 1
+    P_cross = np.ascontiguousarray(Pt.transpose(0, 2, 1))
     return lim.K, K_slots, X, P_cross, W, lim.poles
 
 
