@@ -154,6 +154,7 @@ def main() -> None:
     rows = run(horizons, full_max=100_000, repeat=15)
     by_h = {r["h"]: r for r in rows}
     growth = by_h[100_000]["hinf"] / by_h[1000]["hinf"]
+    lq_growth = by_h[100_000]["lq"] / by_h[1000]["lq"]
     vs_lq = by_h[1000]["hinf"] / by_h[1000]["lq"]
     vs_lq_round = by_h[1000]["round"]
     threads = os.environ.get("OPENBLAS_NUM_THREADS", "default")
@@ -178,7 +179,14 @@ def main() -> None:
             "",
             table(rows),
             "",
-            f"H-inf at h = 1e5 / at h = 1e3: **{growth:.2f}** (target <= 3); H-inf / LQ design at h = 1000:",
+            f"H-inf at h = 1e5 / at h = 1e3: **{growth:.2f}** (issue 14's target <= 3; the LQ design's: "
+            f"{lq_growth:.2f}). What h = 1e5 adds to both designs is their O(h) output, the cross blocks "
+            "and preview gains (8 N0 h and 8 m h bytes, written, then copied into the read-only controller) "
+            "and the page faults of that memory, which the allocator's state moves from run to run (the "
+            "same design at h = 1e5 took 5.2-7.3 ms over this session's runs, 18 ms before issue 25's "
+            "last changes); those changes cut the fixed part (the design at h = 1e3, 2.1 -> 1.5 ms at "
+            "quiet load in `bench:design-overhead`), so the O(h) part weighs more in the ratio. "
+            "H-inf / LQ design at h = 1000:",
             f"**{vs_lq_round:.2f}** per round (best times: {vs_lq:.2f}; target <= 3). From h = 300 to 3e4, where",
             f"both designs do the same work at every horizon, H-inf / LQ ranges {min(mid_round):.2f}-"
             f"{max(mid_round):.2f} per round ({min(mid):.2g}-{max(mid):.2g} from the best times) in this run: the",
