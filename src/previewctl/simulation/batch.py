@@ -59,9 +59,12 @@ __all__ = ["BatchResult", "simulate_batch"]
 PER_MEMBER_MAX = 8
 
 #: from this many member-steps (members x samples) ``kernel="auto"`` runs the unsaturated loop of a
-#: batch compiled (:mod:`.kernels._batch_compiled`), when numba is installed: below, the numpy
-#: step's time (about 20 ns a member-step on the servo) does not pay numba's import in a new
-#: process (0.3 s of CPU) nor, with a cold cache, its compilation (about 1 s; docs/benchmarks.md)
+#: batch compiled (:mod:`.kernels._batch_compiled`), when numba is installed: there the compiled
+#: step saves about half of a batch (1000 servos x 1000 samples: 13 against 29 ms). A process's
+#: first compiled batch pays numba's import and the cache's load (0.34 s of CPU; 1.1 s to compile
+#: with a cold cache; docs/benchmarks.md), which a process running a few dozen such batches (a
+#: study, a campaign's worker) repays and a single batch does not (``kernel="numpy"`` keeps the
+#: numpy step); the smaller batches (the test suite's, a campaign's small tasks) never import numba
 COMPILED_FROM = 500_000
 
 
@@ -377,13 +380,14 @@ def simulate_batch(
         closed-loop spectral radius is reported (``closed_loop_radius``,
         ``unstable``).
     kernel : {"auto", "numpy", "numba"}
-        The route of a fixed law's unsaturated loop over more than ``PER_MEMBER_MAX`` members
-        (the others, and the adaptive and self-tuning laws, run in numpy whatever it says):
-        ``"numpy"`` the numpy step, ``"numba"`` its compiled twin (:mod:`.kernels._batch_compiled`;
-        at any size, the small batches included; an ``ImportError`` without numba), ``"auto"``
-        compiled from ``COMPILED_FROM`` member-steps (``size x N``) when numba is installed. The
-        two agree to round-off; the first compiled batch of a process pays numba's import (and
-        with a cold cache its compilation).
+        The route of a fixed law's unsaturated batch: ``"numpy"`` the numpy steps (member by
+        member up to ``PER_MEMBER_MAX`` members, one time loop above), ``"numba"`` the one time
+        loop with its compiled step (:mod:`.kernels._batch_compiled`) at any size (an
+        ``ImportError`` without numba), ``"auto"`` that compiled step from ``COMPILED_FROM``
+        member-steps (``size x N``) when numba is installed, else the numpy steps. A saturated
+        batch and the adaptive and self-tuning laws run in numpy whatever it says. The routes
+        agree to round-off; a process's first compiled batch pays numba's import (0.3 s) and,
+        with a cold cache, its compilation (1 s).
 
     Returns
     -------
