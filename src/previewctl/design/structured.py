@@ -269,7 +269,8 @@ def _spd_inverse(Rb: FloatArray, Im: FloatArray) -> FloatArray:
 class _Levels:
     """The levels ``j = 0 .. c-1`` of the recursion (``c = L`` unless it converged).
 
-    ``Acs[j] = A_{c,j}``, ``n0s[j] = N_0^{(j)}`` (arrays over ``j``); ``D = -W_c`` and ``T = T_c`` (the
+    ``Acs[j] = A_{c,j}`` (set when the levels ran one by one), ``n0s[j] = N_0^{(j)}`` (arrays over
+    ``j``); ``D = -W_c`` and ``T = T_c`` (the
     cross block of the last sample at level ``c``); ``X = X_c``, ``X_prev =
     X_{c-1}``; ``limit`` is set when the recursion stopped at ``c = stop < L``
     by the convergence test, with ``beta`` its bound.
@@ -529,7 +530,9 @@ class _Levels:
         T_{j-1}``. When the recursion stopped early (``c < L``) also ``V[i] = A_{c,c-1}' ... A_{c,i+1}'
         N_0^{(i)}`` (:func:`_assemble_converged`): one pass over the levels gives both, the columns
         ``[N_0^{(0)} .. N_0^{(j-1)}]`` multiplied by ``A_{c,j}'`` at level ``j``, the first of them
-        being ``T_j`` (issue 25: before, a second pass of matrix products; 0.2 ms of a 2 ms design).
+        being ``T_j`` (:meth:`_products`; issue 25: before, a second pass of matrix products). When
+        the levels were formed at once and stopped early, the closed form gives them without the
+        pass and without ``Acs`` (:meth:`_closed_form_products`).
         """
         if c == self._done:
             return
