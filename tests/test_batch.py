@@ -240,6 +240,37 @@ def test_compiled_step_flags_the_same_divergence(ctrl: pc.PreviewController) -> 
     _assert_member_equals(res, 4, simulate(plants[4], ctrl, np.ones(300), fast=False))
 
 
+def test_the_rule_takes_the_compiled_step_from_compiled_from(monkeypatch: pytest.MonkeyPatch,
+                                                               ctrl: pc.PreviewController) -> None:
+    # which step ran (the two give the same numbers, so the route is seen by a spy on the compiled
+    # kernel): "auto" from COMPILED_FROM member-steps on, "numpy" never, "numba" at any size, and a
+    # saturated batch in numpy whatever the option says
+    pytest.importorskip("numba")
+    from previewctl.simulation.kernels import _batch_compiled
+
+    calls: list[int] = []
+    real = _batch_compiled.folded
+
+    def spy(*args: object) -> None:
+        calls.append(1)
+        real(*args)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(_batch_compiled, "folded", spy)
+    plants, r = _servos(12, seed=2), _step(40)
+    runs = [
+        (12 * 40, {}, 1), (12 * 40 + 1, {}, 0), (0, {"kernel": "numpy"}, 0),
+        (10**18, {"kernel": "numba"}, 1), (0, {"kernel": "numba", "u_min": -2.0, "u_max": 2.0}, 0),
+    ]
+    for threshold, options, expected in runs:
+        monkeypatch.setattr(batch_module, "COMPILED_FROM", threshold)
+        calls.clear()
+        simulate_batch(plants, ctrl, r, **options)
+        assert len(calls) == expected, (threshold, options)
+    calls.clear()
+    simulate_batch(plants[:3], ctrl, r, kernel="numba")  # a small batch: the one time loop, compiled
+    assert calls == [1]
+
+
 def test_kernel_choice() -> None:
     # "auto" compiles from COMPILED_FROM member-steps: a small batch in a new process imports no
     # numba (the tests' batches, a campaign's small tasks); "numba" without numba says how to get it
