@@ -155,8 +155,14 @@ def _folded(
                                                                 _batch_compiled.SHARED), _batch_compiled.OWN)
         out = np.empty((N, n + m + p, size))
         energy = np.empty(size)
-        _batch_compiled.folded(Gt, kinds.astype(np.int64), time_major(loop.v), cs, lo,
-                               np.ascontiguousarray(loop.z0.T), n, out, energy)
+
+        def own(a: FloatArray) -> FloatArray:
+            # C-ordered and writable: one type for numba whatever the caller's signals were (a
+            # read-only view would be another type, compiled again)
+            return np.require(a, dtype=float, requirements=["C", "W"])
+
+        _batch_compiled.folded(Gt, kinds.astype(np.int64), own(time_major(loop.v)), own(cs), lo,
+                               own(loop.z0.T), n, out, energy)
         return out[:, :n], out[:, n : n + m], out[:, n + m :], energy
     R = np.empty((N + 1, m + nz + m + p, size))
     R[:N, :m] = time_major(loop.v)
