@@ -52,8 +52,9 @@ class Rows:
     y_measured: FloatArray
     energy: FloatArray | None = None
     """``(size,)``: per member, the sum of squares of every number the loop stored (``x``, ``u``, ``C x``,
-    the loop's inputs; an upper bound of ``sum_k |x(k)|^2``, NaN or inf when any was not finite),
-    one pass over the loop's contiguous rows; ``None`` when not computed."""
+    the loop's inputs; the compiled step: ``z``, ``u``, ``C x``; an upper bound of ``sum_k |x(k)|^2``,
+    NaN or inf when any was not finite), one pass over the loop's contiguous rows (the compiled
+    step: summed as it writes them); ``None`` when not computed."""
 
 
 @dataclass(frozen=True, eq=False)
