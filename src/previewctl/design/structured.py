@@ -86,7 +86,7 @@ from .convergence import (
     level_bound,
     level_bounds,
     limit_of,
-    powers_applied,
+    powers_rows,
     stein_sum,
     w_tail_bound,
 )
@@ -269,7 +269,8 @@ def _spd_inverse(Rb: FloatArray, Im: FloatArray) -> FloatArray:
 class _Levels:
     """The levels ``j = 0 .. c-1`` of the recursion (``c = L`` unless it converged).
 
-    ``Acs[j] = A_{c,j}``, ``n0s[j] = N_0^{(j)}`` (arrays over ``j``); ``D = -W_c`` and ``T = T_c`` (the
+    ``Acs[j] = A_{c,j}`` (set when the levels ran one by one), ``n0s[j] = N_0^{(j)}`` (arrays over
+    ``j``); ``D = -W_c`` and ``T = T_c`` (the
     cross block of the last sample at level ``c``); ``X = X_c``, ``X_prev =
     X_{c-1}``; ``limit`` is set when the recursion stopped at ``c = stop < L``
     by the convergence test, with ``beta`` its bound.
@@ -306,6 +307,8 @@ class _Levels:
         self.V: FloatArray | None = None
         # the levels at once when there are enough of them to pay for finding the limit first
         self._lim0: LevelLimit | None = None  # the limit found by _closed_form, for the loop to reuse
+        # the closed form's stacks (Delta_j, S_j, A'^j), for _finish's products of the closed loops
+        self._cf: tuple[FloatArray, FloatArray, FloatArray] | None = None
         if searching and L >= CLOSED_FORM_MIN and self._closed_form(prob, X0, Bc, EcE):
             return
         H = np.empty((m + N0 + q, m + N0 + q))
@@ -404,61 +407,83 @@ class _Levels:
         # where the decay rho(A)^2 per level, with room for a transient, must have reached the target
         rate = -2.0 * math.log(min(max(lim.radius, 1e-3), 0.999))
         need = 1 + int(math.log(max(lim.z_cond * big, target) / target) / rate)
+        # first up to need + 16 levels, then, if no level passes there, up to the cap (issue 25: the
+        # servo's first passing level is within the first part, 137 of need = 169)
         cap = min(L, 2 * need + 16)
         AT = lim.A.T
         PT = np.empty((cap + 1, N0, N0))
         PT[0], PT[1] = np.eye(N0), AT
+        Et = np.empty((cap + 1, N0, r))
+        t = np.empty(cap + 1)
         done = 1
-        while done < cap:
-            step = min(done, cap - done)
-            block = PT[1 : step + 1].reshape(-1, N0) @ PT[done]
-            PT[done + 1 : done + 1 + step] = block.reshape(step, N0, N0)
-            done += step
-        # E_j' = A'^j F; t_j = tr(A'^j Delta_0 A^j Z) bounds every level's error from j on
-        # (products of a stack and one matrix as one product of the stacked rows: numpy's broadcast
-        # matmul on small matrices runs a slow loop)
-        Et = (PT.reshape(-1, N0) @ F).reshape(cap + 1, N0, r)
-        ZEt = (lim.Z @ Et.transpose(1, 0, 2).reshape(N0, -1)).reshape(N0, cap + 1, r).transpose(1, 0, 2)
-        t = np.einsum("jar,jar->j", Et, ZEt)
-        passing = np.flatnonzero(t[1:] <= target)
+        passing = np.empty(0, dtype=np.intp)
+        for part in (min(cap, need + 16), cap):
+            first = done + 1 if done > 1 else 0
+            while done < part:
+                step = min(done, part - done)
+                block = PT[1 : step + 1].reshape(-1, N0) @ PT[done]
+                PT[done + 1 : done + 1 + step] = block.reshape(step, N0, N0)
+                done += step
+            # E_j' = A'^j F; t_j = tr(A'^j Delta_0 A^j Z) bounds every level's error from j on
+            # (products of a stack and one matrix as one product of the stacked rows: numpy's broadcast
+            # matmul on small matrices runs a slow loop)
+            n = done + 1 - first
+            Et[first : done + 1] = (PT[first : done + 1].reshape(-1, N0) @ F).reshape(n, N0, r)
+            Enew = Et[first : done + 1]
+            ZEt = (lim.Z @ Enew.transpose(1, 0, 2).reshape(N0, -1)).reshape(N0, n, r).transpose(1, 0, 2)
+            t[first : done + 1] = np.einsum("jar,jar->j", Enew, ZEt)
+            passing = np.flatnonzero(t[1 : done + 1] <= target)
+            if passing.size or done >= cap:
+                break
         if passing.size == 0:
             # not converged within the horizon (or the cap): the loop runs every level, bit for bit the
             # full recursion, as it did before the levels were formed at once
             return False
-        C = min(L, int(passing[0]) + 1 + 4)  # a few more: the computed bound carries round-off
-        # S_j, j <= C, by doubling: S_(a+b) = S_b + A^b S_a A'^b
-        M = G @ np.linalg.solve(lim.Rb, G.T)
+        # a few more: the computed bound carries round-off (within the powers formed)
+        C = min(L, int(passing[0]) + 1 + 4, done)
+        # S_j = sum_{i<j} A^i M A'^i, j <= C, M = G Rb^-1 G' = Gh Gh' (Gh = G Lr'^-1, Rb = Lr Lr'):
+        # the prefix sums of h_i h_i', h_i = A^i Gh = (A'^i)' Gh, and with them K_j = I + F' S_j F,
+        # the prefix sums of (F' h_i)(F' h_i)' (issue 25: before, S_j by doubling and F' S_j F from it)
+        m = G.shape[1]
+        Gh: FloatArray
+        if m == 1:
+            rb = float(lim.Rb[0, 0])
+            if not rb > 0.0:
+                return False
+            Gh = G / math.sqrt(rb)
+        else:
+            try:
+                Lr = np.linalg.cholesky(lim.Rb)
+            except np.linalg.LinAlgError:
+                return False
+            Gh = np.linalg.solve(Lr, G.T).T
+        h = (Gh.T @ PT[:C].transpose(1, 0, 2).reshape(N0, -1)).reshape(m, C, N0).transpose(1, 2, 0)
         S = np.empty((C + 1, N0, N0))
-        S[0], S[1] = 0.0, M
-        done = 1
-        while done < C:
-            step = min(done, C - done)
-            # A^done S_k A'^done for k = 1..step: (S_k A'^done)' A'^done, S_k symmetric
-            SA = (S[1 : step + 1].reshape(-1, N0) @ PT[done]).reshape(step, N0, N0)
-            S[done + 1 : done + 1 + step] = S[done] + (
-                np.ascontiguousarray(SA.transpose(0, 2, 1)).reshape(-1, N0) @ PT[done]).reshape(step, N0, N0)
-            done += step
-        SF = (S.reshape(-1, N0) @ F).reshape(C + 1, N0, r)
-        K = (np.ascontiguousarray(SF.transpose(0, 2, 1)).reshape(-1, N0) @ F).reshape(C + 1, r, r)  # F' S_j F
+        S[0] = 0.0
+        np.cumsum(h * h.transpose(0, 2, 1) if m == 1 else h @ h.transpose(0, 2, 1), axis=0, out=S[1:])
+        u = (F.T @ h.transpose(1, 0, 2).reshape(N0, -1)).reshape(r, C, m).transpose(1, 0, 2)  # F' h_i
+        K = np.empty((C + 1, r, r))  # F' S_j F, then I + F' S_j F
+        K[0] = 0.0
+        np.cumsum(u * u.transpose(0, 2, 1) if m == 1 else u @ u.transpose(0, 2, 1), axis=0, out=K[1:])
         K[:, np.arange(r), np.arange(r)] += 1.0
-        Ej = np.ascontiguousarray(Et[: C + 1].transpose(0, 2, 1))  # E_j = F' A^j (r, N0)
-        # K_j = I + F' S_j F is positive definite: its Cholesky factor L_j, column by column over
-        # the whole stack, and W_j = L_j^-1 E_j, Delta_j = W_j' W_j
-        Wt = Ej
-        with np.errstate(all="ignore"):
-            for k in range(r):
-                d = np.sqrt(K[:, k, k])
-                K[:, k:, k] /= d[:, None]
-                col = K[:, k + 1 :, k]
-                K[:, k + 1 :, k + 1 :] -= col[:, :, None] * col[:, None, :]
-                Wt[:, k] /= d[:, None]
-                Wt[:, k + 1 :] -= col[:, :, None] * Wt[:, k, None, :]
-        Dj = np.einsum("jra,jrb->jab", Wt, Wt)
+        Ej = Et[: C + 1].transpose(0, 2, 1)  # E_j = F' A^j (r, N0)
+        # K_j = I + F' S_j F is positive definite: its Cholesky factors L_j (over the whole stack),
+        # W_j = L_j^-1 E_j by forward substitution (one row of all levels at a time), Delta_j = W_j' W_j
+        try:
+            Lk = np.linalg.cholesky(K)
+        except np.linalg.LinAlgError:
+            return False
+        Wt = np.empty((C + 1, r, N0))
+        Wt[:, 0] = Ej[:, 0] / Lk[:, 0, 0, None]
+        for k in range(1, r):
+            Wt[:, k] = (Ej[:, k] - (Lk[:, k, None, :k] @ Wt[:, :k])[:, 0]) / Lk[:, k, k, None]
+        Dj = Wt.transpose(0, 2, 1) @ Wt
         if not np.all(np.isfinite(Dj)):
             return False
         Xs = lim.X + Dj
         Xs[0] = X0
         self.limit = lim
+        self._cf = (Dj, S, PT)
         self._fill(Xs[:C], Bc, EcE)
         # the first level whose bound reaches the target and whose W_c > 0: the screen of the loop
         # (a lower bound of the bound) first, then the bounds of the screened levels at once
@@ -475,6 +500,7 @@ class _Levels:
         # no level within those formed passes: the loop decides
         self.limit = None
         self._done = -1
+        self._cf = None
         return False
 
     def _fill(self, Xs: FloatArray, Bc: FloatArray, EcE: FloatArray) -> None:
@@ -504,14 +530,15 @@ class _Levels:
         T_{j-1}``. When the recursion stopped early (``c < L``) also ``V[i] = A_{c,c-1}' ... A_{c,i+1}'
         N_0^{(i)}`` (:func:`_assemble_converged`): one pass over the levels gives both, the columns
         ``[N_0^{(0)} .. N_0^{(j-1)}]`` multiplied by ``A_{c,j}'`` at level ``j``, the first of them
-        being ``T_j`` (issue 25: before, a second pass of matrix products; 0.2 ms of a 2 ms design).
+        being ``T_j`` (:meth:`_products`; issue 25: before, a second pass of matrix products). When
+        the levels were formed at once and stopped early, the closed form gives them without the
+        pass and without ``Acs`` (:meth:`_closed_form_products`).
         """
         if c == self._done:
             return
         i_s = self._is
         RbYx, RbI = self._RbYx[:c], self._RbI[:c]
         Ys = self._Hu[:c, :, i_s]
-        self.Acs = self._Phi - self._G @ RbYx
         if RbYx.shape[1] == 1:  # one input: an outer product per level, broadcast
             self.n0s = self._Hxs[:c] - RbYx.transpose(0, 2, 1) * Ys
         else:
@@ -519,33 +546,77 @@ class _Levels:
         # the s_0 block of U^(1): the u-minimized core game block minus gamma^2
         D = self._Hss0 - self._g2I - Ys[0].T @ RbI[0] @ Ys[0]
         T = self.n0s[0]
-        N0, q = T.shape
+        q = T.shape[1]
         self.V = None
-        if c > 1:
-            Ts = np.empty((c - 1, N0, q))  # T_0 .. T_{c-2}
-            AcT = self.Acs.transpose(0, 2, 1)
-            if c < self._L:
-                # cols[:, i q : (i + 1) q] holds N_0^{(i)} times the closed loops A_{c,j}' of the
-                # levels j = i+1 .. j_now: after level j the first block is T_j
-                cols = np.ascontiguousarray(self.n0s.transpose(1, 0, 2)).reshape(N0, c * q)
-                Ts[0] = T
-                for j in range(1, c):
-                    cols[:, : j * q] = AcT[j] @ cols[:, : j * q]
-                    if j < c - 1:
-                        Ts[j] = cols[:, :q]
-                T = cols[:, :q].copy()
-                self.V = cols.reshape(N0, c, q).transpose(1, 0, 2)
-            else:
-                Ts[0] = T
-                for j in range(1, c - 1):
-                    np.matmul(AcT[j], Ts[j - 1], out=Ts[j])
-                T = self.Acs[c - 1].T @ Ts[c - 2]
-            V = self._G.T @ Ts  # v_j = G' T_{j-1}, j = 1 .. c-1, (c-1, m, q)
-            # sum_j v_j' Rb_j^-1 v_j as one product of the stacked rows
-            RV = V * RbI[1:] if V.shape[1] == 1 else RbI[1:] @ V
-            D = D - V.reshape(-1, q).T @ RV.reshape(-1, q)
+        if self._cf is not None and 1 < c < self._L:
+            downdate, T = self._closed_form_products(c)
+            D = D - downdate
+        else:
+            self.Acs = self._Phi - self._G @ RbYx
+            if c > 1:
+                Ts, T = self._products(c)
+                V = self._G.T @ Ts  # v_j = G' T_{j-1}, j = 1 .. c-1, (c-1, m, q)
+                # sum_j v_j' Rb_j^-1 v_j as one product of the stacked rows
+                RV = V * RbI[1:] if V.shape[1] == 1 else RbI[1:] @ V
+                D = D - V.reshape(-1, q).T @ RV.reshape(-1, q)
         self.D, self.T = D, T
         self._done = c
+
+    def _products(self, c: int) -> tuple[FloatArray, FloatArray]:
+        """``T_0 .. T_{c-2}`` and ``T_c`` (and ``V`` when ``c < L``) from the closed loops, level by level."""
+        T = self.n0s[0]
+        N0, q = T.shape
+        Ts = np.empty((c - 1, N0, q))  # T_0 .. T_{c-2}
+        AcT = self.Acs.transpose(0, 2, 1)
+        if c < self._L:
+            # cols[:, i q : (i + 1) q] holds N_0^{(i)} times the closed loops A_{c,j}' of the
+            # levels j = i+1 .. j_now: after level j the first block is T_j
+            cols = np.ascontiguousarray(self.n0s.transpose(1, 0, 2)).reshape(N0, c * q)
+            Ts[0] = T
+            for j in range(1, c):
+                cols[:, : j * q] = AcT[j] @ cols[:, : j * q]
+                if j < c - 1:
+                    Ts[j] = cols[:, :q]
+            T = cols[:, :q].copy()
+            self.V = cols.reshape(N0, c, q).transpose(1, 0, 2)
+        else:
+            Ts[0] = T
+            for j in range(1, c - 1):
+                np.matmul(AcT[j], Ts[j - 1], out=Ts[j])
+            T = self.Acs[c - 1].T @ Ts[c - 2]
+        return Ts, T
+
+    def _closed_form_products(self, c: int) -> tuple[FloatArray, FloatArray]:
+        """:meth:`_products`' sums and products from the closed form's stacks, without a pass over the levels.
+
+        The closed loop of level ``j`` is ``A_{c,j} = (I + M Delta_j)^{-1} A`` and its input weight
+        ``G Rb_j^{-1} G' = (I + M Delta_j)^{-1} M`` (``K_j - K_inf = -Rb_j^{-1} G' Delta_j A``,
+        ``Rb_j = Rb_inf + G' Delta_j G`` and the push-through identity). By induction on ``n``, with
+        ``Delta_{j+1} = A' Delta_j A_{c,j}`` and ``S_{n+1} = M + A S_n A'``, the products of
+        consecutive closed loops and their Gramians are
+
+        ``Pi_{a,n} = A_{c,a} ... A_{c,a+n-1} = (I + S_n Delta_a)^{-1} A^n``,
+        ``sum_{k<n} Pi_{a,k} G Rb_{a+k}^{-1} G' Pi_{a,k}' = (I + S_n Delta_a)^{-1} S_n``,
+
+        so ``V_i = A'^{c-1-i} (I + Delta_{i+1} S_{c-1-i})^{-1} N_0^{(i)}``, ``T_c = V_0`` and the
+        downdate of ``D`` is ``sum_{j=1}^{c-1} v_j' Rb_j^{-1} v_j = N' S_{c-1} (I + Delta_1
+        S_{c-1})^{-1} N`` (``N = N_0^{(0)}``): one stacked solve of ``c`` plant-sized systems and
+        one stacked product, in place of ``c`` products of growing width (issue 25: 0.25 of a
+        1.8 ms design at h = 1000). ``Delta_j >= 0`` and ``S_j >= 0`` here (the closed form's
+        case), so the eigenvalues of ``I + Delta S`` are real and at least 1. Returns the downdate
+        and ``T_c``; sets ``V``.
+        """
+        Dj, S, PT = self._cf  # type: ignore[misc]
+        n0s = self.n0s
+        N0 = n0s.shape[1]
+        up = np.arange(c - 1, -1, -1)  # c-1-i for i = 0 .. c-1
+        # (I + Delta_{i+1} S_{c-1-i}) y_i = N_0^{(i)}, i < c
+        lhs = np.matmul(Dj[1 : c + 1], S[up])
+        lhs[:, np.arange(N0), np.arange(N0)] += 1.0
+        y = np.linalg.solve(lhs, n0s)
+        self.V = PT[up] @ y
+        downdate = (S[c - 1] @ n0s[0]).T @ y[0]
+        return downdate, self.V[0].copy()
 
     def _converged(self, c: int, X: FloatArray) -> bool:
         lim = self.limit
@@ -617,25 +688,31 @@ def _assemble_converged(prob: PreviewProblem, lv: _Levels, g2: float, gains: boo
         if margin > -e_w:
             return None  # within the bound of the threshold: let the full recursion decide
         check_w(W, g2)  # raises: the full W is below the threshold too
-    K_slots = np.empty((L, m, q))
-    P_cross = np.empty((L, N0, q))
-    if gains:
-        AT = A.T
-        N = AT @ X @ Psi + (Cz + Dz @ lim.K).T @ Hs
-        # the LQ part: P_cross[k] = A'^k N, k = 0 .. L-1-c
-        powers_applied(AT, N, L - c, P_cross)
-        K_slots[0] = -np.linalg.solve(Rb, G.T @ X @ Psi + Dz.T @ Hs)
-        K_slots[1 : L - c] = -np.einsum("mn,jnq->jmq", RbG, P_cross[: L - 1 - c])
-        # the tail: V_i for i = c-1 .. 0 (formed with T_c by _finish), then one power of A' for all
-        V = lv.V
-        if V is None:  # c = 1: no closed loop between the bottom level and the top
-            V = lv.n0s[:c]
-        Vs = V[::-1].transpose(1, 0, 2).reshape(N0, c * q)  # i = c-1, ..., 0
-        ATp = A_pow.T  # A'^(L-1-c), from the Stein sum's doubling
-        tail_k = (-RbG @ ATp @ Vs).reshape(m, c, q).transpose(1, 0, 2)
-        tail_p = (AT @ ATp @ Vs).reshape(N0, c, q).transpose(1, 0, 2)
-        K_slots[L - c :] = tail_k
-        P_cross[L - c :] = tail_p
+    if not gains:
+        return lim.K, np.empty((L, m, q)), X, np.empty((L, N0, q)), W, lim.poles
+    AT = A.T
+    N = AT @ X @ Psi + (Cz + Dz @ lim.K).T @ Hs
+    # the blocks transposed, one row block each (Pt[k] = P_cross[k]', Kt[k] = K_slots[k]'): for one
+    # previewed channel (q = 1) the rows are the blocks' own memory, so the powers are written where
+    # the result is read, with no strided copy of the 8 N0 L bytes between the doubling's products
+    # (issue 25: the servo at h = 1e5, 6.2 ms against 8.1 with the copies)
+    Pt = np.empty((L, q, N0))
+    Kt = np.empty((L, q, m))
+    rows, krows = Pt.reshape(L * q, N0), Kt.reshape(L * q, m)
+    # the LQ part: P_cross[k]' = N' A^k, k = 0 .. L-1-c, and K_slots[k + 1]' = -P_cross[k]' G Rb^-1
+    powers_rows(A, N.T, L - c, rows)
+    Kt[0] = -np.linalg.solve(Rb, G.T @ X @ Psi + Dz.T @ Hs).T
+    np.matmul(rows[: (L - 1 - c) * q], -RbG.T, out=krows[q : (L - c) * q])
+    # the tail: V_i for i = c-1 .. 0 (formed with T_c by _finish), then one power of A' for all
+    V = lv.V
+    if V is None:  # c = 1: no closed loop between the bottom level and the top
+        V = lv.n0s[:c]
+    Vs = V[::-1].transpose(1, 0, 2).reshape(N0, c * q)  # i = c-1, ..., 0
+    ATp = A_pow.T  # A'^(L-1-c), from the Stein sum's doubling
+    Kt[L - c :] = (-RbG @ ATp @ Vs).reshape(m, c, q).transpose(1, 2, 0)
+    Pt[L - c :] = (AT @ ATp @ Vs).reshape(N0, c, q).transpose(1, 2, 0)
+    K_slots = np.ascontiguousarray(Kt.transpose(0, 2, 1))  # a view when m = 1 or q = 1
+    P_cross = np.ascontiguousarray(Pt.transpose(0, 2, 1))
     return lim.K, K_slots, X, P_cross, W, lim.poles
 
 

@@ -35,6 +35,7 @@ from .._validation import FloatArray, readonly
 from ..kinds import kind_of, runtime_of
 from .engine import check_runtime
 from .kernels import batch as batch_loop
+from .kernels import check_kernel, numba_installed
 from .kernels.batch import time_major
 from .kernels.linear import (
     Exo,
@@ -56,6 +57,15 @@ __all__ = ["BatchResult", "simulate_batch"]
 #: Python steps); above, one time loop advances all members together. Measured
 #: on the servo, N = 1000: 3.3 ms against 4.8 ms at 8 members, 6.7 against 4.9 at 16
 PER_MEMBER_MAX = 8
+
+#: from this many member-steps (members x samples) ``kernel="auto"`` runs the unsaturated loop of a
+#: batch compiled (:mod:`.kernels._batch_compiled`), when numba is installed: there the compiled
+#: step saves about half of a batch (1000 servos x 1000 samples: 13 against 29 ms). A process's
+#: first compiled batch pays numba's import and the cache's load (0.34 s of CPU; 1.1 s to compile
+#: with a cold cache; docs/benchmarks.md), which a process running a few dozen such batches (a
+#: study, a campaign's worker) repays and a single batch does not (``kernel="numpy"`` keeps the
+#: numpy step); the smaller batches (the test suite's, a campaign's small tasks) never import numba
+COMPILED_FROM = 500_000
 
 
 @dataclass(frozen=True, eq=False)
@@ -229,7 +239,7 @@ def _gains(ctrls: list[LinearLaw]) -> tuple[FloatArray, FloatArray | None]:
 
 
 def _together(
-    batch: PlantBatch, ctrls: list[LinearLaw], sig: BatchSignals
+    batch: PlantBatch, ctrls: list[LinearLaw], sig: BatchSignals, compiled: bool
 ) -> tuple[list[FloatArray], FloatArray | None]:
     """All members in one time loop: time-major rows ``(N, ., size)`` of x, u, y, y_m, and the
     loop's energy per member when it summed it (:attr:`~.kernels.batch.Rows.energy`)."""
@@ -242,7 +252,7 @@ def _together(
         ff = ff + preview_sum_batch(np.stack(kdist), sig.d_pad, N)
     Kx, Ki = _gains(ctrls)
     loop = fold(mats, Kx, Ki, ff, exo, batch.size)
-    rows = batch_loop.run(loop, mats, exo, sig.u_lo, sig.u_hi, saturated(sig.u_lo, sig.u_hi))
+    rows = batch_loop.run(loop, mats, exo, sig.u_lo, sig.u_hi, saturated(sig.u_lo, sig.u_hi), compiled)
     return [rows.x, rows.u, rows.y, rows.y_measured], rows.energy
 
 
@@ -327,6 +337,7 @@ def simulate_batch(
     u_min: Any = None,
     u_max: Any = None,
     divergence_bound: float | Literal["auto"] = "auto",
+    kernel: Any = "auto",  # a Backend, checked by check_kernel (Any: callers pass signals as **arrays)
 ) -> BatchResult:
     """Simulate every member of a batch of linear plants under fixed preview designs or adaptive laws.
 
@@ -368,6 +379,15 @@ def simulate_batch(
         ``diverged_at[i]``) and does not stop the others. Each member's
         closed-loop spectral radius is reported (``closed_loop_radius``,
         ``unstable``).
+    kernel : {"auto", "numpy", "numba"}
+        The route of a fixed law's unsaturated batch: ``"numpy"`` the numpy steps (member by
+        member up to ``PER_MEMBER_MAX`` members, one time loop above), ``"numba"`` the one time
+        loop with its compiled step (:mod:`.kernels._batch_compiled`) at any size (an
+        ``ImportError`` without numba), ``"auto"`` that compiled step from ``COMPILED_FROM``
+        member-steps (``size x N``) when numba is installed, else the numpy steps. A saturated
+        batch and the adaptive and self-tuning laws run in numpy whatever it says. The routes
+        agree to round-off; a process's first compiled batch pays numba's import (0.3 s) and,
+        with a cold cache, its compilation (1 s).
 
     Returns
     -------
@@ -399,6 +419,7 @@ def simulate_batch(
     True
     """
     exo = Exogenous.of(locals())  # the exogenous keywords, one bundle
+    choice = check_kernel(kernel)
     batch = plants if isinstance(plants, PlantBatch) else PlantBatch.from_systems(plants)
     ctrls, kind = _designs(controller, batch)
     bound = check_bound(divergence_bound)
@@ -415,10 +436,12 @@ def simulate_batch(
             X, U, Y, YM = run.rows.x, run.rows.u, run.rows.y, run.rows.y_measured
             first, reasons = np.asarray(run.first), list(run.reasons)
             loop = run.radius if run.radius is not None else (lambda: np.full(size, np.nan))
-        elif size <= PER_MEMBER_MAX:
+        elif size <= PER_MEMBER_MAX and choice != "numba":
             (X, U, Y, YM), first, reasons = _one_by_one(batch, ctrls, sig, bound)
         else:
-            (X, U, Y, YM), energy = _together(batch, ctrls, sig)
+            compiled = choice == "numba" or (
+                choice == "auto" and size * N >= COMPILED_FROM and numba_installed())
+            (X, U, Y, YM), energy = _together(batch, ctrls, sig, compiled)
             first, reasons = _divergence(X, U, Y, bound, energy)
         if kind.batch_kernel is None:
             loop = (Mats(batch.A, batch.B, batch.C, batch.D, batch.E), *_gains(ctrls))
