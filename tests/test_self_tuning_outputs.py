@@ -225,9 +225,10 @@ def test_bad_input_gets_clear_errors() -> None:
         pc.design_self_tuning(NOMINAL, **DESIGN, x0_hat=[0.0, 0.0])
     with pytest.raises(ValueError, match="held_rows are for the state-measuring estimate"):
         pc.design_self_tuning(NOMINAL, **DESIGN, estimator=_filter(NOMINAL), held_rows=[0])
-    mimo = pc.DiscreteSystem(np.diag([0.9, 0.8]), np.eye(2), np.eye(2), dt=DT)
-    with pytest.raises(pc.ShapeError, match=r"single-input single-output plant \(m = p = 1\)"):
-        pc.design_self_tuning(mimo, Q=1, R=1, horizon=3, estimator=pc.design_kalman(mimo, W=1e-2, V=1e-4))
+    direct = NOMINAL.with_matrices(D=[[0.1]])  # a feedthrough stays refused (several channels are not)
+    with pytest.raises(pc.ShapeError, match=r"strictly proper plant; the design model has a feedthrough D"):
+        pc.design_self_tuning(direct, Q=1, R=1, horizon=3, form="plain",
+                              estimator=pc.design_kalman(direct, W=1e-2, V=1e-4))
     # the state-measuring controller reads x: step(None, ...) says how to get one that reads y
     rt = pc.design_self_tuning(NOMINAL, **DESIGN).runtime()
     with pytest.raises(ValueError, match=r"x is None, but this controller reads the state.*estimator="):

@@ -115,6 +115,7 @@ coefficients of a finely sampled plant cannot pin down.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -124,8 +125,9 @@ from .._validation import FloatArray, readonly
 from ..errors import ShapeError
 from ..system import DiscreteSystem
 
-__all__ = ["GAIN_FIT", "MIN_SAMPLES_PER_PARAMETER", "Anchor", "GainEstimate", "GainEstimator", "IVEstimate",
-           "IVEstimator", "anchor", "wald_pvalue"]
+__all__ = ["GAIN_FIT", "MIN_SAMPLES_PER_PARAMETER", "Anchor", "ChannelGainEstimate", "ChannelGainEstimator",
+           "GainEstimate", "GainEstimator", "IVEstimate", "IVEstimator", "IndexAnchor", "anchor",
+           "channel_model", "index_anchor", "wald_pvalue"]
 
 #: the estimate (and so the test) needs this many samples per parameter with nonzero instruments (the
 #: noise-free loop at rest before the reference moves carries no information): the chi-square law of (I5)
@@ -194,28 +196,29 @@ class Anchor:
         return _observer_form(np.asarray(theta, dtype=float), self.n)
 
 
-def anchor(system: DiscreteSystem) -> Anchor:
-    """The :class:`Anchor` of a SISO, strictly proper, observable design model.
+def anchor(system: DiscreteSystem) -> Anchor | IndexAnchor:
+    """The coordinates a strictly proper, observable design model is identified in.
+
+    A single-input single-output model without a disturbance input: the :class:`Anchor` of the
+    observer canonical form (I6)-(I7); any other (several inputs or outputs, a disturbance input
+    ``E``): the :class:`IndexAnchor` of the observability-index form (I16)-(I17).
 
     Raises
     ------
     ShapeError
-        The model is not SISO, has a feedthrough ``D`` or a disturbance input.
+        The model has a feedthrough ``D``.
     ValueError
         ``(C, A)`` is not observable (the transfer function has lower order than
-        the state: its coefficients do not determine a model in these coordinates).
+        the state: its coefficients do not determine a model in these coordinates),
+        or ``C`` has dependent rows.
     """
-    if (system.m, system.p) != (1, 1):
-        raise ShapeError(f"the self-tuning controller from outputs identifies a single-input single-output "
-                         f"plant (m = p = 1) for now; the design model has (m, p) = ({system.m}, "
-                         f"{system.p}). For several channels use the state-measuring design_self_tuning "
-                         "(no estimator) or a fixed design_preview(..., estimator=est)")
     if np.any(system.D):
         raise ShapeError("the self-tuning controller from outputs identifies a strictly proper plant; the "
-                         f"design model has a feedthrough D = {system.D.tolist()}")
-    if system.l:
-        raise ShapeError(f"the self-tuning controller from outputs identifies from u and y only; the design "
-                         f"model has a disturbance input E (l = {system.l}), which it would not see")
+                         f"design model has a feedthrough D = {system.D.tolist()} (refused: a direct term "
+                         "would need the input of the same sample in every model; remove D or use a fixed "
+                         "design_preview(..., estimator=est))")
+    if (system.m, system.p, system.l) != (1, 1, 0):
+        return index_anchor(system)
     n = system.n
     A, B, C = system.A, system.B, system.C
     O = _observability(C, A)
@@ -251,11 +254,19 @@ class IVEstimate:
     cov: FloatArray
     sigma2: float
     samples: float
+    free: FloatArray | None = None
+
+    @property
+    def dof(self) -> int:
+        """The number of coefficients estimated (the others held at the model in force)."""
+        return int(self.theta.size if self.free is None else np.count_nonzero(self.free))
 
     def chi2(self, theta_f: FloatArray, cov_f: FloatArray | None = None) -> float:
         """The statistic of eq (I5) for the model ``theta_f`` (itself estimated with ``cov_f``: (I5')."""
         d = self.theta - theta_f
         cov = self.cov if cov_f is None else self.cov + cov_f
+        if self.free is not None:  # the held coefficients: not estimated, not tested
+            d, cov = d[self.free], cov[np.ix_(self.free, self.free)]
         try:
             return float(d @ np.linalg.solve(cov, d))
         except np.linalg.LinAlgError:  # pragma: no cover - estimate() refuses a singular covariance
@@ -263,13 +274,16 @@ class IVEstimate:
 
     def pvalue(self, theta_f: FloatArray, cov_f: FloatArray | None = None) -> float:
         """p-value of "``theta_f`` is the plant" (eq (I5), or (I5') for an estimated ``theta_f``)."""
-        return wald_pvalue(self.chi2(theta_f, cov_f), self.theta.size)
+        return wald_pvalue(self.chi2(theta_f, cov_f), self.dof)
 
     def extremes(self, significance: float) -> FloatArray:
         """The ellipsoid's extreme points along its principal axes, ``(2 q, q)`` rows (eq (I5))."""
-        q = self.theta.size
+        q = self.dof
         c = float(special.chdtri(q, significance))  # chi2_q(1 - alpha)
         mu, V = np.linalg.eigh(0.5 * (self.cov + self.cov.T))
+        if self.free is not None:  # the held coefficients have zero variance: the axes of the others
+            keep = np.argsort(mu)[::-1][:q]
+            mu, V = mu[keep], V[:, keep]
         steps = V * np.sqrt(np.clip(mu, 0.0, None) * c)[None, :]
         return np.vstack([self.theta + steps.T, self.theta - steps.T])
 
@@ -538,3 +552,387 @@ class GainEstimator:
         floor = 1e-20 * self.Syy / self.Sw
         s2_fit = max(self.Fyy - 2.0 * g * self.Fwy + g * g * self.Fww, 0.0) / self.Fn
         return GainEstimate(g=g, var=max(s2, floor) / self.Sww, s2=s2, samples=self.Sz, s2_fit=s2_fit)
+
+
+# -- several inputs and outputs, a known disturbance input: eqs (I16)-(I19) ------------------------------
+
+
+def _selected_rows(C: FloatArray, A: FloatArray) -> list[tuple[int, int]] | None:
+    """The rows ``C_i A^k`` of the observability-index form, chain by chain (I16), or ``None``.
+
+    Row ``(i, k)`` is taken, in the order ``k = 0, 1, ...`` and output ``i`` within, when it is
+    independent of those taken (the smallest singular value of the rows scaled to unit length above
+    1e-9 of the largest, the test of :func:`anchor`) and ``(i, k - 1)`` was taken; ``n`` rows or
+    ``None``.
+    """
+    n, p = A.shape[0], C.shape[0]
+    chosen: list[FloatArray] = []
+    picked: list[tuple[int, int]] = []
+    alive = [True] * p
+    M = C.copy()
+    for k in range(n):
+        for i in range(p):
+            if not alive[i] or len(picked) == n:
+                continue
+            row = M[i]
+            norm = float(np.linalg.norm(row))
+            stack = np.vstack([*chosen, row / norm]) if norm > 0 else None
+            sv = None if stack is None else np.linalg.svd(stack, compute_uv=False)
+            if sv is not None and sv[-1] > 1e-9 * sv[0]:
+                chosen.append(row / norm)
+                picked.append((i, k))
+            else:
+                alive[i] = False
+        M = M @ A
+    return picked if len(picked) == n else None
+
+
+@dataclass(frozen=True, eq=False)
+class IndexAnchor:
+    r"""The observability-index coordinates of a design model with several channels (eqs (I16)-(I17)).
+
+    The rows ``C_i A^k`` (output ``i``, ``k < nu_i``, its observability index) of :func:`_selected_rows`
+    make ``T``; in ``x_o = T x``
+
+    .. math::
+
+        A_o = T A T^{-1}: \text{row } (i, k) = e_{(i, k+1)}^T \ (k < \nu_i - 1), \text{ free for }
+        k = \nu_i - 1; \quad B_o = T B, \ E_o = T E \text{ free}; \quad C_o = [e_{(i, 0)}^T]   \tag{I16}
+
+    (Luenberger's pseudo-canonical form; Ljung 1999, appendix 4A): ``theta = [the p free rows of
+    A_o; B_o; E_o]``, ``q = p n + n (m + l)`` numbers, which a transfer function determines, and
+
+    .. math::
+
+        A(\theta) = T^{-1} A_o T, \quad B(\theta) = T^{-1} B_o, \quad E(\theta) = T^{-1} E_o,
+        \quad C(\theta) = C_o T = C.                                                           \tag{I17}
+
+    For ``p = 1`` it is the observability (companion) form, another basis than :class:`Anchor`'s.
+
+    Attributes
+    ----------
+    system : DiscreteSystem
+    T, T_inv : ndarray, (n, n)
+    rows : tuple of (int, int)
+        The ``(i, k)`` of ``x_o``'s entries, chain by chain.
+    free : tuple of int
+        The entries of ``x_o`` whose row of ``A_o`` is free (``k = nu_i - 1``), one per output.
+    theta0 : ndarray, (q,)
+        The design model's ``theta``.
+    """
+
+    system: DiscreteSystem
+    T: FloatArray
+    T_inv: FloatArray
+    rows: tuple[tuple[int, int], ...]
+    free: tuple[int, ...]
+    theta0: FloatArray
+
+    @property
+    def n(self) -> int:
+        return self.system.n
+
+    @property
+    def sizes(self) -> tuple[int, int, int, int]:
+        """``(n, m, p, l)``."""
+        s = self.system
+        return s.n, s.m, s.p, s.l
+
+    def parts(self, theta: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """``(A_o, B_o, C_o, E_o)`` of ``theta``, eq (I16)."""
+        n, m, p, l = self.sizes
+        th = np.asarray(theta, dtype=float)
+        A = np.zeros((n, n))
+        for pos, (i, k) in enumerate(self.rows):
+            if pos not in self.free:
+                A[pos, self.rows.index((i, k + 1))] = 1.0
+        A[list(self.free)] = th[: p * n].reshape(p, n)
+        B = th[p * n: p * n + n * m].reshape(n, m)
+        E = th[p * n + n * m:].reshape(n, l)
+        C = np.zeros((p, n))
+        for i in range(p):
+            C[i, self.rows.index((i, 0))] = 1.0
+        return A, B, C, E
+
+    def coordinates(self, model: DiscreteSystem) -> FloatArray:
+        """The ``theta`` of ``model`` (same sizes): its own rows ``C_i A^k`` of the same indices.
+
+        Raises
+        ------
+        ValueError
+            Those rows of ``model`` are dependent (another index structure).
+        """
+        n = self.n
+        T = np.vstack([model.C[i] @ np.linalg.matrix_power(model.A, k) for i, k in self.rows])
+        sv = np.linalg.svd(T, compute_uv=False)
+        if not sv[-1] > 1e-12 * sv[0]:
+            raise ValueError("the model's observability rows of the design model's indices are dependent")
+        Ti = np.linalg.inv(T)
+        Ao = T @ model.A @ Ti
+        return np.concatenate([Ao[list(self.free)].ravel(), (T @ model.B).ravel(),
+                               (T @ model.E).reshape(n, -1).ravel()])
+
+    def realize(self, theta: FloatArray) -> DiscreteSystem:
+        """The model of ``theta`` in the design model's coordinates, eq (I17) (``theta0``: the model)."""
+        th = np.asarray(theta, dtype=float)
+        if np.array_equal(th, self.theta0):
+            return self.system
+        Ao, Bo, _, Eo = self.parts(th)
+        changes: dict[str, FloatArray] = {"A": self.T_inv @ Ao @ self.T, "B": self.T_inv @ Bo}
+        if self.system.l:
+            changes["E"] = self.T_inv @ Eo
+        return self.system.with_matrices(**changes)
+
+    def canonical(self, theta: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """``(A_o, B_o, C_o)`` of eq (I16): a realization of ``theta`` (for loop checks)."""
+        return self.parts(theta)[:3]
+
+
+def index_anchor(system: DiscreteSystem) -> IndexAnchor:
+    """The :class:`IndexAnchor` of an observable design model whose ``C`` has independent rows."""
+    n, p = system.n, system.p
+    sv = np.linalg.svd(system.C, compute_uv=False)
+    if not sv[-1] > 1e-9 * sv[0]:
+        raise ValueError(f"the design model's C has dependent rows (singular values {sv.tolist()}): each "
+                         "measured output must carry information of its own; drop the repeated outputs")
+    rows = _selected_rows(system.C, system.A)
+    if rows is None:
+        raise ValueError(f"the design model is not observable from its outputs: its transfer function has "
+                         f"lower order than n = {n}; use a minimal realization")
+    order = sorted(rows)  # chain by chain: (i, 0), (i, 1), ..., (i, nu_i - 1)
+    T = np.vstack([system.C[i] @ np.linalg.matrix_power(system.A, k) for i, k in order])
+    T_inv = np.linalg.inv(T)
+    last = {i: max(k for j, k in order if j == i) for i in range(p)}
+    free = tuple(order.index((i, last[i])) for i in range(p))
+    Ao = T @ system.A @ T_inv
+    theta0 = np.concatenate([Ao[list(free)].ravel(), (T @ system.B).ravel(),
+                             (T @ system.E).reshape(n, -1).ravel()])
+    return IndexAnchor(system=system, T=readonly(T), T_inv=readonly(T_inv), rows=tuple(order), free=free,
+                       theta0=readonly(theta0))
+
+
+@dataclass(frozen=True, eq=False)
+class ChannelGainEstimate:
+    """The estimate of the channel-gain model (I18): ``phi = [s; a]`` with its covariance (I19).
+
+    Attributes
+    ----------
+    phi : ndarray, (p + m,)
+        The sensor gains ``s`` (one per output) and the actuator gains ``a`` (one per input).
+    cov : ndarray, (p + m, p + m)
+        ``sigma^2 H^+`` (eq (I19)); with no disturbance the scale ``(c s, a / c)`` is not determined and
+        ``cov`` has rank ``p + m - 1``.
+    rank : int
+        ``r``, the number of directions the data determine.
+    sse : float
+        The weighted residual sum ``sum e' V^-1 e`` at ``phi`` (the whole run).
+    sigma2 : float
+        ``sse`` per weighted observation (1 when the model holds and ``V`` is the noise's covariance),
+        with the round-off floor of noise-free data.
+    s2_fit : float
+        The same over the samples since the reference first moved (eq (I11)).
+    samples : float
+        The samples where the model's output is not zero.
+    outputs : int
+        ``p``: each sample is ``p`` observations.
+    sse_of : callable
+        ``SSE(phi)`` from the moments, for the test (I19).
+    """
+
+    phi: FloatArray
+    cov: FloatArray
+    rank: int
+    sse: float
+    sigma2: float
+    s2_fit: float
+    samples: float
+    outputs: int
+    sse_of: Callable[[FloatArray], float]
+
+    def statistic(self, phi_f: FloatArray) -> float:
+        """``F = ((SSE(phi_f) - SSE(phi_hat)) / r) / sigma^2`` (I19)."""
+        return max(self.sse_of(np.asarray(phi_f, dtype=float)) - self.sse, 0.0) / self.rank / self.sigma2
+
+    def pvalue(self, phi_f: FloatArray) -> float:
+        """``P(F_{r, N p - r} > F)``: the likelihood-ratio form of (I10), equal to it for ``m = p = 1``."""
+        stat = self.statistic(phi_f)
+        if not math.isfinite(stat):
+            return 0.0
+        return float(special.fdtrc(self.rank, max(self.samples * self.outputs - self.rank, 1.0), stat))
+
+    def extremes(self, significance: float) -> FloatArray:
+        """The gains at the ends of the ellipsoid's principal axes the data determine, ``(2 r, p + m)``."""
+        c = float(special.chdtri(self.rank, significance))
+        mu, V = np.linalg.eigh(0.5 * (self.cov + self.cov.T))
+        keep = np.argsort(mu)[::-1][: self.rank]
+        steps = (V[:, keep] * np.sqrt(np.clip(mu[keep], 0.0, None) * c)[None, :]).T
+        return np.vstack([self.phi + steps, self.phi - steps])
+
+
+def channel_model(system: DiscreteSystem, phi: FloatArray) -> DiscreteSystem:
+    """The plant of the gains ``phi = [s; a]``, eq (I18): ``(A, B diag(a), diag(s) C, E)``."""
+    p = system.p
+    s, a = np.asarray(phi[:p], dtype=float), np.asarray(phi[p:], dtype=float)
+    if np.all(s == 1.0) and np.all(a == 1.0):
+        return system
+    return system.with_matrices(B=system.B * a[None, :], C=s[:, None] * system.C)
+
+
+class ChannelGainEstimator:
+    r"""Running moments of the channel-gain model (I18)-(I19), several inputs and outputs.
+
+    .. math::
+
+        y_i(k) = s_i \Big(\sum_j a_j w_{ij}(k) + w_{i,d}(k)\Big) + v_i(k), \quad
+        w_{ij} = C_i x_j, \ x_j(k+1) = A x_j(k) + B_j u_j(k), \quad
+        w_{i,d} = C_i x_d, \ x_d(k+1) = A x_d(k) + E d(k),                                   \tag{I18}
+
+    the plants ``(A, B diag(a), diag(s) C, E)``: a gain on each actuator and on each sensor (a sensor
+    gain scales what the disturbance does to that output too; an actuator gain does not). ``w`` are
+    the design model's responses to the applied inputs and the known disturbance from rest, so on the
+    noise up to ``k - 1`` only (strictly proper), as in (I9). The weighted least squares
+    ``min sum e' V^-1 e`` on the moments ``S = sum xi xi'``, ``xi = [w_1; ...; w_p; y]`` (``w_i =
+    [w_i1..w_im, w_id]``), by Gauss-Newton (the model is bilinear in ``(s, a)``; the residual is
+    linear in each, so the steps are exact least squares in turn), and
+
+    .. math::
+
+        \operatorname{Cov}\hat\phi = \sigma^2 H^+, \quad H = J'(S_{ww} \otimes V^{-1}) J, \quad
+        F = \frac{(\mathrm{SSE}(\phi_f) - \mathrm{SSE}(\hat\phi)) / r}{\sigma^2}
+        \sim F(r, N p - r),                                                                   \tag{I19}
+
+    ``J = d vec(D) / d phi`` of the map ``y_hat = D(phi) w``, ``r = rank H`` (``p + m - 1`` without a
+    disturbance: ``(c s, a / c)`` is the same plant), ``sigma^2 = SSE / (N p)``. For ``m = p = 1``,
+    ``l = 0`` this is (I9)-(I10) with ``g = s a``.
+
+    Parameters
+    ----------
+    system : DiscreteSystem
+        The design model.
+    forgetting : float
+        ``lambda``.
+    V : ndarray, (p, p)
+        The measurement noise covariance of the design's filter (the weights).
+    """
+
+    def __init__(self, system: DiscreteSystem, forgetting: float, V: FloatArray) -> None:
+        self.A, self.B, self.C, self.E = system.A, system.B, system.C, system.E
+        self.n, self.m, self.p, self.l = system.n, system.m, system.p, system.l
+        self.forgetting = float(forgetting)
+        self.Vinv = np.linalg.inv(np.asarray(V, dtype=float))
+        self.Vinv = 0.5 * (self.Vinv + self.Vinv.T)
+        self.reset()
+
+    def reset(self) -> None:
+        n, m, p = self.n, self.m, self.p
+        self.Xw = np.zeros((n, m))
+        self.xd = np.zeros(n)
+        size = p * (m + 1) + p
+        self.S = np.zeros((size, size))
+        self.F = np.zeros((size, size))  # the same sums since the reference first moved
+        self.Sw = self.Sz = self.Fn = 0.0
+        self.alive = True
+        self._phi = np.ones(p + m)
+
+    def update(self, y: FloatArray, moved: bool = True) -> None:
+        """Add ``y(k)`` (a sample with a NaN entry is skipped); the input comes through :meth:`applied`."""
+        W = np.hstack([self.C @ self.Xw, (self.C @ self.xd)[:, None]])  # (p, m + 1)
+        xi = np.concatenate([W.ravel(), np.asarray(y, dtype=float)])
+        if not (self.alive and np.all(np.isfinite(xi))):
+            return
+        lam = self.forgetting
+        outer = np.multiply.outer(xi, xi)
+        self.S *= lam
+        self.S += outer
+        self.Sw = lam * self.Sw + 1.0
+        self.Sz = lam * self.Sz + (1.0 if np.any(W) else 0.0)
+        if moved:
+            self.F *= lam
+            self.F += outer
+            self.Fn = lam * self.Fn + 1.0
+
+    def applied(self, u: FloatArray, d: FloatArray | None = None) -> None:
+        """``x_j(k+1) = A x_j(k) + B_j u_j(k)``, ``x_d(k+1) = A x_d(k) + E d(k)`` (I18)."""
+        if not self.alive:
+            return
+        self.Xw = self.A @ self.Xw + self.B * np.asarray(u, dtype=float)[None, :]
+        if self.l and d is not None:
+            self.xd = self.A @ self.xd + self.E @ np.asarray(d, dtype=float)
+        else:
+            self.xd = self.A @ self.xd
+        if not max(float(np.max(np.abs(self.Xw), initial=0.0)), float(np.max(np.abs(self.xd)))) < 1e100:
+            self.alive = False
+
+    # the map y_hat = D(phi) w of (I18) and the weighted sum of squares on the moments
+    def _D(self, phi: FloatArray) -> FloatArray:
+        m, p = self.m, self.p
+        c = np.r_[phi[p:], 1.0]
+        D = np.zeros((p, p * (m + 1)))
+        for i in range(p):
+            D[i, i * (m + 1):(i + 1) * (m + 1)] = phi[i] * c
+        return D
+
+    def _dD(self, phi: FloatArray) -> list[FloatArray]:
+        m, p = self.m, self.p
+        out = []
+        c = np.r_[phi[p:], 1.0]
+        for i in range(p):  # d D / d s_i
+            Di = np.zeros((p, p * (m + 1)))
+            Di[i, i * (m + 1):(i + 1) * (m + 1)] = c
+            out.append(Di)
+        for j in range(m):  # d D / d a_j
+            Dj = np.zeros((p, p * (m + 1)))
+            for i in range(p):
+                Dj[i, i * (m + 1) + j] = phi[i]
+            out.append(Dj)
+        return out
+
+    def sse(self, phi: FloatArray, S: FloatArray | None = None) -> float:
+        """``sum e' V^-1 e`` at ``phi`` from the moments (``S``: the run's, or ``F``)."""
+        S = self.S if S is None else S
+        R = np.hstack([-self._D(phi), np.eye(self.p)])
+        return float(np.sum(self.Vinv * (R @ S @ R.T)))
+
+    def estimate(self) -> ChannelGainEstimate | None:
+        """Eqs (I18)-(I19), or ``None`` before 20 samples since the reference first moved."""
+        if not (self.alive and self.Fn >= MIN_SAMPLES_PER_PARAMETER and np.all(np.isfinite(self.S))):
+            return None
+        P = self.p * (self.m + 1)
+        Sww, Swy = self.S[:P, :P], self.S[:P, P:]
+        if not np.any(Sww):
+            return None
+        phi = self._phi.copy()
+        sse = self.sse(phi)
+        H = np.zeros((phi.size, phi.size))
+        for _ in range(50):
+            dD = self._dD(phi)
+            D = self._D(phi)
+            G = Swy - Sww @ D.T  # sum w (y - D w)'
+            g = np.array([np.sum(self.Vinv * (Dt @ G)) for Dt in dD])
+            H = np.array([[np.sum(self.Vinv * (Dt @ Sww @ Du.T)) for Du in dD] for Dt in dD])
+            step = np.linalg.pinv(H, rcond=1e-10, hermitian=True) @ g
+            t, improved = 1.0, False
+            while t > 1e-4:
+                cand = phi + t * step
+                e_new = self.sse(cand)
+                if e_new <= sse:
+                    done = sse - e_new <= 1e-13 * max(sse, 1e-300)
+                    phi, sse, improved = cand, e_new, True
+                    break
+                t *= 0.5
+            if not improved or done:
+                break
+        dD = self._dD(phi)
+        H = np.array([[np.sum(self.Vinv * (Dt @ Sww @ Du.T)) for Du in dD] for Dt in dD])
+        mu = np.linalg.eigvalsh(0.5 * (H + H.T))
+        rank = int(np.sum(mu > 1e-10 * mu[-1])) if mu[-1] > 0 else 0
+        if rank == 0:
+            return None
+        self._phi = phi  # the next estimate starts here
+        obs = self.p * self.Sw
+        syy = float(np.sum(self.Vinv * self.S[P:, P:]))
+        sigma2 = max(sse / obs, 1e-20 * syy / obs)
+        s2_fit = self.sse(phi, self.F) / (self.p * self.Fn)
+        cov = sigma2 * np.linalg.pinv(H, rcond=1e-10, hermitian=True)
+        return ChannelGainEstimate(phi=phi, cov=0.5 * (cov + cov.T), rank=rank, sse=sse, sigma2=sigma2,
+                                   s2_fit=s2_fit, samples=self.Sz, outputs=self.p, sse_of=self.sse)

@@ -41,9 +41,9 @@ from __future__ import annotations
 import numpy as np
 
 from .._validation import FloatArray
-from .io_estimation import MIN_SAMPLES_PER_PARAMETER, IVEstimate
+from .io_estimation import MIN_SAMPLES_PER_PARAMETER, IndexAnchor, IVEstimate
 
-__all__ = ["GROWTH_LIMIT", "oe_estimate"]
+__all__ = ["GROWTH_LIMIT", "oe_estimate", "oe_estimate_channels"]
 
 #: the most an unstable mode of the model may grow over the run, ``max |pole|^N``: open-loop simulation
 #: amplifies round-off by that much (1e6 of 1e-16 leaves 1e-10 of the signal)
@@ -158,3 +158,210 @@ def oe_estimate(theta: FloatArray, n: int, u: FloatArray, y: FloatArray, *,
     cov = max(s2, 1e-20 * float(np.mean(y[keep] ** 2))) * (Vt.T / sv**2) @ Vt / np.outer(scale, scale)
     cov = 0.5 * (cov + cov.T)
     return IVEstimate(theta=th, cov=cov, sigma2=s2, samples=float(N))
+
+
+# -- several inputs and outputs, a known disturbance input: eq (I20) ---------------------------------------
+
+
+def _adjugate(A: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """``a(z) = det(zI - A)`` (``[1, a_1..a_n]``) and ``B_k`` with ``adj(zI - A) = sum_k B_k z^(n-1-k)``.
+
+    Faddeev-LeVerrier: ``B_0 = I``, ``B_k = A B_(k-1) + a_k I``.
+    """
+    n = A.shape[0]
+    a = np.real(np.poly(A))
+    Bk = np.empty((n, n, n))
+    Bk[0] = np.eye(n)
+    for k in range(1, n):
+        Bk[k] = A @ Bk[k - 1] + a[k] * np.eye(n)
+    return a, Bk
+
+
+def _simulate_channels(theta: FloatArray, anc: IndexAnchor, ud: FloatArray, jacobian: bool
+                       ) -> tuple[FloatArray, FloatArray | None] | None:
+    """``y_hat`` (N, p) of (I20) and, if asked, ``d y_hat / d theta`` (N, p, q); ``None`` on overflow.
+
+    Every transfer function of the model shares ``a(q)``: ``e_c' (zI - A_o)^-1 e_r`` has the numerator
+    ``sum_k B_k[c, r] z^(n-1-k)`` (:func:`_adjugate`), each filtered by ``scipy.signal.lfilter``.
+    """
+    from scipy import signal  # deferred: scipy.signal is slow to import (tests/test_import.py)
+
+    n, m, p, l = anc.sizes
+    Ao, Bo, Co, Eo = anc.parts(theta)
+    a, Bk = _adjugate(Ao)
+    G = np.concatenate([Bo, Eo], axis=1)  # the state's inputs [u, d]
+    N = ud.shape[0]
+    with np.errstate(all="ignore"):
+        # x_c = sum_j e_c' (zI - A)^-1 G_j [u, d]_j: numerators sum_k (B_k G)[c, j] z^(n-1-k)
+        BG = np.einsum("kcr,rj->kcj", Bk, G)
+        X = np.zeros((N, n))
+        for c in range(n):
+            for j in range(m + l):
+                if np.any(BG[:, c, j]) and np.any(ud[:, j]):
+                    X[:, c] += signal.lfilter(np.r_[0.0, BG[:, c, j]], a, ud[:, j])
+        yh = X @ Co.T
+        if not np.all(np.isfinite(yh)):
+            return None
+        if not jacobian:
+            return yh, None
+        # d y_i / d A_o[r, c] = C_i (zI - A)^-1 e_r x_c,
+        # d y_i / d [B_o E_o][r, j] = C_i (zI - A)^-1 e_r [u, d]_j   (I20)
+        Gam = np.einsum("ic,kcr->kir", Co, Bk)  # (n, p, n): numerators of C_i (zI - A)^-1 e_r
+        q = p * n + n * (m + l)
+        J = np.zeros((N, p, q))
+        sig = np.concatenate([X, ud], axis=1)
+        for i in range(p):
+            for r in range(n):
+                num = np.r_[0.0, Gam[:, i, r]]
+                if not np.any(num):
+                    continue
+                f = signal.lfilter(num, a, sig, axis=0)
+                if r in anc.free:
+                    row = anc.free.index(r)
+                    J[:, i, row * n:(row + 1) * n] = f[:, :n]
+                J[:, i, p * n + r * m: p * n + (r + 1) * m] = f[:, n:n + m]
+                if l:
+                    base = p * n + n * m
+                    J[:, i, base + r * l: base + (r + 1) * l] = f[:, n + m:]
+    if not np.all(np.isfinite(J)):
+        return None
+    return yh, J
+
+
+def _growth_of(Ao: FloatArray, N: int) -> float:
+    rho = float(np.max(np.abs(np.linalg.eigvals(Ao)), initial=0.0))
+    return float(np.exp(min(N * np.log(max(rho, 1.0)), 700.0)))
+
+
+def oe_estimate_channels(theta: FloatArray, anc: IndexAnchor, u: FloatArray, d: FloatArray | None,
+                         y: FloatArray, V: FloatArray, *, iterations: int = 6) -> IVEstimate | None:
+    r"""The output-error estimate of a model with several channels (I20) by Gauss-Newton from ``theta``.
+
+    .. math::
+
+        y(k) = C_o (qI - A_o(\theta))^{-1} (B_o(\theta) u(k) + E_o(\theta) d(k)) + v(k),
+        \qquad \min_\theta \sum_k e(k)' V^{-1} e(k)                                              \tag{I20}
+
+    in the coordinates (I16) of ``anc``: the weighted least squares of (I12) (``V`` the filter's
+    measurement noise covariance, so the residual at the plant is white with unit variance after
+    whitening), its Jacobian by the same filters, ``Cov = s^2 (J'J)^-1`` with ``s^2 = SSE / (N p - q)``
+    in those units (I14). The columns of ``E_o`` of a disturbance that is zero over the data are not
+    determined: they are held at ``theta`` (``free`` of the result says which were estimated).
+
+    Parameters
+    ----------
+    theta : ndarray, (q,)
+        The starting coefficients (the model in force, or the last estimate).
+    anc : IndexAnchor
+    u : ndarray, (N, m)
+        The applied inputs from rest.
+    d : ndarray, (N, l) or None
+        The known disturbance.
+    y : ndarray, (N, p)
+        The measured outputs (a sample with a NaN entry is skipped).
+    V : ndarray, (p, p)
+        The weights' covariance.
+    iterations : int
+        The most Gauss-Newton steps.
+
+    Returns
+    -------
+    IVEstimate or None
+        ``sigma2`` is ``s^2`` in units of ``V`` (1 when the model holds).
+
+    Examples
+    --------
+    Two inputs, two outputs, without noise, from a model 20 % off in ``A``:
+
+    >>> import numpy as np
+    >>> import previewctl as pc
+    >>> from previewctl.adaptive.io_estimation import index_anchor
+    >>> from previewctl.adaptive.output_error import oe_estimate_channels
+    >>> A = np.array([[0.9, 0.1], [0.0, 0.7]])
+    >>> true = pc.DiscreteSystem(A, np.eye(2), np.array([[1.0, 0.0], [0.5, 1.0]]), dt=0.1)
+    >>> anc = index_anchor(true.with_matrices(A=0.8 * A))
+    >>> u = np.random.default_rng(0).standard_normal((300, 2))
+    >>> x, y = np.zeros(2), np.zeros((300, 2))
+    >>> for k in range(300):
+    ...     y[k] = true.C @ x
+    ...     x = true.A @ x + u[k]
+    >>> est = oe_estimate_channels(anc.theta0, anc, u, None, y, np.eye(2), iterations=20)
+    >>> bool(np.allclose(anc.realize(est.theta).A, true.A, atol=1e-8))
+    True
+    """
+    n, m, p, l = anc.sizes
+    th = np.asarray(theta, dtype=float).copy()
+    u = np.asarray(u, dtype=float).reshape(-1, m)
+    N = u.shape[0]
+    dd = np.zeros((N, l)) if d is None or not l else np.asarray(d, dtype=float).reshape(N, l)
+    ud = np.concatenate([u, dd], axis=1)
+    y = np.asarray(y, dtype=float).reshape(N, p)
+    keep = np.all(np.isfinite(y), axis=1)
+    Nk = int(keep.sum())
+    q = th.size
+    free = np.ones(q, dtype=bool)
+    for j in range(l):  # a disturbance that never moved: its column of E_o is held
+        if not np.any(dd[:, j]):
+            base = p * n + n * m
+            free[base + j: base + n * l: l] = False
+    qf = int(free.sum())
+    if MIN_SAMPLES_PER_PARAMETER * qf > Nk or _growth_of(anc.parts(th)[0], N) > GROWTH_LIMIT:
+        return None
+    Lw = np.linalg.inv(np.linalg.cholesky(np.asarray(V, dtype=float)))  # whitening: Lw V Lw' = I
+
+    def residual(yh: FloatArray) -> FloatArray:
+        return ((y[keep] - yh[keep]) @ Lw.T).ravel()
+
+    def jac(J: FloatArray) -> FloatArray:
+        return np.einsum("ab,nbq->naq", Lw, J[keep][:, :, free]).reshape(Nk * p, qf)
+
+    sim = _simulate_channels(th, anc, ud, True)
+    if sim is None:
+        return None
+    yh, J0 = sim
+    if J0 is None:  # pragma: no cover - asked for
+        return None
+    J = J0
+    res = residual(yh)
+    sse = float(res @ res)
+    done = False
+    for _ in range(iterations):
+        Jw = jac(J)
+        scale = np.sqrt(np.sum(Jw * Jw, axis=0))
+        if not np.all(scale > 0):
+            return None
+        step = np.zeros(q)
+        step[free] = np.linalg.lstsq(Jw / scale, res, rcond=None)[0] / scale
+        t, improved = 1.0, False
+        while t > 1e-3:
+            cand = th + t * step
+            s = None if _growth_of(anc.parts(cand)[0], N) > GROWTH_LIMIT else _simulate_channels(
+                cand, anc, ud, False)
+            if s is not None:
+                r_new = residual(s[0])
+                e_new = float(r_new @ r_new)
+                if e_new <= sse:
+                    full = _simulate_channels(cand, anc, ud, True)
+                    if full is None or full[1] is None:
+                        return None
+                    th, yh, J, improved = cand, full[0], full[1], True
+                    res = r_new
+                    done = sse - e_new <= 1e-10 * sse
+                    sse = e_new
+                    break
+            t *= 0.5
+        if not improved or done:
+            break
+    Jw = jac(J)
+    scale = np.sqrt(np.sum(Jw * Jw, axis=0))
+    if not np.all(scale > 0):
+        return None
+    _, sv, Vt = np.linalg.svd(Jw / scale, full_matrices=False)
+    if not sv[-1] > 1e-12 * sv[0]:
+        return None
+    s2 = sse / (Nk * p - qf)
+    ywt = (y[keep] @ Lw.T).ravel()
+    cf = max(s2, 1e-20 * float(np.mean(ywt**2))) * (Vt.T / sv**2) @ Vt / np.outer(scale, scale)
+    cov = np.zeros((q, q))
+    cov[np.ix_(free, free)] = 0.5 * (cf + cf.T)
+    return IVEstimate(theta=th, cov=cov, sigma2=s2, samples=float(Nk), free=None if free.all() else free)

@@ -75,13 +75,17 @@ from .io_estimation import (
     GAIN_FIT,
     MIN_SAMPLES_PER_PARAMETER,
     Anchor,
+    ChannelGainEstimate,
+    ChannelGainEstimator,
     GainEstimate,
     GainEstimator,
+    IndexAnchor,
     IVEstimate,
     IVEstimator,
     anchor,
+    channel_model,
 )
-from .output_error import oe_estimate
+from .output_error import oe_estimate, oe_estimate_channels
 
 __all__ = ["OutputSelfTuningController", "OutputSelfTuningRuntime", "design_output_self_tuning",
            "loop_radius", "step_peak"]
@@ -99,8 +103,9 @@ class OutputSelfTuningController:
         The preview design of the design model (the gains in force until the first redesign).
     estimator : KalmanEstimator
         The filter of the design model (the one in force until the first redesign).
-    anchor : Anchor
-        The design model's observer-canonical coordinates and coefficients (eqs (I6)-(I7)).
+    anchor : Anchor or IndexAnchor
+        The design model's coordinates and coefficients: observer canonical (eqs (I6)-(I7)) for one
+        input and one output without a disturbance input, observability-index (I16)-(I17) otherwise.
     spec : PreviewSpec
         The design bundle every redesign uses.
     gamma, gamma_margin
@@ -118,7 +123,7 @@ class OutputSelfTuningController:
     system: DiscreteSystem
     initial: PreviewController
     estimator: KalmanEstimator
-    anchor: Anchor
+    anchor: Anchor | IndexAnchor
     spec: PreviewSpec
     gamma: float | None
     gamma_margin: float | None
@@ -152,8 +157,15 @@ class OutputSelfTuningController:
     def __repr__(self) -> str:
         kind = "LQ" if self.gamma is None else f"H-infinity gamma={self.gamma:g}"
         return (f"OutputSelfTuningController({kind}, form={self.form!r}, horizon={self.horizon}, "
-                f"estimates the transfer function (gain, output-error or IV ARX model, order "
-                f"{self.system.n}), {self.estimator.form} filter, significance={self.significance:g})")
+                f"estimates the transfer function ({self.models}, order {self.system.n}), "
+                f"{self.estimator.form} filter, significance={self.significance:g})")
+
+    @property
+    def models(self) -> str:
+        """The models its checks try, in order (docs/adaptive.md, section 6)."""
+        if isinstance(self.anchor, IndexAnchor):
+            return "channel-gain or output-error model"
+        return "gain, output-error or IV ARX model"
 
     def runtime(self) -> OutputSelfTuningRuntime:
         """A fresh runtime (reads ``y`` only)."""
@@ -176,8 +188,8 @@ def _check_estimator(estimator: Any, sysm: DiscreteSystem) -> KalmanEstimator:
                          f"model {(sysm.n, sysm.m, sysm.p)}: design the filter on the design model "
                          "(pc.design_kalman(system, W=..., V=...)); disturbance states are not supported "
                          "here")
-    if not all(np.array_equal(getattr(model, k), getattr(sysm, k)) for k in "ABCD"):
-        raise ValueError("the estimator's model is not the design model (its A, B, C or D differ): design "
+    if not all(np.array_equal(getattr(model, k), getattr(sysm, k)) for k in "ABCDE"):
+        raise ValueError("the estimator's model is not the design model (its A, B, C, D or E differ): design "
                          "the filter on the design model itself")
     if not math.isclose(model.dt, sysm.dt, rel_tol=1e-9):
         raise ValueError(f"the estimator samples at dt = {model.dt:g}, the design model at {sysm.dt:g}")
@@ -203,7 +215,7 @@ def design_output_self_tuning(
     Raises
     ------
     ShapeError
-        A design model that is not SISO and strictly proper, or an estimator of another size.
+        A design model with a feedthrough ``D``, or an estimator of another size.
     ValueError
         An estimator on another model, an unobservable design model, bad settings.
     """
@@ -316,24 +328,30 @@ class _Law:
         self.u = np.zeros(0)
         self.x_prev = np.zeros(0)
         self.r_prev = np.zeros(0)
+        self.d_prev: FloatArray | None = None
         self.esum = np.zeros(0)
 
     def __call__(self, rt: OutputSelfTuningRuntime, xl: FloatArray, e: FloatArray,
-                 rw: FloatArray) -> FloatArray:
-        Kx, Ki, Kd = rt._Kx, rt._Ki, rt._Kd
+                 rw: FloatArray, dw: FloatArray | None = None) -> FloatArray:
+        Kx, Ki, Kd, Kdist = rt._Kx, rt._Ki, rt._Kd, rt._Kdist
         if self.first:  # the positional law, eq (2)
             self.esum = e.copy()
             u = Kx @ xl + np.einsum("imp,ip->m", Kd, rw)
             if Ki is not None:
                 u = u + Ki @ self.esum
+            if Kdist is not None and dw is not None:
+                u = u + np.einsum("iml,il->m", Kdist, dw)
             self.first = False
         else:  # (O3): the increment with the gains in force
             self.esum = self.esum + e
             u = self.u + Kx @ (xl - self.x_prev) + np.einsum("imp,ip->m", Kd, rw - self.r_prev)
             if Ki is not None:
                 u = u + Ki @ e
+            if Kdist is not None and dw is not None and self.d_prev is not None:
+                u = u + np.einsum("iml,il->m", Kdist, dw - self.d_prev)
         self.x_prev = np.array(xl)
         self.r_prev = np.array(rw)
+        self.d_prev = None if dw is None else np.array(dw)
         self.u = np.asarray(u, dtype=float)
         return self.u
 
@@ -367,10 +385,14 @@ class OutputSelfTuningRuntime(RuntimeBase):
             raise TypeError(f"design must be an OutputSelfTuningController, got {type(design).__name__}")
         self.design = design
         sysm = design.system
-        self.horizon, self.n, self.m, self.p, self.l = design.horizon, sysm.n, sysm.m, sysm.p, 0
+        self.horizon, self.n, self.m, self.p, self.l = design.horizon, sysm.n, sysm.m, sysm.p, sysm.l
         self.dt: float | None = float(sysm.dt)
+        # several channels or a disturbance input: the channel-gain and output-error models (I16)-(I20)
+        self._channels = isinstance(design.anchor, IndexAnchor)
         self._iv = IVEstimator(sysm.n, 2 * sysm.n, design.forgetting)
         self._gain = GainEstimator(sysm, design.forgetting)
+        self._cg = (ChannelGainEstimator(sysm, design.forgetting, design.estimator.V) if self._channels
+                    else None)
         self._law, self._sim_law = _Law(), _Law()
         self.reset()
 
@@ -382,12 +404,19 @@ class OutputSelfTuningRuntime(RuntimeBase):
         n = self.n
         self._iv.reset()
         self._gain.reset()
+        if self._cg is not None:
+            self._cg.reset()
         self._law.reset()
         self._sim_law.reset()
         self._put(d.initial, d.estimator, d.anchor.theta0.copy(), d.gamma)
         self._g_f: float | None = 1.0  # the gain (I9) of the model in force; None once it is not a gain model
-        self._uh: list[float] = []  # the applied inputs and the measured outputs (the output-error estimate)
-        self._yh: list[float] = []
+        # the channel gains (I18) of the model in force; None once it is not one of them
+        self._phi_f: FloatArray | None = np.ones(self.p + self.m)
+        self._uh: list[Any] = []  # the applied inputs and the measured outputs (the output-error estimate)
+        self._yh: list[Any] = []
+        self._dh: list[FloatArray] = []  # the known disturbance d(k) (l > 0)
+        self._d = np.zeros(self.l)
+        self._moved = 0  # samples since the reference (or the disturbance) first moved
         self._oe: IVEstimate | None = None
         self._xp = np.zeros(n) if d.x0_hat is None else np.array(d.x0_hat, dtype=float)
         self._xf = self._xp.copy()
@@ -413,9 +442,10 @@ class OutputSelfTuningRuntime(RuntimeBase):
         self._Kx = np.asarray(ctrl.Kx)
         self._Ki = None if ctrl.Ki is None else np.asarray(ctrl.Ki)
         self._Kd = np.asarray(ctrl.Kd)
+        self._Kdist = None if ctrl.Kdist is None else np.asarray(ctrl.Kdist)
         self._gains = _gains_row(ctrl)
         model = est.system
-        self._A, self._B, self._C = model.A, model.B, model.C
+        self._A, self._B, self._C, self._E = model.A, model.B, model.C, model.E
         self._M = est.M
         self._cross = est.L - model.A @ est.M
         self._current = est.form == "current"
@@ -424,7 +454,9 @@ class OutputSelfTuningRuntime(RuntimeBase):
     def step(self, x: Any, y: Any, r_window: Any, d_window: Any = None) -> FloatArray:
         """``u(k)`` from ``y(k)`` and the preview window ``r(k..k+h)``; ``x`` is not read.
 
-        A NaN ``y`` is a sample not measured: the filter predicts, the estimator skips it.
+        A NaN ``y`` is a sample not measured: the filter predicts, the estimator skips it. With a
+        disturbance input (``l > 0``) ``d_window = d(k..k+h)`` is required: the disturbance is a known
+        input of the filter, the law and the identification.
         """
         if self._stepped:  # no applied() since the last step: the plant got the u we returned
             self.applied(self._u_last)
@@ -433,7 +465,20 @@ class OutputSelfTuningRuntime(RuntimeBase):
         if yv.shape != (self.p,):
             raise ShapeError(f"y must have shape ({self.p},), got {np.shape(y)}")
         rw = window("r_window", r_window, h1, self.p)
+        dw: FloatArray | None = None
+        if self.l:
+            if d_window is None:
+                raise ShapeError(f"d_window is required: the design model has a disturbance input (l = "
+                                 f"{self.l}) and the self-tuning controller from outputs identifies with it "
+                                 f"as a known input; pass d(k..k+h) of shape ({h1}, {self.l}) (zeros if "
+                                 "it is known to be zero)")
+            dw = window("d_window", real_array("d_window", d_window, "a real array"), h1, self.l)
+            self._d = dw[0].copy()
+        if self._moved or np.any(rw) or (dw is not None and np.any(dw)):
+            self._moved += 1
         missing = bool(np.isnan(yv).any())
+        if self._channels:
+            return self._step_channels(yv, rw, dw, missing)
         # the instruments (I2): the noise-free loop's regressor
         zy, zu = self._zy, self._zu
         if len(zy) >= n:
@@ -472,15 +517,56 @@ class OutputSelfTuningRuntime(RuntimeBase):
         }
         return u.copy()
 
+    def _step_channels(self, yv: FloatArray, rw: FloatArray, dw: FloatArray | None, missing: bool
+                       ) -> FloatArray:
+        """:meth:`step` with several channels or a disturbance input: the models (I16)-(I20)."""
+        assert self._cg is not None
+        self._cg.update(yv, moved=self._moved > 0)
+        self._yh.append(yv.copy())
+        code = 0
+        if self._k > 0 and self._k % self.design.redesign_every == 0:
+            code = self._consider_channels()
+        if missing:  # a channel not measured: the filter predicts (the law sums its output there)
+            self._e = np.zeros(self.p)
+            self._xf = self._xp.copy()
+            y_law = np.where(np.isnan(yv), self._C @ self._xf, yv)
+        else:
+            self._e = yv - self._C @ self._xp
+            self._xf = self._xp + self._M @ self._e
+            y_law = yv
+        xl = self._xf if self._current else self._xp
+        u = self._law(self, xl, y_law - rw[0], rw, dw)
+        self._u_last = u.copy()
+        self._stepped = True
+        self._k += 1
+        est = self._last
+        q = self.design.anchor.theta0.size
+        self._rec = {
+            "model_in_force": self._theta_f, "gains": self._gains, "gamma": self._gamma_f,
+            "redesign": float(code), "x_hat": np.array(xl), "p_value": self._pvalue,
+            "estimate": np.full(q, math.nan) if est is None else est.theta,
+        }
+        return u.copy()
+
     def applied(self, u: FloatArray) -> None:
         """The input the plant received (after saturation): the filter, the law and the estimator learn it."""
         uv = np.asarray(u, dtype=float).reshape(-1)
         if uv.shape != (self.m,):
             raise ShapeError(f"u must have shape ({self.m},), got {np.shape(u)}")
-        # x(k+1|k) = A x(k|k) + B u(k) + (L - A M) e(k)   (K6)
+        # x(k+1|k) = A x(k|k) + B u(k) + (L - A M) e(k) + E d(k)   (K6)
         self._xp = self._A @ self._xf + self._B @ uv + self._cross @ self._e
+        if self.l:
+            self._xp = self._xp + self._E @ self._d
         self._u_last = uv.copy()
         self._law.u = uv.copy()
+        if self._channels:
+            assert self._cg is not None
+            self._cg.applied(uv, self._d if self.l else None)
+            self._uh.append(uv.copy())
+            if self.l:
+                self._dh.append(self._d.copy())
+            self._stepped = False
+            return
         self._iv.applied(float(uv[0]))
         self._gain.applied(float(uv[0]))
         self._uh.append(float(uv[0]))
@@ -550,8 +636,8 @@ class OutputSelfTuningRuntime(RuntimeBase):
             return self._consider_estimate(oe, "output-error model: ", dominate=True)
         misfit = "" if oe is None else f" (the output-error model leaves s2 = {oe.sigma2 / noise:.3g} V)"
         if est is None:
-            return self._note(6, f"the moments do not determine the model yet ({self._iv.samples} samples)"
-                                 f"{misfit}")
+            return self._note(6, f"ARX model (IV): the moments do not determine the model yet "
+                                 f"({self._iv.samples} samples){misfit}")
         return self._consider_estimate(est, "ARX model (IV): ", suffix=misfit)
 
     def _nested_misfit(self, gest: GainEstimate, oe: IVEstimate) -> bool:
@@ -614,15 +700,18 @@ class OutputSelfTuningRuntime(RuntimeBase):
         for i, model in enumerate(models):
             rho = loop_radius(ctrl, filt, *model)
             if not rho < 1.0 and (not dominate or i == 0):
-                return self._note(10, f"{label}p = {pval:.3g}; the new loop has radius {rho:.4g} on a model "
+                return self._note(10, f"{label}Wald test p = {pval:.3g}; the new loop has radius {rho:.4g} "
+                                      "on a model "
                                       f"the data cannot reject{suffix}")
         detail = f"{label}Wald test p = {pval:.3g} on {est.samples:.0f} samples{suffix}"
         peak = step_peak(ctrl, filt, cand)
         if not peak <= d.max_input_ratio * d.peak_input:
-            return self._note(11, f"{label}p = {pval:.3g}; the new design's peak input {peak:.3g} exceeds "
+            return self._note(11, f"{label}Wald test p = {pval:.3g}; the new design's peak input {peak:.3g} "
+                                  "exceeds "
                                   f"{d.max_input_ratio:g} x {d.peak_input:.3g}{suffix}")
         self._put(ctrl, filt, est.theta.copy(), gamma)
         self._g_f = None
+        self._phi_f = None
         return self._note(1, detail)
 
     def _noise_variance(self) -> float:
@@ -640,7 +729,7 @@ class OutputSelfTuningRuntime(RuntimeBase):
         self._pvalue = pval
         level = self._level()
         if not pval < level:
-            return self._note(9, f"gain model: Wald test p = {pval:.3g} >= {level:.3g} (test {self._tests}; "
+            return self._note(9, f"gain model: F-test p = {pval:.3g} >= {level:.3g} (test {self._tests}; "
                                  f"g = {gest.g:.4g}, s2 = {gest.s2_fit / noise:.3g} V)"), None
         oe = self._output_error()
         if oe is not None and self._nested_misfit(gest, oe):
@@ -659,16 +748,111 @@ class OutputSelfTuningRuntime(RuntimeBase):
         for g in (gest.g, lo, hi):
             rho = loop_radius(ctrl, filt, sysm.A, g * sysm.B, sysm.C)
             if not rho < 1.0:
-                return self._note(10, f"gain model: p = {pval:.3g}; the new loop has radius {rho:.4g} at the "
+                return self._note(10, f"gain model: F-test p = {pval:.3g}; the new loop has radius {rho:.4g} "
+                                      "at the "
                                       f"gain {g:.4g}, which the data cannot reject")
         peak = step_peak(ctrl, filt, cand)
         if not peak <= d.max_input_ratio * d.peak_input:
-            return self._note(11, f"gain model: p = {pval:.3g}; the new design's peak input {peak:.3g} "
+            return self._note(11, f"gain model: F-test p = {pval:.3g}; the new design's peak input "
+                                  f"{peak:.3g} "
                                   f"exceeds {d.max_input_ratio:g} x {d.peak_input:.3g}")
         n = self.n
         theta = d.anchor.theta0.copy()
         theta[n:] *= gest.g
         self._put(ctrl, filt, theta, gamma)
         self._g_f = gest.g
-        return self._note(1, f"gain model: g = {gest.g:.4g}, Wald test p = {pval:.3g} on "
+        return self._note(1, f"gain model: g = {gest.g:.4g}, F-test p = {pval:.3g} on "
                              f"{gest.samples:.0f} samples")
+
+    # -- several channels or a disturbance input: the channel-gain and output-error models ----------
+    def _consider_channels(self) -> int:
+        """One check with the models (I16)-(I20): the channel-gain model, then the output-error model.
+
+        The same rule as :meth:`_consider` in units of the filter's ``V`` (a model describes the data
+        when its weighted residual per observation is at most ``GAIN_FIT``); no ARX fallback (its
+        instruments (I2) and its canonical form are single-input single-output).
+        """
+        assert self._cg is not None
+        oe: IVEstimate | None = None
+        if self._phi_f is not None:
+            gest = self._cg.estimate()
+            if gest is not None and gest.s2_fit <= GAIN_FIT:
+                code, oe = self._consider_channel_gains(gest)
+                if code is not None:
+                    return code
+        if oe is None:
+            oe = self._output_error_channels()
+        if oe is not None and oe.sigma2 <= GAIN_FIT:
+            return self._consider_estimate(oe, "output-error model: ", dominate=True)
+        q = self.design.anchor.theta0.size
+        if oe is None:
+            return self._note(6, f"output-error model: not determined yet ({self._moved} samples since the "
+                                 f"reference moved, {MIN_SAMPLES_PER_PARAMETER} per coefficient needed for "
+                                 f"{q}); the channel-gain model does not describe the data")
+        return self._note(6, f"no model describes the data: the output-error model leaves s2 = "
+                             f"{oe.sigma2:.3g} V, the channel-gain model more (there is no ARX fallback with "
+                             "several channels or a disturbance input)")
+
+    def _consider_channel_gains(self, gest: ChannelGainEstimate) -> tuple[int | None, IVEstimate | None]:
+        """The redesign rule on the channel-gain model (I18)-(I19), as :meth:`_consider_gain`."""
+        d = self.design
+        phi_f = np.asarray(self._phi_f, dtype=float)
+        pval = gest.pvalue(phi_f)
+        self._pvalue = pval
+        level = self._level()
+        p = self.p
+        shown = ", ".join(f"{v:.4g}" for v in gest.phi)
+        if not pval < level:
+            return self._note(9, f"channel-gain model: F-test p = {pval:.3g} >= {level:.3g} (test "
+                                 f"{self._tests}; s, a = {shown}; s2 = {gest.s2_fit:.3g} V)"), None
+        oe = self._output_error_channels()
+        if oe is not None:
+            sse_oe = oe.sigma2 * (oe.samples * p - oe.dof)
+            obs = oe.samples * p
+            if sse_oe > 0.0:
+                F = max(gest.sse - sse_oe, 0.0) / max(oe.dof - gest.rank, 1) / (sse_oe / (obs - oe.dof))
+                if float(special.fdtrc(max(oe.dof - gest.rank, 1), obs - oe.dof, F)) < d.significance:
+                    return None, oe  # (I15): the output-error model fits significantly better
+        sysm = d.system
+        cand = channel_model(sysm, gest.phi)
+        made = self._design(cand)
+        if isinstance(made, int):
+            return made, oe
+        ctrl, filt, gamma = made
+        for phi in np.vstack([gest.phi[None, :], gest.extremes(d.significance)]):
+            model = channel_model(sysm, phi)
+            rho = loop_radius(ctrl, filt, model.A, model.B, model.C)
+            if not rho < 1.0:
+                return self._note(10, f"channel-gain model: F-test p = {pval:.3g}; the new loop has radius "
+                                      f"{rho:.4g} at the gains {', '.join(f'{v:.4g}' for v in phi)}, which "
+                                      "the data cannot reject"), oe
+        peak = step_peak(ctrl, filt, cand)
+        if not peak <= d.max_input_ratio * d.peak_input:
+            return self._note(11, f"channel-gain model: F-test p = {pval:.3g}; the new design's peak input "
+                                  f"{peak:.3g} exceeds {d.max_input_ratio:g} x {d.peak_input:.3g}"), oe
+        anc = d.anchor
+        assert isinstance(anc, IndexAnchor)
+        self._put(ctrl, filt, anc.coordinates(cand), gamma)
+        self._phi_f = gest.phi.copy()
+        return self._note(1, f"channel-gain model: s, a = {shown}, F-test p = {pval:.3g} on "
+                             f"{gest.samples:.0f} samples"), oe
+
+    def _output_error_channels(self) -> IVEstimate | None:
+        """The output-error estimate (I20) on the whole run, from the last one or the model in force."""
+        anc = self.design.anchor
+        assert isinstance(anc, IndexAnchor)
+        if self._moved < MIN_SAMPLES_PER_PARAMETER * anc.theta0.size:
+            return None
+        start = self._theta_f if self._oe is None else self._oe.theta
+        y = np.asarray(self._yh)
+        N = y.shape[0]
+        u = np.zeros((N, self.m))
+        u[: len(self._uh)] = np.asarray(self._uh).reshape(-1, self.m)
+        dd = None
+        if self.l:
+            dd = np.zeros((N, self.l))
+            dd[: len(self._dh)] = np.asarray(self._dh).reshape(-1, self.l)
+        oe = oe_estimate_channels(start, anc, u, dd, y, self.design.estimator.V)
+        if oe is not None:
+            self._oe = oe
+        return oe

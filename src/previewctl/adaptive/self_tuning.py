@@ -138,13 +138,15 @@ REDESIGN_CODES: dict[int, str] = {
     3: "skipped: the estimate does not predict the recent data better by the margin",
     4: "skipped: no design exists for the estimate (assumptions or Riccati checks failed)",
     5: "skipped: gamma is infeasible for the estimate (gamma_rule='keep' or no feasible level)",
-    6: "skipped: not enough data yet (fewer samples than the window, or than the early check needs, or "
-       "moments that do not determine the model from outputs)",
+    6: "skipped: not enough data yet (fewer samples than the window, or than the early check needs; from "
+       "outputs: no model determined yet, or none that describes the data; the log names the model)",
     7: "skipped: early check (window not full): no significant mismatch of the model in force (F-test)",
     8: "skipped: early check (window not full): the gains in force stabilize the estimate",
     9: "skipped: the data do not reject the model in force at the significance level (F-test; from outputs, "
-       "the Wald test of the IV estimate)",
-    10: "skipped: the new gains and filter are unstable on a model the data cannot reject (from outputs)",
+       "the F-test of the gain or channel-gain model or the Wald test of the output-error or ARX model, "
+       "as the log says)",
+    10: "skipped: the new gains and filter are unstable on a model the data cannot reject (from outputs; "
+        "the log names the model that decided)",
     11: "skipped: the new design's peak input exceeds max_input_ratio times the design model's "
         "(from outputs)",
 }
@@ -397,9 +399,11 @@ def design_self_tuning(
     estimator : KalmanEstimator, optional
         From :func:`~previewctl.design_kalman` on ``system``: the controller
         then reads the measured ``y`` only (``step(None, y, r_window)``),
-        identifies the plant's transfer function from ``u`` and ``y`` (an
-        instrumental-variable ARX estimate, SISO), and redesigns the preview
-        gains and the filter on it (an
+        identifies the plant's transfer function from ``u`` and ``y`` (a gain,
+        output-error or instrumental-variable ARX model with one input and one
+        output; a channel-gain or output-error model with several, or with a
+        known disturbance input), and redesigns the preview gains and the
+        filter on it (an
         :class:`~previewctl.adaptive.output_tuning.OutputSelfTuningController`;
         ``docs/adaptive.md`` section 6). ``forgetting``, ``redesign_every``,
         ``significance`` and ``gamma_rule`` apply; ``model``, ``held_rows``,
@@ -424,8 +428,8 @@ def design_self_tuning(
         whose model at ``theta0`` differs from ``system``, or an
         ``estimator`` designed on another model.
     ShapeError
-        With ``estimator``: a filter of another size, or a design model that
-        is not single-input single-output and strictly proper.
+        With ``estimator``: a filter of another size, or a design model with
+        a feedthrough ``D``.
 
     Examples
     --------

@@ -1,0 +1,219 @@
+"""The self-tuning controller from outputs on several inputs and outputs and with a known disturbance input.
+
+The identification of issue 21's MIMO step (docs/adaptive.md, section 6b; eqs (I16)-(I20) in
+``previewctl.adaptive.io_estimation`` and ``output_error``): the observability-index coordinates, the
+channel-gain model, the output-error model of the whole transfer function, and the runtime. The
+plants here are small ones of this file (a 3-state 2x2 plant whose observability indices are 2 and
+1, a 1-input 2-output plant, a SISO plant with a disturbance input), not the study's (the quadruple
+tank, the coupled masses) and not the ones the defaults were chosen on.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+
+import previewctl as pc
+from previewctl.adaptive.io_estimation import (
+    Anchor,
+    ChannelGainEstimator,
+    GainEstimator,
+    IndexAnchor,
+    anchor,
+    channel_model,
+    index_anchor,
+)
+from previewctl.adaptive.output_error import oe_estimate_channels
+
+DT = 0.1
+#: three states, two inputs, two outputs: the second output's chain has one row (indices 2 and 1)
+A3 = np.array([[0.9, 0.2, 0.0], [-0.1, 0.85, 0.1], [0.05, 0.0, 0.7]])
+B3 = np.array([[0.1, 0.0], [0.05, 0.02], [0.0, 0.1]])
+C3 = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+PLANT = pc.DiscreteSystem(A3, B3, C3, dt=DT)
+DESIGN: dict[str, Any] = {"Q": 10.0, "R": 1.0, "horizon": 10}
+
+
+def _filter(system: pc.DiscreteSystem) -> Any:
+    return pc.design_kalman(system, W=1e-2, V=1e-4, G=system.B)
+
+
+def _reference(steps: int, p: int) -> np.ndarray:
+    r = np.zeros((steps, p))
+    r[:, 0] = np.resize(np.r_[np.zeros(50), np.ones(50)], steps)
+    if p > 1:
+        r[:, 1] = np.resize(np.r_[np.zeros(25), np.ones(50), np.zeros(25)], steps)
+    return r
+
+
+def _markov(system: pc.DiscreteSystem, k: int) -> np.ndarray:
+    """``C A^k [B E]``: the transfer function's coefficients (equal for every realization of it)."""
+    return system.C @ np.linalg.matrix_power(system.A, k) @ np.hstack([system.B, system.E])
+
+
+# -- the coordinates (I16)-(I17) ---------------------------------------------------------------------
+def test_the_index_form_realizes_the_design_model_and_round_trips() -> None:
+    anc = anchor(PLANT)
+    assert isinstance(anc, IndexAnchor)
+    # chains: output 0 has C_0 and C_0 A, output 1 only C_1 (C_1 A is a combination of the three)
+    assert anc.rows == ((0, 0), (0, 1), (1, 0)) and len(anc.free) == 2
+    assert anc.theta0.size == 2 * 3 + 3 * 2  # p n + n m
+    assert anc.realize(anc.theta0) is PLANT
+    theta = anc.theta0 + 0.02 * np.random.default_rng(0).standard_normal(anc.theta0.size)
+    model = anc.realize(theta)
+    Ao, Bo, Co, _ = anc.parts(theta)
+    np.testing.assert_array_equal(model.C, PLANT.C)  # C(theta) = C, eq (I17)
+    for k in range(6):  # the same transfer function as the canonical realization (a similarity)
+        np.testing.assert_allclose(_markov(model, k), Co @ np.linalg.matrix_power(Ao, k) @ Bo, atol=1e-14)
+    np.testing.assert_allclose(anc.coordinates(model), theta, atol=1e-12)
+
+
+def test_for_one_output_the_index_form_is_the_companion_form() -> None:
+    # closed form: x_o = O x, A_o's last row is -[a_n .. a_1] of det(zI - A), B_o = O B
+    siso = pc.DiscreteSystem(A3, B3[:, :1], C3[:1], dt=DT, E=[[0.0], [1.0], [0.0]])
+    anc = anchor(siso)  # the disturbance input sends it to the index form
+    assert isinstance(anc, IndexAnchor)
+    a = np.real(np.poly(A3))
+    np.testing.assert_allclose(anc.theta0[:3], -a[:0:-1], atol=1e-14)
+    O = np.vstack([C3[0] @ np.linalg.matrix_power(A3, k) for k in range(3)])
+    np.testing.assert_allclose(anc.theta0[3:6], (O @ B3[:, 0]), atol=1e-15)
+    assert isinstance(anchor(siso.with_matrices(E=np.zeros((3, 0)))), Anchor)  # SISO, l = 0: as before
+
+
+# -- the output-error model (I20) ---------------------------------------------------------------------
+def test_without_noise_output_error_finds_the_true_transfer_function_with_a_disturbance() -> None:
+    true = PLANT.with_matrices(A=A3 * np.array([[1.0, 1.2, 1.0], [1.0, 0.95, 1.0], [1.0, 1.0, 1.1]]),
+                               E=[[0.0], [0.1], [0.05]])
+    nominal = PLANT.with_matrices(E=[[0.0], [0.1], [0.05]])
+    anc = index_anchor(nominal)
+    rng = np.random.default_rng(1)
+    N = 600
+    u, d = rng.standard_normal((N, 2)), rng.standard_normal((N, 1))
+    x, y = np.zeros(3), np.zeros((N, 2))
+    for k in range(N):
+        y[k] = true.C @ x
+        x = true.A @ x + true.B @ u[k] + true.E @ d[k]
+    est = oe_estimate_channels(anc.theta0, anc, u, d, y, np.eye(2) * 1e-4, iterations=30)
+    assert est is not None and est.free is None
+    model = anc.realize(est.theta)
+    for k in range(8):  # the second route: the true plant's own Markov parameters
+        np.testing.assert_allclose(_markov(model, k), _markov(true, k), atol=1e-9)
+    # a disturbance that never moved: its column of E_o is held (not determined), the rest estimated
+    held = oe_estimate_channels(anc.theta0, anc, u, np.zeros((N, 1)), y - 0.0, np.eye(2) * 1e-4)
+    assert held is not None and held.free is not None and held.dof == anc.theta0.size - 3
+
+
+# -- the channel-gain model (I18)-(I19) ---------------------------------------------------------------
+def _gain_run(estimator: Any, true: pc.DiscreteSystem, steps: int, std: float, seed: int,
+              d_scale: float = 0.0) -> None:
+    rng = np.random.default_rng(seed)
+    x = np.zeros(true.n)
+    for _ in range(steps):
+        u = rng.standard_normal(true.m)
+        d = d_scale * rng.standard_normal(true.l) if true.l else None
+        y = true.C @ x + std * rng.standard_normal(true.p)
+        estimator.update(y, moved=True)
+        estimator.applied(u, d) if d is not None else estimator.applied(u)
+        x = true.A @ x + true.B @ u + (true.E @ d if d is not None else 0.0)
+
+
+def test_without_noise_the_channel_gains_are_exact() -> None:
+    gains = np.array([0.7, 1.3, 1.4, 0.6])  # s (2 outputs), a (2 inputs)
+    true = channel_model(PLANT, gains)
+    est = ChannelGainEstimator(PLANT, 1.0, np.eye(2) * 1e-4)
+    _gain_run(est, true, 200, 0.0, 2)
+    g = est.estimate()
+    assert g is not None and g.rank == 3  # no disturbance: (c s, a / c) is one plant
+    np.testing.assert_allclose(np.outer(g.phi[:2], g.phi[2:]), np.outer(gains[:2], gains[2:]), rtol=1e-9)
+    # with a known disturbance the sensor gains scale it and the actuator gains do not: all four determined
+    withd = PLANT.with_matrices(E=[[0.1], [0.0], [0.1]])
+    est = ChannelGainEstimator(withd, 1.0, np.eye(2) * 1e-4)
+    _gain_run(est, channel_model(withd, gains), 200, 0.0, 3, d_scale=1.0)
+    g = est.estimate()
+    assert g is not None and g.rank == 4
+    np.testing.assert_allclose(g.phi, gains, rtol=1e-9)
+
+
+def test_for_one_channel_the_channel_gain_test_is_the_gain_models() -> None:
+    # two routes: (I18)-(I19) with m = p = 1, l = 0 against (I9)-(I10): g = s a, the same F(1, N - 1) p-value
+    siso = pc.DiscreteSystem(A3, B3[:, :1], C3[:1], dt=DT)
+    true = siso.with_matrices(B=1.1 * siso.B)
+    ch, gm = ChannelGainEstimator(siso, 1.0, np.eye(1) * 1e-4), GainEstimator(siso, 1.0)
+    rng = np.random.default_rng(4)
+    x = np.zeros(3)
+    for _ in range(300):
+        u, y = rng.standard_normal(1), true.C @ x + 0.01 * rng.standard_normal(1)
+        ch.update(y, moved=True)
+        gm.update(float(y[0]), moved=True)
+        ch.applied(u)
+        gm.applied(float(u[0]))
+        x = true.A @ x + true.B @ u
+    c, g = ch.estimate(), gm.estimate()
+    assert c is not None and g is not None and c.rank == 1
+    assert c.phi[0] * c.phi[1] == pytest.approx(g.g, rel=1e-9)
+    assert c.pvalue(np.ones(2)) == pytest.approx(g.pvalue(1.0), rel=1e-6)
+    assert c.pvalue(np.ones(2)) < 1e-10  # a 10 % gain error at noise std 0.01 is seen
+
+
+# -- the runtime -------------------------------------------------------------------------------------
+@pytest.mark.parametrize(("form", "est_form"), [("integral", "current"), ("plain", "predictor")])
+def test_without_a_redesign_it_is_the_fixed_output_feedback_controller(form: str, est_form: str) -> None:
+    design = {**DESIGN, "form": form}
+    est = pc.design_kalman(PLANT, W=1e-2, V=1e-4, G=PLANT.B, form=est_form)
+    st = pc.design_self_tuning(PLANT, **design, estimator=est, redesign_every=10**6)
+    r = _reference(300, 2)
+    noise = pc.NoiseSpec(std=0.01, seed=5)
+    a = pc.simulate(PLANT, st, r, noise=noise)
+    b = pc.simulate(PLANT, st.fixed, r, noise=noise, start="positional")
+    np.testing.assert_allclose(a.u, b.u, atol=1e-9)
+
+
+def test_with_a_previewed_disturbance_it_is_the_fixed_controller_until_a_redesign() -> None:
+    plant = PLANT.with_matrices(E=[[0.0], [0.1], [0.05]])
+    st = pc.design_self_tuning(plant, **DESIGN, preview_disturbance=True, estimator=_filter(plant),
+                               redesign_every=10**6)
+    r = _reference(300, 2)
+    dist = np.resize(np.r_[np.zeros(30), np.ones(40)], 300)[:, None]
+    noise = pc.NoiseSpec(std=0.01, seed=6)
+    a = pc.simulate(plant, st, r, disturbance=dist, noise=noise)
+    b = pc.simulate(plant, st.fixed, r, disturbance=dist, noise=noise, start="positional")
+    np.testing.assert_allclose(a.u, b.u, atol=1e-9)
+
+
+def test_it_learns_a_sensor_gain_on_one_output_and_an_actuator_gain() -> None:
+    true = channel_model(PLANT, np.array([1.0, 0.6, 1.0, 1.4]))  # sensor 2 at x0.6, actuator 2 at x1.4
+    st = pc.design_self_tuning(PLANT, **DESIGN, estimator=_filter(PLANT))
+    rt = st.runtime()
+    res = pc.simulate(true, rt, _reference(600, 2), noise=pc.NoiseSpec(std=0.01, seed=7))
+    made = [detail for _, code, detail in rt.log if code == 1]
+    assert made and all(m.startswith("channel-gain model") for m in made)
+    model = rt.filter.system  # the model in force: the true transfer function to the noise's precision
+    for k in range(4):
+        np.testing.assert_allclose(_markov(model, k), _markov(true, k), atol=0.02 * np.abs(_markov(true, k)).max())
+    assert res.model_in_force.shape == (600, PLANT.p * PLANT.n + PLANT.n * PLANT.m)
+
+
+def test_a_nominal_one_input_two_output_plant_does_not_redesign() -> None:
+    plant = pc.DiscreteSystem(A3, B3[:, :1], C3, dt=DT)  # m = 1, p = 2: a reference on one output
+    st = pc.design_self_tuning(plant, Q=np.diag([10.0, 0.0]), R=1.0, horizon=10, form="plain",
+                               estimator=_filter(plant))
+    r = np.zeros((800, 2))
+    r[:, 0] = _reference(800, 1)[:, 0]
+    for seed in (8, 9):
+        res = pc.simulate(plant, st, r, noise=pc.NoiseSpec(std=0.01, seed=seed))
+        assert not np.any(res.redesign == 1)
+
+
+def test_bad_input_gets_clear_errors() -> None:
+    plant = PLANT.with_matrices(E=[[0.0], [0.1], [0.05]])
+    rt = pc.design_self_tuning(plant, **DESIGN, estimator=_filter(plant)).runtime()
+    with pytest.raises(pc.ShapeError, match=r"d_window is required: the design model has a disturbance input"):
+        rt.step(None, np.zeros(2), np.zeros((DESIGN["horizon"] + 1, 2)))
+    twice = pc.DiscreteSystem(A3, B3, np.vstack([C3[0], 2.0 * C3[0]]), dt=DT)
+    with pytest.raises(ValueError, match="C has dependent rows"):
+        index_anchor(twice)
+    direct = PLANT.with_matrices(D=np.full((2, 2), 0.1))
+    with pytest.raises(pc.ShapeError, match="feedthrough D"):
+        pc.design_self_tuning(direct, **DESIGN, form="plain", estimator=pc.design_kalman(direct, W=1e-2, V=1e-4))
