@@ -23,8 +23,11 @@ quarter's IAE within 10 % of the oracle's.
 
 The plants (none of them used to choose a default): the issue's transfer function ``1 / (z^2 +
 0.8 z)`` at 0.1 s (its gain lands in ``C``), the paper's servo measuring the load angle, a
-lightly damped 3-mass chain, an unstable pendulum, a non-minimum-phase plant; mismatches of
-30-60 % in ``A``, ``B`` and ``C``.
+lightly damped 3-mass chain, an unstable pendulum, a non-minimum-phase plant, and two 2x2
+plants: the quadruple tank (Johansson 2000, minimum-phase setting, both lower levels measured)
+and two coupled masses, lightly damped, a force on each and both positions measured;
+mismatches of 30-60 % in ``A``, ``B`` and ``C``. With two outputs the reference is a square wave
+on each, the second a quarter period later, and the IAE sums both outputs.
 
 Writes ``docs/output-self-tuning-study.md``. Run from the repository root (a few minutes)::
 
@@ -38,7 +41,7 @@ import argparse
 import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -52,8 +55,10 @@ ROOT = Path(__file__).resolve().parents[1]
 NOISE_STD = 0.01
 W_INPUT, V_OUTPUT = 1e-2, NOISE_STD**2
 NOMINAL_BOUND, INPUT_BOUND, ORACLE_BOUND = 1.02, 1.2, 1.10
+#: what the self-tuning runtime's error sum adds up by default (``OutputSelfTuningController.integrate``)
+SUMS = pc.adaptive.output_tuning.OutputSelfTuningController.integrate
 #: how the runtime's log names the model of a redesign (docs/adaptive.md, section 6)
-MODELS = ("gain model", "output-error model", "ARX model")
+MODELS = (("gain model", "channel-gain model"), ("output-error model",), ("ARX model",))
 
 
 def tf_plant(num: list[float], den: list[float]) -> pc.DiscreteSystem:
@@ -77,6 +82,28 @@ def pendulum(a: float = 2.0, gain: float = 1.0, sensor: float = 1.0) -> pc.Discr
 def nmp(K: float = 1.0, pole: float = 1.0) -> pc.DiscreteSystem:
     """``K (1 - s) / ((s + pole)(s + 2))`` at 0.1 s."""
     return pc.DiscreteSystem.from_control(ct.tf([-K, K], np.polymul([1.0, pole], [1.0, 2.0])), dt=0.1)
+
+
+def tank(k1: float = 3.33, gamma1: float = 0.7, sensor1: float = 1.0, T1: float = 62.0,
+         T3: float = 23.0) -> pc.DiscreteSystem:
+    """The quadruple tank (Johansson 2000, minimum-phase point) at 5 s: pumps 1, 2; levels 1, 2 measured."""
+    A1, A2, A3, A4 = 28.0, 32.0, 28.0, 32.0
+    T2, T4, k2, gamma2, kc = 90.0, 30.0, 3.35, 0.6, 0.5
+    A = np.array([[-1 / T1, 0, A3 / (A1 * T3), 0], [0, -1 / T2, 0, A4 / (A2 * T4)],
+                  [0, 0, -1 / T3, 0], [0, 0, 0, -1 / T4]])
+    B = np.array([[gamma1 * k1 / A1, 0], [0, gamma2 * k2 / A2], [0, (1 - gamma2) * k2 / A3],
+                  [(1 - gamma1) * k1 / A4, 0]])
+    C = np.array([[kc * sensor1, 0, 0, 0], [0, kc, 0, 0]])
+    return pc.DiscreteSystem.from_continuous(A, B, C, dt=5.0)
+
+
+def masses(k: float = 1.0, gain1: float = 1.0, sensor2: float = 1.0) -> pc.DiscreteSystem:
+    """Two unit masses on springs 1 to the ground and ``k`` between them, dampers 0.02, at 0.1 s."""
+    K = np.array([[1.0 + k, -k], [-k, 1.0 + k]])
+    A = np.block([[np.zeros((2, 2)), np.eye(2)], [-K, -0.02 * np.eye(2)]])
+    B = np.vstack([np.zeros((2, 2)), np.diag([gain1, 1.0])])
+    C = np.hstack([np.diag([1.0, sensor2]), np.zeros((2, 2))])
+    return pc.DiscreteSystem.from_continuous(A, B, C, dt=0.1)
 
 
 def servo_sensor(gain: float) -> pc.DiscreteSystem:
@@ -111,6 +138,8 @@ SERVO = {"Q": 20.0, "R": 1.0, "horizon": 7}
 CHAIN = {"Q": 10.0, "R": 1.0, "horizon": 20}
 PEND = {"Q": 10.0, "R": 1.0, "horizon": 20}
 NMP = {"Q": 10.0, "R": 1.0, "horizon": 20}
+TANK = {"Q": 10.0, "R": 1.0, "horizon": 20}
+MASSES = {"Q": 10.0, "R": 1.0, "horizon": 20}
 
 
 def cases() -> list[Case]:
@@ -138,6 +167,15 @@ def cases() -> list[Case]:
         Case("non-minimum phase", "gain x1.5", nmp, lambda: nmp(K=1.5), NMP),
         Case("non-minimum phase", "gain x0.6", nmp, lambda: nmp(K=0.6), NMP),
         Case("non-minimum phase", "pole 1 -> 0.6 (A)", nmp, lambda: nmp(pole=0.6), NMP),
+        Case("quadruple tank 2x2", "nominal", tank, tank, TANK),
+        Case("quadruple tank 2x2", "sensor 1 x0.6 (C)", tank, lambda: tank(sensor1=0.6), TANK),
+        Case("quadruple tank 2x2", "pump 1 x0.6 (B)", tank, lambda: tank(k1=0.6 * 3.33), TANK),
+        Case("quadruple tank 2x2", "valve gamma1 0.7 -> 0.5 (B)", tank, lambda: tank(gamma1=0.5), TANK),
+        Case("quadruple tank 2x2", "T1 x1.5, T3 x0.6 (A)", tank, lambda: tank(T1=93.0, T3=13.8), TANK),
+        Case("coupled masses 2x2", "nominal", masses, masses, MASSES),
+        Case("coupled masses 2x2", "sensor 2 x1.4 (C)", masses, lambda: masses(sensor2=1.4), MASSES),
+        Case("coupled masses 2x2", "force 1 x0.6 (B)", masses, lambda: masses(gain1=0.6), MASSES),
+        Case("coupled masses 2x2", "coupling spring x0.6 (A)", masses, lambda: masses(k=0.6), MASSES),
     ]
     return out
 
@@ -147,27 +185,40 @@ def square(steps: int, period: int = 200) -> np.ndarray:
     return np.resize(base, steps)
 
 
+def reference(steps: int, p: int, period: int = 200) -> np.ndarray:
+    """``(steps, p)``: the square wave on output 1, the same a quarter period later on the others."""
+    r = np.empty((steps, p))
+    for i in range(p):
+        r[:, i] = np.roll(square(steps + period, period), (period // 4) * i)[:steps]
+    return r
+
+
 def filt(system: pc.DiscreteSystem) -> Any:
     return pc.design_kalman(system, W=W_INPUT, V=V_OUTPUT, G=system.B)
 
 
-def run_case(case: Case, draws: int, steps: int, seed0: int = 1000) -> dict[str, Any]:
-    """The three controllers on ``case``, ``draws`` noise draws (seeds ``seed0``, ``seed0 + 1``, ...)."""
+def run_case(case: Case, draws: int, steps: int, seed0: int = 1000, integrate: str = "") -> dict[str, Any]:
+    """The three controllers on ``case``, ``draws`` noise draws (seeds ``seed0``, ``seed0 + 1``, ...).
+
+    ``integrate``: the self-tuning runtime's error sum (``""``: its default).
+    """
     nominal, true = case.nominal(), case.true()
     est = filt(nominal)
     st = pc.design_self_tuning(nominal, **case.design, estimator=est)
-    # the self-tuning runtime's error sum reads the measured y: the fixed controller and the oracle
-    # sum it too (integrate="measurement"), so that only the model differs (docs/estimation.md 5a)
+    if integrate:
+        st = replace(st, integrate=integrate)
+    # the fixed controller and the oracle sum what the self-tuning runtime sums (st.integrate), so that
+    # only the model differs (docs/estimation.md 5a)
     fixed = st.fixed
     oracle = pc.estimator.with_estimator(pc.design_preview(true, **case.design), filt(true),
-                                         integrate="measurement")
-    r = square(steps)
+                                         integrate=st.integrate)
+    r = reference(steps, nominal.p)
     q = steps - steps // 4
 
     def iae(res: Any, start: int = 0) -> float:
         if res.diverged:
             return np.inf
-        return float(np.abs(res.y[start:, 0] - r[start:]).sum())
+        return float(np.abs(res.y[start:] - r[start:]).sum())
 
     rows = []
     for seed in range(draws):
@@ -187,14 +238,14 @@ def run_case(case: Case, draws: int, steps: int, seed0: int = 1000) -> dict[str,
             "umax_ratio": float(np.abs(rs.u).max() / np.abs(rf.u).max()) if not rf.diverged else np.nan,
             "redesigns": int(first.size),
             "first": int(first[0]) if first.size else -1,
-            "by_model": [sum(m.startswith(p) for m in made) for p in MODELS],
+            "by_model": [sum(m.startswith(names) for m in made) for names in MODELS],
         })
     return {"case": Label(case.plant, case.variant, case.is_nominal), "rows": rows}
 
 
-def run_index(index: int, draws: int, steps: int, seed0: int = 1000) -> dict[str, Any]:
+def run_index(index: int, draws: int, steps: int, seed0: int = 1000, integrate: str = "") -> dict[str, Any]:
     """:func:`run_case` of ``cases()[index]`` (a worker is sent the index: a lambda does not pickle)."""
-    return run_case(cases()[index], draws, steps, seed0)
+    return run_case(cases()[index], draws, steps, seed0, integrate)
 
 
 def _nan(f: Callable[[np.ndarray], float], a: np.ndarray) -> float:
@@ -212,8 +263,8 @@ def table(results: list[dict[str, Any]]) -> str:
         "| plant | variant | draws | self-tuning / fixed, whole run: worst (median) | "
         "max abs u / fixed's: worst | last quarter / oracle: worst (median) | "
         "fixed / oracle, last quarter (median) | redesigns per run: "
-        "median (max) | first redesign (median sample) | redesigns on the gain / output-error / ARX model "
-        "(all draws) |",
+        "median (max) | first redesign (median sample) | redesigns on the gain (channel-gain) / "
+        "output-error / ARX model (all draws) |",
         "|---|---|---:|---:|---:|---:|---:|---:|---:|---|",
     ]
     for res in results:
@@ -261,13 +312,20 @@ def main(argv: list[str] | None = None) -> int:
                     "--mismatch-draws draws")
     ap.add_argument("--steps", type=int, default=4000)
     ap.add_argument("--docs", type=Path, default=ROOT / "docs")
-    ap.add_argument("--quick", action="store_true", help="two cases, 1 draw, 800 samples; writes nothing")
+    ap.add_argument("--quick", action="store_true", help="four cases, 1 draw, 800 samples; writes nothing")
+    ap.add_argument("--plants", default="", help="run only these plants (comma-separated); writes nothing")
+    ap.add_argument("--integrate", default="", choices=["", "measurement", "filtered"],
+                    help="the self-tuning error sum (default: the controller's); given, writes nothing")
     args = ap.parse_args(argv)
     selected = cases()
     mismatch = args.draws if args.mismatch_draws is None else args.mismatch_draws
     if args.quick:
-        selected = [c for c in selected if c.plant == "1/(z^2+0.8z)"][:2]
+        selected = ([c for c in selected if c.plant == "1/(z^2+0.8z)"][:2]
+                    + [c for c in selected if c.plant == "quadruple tank 2x2"][:2])
         args.draws, mismatch, args.steps, args.jobs = 1, 1, 800, 1
+    only = {p for p in args.plants.split(",") if p}
+    if only:
+        selected = [c for c in selected if c.plant in only]
     t0 = time.perf_counter()
     reduced = {p for p in args.reduced.split(",") if p}
     draws = [args.draws if c.is_nominal and c.plant not in reduced else mismatch for c in selected]
@@ -275,16 +333,18 @@ def main(argv: list[str] | None = None) -> int:
         with ProcessPoolExecutor(args.jobs) as pool:
             keys = [(c.plant, c.variant) for c in cases()]
             index = [keys.index((c.plant, c.variant)) for c in selected]
-            results = list(pool.map(run_index, index, draws, [args.steps] * len(selected)))
+            results = list(pool.map(run_index, index, draws, [args.steps] * len(selected),
+                                    [1000] * len(selected), [args.integrate] * len(selected)))
     else:
-        results = [run_case(c, d, args.steps) for c, d in zip(selected, draws, strict=True)]
+        results = [run_case(c, d, args.steps, integrate=args.integrate)
+                   for c, d in zip(selected, draws, strict=True)]
     body = table(results)
     lines = verdict(results)
     elapsed = time.perf_counter() - t0
     print(body)
     print("\n".join(lines))
     print(f"({elapsed:.0f} s)")
-    if args.quick:
+    if args.quick or only or args.integrate:
         return 0
     text = "\n".join([
         "# Self-tuning preview control from outputs: the measurement",
@@ -293,11 +353,12 @@ def main(argv: list[str] | None = None) -> int:
         "[adaptive.md](adaptive.md), section 6. "
         f"{args.draws} noise draws per nominal case and {mismatch} per mismatch (seeds 1000, 1001, ...), "
         f"{args.steps} samples of the "
-        "square wave 0/1 of period 200, white noise of std 0.01 on the measured output only; the filter "
+        "square wave 0/1 of period 200 (with two outputs, on each, the second a quarter period later; the "
+        "IAE sums both), white noise of std 0.01 on each measured output only; the filter "
         "`design_kalman(model, W=1e-2, V=1e-4, G=B)` for every controller (on the nominal model for the "
         "fixed and self-tuning ones, on the true plant for the oracle); `design_self_tuning`'s defaults; "
-        "the fixed controller and the oracle sum the measured y in their error sums "
-        "(`integrate=\"measurement\"`), as the self-tuning runtime does. "
+        "the fixed controller and the oracle sum in their error sums what the self-tuning runtime sums "
+        f"(`integrate=\"{SUMS}\"`). "
         "A diverged run (|y| past the simulator's bound) has IAE inf; a ratio over a diverged fixed run "
         "is shown as -.",
         "",

@@ -10,6 +10,7 @@ tank, the coupled masses) and not the ones the defaults were chosen on.
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -26,6 +27,8 @@ from previewctl.adaptive.io_estimation import (
     index_anchor,
 )
 from previewctl.adaptive.output_error import oe_estimate_channels
+from previewctl.adaptive.output_tuning import loop_radius
+from previewctl.controllers.output_feedback import loop_matrix
 
 DT = 0.1
 #: three states, two inputs, two outputs: the second output's chain has one row (indices 2 and 1)
@@ -158,16 +161,35 @@ def test_for_one_channel_the_channel_gain_test_is_the_gain_models() -> None:
 
 
 # -- the runtime -------------------------------------------------------------------------------------
-@pytest.mark.parametrize(("form", "est_form"), [("integral", "current"), ("plain", "predictor")])
-def test_without_a_redesign_it_is_the_fixed_output_feedback_controller(form: str, est_form: str) -> None:
+@pytest.mark.parametrize(("form", "est_form", "integrate"), [("integral", "current", "measurement"),
+                                                             ("plain", "predictor", "measurement"),
+                                                             ("integral", "current", "filtered"),
+                                                             ("integral", "predictor", "filtered")])
+def test_without_a_redesign_it_is_the_fixed_output_feedback_controller(form: str, est_form: str,
+                                                                        integrate: str) -> None:
     design = {**DESIGN, "form": form}
     est = pc.design_kalman(PLANT, W=1e-2, V=1e-4, G=PLANT.B, form=est_form)
-    st = pc.design_self_tuning(PLANT, **design, estimator=est, redesign_every=10**6)
+    st = replace(pc.design_self_tuning(PLANT, **design, estimator=est, redesign_every=10**6),
+                 integrate=integrate)
+    assert st.fixed.integrate == integrate
     r = _reference(300, 2)
     noise = pc.NoiseSpec(std=0.01, seed=5)
     a = pc.simulate(PLANT, st, r, noise=noise)
     b = pc.simulate(PLANT, st.fixed, r, noise=noise, start="positional")
     np.testing.assert_allclose(a.u, b.u, atol=1e-9)
+
+
+@pytest.mark.parametrize("integrate", ["measurement", "filtered"])
+def test_the_robust_stability_check_is_the_true_loops_radius_with_either_error_sum(integrate: str) -> None:
+    # two routes: the runtime's loop (plant, filter, law) against the output-feedback kind's loop matrix
+    ctrl = pc.design_preview(PLANT, **DESIGN)
+    est = _filter(PLANT)
+    fixed = pc.estimator.with_estimator(ctrl, est, integrate=integrate)  # type: ignore[arg-type]
+    for true in (channel_model(PLANT, np.array([0.5, 1.0, 1.6, 1.0])), PLANT.with_matrices(A=1.08 * A3)):
+        F = loop_matrix(fixed, true)
+        assert F is not None
+        expected = float(np.max(np.abs(np.linalg.eigvals(F))))
+        assert loop_radius(ctrl, est, true.A, true.B, true.C, integrate) == pytest.approx(expected, rel=1e-10)
 
 
 def test_with_a_previewed_disturbance_it_is_the_fixed_controller_until_a_redesign() -> None:

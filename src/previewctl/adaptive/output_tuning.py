@@ -69,6 +69,7 @@ from ..design.controller import PreviewController
 from ..design.spec import PreviewSpec
 from ..errors import DesignError, InfeasibleGammaError, ShapeError
 from ..estimator import KalmanEstimator, design_kalman, with_estimator
+from ..estimator.feedback import lowpass_corner
 from ..runtime import RuntimeBase
 from ..system import DiscreteSystem
 from .io_estimation import (
@@ -118,6 +119,10 @@ class OutputSelfTuningController:
         The design model's peak ``|u|`` on a unit step (the scale of ``max_input_ratio``).
     x0_hat : ndarray or None
         The prior estimate ``x(0|-1)``.
+    integrate : {"measurement", "filtered"}
+        What the integral form's error sum adds up (docs/estimation.md (O3)): the measured ``y``, or
+        the filter's output plus the innovation low-passed at the law's slowest pole (recomputed for
+        each design put in force).
     """
 
     system: DiscreteSystem
@@ -135,6 +140,7 @@ class OutputSelfTuningController:
     noise_follows_B: bool
     peak_input: float
     x0_hat: FloatArray | None = None
+    integrate: str = "measurement"
 
     @property
     def m(self) -> int:
@@ -151,8 +157,9 @@ class OutputSelfTuningController:
     @property
     def fixed(self) -> Any:
         """The fixed output-feedback controller it starts as: ``with_estimator(initial, est,
-        integrate="measurement")`` (its runtime's error sum reads the measured ``y``)."""
-        return with_estimator(self.initial, self.estimator, x0_hat=self.x0_hat, integrate="measurement")
+        integrate=self.integrate)`` (its error sum reads what the runtime's reads)."""
+        return with_estimator(self.initial, self.estimator, x0_hat=self.x0_hat,
+                              integrate=self.integrate)  # type: ignore[arg-type]
 
     def __repr__(self) -> str:
         kind = "LQ" if self.gamma is None else f"H-infinity gamma={self.gamma:g}"
@@ -209,6 +216,7 @@ def design_output_self_tuning(
     max_input_ratio: float,
     gamma_rule: str,
     x0_hat: Any = None,
+    integrate: str = "measurement",
 ) -> OutputSelfTuningController:
     """The :class:`OutputSelfTuningController` of checked arguments (:func:`~previewctl.design_self_tuning`).
 
@@ -221,6 +229,8 @@ def design_output_self_tuning(
     """
     est = _check_estimator(estimator, sysm)
     anc = anchor(sysm)
+    if integrate not in ("measurement", "filtered"):
+        raise ValueError(f"integrate must be 'measurement' or 'filtered', got {integrate!r}")
     if significance is None:
         raise ValueError("significance must be a level in (0, 1) for the self-tuning controller from "
                          "outputs: its redesigns rest on the Wald test at that level")
@@ -232,27 +242,42 @@ def design_output_self_tuning(
     if x0_hat is not None:
         x0 = vector("x0_hat", real_array("x0_hat", x0_hat, "a real vector"), sysm.n).copy()
         x0.setflags(write=False)
-    peak = step_peak(initial, est, sysm)
+    peak = step_peak(initial, est, sysm, integrate)
     return OutputSelfTuningController(
         system=sysm, initial=initial, estimator=est, anchor=anc, spec=spec, gamma=initial.gamma,
         gamma_margin=gamma_margin, forgetting=forgetting, redesign_every=redesign_every,
         significance=float(significance), max_input_ratio=ratio, gamma_rule=gamma_rule,
         noise_follows_B=bool(np.array_equal(est.G, sysm.B)), peak_input=peak, x0_hat=x0,
+        integrate=integrate,
     )
 
 
+def residual_gain(est: KalmanEstimator) -> FloatArray:
+    """``G_v`` of the filtered error sum (docs/estimation.md (O3)).
+
+    ``V (C P C' + V)^-1`` in the current form, ``I`` in the predictor form, as
+    :attr:`~previewctl.estimator.feedback.OutputFeedbackController.residual_gain`.
+    """
+    if est.form != "current":
+        return np.eye(est.p)
+    return np.asarray(np.linalg.solve(est.innovation_covariance, est.V).T)
+
+
 def _loop(ctrl: PreviewController, est: KalmanEstimator, A_p: FloatArray, B_p: FloatArray,
-          C_p: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+          C_p: FloatArray, integrate: str = "measurement") -> tuple[FloatArray, FloatArray, FloatArray]:
     """The plant ``(A_p, B_p, C_p)`` under the law of ``ctrl`` on the filter ``est``: ``(F, Cu, Bu)``.
 
-    State ``X = [x_p; x(k|k-1); s(k-1)]``, reference zero: ``y = C_p x_p``, ``e = y - C x_hat``, eq
-    (K5), the law on ``x(k|k)`` (current) or ``x(k|k-1)`` (predictor), eq (K6). ``X(k+1) = F X(k)``,
+    State ``X = [x_p; x(k|k-1); s(k-1)]`` (and ``e_bar(k-1)`` with ``integrate="filtered"``),
+    reference zero: ``y = C_p x_p``, ``e = y - C x_hat``, eq (K5), the law on ``x(k|k)`` (current)
+    or ``x(k|k-1)`` (predictor), eq (K6); the error sum adds ``y`` or ``C x_hat + G_v e_bar(k)``,
+    ``e_bar(k) = (1 - alpha) e_bar(k-1) + alpha e(k)`` (docs/estimation.md (O3)). ``X(k+1) = F X(k)``,
     ``u(k) = Cu X(k)``; an extra input ``v`` added to ``u`` enters the state as ``Bu v``.
     """
     model = est.system
-    n_p, n = A_p.shape[0], est.n
+    n_p, n, p = A_p.shape[0], est.n, C_p.shape[0]
     Kx, Ki = np.asarray(ctrl.Kx), ctrl.Ki
-    ns = 0 if Ki is None else C_p.shape[0]
+    filtered = Ki is not None and integrate == "filtered"
+    ns = 0 if Ki is None else (2 * p if filtered else p)
     W = n_p + n + ns
     Xp = np.eye(W)[:n_p]
     Xe = np.eye(W)[n_p:n_p + n]
@@ -263,9 +288,14 @@ def _loop(ctrl: PreviewController, est: KalmanEstimator, A_p: FloatArray, B_p: F
     u = Kx @ xl
     rows_s: list[FloatArray] = []
     if Ki is not None:
-        s_new = np.eye(W)[n_p + n:] + y
+        y_sum = y
+        if filtered:
+            alpha = lowpass_corner(ctrl, est)
+            e_bar = (1.0 - alpha) * np.eye(W)[n_p + n + p:] + alpha * e
+            y_sum = model.C @ xl + residual_gain(est) @ e_bar
+        s_new = np.eye(W)[n_p + n:n_p + n + p] + y_sum
         u = u + np.asarray(Ki) @ s_new
-        rows_s = [s_new]
+        rows_s = [s_new, e_bar] if filtered else [s_new]
     cross = est.L - model.A @ est.M
     F = np.vstack([A_p @ Xp + B_p @ u, model.A @ xf + model.B @ u + cross @ e, *rows_s])
     Bu = np.vstack([B_p, model.B, np.zeros((ns, B_p.shape[1]))])
@@ -273,19 +303,20 @@ def _loop(ctrl: PreviewController, est: KalmanEstimator, A_p: FloatArray, B_p: F
 
 
 def loop_radius(ctrl: PreviewController, est: KalmanEstimator, A_p: FloatArray, B_p: FloatArray,
-                C_p: FloatArray) -> float:
+                C_p: FloatArray, integrate: str = "measurement") -> float:
     """Spectral radius of the loop of plant, filter and law (:func:`_loop`)."""
-    F = _loop(ctrl, est, A_p, B_p, C_p)[0]
+    F = _loop(ctrl, est, A_p, B_p, C_p, integrate)[0]
     return float(np.max(np.abs(np.linalg.eigvals(F))))
 
 
-def step_peak(ctrl: PreviewController, est: KalmanEstimator, plant: DiscreteSystem) -> float:
+def step_peak(ctrl: PreviewController, est: KalmanEstimator, plant: DiscreteSystem,
+              integrate: str = "measurement") -> float:
     """Peak ``|u|`` of the law on the filter, on ``plant`` without noise, for a unit step of the reference.
 
     The reference is 0 for ``h + 1`` samples, then 1; the run lasts until the loop has settled
     (``ln(1e-4) / ln(radius)`` samples after the step, 50 to 5000).
     """
-    F, Cu, Bu = _loop(ctrl, est, plant.A, plant.B, plant.C)
+    F, Cu, Bu = _loop(ctrl, est, plant.A, plant.B, plant.C, integrate)
     rho = float(np.max(np.abs(np.linalg.eigvals(F))))
     if not rho < 1.0:
         return math.inf
@@ -299,10 +330,10 @@ def step_peak(ctrl: PreviewController, est: KalmanEstimator, plant: DiscreteSyst
     v = np.array([kd.T @ r[k:k + h1] for k in range(N)])
     if Ki is not None:
         v = v - r[:N, None] * np.asarray(Ki).sum(axis=1)[None, :]
-    ns = 0 if Ki is None else plant.p
     Bs = np.zeros((F.shape[0], 1))
-    if ns:
-        Bs[-ns:, 0] = -1.0
+    if Ki is not None:  # the error sum s(k) gets -r(k) (it follows x_p and x_hat; e_bar does not)
+        start = plant.n + est.n
+        Bs[start:start + plant.p, 0] = -1.0
     X = np.zeros(F.shape[0])
     peak = 0.0
     for k in range(N):
@@ -421,6 +452,7 @@ class OutputSelfTuningRuntime(RuntimeBase):
         self._xp = np.zeros(n) if d.x0_hat is None else np.array(d.x0_hat, dtype=float)
         self._xf = self._xp.copy()
         self._e = np.zeros(self.p)
+        self._eb = np.zeros(self.p)  # the low-passed innovation of the filtered error sum
         self._xs = np.zeros(n)  # the noise-free loop's model state
         self._zy: list[float] = []  # its outputs and inputs, newest first (n kept): the instruments (I2)
         self._zu: list[float] = []
@@ -449,6 +481,10 @@ class OutputSelfTuningRuntime(RuntimeBase):
         self._M = est.M
         self._cross = est.L - model.A @ est.M
         self._current = est.form == "current"
+        # the filtered error sum (O3): its corner and residual gain follow the design in force
+        self._filtered = self.design.integrate == "filtered" and ctrl.Ki is not None
+        self._alpha = lowpass_corner(ctrl, est) if self._filtered else 0.0
+        self._Gv = residual_gain(est) if self._filtered else np.zeros((0, 0))
 
     # -- one sample ---------------------------------------------------------------------------
     def step(self, x: Any, y: Any, r_window: Any, d_window: Any = None) -> FloatArray:
@@ -505,6 +541,7 @@ class OutputSelfTuningRuntime(RuntimeBase):
             self._xf = self._xp + self._M @ self._e
             y_law = yv
         xl = self._xf if self._current else self._xp
+        y_law = self._summed(y_law, xl, yv)
         u = self._law(self, xl, y_law - rw[0], rw)
         self._u_last = u.copy()
         self._stepped = True
@@ -516,6 +553,17 @@ class OutputSelfTuningRuntime(RuntimeBase):
             "estimate": np.full(2 * self.n, math.nan) if est is None else est.theta,
         }
         return u.copy()
+
+    def _summed(self, y_law: FloatArray, xl: FloatArray, yv: FloatArray) -> FloatArray:
+        """What the error sum adds: ``y_law``, or ``C x_hat + G_v e_bar(k)`` (filtered; ``e_bar`` held on a
+        channel not measured), as the fixed output-feedback runtime (docs/estimation.md (O3))."""
+        if not self._filtered:
+            return y_law
+        held = np.isnan(yv)
+        e_bar = (1.0 - self._alpha) * self._eb + self._alpha * self._e
+        e_bar[held] = self._eb[held]
+        self._eb = e_bar
+        return self._C @ xl + self._Gv @ e_bar
 
     def _step_channels(self, yv: FloatArray, rw: FloatArray, dw: FloatArray | None, missing: bool
                        ) -> FloatArray:
@@ -535,6 +583,7 @@ class OutputSelfTuningRuntime(RuntimeBase):
             self._xf = self._xp + self._M @ self._e
             y_law = yv
         xl = self._xf if self._current else self._xp
+        y_law = self._summed(y_law, xl, yv)
         u = self._law(self, xl, y_law - rw[0], rw, dw)
         self._u_last = u.copy()
         self._stepped = True
@@ -696,15 +745,17 @@ class OutputSelfTuningRuntime(RuntimeBase):
         # on the estimate
         models = [d.anchor.canonical(theta) for theta in np.vstack([est.theta[None, :],
                                                                      est.extremes(d.significance)])]
-        dominate = dominate and all(not loop_radius(self.controller, self.filter, *m) < 1.0 for m in models)
+        sums = d.integrate
+        dominate = dominate and all(not loop_radius(self.controller, self.filter, *m, sums) < 1.0
+                                    for m in models)
         for i, model in enumerate(models):
-            rho = loop_radius(ctrl, filt, *model)
+            rho = loop_radius(ctrl, filt, *model, sums)
             if not rho < 1.0 and (not dominate or i == 0):
                 return self._note(10, f"{label}Wald test p = {pval:.3g}; the new loop has radius {rho:.4g} "
                                       "on a model "
                                       f"the data cannot reject{suffix}")
         detail = f"{label}Wald test p = {pval:.3g} on {est.samples:.0f} samples{suffix}"
-        peak = step_peak(ctrl, filt, cand)
+        peak = step_peak(ctrl, filt, cand, d.integrate)
         if not peak <= d.max_input_ratio * d.peak_input:
             return self._note(11, f"{label}Wald test p = {pval:.3g}; the new design's peak input {peak:.3g} "
                                   "exceeds "
@@ -746,12 +797,12 @@ class OutputSelfTuningRuntime(RuntimeBase):
         ctrl, filt, gamma = made
         lo, hi = gest.interval(d.significance)
         for g in (gest.g, lo, hi):
-            rho = loop_radius(ctrl, filt, sysm.A, g * sysm.B, sysm.C)
+            rho = loop_radius(ctrl, filt, sysm.A, g * sysm.B, sysm.C, d.integrate)
             if not rho < 1.0:
                 return self._note(10, f"gain model: F-test p = {pval:.3g}; the new loop has radius {rho:.4g} "
                                       "at the "
                                       f"gain {g:.4g}, which the data cannot reject")
-        peak = step_peak(ctrl, filt, cand)
+        peak = step_peak(ctrl, filt, cand, d.integrate)
         if not peak <= d.max_input_ratio * d.peak_input:
             return self._note(11, f"gain model: F-test p = {pval:.3g}; the new design's peak input "
                                   f"{peak:.3g} "
@@ -821,12 +872,12 @@ class OutputSelfTuningRuntime(RuntimeBase):
         ctrl, filt, gamma = made
         for phi in np.vstack([gest.phi[None, :], gest.extremes(d.significance)]):
             model = channel_model(sysm, phi)
-            rho = loop_radius(ctrl, filt, model.A, model.B, model.C)
+            rho = loop_radius(ctrl, filt, model.A, model.B, model.C, d.integrate)
             if not rho < 1.0:
                 return self._note(10, f"channel-gain model: F-test p = {pval:.3g}; the new loop has radius "
                                       f"{rho:.4g} at the gains {', '.join(f'{v:.4g}' for v in phi)}, which "
                                       "the data cannot reject"), oe
-        peak = step_peak(ctrl, filt, cand)
+        peak = step_peak(ctrl, filt, cand, d.integrate)
         if not peak <= d.max_input_ratio * d.peak_input:
             return self._note(11, f"channel-gain model: F-test p = {pval:.3g}; the new design's peak input "
                                   f"{peak:.3g} exceeds {d.max_input_ratio:g} x {d.peak_input:.3g}"), oe
