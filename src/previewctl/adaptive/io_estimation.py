@@ -894,8 +894,10 @@ class ChannelGainEstimator:
         return float(np.sum(self.Vinv * (R @ S @ R.T)))
 
     def estimate(self) -> ChannelGainEstimate | None:
-        """Eqs (I18)-(I19), or ``None`` before 20 samples since the reference first moved."""
-        if not (self.alive and self.Fn >= MIN_SAMPLES_PER_PARAMETER and np.all(np.isfinite(self.S))):
+        """Eqs (I18)-(I19), or ``None`` before 20 samples per parameter (``20 (p + m - 1)``) since the
+        reference first moved (the F law of (I19) is asymptotic, as (I5)'s)."""
+        need = MIN_SAMPLES_PER_PARAMETER * (self.p + self.m - 1)
+        if not (self.alive and self.Fn >= need and np.all(np.isfinite(self.S))):
             return None
         P = self.p * (self.m + 1)
         Sww, Swy = self.S[:P, :P], self.S[:P, P:]
