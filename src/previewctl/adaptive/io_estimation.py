@@ -110,6 +110,13 @@ one of them and it describes the data,
 ``V`` the measurement noise variance of the design's Kalman filter: a 1-dimensional confidence
 interval instead of a ``2 n``-dimensional ellipsoid, whose directions are what the shift-form
 coefficients of a finely sampled plant cannot pin down.
+
+Several inputs and outputs, a known disturbance input
+-----------------------------------------------------
+:func:`anchor` gives the :class:`IndexAnchor` (the observability-index form, eqs (I16)-(I17)) of any
+other strictly proper design model, in which :func:`~previewctl.adaptive.output_error.oe_estimate_channels`
+estimates the whole transfer function from ``[u, d]`` (I20); :class:`ChannelGainEstimator` is the
+channel-gain model (I18)-(I19), a gain per actuator and per sensor (``docs/adaptive.md``, section 6b).
 """
 
 from __future__ import annotations

@@ -37,6 +37,14 @@ b. the **output-error model** (I12)-(I14) (:func:`~previewctl.adaptive.output_er
    the whole transfer function, when its residual variance is within the same bound;
 c. the **IV ARX estimate** (I1)-(I5) otherwise.
 
+With several inputs or outputs, or a disturbance input ``E`` (whose ``d(k)`` the runtime must be given:
+``d_window``), the same rule runs on two models (docs/adaptive.md, section 6b), in units of the
+filter's ``V``: the **channel-gain model** (I18)-(I19)
+(:class:`~previewctl.adaptive.io_estimation.ChannelGainEstimator`: a gain per actuator and per sensor,
+its likelihood-ratio F-test) and the **output-error model** (I20)
+(:func:`~previewctl.adaptive.output_error.oe_estimate_channels`) in the observability-index
+coordinates (I16)-(I17) (:class:`~previewctl.adaptive.io_estimation.IndexAnchor`); no ARX fallback.
+
 A redesign on the estimate needs, in this order (the codes of ``res.redesign``,
 :data:`~previewctl.adaptive.self_tuning.REDESIGN_CODES`):
 
