@@ -18,6 +18,7 @@ import pytest
 
 import previewctl as pc
 from previewctl.adaptive.io_estimation import (
+    GROWTH_LIMIT,
     Anchor,
     ChannelGainEstimator,
     GainEstimator,
@@ -226,6 +227,24 @@ def test_a_nominal_one_input_two_output_plant_does_not_redesign() -> None:
     for seed in (8, 9):
         res = pc.simulate(plant, st, r, noise=pc.NoiseSpec(std=0.01, seed=seed))
         assert not np.any(res.redesign == 1)
+
+
+def test_on_an_unstable_plant_the_channel_gains_stop_before_round_off_grows() -> None:
+    # two coupled inverted pendula at 0.05 s: the open-loop responses w of (I18) carry round-off that
+    # grows as rho^N; the model is offered for ln(GROWTH_LIMIT) / ln(rho) samples (without the limit the
+    # nominal plant redesigned from sample ~230 on, where that growth passes 1e7)
+    A = np.array([[0, 1.0, 0, 0], [1.5, 0, 0.3, 0], [0, 0, 0, 1.0], [0.3, 0, 1.5, 0]])
+    B = np.array([[0, 0], [1.0, 0], [0, 0], [0, 1.0]])
+    plant = pc.DiscreteSystem.from_continuous(A, B, np.array([[1.0, 0, 0, 0], [0, 0, 1.0, 0]]), dt=0.05)
+    rho = float(np.max(np.abs(np.linalg.eigvals(plant.A))))
+    est = ChannelGainEstimator(plant, 1.0, np.eye(2) * 1e-4)
+    assert est.horizon_ == pytest.approx(np.log(GROWTH_LIMIT) / np.log(rho), rel=1e-12)
+    st = pc.design_self_tuning(plant, **DESIGN, estimator=_filter(plant))
+    for seed in (10, 11):
+        rt = st.runtime()
+        res = pc.simulate(plant, rt, _reference(600, 2), noise=pc.NoiseSpec(std=0.01, seed=seed))
+        assert not np.any(res.redesign == 1)
+        assert rt._cg is not None and rt._cg.estimate() is None  # past its horizon
 
 
 def test_bad_input_gets_clear_errors() -> None:

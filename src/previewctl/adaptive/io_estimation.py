@@ -132,14 +132,19 @@ from .._validation import FloatArray, readonly
 from ..errors import ShapeError
 from ..system import DiscreteSystem
 
-__all__ = ["GAIN_FIT", "MIN_SAMPLES_PER_PARAMETER", "Anchor", "ChannelGainEstimate", "ChannelGainEstimator",
-           "GainEstimate", "GainEstimator", "IVEstimate", "IVEstimator", "IndexAnchor", "anchor",
-           "channel_model", "index_anchor", "wald_pvalue"]
+__all__ = ["GAIN_FIT", "GROWTH_LIMIT", "MIN_SAMPLES_PER_PARAMETER", "Anchor", "ChannelGainEstimate",
+           "ChannelGainEstimator", "GainEstimate", "GainEstimator", "IVEstimate", "IVEstimator",
+           "IndexAnchor", "anchor", "channel_model", "index_anchor", "wald_pvalue"]
 
 #: the estimate (and so the test) needs this many samples per parameter with nonzero instruments (the
 #: noise-free loop at rest before the reference moves carries no information): the chi-square law of (I5)
 #: is asymptotic
 MIN_SAMPLES_PER_PARAMETER = 20
+
+#: the most an unstable mode of a model simulated from the applied input may grow over the data,
+#: ``max |pole|^N``: open-loop simulation amplifies round-off by that much (1e6 of 1e-16 leaves 1e-10 of the
+#: signal); the output-error models (I12), (I20) and the channel-gain model (I18) stop there
+GROWTH_LIMIT = 1e6
 
 #: the gain model (I9) is taken to describe the data when its residual variance is at most this many times
 #: the measurement noise variance of the filter (its ``V``; eq (I11))
@@ -828,6 +833,9 @@ class ChannelGainEstimator:
         self.forgetting = float(forgetting)
         self.Vinv = np.linalg.inv(np.asarray(V, dtype=float))
         self.Vinv = 0.5 * (self.Vinv + self.Vinv.T)
+        # an unstable design model: w's round-off grows as rho^N; the model is offered while that is small
+        rho = float(np.max(np.abs(np.linalg.eigvals(self.A)), initial=0.0))
+        self.horizon_ = math.inf if rho <= 1.0 else math.log(GROWTH_LIMIT) / math.log(rho)
         self.reset()
 
     def reset(self) -> None:
@@ -902,9 +910,11 @@ class ChannelGainEstimator:
 
     def estimate(self) -> ChannelGainEstimate | None:
         """Eqs (I18)-(I19), or ``None`` before 20 samples per parameter (``20 (p + m - 1)``) since the
-        reference first moved (the F law of (I19) is asymptotic, as (I5)'s)."""
+        reference first moved (the F law of (I19) is asymptotic, as (I5)'s), and, for an unstable design
+        model, after ``ln(GROWTH_LIMIT) / ln(rho)`` samples (the round-off of ``w`` grows as ``rho^N``)."""
         need = MIN_SAMPLES_PER_PARAMETER * (self.p + self.m - 1)
-        if not (self.alive and self.Fn >= need and np.all(np.isfinite(self.S))):
+        usable = self.alive and self.Sw <= self.horizon_
+        if not (usable and self.Fn >= need and np.all(np.isfinite(self.S))):
             return None
         P = self.p * (self.m + 1)
         Sww, Swy = self.S[:P, :P], self.S[:P, P:]
@@ -925,7 +935,7 @@ class ChannelGainEstimator:
                 cand = phi + t * step
                 e_new = self.sse(cand)
                 if e_new <= sse:
-                    done = sse - e_new <= 1e-13 * max(sse, 1e-300)
+                    done = sse - e_new <= 1e-10 * max(sse, 1e-300)
                     phi, sse, improved = cand, e_new, True
                     break
                 t *= 0.5

@@ -41,13 +41,10 @@ from __future__ import annotations
 import numpy as np
 
 from .._validation import FloatArray
-from .io_estimation import MIN_SAMPLES_PER_PARAMETER, IndexAnchor, IVEstimate
+from .io_estimation import GROWTH_LIMIT, MIN_SAMPLES_PER_PARAMETER, IndexAnchor, IVEstimate
 
 __all__ = ["GROWTH_LIMIT", "oe_estimate", "oe_estimate_channels"]
 
-#: the most an unstable mode of the model may grow over the run, ``max |pole|^N``: open-loop simulation
-#: amplifies round-off by that much (1e6 of 1e-16 leaves 1e-10 of the signal)
-GROWTH_LIMIT = 1e6
 
 
 def _simulate(theta: FloatArray, n: int, u: FloatArray) -> tuple[FloatArray, FloatArray] | None:
