@@ -952,6 +952,9 @@ class ChannelGainEstimator:
         syy = float(np.sum(self.Vinv * self.S[P:, P:]))
         sigma2 = max(sse / obs, 1e-20 * syy / obs)
         s2_fit = self.sse(phi, self.F) / (self.p * self.Fn)
+        # a sum of squares below zero beyond round-off: the moments have lost their digits
+        if min(sse, s2_fit * self.p * self.Fn) < -1e-9 * syy:
+            return None
         cov = sigma2 * np.linalg.pinv(H, rcond=1e-10, hermitian=True)
         return ChannelGainEstimate(phi=phi, cov=0.5 * (cov + cov.T), rank=rank, sse=sse, sigma2=sigma2,
                                    s2_fit=s2_fit, samples=self.Sz, outputs=self.p, sse_of=self.sse)
