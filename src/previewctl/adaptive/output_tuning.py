@@ -37,6 +37,14 @@ b. the **output-error model** (I12)-(I14) (:func:`~previewctl.adaptive.output_er
    the whole transfer function, when its residual variance is within the same bound;
 c. the **IV ARX estimate** (I1)-(I5) otherwise.
 
+With several inputs or outputs, or a disturbance input ``E`` (whose ``d(k)`` the runtime must be given:
+``d_window``), the same rule runs on two models (docs/adaptive.md, section 6b), in units of the
+filter's ``V``: the **channel-gain model** (I18)-(I19)
+(:class:`~previewctl.adaptive.io_estimation.ChannelGainEstimator`: a gain per actuator and per sensor,
+its likelihood-ratio F-test) and the **output-error model** (I20)
+(:func:`~previewctl.adaptive.output_error.oe_estimate_channels`) in the observability-index
+coordinates (I16)-(I17) (:class:`~previewctl.adaptive.io_estimation.IndexAnchor`); no ARX fallback.
+
 A redesign on the estimate needs, in this order (the codes of ``res.redesign``,
 :data:`~previewctl.adaptive.self_tuning.REDESIGN_CODES`):
 
@@ -69,19 +77,24 @@ from ..design.controller import PreviewController
 from ..design.spec import PreviewSpec
 from ..errors import DesignError, InfeasibleGammaError, ShapeError
 from ..estimator import KalmanEstimator, design_kalman, with_estimator
+from ..estimator.feedback import lowpass_corner
 from ..runtime import RuntimeBase
 from ..system import DiscreteSystem
 from .io_estimation import (
     GAIN_FIT,
     MIN_SAMPLES_PER_PARAMETER,
     Anchor,
+    ChannelGainEstimate,
+    ChannelGainEstimator,
     GainEstimate,
     GainEstimator,
+    IndexAnchor,
     IVEstimate,
     IVEstimator,
     anchor,
+    channel_model,
 )
-from .output_error import oe_estimate
+from .output_error import oe_estimate, oe_estimate_channels
 
 __all__ = ["OutputSelfTuningController", "OutputSelfTuningRuntime", "design_output_self_tuning",
            "loop_radius", "step_peak"]
@@ -99,8 +112,9 @@ class OutputSelfTuningController:
         The preview design of the design model (the gains in force until the first redesign).
     estimator : KalmanEstimator
         The filter of the design model (the one in force until the first redesign).
-    anchor : Anchor
-        The design model's observer-canonical coordinates and coefficients (eqs (I6)-(I7)).
+    anchor : Anchor or IndexAnchor
+        The design model's coordinates and coefficients: observer canonical (eqs (I6)-(I7)) for one
+        input and one output without a disturbance input, observability-index (I16)-(I17) otherwise.
     spec : PreviewSpec
         The design bundle every redesign uses.
     gamma, gamma_margin
@@ -113,12 +127,16 @@ class OutputSelfTuningController:
         The design model's peak ``|u|`` on a unit step (the scale of ``max_input_ratio``).
     x0_hat : ndarray or None
         The prior estimate ``x(0|-1)``.
+    integrate : {"measurement", "filtered"}
+        What the integral form's error sum adds up (docs/estimation.md (O3)): the measured ``y``, or
+        the filter's output plus the innovation low-passed at the law's slowest pole (recomputed for
+        each design put in force).
     """
 
     system: DiscreteSystem
     initial: PreviewController
     estimator: KalmanEstimator
-    anchor: Anchor
+    anchor: Anchor | IndexAnchor
     spec: PreviewSpec
     gamma: float | None
     gamma_margin: float | None
@@ -130,6 +148,7 @@ class OutputSelfTuningController:
     noise_follows_B: bool
     peak_input: float
     x0_hat: FloatArray | None = None
+    integrate: str = "measurement"
 
     @property
     def m(self) -> int:
@@ -146,14 +165,22 @@ class OutputSelfTuningController:
     @property
     def fixed(self) -> Any:
         """The fixed output-feedback controller it starts as: ``with_estimator(initial, est,
-        integrate="measurement")`` (its runtime's error sum reads the measured ``y``)."""
-        return with_estimator(self.initial, self.estimator, x0_hat=self.x0_hat, integrate="measurement")
+        integrate=self.integrate)`` (its error sum reads what the runtime's reads)."""
+        return with_estimator(self.initial, self.estimator, x0_hat=self.x0_hat,
+                              integrate=self.integrate)  # type: ignore[arg-type]
 
     def __repr__(self) -> str:
         kind = "LQ" if self.gamma is None else f"H-infinity gamma={self.gamma:g}"
         return (f"OutputSelfTuningController({kind}, form={self.form!r}, horizon={self.horizon}, "
-                f"estimates the transfer function (gain, output-error or IV ARX model, order "
-                f"{self.system.n}), {self.estimator.form} filter, significance={self.significance:g})")
+                f"estimates the transfer function ({self.models}, order {self.system.n}), "
+                f"{self.estimator.form} filter, significance={self.significance:g})")
+
+    @property
+    def models(self) -> str:
+        """The models its checks try, in order (docs/adaptive.md, section 6)."""
+        if isinstance(self.anchor, IndexAnchor):
+            return "channel-gain or output-error model"
+        return "gain, output-error or IV ARX model"
 
     def runtime(self) -> OutputSelfTuningRuntime:
         """A fresh runtime (reads ``y`` only)."""
@@ -176,8 +203,8 @@ def _check_estimator(estimator: Any, sysm: DiscreteSystem) -> KalmanEstimator:
                          f"model {(sysm.n, sysm.m, sysm.p)}: design the filter on the design model "
                          "(pc.design_kalman(system, W=..., V=...)); disturbance states are not supported "
                          "here")
-    if not all(np.array_equal(getattr(model, k), getattr(sysm, k)) for k in "ABCD"):
-        raise ValueError("the estimator's model is not the design model (its A, B, C or D differ): design "
+    if not all(np.array_equal(getattr(model, k), getattr(sysm, k)) for k in "ABCDE"):
+        raise ValueError("the estimator's model is not the design model (its A, B, C, D or E differ): design "
                          "the filter on the design model itself")
     if not math.isclose(model.dt, sysm.dt, rel_tol=1e-9):
         raise ValueError(f"the estimator samples at dt = {model.dt:g}, the design model at {sysm.dt:g}")
@@ -197,18 +224,21 @@ def design_output_self_tuning(
     max_input_ratio: float,
     gamma_rule: str,
     x0_hat: Any = None,
+    integrate: str = "measurement",
 ) -> OutputSelfTuningController:
     """The :class:`OutputSelfTuningController` of checked arguments (:func:`~previewctl.design_self_tuning`).
 
     Raises
     ------
     ShapeError
-        A design model that is not SISO and strictly proper, or an estimator of another size.
+        A design model with a feedthrough ``D``, or an estimator of another size.
     ValueError
         An estimator on another model, an unobservable design model, bad settings.
     """
     est = _check_estimator(estimator, sysm)
     anc = anchor(sysm)
+    if integrate not in ("measurement", "filtered"):
+        raise ValueError(f"integrate must be 'measurement' or 'filtered', got {integrate!r}")
     if significance is None:
         raise ValueError("significance must be a level in (0, 1) for the self-tuning controller from "
                          "outputs: its redesigns rest on the Wald test at that level")
@@ -220,27 +250,42 @@ def design_output_self_tuning(
     if x0_hat is not None:
         x0 = vector("x0_hat", real_array("x0_hat", x0_hat, "a real vector"), sysm.n).copy()
         x0.setflags(write=False)
-    peak = step_peak(initial, est, sysm)
+    peak = step_peak(initial, est, sysm, integrate)
     return OutputSelfTuningController(
         system=sysm, initial=initial, estimator=est, anchor=anc, spec=spec, gamma=initial.gamma,
         gamma_margin=gamma_margin, forgetting=forgetting, redesign_every=redesign_every,
         significance=float(significance), max_input_ratio=ratio, gamma_rule=gamma_rule,
         noise_follows_B=bool(np.array_equal(est.G, sysm.B)), peak_input=peak, x0_hat=x0,
+        integrate=integrate,
     )
 
 
+def residual_gain(est: KalmanEstimator) -> FloatArray:
+    """``G_v`` of the filtered error sum (docs/estimation.md (O3)).
+
+    ``V (C P C' + V)^-1`` in the current form, ``I`` in the predictor form, as
+    :attr:`~previewctl.estimator.feedback.OutputFeedbackController.residual_gain`.
+    """
+    if est.form != "current":
+        return np.eye(est.p)
+    return np.asarray(np.linalg.solve(est.innovation_covariance, est.V).T)
+
+
 def _loop(ctrl: PreviewController, est: KalmanEstimator, A_p: FloatArray, B_p: FloatArray,
-          C_p: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+          C_p: FloatArray, integrate: str = "measurement") -> tuple[FloatArray, FloatArray, FloatArray]:
     """The plant ``(A_p, B_p, C_p)`` under the law of ``ctrl`` on the filter ``est``: ``(F, Cu, Bu)``.
 
-    State ``X = [x_p; x(k|k-1); s(k-1)]``, reference zero: ``y = C_p x_p``, ``e = y - C x_hat``, eq
-    (K5), the law on ``x(k|k)`` (current) or ``x(k|k-1)`` (predictor), eq (K6). ``X(k+1) = F X(k)``,
+    State ``X = [x_p; x(k|k-1); s(k-1)]`` (and ``e_bar(k-1)`` with ``integrate="filtered"``),
+    reference zero: ``y = C_p x_p``, ``e = y - C x_hat``, eq (K5), the law on ``x(k|k)`` (current)
+    or ``x(k|k-1)`` (predictor), eq (K6); the error sum adds ``y`` or ``C x_hat + G_v e_bar(k)``,
+    ``e_bar(k) = (1 - alpha) e_bar(k-1) + alpha e(k)`` (docs/estimation.md (O3)). ``X(k+1) = F X(k)``,
     ``u(k) = Cu X(k)``; an extra input ``v`` added to ``u`` enters the state as ``Bu v``.
     """
     model = est.system
-    n_p, n = A_p.shape[0], est.n
+    n_p, n, p = A_p.shape[0], est.n, C_p.shape[0]
     Kx, Ki = np.asarray(ctrl.Kx), ctrl.Ki
-    ns = 0 if Ki is None else C_p.shape[0]
+    filtered = Ki is not None and integrate == "filtered"
+    ns = 0 if Ki is None else (2 * p if filtered else p)
     W = n_p + n + ns
     Xp = np.eye(W)[:n_p]
     Xe = np.eye(W)[n_p:n_p + n]
@@ -251,9 +296,14 @@ def _loop(ctrl: PreviewController, est: KalmanEstimator, A_p: FloatArray, B_p: F
     u = Kx @ xl
     rows_s: list[FloatArray] = []
     if Ki is not None:
-        s_new = np.eye(W)[n_p + n:] + y
+        y_sum = y
+        if filtered:
+            alpha = lowpass_corner(ctrl, est)
+            e_bar = (1.0 - alpha) * np.eye(W)[n_p + n + p:] + alpha * e
+            y_sum = model.C @ xl + residual_gain(est) @ e_bar
+        s_new = np.eye(W)[n_p + n:n_p + n + p] + y_sum
         u = u + np.asarray(Ki) @ s_new
-        rows_s = [s_new]
+        rows_s = [s_new, e_bar] if filtered else [s_new]
     cross = est.L - model.A @ est.M
     F = np.vstack([A_p @ Xp + B_p @ u, model.A @ xf + model.B @ u + cross @ e, *rows_s])
     Bu = np.vstack([B_p, model.B, np.zeros((ns, B_p.shape[1]))])
@@ -261,19 +311,20 @@ def _loop(ctrl: PreviewController, est: KalmanEstimator, A_p: FloatArray, B_p: F
 
 
 def loop_radius(ctrl: PreviewController, est: KalmanEstimator, A_p: FloatArray, B_p: FloatArray,
-                C_p: FloatArray) -> float:
+                C_p: FloatArray, integrate: str = "measurement") -> float:
     """Spectral radius of the loop of plant, filter and law (:func:`_loop`)."""
-    F = _loop(ctrl, est, A_p, B_p, C_p)[0]
+    F = _loop(ctrl, est, A_p, B_p, C_p, integrate)[0]
     return float(np.max(np.abs(np.linalg.eigvals(F))))
 
 
-def step_peak(ctrl: PreviewController, est: KalmanEstimator, plant: DiscreteSystem) -> float:
+def step_peak(ctrl: PreviewController, est: KalmanEstimator, plant: DiscreteSystem,
+              integrate: str = "measurement") -> float:
     """Peak ``|u|`` of the law on the filter, on ``plant`` without noise, for a unit step of the reference.
 
     The reference is 0 for ``h + 1`` samples, then 1; the run lasts until the loop has settled
     (``ln(1e-4) / ln(radius)`` samples after the step, 50 to 5000).
     """
-    F, Cu, Bu = _loop(ctrl, est, plant.A, plant.B, plant.C)
+    F, Cu, Bu = _loop(ctrl, est, plant.A, plant.B, plant.C, integrate)
     rho = float(np.max(np.abs(np.linalg.eigvals(F))))
     if not rho < 1.0:
         return math.inf
@@ -287,10 +338,10 @@ def step_peak(ctrl: PreviewController, est: KalmanEstimator, plant: DiscreteSyst
     v = np.array([kd.T @ r[k:k + h1] for k in range(N)])
     if Ki is not None:
         v = v - r[:N, None] * np.asarray(Ki).sum(axis=1)[None, :]
-    ns = 0 if Ki is None else plant.p
     Bs = np.zeros((F.shape[0], 1))
-    if ns:
-        Bs[-ns:, 0] = -1.0
+    if Ki is not None:  # the error sum s(k) gets -r(k) (it follows x_p and x_hat; e_bar does not)
+        start = plant.n + est.n
+        Bs[start:start + plant.p, 0] = -1.0
     X = np.zeros(F.shape[0])
     peak = 0.0
     for k in range(N):
@@ -316,24 +367,30 @@ class _Law:
         self.u = np.zeros(0)
         self.x_prev = np.zeros(0)
         self.r_prev = np.zeros(0)
+        self.d_prev: FloatArray | None = None
         self.esum = np.zeros(0)
 
     def __call__(self, rt: OutputSelfTuningRuntime, xl: FloatArray, e: FloatArray,
-                 rw: FloatArray) -> FloatArray:
-        Kx, Ki, Kd = rt._Kx, rt._Ki, rt._Kd
+                 rw: FloatArray, dw: FloatArray | None = None) -> FloatArray:
+        Kx, Ki, Kd, Kdist = rt._Kx, rt._Ki, rt._Kd, rt._Kdist
         if self.first:  # the positional law, eq (2)
             self.esum = e.copy()
             u = Kx @ xl + np.einsum("imp,ip->m", Kd, rw)
             if Ki is not None:
                 u = u + Ki @ self.esum
+            if Kdist is not None and dw is not None:
+                u = u + np.einsum("iml,il->m", Kdist, dw)
             self.first = False
         else:  # (O3): the increment with the gains in force
             self.esum = self.esum + e
             u = self.u + Kx @ (xl - self.x_prev) + np.einsum("imp,ip->m", Kd, rw - self.r_prev)
             if Ki is not None:
                 u = u + Ki @ e
+            if Kdist is not None and dw is not None and self.d_prev is not None:
+                u = u + np.einsum("iml,il->m", Kdist, dw - self.d_prev)
         self.x_prev = np.array(xl)
         self.r_prev = np.array(rw)
+        self.d_prev = None if dw is None else np.array(dw)
         self.u = np.asarray(u, dtype=float)
         return self.u
 
@@ -367,10 +424,14 @@ class OutputSelfTuningRuntime(RuntimeBase):
             raise TypeError(f"design must be an OutputSelfTuningController, got {type(design).__name__}")
         self.design = design
         sysm = design.system
-        self.horizon, self.n, self.m, self.p, self.l = design.horizon, sysm.n, sysm.m, sysm.p, 0
+        self.horizon, self.n, self.m, self.p, self.l = design.horizon, sysm.n, sysm.m, sysm.p, sysm.l
         self.dt: float | None = float(sysm.dt)
+        # several channels or a disturbance input: the channel-gain and output-error models (I16)-(I20)
+        self._channels = isinstance(design.anchor, IndexAnchor)
         self._iv = IVEstimator(sysm.n, 2 * sysm.n, design.forgetting)
         self._gain = GainEstimator(sysm, design.forgetting)
+        self._cg = (ChannelGainEstimator(sysm, design.forgetting, design.estimator.V) if self._channels
+                    else None)
         self._law, self._sim_law = _Law(), _Law()
         self.reset()
 
@@ -382,16 +443,24 @@ class OutputSelfTuningRuntime(RuntimeBase):
         n = self.n
         self._iv.reset()
         self._gain.reset()
+        if self._cg is not None:
+            self._cg.reset()
         self._law.reset()
         self._sim_law.reset()
         self._put(d.initial, d.estimator, d.anchor.theta0.copy(), d.gamma)
         self._g_f: float | None = 1.0  # the gain (I9) of the model in force; None once it is not a gain model
-        self._uh: list[float] = []  # the applied inputs and the measured outputs (the output-error estimate)
-        self._yh: list[float] = []
+        # the channel gains (I18) of the model in force; None once it is not one of them
+        self._phi_f: FloatArray | None = np.ones(self.p + self.m)
+        self._uh: list[Any] = []  # the applied inputs and the measured outputs (the output-error estimate)
+        self._yh: list[Any] = []
+        self._dh: list[FloatArray] = []  # the known disturbance d(k) (l > 0)
+        self._d = np.zeros(self.l)
+        self._moved = 0  # samples since the reference (or the disturbance) first moved
         self._oe: IVEstimate | None = None
         self._xp = np.zeros(n) if d.x0_hat is None else np.array(d.x0_hat, dtype=float)
         self._xf = self._xp.copy()
         self._e = np.zeros(self.p)
+        self._eb = np.zeros(self.p)  # the low-passed innovation of the filtered error sum
         self._xs = np.zeros(n)  # the noise-free loop's model state
         self._zy: list[float] = []  # its outputs and inputs, newest first (n kept): the instruments (I2)
         self._zu: list[float] = []
@@ -413,18 +482,25 @@ class OutputSelfTuningRuntime(RuntimeBase):
         self._Kx = np.asarray(ctrl.Kx)
         self._Ki = None if ctrl.Ki is None else np.asarray(ctrl.Ki)
         self._Kd = np.asarray(ctrl.Kd)
+        self._Kdist = None if ctrl.Kdist is None else np.asarray(ctrl.Kdist)
         self._gains = _gains_row(ctrl)
         model = est.system
-        self._A, self._B, self._C = model.A, model.B, model.C
+        self._A, self._B, self._C, self._E = model.A, model.B, model.C, model.E
         self._M = est.M
         self._cross = est.L - model.A @ est.M
         self._current = est.form == "current"
+        # the filtered error sum (O3): its corner and residual gain follow the design in force
+        self._filtered = self.design.integrate == "filtered" and ctrl.Ki is not None
+        self._alpha = lowpass_corner(ctrl, est) if self._filtered else 0.0
+        self._Gv = residual_gain(est) if self._filtered else np.zeros((0, 0))
 
     # -- one sample ---------------------------------------------------------------------------
     def step(self, x: Any, y: Any, r_window: Any, d_window: Any = None) -> FloatArray:
         """``u(k)`` from ``y(k)`` and the preview window ``r(k..k+h)``; ``x`` is not read.
 
-        A NaN ``y`` is a sample not measured: the filter predicts, the estimator skips it.
+        A NaN ``y`` is a sample not measured: the filter predicts, the estimator skips it. With a
+        disturbance input (``l > 0``) ``d_window = d(k..k+h)`` is required: the disturbance is a known
+        input of the filter, the law and the identification.
         """
         if self._stepped:  # no applied() since the last step: the plant got the u we returned
             self.applied(self._u_last)
@@ -433,7 +509,20 @@ class OutputSelfTuningRuntime(RuntimeBase):
         if yv.shape != (self.p,):
             raise ShapeError(f"y must have shape ({self.p},), got {np.shape(y)}")
         rw = window("r_window", r_window, h1, self.p)
+        dw: FloatArray | None = None
+        if self.l:
+            if d_window is None:
+                raise ShapeError(f"d_window is required: the design model has a disturbance input (l = "
+                                 f"{self.l}) and the self-tuning controller from outputs identifies with it "
+                                 f"as a known input; pass d(k..k+h) of shape ({h1}, {self.l}) (zeros if "
+                                 "it is known to be zero)")
+            dw = window("d_window", real_array("d_window", d_window, "a real array"), h1, self.l)
+            self._d = dw[0].copy()
+        if self._moved or np.any(rw) or (dw is not None and np.any(dw)):
+            self._moved += 1
         missing = bool(np.isnan(yv).any())
+        if self._channels:
+            return self._step_channels(yv, rw, dw, missing)
         # the instruments (I2): the noise-free loop's regressor
         zy, zu = self._zy, self._zu
         if len(zy) >= n:
@@ -460,6 +549,7 @@ class OutputSelfTuningRuntime(RuntimeBase):
             self._xf = self._xp + self._M @ self._e
             y_law = yv
         xl = self._xf if self._current else self._xp
+        y_law = self._summed(y_law, xl, yv)
         u = self._law(self, xl, y_law - rw[0], rw)
         self._u_last = u.copy()
         self._stepped = True
@@ -472,15 +562,68 @@ class OutputSelfTuningRuntime(RuntimeBase):
         }
         return u.copy()
 
+    def _summed(self, y_law: FloatArray, xl: FloatArray, yv: FloatArray) -> FloatArray:
+        """What the error sum adds: ``y_law``, or ``C x_hat + G_v e_bar(k)`` (filtered; ``e_bar`` held on a
+        channel not measured), as the fixed output-feedback runtime (docs/estimation.md (O3))."""
+        if not self._filtered:
+            return y_law
+        held = np.isnan(yv)
+        e_bar = (1.0 - self._alpha) * self._eb + self._alpha * self._e
+        e_bar[held] = self._eb[held]
+        self._eb = e_bar
+        return self._C @ xl + self._Gv @ e_bar
+
+    def _step_channels(self, yv: FloatArray, rw: FloatArray, dw: FloatArray | None, missing: bool
+                       ) -> FloatArray:
+        """:meth:`step` with several channels or a disturbance input: the models (I16)-(I20)."""
+        assert self._cg is not None
+        self._cg.update(yv, moved=self._moved > 0)
+        self._yh.append(yv.copy())
+        code = 0
+        if self._k > 0 and self._k % self.design.redesign_every == 0:
+            code = self._consider_channels()
+        if missing:  # a channel not measured: the filter predicts (the law sums its output there)
+            self._e = np.zeros(self.p)
+            self._xf = self._xp.copy()
+            y_law = np.where(np.isnan(yv), self._C @ self._xf, yv)
+        else:
+            self._e = yv - self._C @ self._xp
+            self._xf = self._xp + self._M @ self._e
+            y_law = yv
+        xl = self._xf if self._current else self._xp
+        y_law = self._summed(y_law, xl, yv)
+        u = self._law(self, xl, y_law - rw[0], rw, dw)
+        self._u_last = u.copy()
+        self._stepped = True
+        self._k += 1
+        est = self._last
+        q = self.design.anchor.theta0.size
+        self._rec = {
+            "model_in_force": self._theta_f, "gains": self._gains, "gamma": self._gamma_f,
+            "redesign": float(code), "x_hat": np.array(xl), "p_value": self._pvalue,
+            "estimate": np.full(q, math.nan) if est is None else est.theta,
+        }
+        return u.copy()
+
     def applied(self, u: FloatArray) -> None:
         """The input the plant received (after saturation): the filter, the law and the estimator learn it."""
         uv = np.asarray(u, dtype=float).reshape(-1)
         if uv.shape != (self.m,):
             raise ShapeError(f"u must have shape ({self.m},), got {np.shape(u)}")
-        # x(k+1|k) = A x(k|k) + B u(k) + (L - A M) e(k)   (K6)
+        # x(k+1|k) = A x(k|k) + B u(k) + (L - A M) e(k) + E d(k)   (K6)
         self._xp = self._A @ self._xf + self._B @ uv + self._cross @ self._e
+        if self.l:
+            self._xp = self._xp + self._E @ self._d
         self._u_last = uv.copy()
         self._law.u = uv.copy()
+        if self._channels:
+            assert self._cg is not None
+            self._cg.applied(uv, self._d if self.l else None)
+            self._uh.append(uv.copy())
+            if self.l:
+                self._dh.append(self._d.copy())
+            self._stepped = False
+            return
         self._iv.applied(float(uv[0]))
         self._gain.applied(float(uv[0]))
         self._uh.append(float(uv[0]))
@@ -550,8 +693,8 @@ class OutputSelfTuningRuntime(RuntimeBase):
             return self._consider_estimate(oe, "output-error model: ", dominate=True)
         misfit = "" if oe is None else f" (the output-error model leaves s2 = {oe.sigma2 / noise:.3g} V)"
         if est is None:
-            return self._note(6, f"the moments do not determine the model yet ({self._iv.samples} samples)"
-                                 f"{misfit}")
+            return self._note(6, f"ARX model (IV): the moments do not determine the model yet "
+                                 f"({self._iv.samples} samples){misfit}")
         return self._consider_estimate(est, "ARX model (IV): ", suffix=misfit)
 
     def _nested_misfit(self, gest: GainEstimate, oe: IVEstimate) -> bool:
@@ -610,19 +753,24 @@ class OutputSelfTuningRuntime(RuntimeBase):
         # on the estimate
         models = [d.anchor.canonical(theta) for theta in np.vstack([est.theta[None, :],
                                                                      est.extremes(d.significance)])]
-        dominate = dominate and all(not loop_radius(self.controller, self.filter, *m) < 1.0 for m in models)
+        sums = d.integrate
+        dominate = dominate and all(not loop_radius(self.controller, self.filter, *m, sums) < 1.0
+                                    for m in models)
         for i, model in enumerate(models):
-            rho = loop_radius(ctrl, filt, *model)
+            rho = loop_radius(ctrl, filt, *model, sums)
             if not rho < 1.0 and (not dominate or i == 0):
-                return self._note(10, f"{label}p = {pval:.3g}; the new loop has radius {rho:.4g} on a model "
+                return self._note(10, f"{label}Wald test p = {pval:.3g}; the new loop has radius {rho:.4g} "
+                                      "on a model "
                                       f"the data cannot reject{suffix}")
         detail = f"{label}Wald test p = {pval:.3g} on {est.samples:.0f} samples{suffix}"
-        peak = step_peak(ctrl, filt, cand)
+        peak = step_peak(ctrl, filt, cand, d.integrate)
         if not peak <= d.max_input_ratio * d.peak_input:
-            return self._note(11, f"{label}p = {pval:.3g}; the new design's peak input {peak:.3g} exceeds "
+            return self._note(11, f"{label}Wald test p = {pval:.3g}; the new design's peak input {peak:.3g} "
+                                  "exceeds "
                                   f"{d.max_input_ratio:g} x {d.peak_input:.3g}{suffix}")
         self._put(ctrl, filt, est.theta.copy(), gamma)
         self._g_f = None
+        self._phi_f = None
         return self._note(1, detail)
 
     def _noise_variance(self) -> float:
@@ -640,7 +788,7 @@ class OutputSelfTuningRuntime(RuntimeBase):
         self._pvalue = pval
         level = self._level()
         if not pval < level:
-            return self._note(9, f"gain model: Wald test p = {pval:.3g} >= {level:.3g} (test {self._tests}; "
+            return self._note(9, f"gain model: F-test p = {pval:.3g} >= {level:.3g} (test {self._tests}; "
                                  f"g = {gest.g:.4g}, s2 = {gest.s2_fit / noise:.3g} V)"), None
         oe = self._output_error()
         if oe is not None and self._nested_misfit(gest, oe):
@@ -657,18 +805,113 @@ class OutputSelfTuningRuntime(RuntimeBase):
         ctrl, filt, gamma = made
         lo, hi = gest.interval(d.significance)
         for g in (gest.g, lo, hi):
-            rho = loop_radius(ctrl, filt, sysm.A, g * sysm.B, sysm.C)
+            rho = loop_radius(ctrl, filt, sysm.A, g * sysm.B, sysm.C, d.integrate)
             if not rho < 1.0:
-                return self._note(10, f"gain model: p = {pval:.3g}; the new loop has radius {rho:.4g} at the "
+                return self._note(10, f"gain model: F-test p = {pval:.3g}; the new loop has radius {rho:.4g} "
+                                      "at the "
                                       f"gain {g:.4g}, which the data cannot reject")
-        peak = step_peak(ctrl, filt, cand)
+        peak = step_peak(ctrl, filt, cand, d.integrate)
         if not peak <= d.max_input_ratio * d.peak_input:
-            return self._note(11, f"gain model: p = {pval:.3g}; the new design's peak input {peak:.3g} "
+            return self._note(11, f"gain model: F-test p = {pval:.3g}; the new design's peak input "
+                                  f"{peak:.3g} "
                                   f"exceeds {d.max_input_ratio:g} x {d.peak_input:.3g}")
         n = self.n
         theta = d.anchor.theta0.copy()
         theta[n:] *= gest.g
         self._put(ctrl, filt, theta, gamma)
         self._g_f = gest.g
-        return self._note(1, f"gain model: g = {gest.g:.4g}, Wald test p = {pval:.3g} on "
+        return self._note(1, f"gain model: g = {gest.g:.4g}, F-test p = {pval:.3g} on "
                              f"{gest.samples:.0f} samples")
+
+    # -- several channels or a disturbance input: the channel-gain and output-error models ----------
+    def _consider_channels(self) -> int:
+        """One check with the models (I16)-(I20): the channel-gain model, then the output-error model.
+
+        The same rule as :meth:`_consider` in units of the filter's ``V`` (a model describes the data
+        when its weighted residual per observation is at most ``GAIN_FIT``); no ARX fallback (its
+        instruments (I2) and its canonical form are single-input single-output).
+        """
+        assert self._cg is not None
+        oe: IVEstimate | None = None
+        if self._phi_f is not None:
+            gest = self._cg.estimate()
+            if gest is not None and gest.s2_fit <= GAIN_FIT:
+                code, oe = self._consider_channel_gains(gest)
+                if code is not None:
+                    return code
+        if oe is None:
+            oe = self._output_error_channels()
+        if oe is not None and oe.sigma2 <= GAIN_FIT:
+            return self._consider_estimate(oe, "output-error model: ", dominate=True)
+        q = self.design.anchor.theta0.size
+        if oe is None:
+            return self._note(6, f"output-error model: not determined yet ({self._moved} samples since the "
+                                 f"reference moved, {MIN_SAMPLES_PER_PARAMETER} per coefficient needed for "
+                                 f"{q}); the channel-gain model does not describe the data")
+        return self._note(6, f"no model describes the data: the output-error model leaves s2 = "
+                             f"{oe.sigma2:.3g} V, the channel-gain model more (there is no ARX fallback with "
+                             "several channels or a disturbance input)")
+
+    def _consider_channel_gains(self, gest: ChannelGainEstimate) -> tuple[int | None, IVEstimate | None]:
+        """The redesign rule on the channel-gain model (I18)-(I19), as :meth:`_consider_gain`."""
+        d = self.design
+        phi_f = np.asarray(self._phi_f, dtype=float)
+        pval = gest.pvalue(phi_f)
+        self._pvalue = pval
+        level = self._level()
+        p = self.p
+        shown = ", ".join(f"{v:.4g}" for v in gest.phi)
+        if not pval < level:
+            return self._note(9, f"channel-gain model: F-test p = {pval:.3g} >= {level:.3g} (test "
+                                 f"{self._tests}; s, a = {shown}; s2 = {gest.s2_fit:.3g} V)"), None
+        oe = self._output_error_channels()
+        if oe is not None:
+            sse_oe = oe.sigma2 * (oe.samples * p - oe.dof)
+            obs = oe.samples * p
+            if sse_oe > 0.0:
+                F = max(gest.sse - sse_oe, 0.0) / max(oe.dof - gest.rank, 1) / (sse_oe / (obs - oe.dof))
+                if float(special.fdtrc(max(oe.dof - gest.rank, 1), obs - oe.dof, F)) < d.significance:
+                    return None, oe  # (I15): the output-error model fits significantly better
+        sysm = d.system
+        cand = channel_model(sysm, gest.phi)
+        made = self._design(cand)
+        if isinstance(made, int):
+            return made, oe
+        ctrl, filt, gamma = made
+        for phi in np.vstack([gest.phi[None, :], gest.extremes(d.significance)]):
+            model = channel_model(sysm, phi)
+            rho = loop_radius(ctrl, filt, model.A, model.B, model.C, d.integrate)
+            if not rho < 1.0:
+                return self._note(10, f"channel-gain model: F-test p = {pval:.3g}; the new loop has radius "
+                                      f"{rho:.4g} at the gains {', '.join(f'{v:.4g}' for v in phi)}, which "
+                                      "the data cannot reject"), oe
+        peak = step_peak(ctrl, filt, cand, d.integrate)
+        if not peak <= d.max_input_ratio * d.peak_input:
+            return self._note(11, f"channel-gain model: F-test p = {pval:.3g}; the new design's peak input "
+                                  f"{peak:.3g} exceeds {d.max_input_ratio:g} x {d.peak_input:.3g}"), oe
+        anc = d.anchor
+        assert isinstance(anc, IndexAnchor)
+        self._put(ctrl, filt, anc.coordinates(cand), gamma)
+        self._phi_f = gest.phi.copy()
+        return self._note(1, f"channel-gain model: s, a = {shown}, F-test p = {pval:.3g} on "
+                             f"{gest.samples:.0f} samples"), oe
+
+    def _output_error_channels(self) -> IVEstimate | None:
+        """The output-error estimate (I20) on the whole run, from the last one or the model in force."""
+        anc = self.design.anchor
+        assert isinstance(anc, IndexAnchor)
+        if self._moved < MIN_SAMPLES_PER_PARAMETER * anc.theta0.size:
+            return None
+        start = self._theta_f if self._oe is None else self._oe.theta
+        y = np.asarray(self._yh)
+        N = y.shape[0]
+        u = np.zeros((N, self.m))
+        u[: len(self._uh)] = np.asarray(self._uh).reshape(-1, self.m)
+        dd = None
+        if self.l:
+            dd = np.zeros((N, self.l))
+            dd[: len(self._dh)] = np.asarray(self._dh).reshape(-1, self.l)
+        oe = oe_estimate_channels(start, anc, u, dd, y, self.design.estimator.V)
+        if oe is not None:
+            self._oe = oe
+        return oe
