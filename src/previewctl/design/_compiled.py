@@ -38,6 +38,7 @@ from typing import Any
 import numpy as np
 
 from .._numba import HAVE_NUMBA, typed
+from .._numba import inline as _inline
 from .._numba import jit as _jit
 
 __all__ = ["BAND", "HAVE_NUMBA", "KRON_MAX", "OK", "STATUS", "redesign"]
@@ -156,6 +157,70 @@ def _sym(M: Any) -> Any:
     return 0.5 * (M + M.T)
 
 
+@typed("O:mm")
+def _add(A: Any, B: Any) -> Any:
+    """``A + B`` as a call: numba lowers each array expression as its own loop nest, which LLVM
+    then optimizes at every site (most of the redesign's compile time when it had them inline)."""
+    n, r = A.shape
+    C = np.empty((n, r))
+    for i in range(n):
+        for j in range(r):
+            C[i, j] = A[i, j] + B[i, j]
+    return C
+
+
+@typed("O:mm")
+def _sub(A: Any, B: Any) -> Any:
+    """``A - B`` as a call (:func:`_add`)."""
+    n, r = A.shape
+    C = np.empty((n, r))
+    for i in range(n):
+        for j in range(r):
+            C[i, j] = A[i, j] - B[i, j]
+    return C
+
+
+@typed("O:m")
+def _neg(A: Any) -> Any:
+    """``-A`` as a call (:func:`_add`)."""
+    n, r = A.shape
+    C = np.empty((n, r))
+    for i in range(n):
+        for j in range(r):
+            C[i, j] = -A[i, j]
+    return C
+
+
+@typed("O:mm")
+def _hcat(A: Any, B: Any) -> Any:
+    """``[A, B]`` (numba's ``np.hstack`` compiles a generic N-d concatenation: a second per call site)."""
+    n, a = A.shape
+    b = B.shape[1]
+    C = np.empty((n, a + b))
+    for i in range(n):
+        for j in range(a):
+            C[i, j] = A[i, j]
+        for j in range(b):
+            C[i, a + j] = B[i, j]
+    return C
+
+
+@_jit
+def _put(T: Any, j: int, M: Any) -> None:
+    """``T[j] = M`` as a loop (numba's array assignment compiles a shape check with a formatted message)."""
+    for a in range(M.shape[0]):
+        for b in range(M.shape[1]):
+            T[j, a, b] = M[a, b]
+
+
+@_jit
+def _put_neg(T: Any, j: int, M: Any) -> None:
+    """``T[j] = -M`` as a loop."""
+    for a in range(M.shape[0]):
+        for b in range(M.shape[1]):
+            T[j, a, b] = -M[a, b]
+
+
 @typed("b:mf")
 def _stable_within(F: Any, band: float) -> bool:
     """A certificate of ``rho(F) < 1 - band`` by repeated squaring: ``rho(F) <= ||F^k||_F^(1/k)``.
@@ -190,19 +255,19 @@ def _stable_within(F: Any, band: float) -> bool:
     return False
 
 
-@typed("OOf:mmmmmmf")
+@_inline
 def _newton_data(A: Any, B: Any, Q: Any, R: Any, S: Any, X: Any, q_norm: float) -> Any:
     """``K(X)``, the residual at ``X``, its relative size (:func:`previewctl.design.riccati._newton_data`)."""
     BX = _mm(B.T, X)
-    Y = _mm(BX, A) + S.T
-    K = _solve(R + _mm(BX, B), -Y)
+    Y = _add(_mm(BX, A), S.T)
+    K = _solve(_add(R, _mm(BX, B)), _neg(Y))
     AXA = _mm(_mm(A.T, X), A)
-    res = _sym(AXA - X + _mm(Y.T, K) + Q)
+    res = _sym(_add(_add(_sub(AXA, X), _mm(Y.T, K)), Q))
     scale = q_norm + _fro(X) + _fro(AXA)
     return K, res, _fro(res) / max(scale, 1e-300)
 
 
-@typed("O:mm")
+@_inline
 def _stein(F: Any, M: Any) -> Any:
     """``X`` with ``X - F' X F = M``: row-major ``vec(F' X F) = kron(F', F') vec(X)``."""
     N = F.shape[0]
@@ -219,7 +284,7 @@ def _stein(F: Any, M: Any) -> Any:
     return _solve(lhs, rhs).reshape((N, N))
 
 
-@_jit
+@_inline
 def _warm_newton(A: Any, B: Any, Q: Any, R: Any, S: Any, X0: Any, steps: int) -> Any:
     """Newton's method from ``X0`` (:func:`~previewctl.design.riccati._polish`): ``(X, K, rel)``.
 
@@ -227,23 +292,24 @@ def _warm_newton(A: Any, B: Any, Q: Any, R: Any, S: Any, X0: Any, steps: int) ->
     (an eigenvalue computation per step): the caller accepts the result only with
     the residual at round-off *and* a certified stable closed loop, which makes it
     the stabilizing solution (unique) wherever the iteration went on the way. A
-    singular solve raises ``ZeroDivisionError``.
+    singular solve raises ``ZeroDivisionError``. (One call of :func:`_newton_data`
+    in the loop, so that numba inlines it once.)
     """
-    X = _sym(X0)
     q_norm = _fro(Q)
-    K, res, rel = _newton_data(A, B, Q, R, S, X, q_norm)
-    for _ in range(steps):
-        if not rel >= 1e-15:  # at round-off, or not finite
-            break
-        Xn = _sym(X + _stein(A + _mm(B, K), res))
+    Xn = _sym(X0)
+    X, K, res, rel = Xn, np.zeros((B.shape[1], A.shape[0])), Xn, math.inf
+    for it in range(steps + 1):
         K_n, res_n, rel_n = _newton_data(A, B, Q, R, S, Xn, q_norm)
-        if not rel_n < rel:
+        if it > 0 and not rel_n < rel:
             break
         X, K, res, rel = Xn, K_n, res_n, rel_n
+        if it == steps or not rel >= 1e-15:  # at round-off, or not finite
+            break
+        Xn = _sym(_add(X, _stein(_add(A, _mm(B, K)), res)))
     return X, K, rel
 
 
-@_jit
+@_inline
 def _lq(Phi: Any, G: Any, Psi: Any, Cz: Any, Dz: Any, Hs: Any, L: int, X: Any, K: Any, out: Any) -> None:
     """:func:`~previewctl.design.structured.structured_lq`'s gains on the core solution ``X``, gain ``K``.
 
@@ -254,26 +320,26 @@ def _lq(Phi: Any, G: Any, Psi: Any, Cz: Any, Dz: Any, Hs: Any, L: int, X: Any, K
     if L == 0:
         return
     GX = _mm(G.T, X)
-    Rb = _mm(Dz.T, Dz) + _mm(GX, G)
-    AcT = (Phi + _mm(G, K)).T
-    K_slots[0] = -_solve(Rb, _mm(GX, Psi) + _mm(Dz.T, Hs))
+    Rb = _add(_mm(Dz.T, Dz), _mm(GX, G))
+    AcT = _add(Phi, _mm(G, K)).T
+    _put_neg(K_slots, 0, _solve(Rb, _add(_mm(GX, Psi), _mm(Dz.T, Hs))))
     RbG = _solve(Rb, G.T)
-    P_cross[0] = _mm(_mm(AcT, X), Psi) + _mm((Cz + _mm(Dz, K)).T, Hs)
+    _put(P_cross, 0, _add(_mm(_mm(AcT, X), Psi), _mm(_add(Cz, _mm(Dz, K)).T, Hs)))
     for j in range(1, L):
-        P_cross[j] = _mm(AcT, P_cross[j - 1])
+        _put(P_cross, j, _mm(AcT, P_cross[j - 1]))
     for j in range(1, L):
-        K_slots[j] = -_mm(RbG, P_cross[j - 1])
+        _put_neg(K_slots, j, _mm(RbG, P_cross[j - 1]))
 
 
-@_jit
+@_inline
 def _levels(Phi: Any, G: Any, Psi: Any, Cz: Any, Dz: Any, Hs: Any, L: int, X0: Any, g2: float) -> Any:
     """Every level of the game recursion (``_Levels(converge=False)``), ``L >= 1``.
 
     Returns ``(Acs, n0s, D, Rb_top, Kx_top, Ys_top, X_L)``.
     """
     m, N0, q = G.shape[1], Phi.shape[0], Psi.shape[1]
-    Bc = np.hstack((G, Phi, Psi))
-    Ec = np.hstack((Dz, Cz, Hs))
+    Bc = _hcat(_hcat(G, Phi), Psi)
+    Ec = _hcat(_hcat(Dz, Cz), Hs)
     EcE = _mm(Ec.T, Ec)
     Im = np.eye(m)
     Acs = np.empty((L, N0, N0))
@@ -285,50 +351,53 @@ def _levels(Phi: Any, G: Any, Psi: Any, Cz: Any, Dz: Any, Hs: Any, L: int, X0: A
     Ys_top = np.zeros((m, q))
     X = X0.copy()
     for j in range(L):
-        H = _mm(_mm(Bc.T, X), Bc) + EcE
+        H = _add(_mm(_mm(Bc.T, X), Bc), EcE)
         Rb = H[:m, :m]
         Yx = H[:m, m : m + N0]
         Ys = H[:m, m + N0 :]
         RbI = _solve(Rb, Im)
         RbYx = _mm(RbI, Yx)  # = -K_x
-        Ac = Phi - _mm(G, RbYx)
-        n0 = H[m : m + N0, m + N0 :] - _mm(RbYx.T, Ys)
+        Ac = _sub(Phi, _mm(G, RbYx))
+        n0 = _sub(H[m : m + N0, m + N0 :], _mm(RbYx.T, Ys))
         if j == 0:
-            D = H[m + N0 :, m + N0 :] - g2 * np.eye(q) - _mm(_mm(Ys.T, RbI), Ys)
+            Hd = H[m + N0 :, m + N0 :].copy()  # H_dd - gamma^2 I
+            for i in range(q):
+                Hd[i, i] -= g2
+            D = _sub(Hd, _mm(_mm(Ys.T, RbI), Ys))
             T = n0
         else:
             v = _mm(G.T, T)
-            D = D - _mm(_mm(v.T, RbI), v)
+            D = _sub(D, _mm(_mm(v.T, RbI), v))
             T = _mm(Ac.T, T)
-        Acs[j] = Ac
-        n0s[j] = n0
+        _put(Acs, j, Ac)
+        _put(n0s, j, n0)
         if j == L - 1:
             Rb_top = Rb.copy()
-            Kx_top = -RbYx
+            Kx_top = _neg(RbYx)
             Ys_top = Ys.copy()
-        X = _sym(H[m : m + N0, m : m + N0] - _mm(Yx.T, RbYx))
+        X = _sym(_sub(H[m : m + N0, m : m + N0], _mm(Yx.T, RbYx)))
     return Acs, n0s, D, Rb_top, Kx_top, Ys_top, X
 
 
-@_jit
+@_inline
 def _assemble(G: Any, L: int, Acs: Any, n0s: Any, Rb_top: Any, Ys_top: Any, out: Any) -> None:
     """``_assemble_full``'s gains and cross blocks: fills ``out = (K_slots, P_cross)``."""
     K_slots, P_cross = out
     N0 = Acs.shape[1]
     # slot 0: -Rb^-1 (G' X_{L-1} Psi + Dz' Hs); slot k+1: -Rb^-1 G' N^(L-1)_k
-    K_slots[0] = -_solve(Rb_top, Ys_top)
+    _put_neg(K_slots, 0, _solve(Rb_top, Ys_top))
     RbI = _solve(Rb_top, np.eye(Rb_top.shape[0]))
     Z = G.T.copy()
     for k in range(L - 1):
         if k:
             Z = _mm(Z, Acs[L - 1 - k].T)
-        K_slots[k + 1] = -_mm(RbI, _mm(Z, n0s[L - 2 - k]))
+        _put_neg(K_slots, k + 1, _mm(RbI, _mm(Z, n0s[L - 2 - k])))
     # cross blocks at the top level: N^(L)_k = Ac_L' ... Ac_{L-k+1}' N^(L-k)_0
     M = np.eye(N0)
     for k in range(L):
         if k:
             M = _mm(M, Acs[L - k].T)
-        P_cross[k] = _mm(M, n0s[L - 1 - k])
+        _put(P_cross, k, _mm(M, n0s[L - 1 - k]))
 
 
 @_jit
@@ -356,38 +425,43 @@ def redesign(
     if X_warm.shape[0] != N0 or X_warm.shape[1] != N0:
         return NO_WARM, Zm, K_slots, Z, P_cross, W, math.inf, Z, Z
     QQ = _mm(Cz.T, Cz)
-    if gamma <= 0.0:
-        # LQ: the core DARE, then the cross-block recursion
-        X, K, rel = _warm_newton(Phi, G, QQ, _mm(Dz.T, Dz), _mm(Cz.T, Dz), X_warm, newton_steps)
-        if not rel <= warm_tol:
-            return NOT_ROUNDOFF, Zm, K_slots, Z, P_cross, W, math.inf, Z, Z
-        Ac = Phi + _mm(G, K)
-        if not _stable_within(Ac, BAND):
-            return NEAR_BOUNDARY, Zm, K_slots, Z, P_cross, W, math.inf, Z, Z
-        _lq(Phi, G, Psi, Cz, Dz, Hs, L, X, K, (K_slots, P_cross))
-        return OK, K, K_slots, X, P_cross, W, rel, X, Ac
-    # H-infinity: the core game equation (8), stabilizing (its worst-case closed loop stable)
-    Dg = np.hstack((Dz, Hs))
-    Rg = _mm(Dg.T, Dg)
+    # LQ: the core DARE; H-infinity: the core game equation (8), stabilizing (its worst-case closed
+    # loop stable), with B = [G, Psi], D = [Dz, Hs] and R = D'D - gamma^2 on the disturbance block.
+    # One Newton call for both (numba inlines it once)
+    lq = gamma <= 0.0
     g2 = gamma * gamma
-    for i in range(q):
-        Rg[m + i, m + i] -= g2
-    Bg = np.hstack((G, Psi))
-    X0, K, rel = _warm_newton(Phi, Bg, QQ, Rg, _mm(Cz.T, Dg), X_warm, newton_steps)
+    if lq:
+        Bn, Dn = G, Dz
+    else:
+        Bn, Dn = _hcat(G, Psi), _hcat(Dz, Hs)
+    Rn = _mm(Dn.T, Dn)
+    if not lq:
+        for i in range(q):
+            Rn[m + i, m + i] -= g2
+    X, K, rel = _warm_newton(Phi, Bn, QQ, Rn, _mm(Cz.T, Dn), X_warm, newton_steps)
     if not rel <= warm_tol:
         return NOT_ROUNDOFF, Zm, K_slots, Z, P_cross, W, math.inf, Z, Z
-    if not _stable_within(Phi + _mm(Bg, K), BAND):
+    A_cl = _add(Phi, _mm(Bn, K))
+    if not _stable_within(A_cl, BAND):
         return NEAR_BOUNDARY, Zm, K_slots, Z, P_cross, W, math.inf, Z, Z
+    if lq:
+        # the cross-block recursion
+        _lq(Phi, G, Psi, Cz, Dz, Hs, L, X, K, (K_slots, P_cross))
+        return OK, K, K_slots, X, P_cross, W, rel, X, A_cl
+    X0 = X
     if L == 0:
         # no delay line: W = gamma^2 I - Hs'Hs - Psi' X Psi > 0, the core gain from the game's
-        Wn = g2 * np.eye(q) - _mm(Hs.T, Hs) - _mm(_mm(Psi.T, X0), Psi)
+        Wn = np.zeros((q, q))
+        for i in range(q):
+            Wn[i, i] = g2
+        Wn = _sub(_sub(Wn, _mm(Hs.T, Hs)), _mm(_mm(Psi.T, X0), Psi))
         Kx = K[:m].copy()
-        Ac = Phi + _mm(G, Kx)
+        Ac = _add(Phi, _mm(G, Kx))
         if not (_positive_definite(Wn, BAND * g2) and _stable_within(Ac, BAND)):
             return NEAR_BOUNDARY, Zm, K_slots, Z, P_cross, W, math.inf, Z, Z
         return OK, Kx, K_slots, X0, P_cross, Wn, rel, X0, Ac
     Acs, n0s, D, Rb_top, Kx_top, Ys_top, XL = _levels(Phi, G, Psi, Cz, Dz, Hs, L, X0, g2)
-    Wn = -_sym(D)
+    Wn = _neg(_sym(D))
     Ac = Acs[L - 1].copy()
     if not (_positive_definite(Wn, BAND * g2) and _stable_within(Ac, BAND)):
         return NEAR_BOUNDARY, Zm, K_slots, Z, P_cross, W, math.inf, Z, Z

@@ -200,6 +200,9 @@ def loop(plant: PlantData, sig: SignalData, law: LawData, rec: Records) -> tuple
     xm, xm_next, sm, zm, um = np.zeros(nd), np.zeros(nd), np.zeros(p), np.zeros(nz), np.zeros(m)
     K = K0.copy()
     V_prev = 0.0
+    # 0 as an int64 variable: a constant 0 passed to _norm2 is typed as a literal, and _norm2 would
+    # compile a second time for it (0.3-0.6 s of a cold compilation)
+    first = nz - nz
     for k in range(N):
         # the state check of the plain loop, before the controller reads x(k)
         finite, big = True, 0.0
@@ -269,7 +272,7 @@ def loop(plant: PlantData, sig: SignalData, law: LawData, rec: Records) -> tuple
             for a in range(m):
                 for j in range(nz):
                     work[a, j] = K[a, j] - K_ideal[a, j]
-            vp = _norm2(work, Gp, gp_d, gpdiag, 0, nz)
+            vp = _norm2(work, Gp, gp_d, gpdiag, first, nz)
             V = ePe + vp
             LYAP[k] = V
             LYAPP[k] = vp
