@@ -155,25 +155,20 @@ def step(
 
 
 def _signature(numba: Any) -> Any:
-    """:func:`step`'s one signature: the runtime's own vectors C-ordered, the window (a reshaped view,
-    perhaps strided) and the matrices (the design's, or derived from them) of any layout, read-only
-    where the step only reads them.
-
-    One signature, so that a design whose arrays differ only in their flags (MRAC's read-only
-    ``B_m`` against the zeros of APC) does not compile the step a second time (2-3 s cold each).
-    """
+    """:func:`step`'s one signature (:func:`compiled_step`)."""
     t = numba.types
     vin, vout = t.Array(t.float64, 1, "C", readonly=True), t.Array(t.float64, 1, "C")
     vany = t.Array(t.float64, 1, "A", readonly=True)
-    min_, mout = t.Array(t.float64, 2, "A", readonly=True), t.Array(t.float64, 2, "A")
+    kin, kout = t.Array(t.float64, 2, "C", readonly=True), t.Array(t.float64, 2, "C")
+    many = t.Array(t.float64, 2, "A", readonly=True)
     f, b = t.float64, t.boolean
     return t.void(
         t.int64, b, b, vin, vin, vany,  # kind, integral, update, x, y, rw
-        mout, min_, vout, vout, vout, vout,  # K, K0, s, z, z_prev, E
-        vout, vout, min_, min_, min_,  # E_prev, state, A_m, B_m, Mn
+        kout, kin, vout, vout, vout, vout,  # K, K0, s, z, z_prev, E
+        vout, vout, many, many, many,  # E_prev, state, A_m, B_m, Mn
         vin, vin, f, f, f,  # gdiag, pdiag, proj, mu, sigma
-        vin, b, mout, vout,  # slots, r_all, Knew, u
-        vout, min_, min_, min_, vout,  # s_m, A, B, C, z_m
+        vin, b, kout, vout,  # slots, r_all, Knew, u
+        vout, many, many, many, vout,  # s_m, A, B, C, z_m
     )
 
 
