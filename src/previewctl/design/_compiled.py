@@ -25,6 +25,14 @@ singular solve), which then decides exactly as :func:`~previewctl.design_preview
 would (its checks, its errors). So the compiled path changes the cost of a
 redesign, never which designs exist.
 
+Written for a short cold compilation (numba compiles each jitted function as a
+library of its own and optimizes every callee again inside each caller): the
+pieces :func:`redesign` calls once are inlined into it, and the array
+expressions, ``np.hstack`` and array assignments are small typed helpers called
+at each site (:func:`_add`, :func:`_sub`, :func:`_neg`, :func:`_hcat`,
+:func:`_put`): 7.5-7.9 s of CPU cold where the same arithmetic written with
+them inline and the pieces compiled apart took 27-28 s (docs/architecture.md).
+
 Without numba the functions stay plain Python (correct and slow; the
 self-tuning runtime uses them only after :meth:`SelfTuningRuntime.compile`
 found numba).
