@@ -15,7 +15,7 @@ Timed in one process, alternating, medians of CPU time, OpenBLAS on one thread:
   (input validation, the unit-free assumption checks, the Riccati solve with its Newton
   polish and the existence certificate, the frozen controller);
 * ``without the rank tests``: the same solve and existence certificate on the built problem
-  (``previewctl.design.preview._fast_design``), i.e. ``design_preview`` with the assumption
+  (``previewctl.design.preview.fast_design``), i.e. ``design_preview`` with the assumption
   checks of ``assumptions_of`` disabled and nothing else;
 * ``assumption checks``: ``assumptions_of(problem)`` alone.
 
@@ -42,7 +42,7 @@ import scipy.linalg as sla
 import previewctl as pc
 from previewctl.design.assumptions import assumptions_of
 from previewctl.design.augmentation import build_problem
-from previewctl.design.preview import _fast_design
+from previewctl.design.preview import fast_design
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _report import machine, write_section
@@ -122,7 +122,7 @@ def run(rounds: int, inner: int) -> list[dict[str, Any]]:
             "design_new": rep(
                 lambda plant=plant, Q=Q, R=R: pc.design_preview(fresh(plant), Q=Q, R=R, horizon=HORIZON)
             ),
-            "no_rank": rep(lambda prob=prob: _fast_design(prob, None)),
+            "no_rank": rep(lambda prob=prob: fast_design(prob, None)),
             "checks": rep(lambda prob=prob: (fresh(prob.system), assumptions_of(prob))),
         }
         t = {k: v / inner for k, v in cpu_medians(fns, rounds).items()}

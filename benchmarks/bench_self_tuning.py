@@ -18,10 +18,10 @@ takes that route by itself once the pieces are in the process):
   safeguards off (redesigns at most checks), against the same loop with the fixed runtime;
 * one redesign as the runtime makes it, on a sequence of nearby estimates, each warm-started
   from the previous one: the numpy fast path
-  (``previewctl.design.preview._fast_design``: no input validation, the existence certificate
+  (``previewctl.design.preview.fast_design``: no input validation, the existence certificate
   instead of the separate rank tests, Newton's method warm-started from the last design's
   Riccati solution), the compiled kernel (``previewctl.design._compiled.redesign`` through
-  ``_compiled_gains``), and ``st.redesign(system)`` (a whole ``design_preview`` call, cold)
+  ``compiled_gains``), and ``st.redesign(system)`` (a whole ``design_preview`` call, cold)
   for reference, against the sample period 0.2 s.
 
 Redesigns are counted from what the runs did (``res.redesign == 1``), not assumed. Prints the
@@ -43,7 +43,7 @@ from typing import Any
 import numpy as np
 
 import previewctl as pc
-from previewctl.design.preview import _compiled_gains
+from previewctl.design.preview import compiled_gains
 from previewctl.runtime import IncrementalPreviewRuntime, runtime_for
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -181,7 +181,7 @@ def run(N: int, repeat: int) -> dict[str, Any]:
 
     def compiled() -> object:
         est = nearby[next(jc) % len(nearby)]
-        got = _compiled_gains(template, est.A, est.B, DESIGN["gamma"], state["warm"])
+        got = compiled_gains(template, est.A, est.B, DESIGN["gamma"], state["warm"])
         assert got is not None, "the compiled kernel declined a nearby estimate"
         state["warm"] = got.warm
         return got

@@ -29,7 +29,7 @@ from previewctl.adaptive.estimation import lookahead_error
 from previewctl.adaptive.kernels import tiering
 from previewctl.adaptive.self_tuning import _gains_row
 from previewctl.design.augmentation import build_problem
-from previewctl.design.preview import _compiled_gains, _fast_design
+from previewctl.design.preview import compiled_gains, fast_design
 from previewctl.design.riccati import WARM_TOL
 from previewctl.design.structured import core_game
 from previewctl.runtime import runtime_for
@@ -68,7 +68,7 @@ def _rel(a: np.ndarray, b: np.ndarray) -> float:
 def _warm(template: object, gamma: float | None) -> np.ndarray:
     """The design model's core solution: what a runtime starts its first redesign from."""
     if gamma is None:
-        return np.asarray(_fast_design(template, None)[0].P)  # type: ignore[arg-type]
+        return np.asarray(fast_design(template, None)[0].P)  # type: ignore[arg-type]
     return core_game(template, gamma).X  # type: ignore[arg-type]
 
 
@@ -80,7 +80,7 @@ def test_compiled_design_equals_design_preview(gamma: float | None, form: str) -
     for kw in ESTIMATES:
         est = pc.models.servomechanism(**kw)
         ref = pc.design_preview(est, Q=20, R=1, horizon=7, gamma=gamma, form=form)  # type: ignore[arg-type]
-        fast = _compiled_gains(template, est.A, est.B, gamma, warm)
+        fast = compiled_gains(template, est.A, est.B, gamma, warm)
         assert fast is not None, kw
         row = _gains_row(fast)  # type: ignore[arg-type]  # the same gain attributes as a controller
         assert _rel(row, _gains_row(ref)) <= 1e-10
@@ -102,7 +102,7 @@ def test_compiled_design_with_disturbance_preview_equals_design_preview() -> Non
         s2 = pc.models.servomechanism(input_gain=-0.9)
         est = pc.DiscreteSystem(s2.A, s2.B, plant.C, plant.D, plant.E, dt=plant.dt)
         ref = pc.design_preview(est, gamma=gamma, **kw)  # type: ignore[arg-type]
-        fast = _compiled_gains(template, est.A, est.B, gamma, _warm(template, gamma))
+        fast = compiled_gains(template, est.A, est.B, gamma, _warm(template, gamma))
         assert fast is not None and fast.Kdist is not None
         assert _rel(_gains_row(fast.controller()), _gains_row(ref)) <= 1e-10
 
@@ -112,11 +112,11 @@ def test_compiled_design_declines_what_it_cannot_certify() -> None:
     est = pc.models.servomechanism(input_gain=-0.95)
     warm = _warm(template, 27.36)
     # no warm start, or one of the wrong size: the numpy route decides
-    assert _compiled_gains(template, est.A, est.B, 27.36, None) is None
-    assert _compiled_gains(template, est.A, est.B, 27.36, np.eye(3)) is None
+    assert compiled_gains(template, est.A, est.B, 27.36, None) is None
+    assert compiled_gains(template, est.A, est.B, 27.36, np.eye(3)) is None
     # a gamma below the estimate's minimal level: declined, and design_preview says why
     gmin = pc.minimal_gamma(est, Q=20, R=1, horizon=7, rtol=1e-6)
-    assert _compiled_gains(template, est.A, est.B, 0.9 * gmin, warm) is None
+    assert compiled_gains(template, est.A, est.B, 0.9 * gmin, warm) is None
     with pytest.raises(pc.InfeasibleGammaError):
         pc.design_preview(est, Q=20, R=1, horizon=7, gamma=0.9 * gmin)
     # a warm start far from the solution (Newton not at round-off in 8 steps): declined

@@ -1,7 +1,7 @@
 """The self-tuning controller's fast redesign path and its early redesign check.
 
 Expected values come from a second, independent route:
-- the fast path (``_fast_design``: no input validation, the existence certificate instead of
+- the fast path (``fast_design``: no input validation, the existence certificate instead of
   the separate rank tests, Newton warm-started from a nearby solution) against the public
   ``design_preview`` on the same estimate (a cold scipy ``solve_discrete_are``, the Newton
   polish and the unit-free assumption checks);
@@ -21,7 +21,7 @@ import previewctl as pc
 from previewctl.adaptive.estimation import f_test
 from previewctl.adaptive.self_tuning import _gains_row, design_self_tuning
 from previewctl.design.augmentation import build_problem
-from previewctl.design.preview import _fast_design, _rebuild
+from previewctl.design.preview import fast_design, rebuild_problem
 from previewctl.design.riccati import _stein
 
 SERVO = pc.models.servomechanism()
@@ -43,12 +43,12 @@ def _rel(a: np.ndarray, b: np.ndarray) -> float:
 def test_fast_path_gains_equal_design_preview(gamma: float | None, form: str) -> None:
     # route 2: the public design_preview on the same estimate, cold (scipy DARE + polish + checks)
     template = build_problem(SERVO, Q=20, R=1, horizon=7, form=form)  # type: ignore[arg-type]
-    _, warm = _fast_design(template, gamma)
+    _, warm = fast_design(template, gamma)
     for kw in ESTIMATES:
         est = pc.models.servomechanism(**kw)
         ref = pc.design_preview(est, Q=20, R=1, horizon=7, gamma=gamma, form=form)  # type: ignore[arg-type]
         for start in (None, warm):  # cold and warm-started from the design model's solution
-            fast, _ = _fast_design(_rebuild(template, est), gamma, start)
+            fast, _ = fast_design(rebuild_problem(template, est), gamma, start)
             assert _rel(_gains_row(fast), _gains_row(ref)) <= 1e-10
             np.testing.assert_allclose(fast.P, ref.P, rtol=1e-9, atol=1e-12 * np.abs(ref.P).max())
             if gamma is not None:
@@ -61,11 +61,11 @@ def test_fast_path_with_disturbance_preview_equals_design_preview() -> None:
     plant = pc.DiscreteSystem(sysm.A, sysm.B, sysm.C, sysm.D, sysm.B.copy(), dt=sysm.dt)
     kw = {"Q": 20, "R": 1, "horizon": 5, "gamma": 40.0, "preview_disturbance": True}
     template = build_problem(plant, Q=20, R=1, horizon=5, form="integral", preview_disturbance=True)
-    _, warm = _fast_design(template, 40.0)
+    _, warm = fast_design(template, 40.0)
     s2 = pc.models.servomechanism(input_gain=-0.8)
     est = pc.DiscreteSystem(s2.A, s2.B, plant.C, plant.D, plant.E, dt=plant.dt)
     ref = pc.design_preview(est, **kw)  # type: ignore[arg-type]
-    fast, _ = _fast_design(_rebuild(template, est), 40.0, warm)
+    fast, _ = fast_design(rebuild_problem(template, est), 40.0, warm)
     assert _rel(_gains_row(fast), _gains_row(ref)) <= 1e-10
 
 
@@ -74,7 +74,7 @@ def test_rebuild_is_build_problem() -> None:
     for form in ("integral", "plain"):
         template = build_problem(SERVO, Q=20, R=1, horizon=7, form=form)  # type: ignore[arg-type]
         est = pc.models.servomechanism(stiffness=2.0, input_gain=-0.8)
-        a, b = _rebuild(template, est), build_problem(est, Q=20, R=1, horizon=7, form=form)  # type: ignore[arg-type]
+        a, b = rebuild_problem(template, est), build_problem(est, Q=20, R=1, horizon=7, form=form)  # type: ignore[arg-type]
         for name in ("Phi", "G", "Psi", "Cz", "Dz", "Hs"):
             np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
         assert a.L == b.L and a.system is est
@@ -85,7 +85,7 @@ def test_fast_path_failures_raise_what_design_preview_raises() -> None:
     # gamma below the estimate's minimum: the same InfeasibleGammaError, with the minimal gamma
     weak = pc.models.servomechanism(input_gain=-0.6)
     with pytest.raises(pc.InfeasibleGammaError) as fast_exc:
-        _fast_design(_rebuild(template, weak), 10.0)
+        fast_design(rebuild_problem(template, weak), 10.0)
     with pytest.raises(pc.InfeasibleGammaError) as ref_exc:
         pc.design_preview(weak, Q=20, R=1, horizon=7, gamma=10.0)
     assert fast_exc.value.minimal_gamma == pytest.approx(ref_exc.value.minimal_gamma)
@@ -98,7 +98,7 @@ def test_fast_path_failures_raise_what_design_preview_raises() -> None:
     with pytest.raises(pc.DesignError, match="H1"):
         pc.design_preview(bad, Q=20, R=1, horizon=7)
     with pytest.raises(pc.DesignError, match="H1"):
-        _fast_design(_rebuild(build_problem(SERVO, Q=20, R=1, horizon=7, form="integral"), bad), None)
+        fast_design(rebuild_problem(build_problem(SERVO, Q=20, R=1, horizon=7, form="integral"), bad), None)
 
 
 def test_kronecker_stein_solve_equals_scipy() -> None:

@@ -11,9 +11,10 @@ import scipy.linalg as sla
 from .._docs import accepts_models
 from .._validation import FloatArray, as_matrix, check_shape, readonly, weight_matrix
 from ..design.augmentation import build_problem
-from ..design.preview import _as_system, design_preview
+from ..design.preview import design_preview
 from ..design.riccati import solve_dare
 from ..errors import DesignError, ShapeError
+from ..interop import as_system
 from ..options import Adapt, ErrorModelName, Form, Law, Method, check_option, renamed_keyword
 from .controller import AdaptiveController
 from .gain_rule import gamma_from_energy, unit_step_run
@@ -128,7 +129,7 @@ def design_mrac(
     >>> res.gains.shape
     (400, 1, 5)
     """
-    sysm = _as_system(system)
+    sysm = as_system(system)
     n, m, p = sysm.n, sysm.m, sysm.p
     Qm = weight_matrix("Q", Q, p, definite=False)
     Rm = weight_matrix("R", R, m, definite=True)
@@ -364,7 +365,7 @@ def design_apc(
                                   "tracking", ": a reference is the signal the plant follows")
     check_option("error_model", error_model, ErrorModelName)
     check_option("adapt", adapt, Adapt)
-    sysm = _as_system(system)
+    sysm = as_system(system)
     if error_model == "tracking" and form != "integral":
         raise DesignError(
             "error_model='tracking' is the ideal servo of the error system and needs form='integral'; "

@@ -66,7 +66,7 @@ _posv = lapack.dposv
 RELINEARIZE_RTOL = 1e-4
 
 
-def _check_forgetting(forgetting: Any) -> float:
+def check_forgetting(forgetting: Any) -> float:
     lam = float(forgetting) if isinstance(forgetting, (int, float, np.floating)) else math.nan
     if isinstance(forgetting, bool) or not (0.0 < lam <= 1.0):
         raise ValueError(f"forgetting must be a number in (0, 1], got {forgetting!r}")
@@ -90,7 +90,7 @@ class RegularizedRLS:
 
     def __init__(self, theta0: FloatArray, *, forgetting: float, prior: FloatArray, held: Sequence[int] = ()):
         self.theta0 = readonly(theta0)
-        self.forgetting = _check_forgetting(forgetting)
+        self.forgetting = check_forgetting(forgetting)
         self.H0 = readonly(prior)
         self.held = tuple(int(i) for i in held)
         self._G0 = self.theta0 @ self.H0
@@ -276,7 +276,7 @@ class ParameterEstimator:
 
     def __init__(self, model: Parametrization, *, forgetting: float, prior: FloatArray):
         self.model = model
-        self.forgetting = _check_forgetting(forgetting)
+        self.forgetting = check_forgetting(forgetting)
         self.H0 = readonly(prior)
         self.reset()
 

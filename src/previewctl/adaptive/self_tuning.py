@@ -53,7 +53,7 @@ describes well):
   many noisy ones is worse than the nominal design there);
 - **a design that exists**: the estimate must pass the design's existence
   checks; otherwise the last good gains stay in force. A redesign takes the
-  fast path (:func:`~previewctl.design.preview._fast_design`): the existence
+  fast path (:func:`~previewctl.design.preview.fast_design`): the existence
   certificate of the Riccati solution (a residual at round-off and a stable
   closed loop make it the stabilizing solution, which implies the
   assumptions) instead of the separate rank tests, Newton's method
@@ -90,18 +90,18 @@ from ..design.augmentation import PreviewProblem, build_problem
 from ..design.controller import PreviewController
 from ..design.preview import (
     CompiledGains,
-    _as_system,
-    _compiled_gains,
-    _core,
-    _fast_design,
-    _rebuild,
+    compiled_gains,
+    core_matrices,
     design_preview,
+    fast_design,
+    rebuild_problem,
 )
 from ..design.solution import Infeasible, spectral_radius
 from ..design.spec import PreviewSpec
 from ..design.structured import core_game
 from ..errors import DesignError, InfeasibleGammaError
 from ..estimator import KalmanEstimator
+from ..interop import as_system
 from ..options import GammaRule, check_option
 from ..runtime import RuntimeBase, state_given
 from ..system import DiscreteSystem
@@ -110,7 +110,7 @@ from .estimation import (
     ParameterEstimator,
     Parametrization,
     RegularizedRLS,
-    _check_forgetting,
+    check_forgetting,
     f_test,
     lookahead_error,
 )
@@ -443,9 +443,9 @@ def design_self_tuning(
     >>> bool((res.redesign == 1).any())                             # it redesigned on the estimate
     True
     """
-    sysm = _as_system(system)
+    sysm = as_system(system)
     check_option("gamma_rule", gamma_rule, GammaRule)
-    lam = _check_forgetting(
+    lam = check_forgetting(
         (STATE_FORGETTING if estimator is None else OUTPUT_FORGETTING) if forgetting is None else forgetting)
     if isinstance(prior_weight, bool) or not isinstance(prior_weight, (int, float)) or not prior_weight > 0:
         raise ValueError(f"prior_weight must be a positive number, got {prior_weight!r}")
@@ -721,7 +721,7 @@ class SelfTuningRuntime(RuntimeBase):
         # compile (or load from numba's cache) now, on the design model, not in the first redesign
         t = self._template
         A, B = self._theta0[:, : self.n], self._theta0[:, self.n :]
-        _compiled_gains(t, A, B, self.design.gamma, self._warm0 if self._warm0 is not None else np.eye(t.N0))
+        compiled_gains(t, A, B, self.design.gamma, self._warm0 if self._warm0 is not None else np.eye(t.N0))
         # (the prediction test, learning and law have one explicit signature each: compiled, or
         # loaded from the cache, when their module was imported above)
         self._test_c = _self_tuning_compiled.lookahead_error
@@ -895,7 +895,7 @@ class SelfTuningRuntime(RuntimeBase):
             if not pval < d.early_check:
                 return self._note(k, 7, f"F-test p = {pval:.3g} >= {d.early_check:g} on {filled} samples")
             # an early redesign is for restoring stability: the gains in force on the estimate
-            Phi, G = _core(d.form, A_c, B_c, d.system.C)
+            Phi, G = core_matrices(d.form, A_c, B_c, d.system.C)
             rho = spectral_radius(Phi + G @ self._K_core)
             if rho < 1.0:
                 return self._note(k, 8, f"the gains in force stabilize the estimate (radius {rho:.4g})")
@@ -920,10 +920,10 @@ class SelfTuningRuntime(RuntimeBase):
         return self._note(k, code, detail if code == 1 else self._why)
 
     def _design(self, cand: DiscreteSystem, gamma: float | None) -> PreviewController:
-        """The design on ``cand``: the fast path (:func:`~previewctl.design.preview._fast_design`, warm)."""
+        """The design on ``cand``: the fast path (:func:`~previewctl.design.preview.fast_design`, warm)."""
         if not self._fast:
             return self.design.redesign(cand, gamma)
-        ctrl, warm = _fast_design(_rebuild(self._template, cand), gamma, self._warm)
+        ctrl, warm = fast_design(rebuild_problem(self._template, cand), gamma, self._warm)
         if warm is not None:
             self._warm = warm
         return ctrl
@@ -933,7 +933,7 @@ class SelfTuningRuntime(RuntimeBase):
         d = self.design
         sysm = d.system
         if self._compiled and np.all(np.isfinite(ab)):
-            fast = _compiled_gains(self._template, A_c, B_c, d.gamma, self._warm)
+            fast = compiled_gains(self._template, A_c, B_c, d.gamma, self._warm)
             if fast is not None:  # else the numpy route below decides
                 self._warm = fast.warm
                 self._set_controller(fast, ab, d.gamma)

@@ -1,7 +1,7 @@
 """The structured preview design compiled with numba, for a redesign loop (optional).
 
 One function, :func:`redesign`, makes the design of
-:func:`~previewctl.design.preview._fast_design` on a built problem: Newton's
+:func:`~previewctl.design.preview.fast_design` on a built problem: Newton's
 method on the core Riccati equation started from a nearby solution (LQ: the
 DARE of the core; H-infinity: the game equation (8)), then the preview gains
 by the recursions of :mod:`previewctl.design.structured` (LQ: ``N_j = A_c'

@@ -1,4 +1,10 @@
-"""LQ and H-infinity preview design: :func:`design_preview`, :func:`minimal_gamma`."""
+"""LQ and H-infinity preview design: :func:`design_preview`, :func:`minimal_gamma`.
+
+Besides the public two, the fast redesign path is this package's interface for a controller
+that redesigns as it runs (:mod:`previewctl.adaptive.self_tuning`): :func:`rebuild_problem`,
+:func:`core_matrices`, :func:`fast_design` and :func:`compiled_gains`. They skip the public
+input checks (their inputs come from a validated problem), so they are not in ``__all__``.
+"""
 
 from __future__ import annotations
 
@@ -39,14 +45,10 @@ __all__ = ["design_preview", "minimal_gamma"]
 FALLBACK_MAX_ORDER = 1200
 
 
-def _as_system(system: Any) -> DiscreteSystem:
-    return as_system(system)
-
-
 def _problem(
     system: Any, Q: Any, R: Any, horizon: Any, form: Form, Qx: Any, preview_disturbance: bool
 ) -> PreviewProblem:
-    sysm = _as_system(system)
+    sysm = as_system(system)
     h = check_horizon(horizon)
     prob = build_problem(
         sysm, Q=Q, R=R, horizon=h, form=form, Qx=Qx, preview_disturbance=preview_disturbance
@@ -313,18 +315,18 @@ def _ratio_hint(prob: PreviewProblem) -> str:
 
 
 # -- the fast redesign path (a self-tuning controller's re-estimates) ----------------------------
-def _rebuild(template: PreviewProblem, system: DiscreteSystem) -> PreviewProblem:
+def rebuild_problem(template: PreviewProblem, system: DiscreteSystem) -> PreviewProblem:
     """``template`` (built by :func:`build_problem`) for another ``(A, B)`` with the same ``C, D, E``.
 
     Only the core ``Phi, G`` depend on ``(A, B)``; the weights, ``Psi`` (``C`` and
     ``E``), ``Cz, Dz, Hs`` and ``L`` are the template's (the weights were validated
     when it was built).
     """
-    Phi, G = _core(template.form, system.A, system.B, system.C)
+    Phi, G = core_matrices(template.form, system.A, system.B, system.C)
     return dataclasses.replace(template, system=system, Phi=Phi, G=G)
 
 
-def _core(form: str, A: FloatArray, B: FloatArray, C: FloatArray) -> tuple[FloatArray, FloatArray]:
+def core_matrices(form: str, A: FloatArray, B: FloatArray, C: FloatArray) -> tuple[FloatArray, FloatArray]:
     """The core ``(Phi, G)`` of ``form`` for the plant ``(A, B, C)`` (as :func:`build_problem`)."""
     if form == "plain":
         return A.copy(), B.copy()
@@ -346,13 +348,13 @@ def _certified_report(form: str, horizon: int) -> AssumptionReport:
     return AssumptionReport(form, tuple(checks))
 
 
-def _fast_design(
+def fast_design(
     prob: PreviewProblem, gamma: float | None, warm: FloatArray | None = None
 ) -> tuple[PreviewController, FloatArray | None]:
     """The structured design of ``prob`` for a redesign loop: ``(controller, warm start of the next)``.
 
     What it skips against :func:`design_preview`: the validation of the public
-    inputs (``prob`` is a :func:`_rebuild` of a validated problem) and the
+    inputs (``prob`` is a :func:`rebuild_problem` of a validated problem) and the
     unit-free rank tests of :func:`~previewctl.design.assumptions.assumptions_of`, which
     the existence certificate makes redundant when the design succeeds: a core
     Riccati solution with a relative residual at ``RESIDUAL_TOL`` and a Schur-stable
@@ -401,11 +403,11 @@ class CompiledGains:
     warm: FloatArray
 
     def controller(self) -> PreviewController:
-        """The :class:`PreviewController` of this design (what :func:`_fast_design` returns)."""
+        """The :class:`PreviewController` of this design (what :func:`fast_design` returns)."""
         K_core, K_slots, P_core, P_cross, W, residual, game_X, A_cl = self.solution
         tpl = self.prob.system
         system = DiscreteSystem(self.A, self.B, tpl.C, tpl.D, tpl.E, dt=tpl.dt)
-        prob = _rebuild(self.prob, system)
+        prob = rebuild_problem(self.prob, system)
         sol = GainSolution(
             K_core=K_core, K_slots=K_slots, P_core=P_core, P_cross=P_cross,
             W=None if self.gamma is None else W, closed_loop_poles=np.linalg.eigvals(A_cl),
@@ -417,22 +419,22 @@ class CompiledGains:
         )
 
 
-def _compiled_gains(
+def compiled_gains(
     template: PreviewProblem, A: FloatArray, B: FloatArray, gamma: float | None, warm: FloatArray | None
 ) -> CompiledGains | None:
-    """:func:`_fast_design` of ``template`` rebuilt for ``(A, B)``, compiled; ``None`` if the kernel declines.
+    """:func:`fast_design` of ``template`` rebuilt for ``(A, B)``, compiled; ``None`` if the kernel declines.
 
     The kernel (:func:`previewctl.design._compiled.redesign`) makes the same
     design as the numpy route when Newton's method from ``warm`` reaches
     round-off and every existence condition holds with its safety band; in every
     other case (and without a warm start) it declines, and the caller runs
-    :func:`_fast_design`, which decides as :func:`design_preview` does.
+    :func:`fast_design`, which decides as :func:`design_preview` does.
     """
     from . import _compiled
 
     if warm is None:
         return None
-    Phi, G = _core(template.form, A, B, template.system.C)
+    Phi, G = core_matrices(template.form, A, B, template.system.C)
 
     def own(M: FloatArray) -> FloatArray:  # writable C-ordered float64: the kernel's one signature
         return np.array(M, dtype=float, order="C")
