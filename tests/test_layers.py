@@ -189,3 +189,56 @@ def test_the_checker_sees(tmp_path: Path) -> None:
     assert cycles(_without_init_fanout(edges)) == [["previewctl.design.preview", "previewctl.simulation"]]
     with pytest.raises(KeyError, match="in no layer"):
         layer("previewctl.somewhere_new")
+
+
+def private_imports(root: Path = ROOT) -> list[str]:
+    """``from a.b import _name`` where ``_name`` is not a module and ``a.b`` is in another top-level
+    package than the importer (a package's privates are its own; its private *modules* are not
+    reported, nor the low-level helpers of the package root's ``_`` modules)."""
+    modules = {module_name(p, root): p for p in root.rglob("*.py")}
+    out = []
+    for mod, path in modules.items():
+        top = mod.split(".")[1] if "." in mod else ""
+        for target, line in imports_of(path, root):
+            owner, name = target.rsplit(".", 1)
+            owner_top = owner.split(".")[1] if "." in owner else ""
+            if (not name.startswith("_") or name.startswith("__") or target in modules
+                    or owner_top.startswith("_") or owner_top == top or owner == "previewctl"):
+                continue
+            out.append(f"{mod}:{line} imports {owner}.{name}")
+    return sorted(out)
+
+
+#: the cross-package privates still imported (importer -> owner), each with its reason
+PRIVATE_IMPORTS_KEPT = {
+    # the batched adaptive kernel shares the fixed batch kernel's einsum cache (one per process)
+    ("previewctl.adaptive.kernels.batch", "previewctl.simulation.kernels.batch"),
+    # the estimator's detectability checks are the duals of the design's stabilizability checks,
+    # built from the same balancing and PBH margins (docs/estimation.md)
+    ("previewctl.estimator._checks", "previewctl.design.assumptions"),
+    ("previewctl.estimator.disturbance", "previewctl.design.assumptions"),
+}
+
+
+def test_no_package_imports_another_packages_privates() -> None:
+    # issue 23: the self-tuning redesign used design/preview.py's privates; it now uses a documented
+    # package-internal interface. What is left is listed above, with its reason.
+    found = {}
+    for f in private_imports():
+        where, _, target = f.split(" ")
+        found[(where.split(":")[0], target.rsplit(".", 1)[0])] = f
+    extra = sorted(v for k, v in found.items() if k not in PRIVATE_IMPORTS_KEPT)
+    assert not extra, "private names imported across packages:\n" + "\n".join(extra)
+
+
+def test_the_private_import_checker_sees(tmp_path: Path) -> None:
+    pkg = tmp_path / "previewctl"
+    for sub in ("design", "adaptive"):
+        (pkg / sub).mkdir(parents=True)
+        (pkg / sub / "__init__.py").write_text("")
+    (pkg / "__init__.py").write_text("")
+    (pkg / "design" / "preview.py").write_text("def _fast():\n    pass\n")
+    (pkg / "design" / "_compiled.py").write_text("")
+    (pkg / "design" / "other.py").write_text("from .preview import _fast\n")  # same package: fine
+    (pkg / "adaptive" / "st.py").write_text("from ..design.preview import _fast\nfrom ..design import _compiled\n")
+    assert private_imports(pkg) == ["previewctl.adaptive.st:1 imports previewctl.design.preview._fast"]
