@@ -209,6 +209,20 @@ def readonly(value: Any, *, dtype: Any = float) -> FloatArray:
     return arr
 
 
+def frozen_in_place(value: Any) -> FloatArray:
+    """``value`` itself made read-only when it is a float64 array that owns its data, else
+    :func:`readonly` of it.
+
+    For the large arrays a computation has just made and hands over (a design's cross blocks and
+    preview gains, O(h)): no copy. The caller must not keep a writable alias: a later write through
+    ``value`` then raises ``ValueError: assignment destination is read-only``, never changes a result.
+    """
+    if isinstance(value, np.ndarray) and value.dtype == np.float64 and value.flags.owndata:
+        value.setflags(write=False)
+        return value
+    return readonly(value)
+
+
 def readonly_or_none(value: Any, *, dtype: Any = float) -> FloatArray | None:
     """:func:`readonly`, with ``None`` (an absent optional block) kept as ``None``."""
     return None if value is None else readonly(value, dtype=dtype)

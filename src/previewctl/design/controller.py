@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from .._docs import accepts_models
-from .._validation import FloatArray, readonly, readonly_or_none
+from .._validation import FloatArray, frozen_in_place, readonly, readonly_or_none
 from ..interop import ClosedLoop, as_system, closed_loop_systems, controller_system
 from ..system import DiscreteSystem
 from .assumptions import AssumptionReport
@@ -138,7 +138,7 @@ class PreviewController:
         return cls(
             Kx=readonly(Kx),
             Ki=readonly_or_none(Ki),
-            Kd=readonly(Kd),
+            Kd=frozen_in_place(Kd),  # made here, O(h): not copied
             Kdist=readonly_or_none(Kdist),
             gamma=gamma,
             form=prob.form,
@@ -146,12 +146,12 @@ class PreviewController:
             method=method,
             route=sol.route,
             P=readonly(sol.P_core),
-            P_cross=readonly(sol.P_cross),
+            P_cross=frozen_in_place(sol.P_cross),  # the solution's, O(h): handed over
             P_full=readonly_or_none(sol.P_full),
             W=readonly_or_none(sol.W),
             closed_loop_poles=readonly(sol.closed_loop_poles, dtype=None),
             K_core=readonly(sol.K_core),
-            K_slots=readonly(sol.K_slots),
+            K_slots=frozen_in_place(sol.K_slots),
             system=sysm,
             Q=readonly(prob.Q),
             R=readonly(prob.R),
