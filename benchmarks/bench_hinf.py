@@ -181,11 +181,12 @@ def main() -> None:
             "",
             f"H-inf at h = 1e5 / at h = 1e3: **{growth:.2f}** (issue 14's target <= 3; the LQ design's: "
             f"{lq_growth:.2f}). What h = 1e5 adds to both designs is their O(h) output, the cross blocks "
-            "and preview gains (8 N0 h and 8 m h bytes, written, then copied into the read-only controller) "
-            "and the page faults of that memory, which the allocator's state moves from run to run (the "
-            "same design at h = 1e5 took 5.2-7.3 ms over this session's runs, 18 ms before issue 25's "
-            "last changes); those changes cut the fixed part (the design at h = 1e3, 2.1 -> 1.5 ms at "
-            "quiet load in `bench:design-overhead`), so the O(h) part weighs more in the ratio. "
+            "and preview gains (8 N0 h and 8 m h bytes, handed to the read-only controller in place since "
+            "this session: the LQ design at h = 1e5 took 6.6 ms with the copies, 1.3 ms without), and for "
+            "H-infinity the tail's products N' A^k by doubling (about 2 ms of its 4.5-5 ms at h = 1e5, "
+            "cProfile), with the page faults of that memory; issue 25 cut the fixed part (the design at "
+            "h = 1e3, 2.1 -> 1.5 ms at quiet load in `bench:design-overhead`), so the O(h) part weighs "
+            "more in the ratio. "
             "H-inf / LQ design at h = 1000:",
             f"**{vs_lq_round:.2f}** per round (best times: {vs_lq:.2f}; target <= 3). From h = 300 to 3e4, where",
             f"both designs do the same work at every horizon, H-inf / LQ ranges {min(mid_round):.2f}-"
