@@ -77,7 +77,7 @@ def sweep() -> None:
 )
 @click.option(
     "--execution",
-    type=click.Choice(["auto", "dask", "process"]),
+    type=click.Choice(["auto", "dask", "pool", "process"]),
     default="auto",
     show_default=True,
     help=(

@@ -34,6 +34,7 @@ from typing import Any, Literal
 import numpy as np
 
 from .._validation import FloatArray
+from ..errors import ConfigError
 from ..options import check_option
 from .evaluate import run_cases
 from .lock import store_lock
@@ -44,9 +45,11 @@ from .store import finished_cases, open_store, write_part
 __all__ = [
     "CASE_COST",
     "DASK_START_COST",
+    "POOL_START_COST",
     "CampaignRun",
     "Execution",
     "Progress",
+    "can_fork",
     "choose_execution",
     "plan_tasks",
     "run_campaign",
@@ -172,13 +175,23 @@ CASE_COST: dict[str, tuple[float, float]] = {
     "self_tuning": (8e-4, 31e-6),  # batched (adaptive.kernels.batch_self_tuning): a quarter of one by one
 }
 #: what a LocalCluster costs before its first task: start the workers, import and warm up (1-7 s here,
-#: with the load of the shared machine); ``execution = "auto"`` runs in this process when the
-#: estimated work is smaller than what the workers would save over it
+#: with the load of the shared machine); where there is no pool of forked workers, ``execution =
+#: "auto"`` runs in this process when the estimated work is smaller than what the workers would save
 DASK_START_COST = 4.0
+#: what a pool of worker processes forked from the driver costs before its first task and in all
+#: beyond the cases (the forks of a process that has the library loaded and the plan laid out: 5-15 ms
+#: each here; the rows pickled back, 1-3 ms a task); ``execution = "auto"`` runs in this process when
+#: the estimated work is smaller than what the workers would save over it
+POOL_START_COST = 0.05
+#: pools the pool route lets break (a worker lost) before it runs each lost task alone
+POOL_RESTARTS = 3
+#: seconds between two checks, in a pool worker, that the driver that forked it still lives
+POOL_WATCH_EVERY = 0.25
 #: the GIL's switch interval (s) while the driver runs tasks beside the start of its LocalCluster
 OVERLAP_SWITCH_INTERVAL = 1e-4
-#: how ``run_campaign`` runs the tasks: on Dask, in this process, or chosen by the estimated work
-Execution = Literal["auto", "dask", "process"]
+#: how ``run_campaign`` runs the tasks: on Dask, on a pool of worker processes forked from this one, in
+#: this process, or chosen by the estimated work
+Execution = Literal["auto", "dask", "pool", "process"]
 
 
 def task_cost(plan: Plan, ids: FloatArray) -> float:
@@ -221,12 +234,25 @@ class _Clock:
 
 
 def choose_execution(plan: Plan, tasks: list[FloatArray], workers: int) -> tuple[str, float]:
-    """``"process"`` when the estimated work is below what Dask would save over this process
-    (``work (1 - 1 / workers) < DASK_START_COST``), else ``"dask"``; and the estimate (s)."""
+    """Where ``execution = "auto"`` runs ``tasks`` on this machine's ``workers`` cores, and their
+    estimated work on one core (s, :func:`task_cost`).
+
+    ``"pool"`` (worker processes forked from this one, where the system forks: :func:`can_fork`) unless
+    the estimated work is below what they would save over this process (``work (1 - 1 / workers) <
+    POOL_START_COST``); without a fork, ``"dask"`` (a LocalCluster) unless ``work (1 - 1 / workers) <
+    DASK_START_COST``; else ``"process"``. One core: ``"process"``.
+    """
     work = sum(task_cost(plan, t) for t in tasks)
-    if workers <= 1 or work * (1.0 - 1.0 / workers) < DASK_START_COST:
+    parallel, start = ("pool", POOL_START_COST) if can_fork() else ("dask", DASK_START_COST)
+    if workers <= 1 or len(tasks) <= 1 or work * (1.0 - 1.0 / workers) < start:
         return "process", work
-    return "dask", work
+    return parallel, work
+
+
+def can_fork() -> bool:
+    """Whether the pool route is there: Linux, whose ``fork`` copies the driver's loaded library and
+    plan to each worker in milliseconds (elsewhere a fork of a process with threads may deadlock)."""
+    return sys.platform.startswith("linux") and "fork" in multiprocessing.get_all_start_methods()
 
 
 def _spec(campaign: CampaignSpec | Mapping[str, Any] | str | Path) -> CampaignSpec:
@@ -443,25 +469,33 @@ def run_campaign(
         tasks = sorted(plan_tasks(plan, todo, task_size), key=lambda t: -task_cost(plan, t))
         if not tasks:
             return CampaignRun(root, plan.cases, int(done.size), 0, 0, 0.0, 0, "none")
+        cores = os.cpu_count() or 1
         if execution == "auto":
             if client is not None or scheduler is not None or n_workers is not None:
                 execution = "dask"  # a cluster named or sized by the caller
             else:
-                cores = os.cpu_count() or 1
                 execution, work = choose_execution(plan, tasks, cores)  # type: ignore[assignment]
                 if notify is not None:
-                    where = (
-                        f"in this process (below the ~{DASK_START_COST:g} s a LocalCluster takes to start)"
-                        if execution == "process"
-                        else f"on a LocalCluster of {cores} workers"
-                    )
+                    start = POOL_START_COST if can_fork() else DASK_START_COST
+                    where = {
+                        "process": f"in this process (below the ~{start:g} s that {cores} workers would save)",
+                        "pool": f"on {cores} worker processes forked from this one",
+                        "dask": f"on a LocalCluster of {cores} workers",
+                    }[execution]
                     notify(f"about {work:.3g} s of work on one core: running {where}")
         skipped = int(done.size)
-        if execution == "process":
+        if execution == "pool" and not can_fork():
+            raise ConfigError(
+                f"execution: 'pool' forks worker processes, which needs Linux (this is {sys.platform}); "
+                "use 'dask' or 'process'"
+            )
+        if execution == "process" or (execution == "pool" and (n_workers or cores) <= 1):
             count = len(tasks)
             ran = _run_here(plan, params, root, tasks, skipped, 0, progress, t_start, _Clock(plan, tasks, 1))
             elapsed = time.perf_counter() - t_start
             return CampaignRun(root, plan.cases, skipped, ran, count, elapsed, 1, "process", elapsed)
+        if execution == "pool":
+            return _run_pool(plan, params, root, tasks, skipped, progress, t_start, n_workers or cores, notify)
         if client is not None or scheduler is not None:  # a cluster that is there (or is being started)
             if client is None:
                 client = connect(scheduler, n_workers, processes, timeout)[0]
@@ -560,6 +594,134 @@ def _run_here(
         if progress is not None:
             progress(Progress(skipped + ran, plan.cases, ran, time.perf_counter() - t_start, left))
     return ran
+
+
+#: what a pool worker runs its tasks with: the plan and the parameter rows of the driver that forked it
+_POOL: dict[str, Any] = {}
+
+
+def _pool_init(plan: Plan, params: FloatArray, driver: int) -> None:
+    """A pool worker's start: the plan and parameters (inherited through the fork, not pickled),
+    SIGINT ignored (a terminal's Ctrl-C reaches the whole process group: the driver alone handles it),
+    and a watch that ends the worker once the driver that forked it is gone (a killed driver leaves
+    no orphan behind)."""
+    import threading
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+    _POOL.update(plan=plan, params=params)
+
+    def watch() -> None:
+        while os.getppid() == driver:
+            time.sleep(POOL_WATCH_EVERY)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="previewctl-watch-driver", daemon=True).start()
+
+
+def _pool_task(case_ids: FloatArray) -> tuple[Any, float]:
+    """A task in a pool worker: its rows and the seconds they took."""
+    plan, params = _POOL["plan"], _POOL["params"]
+    t0 = time.perf_counter()
+    table = run_cases(plan, case_ids, params[case_ids % plan.variants])
+    return table, time.perf_counter() - t0
+
+
+def _start_pool(plan: Plan, params: FloatArray, workers: int) -> Any:
+    """A pool of ``workers`` processes forked from this one, each with the plan, SIGINT ignored from
+    birth (blocked here while they fork: the mask is inherited, the worker then ignores and unblocks it)."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    ctx = multiprocessing.get_context("fork")
+    return ProcessPoolExecutor(workers, mp_context=ctx, initializer=_pool_init, initargs=(plan, params, os.getpid()))
+
+
+def _stop_pool(pool: Any) -> None:
+    """End a pool now: its workers killed (a task cannot be cancelled while it runs), then shut down."""
+    for proc in list((getattr(pool, "_processes", None) or {}).values()):
+        if proc.is_alive():
+            proc.kill()
+    pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _run_pool(
+    plan: Plan,
+    params: FloatArray,
+    root: Path,
+    tasks: list[FloatArray],
+    skipped: int,
+    progress: Callable[[Progress], None] | None,
+    t_start: float,
+    workers: int,
+    notify: Callable[[str], None] | None,
+) -> CampaignRun:
+    """The tasks on a pool of ``workers`` processes forked from this one, each task's rows stored by
+    the driver as they come back (the store is written here only, as on Dask).
+
+    A worker that dies breaks the pool: the tasks whose rows have not come back run again on a new
+    pool, so no case is lost or stored twice; after :data:`POOL_RESTARTS` broken pools each of them
+    runs alone on a pool of one worker, and one whose worker dies again fails (its cases stay
+    missing, as a task that raises). Ctrl-C kills the workers and keeps the parts stored so far.
+    """
+    from concurrent.futures import as_completed
+    from concurrent.futures.process import BrokenProcessPool
+
+    count, ran, breaks = len(tasks), 0, 0
+    clock = _Clock(plan, tasks, workers)
+    pending, errors = list(tasks), []
+    start_up = -1.0
+    while pending:
+        # after POOL_RESTARTS broken pools, each lost task runs alone on a pool of one worker: one that
+        # kills its worker every time then fails by itself, and the others are stored
+        alone = breaks >= POOL_RESTARTS
+        batch = pending[:1] if alone else pending
+        masked = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        try:
+            pool = _start_pool(plan, params, 1 if alone else workers)
+            futures = {pool.submit(_pool_task, ids): ids for ids in batch}  # the workers fork at the first
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, masked)
+        if start_up < 0:
+            start_up = time.perf_counter() - t_start
+        lost: list[FloatArray] = []
+        try:
+            for fut in as_completed(futures):
+                try:
+                    table, seconds = fut.result()
+                except BrokenProcessPool:  # a worker died: this task runs again on a new pool
+                    if alone:
+                        errors.append(f"its worker process died running it (the task of case {int(batch[0][0])})")
+                    else:
+                        lost.append(futures[fut])
+                    continue
+                except Exception as exc:  # a task that raised: its cases stay missing, the rest goes on
+                    errors.append(f"{type(exc).__name__}: {exc}")
+                    continue
+                write_part(root, table)
+                ran += table.num_rows
+                left = clock.finished(int(futures[fut][0]), seconds)
+                if progress is not None:
+                    progress(Progress(skipped + ran, plan.cases, ran, time.perf_counter() - t_start, left))
+        except BaseException:
+            _stop_pool(pool)
+            raise
+        pool.shutdown(wait=True)
+        if alone:
+            pending = pending[1:]
+        elif lost:
+            breaks += 1
+            pending = sorted(lost, key=lambda t: -task_cost(plan, t))
+            if notify is not None:
+                notify(f"a worker process died: {len(pending)} tasks run again on a new pool")
+        else:
+            pending = []
+    elapsed = time.perf_counter() - t_start
+    if errors:
+        raise RuntimeError(
+            f"{len(errors)} of {count} tasks failed (their cases are not stored; a rerun "
+            f"retries them); the first: {errors[0]}"
+        )
+    return CampaignRun(root, plan.cases, skipped, ran, count, elapsed, workers, "pool", start_up)
 
 
 def _wait_for_workers(

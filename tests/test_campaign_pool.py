@@ -1,0 +1,178 @@
+"""The pool route (``execution = "pool"``): worker processes forked from the driver, which alone writes
+the store. The same rows as the LocalCluster route to the bit, a lost worker's tasks run again (no case
+lost or stored twice), the lock and resume as on the other routes, Ctrl-C to the process group, a killed
+driver leaves no worker behind."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from _campaign import same_rows, servo
+
+pytest.importorskip("pyarrow")
+
+from previewctl.campaign import execute, parse_campaign, read_cases, run_campaign, run_serial
+from previewctl.campaign.execute import POOL_START_COST, can_fork, choose_execution, plan_tasks
+from previewctl.campaign.lock import StoreLocked, store_lock
+from previewctl.campaign.plan import make_plan
+
+pytestmark = pytest.mark.skipif(not can_fork(), reason="the pool route forks (Linux)")
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _exit_once(marker: Path, real):  # type: ignore[no-untyped-def]
+    """``run_cases`` that kills the worker process running it the first time (the marker file says so)."""
+
+    def run(plan, ids, params):  # type: ignore[no-untyped-def]
+        try:
+            os.close(os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+        except FileExistsError:
+            return real(plan, ids, params)
+        os._exit(9)  # as a worker killed by the system: no exception, no result
+
+    return run
+
+
+def test_auto_chooses_the_pool_above_its_start_cost() -> None:
+    plan, _ = make_plan(parse_campaign(servo(campaign={"samples": 8})))
+    tasks = plan_tasks(plan, np.arange(plan.cases))
+    assert choose_execution(plan, tasks, 2)[0] == "process"  # 16 cases: below the pool's start cost
+    big = [np.arange(plan.variants, plan.cases)] * 400
+    kind, work = choose_execution(plan, big, 2)
+    assert kind == "pool" and work * 0.5 > POOL_START_COST
+    assert choose_execution(plan, big, 1)[0] == "process"  # one core: the workers cannot win
+
+
+def test_a_worker_killed_mid_run_loses_and_duplicates_no_row(monkeypatch, tmp_path: Path) -> None:
+    spec = parse_campaign(servo(campaign={"samples": 9}))
+    expect = run_serial(spec)
+    # forked workers inherit this process's modules: the first task to start kills its worker
+    monkeypatch.setattr(execute, "run_cases", _exit_once(tmp_path / "killed", execute.run_cases))
+    notes: list[str] = []
+    run = run_campaign(spec, tmp_path / "s", execution="pool", n_workers=2, task_size=2, notify=notes.append)
+    assert (tmp_path / "killed").exists() and any("a worker process died" in n for n in notes)
+    assert run.execution == "pool" and run.ran == 18 and run.workers == 2
+    got = read_cases(tmp_path / "s")
+    assert np.array_equal(np.sort(got.column("case_id").to_numpy()), np.arange(18))
+    assert same_rows(got, expect) == []
+
+
+def test_a_task_that_always_kills_its_worker_fails_the_run_which_a_rerun_completes(
+        monkeypatch, tmp_path: Path) -> None:
+    spec = parse_campaign(servo(campaign={"samples": 6}))
+    real = execute.run_cases
+
+    def deadly(plan, ids, params):  # type: ignore[no-untyped-def]
+        if 0 in ids:
+            os._exit(9)
+        return real(plan, ids, params)
+
+    monkeypatch.setattr(execute, "run_cases", deadly)
+    with pytest.raises(RuntimeError, match=r"^1 of 4 tasks failed .* its worker process died running it \(the task of case 0\)"):
+        run_campaign(spec, tmp_path, execution="pool", n_workers=2, task_size=3)
+    monkeypatch.setattr(execute, "run_cases", real)
+    again = run_campaign(spec, tmp_path, execution="pool", n_workers=2, task_size=3)
+    assert again.ran == 3 and again.skipped == 9  # the task of case 0 alone was missing
+    assert same_rows(read_cases(tmp_path), run_serial(spec)) == []
+
+
+def test_the_pool_resumes_a_store_and_respects_its_lock(tmp_path: Path) -> None:
+    spec = parse_campaign(servo(campaign={"samples": 6}))
+    with pytest.raises(KeyboardInterrupt):  # as Ctrl-C after the first stored part
+        run_campaign(spec, tmp_path, execution="process", task_size=4, progress=_stop_after(1))
+    again = run_campaign(spec, tmp_path, execution="pool", n_workers=2, task_size=3)
+    assert again.skipped == 4 and again.ran == 8 and again.execution == "pool"
+    assert same_rows(read_cases(tmp_path), run_serial(spec)) == []
+    with store_lock(tmp_path / "locked"), pytest.raises(StoreLocked):
+        run_campaign(spec, tmp_path / "locked", execution="pool", n_workers=2)
+
+
+def _stop_after(parts: int):  # type: ignore[no-untyped-def]
+    seen = [0]
+
+    def progress(_p) -> None:  # type: ignore[no-untyped-def]
+        seen[0] += 1
+        if seen[0] >= parts:
+            raise KeyboardInterrupt
+
+    return progress
+
+
+def _slow_campaign(tmp_path: Path) -> Path:
+    from _campaign import toml_text
+
+    raw = servo(campaign={"samples": 30})
+    # the self-tuning controller over a long run: tens of ms a case, slow enough to interrupt
+    raw["design"] = [{"name": "st", "kind": "self_tuning", "Q": 20, "R": 1, "horizon": 7}]
+    raw["simulation"] = {"duration": 200.0}
+    path = tmp_path / "campaign.toml"
+    path.write_text(toml_text(raw))
+    return path
+
+
+def _sweep_until_a_part(camp: Path, store: Path) -> subprocess.Popen[bytes]:
+    from _helpers import interactive_signals
+
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
+    proc = subprocess.Popen([sys.executable, "-m", "previewctl", "sweep", str(camp), "--out", str(store),
+                             "--task-size", "2", "--no-report", "--execution", "pool"],
+                            env=env, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            start_new_session=True, preexec_fn=interactive_signals)
+    t0 = time.time()
+    while time.time() - t0 < 120 and proc.poll() is None:
+        if store.exists() and list((store / "cases").glob("part-*.parquet")):
+            break
+        time.sleep(0.02)
+    assert proc.poll() is None, proc.communicate()
+    return proc
+
+
+def test_ctrl_c_to_the_process_group_stops_the_pool_in_one_message(tmp_path: Path) -> None:
+    camp, store = _slow_campaign(tmp_path), tmp_path / "store"
+    proc = _sweep_until_a_part(camp, store)
+    try:
+        os.killpg(proc.pid, signal.SIGINT)  # a terminal's Ctrl-C: the driver and its workers at once
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(timeout=30)
+    text = err.decode()
+    assert proc.returncode == 130, text
+    assert "Traceback" not in text and "KeyboardInterrupt" not in text
+    assert "interrupted: the finished tasks are stored" in text
+    ids = read_cases(store).column("case_id").to_numpy()
+    assert ids.size == np.unique(ids).size >= 2
+
+
+def test_a_killed_driver_leaves_no_worker_and_a_rerun_completes_the_store(tmp_path: Path) -> None:
+    psutil = pytest.importorskip("psutil")
+    camp, store = _slow_campaign(tmp_path), tmp_path / "store"
+    proc = _sweep_until_a_part(camp, store)
+    try:
+        workers = psutil.Process(proc.pid).children()
+        assert workers
+        os.kill(proc.pid, signal.SIGKILL)  # the driver alone: its workers must notice and end
+        proc.wait(timeout=30)
+        gone, alive = psutil.wait_procs(workers, timeout=20)
+        assert not alive, alive
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(timeout=30)
+    from previewctl.campaign import load_campaign
+
+    spec = load_campaign(camp)
+    stored = read_cases(store).num_rows
+    assert 2 <= stored < 30
+    again = run_campaign(spec, store, execution="pool", n_workers=2)  # the dead driver's lock is stale
+    assert again.skipped == stored and again.ran == 30 - stored
+    assert same_rows(read_cases(store), run_serial(spec)) == []
