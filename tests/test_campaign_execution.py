@@ -16,6 +16,7 @@ from previewctl.campaign.execute import (
     CASE_COST,
     DASK_START_COST,
     _Clock,
+    can_fork,
     choose_execution,
     plan_tasks,
     task_cost,
@@ -32,12 +33,13 @@ def test_task_cost_is_the_per_kind_model_and_auto_chooses_by_it() -> None:
     assert task_cost(plan, hinf) == pytest.approx(8 * (fixed + per * plan.steps))
     fixed, per = CASE_COST["apc"]
     assert task_cost(plan, apc) == pytest.approx(8 * (fixed + per * plan.steps))
-    # 16 cases: far below a LocalCluster's start-up, in process; 10**5 APC cases: on Dask
+    # 16 cases: far below a LocalCluster's start-up, in process; 10**5 APC cases: on forked workers
+    # (test_campaign_pool), or on Dask where the system does not fork
     assert choose_execution(plan, tasks, 2)[0] == "process"
     big = [np.arange(plan.variants, plan.cases)] * 20000
     kind, work = choose_execution(plan, big, 2)
-    assert kind == "dask" and work * 0.5 > DASK_START_COST
-    assert choose_execution(plan, big, 1)[0] == "process"  # one core: Dask cannot win
+    assert kind == ("pool" if can_fork() else "dask") and work * 0.5 > DASK_START_COST
+    assert choose_execution(plan, big, 1)[0] == "process"  # one core: the workers cannot win
 
 
 def test_slow_tasks_run_first_and_the_time_left_follows_the_finished_ones(monkeypatch, tmp_path: Path) -> None:
@@ -95,7 +97,8 @@ def test_cli_in_a_log_file_says_where_it_runs_prints_lines_and_imports_no_dask(t
     out, err = proc.stdout, proc.stderr
     assert proc.returncode == 0, err
     assert "\r" not in err and "\r" not in out
-    assert "s of work on one core: running in this process (below the ~4 s a LocalCluster takes" in err
+    below = "~0.05 s a pool of worker processes costs" if can_fork() else "~4 s a LocalCluster takes"
+    assert f"s of work on one core: running in this process (below the {below}" in err
     assert "6/6 cases" in err  # the last progress line, always printed
     assert "6 cases run, 0 already stored, 6 in all; " in out and "from start to end (" in out
     assert "loaded: []" in out, out

@@ -1,8 +1,9 @@
 """``previewctl sweep CAMPAIGN --out STORE`` and ``previewctl sweep report STORE``.
 
-``sweep CAMPAIGN`` runs the campaign on Dask (a LocalCluster on this machine's cores, or the
-cluster of ``--scheduler``), prints the progress (cases per second, time left) and writes
-``STORE/report.md``; a rerun resumes. ``sweep report STORE`` rebuilds the report from a store.
+``sweep CAMPAIGN`` runs the campaign on this machine's cores (worker processes forked from the
+command's, or in its own process when the work is small), on a Dask LocalCluster (``--execution
+dask``, ``--workers``) or on the cluster of ``--scheduler``, prints the progress (cases per
+second, time left) and writes ``STORE/report.md``; a rerun resumes. ``sweep report STORE`` rebuilds the report from a store.
 A bad campaign file or store is a usage error (exit code 2, the message names the key); a
 scheduler that does not answer exits with code 1.
 """
@@ -81,8 +82,9 @@ def sweep() -> None:
     default="auto",
     show_default=True,
     help=(
-        "Where the tasks run: auto (without --scheduler or --workers: in this process when the estimated "
-        "work is below a LocalCluster's start-up, said on stderr), dask, or process (this process only)."
+        "Where the tasks run: auto (without --scheduler or --workers: on worker processes forked from this "
+        "one, or in this process when the estimated work is below what they would save; said on stderr), "
+        "dask, pool (forked workers, Linux) or process (this process only)."
     ),
 )
 @click.option("--fresh", is_flag=True, help="Delete the store's rows first and run every case.")
@@ -168,7 +170,9 @@ def run_cmd(
     if tty:
         click.echo("", err=True)
     wall = time.perf_counter() - t0
-    where = "in this process" if result.execution == "process" else f"on {result.workers} workers"
+    where = {"process": "in this process", "pool": f"on {result.workers} forked workers"}.get(
+        result.execution, f"on {result.workers} workers"
+    )
     click.echo(
         f"{result.ran} cases run, {result.skipped} already stored, {result.total} in all"
         + (

@@ -1,4 +1,5 @@
-"""Run a campaign on Dask distributed: a LocalCluster by default, any cluster by address.
+"""Run a campaign on Dask distributed (a LocalCluster, or any cluster by address), on worker
+processes forked from this one, or in this process.
 
 The driver (this process) lays the campaign out (:func:`~.plan.make_plan`), reads which cases
 the store already holds, cuts the missing ones into tasks of consecutive cases of one design
@@ -11,6 +12,12 @@ its scheduler address; only the :class:`distributed.Client` differs. No task dep
 held by a worker (nothing is scattered), so a campaign survives the loss of every worker at
 once: the scheduler reruns the lost tasks on the workers that come back (a nanny restarts its
 worker within a second or two).
+
+On this machine, without a cluster named or sized by the caller, ``execution = "auto"`` runs the
+tasks on a pool of worker processes forked from the driver (Linux: milliseconds to start, the library
+and the plan inherited, where a LocalCluster takes seconds), or in this process when their estimated
+work is below what the pool would save (:func:`choose_execution`). The driver alone writes the store
+on every route.
 
 An interrupted run (Ctrl-C, a crash, a killed driver) keeps every part written so far: a part
 is written to a temporary name and renamed. A worker that dies is replaced by Dask, which
@@ -26,6 +33,7 @@ import pickle
 import signal
 import sys
 import time
+import warnings
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -122,12 +130,13 @@ class CampaignRun:
         tasks).
     workers : int
         Dask workers, or 1 in process.
-    execution : {"dask", "process", "none"}
+    execution : {"dask", "pool", "process", "none"}
         Where the tasks ran ("dask" also when the driver ran some while its LocalCluster started;
-        "none": nothing was left to run).
+        "pool": on worker processes forked from this one; "none": nothing was left to run).
     start_up : float
         Seconds from the call's start to the cluster's first task (the plan, the store, the
-        cluster's start, during which the driver runs tasks itself); the whole call in process.
+        cluster's start, during which the driver runs tasks itself) or to the pool's start; the
+        whole call in process.
     """
 
     store: Path
@@ -426,11 +435,12 @@ def run_campaign(
         Called with a one-line note when the run does something the user should know of
         (waiting for workers, a stale lock taken over, a damaged part moved aside, the choice of
         ``execution = "auto"``).
-    execution : {"auto", "dask", "process"}
-        ``"dask"``: on the cluster; ``"process"``: every task in this process, one after the other
-        (no Dask); ``"auto"`` (the default) runs in this process when no ``scheduler``, ``client``
-        or ``n_workers`` is given and the estimated work (:func:`choose_execution`) is below a
-        LocalCluster's start-up cost, and on Dask otherwise.
+    execution : {"auto", "dask", "pool", "process"}
+        ``"dask"``: on the cluster; ``"pool"``: on ``n_workers`` (default: the cores) worker
+        processes forked from this one (Linux), the store written here; ``"process"``: every task in
+        this process, one after the other (no Dask); ``"auto"`` (the default): on Dask when a
+        ``scheduler``, ``client`` or ``n_workers`` is given, else by :func:`choose_execution` (the
+        pool, or this process when the estimated work is below what the pool would save).
 
     Returns
     -------
@@ -476,9 +486,13 @@ def run_campaign(
             else:
                 execution, work = choose_execution(plan, tasks, cores)  # type: ignore[assignment]
                 if notify is not None:
-                    start = POOL_START_COST if can_fork() else DASK_START_COST
+                    below = (
+                        f"below the ~{POOL_START_COST:g} s a pool of worker processes costs"
+                        if can_fork()
+                        else f"below the ~{DASK_START_COST:g} s a LocalCluster takes to start"
+                    )
                     where = {
-                        "process": f"in this process (below the ~{start:g} s that {cores} workers would save)",
+                        "process": f"in this process ({below})",
                         "pool": f"on {cores} worker processes forked from this one",
                         "dask": f"on a LocalCluster of {cores} workers",
                     }[execution]
@@ -636,6 +650,16 @@ def _start_pool(plan: Plan, params: FloatArray, workers: int) -> Any:
     return ProcessPoolExecutor(workers, mp_context=ctx, initializer=_pool_init, initargs=(plan, params, os.getpid()))
 
 
+def _broken() -> Any:
+    """A finished future whose result is a :class:`BrokenProcessPool` (a task the broken pool refused)."""
+    from concurrent.futures import Future
+    from concurrent.futures.process import BrokenProcessPool
+
+    fut: Future[Any] = Future()
+    fut.set_exception(BrokenProcessPool("a worker process died before the task was handed over"))
+    return fut
+
+
 def _stop_pool(pool: Any) -> None:
     """End a pool now: its workers killed (a task cannot be cancelled while it runs), then shut down."""
     for proc in list((getattr(pool, "_processes", None) or {}).values()):
@@ -677,8 +701,17 @@ def _run_pool(
         batch = pending[:1] if alone else pending
         masked = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
         try:
-            pool = _start_pool(plan, params, 1 if alone else workers)
-            futures = {pool.submit(_pool_task, ids): ids for ids in batch}  # the workers fork at the first
+            with warnings.catch_warnings():
+                # Python 3.12+ warns of a fork in a process with threads: the driver's are Arrow's native
+                # pool (which Arrow restarts in a forked child), none of Python's
+                warnings.filterwarnings("ignore", r".*multi-threaded, use of fork\(\)", DeprecationWarning)
+                pool = _start_pool(plan, params, 1 if alone else workers)
+                futures: dict[Any, FloatArray] = {}
+                for ids in batch:  # the workers fork at the first
+                    try:
+                        futures[pool.submit(_pool_task, ids)] = ids
+                    except BrokenProcessPool:  # a worker died already: the rest waits for a new pool
+                        futures[_broken()] = ids
         finally:
             signal.pthread_sigmask(signal.SIG_SETMASK, masked)
         if start_up < 0:
