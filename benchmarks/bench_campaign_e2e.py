@@ -1,11 +1,13 @@
 """Campaigns end to end: ``previewctl sweep --no-report`` against ``run_serial``, in a new process and in this one.
 
-Two servo campaigns (stiffness, load inertia and input gain uncertain, a unit step at 2 s, 151
-samples of 0.2 s, noise 0.001), each timed from a command's start to its end:
+Three servo campaigns (stiffness, load inertia and input gain uncertain, a unit step at 2 s, noise
+0.001), each timed from a command's start to its end:
 
-* adaptive-dominated, 5000 cases: 1250 variants under a fixed H-infinity design, APC at two
-  adaptation gains and MRAC (3750 adaptive cases, batched);
-* fixed-design, 1000 cases: the H-infinity design alone.
+* adaptive-dominated, 5000 cases, 151 samples (30 s of 0.2 s): 1250 variants under a fixed
+  H-infinity design, APC at two adaptation gains and MRAC (3750 adaptive cases, batched);
+* fixed-design, 1000 cases, 151 samples: the H-infinity design alone;
+* long: the first campaign's designs over 14000 variants (56000 cases) of 1501 samples (300 s), about
+  20 s of ``run_serial`` on one core: what two workers are worth once the work outweighs the start-up.
 
 Routes, every round, each campaign:
 
@@ -13,23 +15,33 @@ Routes, every round, each campaign:
 * ``run_serial`` in a new process (``python -c "... run_serial(load_campaign(FILE))"``: what a user's
   script pays: the interpreter and the imports, then the same work);
 * ``previewctl sweep FILE --out STORE --no-report`` (a new process: the interpreter, the imports, the
-  plan, the store and its lock, the tasks, the parts written with fsync);
-* the start-up alone (once a round): a new process that imports ``previewctl.campaign`` and does nothing else.
+  plan, the store and its lock, the tasks, the parts written with fsync), as ``--execution auto``
+  chooses, and with ``--execution process`` (every task in the command's process); on the long
+  campaign also ``--execution dask`` (a LocalCluster of 2 workers);
+* the start-up alone (once a round): a new process that imports ``previewctl.campaign`` and does nothing else;
+* where the sweep's time goes (once a round, the first campaign, ``auto`` and ``process``): the same
+  command in a new process that times its own phases (the imports, the plan, the store, the tasks, the
+  parts written), the interpreter's start and exit being what the outside clock sees beyond them.
 
-Wall seconds (``time.perf_counter``) and CPU seconds (the new process's, from ``getrusage``; this
-process's ``time.process_time`` for the warm route). The machine's load average is read before and
-after every round. The case-by-case route of earlier versions (``run_cases(..., one_by_one=True)``,
-one ``pc.simulate`` per adaptive case: the ``run_serial`` issue 27 measured against) is timed once,
-in the first round (about 100 s).
+The new processes run with Python's bytecode cache (as an installed package has it; this machine's
+environment sets ``PYTHONDONTWRITEBYTECODE``, which would add some 0.2 s of compiling to every start),
+in a temporary folder (``PYTHONPYCACHEPREFIX``) filled by one untimed start.
+
+Wall seconds (``time.perf_counter``) and CPU seconds (the new process's and its children's, from
+``getrusage``; this process's ``time.process_time`` for the warm route). The machine's load average is
+read before and after every round. The case-by-case route of earlier versions (``run_cases(...,
+one_by_one=True)``, one ``pc.simulate`` per adaptive case: the ``run_serial`` issue 27 measured
+against) is timed once, in the first round (about 50-100 s).
 
 Targets (issue 27): at most 0.6 x run_serial's wall time for the first campaign, within 1.5 s of it
-for the second. Run: ``python benchmarks/bench_campaign_e2e.py`` (a few minutes; ``--quick`` for a
+for the second. Run: ``python benchmarks/bench_campaign_e2e.py`` (10-15 minutes; ``--quick`` for a
 smoke run that writes nothing).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import resource
 import subprocess
@@ -46,7 +58,7 @@ from _report import machine, write_section
 
 from previewctl.campaign import make_plan, parse_campaign, run_serial
 from previewctl.campaign.evaluate import run_cases
-from previewctl.campaign.execute import plan_tasks
+from previewctl.campaign.execute import POOL_START_COST, _start_pool, plan_tasks
 
 HINF = {"name": "hinf", "kind": "preview", "Q": 20, "R": 1, "horizon": 7, "gamma": "minimal"}
 ADAPTIVE = [
@@ -54,10 +66,48 @@ ADAPTIVE = [
     {"name": "apc_fast", "kind": "apc", "Q": 20, "R": 1, "horizon": 7, "Gamma": 0.05},
     {"name": "mrac", "kind": "mrac", "Q": 20, "R": 1, "Gamma": 0.01},
 ]
-ROUTES = ("serial", "script", "sweep")
+#: what the sweep's own phases are timed by (a new process: ``python -c PHASES FILE STORE EXECUTION``):
+#: the functions the driver calls, wrapped, their seconds summed; the rest of the command is ``other``
+PHASES = r"""
+import json, sys, time
+t0 = time.perf_counter()
+import previewctl.cli
+from previewctl.campaign import execute, spec
+t1 = time.perf_counter()
+spent = {}
+def timed(module, name, key):
+    real = getattr(module, name)
+    def wrapper(*args, **kwargs):
+        start = time.perf_counter()
+        try:
+            return real(*args, **kwargs)
+        finally:
+            spent[key] = spent.get(key, 0.0) + time.perf_counter() - start
+    setattr(module, name, wrapper)
+timed(spec, "load_campaign", "plan")
+timed(execute, "make_plan", "plan")
+for name in ("store_lock", "open_store", "finished_cases"):
+    timed(execute, name, "store")
+timed(execute, "run_cases", "tasks")
+timed(execute, "_run_pool", "pool")
+timed(execute, "write_part", "writes")
+code = previewctl.cli.main(["sweep", sys.argv[1], "--out", sys.argv[2], "--no-report", "--execution", sys.argv[3]])
+spent.update(imports=t1 - t0, total=time.perf_counter() - t0, code=code)
+print("PHASES " + json.dumps(spent))
+"""
+PHASE_ROWS = (
+    ("start", "interpreter start and exit (outside the command's own clock)"),
+    ("imports", "imports (`previewctl.cli`, `previewctl.campaign`: numpy, scipy.linalg, the library)"),
+    ("plan", "campaign file and plan (the designs on the nominal model, the draws)"),
+    ("store", "store: lock, `campaign.json`, the parts already there"),
+    ("tasks", "tasks in the command's process (`run_cases`, their first-call imports: pyarrow)"),
+    ("wait", "waiting for the forked workers (the pool's start, the tasks, the rows back)"),
+    ("writes", "parts written (Parquet, checksum, fsync of part, manifest, folder)"),
+    ("other", "the rest (command line, progress, summary)"),
+)
 
 
-def campaign(samples: int, adaptive: bool) -> dict[str, Any]:
+def campaign(samples: int, adaptive: bool, duration: float = 30.0) -> dict[str, Any]:
     return {
         "campaign": {"name": "e2e", "seed": 3, "samples": samples, "sampling": "lhs"},
         "plant": {
@@ -68,7 +118,7 @@ def campaign(samples: int, adaptive: bool) -> dict[str, Any]:
         },
         "design": [HINF, *(ADAPTIVE if adaptive else [])],
         "reference": {"kind": "step", "time": 2.0},
-        "simulation": {"duration": 30.0},
+        "simulation": {"duration": duration},
         "noise": {"std": 0.001},
         "metrics": {"names": ["iae", "overshoot_pct", "settling_time", "max_abs_u"]},
     }
@@ -96,20 +146,24 @@ def _children_cpu() -> float:
     return r.ru_utime + r.ru_stime
 
 
+#: the new processes' environment: one BLAS thread, Python's bytecode cache in a temporary folder
+ENV: dict[str, str] = {}
+
+
 def _new_process(args: list[str]) -> tuple[float, float, str]:
-    """Wall and CPU seconds of a new Python process running ``args``, and its output."""
-    env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
+    """Wall and CPU seconds of a new Python process running ``args`` (its children included), and its output."""
     cpu, t0 = _children_cpu(), time.perf_counter()
-    proc = subprocess.run([sys.executable, *args], env=env, capture_output=True, text=True, timeout=1800)
+    proc = subprocess.run([sys.executable, *args], env=ENV, capture_output=True, text=True, timeout=1800)
     wall = time.perf_counter() - t0
     if proc.returncode != 0:
         raise RuntimeError(proc.stderr)
     return wall, _children_cpu() - cpu, proc.stderr + proc.stdout
 
 
-def sweep(path: Path, store: Path) -> tuple[float, float, str]:
-    """``previewctl sweep CAMPAIGN --out STORE --no-report`` in a new process."""
-    return _new_process(["-m", "previewctl", "sweep", str(path), "--out", str(store), "--no-report"])
+def sweep(path: Path, store: Path, execution: str = "auto") -> tuple[float, float, str]:
+    """``previewctl sweep CAMPAIGN --out STORE --no-report --execution EXECUTION`` in a new process."""
+    return _new_process(["-m", "previewctl", "sweep", str(path), "--out", str(store), "--no-report",
+                         "--execution", execution])
 
 
 def serial_script(path: Path) -> tuple[float, float, str]:
@@ -122,11 +176,37 @@ def start_only() -> tuple[float, float, str]:
     return _new_process(["-c", "import previewctl.campaign"])
 
 
+def phases(path: Path, store: Path, execution: str) -> dict[str, float]:
+    """Where a sweep's wall time goes: :data:`PHASES` in a new process, the outside clock for the rest."""
+    wall, _, text = _new_process(["-c", PHASES, str(path), str(store), execution])
+    got = json.loads(next(ln for ln in text.splitlines() if ln.startswith("PHASES "))[7:])
+    pool = got.pop("pool", 0.0)
+    wait = max(pool - got.get("writes", 0.0), 0.0) if pool else 0.0
+    inside = got["total"]
+    out = {"start": wall - inside, "imports": got["imports"], "plan": got.get("plan", 0.0),
+           "store": got.get("store", 0.0), "tasks": got.get("tasks", 0.0), "wait": wait,
+           "writes": got.get("writes", 0.0)}
+    out["other"] = inside - sum(v for k, v in out.items() if k != "start")
+    out["wall"] = wall
+    return out
+
+
 def serial(raw: dict[str, Any]) -> tuple[float, float]:
     """Wall and CPU seconds of ``run_serial`` in this (warm) process, the plan included."""
     cpu, t0 = time.process_time(), time.perf_counter()
     run_serial(parse_campaign(raw))
     return time.perf_counter() - t0, time.process_time() - cpu
+
+
+def pool_start() -> float:
+    """Wall seconds of a pool of 2 workers forked from this process: started, a no-op task each, shut down."""
+    plan, params = make_plan(parse_campaign(campaign(4, True)))
+    t0 = time.perf_counter()
+    pool = _start_pool(plan, params, 2)
+    for fut in [pool.submit(os.getpid) for _ in range(2)]:
+        fut.result()
+    pool.shutdown(wait=True)
+    return time.perf_counter() - t0
 
 
 def case_by_case(raw: dict[str, Any]) -> float:
@@ -142,38 +222,50 @@ def case_by_case(raw: dict[str, Any]) -> float:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="small runs, write nothing")
+    ap.add_argument("--long-samples", type=int, default=14000, help="variants of the long campaign")
     args = ap.parse_args()
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-    rounds, big, fixed = (1, 16, 40) if args.quick else (3, 1250, 1000)
+    rounds, big, fixed, long_n = (1, 16, 40, 8) if args.quick else (3, 1250, 1000, args.long_samples)
     run_serial(parse_campaign(campaign(4, True)))  # warm up: imports, compiled kernels from their cache
-    cases = {"adaptive": campaign(big, True), "fixed": campaign(fixed, False)}
-    wall: dict[str, dict[str, list[float]]] = {k: {r: [] for r in ROUTES} for k in cases}
-    cpu: dict[str, dict[str, list[float]]] = {k: {r: [] for r in ROUTES} for k in cases}
+    cases = {"adaptive": campaign(big, True), "fixed": campaign(fixed, False),
+             "long": campaign(long_n, True, duration=300.0)}
+    routes = {"adaptive": ("serial", "script", "sweep", "process"), "fixed": ("serial", "script", "sweep", "process"),
+              "long": ("serial", "script", "sweep", "process", "dask")}
+    wall: dict[str, dict[str, list[float]]] = {k: {r: [] for r in routes[k]} for k in cases}
+    cpu: dict[str, dict[str, list[float]]] = {k: {r: [] for r in routes[k]} for k in cases}
     old: list[float] = []
     start_wall: list[float] = []
     start_cpu: list[float] = []
+    pools: list[float] = []
+    prof: dict[str, list[dict[str, float]]] = {"auto": [], "process": []}
     notes: dict[str, str] = {}
     loads: list[float] = []
     with tempfile.TemporaryDirectory() as tmp:
+        ENV.update(os.environ, OPENBLAS_NUM_THREADS="1", PYTHONPYCACHEPREFIX=str(Path(tmp) / "pycache"))
+        ENV.pop("PYTHONDONTWRITEBYTECODE", None)
         files = {}
         for key, raw in cases.items():
             files[key] = Path(tmp) / f"{key}.toml"
             files[key].write_text(_toml(raw))
+        sweep(files["fixed"], Path(tmp) / "store-cache", "process")  # fills the bytecode cache, untimed
         for r in range(rounds):
             loads.append(os.getloadavg()[0])
-            sw, sc, _ = start_only()  # the same for both campaigns
+            sw, sc, _ = start_only()  # the same for every campaign
             start_wall.append(sw)
             start_cpu.append(sc)
+            pools.append(pool_start())
+            for execution in prof:
+                prof[execution].append(phases(files["adaptive"], Path(tmp) / f"prof-{execution}-{r}", execution))
             for key, raw in cases.items():
                 w, c = serial(raw)
                 wall[key]["serial"].append(w)
                 cpu[key]["serial"].append(c)
                 if key == "adaptive" and r == 0:
                     old.append(case_by_case(raw))
-                for route, (w, c, text) in (
-                    ("script", serial_script(files[key])),
-                    ("sweep", sweep(files[key], Path(tmp) / f"store-{key}-{r}")),
-                ):
+                for route in routes[key][1:]:
+                    store = Path(tmp) / f"store-{key}-{route}-{r}"
+                    w, c, text = serial_script(files[key]) if route == "script" else sweep(
+                        files[key], store, {"sweep": "auto"}.get(route, route))
                     wall[key][route].append(w)
                     cpu[key][route].append(c)
                     if route == "sweep":
@@ -181,58 +273,79 @@ def main() -> None:
             loads.append(os.getloadavg()[0])
     w = {k: {r: float(np.median(v)) for r, v in d.items()} for k, d in wall.items()}
     c = {k: {r: float(np.median(v)) for r, v in d.items()} for k, d in cpu.items()}
-    a, f = w["adaptive"], w["fixed"]
+    a, f, g = w["adaptive"], w["fixed"], w["long"]
     st_w, st_c = float(np.median(start_wall)), float(np.median(start_cpu))
-    n_big = 4 * big
+    n_big, n_long = 4 * big, 4 * long_n
 
-    def row(name: str, key: str, old_s: str) -> str:
-        x, y = w[key], c[key]
-        ratio = f"{x['sweep'] / x['serial']:.2f} x" if key == "adaptive" else f"{x['sweep'] - x['serial']:+.2f} s"
-        ratio_new = (f"{x['sweep'] / x['script']:.2f} x" if key == "adaptive"
-                     else f"{x['sweep'] - x['script']:+.2f} s")
-        return (f"| {name} | {old_s} | {x['serial']:.2f} ({y['serial']:.2f}) | {x['script']:.2f} ({y['script']:.2f}) | "
-                f"{x['sweep']:.2f} ({y['sweep']:.2f}) | {st_w:.2f} ({st_c:.2f}) | {ratio} | {ratio_new} | "
-                f"{notes[key]} |")
+    def cell(key: str, route: str) -> str:
+        return f"{w[key][route]:.2f} ({c[key][route]:.2f})" if route in w[key] else "-"
 
-    rounds_of = ", ".join(f"{s / r:.2f}" for s, r in zip(wall["adaptive"]["sweep"], wall["adaptive"]["serial"],
-                                                        strict=True))
+    def against(key: str, route: str, base: str) -> str:
+        x = w[key]
+        return f"{x[route] / x[base]:.2f} x" if key != "fixed" else f"{x[route] - x[base]:+.2f} s"
+
+    def row(name: str, key: str) -> str:
+        return (f"| {name} | {cell(key, 'serial')} | {cell(key, 'script')} | {cell(key, 'sweep')} | "
+                f"{cell(key, 'process')} | {cell(key, 'dask')} | {against(key, 'sweep', 'serial')} | "
+                f"{against(key, 'sweep', 'script')} | {notes[key]} |")
+
+    def rounds_of(key: str, base: str) -> str:
+        return ", ".join(f"{s / b:.2f}" for s, b in zip(wall[key]["sweep"], wall[key][base], strict=True))
+
+    med = {e: {k: float(np.median([p[k] for p in prof[e]])) for k in prof[e][0]} for e in prof}
+    # the floor of a new process on the first campaign: its start-up, then the work shared by two cores
+    floor = st_w + a["serial"] / 2
     lines = [
         "## Campaigns end to end: `previewctl sweep` against `run_serial`",
         "",
-        "`benchmarks/bench_campaign_e2e.py`: wall seconds (CPU seconds in brackets) from a command's start to "
-        "its end. `run_serial` runs in the benchmark's process (warm: the library imported) and in a new "
-        "process (`python -c \"import previewctl.campaign as c; c.run_serial(c.load_campaign(FILE))\"`, as a "
-        "user's script runs it); `sweep --no-report` is the whole command in a new process (interpreter, "
-        "imports, plan, lock, store, tasks, parts written with fsync); `start-up` a new process that imports "
-        f"`previewctl.campaign` and does nothing. Medians of {rounds} rounds; load average "
-        f"{min(loads):.1f} to {max(loads):.1f} (read before and after each round) on the 2 cores. {machine()}.",
+        "`benchmarks/bench_campaign_e2e.py`: wall seconds (CPU seconds in brackets, a new process's with its "
+        "children's) from a command's start to its end. `run_serial` runs in the benchmark's process (warm: the "
+        "library imported) and in a new process (`python -c \"import previewctl.campaign as c; "
+        "c.run_serial(c.load_campaign(FILE))\"`, as a user's script runs it); `sweep --no-report` is the whole "
+        "command in a new process (interpreter, imports, plan, lock, store, tasks, parts written with fsync), as "
+        "`--execution auto` chooses, and with `--execution process` (every task in its own process) and, on the "
+        "long campaign, `dask` (a LocalCluster of 2 workers); `start-up` a new process that imports "
+        "`previewctl.campaign` and does nothing. New processes use Python's bytecode cache (as an installed "
+        f"package does). Medians of {rounds} rounds; load average {min(loads):.1f} to {max(loads):.1f} (read "
+        f"before and after each round) on the 2 cores, shared with other jobs. {machine()}.",
         "",
-        "| campaign | case by case (earlier `run_serial`, this process, once) | `run_serial`, this process | "
-        "`run_serial`, a new process | `sweep --no-report` | start-up | sweep against `run_serial` here | "
+        "| campaign | `run_serial`, this process | `run_serial`, a new process | `sweep` (auto) | "
+        "`sweep --execution process` | `sweep --execution dask` | sweep against `run_serial` here | "
         "sweep against `run_serial` in a new process | the sweep's choice |",
         "|---|---|---|---|---|---|---|---|---|",
-        row(f"{n_big} cases, 75 % adaptive (H-infinity, APC x 2, MRAC)", "adaptive",
-            f"{old[0]:.1f} s ({a['sweep'] / old[0]:.2f} x)"),
-        row(f"{fixed} cases, fixed H-infinity", "fixed", "-"),
+        row(f"{n_big} cases, 75 % adaptive (H-infinity, APC x 2, MRAC), 151 samples", "adaptive"),
+        row(f"{fixed} cases, fixed H-infinity, 151 samples", "fixed"),
+        row(f"{n_long} cases, the first campaign's designs, 1501 samples", "long"),
+        "",
+        f"Start-up (a new process importing `previewctl.campaign`): {st_w:.2f} s ({st_c:.2f} s of CPU). A pool of "
+        f"2 workers forked from a warm process, started, a no-op task each and shut down: "
+        f"{1e3 * float(np.median(pools)):.0f} ms (`POOL_START_COST` = {POOL_START_COST:g} s). The case-by-case "
+        f"route of earlier versions (the `run_serial` of the issue's 0.73 x) on the first campaign: {old[0]:.1f} s, "
+        f"against which the sweep takes {a['sweep'] / old[0]:.2f} x.",
+        "",
+        f"Where the sweep's wall time goes, first campaign ({n_big} cases; seconds, medians of {rounds} runs "
+        "of the command timing its own phases):",
+        "",
+        "| phase | `--execution process` | auto (forked workers) |",
+        "|---|---|---|",
+        *(f"| {label} | {med['process'][k]:.3f} | {med['auto'][k]:.3f} |" for k, label in PHASE_ROWS),
+        f"| the command, outside clock | {med['process']['wall']:.3f} | {med['auto']['wall']:.3f} |",
         "",
         f"Targets of issue 27: the first campaign's sweep at most 0.6 x `run_serial`'s wall time: against "
         f"`run_serial` in this process {'met' if a['sweep'] <= 0.6 * a['serial'] else 'not met'} "
-        f"({a['sweep'] / a['serial']:.2f} x; rounds {rounds_of}), against `run_serial` in a new process "
-        f"{'met' if a['sweep'] <= 0.6 * a['script'] else 'not met'} ({a['sweep'] / a['script']:.2f} x), against "
-        f"the case-by-case route the issue measured {'met' if a['sweep'] <= 0.6 * old[0] else 'not met'} "
-        f"({a['sweep'] / old[0]:.2f} x). The second within 1.5 s of `run_serial`: against this process's "
-        f"{'met' if f['sweep'] - f['serial'] <= 1.5 else 'not met'} ({f['sweep'] - f['serial']:+.2f} s), against a "
-        f"new process's {'met' if f['sweep'] - f['script'] <= 1.5 else 'not met'} "
-        f"({f['sweep'] - f['script']:+.2f} s).",
+        f"({a['sweep'] / a['serial']:.2f} x; rounds {rounds_of('adaptive', 'serial')}), against `run_serial` in a "
+        f"new process {'met' if a['sweep'] <= 0.6 * a['script'] else 'not met'} ({a['sweep'] / a['script']:.2f} x; "
+        f"rounds {rounds_of('adaptive', 'script')}). The second within 1.5 s of `run_serial`: against this "
+        f"process's {'met' if f['sweep'] - f['serial'] <= 1.5 else 'not met'} ({f['sweep'] - f['serial']:+.2f} s), "
+        f"against a new process's {'met' if f['sweep'] - f['script'] <= 1.5 else 'not met'} "
+        f"({f['sweep'] - f['script']:+.2f} s). The long campaign: {g['sweep'] / g['serial']:.2f} x `run_serial` "
+        f"here (rounds {rounds_of('long', 'serial')}), {g['sweep'] / g['script']:.2f} x in a new process "
+        f"(rounds {rounds_of('long', 'script')}); 0.6 x {'met' if g['sweep'] <= 0.6 * g['serial'] else 'not met'}.",
         "",
-        f"Both campaigns are now below a second of work on one core (APC and MRAC run batched: "
-        f"`run_serial` is {old[0] / a['serial']:.0f} x faster than the case-by-case route), far below a "
-        "LocalCluster's start-up, so the sweep runs them in its own process, and a new process starts "
-        f"({st_w:.2f} s here for the imports alone, {st_c:.2f} s of CPU) before any "
-        "case: a warm process does not pay that, hence a sweep over 0.6 x of a warm `run_serial` for a "
-        "campaign whose work is shorter than the start-up. Against `run_serial` as a script (the same start-up), "
-        "the sweep's own costs (the store, its lock and checksums, the parts' fsync, the command line) are "
-        f"the difference: {a['sweep'] - a['script']:+.2f} s and {f['sweep'] - f['script']:+.2f} s.",
+        f"The floor of the first campaign: a new process's start-up ({st_w:.2f} s) before any case, then at best "
+        f"the work ({a['serial']:.2f} s on one core) shared by the two cores, {floor:.2f} s, or "
+        f"{floor / a['serial']:.2f} x a warm `run_serial` and {floor / a['script']:.2f} x one in a new process: "
+        "no route of a new process reaches 0.6 x on a campaign whose work is shorter than a process's start.",
     ]
     text = "\n".join(lines)
     print(text)

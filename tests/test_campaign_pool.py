@@ -112,7 +112,7 @@ def _slow_campaign(tmp_path: Path) -> Path:
     raw = servo(campaign={"samples": 30})
     # the self-tuning controller over a long run: tens of ms a case, slow enough to interrupt
     raw["design"] = [{"name": "st", "kind": "self_tuning", "Q": 20, "R": 1, "horizon": 7}]
-    raw["simulation"] = {"duration": 200.0}
+    raw["simulation"] = {"duration": 120.0}
     path = tmp_path / "campaign.toml"
     path.write_text(toml_text(raw))
     return path
