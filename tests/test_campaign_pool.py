@@ -84,13 +84,21 @@ def test_a_task_that_always_kills_its_worker_fails_the_run_which_a_rerun_complet
     assert same_rows(read_cases(tmp_path), run_serial(spec)) == []
 
 
-def test_the_pool_resumes_a_store_and_respects_its_lock(tmp_path: Path) -> None:
+def test_an_interrupted_pool_stops_its_workers_keeps_its_parts_and_resumes(tmp_path: Path) -> None:
+    import multiprocessing
+
     spec = parse_campaign(servo(campaign={"samples": 6}))
-    with pytest.raises(KeyboardInterrupt):  # as Ctrl-C after the first stored part
-        run_campaign(spec, tmp_path, execution="process", task_size=4, progress=_stop_after(1))
+    with pytest.raises(KeyboardInterrupt):  # as Ctrl-C in the driver after the first stored part
+        run_campaign(spec, tmp_path, execution="pool", n_workers=2, task_size=4, progress=_stop_after(1))
+    assert multiprocessing.active_children() == []  # the workers were stopped with the driver
+    assert read_cases(tmp_path).num_rows == 4
     again = run_campaign(spec, tmp_path, execution="pool", n_workers=2, task_size=3)
     assert again.skipped == 4 and again.ran == 8 and again.execution == "pool"
     assert same_rows(read_cases(tmp_path), run_serial(spec)) == []
+
+
+def test_a_locked_store_refuses_the_pool(tmp_path: Path) -> None:
+    spec = parse_campaign(servo(campaign={"samples": 6}))
     with store_lock(tmp_path / "locked"), pytest.raises(StoreLocked):
         run_campaign(spec, tmp_path / "locked", execution="pool", n_workers=2)
 

@@ -5,8 +5,9 @@ parameters (or element-wise perturbations of a user's matrices), runs every vari
 each design it compares (fixed LQ / H-infinity preview, APC, the self-tuning controller,
 MRAC) with a reference, noise and saturation, and stores one Parquet row per case: its
 parameters, design, seed, status, stability flag, divergence time and metrics. It runs on
-Dask distributed (a ``LocalCluster`` by default), writes a part as each task finishes and
-resumes where it stopped. ``docs/campaigns.md`` is the guide.
+worker processes forked from the driver (by default, on Linux), in the driver's process (small
+campaigns) or on Dask distributed (a ``LocalCluster``, or a cluster by address), writes a part as
+each task finishes and resumes where it stopped. ``docs/campaigns.md`` is the guide.
 
 >>> import previewctl as pc
 >>> spec = pc.campaign.parse_campaign({

@@ -699,25 +699,26 @@ def _run_pool(
         # kills its worker every time then fails by itself, and the others are stored
         alone = breaks >= POOL_RESTARTS
         batch = pending[:1] if alone else pending
-        masked = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-        try:
-            with warnings.catch_warnings():
-                # Python 3.12+ warns of a fork in a process with threads: the driver's are Arrow's native
-                # pool (which Arrow restarts in a forked child), none of Python's
-                warnings.filterwarnings("ignore", r".*multi-threaded, use of fork\(\)", DeprecationWarning)
-                pool = _start_pool(plan, params, 1 if alone else workers)
-                futures: dict[Any, FloatArray] = {}
-                for ids in batch:  # the workers fork at the first
-                    try:
-                        futures[pool.submit(_pool_task, ids)] = ids
-                    except BrokenProcessPool:  # a worker died already: the rest waits for a new pool
-                        futures[_broken()] = ids
-        finally:
-            signal.pthread_sigmask(signal.SIG_SETMASK, masked)
-        if start_up < 0:
-            start_up = time.perf_counter() - t_start
+        pool: Any = None
         lost: list[FloatArray] = []
-        try:
+        try:  # whatever stops the driver (Ctrl-C, a failed write) stops the workers too
+            masked = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+            try:
+                with warnings.catch_warnings():
+                    # Python 3.12+ warns of a fork in a process with threads: the driver's are Arrow's
+                    # own pool (which Arrow starts again in a forked child), none of Python's
+                    warnings.filterwarnings("ignore", r".*multi-threaded, use of fork\(\)", DeprecationWarning)
+                    pool = _start_pool(plan, params, 1 if alone else workers)
+                    futures: dict[Any, FloatArray] = {}
+                    for ids in batch:  # the workers fork at the first
+                        try:
+                            futures[pool.submit(_pool_task, ids)] = ids
+                        except BrokenProcessPool:  # a worker died already: the rest waits for a new pool
+                            futures[_broken()] = ids
+            finally:
+                signal.pthread_sigmask(signal.SIG_SETMASK, masked)
+            if start_up < 0:
+                start_up = time.perf_counter() - t_start
             for fut in as_completed(futures):
                 try:
                     table, seconds = fut.result()
@@ -736,7 +737,8 @@ def _run_pool(
                 if progress is not None:
                     progress(Progress(skipped + ran, plan.cases, ran, time.perf_counter() - t_start, left))
         except BaseException:
-            _stop_pool(pool)
+            if pool is not None:
+                _stop_pool(pool)
             raise
         pool.shutdown(wait=True)
         if alone:
