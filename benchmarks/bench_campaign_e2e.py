@@ -176,9 +176,10 @@ def start_only() -> tuple[float, float, str]:
     return _new_process(["-c", "import previewctl.campaign"])
 
 
-def phases(path: Path, store: Path, execution: str) -> dict[str, float]:
-    """Where a sweep's wall time goes: :data:`PHASES` in a new process, the outside clock for the rest."""
-    wall, _, text = _new_process(["-c", PHASES, str(path), str(store), execution])
+def phases(path: Path, store: Path, execution: str) -> dict[str, Any]:
+    """A sweep in a new process that times its phases (:data:`PHASES`), the outside clock for the rest;
+    also its wall and CPU seconds and its output, as :func:`sweep` gives them."""
+    wall, cpu, text = _new_process(["-c", PHASES, str(path), str(store), execution])
     got = json.loads(next(ln for ln in text.splitlines() if ln.startswith("PHASES "))[7:])
     pool = got.pop("pool", 0.0)
     wait = max(pool - got.get("writes", 0.0), 0.0) if pool else 0.0
@@ -187,8 +188,7 @@ def phases(path: Path, store: Path, execution: str) -> dict[str, float]:
            "store": got.get("store", 0.0), "tasks": got.get("tasks", 0.0), "wait": wait,
            "writes": got.get("writes", 0.0)}
     out["other"] = inside - sum(v for k, v in out.items() if k != "start")
-    out["wall"] = wall
-    return out
+    return {**out, "wall": wall, "cpu": cpu, "text": text}
 
 
 def serial(raw: dict[str, Any]) -> tuple[float, float]:
@@ -229,8 +229,12 @@ def main() -> None:
     run_serial(parse_campaign(campaign(4, True)))  # warm up: imports, compiled kernels from their cache
     cases = {"adaptive": campaign(big, True), "fixed": campaign(fixed, False),
              "long": campaign(long_n, True, duration=300.0)}
+    # the first campaign's sweeps (auto, process) are the runs that time their phases; a quick run
+    # leaves out what goes through the same code
     routes = {"adaptive": ("serial", "script", "sweep", "process"), "fixed": ("serial", "script", "sweep", "process"),
               "long": ("serial", "script", "sweep", "process", "dask")}
+    if args.quick:
+        routes.update(fixed=("serial", "sweep"), long=("serial", "sweep"))
     wall: dict[str, dict[str, list[float]]] = {k: {r: [] for r in routes[k]} for k in cases}
     cpu: dict[str, dict[str, list[float]]] = {k: {r: [] for r in routes[k]} for k in cases}
     old: list[float] = []
@@ -247,15 +251,14 @@ def main() -> None:
         for key, raw in cases.items():
             files[key] = Path(tmp) / f"{key}.toml"
             files[key].write_text(_toml(raw))
-        sweep(files["fixed"], Path(tmp) / "store-cache", "process")  # fills the bytecode cache, untimed
+        if not args.quick:
+            sweep(files["fixed"], Path(tmp) / "store-cache", "process")  # fills the bytecode cache, untimed
         for r in range(rounds):
             loads.append(os.getloadavg()[0])
             sw, sc, _ = start_only()  # the same for every campaign
             start_wall.append(sw)
             start_cpu.append(sc)
             pools.append(pool_start())
-            for execution in prof:
-                prof[execution].append(phases(files["adaptive"], Path(tmp) / f"prof-{execution}-{r}", execution))
             for key, raw in cases.items():
                 w, c = serial(raw)
                 wall[key]["serial"].append(w)
@@ -264,8 +267,15 @@ def main() -> None:
                     old.append(case_by_case(raw))
                 for route in routes[key][1:]:
                     store = Path(tmp) / f"store-{key}-{route}-{r}"
-                    w, c, text = serial_script(files[key]) if route == "script" else sweep(
-                        files[key], store, {"sweep": "auto"}.get(route, route))
+                    execution = {"sweep": "auto"}.get(route, route)
+                    if route == "script":
+                        w, c, text = serial_script(files[key])
+                    elif key == "adaptive":
+                        got = phases(files[key], store, execution)
+                        prof[execution].append(got)
+                        w, c, text = got["wall"], got["cpu"], got["text"]
+                    else:
+                        w, c, text = sweep(files[key], store, execution)
                     wall[key][route].append(w)
                     cpu[key][route].append(c)
                     if route == "sweep":
@@ -282,6 +292,8 @@ def main() -> None:
 
     def against(key: str, route: str, base: str) -> str:
         x = w[key]
+        if base not in x:
+            return "-"
         return f"{x[route] / x[base]:.2f} x" if key != "fixed" else f"{x[route] - x[base]:+.2f} s"
 
     def row(name: str, key: str) -> str:
@@ -290,9 +302,12 @@ def main() -> None:
                 f"{against(key, 'sweep', 'script')} | {notes[key]} |")
 
     def rounds_of(key: str, base: str) -> str:
-        return ", ".join(f"{s / b:.2f}" for s, b in zip(wall[key]["sweep"], wall[key][base], strict=True))
+        return ", ".join(f"{s / b:.2f}" for s, b in zip(wall[key]["sweep"], wall[key].get(base, []), strict=False))
 
-    med = {e: {k: float(np.median([p[k] for p in prof[e]])) for k in prof[e][0]} for e in prof}
+    def ratio(key: str, base: str) -> float:
+        return w[key]["sweep"] / w[key][base] if base in w[key] else float("nan")
+
+    med = {e: {k: float(np.median([p[k] for p in prof[e]])) for k in prof[e][0] if k != "text"} for e in prof}
     # the floor of a new process on the first campaign: its start-up, then the work shared by two cores
     floor = st_w + a["serial"] / 2
     lines = [
@@ -337,10 +352,12 @@ def main() -> None:
         f"new process {'met' if a['sweep'] <= 0.6 * a['script'] else 'not met'} ({a['sweep'] / a['script']:.2f} x; "
         f"rounds {rounds_of('adaptive', 'script')}). The second within 1.5 s of `run_serial`: against this "
         f"process's {'met' if f['sweep'] - f['serial'] <= 1.5 else 'not met'} ({f['sweep'] - f['serial']:+.2f} s), "
-        f"against a new process's {'met' if f['sweep'] - f['script'] <= 1.5 else 'not met'} "
-        f"({f['sweep'] - f['script']:+.2f} s). The long campaign: {g['sweep'] / g['serial']:.2f} x `run_serial` "
-        f"here (rounds {rounds_of('long', 'serial')}), {g['sweep'] / g['script']:.2f} x in a new process "
-        f"(rounds {rounds_of('long', 'script')}); 0.6 x {'met' if g['sweep'] <= 0.6 * g['serial'] else 'not met'}.",
+        f"against a new process's {'met' if f['sweep'] - f.get('script', np.nan) <= 1.5 else 'not met'} "
+        f"({f['sweep'] - f.get('script', np.nan):+.2f} s). The long campaign: {ratio('long', 'serial'):.2f} x "
+        f"`run_serial` here (rounds {rounds_of('long', 'serial')}), {ratio('long', 'script'):.2f} x in a new process "
+        f"(rounds {rounds_of('long', 'script')}); 0.6 x {'met' if g['sweep'] <= 0.6 * g['serial'] else 'not met'}. "
+        "(The LocalCluster's workers are not the command's children: the CPU seconds of `--execution dask` leave "
+        "them out.)",
         "",
         f"The floor of the first campaign: a new process's start-up ({st_w:.2f} s) before any case, then at best "
         f"the work ({a['serial']:.2f} s on one core) shared by the two cores, {floor:.2f} s, or "

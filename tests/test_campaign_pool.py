@@ -170,7 +170,7 @@ def test_a_killed_driver_leaves_no_worker_and_a_rerun_completes_the_store(tmp_pa
         assert workers
         os.kill(proc.pid, signal.SIGKILL)  # the driver alone: its workers must notice and end
         proc.wait(timeout=30)
-        gone, alive = psutil.wait_procs(workers, timeout=20)
+        _, alive = psutil.wait_procs(workers, timeout=20)
         assert not alive, alive
     finally:
         if proc.poll() is None:

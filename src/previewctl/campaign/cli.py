@@ -3,9 +3,9 @@
 ``sweep CAMPAIGN`` runs the campaign on this machine's cores (worker processes forked from the
 command's, or in its own process when the work is small), on a Dask LocalCluster (``--execution
 dask``, ``--workers``) or on the cluster of ``--scheduler``, prints the progress (cases per
-second, time left) and writes ``STORE/report.md``; a rerun resumes. ``sweep report STORE`` rebuilds the report from a store.
-A bad campaign file or store is a usage error (exit code 2, the message names the key); a
-scheduler that does not answer exits with code 1.
+second, time left) and writes ``STORE/report.md``; a rerun resumes. ``sweep report STORE``
+rebuilds the report from a store. A bad campaign file or store is a usage error (exit code 2, the
+message names the key); a scheduler that does not answer exits with code 1.
 """
 
 from __future__ import annotations

@@ -509,7 +509,8 @@ def run_campaign(
             elapsed = time.perf_counter() - t_start
             return CampaignRun(root, plan.cases, skipped, ran, count, elapsed, 1, "process", elapsed)
         if execution == "pool":
-            return _run_pool(plan, params, root, tasks, skipped, progress, t_start, n_workers or cores, notify)
+            workers = n_workers or cores
+            return _run_pool(plan, params, root, tasks, skipped, progress, t_start, workers, notify)
         if client is not None or scheduler is not None:  # a cluster that is there (or is being started)
             if client is None:
                 client = connect(scheduler, n_workers, processes, timeout)[0]
@@ -647,7 +648,8 @@ def _start_pool(plan: Plan, params: FloatArray, workers: int) -> Any:
     from concurrent.futures import ProcessPoolExecutor
 
     ctx = multiprocessing.get_context("fork")
-    return ProcessPoolExecutor(workers, mp_context=ctx, initializer=_pool_init, initargs=(plan, params, os.getpid()))
+    init = (plan, params, os.getpid())
+    return ProcessPoolExecutor(workers, mp_context=ctx, initializer=_pool_init, initargs=init)
 
 
 def _broken() -> Any:
@@ -707,7 +709,7 @@ def _run_pool(
                 with warnings.catch_warnings():
                     # Python 3.12+ warns of a fork in a process with threads: the driver's are Arrow's
                     # own pool (which Arrow starts again in a forked child), none of Python's
-                    warnings.filterwarnings("ignore", r".*multi-threaded, use of fork\(\)", DeprecationWarning)
+                    warnings.filterwarnings("ignore", r".*multi-threaded, use of fork", DeprecationWarning)
                     pool = _start_pool(plan, params, 1 if alone else workers)
                     futures: dict[Any, FloatArray] = {}
                     for ids in batch:  # the workers fork at the first
@@ -724,7 +726,8 @@ def _run_pool(
                     table, seconds = fut.result()
                 except BrokenProcessPool:  # a worker died: this task runs again on a new pool
                     if alone:
-                        errors.append(f"its worker process died running it (the task of case {int(batch[0][0])})")
+                        first = int(batch[0][0])
+                        errors.append(f"its worker process died running it (the task of case {first})")
                     else:
                         lost.append(futures[fut])
                     continue
