@@ -209,6 +209,26 @@ def pool_start() -> float:
     return time.perf_counter() - t0
 
 
+def _spin(n: int) -> float:
+    t0, x = time.perf_counter(), 0
+    for i in range(n):
+        x += i
+    return time.perf_counter() - t0
+
+
+def cores_free(n: int = 3_000_000) -> float:
+    """How many cores two processes got just now: twice one spin loop's time alone over the time of two
+    run at once (2.0: both cores free; 1.0: the other jobs leave one core's worth)."""
+    import multiprocessing
+
+    alone = _spin(n)
+    with multiprocessing.get_context("fork").Pool(2) as pool:
+        t0 = time.perf_counter()
+        pool.map(_spin, [n, n])
+        both = time.perf_counter() - t0
+    return 2 * alone / both
+
+
 def case_by_case(raw: dict[str, Any]) -> float:
     """Wall seconds of the case-by-case route of earlier versions (one ``pc.simulate`` per adaptive
     case) in this process, the plan included: the ``run_serial`` of the issue's measurement."""
@@ -241,6 +261,7 @@ def main() -> None:
     start_wall: list[float] = []
     start_cpu: list[float] = []
     pools: list[float] = []
+    free: list[float] = []
     prof: dict[str, list[dict[str, float]]] = {"auto": [], "process": []}
     notes: dict[str, str] = {}
     loads: list[float] = []
@@ -259,6 +280,7 @@ def main() -> None:
             start_wall.append(sw)
             start_cpu.append(sc)
             pools.append(pool_start())
+            free.append(cores_free())
             for key, raw in cases.items():
                 w, c = serial(raw)
                 wall[key]["serial"].append(w)
@@ -281,6 +303,7 @@ def main() -> None:
                     if route == "sweep":
                         notes[key] = next((ln for ln in text.splitlines() if ln.startswith("about ")), "")
             loads.append(os.getloadavg()[0])
+            free.append(cores_free())
     w = {k: {r: float(np.median(v)) for r, v in d.items()} for k, d in wall.items()}
     c = {k: {r: float(np.median(v)) for r, v in d.items()} for k, d in cpu.items()}
     a, f, g = w["adaptive"], w["fixed"], w["long"]
@@ -322,7 +345,8 @@ def main() -> None:
         "long campaign, `dask` (a LocalCluster of 2 workers); `start-up` a new process that imports "
         "`previewctl.campaign` and does nothing. New processes use Python's bytecode cache (as an installed "
         f"package does). Medians of {rounds} rounds; load average {min(loads):.1f} to {max(loads):.1f} (read "
-        f"before and after each round) on the 2 cores, shared with other jobs. {machine()}.",
+        f"before and after each round) on the 2 cores, shared with other jobs; the cores two processes got at "
+        f"those times (two spin loops at once against one alone) {min(free):.1f} to {max(free):.1f}. {machine()}.",
         "",
         "| campaign | `run_serial`, this process | `run_serial`, a new process | `sweep` (auto) | "
         "`sweep --execution process` | `sweep --execution dask` | sweep against `run_serial` here | "
