@@ -383,10 +383,12 @@ def main() -> None:
         "(The LocalCluster's workers are not the command's children: the CPU seconds of `--execution dask` leave "
         "them out.)",
         "",
-        f"The floor of the first campaign: a new process's start-up ({st_w:.2f} s) before any case, then at best "
-        f"the work ({a['serial']:.2f} s on one core) shared by the two cores, {floor:.2f} s, or "
-        f"{floor / a['serial']:.2f} x a warm `run_serial` and {floor / a['script']:.2f} x one in a new process: "
-        "no route of a new process reaches 0.6 x on a campaign whose work is shorter than a process's start.",
+        f"The floor of the first campaign, on two free cores: a new process's start-up ({st_w:.2f} s) before any "
+        f"case, then the work ({a['serial']:.2f} s on one core) split in two, {floor:.2f} s: "
+        f"{floor / a['serial']:.2f} x a warm `run_serial` (the start-up alone is {st_w / a['serial']:.2f} x: 0.6 x is "
+        f"out of any new process's reach while the work is shorter than its start), {floor / a['script']:.2f} x "
+        "one in a new process, before the pool's and the store's own costs (the phases above) and with both "
+        "cores free (the probe above says how far they were).",
     ]
     text = "\n".join(lines)
     print(text)
