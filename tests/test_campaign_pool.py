@@ -51,6 +51,19 @@ def test_auto_chooses_the_pool_above_its_start_cost() -> None:
     assert choose_execution(plan, big, 1)[0] == "process"  # one core: the workers cannot win
 
 
+def test_without_a_fork_auto_weighs_a_local_cluster_and_pool_is_refused(monkeypatch, tmp_path: Path) -> None:
+    from previewctl.errors import ConfigError
+
+    monkeypatch.setattr(execute, "can_fork", lambda: False)  # as on macOS or Windows
+    plan, _ = make_plan(parse_campaign(servo(campaign={"samples": 8})))
+    big = [np.arange(plan.variants, plan.cases)] * 400  # above the pool's cost, below a LocalCluster's
+    assert choose_execution(plan, big, 2)[0] == "process"
+    assert choose_execution(plan, big * 100, 2)[0] == "dask"
+    with pytest.raises(ConfigError, match=r"execution: 'pool' forks worker processes, which needs Linux"):
+        run_campaign(parse_campaign(servo(campaign={"samples": 2})), tmp_path / "s", execution="pool")
+    assert not (tmp_path / "s").exists()  # refused before the store
+
+
 def test_a_worker_killed_mid_run_loses_and_duplicates_no_row(monkeypatch, tmp_path: Path) -> None:
     spec = parse_campaign(servo(campaign={"samples": 9}))
     expect = run_serial(spec)

@@ -65,7 +65,7 @@ def sweep() -> None:
     "--workers",
     type=click.IntRange(min=1),
     default=None,
-    help="LocalCluster workers (default: the number of cores).",
+    help="Workers (default: the cores): a LocalCluster of N, or N forked ones with --execution pool.",
 )
 @click.option(
     "--task-size",

@@ -451,7 +451,8 @@ def run_campaign(
     ConfigError
         A bad description, a design that fails on the nominal model, a drawn plant that is not
         physical, a campaign too large (:class:`~.guards.CampaignSizeError`), a store of another
-        campaign or version, or a store another sweep holds (:class:`~.lock.StoreLocked`).
+        campaign or version, a store another sweep holds (:class:`~.lock.StoreLocked`), or
+        ``execution="pool"`` where the system does not fork (:func:`can_fork`).
     ConnectionError
         No scheduler answers at ``scheduler`` within ``timeout``, or it has no worker after
         ``wait_workers`` seconds.
@@ -459,6 +460,11 @@ def run_campaign(
         Tasks failed (their cases are not stored; a rerun retries them).
     """
     check_option("execution", execution, Execution)
+    if execution == "pool" and not can_fork():
+        raise ConfigError(
+            f"execution: 'pool' forks worker processes, which needs Linux (this is {sys.platform}); "
+            "use 'dask' or 'process'"
+        )
     t_start = time.perf_counter()
     spec = _spec(campaign)
     plan, params = make_plan(spec)
@@ -498,11 +504,6 @@ def run_campaign(
                     }[execution]
                     notify(f"about {work:.3g} s of work on one core: running {where}")
         skipped = int(done.size)
-        if execution == "pool" and not can_fork():
-            raise ConfigError(
-                f"execution: 'pool' forks worker processes, which needs Linux (this is {sys.platform}); "
-                "use 'dask' or 'process'"
-            )
         if execution == "process" or (execution == "pool" and (n_workers or cores) <= 1):
             count = len(tasks)
             ran = _run_here(plan, params, root, tasks, skipped, 0, progress, t_start, _Clock(plan, tasks, 1))
