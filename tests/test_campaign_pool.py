@@ -64,6 +64,38 @@ def test_without_a_fork_auto_weighs_a_local_cluster_and_pool_is_refused(monkeypa
     assert not (tmp_path / "s").exists()  # refused before the store
 
 
+_POOL_TASK = execute._pool_task
+
+
+def _starved(ids):  # type: ignore[no-untyped-def]
+    """The pool's task, as a worker that got a quarter of a core says it (a module's function: pickled by name)."""
+    table, seconds, _ = _POOL_TASK(ids)
+    return table, seconds, seconds / 4
+
+
+def test_the_width_drops_while_the_workers_share_a_core_and_probes_back() -> None:
+    from previewctl.campaign.execute import POOL_WIDTH_PROBE, _Width
+
+    free = _Width(2)
+    assert all(free.finished(1.0, 0.97) == "" for _ in range(10)) and free.now == 2  # each its core
+    shared = _Width(2)
+    notes = [shared.finished(1.0, 0.5) for _ in range(4)]  # two tasks at once on one core's worth
+    assert shared.now == 1 and "got 1.00 cores of the 2" in notes[3] and notes[:3] == ["", "", ""]
+    for _ in range(POOL_WIDTH_PROBE):  # alone it gets its core; then it tries two at once again
+        shared.finished(1.0, 1.0)
+    assert shared.now == 2
+    assert _Width(1).finished(1.0, 0.1) == "" and _Width(1).now == 1
+
+
+def test_workers_starved_of_cpu_run_one_task_at_once_with_the_same_rows(monkeypatch, tmp_path: Path) -> None:
+    spec = parse_campaign(servo(campaign={"samples": 12}))
+    monkeypatch.setattr(execute, "_pool_task", _starved)  # what the driver hands the workers
+    notes: list[str] = []
+    run = run_campaign(spec, tmp_path, execution="pool", n_workers=2, task_size=2, notify=notes.append)
+    assert any("the workers got 0.50 cores of the 2 (other jobs): 1 task at once" in n for n in notes), notes
+    assert run.ran == 24 and same_rows(read_cases(tmp_path), run_serial(spec)) == []
+
+
 def test_a_worker_killed_mid_run_loses_and_duplicates_no_row(monkeypatch, tmp_path: Path) -> None:
     spec = parse_campaign(servo(campaign={"samples": 9}))
     expect = run_serial(spec)

@@ -194,6 +194,10 @@ DASK_START_COST = 4.0
 POOL_START_COST = 0.05
 #: pools the pool route lets break (a worker lost) before it runs each lost task alone
 POOL_RESTARTS = 3
+#: what one more task at once must gain, in cores, for the pool to keep it (see ``_Width``)
+POOL_WIDTH_GAIN = 0.25
+#: tasks run at a lower width before the pool tries one more at once again
+POOL_WIDTH_PROBE = 16
 #: seconds between two checks, in a pool worker, that the driver that forked it still lives
 POOL_WATCH_EVERY = 0.25
 #: the GIL's switch interval (s) while the driver runs tasks beside the start of its LocalCluster
@@ -635,12 +639,42 @@ def _pool_init(plan: Plan, params: FloatArray, driver: int) -> None:
     threading.Thread(target=watch, name="previewctl-watch-driver", daemon=True).start()
 
 
-def _pool_task(case_ids: FloatArray) -> tuple[Any, float]:
-    """A task in a pool worker: its rows and the seconds they took."""
+def _pool_task(case_ids: FloatArray) -> tuple[Any, float, float]:
+    """A task in a pool worker: its rows, the seconds they took and the worker's CPU seconds in them."""
     plan, params = _POOL["plan"], _POOL["params"]
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     table = run_cases(plan, case_ids, params[case_ids % plan.variants])
-    return table, time.perf_counter() - t0
+    return table, time.perf_counter() - t0, time.process_time() - c0
+
+
+class _Width:
+    """How many tasks the pool runs at once: all its workers while each gets its core, fewer while the
+    machine's other jobs leave them less (a shared machine: two workers on one core's worth each take
+    longer than one worker alone, their caches thrashed: 26 % more CPU on the long benchmark campaign).
+
+    The cores the running tasks got are their CPU seconds over their wall seconds times the tasks at
+    once, over the last ``2 x width`` tasks: below ``width - 1 + POOL_WIDTH_GAIN``, one task fewer at
+    once; after ``POOL_WIDTH_PROBE`` tasks at a lower width, one more again, to see whether the cores
+    came back.
+    """
+
+    def __init__(self, workers: int) -> None:
+        self.workers = self.now = workers
+        self.seen: list[tuple[float, float]] = []
+
+    def finished(self, seconds: float, cpu: float) -> str:
+        """Take a finished task's wall and CPU seconds; a note when the width changes, else ``""``."""
+        self.seen.append((seconds, cpu))
+        window = self.seen[-2 * self.now :]
+        if self.now > 1 and len(window) >= 2 * self.now:
+            got = self.now * sum(c for _, c in window) / max(sum(w for w, _ in window), 1e-9)
+            if got < self.now - 1 + POOL_WIDTH_GAIN:
+                self.now, self.seen = self.now - 1, []
+                return (f"the workers got {got:.2f} cores of the {self.workers} (other jobs): "
+                        f"{self.now} task{'s' if self.now > 1 else ''} at once")
+        if self.now < self.workers and len(self.seen) >= POOL_WIDTH_PROBE:
+            self.now, self.seen = self.now + 1, []
+        return ""
 
 
 def _start_pool(plan: Plan, params: FloatArray, workers: int) -> Any:
@@ -653,14 +687,20 @@ def _start_pool(plan: Plan, params: FloatArray, workers: int) -> Any:
     return ProcessPoolExecutor(workers, mp_context=ctx, initializer=_pool_init, initargs=init)
 
 
-def _broken() -> Any:
-    """A finished future whose result is a :class:`BrokenProcessPool` (a task the broken pool refused)."""
-    from concurrent.futures import Future
+def _feed(pool: Any, queue: list[FloatArray], running: dict[Any, FloatArray], lost: list[FloatArray],
+          width: int) -> None:
+    """Hand tasks from the front of ``queue`` to ``pool`` until ``width`` run at once; a pool that broke
+    takes no more, and the task it refused and the rest of the queue wait (``lost``) for a new one."""
     from concurrent.futures.process import BrokenProcessPool
 
-    fut: Future[Any] = Future()
-    fut.set_exception(BrokenProcessPool("a worker process died before the task was handed over"))
-    return fut
+    while queue and len(running) < width:
+        ids = queue.pop(0)
+        try:
+            running[pool.submit(_pool_task, ids)] = ids
+        except BrokenProcessPool:  # a worker died already
+            lost.append(ids)
+            lost.extend(queue)
+            queue.clear()
 
 
 def _stop_pool(pool: Any) -> None:
@@ -690,20 +730,23 @@ def _run_pool(
     runs alone on a pool of one worker, and one whose worker dies again fails (its cases stay
     missing, as a task that raises). Ctrl-C kills the workers and keeps the parts stored so far.
     """
-    from concurrent.futures import as_completed
+    from concurrent.futures import FIRST_COMPLETED, wait
     from concurrent.futures.process import BrokenProcessPool
 
     count, ran, breaks = len(tasks), 0, 0
     clock = _Clock(plan, tasks, workers)
     pending, errors = list(tasks), []
     start_up = -1.0
+    width = _Width(workers)
     while pending:
         # after POOL_RESTARTS broken pools, each lost task runs alone on a pool of one worker: one that
         # kills its worker every time then fails by itself, and the others are stored
         alone = breaks >= POOL_RESTARTS
-        batch = pending[:1] if alone else pending
+        queue = pending[:1] if alone else list(pending)
         pool: Any = None
         lost: list[FloatArray] = []
+        running: dict[Any, FloatArray] = {}
+
         try:  # whatever stops the driver (Ctrl-C, a failed write) stops the workers too
             masked = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
             try:
@@ -712,40 +755,45 @@ def _run_pool(
                     # own pool (which Arrow starts again in a forked child), none of Python's
                     warnings.filterwarnings("ignore", r".*multi-threaded, use of fork", DeprecationWarning)
                     pool = _start_pool(plan, params, 1 if alone else workers)
-                    futures: dict[Any, FloatArray] = {}
-                    for ids in batch:  # the workers fork at the first
-                        try:
-                            futures[pool.submit(_pool_task, ids)] = ids
-                        except BrokenProcessPool:  # a worker died already: the rest waits for a new pool
-                            futures[_broken()] = ids
+                    _feed(pool, queue, running, lost, 1 if alone else width.now)  # the forks: at the first
             finally:
                 signal.pthread_sigmask(signal.SIG_SETMASK, masked)
             if start_up < 0:
                 start_up = time.perf_counter() - t_start
-            for fut in as_completed(futures):
-                try:
-                    table, seconds = fut.result()
-                except BrokenProcessPool:  # a worker died: this task runs again on a new pool
-                    if alone:
-                        first = int(batch[0][0])
-                        errors.append(f"its worker process died running it (the task of case {first})")
-                    else:
-                        lost.append(futures[fut])
-                    continue
-                except Exception as exc:  # a task that raised: its cases stay missing, the rest goes on
-                    errors.append(f"{type(exc).__name__}: {exc}")
-                    continue
-                write_part(root, table)
-                ran += table.num_rows
-                left = clock.finished(int(futures[fut][0]), seconds)
-                if progress is not None:
-                    progress(Progress(skipped + ran, plan.cases, ran, time.perf_counter() - t_start, left))
+            while running:
+                done, _ = wait(running, return_when=FIRST_COMPLETED)
+                for fut in done:
+                    ids = running.pop(fut)
+                    try:
+                        table, seconds, cpu = fut.result()
+                    except BrokenProcessPool:  # a worker died: this task runs again on a new pool
+                        if alone:
+                            first = int(ids[0])
+                            errors.append(f"its worker process died running it (the task of case {first})")
+                        else:
+                            lost.append(ids)
+                        continue
+                    except Exception as exc:  # a task that raised: its cases stay missing, the rest goes on
+                        errors.append(f"{type(exc).__name__}: {exc}")
+                        continue
+                    write_part(root, table)
+                    ran += table.num_rows
+                    note = width.finished(seconds, cpu)
+                    if note and notify is not None:
+                        notify(note)
+                    left = clock.finished(int(ids[0]), seconds)
+                    if progress is not None:
+                        now = time.perf_counter() - t_start
+                        progress(Progress(skipped + ran, plan.cases, ran, now, left))
+                _feed(pool, queue, running, lost, 1 if alone else width.now)
         except BaseException:
             if pool is not None:
                 _stop_pool(pool)
             raise
         pool.shutdown(wait=True)
         if alone:
+            if lost:  # the pool of one broke before it took the task
+                errors.append(f"its worker process died before it ran (the task of case {int(lost[0][0])})")
             pending = pending[1:]
         elif lost:
             breaks += 1
