@@ -119,9 +119,11 @@ def run_cmd(
     _require_campaign_extra()
     if scheduler is not None:
         _check_scheduler(scheduler)
-    from .execute import Progress, run_campaign
+    from .execute import Progress, run_campaign, tune_malloc
     from .report import write_report
     from .spec import load_campaign
+
+    tune_malloc()  # this process runs tasks (in process) and writes parts, nothing else
 
     try:
         spec = load_campaign(campaign)

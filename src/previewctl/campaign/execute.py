@@ -64,6 +64,7 @@ __all__ = [
     "run_serial",
     "task_cost",
     "tasks_of",
+    "tune_malloc",
 ]
 
 #: the Dask settings of the LocalCluster a campaign starts: no statistical profiler on the workers (it
@@ -194,6 +195,12 @@ DASK_START_COST = 4.0
 POOL_START_COST = 0.05
 #: pools the pool route lets break (a worker lost) before it runs each lost task alone
 POOL_RESTARTS = 3
+#: glibc's malloc settings of the processes a sweep owns (``mallopt``: ``M_MMAP_THRESHOLD``,
+#: ``M_TRIM_THRESHOLD``): arrays up to 32 MB from the heap, and up to 256 MB of freed heap kept, where
+#: the defaults map and unmap the batch kernel's large arrays on every call (fresh pages, each a page
+#: fault: 25-30 % of a task's CPU as system time on the long benchmark campaign, 5-10 % after); the
+#: reason of :data:`LOCAL_CLUSTER_CONFIG`'s malloc setting, for the forked workers and the command
+MALLOC_SETTINGS: dict[int, int] = {-3: 32 << 20, -1: 256 << 20}
 #: what one more task at once must gain, in cores, for the pool to keep it (see ``_Width``)
 POOL_WIDTH_GAIN = 0.25
 #: tasks run at a lower width before the pool tries one more at once again
@@ -620,16 +627,34 @@ def _run_here(
 _POOL: dict[str, Any] = {}
 
 
+def tune_malloc() -> bool:
+    """Set :data:`MALLOC_SETTINGS` in this process (glibc on Linux; elsewhere nothing); whether it did.
+
+    For a process that runs campaign tasks and nothing else: a pool worker, the ``previewctl sweep``
+    command. It keeps up to 256 MB of freed memory for reuse instead of returning it to the system.
+    """
+    if not sys.platform.startswith("linux"):
+        return False
+    import ctypes
+
+    try:
+        mallopt = ctypes.CDLL(None).mallopt
+    except (OSError, AttributeError):  # pragma: no cover - a libc without mallopt
+        return False
+    return all(mallopt(option, value) == 1 for option, value in MALLOC_SETTINGS.items())
+
+
 def _pool_init(plan: Plan, params: FloatArray, driver: int) -> None:
     """A pool worker's start: the plan and parameters (inherited through the fork, not pickled),
     SIGINT ignored (a terminal's Ctrl-C reaches the whole process group: the driver alone handles it),
-    and a watch that ends the worker once the driver that forked it is gone (a killed driver leaves
-    no orphan behind)."""
+    :func:`tune_malloc`, and a watch that ends the worker once the driver that forked it is gone (a
+    killed driver leaves no orphan behind)."""
     import threading
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
     _POOL.update(plan=plan, params=params)
+    tune_malloc()
 
     def watch() -> None:
         while os.getppid() == driver:
