@@ -198,7 +198,7 @@ POOL_RESTARTS = 3
 #: glibc's malloc settings of the processes a sweep owns (``mallopt``: ``M_MMAP_THRESHOLD``,
 #: ``M_TRIM_THRESHOLD``): arrays up to 32 MB from the heap, and up to 256 MB of freed heap kept, where
 #: the defaults map and unmap the batch kernel's large arrays on every call (fresh pages, each a page
-#: fault: 25-30 % of a task's CPU as system time on the long benchmark campaign, 5-10 % after); the
+#: fault: 25-30 % of a task's CPU as system time on the long benchmark campaign, 8-13 % after); the
 #: reason of :data:`LOCAL_CLUSTER_CONFIG`'s malloc setting, for the forked workers and the command
 MALLOC_SETTINGS: dict[int, int] = {-3: 32 << 20, -1: 256 << 20}
 #: what one more task at once must gain, in cores, for the pool to keep it (see ``_Width``)
