@@ -1,10 +1,11 @@
 """``previewctl sweep CAMPAIGN --out STORE`` and ``previewctl sweep report STORE``.
 
-``sweep CAMPAIGN`` runs the campaign on Dask (a LocalCluster on this machine's cores, or the
-cluster of ``--scheduler``), prints the progress (cases per second, time left) and writes
-``STORE/report.md``; a rerun resumes. ``sweep report STORE`` rebuilds the report from a store.
-A bad campaign file or store is a usage error (exit code 2, the message names the key); a
-scheduler that does not answer exits with code 1.
+``sweep CAMPAIGN`` runs the campaign on this machine's cores (worker processes forked from the
+command's, or in its own process when the work is small), on a Dask LocalCluster (``--execution
+dask``, ``--workers``) or on the cluster of ``--scheduler``, prints the progress (cases per
+second, time left) and writes ``STORE/report.md``; a rerun resumes. ``sweep report STORE``
+rebuilds the report from a store. A bad campaign file or store is a usage error (exit code 2, the
+message names the key); a scheduler that does not answer exits with code 1.
 """
 
 from __future__ import annotations
@@ -64,7 +65,7 @@ def sweep() -> None:
     "--workers",
     type=click.IntRange(min=1),
     default=None,
-    help="LocalCluster workers (default: the number of cores).",
+    help="Workers (default: the cores): a LocalCluster of N, or N forked ones with --execution pool.",
 )
 @click.option(
     "--task-size",
@@ -77,12 +78,13 @@ def sweep() -> None:
 )
 @click.option(
     "--execution",
-    type=click.Choice(["auto", "dask", "process"]),
+    type=click.Choice(["auto", "dask", "pool", "process"]),
     default="auto",
     show_default=True,
     help=(
-        "Where the tasks run: auto (without --scheduler or --workers: in this process when the estimated "
-        "work is below a LocalCluster's start-up, said on stderr), dask, or process (this process only)."
+        "Where the tasks run: auto (without --scheduler or --workers: on worker processes forked from this "
+        "one, or in this process when the estimated work is below what they would save; said on stderr), "
+        "dask, pool (forked workers, Linux) or process (this process only)."
     ),
 )
 @click.option("--fresh", is_flag=True, help="Delete the store's rows first and run every case.")
@@ -117,9 +119,11 @@ def run_cmd(
     _require_campaign_extra()
     if scheduler is not None:
         _check_scheduler(scheduler)
-    from .execute import Progress, run_campaign
+    from .execute import Progress, run_campaign, tune_malloc
     from .report import write_report
     from .spec import load_campaign
+
+    tune_malloc()  # this process runs tasks (in process) and writes parts, nothing else
 
     try:
         spec = load_campaign(campaign)
@@ -168,7 +172,9 @@ def run_cmd(
     if tty:
         click.echo("", err=True)
     wall = time.perf_counter() - t0
-    where = "in this process" if result.execution == "process" else f"on {result.workers} workers"
+    where = {"process": "in this process", "pool": f"on {result.workers} forked workers"}.get(
+        result.execution, f"on {result.workers} workers"
+    )
     click.echo(
         f"{result.ran} cases run, {result.skipped} already stored, {result.total} in all"
         + (

@@ -1,4 +1,5 @@
-"""Run a campaign on Dask distributed: a LocalCluster by default, any cluster by address.
+"""Run a campaign on Dask distributed (a LocalCluster, or any cluster by address), on worker
+processes forked from this one, or in this process.
 
 The driver (this process) lays the campaign out (:func:`~.plan.make_plan`), reads which cases
 the store already holds, cuts the missing ones into tasks of consecutive cases of one design
@@ -11,6 +12,12 @@ its scheduler address; only the :class:`distributed.Client` differs. No task dep
 held by a worker (nothing is scattered), so a campaign survives the loss of every worker at
 once: the scheduler reruns the lost tasks on the workers that come back (a nanny restarts its
 worker within a second or two).
+
+On this machine, without a cluster named or sized by the caller, ``execution = "auto"`` runs the
+tasks on a pool of worker processes forked from the driver (Linux: milliseconds to start, the library
+and the plan inherited, where a LocalCluster takes seconds), or in this process when their estimated
+work is below what the pool would save (:func:`choose_execution`). The driver alone writes the store
+on every route.
 
 An interrupted run (Ctrl-C, a crash, a killed driver) keeps every part written so far: a part
 is written to a temporary name and renamed. A worker that dies is replaced by Dask, which
@@ -26,6 +33,7 @@ import pickle
 import signal
 import sys
 import time
+import warnings
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,6 +42,7 @@ from typing import Any, Literal
 import numpy as np
 
 from .._validation import FloatArray
+from ..errors import ConfigError
 from ..options import check_option
 from .evaluate import run_cases
 from .lock import store_lock
@@ -44,15 +53,18 @@ from .store import finished_cases, open_store, write_part
 __all__ = [
     "CASE_COST",
     "DASK_START_COST",
+    "POOL_START_COST",
     "CampaignRun",
     "Execution",
     "Progress",
+    "can_fork",
     "choose_execution",
     "plan_tasks",
     "run_campaign",
     "run_serial",
     "task_cost",
     "tasks_of",
+    "tune_malloc",
 ]
 
 #: the Dask settings of the LocalCluster a campaign starts: no statistical profiler on the workers (it
@@ -119,12 +131,13 @@ class CampaignRun:
         tasks).
     workers : int
         Dask workers, or 1 in process.
-    execution : {"dask", "process", "none"}
+    execution : {"dask", "pool", "process", "none"}
         Where the tasks ran ("dask" also when the driver ran some while its LocalCluster started;
-        "none": nothing was left to run).
+        "pool": on worker processes forked from this one; "none": nothing was left to run).
     start_up : float
         Seconds from the call's start to the cluster's first task (the plan, the store, the
-        cluster's start, during which the driver runs tasks itself); the whole call in process.
+        cluster's start, during which the driver runs tasks itself) or to the pool's start; the
+        whole call in process.
     """
 
     store: Path
@@ -172,13 +185,33 @@ CASE_COST: dict[str, tuple[float, float]] = {
     "self_tuning": (8e-4, 31e-6),  # batched (adaptive.kernels.batch_self_tuning): a quarter of one by one
 }
 #: what a LocalCluster costs before its first task: start the workers, import and warm up (1-7 s here,
-#: with the load of the shared machine); ``execution = "auto"`` runs in this process when the
-#: estimated work is smaller than what the workers would save over it
+#: with the load of the shared machine); where there is no pool of forked workers, ``execution =
+#: "auto"`` runs in this process when the estimated work is smaller than what the workers would save
 DASK_START_COST = 4.0
+#: what a pool of worker processes forked from the driver costs before its first task and in all
+#: beyond the cases (the forks of a process that has the library loaded and the plan laid out: 5-15 ms
+#: each here; the rows pickled back, 1-3 ms a task); ``execution = "auto"`` runs in this process when
+#: the estimated work is smaller than what the workers would save over it
+POOL_START_COST = 0.05
+#: pools the pool route lets break (a worker lost) before it runs each lost task alone
+POOL_RESTARTS = 3
+#: glibc's malloc settings of the processes a sweep owns (``mallopt``: ``M_MMAP_THRESHOLD``,
+#: ``M_TRIM_THRESHOLD``): arrays up to 32 MB from the heap, and up to 256 MB of freed heap kept, where
+#: the defaults map and unmap the batch kernel's large arrays on every call (fresh pages, each a page
+#: fault: 25-30 % of a task's CPU as system time on the long benchmark campaign, 8-13 % after); the
+#: reason of :data:`LOCAL_CLUSTER_CONFIG`'s malloc setting, for the forked workers and the command
+MALLOC_SETTINGS: dict[int, int] = {-3: 32 << 20, -1: 256 << 20}
+#: what one more task at once must gain, in cores, for the pool to keep it (see ``_Width``)
+POOL_WIDTH_GAIN = 0.25
+#: tasks run at a lower width before the pool tries one more at once again
+POOL_WIDTH_PROBE = 16
+#: seconds between two checks, in a pool worker, that the driver that forked it still lives
+POOL_WATCH_EVERY = 0.25
 #: the GIL's switch interval (s) while the driver runs tasks beside the start of its LocalCluster
 OVERLAP_SWITCH_INTERVAL = 1e-4
-#: how ``run_campaign`` runs the tasks: on Dask, in this process, or chosen by the estimated work
-Execution = Literal["auto", "dask", "process"]
+#: how ``run_campaign`` runs the tasks: on Dask, on a pool of worker processes forked from this one, in
+#: this process, or chosen by the estimated work
+Execution = Literal["auto", "dask", "pool", "process"]
 
 
 def task_cost(plan: Plan, ids: FloatArray) -> float:
@@ -221,12 +254,25 @@ class _Clock:
 
 
 def choose_execution(plan: Plan, tasks: list[FloatArray], workers: int) -> tuple[str, float]:
-    """``"process"`` when the estimated work is below what Dask would save over this process
-    (``work (1 - 1 / workers) < DASK_START_COST``), else ``"dask"``; and the estimate (s)."""
+    """Where ``execution = "auto"`` runs ``tasks`` on this machine's ``workers`` cores, and their
+    estimated work on one core (s, :func:`task_cost`).
+
+    ``"pool"`` (worker processes forked from this one, where the system forks: :func:`can_fork`) unless
+    the estimated work is below what they would save over this process (``work (1 - 1 / workers) <
+    POOL_START_COST``); without a fork, ``"dask"`` (a LocalCluster) unless ``work (1 - 1 / workers) <
+    DASK_START_COST``; else ``"process"``. One core: ``"process"``.
+    """
     work = sum(task_cost(plan, t) for t in tasks)
-    if workers <= 1 or work * (1.0 - 1.0 / workers) < DASK_START_COST:
+    parallel, start = ("pool", POOL_START_COST) if can_fork() else ("dask", DASK_START_COST)
+    if workers <= 1 or len(tasks) <= 1 or work * (1.0 - 1.0 / workers) < start:
         return "process", work
-    return "dask", work
+    return parallel, work
+
+
+def can_fork() -> bool:
+    """Whether the pool route is there: Linux, whose ``fork`` copies the driver's loaded library and
+    plan to each worker in milliseconds (elsewhere a fork of a process with threads may deadlock)."""
+    return sys.platform.startswith("linux") and "fork" in multiprocessing.get_all_start_methods()
 
 
 def _spec(campaign: CampaignSpec | Mapping[str, Any] | str | Path) -> CampaignSpec:
@@ -400,11 +446,12 @@ def run_campaign(
         Called with a one-line note when the run does something the user should know of
         (waiting for workers, a stale lock taken over, a damaged part moved aside, the choice of
         ``execution = "auto"``).
-    execution : {"auto", "dask", "process"}
-        ``"dask"``: on the cluster; ``"process"``: every task in this process, one after the other
-        (no Dask); ``"auto"`` (the default) runs in this process when no ``scheduler``, ``client``
-        or ``n_workers`` is given and the estimated work (:func:`choose_execution`) is below a
-        LocalCluster's start-up cost, and on Dask otherwise.
+    execution : {"auto", "dask", "pool", "process"}
+        ``"dask"``: on the cluster; ``"pool"``: on ``n_workers`` (default: the cores) worker
+        processes forked from this one (Linux), the store written here; ``"process"``: every task in
+        this process, one after the other (no Dask); ``"auto"`` (the default): on Dask when a
+        ``scheduler``, ``client`` or ``n_workers`` is given, else by :func:`choose_execution` (the
+        pool, or this process when the estimated work is below what the pool would save).
 
     Returns
     -------
@@ -415,7 +462,8 @@ def run_campaign(
     ConfigError
         A bad description, a design that fails on the nominal model, a drawn plant that is not
         physical, a campaign too large (:class:`~.guards.CampaignSizeError`), a store of another
-        campaign or version, or a store another sweep holds (:class:`~.lock.StoreLocked`).
+        campaign or version, a store another sweep holds (:class:`~.lock.StoreLocked`), or
+        ``execution="pool"`` where the system does not fork (:func:`can_fork`).
     ConnectionError
         No scheduler answers at ``scheduler`` within ``timeout``, or it has no worker after
         ``wait_workers`` seconds.
@@ -423,6 +471,11 @@ def run_campaign(
         Tasks failed (their cases are not stored; a rerun retries them).
     """
     check_option("execution", execution, Execution)
+    if execution == "pool" and not can_fork():
+        raise ConfigError(
+            f"execution: 'pool' forks worker processes, which needs Linux (this is {sys.platform}); "
+            "use 'dask' or 'process'"
+        )
     t_start = time.perf_counter()
     spec = _spec(campaign)
     plan, params = make_plan(spec)
@@ -443,25 +496,33 @@ def run_campaign(
         tasks = sorted(plan_tasks(plan, todo, task_size), key=lambda t: -task_cost(plan, t))
         if not tasks:
             return CampaignRun(root, plan.cases, int(done.size), 0, 0, 0.0, 0, "none")
+        cores = os.cpu_count() or 1
         if execution == "auto":
             if client is not None or scheduler is not None or n_workers is not None:
                 execution = "dask"  # a cluster named or sized by the caller
             else:
-                cores = os.cpu_count() or 1
                 execution, work = choose_execution(plan, tasks, cores)  # type: ignore[assignment]
                 if notify is not None:
-                    where = (
-                        f"in this process (below the ~{DASK_START_COST:g} s a LocalCluster takes to start)"
-                        if execution == "process"
-                        else f"on a LocalCluster of {cores} workers"
+                    below = (
+                        f"below the ~{POOL_START_COST:g} s a pool of worker processes costs"
+                        if can_fork()
+                        else f"below the ~{DASK_START_COST:g} s a LocalCluster takes to start"
                     )
+                    where = {
+                        "process": f"in this process ({below})",
+                        "pool": f"on {cores} worker processes forked from this one",
+                        "dask": f"on a LocalCluster of {cores} workers",
+                    }[execution]
                     notify(f"about {work:.3g} s of work on one core: running {where}")
         skipped = int(done.size)
-        if execution == "process":
+        if execution == "process" or (execution == "pool" and (n_workers or cores) <= 1):
             count = len(tasks)
             ran = _run_here(plan, params, root, tasks, skipped, 0, progress, t_start, _Clock(plan, tasks, 1))
             elapsed = time.perf_counter() - t_start
             return CampaignRun(root, plan.cases, skipped, ran, count, elapsed, 1, "process", elapsed)
+        if execution == "pool":
+            workers = n_workers or cores
+            return _run_pool(plan, params, root, tasks, skipped, progress, t_start, workers, notify)
         if client is not None or scheduler is not None:  # a cluster that is there (or is being started)
             if client is None:
                 client = connect(scheduler, n_workers, processes, timeout)[0]
@@ -560,6 +621,219 @@ def _run_here(
         if progress is not None:
             progress(Progress(skipped + ran, plan.cases, ran, time.perf_counter() - t_start, left))
     return ran
+
+
+#: what a pool worker runs its tasks with: the plan and the parameter rows of the driver that forked it
+_POOL: dict[str, Any] = {}
+
+
+def tune_malloc() -> bool:
+    """Set :data:`MALLOC_SETTINGS` in this process (glibc on Linux; elsewhere nothing); whether it did.
+
+    For a process that runs campaign tasks and nothing else: a pool worker, the ``previewctl sweep``
+    command. It keeps up to 256 MB of freed memory for reuse instead of returning it to the system.
+    """
+    if not sys.platform.startswith("linux"):
+        return False
+    import ctypes
+
+    try:
+        mallopt = ctypes.CDLL(None).mallopt
+    except (OSError, AttributeError):  # pragma: no cover - a libc without mallopt
+        return False
+    return all(mallopt(option, value) == 1 for option, value in MALLOC_SETTINGS.items())
+
+
+def _pool_init(plan: Plan, params: FloatArray, driver: int) -> None:
+    """A pool worker's start: the plan and parameters (inherited through the fork, not pickled),
+    SIGINT ignored (a terminal's Ctrl-C reaches the whole process group: the driver alone handles it),
+    :func:`tune_malloc`, and a watch that ends the worker once the driver that forked it is gone (a
+    killed driver leaves no orphan behind)."""
+    import threading
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+    _POOL.update(plan=plan, params=params)
+    tune_malloc()
+
+    def watch() -> None:
+        while os.getppid() == driver:
+            time.sleep(POOL_WATCH_EVERY)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="previewctl-watch-driver", daemon=True).start()
+
+
+def _pool_task(case_ids: FloatArray) -> tuple[Any, float, float]:
+    """A task in a pool worker: its rows, the seconds they took and the worker's CPU seconds in them."""
+    plan, params = _POOL["plan"], _POOL["params"]
+    t0, c0 = time.perf_counter(), time.process_time()
+    table = run_cases(plan, case_ids, params[case_ids % plan.variants])
+    return table, time.perf_counter() - t0, time.process_time() - c0
+
+
+class _Width:
+    """How many tasks the pool runs at once: all its workers while each gets its core, fewer while the
+    machine's other jobs leave them less (a shared machine: two workers on one core's worth each take
+    longer than one worker alone, their caches thrashed: 26 % more CPU on the long benchmark campaign).
+
+    The cores the running tasks got are their CPU seconds over their wall seconds times the tasks at
+    once, over the last ``2 x width`` tasks: below ``width - 1 + POOL_WIDTH_GAIN``, one task fewer at
+    once; after ``POOL_WIDTH_PROBE`` tasks at a lower width, one more again, to see whether the cores
+    came back.
+    """
+
+    def __init__(self, workers: int) -> None:
+        self.workers = self.now = workers
+        self.seen: list[tuple[float, float]] = []
+
+    def finished(self, seconds: float, cpu: float) -> str:
+        """Take a finished task's wall and CPU seconds; a note when the width changes, else ``""``."""
+        self.seen.append((seconds, cpu))
+        window = self.seen[-2 * self.now :]
+        if self.now > 1 and len(window) >= 2 * self.now:
+            got = self.now * sum(c for _, c in window) / max(sum(w for w, _ in window), 1e-9)
+            if got < self.now - 1 + POOL_WIDTH_GAIN:
+                self.now, self.seen = self.now - 1, []
+                return (f"the workers got {got:.2f} cores of the {self.workers} (other jobs): "
+                        f"{self.now} task{'s' if self.now > 1 else ''} at once")
+        if self.now < self.workers and len(self.seen) >= POOL_WIDTH_PROBE:
+            self.now, self.seen = self.now + 1, []
+        return ""
+
+
+def _start_pool(plan: Plan, params: FloatArray, workers: int) -> Any:
+    """A pool of ``workers`` processes forked from this one, each with the plan, SIGINT ignored from
+    birth (blocked here while they fork: the mask is inherited, the worker then ignores and unblocks it)."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    ctx = multiprocessing.get_context("fork")
+    init = (plan, params, os.getpid())
+    return ProcessPoolExecutor(workers, mp_context=ctx, initializer=_pool_init, initargs=init)
+
+
+def _feed(pool: Any, queue: list[FloatArray], running: dict[Any, FloatArray], lost: list[FloatArray],
+          width: int) -> None:
+    """Hand tasks from the front of ``queue`` to ``pool`` until ``width`` run at once; a pool that broke
+    takes no more, and the task it refused and the rest of the queue wait (``lost``) for a new one."""
+    from concurrent.futures.process import BrokenProcessPool
+
+    while queue and len(running) < width:
+        ids = queue.pop(0)
+        try:
+            running[pool.submit(_pool_task, ids)] = ids
+        except BrokenProcessPool:  # a worker died already
+            lost.append(ids)
+            lost.extend(queue)
+            queue.clear()
+
+
+def _stop_pool(pool: Any) -> None:
+    """End a pool now: its workers killed (a task cannot be cancelled while it runs), then shut down."""
+    for proc in list((getattr(pool, "_processes", None) or {}).values()):
+        if proc.is_alive():
+            proc.kill()
+    pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _run_pool(
+    plan: Plan,
+    params: FloatArray,
+    root: Path,
+    tasks: list[FloatArray],
+    skipped: int,
+    progress: Callable[[Progress], None] | None,
+    t_start: float,
+    workers: int,
+    notify: Callable[[str], None] | None,
+) -> CampaignRun:
+    """The tasks on a pool of ``workers`` processes forked from this one, each task's rows stored by
+    the driver as they come back (the store is written here only, as on Dask).
+
+    A worker that dies breaks the pool: the tasks whose rows have not come back run again on a new
+    pool, so no case is lost or stored twice; after :data:`POOL_RESTARTS` broken pools each of them
+    runs alone on a pool of one worker, and one whose worker dies again fails (its cases stay
+    missing, as a task that raises). Ctrl-C kills the workers and keeps the parts stored so far.
+    """
+    from concurrent.futures import FIRST_COMPLETED, wait
+    from concurrent.futures.process import BrokenProcessPool
+
+    count, ran, breaks = len(tasks), 0, 0
+    clock = _Clock(plan, tasks, workers)
+    pending, errors = list(tasks), []
+    start_up = -1.0
+    width = _Width(workers)
+    while pending:
+        # after POOL_RESTARTS broken pools, each lost task runs alone on a pool of one worker: one that
+        # kills its worker every time then fails by itself, and the others are stored
+        alone = breaks >= POOL_RESTARTS
+        queue = pending[:1] if alone else list(pending)
+        pool: Any = None
+        lost: list[FloatArray] = []
+        running: dict[Any, FloatArray] = {}
+
+        try:  # whatever stops the driver (Ctrl-C, a failed write) stops the workers too
+            masked = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+            try:
+                with warnings.catch_warnings():
+                    # Python 3.12+ warns of a fork in a process with threads: the driver's are Arrow's
+                    # own pool (which Arrow starts again in a forked child), none of Python's
+                    warnings.filterwarnings("ignore", r".*multi-threaded, use of fork", DeprecationWarning)
+                    pool = _start_pool(plan, params, 1 if alone else workers)
+                    _feed(pool, queue, running, lost, 1 if alone else width.now)  # the forks: at the first
+            finally:
+                signal.pthread_sigmask(signal.SIG_SETMASK, masked)
+            if start_up < 0:
+                start_up = time.perf_counter() - t_start
+            while running:
+                done, _ = wait(running, return_when=FIRST_COMPLETED)
+                for fut in done:
+                    ids = running.pop(fut)
+                    try:
+                        table, seconds, cpu = fut.result()
+                    except BrokenProcessPool:  # a worker died: this task runs again on a new pool
+                        if alone:
+                            first = int(ids[0])
+                            errors.append(f"its worker process died running it (the task of case {first})")
+                        else:
+                            lost.append(ids)
+                        continue
+                    except Exception as exc:  # a task that raised: its cases stay missing, the rest goes on
+                        errors.append(f"{type(exc).__name__}: {exc}")
+                        continue
+                    write_part(root, table)
+                    ran += table.num_rows
+                    note = width.finished(seconds, cpu)
+                    if note and notify is not None:
+                        notify(note)
+                    left = clock.finished(int(ids[0]), seconds)
+                    if progress is not None:
+                        now = time.perf_counter() - t_start
+                        progress(Progress(skipped + ran, plan.cases, ran, now, left))
+                _feed(pool, queue, running, lost, 1 if alone else width.now)
+        except BaseException:
+            if pool is not None:
+                _stop_pool(pool)
+            raise
+        pool.shutdown(wait=True)
+        if alone:
+            if lost:  # the pool of one broke before it took the task
+                errors.append(f"its worker process died before it ran (the task of case {int(lost[0][0])})")
+            pending = pending[1:]
+        elif lost:
+            breaks += 1
+            pending = sorted(lost, key=lambda t: -task_cost(plan, t))
+            if notify is not None:
+                notify(f"a worker process died: {len(pending)} tasks run again on a new pool")
+        else:
+            pending = []
+    elapsed = time.perf_counter() - t_start
+    if errors:
+        raise RuntimeError(
+            f"{len(errors)} of {count} tasks failed (their cases are not stored; a rerun "
+            f"retries them); the first: {errors[0]}"
+        )
+    return CampaignRun(root, plan.cases, skipped, ran, count, elapsed, workers, "pool", start_up)
 
 
 def _wait_for_workers(
