@@ -260,6 +260,14 @@ class IVEstimate:
         The white measurement noise variance the covariance assumes.
     samples : float
         The effective number of samples ``sum w_t``.
+    free : ndarray of bool or None
+        The coefficients estimated (``None``: all); the others are held at the model in force.
+    root : ndarray or None
+        A square root of the information on the free coefficients, ``Cov^-1 = root' root``, when the
+        estimate has one from its own factorization (the output-error model: ``root = S V' D / s`` from
+        the singular values of the scaled Jacobian (I14)). The statistic (I5) is then ``|root d|^2``,
+        with no inverse of ``Cov`` formed: on the data of a diverging loop ``Cov`` has a condition of
+        1e17 and more, and a solve with it returns round-off (docs/adaptive.md, section 6).
     """
 
     theta: FloatArray
@@ -267,6 +275,7 @@ class IVEstimate:
     sigma2: float
     samples: float
     free: FloatArray | None = None
+    root: FloatArray | None = None
 
     @property
     def dof(self) -> int:
@@ -274,15 +283,28 @@ class IVEstimate:
         return int(self.theta.size if self.free is None else np.count_nonzero(self.free))
 
     def chi2(self, theta_f: FloatArray, cov_f: FloatArray | None = None) -> float:
-        """The statistic of eq (I5) for the model ``theta_f`` (itself estimated with ``cov_f``: (I5')."""
+        """The statistic of eq (I5) for the model ``theta_f`` (itself estimated with ``cov_f``: (I5')).
+
+        ``NaN`` when the covariance is too ill-conditioned for the solve to give a quadratic form
+        (a negative value beyond round-off): the test is then not computed, which is not "no evidence".
+        """
         d = self.theta - theta_f
-        cov = self.cov if cov_f is None else self.cov + cov_f
         if self.free is not None:  # the held coefficients: not estimated, not tested
-            d, cov = d[self.free], cov[np.ix_(self.free, self.free)]
+            d = d[self.free]
+        if self.root is not None and cov_f is None:
+            # chi2 = d' Cov^-1 d = |root d|^2   (I5), without forming Cov^-1
+            r = self.root @ d
+            return float(r @ r)
+        cov = self.cov if cov_f is None else self.cov + cov_f
+        if self.free is not None:
+            cov = cov[np.ix_(self.free, self.free)]
         try:
-            return float(d @ np.linalg.solve(cov, d))
+            stat = float(d @ np.linalg.solve(cov, d))
         except np.linalg.LinAlgError:  # pragma: no cover - estimate() refuses a singular covariance
             return math.inf
+        if stat < -1e-8 * max(abs(stat), 1.0):
+            return math.nan  # a quadratic form of a positive definite matrix is not negative: round-off
+        return stat
 
     def pvalue(self, theta_f: FloatArray, cov_f: FloatArray | None = None) -> float:
         """p-value of "``theta_f`` is the plant" (eq (I5), or (I5') for an estimated ``theta_f``)."""
@@ -301,7 +323,9 @@ class IVEstimate:
 
 
 def wald_pvalue(stat: float, dof: int) -> float:
-    """``P(chi2_dof > stat)``."""
+    """``P(chi2_dof > stat)`` (``NaN`` for a statistic not computed)."""
+    if math.isnan(stat):
+        return math.nan
     return float(special.chdtrc(dof, max(stat, 0.0))) if math.isfinite(stat) else 0.0
 
 

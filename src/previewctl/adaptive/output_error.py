@@ -38,12 +38,20 @@ for its first few hundred samples).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .._validation import FloatArray
 from .io_estimation import GROWTH_LIMIT, MIN_SAMPLES_PER_PARAMETER, IndexAnchor, IVEstimate
 
-__all__ = ["GROWTH_LIMIT", "oe_estimate", "oe_estimate_channels"]
+__all__ = ["GROWTH_LIMIT", "STEP_LIMIT", "oe_estimate", "oe_estimate_channels"]
+
+#: Gauss-Newton goes past its ``iterations`` while each step still halves the residual, up to this many
+#: times as many steps: from the nominal model on the data of a diverging loop (the servo with its
+#: stiffness at x0.6, 260 samples, the output near 1e6) the residual falls by 10-400 per step for 8
+#: steps; stopped at 6 it was 1e3-1e5 times the noise, read as "no model describes the data".
+STEP_LIMIT = 4
 
 
 
@@ -86,7 +94,8 @@ def oe_estimate(theta: FloatArray, n: int, u: FloatArray, y: FloatArray, *,
     u, y : ndarray, (N,)
         The applied inputs and the measured outputs from rest (``y`` may hold NaN: skipped).
     iterations : int
-        The most Gauss-Newton steps (each halved until the residual decreases).
+        The Gauss-Newton steps (each halved until the residual decreases) after which it stops unless
+        the last step still halved the residual; never more than :data:`STEP_LIMIT` times as many.
 
     Returns
     -------
@@ -121,7 +130,11 @@ def oe_estimate(theta: FloatArray, n: int, u: FloatArray, y: FloatArray, *,
         return None
     yh, J = sim
     sse = float(np.sum((y[keep] - yh[keep]) ** 2))
-    for _ in range(iterations):
+    still_falling = False
+    done = False
+    for it in range(STEP_LIMIT * iterations):
+        if it >= iterations and not still_falling:
+            break
         Jk = J[keep]
         scale = np.sqrt(np.sum(Jk * Jk, axis=0))
         if not np.all(scale > 0):
@@ -137,6 +150,7 @@ def oe_estimate(theta: FloatArray, n: int, u: FloatArray, y: FloatArray, *,
                 if e_new <= sse:
                     th, (yh, J), improved = cand, s, True
                     done = sse - e_new <= 1e-10 * sse
+                    still_falling = e_new < 0.5 * sse  # far from the minimum yet: not a fit
                     sse = e_new
                     break
             t *= 0.5
@@ -152,9 +166,12 @@ def oe_estimate(theta: FloatArray, n: int, u: FloatArray, y: FloatArray, *,
         return None
     s2 = sse / (N - q)
     # Cov theta = s^2 (J'J)^-1   (I14); noise-free data: round-off (1e-10 of the output) is the floor
-    cov = max(s2, 1e-20 * float(np.mean(y[keep] ** 2))) * (Vt.T / sv**2) @ Vt / np.outer(scale, scale)
+    s2_cov = max(s2, 1e-20 * float(np.mean(y[keep] ** 2)))
+    cov = s2_cov * (Vt.T / sv**2) @ Vt / np.outer(scale, scale)
     cov = 0.5 * (cov + cov.T)
-    return IVEstimate(theta=th, cov=cov, sigma2=s2, samples=float(N))
+    # Cov^-1 = root' root, root = S V' diag(scale) / s: the Wald statistic (I5) without an inverse
+    root = (sv[:, None] * Vt) * scale[None, :] / math.sqrt(s2_cov)
+    return IVEstimate(theta=th, cov=cov, sigma2=s2, samples=float(N), root=root)
 
 
 # -- several inputs and outputs, a known disturbance input: eq (I20) ---------------------------------------
@@ -259,7 +276,8 @@ def oe_estimate_channels(theta: FloatArray, anc: IndexAnchor, u: FloatArray, d: 
     V : ndarray, (p, p)
         The weights' covariance.
     iterations : int
-        The most Gauss-Newton steps.
+        The Gauss-Newton steps after which it stops unless the last step still halved the residual (as
+        :func:`oe_estimate`).
 
     Returns
     -------
@@ -322,7 +340,10 @@ def oe_estimate_channels(theta: FloatArray, anc: IndexAnchor, u: FloatArray, d: 
     res = residual(yh)
     sse = float(res @ res)
     done = False
-    for _ in range(iterations):
+    still_falling = False
+    for it in range(STEP_LIMIT * iterations):
+        if it >= iterations and not still_falling:
+            break
         Jw = jac(J)
         scale = np.sqrt(np.sum(Jw * Jw, axis=0))
         if not np.all(scale > 0):
@@ -344,6 +365,7 @@ def oe_estimate_channels(theta: FloatArray, anc: IndexAnchor, u: FloatArray, d: 
                     th, yh, J, improved = cand, full[0], full[1], True
                     res = r_new
                     done = sse - e_new <= 1e-10 * sse
+                    still_falling = e_new < 0.5 * sse  # far from the minimum yet: not a fit
                     sse = e_new
                     break
             t *= 0.5
@@ -358,7 +380,10 @@ def oe_estimate_channels(theta: FloatArray, anc: IndexAnchor, u: FloatArray, d: 
         return None
     s2 = sse / (Nk * p - qf)
     ywt = (y[keep] @ Lw.T).ravel()
-    cf = max(s2, 1e-20 * float(np.mean(ywt**2))) * (Vt.T / sv**2) @ Vt / np.outer(scale, scale)
+    s2_cov = max(s2, 1e-20 * float(np.mean(ywt**2)))
+    cf = s2_cov * (Vt.T / sv**2) @ Vt / np.outer(scale, scale)
     cov = np.zeros((q, q))
     cov[np.ix_(free, free)] = 0.5 * (cf + cf.T)
-    return IVEstimate(theta=th, cov=cov, sigma2=s2, samples=float(Nk), free=None if free.all() else free)
+    root = (sv[:, None] * Vt) * scale[None, :] / math.sqrt(s2_cov)  # on the free coefficients
+    return IVEstimate(theta=th, cov=cov, sigma2=s2, samples=float(Nk), free=None if free.all() else free,
+                      root=root)
