@@ -190,3 +190,63 @@ def test_a_filter_v_off_the_noise_does_not_make_the_nominal_plant_redesign(v_sca
     b = pc.simulate(nominal, st, r, noise=noise)
     assert not np.any(b.redesign == 1)
     np.testing.assert_allclose(b.u, a.u, rtol=0, atol=1e-9 * np.abs(a.u).max())
+
+
+# -- the data of a diverging loop (the servo with its stiffness at x0.6) ----------------------------
+@pytest.mark.parametrize("seed", [1000, 1001, 1002, 1003, 1004])
+def test_output_error_finds_the_plant_on_the_data_of_a_diverging_loop(seed: int) -> None:
+    # the fixed design's loop on the servo with its stiffness at x0.6 has spectral radius 1.08: after 261
+    # samples (the first check with 20 samples per parameter since the reference moved) y is near 1e6
+    # and the covariance (I14) has a condition of 1e17. Expected: the true plant's coefficients are not
+    # rejected (chi2_8 at the truth), the design model is (its simulated output misses by 1e3 and more),
+    # and the fit is the noise (std 0.01), from the design model's coefficients in the default steps
+    servo, true = pc.models.servomechanism(), pc.models.servomechanism(stiffness=0.75)
+    y, u = _fixed_loop(servo, true, SERVO, 261, 0.01, seed)
+    assert np.abs(y).max() > 1e4  # the loop is diverging
+    est = oe_estimate(anchor(servo).theta0, servo.n, u, y)
+    assert est is not None
+    assert est.sigma2 == pytest.approx(1e-4, rel=0.5)  # the residual is the noise: it describes the data
+    assert est.pvalue(anchor(true).theta0) > 1e-4
+    stat = est.chi2(anchor(servo).theta0)
+    assert np.isfinite(stat) and stat > 1e6  # a solve with the covariance gave chi2 < 0, read as p = 1
+    assert est.pvalue(anchor(servo).theta0) == 0.0
+
+
+def test_the_square_root_statistic_is_the_wald_statistic() -> None:
+    # two routes to (I5) on well-conditioned data: |root d|^2 and d' Cov^-1 d by a solve
+    from dataclasses import replace
+
+    nominal = pc.DiscreteSystem.from_control(ct.tf([1.0], [1.0, 0.8, 0.0], 0.1))
+    true = pc.DiscreteSystem.from_control(ct.tf([1.0], [1.0, 0.4, 0.0], 0.1))
+    y, u = _fixed_loop(nominal, true, {"Q": 10.0, "R": 1.0, "horizon": 10}, 1000, 0.01, 2)
+    est = oe_estimate(anchor(nominal).theta0, 2, u, y)
+    assert est is not None and est.root is not None
+    for theta in (anchor(true).theta0, anchor(nominal).theta0, est.theta + 1e-3):
+        assert est.chi2(theta) == pytest.approx(replace(est, root=None).chi2(theta), rel=1e-8)
+
+
+def test_a_statistic_lost_to_round_off_is_not_evidence_of_a_good_model() -> None:
+    # an indefinite covariance (round-off of a numerically singular one) gives no statistic, not p = 1
+    from previewctl.adaptive.io_estimation import IVEstimate
+
+    est = IVEstimate(theta=np.zeros(2), cov=np.array([[1.0, 0.0], [0.0, -1e-3]]), sigma2=1.0, samples=100.0)
+    assert np.isnan(est.chi2(np.array([0.0, 1.0])))
+    assert np.isnan(est.pvalue(np.array([0.0, 1.0])))
+
+
+@pytest.mark.parametrize("seed", [1000, 1001, 1002])
+def test_the_servo_with_its_stiffness_at_0_6_is_rescued_in_every_draw(seed: int) -> None:
+    # the fixed design diverges near sample 300; the output-error model has its 20 samples per parameter
+    # at 260. Seeds 1000 and 1001 diverged while the Wald test said p = 1 on the exploding data
+    servo, true = pc.models.servomechanism(), pc.models.servomechanism(stiffness=0.75)
+    st = pc.design_self_tuning(servo, **SERVO, estimator=_filter(servo))
+    oracle = _sums_y(true, SERVO, _filter(true))
+    r = _square(800)
+    noise = pc.NoiseSpec(std=0.01, seed=seed)
+    rt = st.runtime()
+    rs = pc.simulate(true, rt, r, noise=noise, on_divergence="flag")
+    assert not rs.diverged
+    first = next(k for k, code, detail in rt.log if code == 1)
+    assert first <= 280 and rt.log[[k for k, _, _ in rt.log].index(first)][2].startswith("output-error")
+    ro = pc.simulate(true, oracle, r, noise=noise, start="positional")
+    assert _iae(rs, r, 600) <= 1.10 * _iae(ro, r, 600)

@@ -736,6 +736,9 @@ class OutputSelfTuningRuntime(RuntimeBase):
         self._last = est
         pval = est.pvalue(self._theta_f)
         self._pvalue = pval
+        if math.isnan(pval):  # the statistic is round-off: not evidence either way (IVEstimate.chi2)
+            return self._note(6, f"{label}the Wald statistic is not computed (its covariance is "
+                                 f"numerically singular){suffix}")
         level = self._level()
         if not pval < level:
             return self._note(9, f"{label}Wald test p = {pval:.3g} >= {level:.3g} (test {self._tests})"
