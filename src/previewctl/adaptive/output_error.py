@@ -31,6 +31,12 @@ servo, 924 on the 3-mass chain). Gauss-Newton from the model in force, with the 
     \operatorname{Cov}\hat\theta = s^2 (J^T J)^{-1}, \qquad
     s^2 = \frac{\sum (y - \hat y)^2}{N - 2 n}.                                                    \tag{I14}
 
+from the singular values of the column-scaled Jacobian ``J D^-1 = U S V'``, and with it the square root of
+the information ``R = S V' D / s`` (``Cov^-1 = R' R``, :attr:`IVEstimate.root
+<previewctl.adaptive.io_estimation.IVEstimate>`): the Wald statistic (I5) is ``|R d|^2``, never a solve
+with ``Cov``, whose condition passes 1e17 on the data of a diverging loop (docs/adaptive.md, section 6).
+Gauss-Newton goes past its ``iterations`` while a step still halves the residual (:data:`STEP_LIMIT`).
+
 Open-loop simulation of an unstable ``A(q)`` amplifies round-off by ``max |pole|^N``: the estimate is
 offered only while that stays below :data:`GROWTH_LIMIT` (an unstable plant, the inverted pendulum,
 for its first few hundred samples).
