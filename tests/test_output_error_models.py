@@ -234,11 +234,13 @@ def test_a_statistic_lost_to_round_off_is_not_evidence_of_a_good_model() -> None
     assert np.isnan(est.pvalue(np.array([0.0, 1.0])))
 
 
-@pytest.mark.parametrize("seed", [1000, 1001, 1002])
-def test_the_servo_with_its_stiffness_at_0_6_is_rescued_in_every_draw(seed: int) -> None:
-    # the fixed design diverges near sample 300; the output-error model has its 20 samples per parameter
-    # at 260. Seeds 1000 and 1001 diverged while the Wald test said p = 1 on the exploding data
-    servo, true = pc.models.servomechanism(), pc.models.servomechanism(stiffness=0.75)
+@pytest.mark.parametrize(("stiffness", "seed"), [(0.75, 1000), (0.75, 1001), (0.65, 1000), (0.6, 1003)])
+def test_the_servo_with_its_stiffness_at_0_6_is_rescued_in_every_draw(stiffness: float, seed: int) -> None:
+    # x0.6 (0.75): the fixed design diverges near sample 300; seeds 1000 and 1001 diverged while the Wald
+    # test said p = 1 on the exploding data. x0.52 and x0.48 (0.65, 0.6): the loop passes the simulator's
+    # bound at about 265, five samples after the output-error model's 20 samples per parameter; the early
+    # estimate (10 per parameter, the loop in force unstable on all its extremes) redesigns at 180
+    servo, true = pc.models.servomechanism(), pc.models.servomechanism(stiffness=stiffness)
     st = pc.design_self_tuning(servo, **SERVO, estimator=_filter(servo))
     oracle = _sums_y(true, SERVO, _filter(true))
     r = _square(800)
@@ -247,6 +249,6 @@ def test_the_servo_with_its_stiffness_at_0_6_is_rescued_in_every_draw(seed: int)
     rs = pc.simulate(true, rt, r, noise=noise, on_divergence="flag")
     assert not rs.diverged
     first = next(k for k, code, detail in rt.log if code == 1)
-    assert first <= 280 and rt.log[[k for k, _, _ in rt.log].index(first)][2].startswith("output-error")
+    assert first <= 180 and rt.log[[k for k, _, _ in rt.log].index(first)][2].startswith("output-error")
     ro = pc.simulate(true, oracle, r, noise=noise, start="positional")
     assert _iae(rs, r, 600) <= 1.10 * _iae(ro, r, 600)

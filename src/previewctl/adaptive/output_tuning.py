@@ -96,8 +96,14 @@ from .io_estimation import (
 )
 from .output_error import oe_estimate, oe_estimate_channels
 
-__all__ = ["OutputSelfTuningController", "OutputSelfTuningRuntime", "design_output_self_tuning",
-           "loop_radius", "step_peak"]
+#: before its 20 samples per parameter, from this many on, an output-error estimate is acted on only when
+#: the loop in force is unstable on it and on every extreme model of its 99 % ellipsoid (the data reject
+#: a stable loop in force; waiting is not the safe choice): the servo with its stiffness at x0.52 diverges
+#: at sample 265, five samples after the output-error model's 20 per parameter
+EARLY_SAMPLES_PER_PARAMETER = 10
+
+__all__ = ["EARLY_SAMPLES_PER_PARAMETER", "OutputSelfTuningController", "OutputSelfTuningRuntime",
+           "design_output_self_tuning", "loop_radius", "step_peak"]
 
 
 @dataclass(frozen=True, eq=False, repr=False)
@@ -687,9 +693,14 @@ class OutputSelfTuningRuntime(RuntimeBase):
                 if code is not None:
                     return code
         # the output-error model (I12) when the gain model does not fit: the efficient estimate
+        early = False
         if oe is None:
-            oe = self._output_error()
+            oe, early = self._output_error(early=True)
         if oe is not None and oe.sigma2 <= GAIN_FIT * noise:
+            if early and not self._in_force_unstable(oe):
+                return self._note(6, f"output-error model: {self._iv.Sz:.0f} samples since the reference "
+                                     f"moved, fewer than {MIN_SAMPLES_PER_PARAMETER} per coefficient: acted "
+                                     "on only when the loop in force is unstable on it and on every extreme")
             return self._consider_estimate(oe, "output-error model: ", dominate=True)
         misfit = "" if oe is None else f" (the output-error model leaves s2 = {oe.sigma2 / noise:.3g} V)"
         if est is None:
@@ -712,17 +723,32 @@ class OutputSelfTuningRuntime(RuntimeBase):
         F = max(sse_g - sse_oe, 0.0) / (q - 1) / (sse_oe / (N - q))
         return float(special.fdtrc(q - 1, N - q, F)) < self.design.significance
 
-    def _output_error(self) -> IVEstimate | None:
-        """The output-error estimate (I12)-(I14) on the whole run, from the last one or the model in force."""
-        if self._iv.Sz < MIN_SAMPLES_PER_PARAMETER * 2 * self.n:
-            return None  # 20 samples per parameter after the reference has moved, as the IV estimate
+    def _output_error(self, early: bool = False) -> tuple[IVEstimate | None, bool]:
+        """The output-error estimate (I12)-(I14) on the whole run, from the last one or the model in force.
+
+        With 20 samples per parameter since the reference moved, as the IV estimate; with ``early``,
+        from :data:`EARLY_SAMPLES_PER_PARAMETER` on, and the second value says the estimate is early (the
+        caller acts on it only when the loop in force is unstable on it and on all its extremes).
+        """
+        moved = self._iv.Sz
+        q = 2 * self.n
+        need = (EARLY_SAMPLES_PER_PARAMETER if early else MIN_SAMPLES_PER_PARAMETER) * q
+        if moved < need:
+            return None, False
         start = self._theta_f if self._oe is None else self._oe.theta
         y = np.asarray(self._yh)
         u = np.r_[np.asarray(self._uh), np.zeros(y.size - len(self._uh))]
         oe = oe_estimate(start, self.n, u, y)
         if oe is not None:
             self._oe = oe
-        return oe
+        return oe, moved < MIN_SAMPLES_PER_PARAMETER * q
+
+    def _in_force_unstable(self, est: IVEstimate) -> bool:
+        """The loop in force is unstable on the estimate and on every extreme model of its ellipsoid."""
+        d = self.design
+        thetas = np.vstack([est.theta[None, :], est.extremes(d.significance)])
+        return all(not loop_radius(self.controller, self.filter, *d.anchor.canonical(t), d.integrate) < 1.0
+                   for t in thetas)
 
     def _consider_estimate(self, est: IVEstimate, label: str, dominate: bool = False,
                            suffix: str = "") -> int:
@@ -793,7 +819,7 @@ class OutputSelfTuningRuntime(RuntimeBase):
         if not pval < level:
             return self._note(9, f"gain model: F-test p = {pval:.3g} >= {level:.3g} (test {self._tests}; "
                                  f"g = {gest.g:.4g}, s2 = {gest.s2_fit / noise:.3g} V)"), None
-        oe = self._output_error()
+        oe = self._output_error()[0]
         if oe is not None and self._nested_misfit(gest, oe):
             return None, oe
         return self._redesign_gain(gest, pval), oe
