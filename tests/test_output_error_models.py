@@ -252,3 +252,16 @@ def test_the_servo_with_its_stiffness_at_0_6_is_rescued_in_every_draw(stiffness:
     assert first <= 180 and rt.log[[k for k, _, _ in rt.log].index(first)][2].startswith("output-error")
     ro = pc.simulate(true, oracle, r, noise=noise, start="positional")
     assert _iae(rs, r, 600) <= 1.10 * _iae(ro, r, 600)
+
+
+def test_a_fit_that_does_not_describe_the_data_is_no_start_for_the_next() -> None:
+    # the chain with its springs at x0.7, seed 1007: the early output-error fit at 240 leaves 1.4e4 V; taken
+    # as the start of the later fits it led them to a model whose simulation grows past GROWTH_LIMIT, and
+    # the loop diverged near 720 with no output-error fit after 250
+    true = chain(0.7)
+    st = pc.design_self_tuning(chain(), **CHAIN, estimator=_filter(chain()))
+    r = _square(900)
+    rt = st.runtime()
+    rs = pc.simulate(true, rt, r, noise=pc.NoiseSpec(std=0.01, seed=1007), on_divergence="flag")
+    assert not rs.diverged
+    assert any(code == 1 and detail.startswith("output-error model") for _, code, detail in rt.log)

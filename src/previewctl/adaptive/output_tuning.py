@@ -48,7 +48,10 @@ coordinates (I16)-(I17) (:class:`~previewctl.adaptive.io_estimation.IndexAnchor`
 A redesign on the estimate needs, in this order (the codes of ``res.redesign``,
 :data:`~previewctl.adaptive.self_tuning.REDESIGN_CODES`):
 
-- enough data: the moments determine the model (code 6 otherwise);
+- enough data: the moments determine the model (code 6 otherwise); an output-error estimate from
+  :data:`EARLY_SAMPLES_PER_PARAMETER` samples per parameter (instead of 20) only when the loop in force
+  is unstable on it and on every extreme of its ellipsoid (the data reject a stable loop in force);
+  the next Gauss-Newton starts from the last estimate only if that described the data;
 - **evidence**: the Wald test (I5), or (I10) for the gain, rejects the model in force; the ``j``-th
   test of the run at the level ``6 significance / (pi^2 j^2)``, so that the chance of any false
   rejection over the whole run is at most ``significance`` (code 9 otherwise);
