@@ -256,8 +256,8 @@ def test_the_servo_with_its_stiffness_at_0_6_is_rescued_in_every_draw(stiffness:
 
 def test_a_fit_that_does_not_describe_the_data_is_no_start_for_the_next() -> None:
     # the chain with its springs at x0.7, seed 1007: the early output-error fit at 240 leaves 1.4e4 V; taken
-    # as the start of the later fits it led them to a model whose simulation grows past GROWTH_LIMIT, and
-    # the loop diverged near 720 with no output-error fit after 250
+    # as the start of the later fits, none of them returned an estimate after 250 and the loop diverged
+    # near 720
     true = chain(0.7)
     st = pc.design_self_tuning(chain(), **CHAIN, estimator=_filter(chain()))
     r = _square(900)

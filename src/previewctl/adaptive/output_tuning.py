@@ -744,7 +744,7 @@ class OutputSelfTuningRuntime(RuntimeBase):
         oe = oe_estimate(start, self.n, u, y)
         if oe is not None and oe.sigma2 <= GAIN_FIT * self._noise_variance():
             # the next fit starts here; a fit that does not describe the data is no start (on the chain
-            # with its springs at x0.7 an early one led later fits to a model they could not simulate)
+            # with its springs at x0.7 an early one left every later fit without an estimate)
             self._oe = oe
         return oe, moved < MIN_SAMPLES_PER_PARAMETER * q
 
