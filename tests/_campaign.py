@@ -3,6 +3,12 @@
 from __future__ import annotations
 
 import copy
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -96,3 +102,42 @@ def toml_text(raw: dict) -> str:
             lines.append(f"[[{name}]]" if isinstance(tab, list) else f"[{name}]")
             lines += [f"{k} = {value(v)}" for k, v in item.items()]
     return "\n".join(lines) + "\n"
+
+
+def sweep_until_a_part(camp: Path, store: Path, *options: str) -> subprocess.Popen[bytes]:
+    """``previewctl sweep camp --out store --no-report *options`` in its own process group, returned
+    once the store holds a part (the run is under way), with interactive signals restored."""
+    from _helpers import interactive_signals
+
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
+    proc = subprocess.Popen([sys.executable, "-m", "previewctl", "sweep", str(camp), "--out", str(store),
+                             "--no-report", *options],
+                            env=env, cwd=Path(__file__).resolve().parent.parent, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, start_new_session=True, preexec_fn=interactive_signals)
+    t0 = time.time()
+    while time.time() - t0 < 120 and proc.poll() is None:
+        if store.exists() and list((store / "cases").glob("part-*.parquet")):
+            break
+        time.sleep(0.02)
+    assert proc.poll() is None, proc.communicate()
+    return proc
+
+
+def ctrl_c_stops_in_one_message(proc: subprocess.Popen[bytes], store: Path, *, parts: int) -> None:
+    """A terminal's Ctrl-C (SIGINT to the whole process group): exit 130, one message and no
+    traceback, and the store holds every stored case once (at least ``parts`` of them)."""
+    from previewctl.campaign import read_cases
+
+    try:
+        os.killpg(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(timeout=30)
+    text = err.decode()
+    assert proc.returncode == 130, text
+    assert "Traceback" not in text and "KeyboardInterrupt" not in text
+    assert "interrupted: the finished tasks are stored" in text
+    ids = read_cases(store).column("case_id").to_numpy()
+    assert ids.size == np.unique(ids).size >= parts

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from _campaign import same_rows, servo
+from _campaign import ctrl_c_stops_in_one_message, same_rows, servo, sweep_until_a_part
 
 pytest.importorskip("distributed")
 pytest.importorskip("pyarrow")
@@ -300,34 +300,11 @@ def test_leftover_temporary_files_are_removed_by_the_next_sweep(tmp_path: Path) 
 def test_ctrl_c_to_the_process_group_prints_no_worker_traceback(tmp_path: Path) -> None:
     # what a terminal's Ctrl-C does: SIGINT to the driver and to its LocalCluster's workers at once.
     # The workers ignore it (a worker plugin); the driver stops in one message, exit code 130
-    from _helpers import interactive_signals
     from test_campaign_dask import _campaign_file
 
     camp, store = _campaign_file(tmp_path, 40), tmp_path / "store"
-    env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
-    proc = subprocess.Popen([sys.executable, "-m", "previewctl", "sweep", str(camp), "--out", str(store),
-                             "--workers", "1", "--task-size", "3", "--no-report", "--execution", "dask"],
-                            env=env, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            start_new_session=True, preexec_fn=interactive_signals)
-    try:
-        t0 = time.time()
-        while time.time() - t0 < 120 and proc.poll() is None:
-            if store.exists() and list((store / "cases").glob("part-*.parquet")):
-                break
-            time.sleep(0.05)
-        assert proc.poll() is None, proc.communicate()
-        os.killpg(proc.pid, signal.SIGINT)
-        _, err = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait(timeout=30)
-    text = err.decode()
-    assert proc.returncode == 130, text
-    assert "Traceback" not in text and "KeyboardInterrupt" not in text
-    assert "interrupted: the finished tasks are stored" in text
-    ids = read_cases(store).column("case_id").to_numpy()
-    assert ids.size == np.unique(ids).size >= 3
+    proc = sweep_until_a_part(camp, store, "--workers", "1", "--task-size", "3", "--execution", "dask")
+    ctrl_c_stops_in_one_message(proc, store, parts=3)
 
 
 def _ignores_sigint() -> bool:

@@ -7,14 +7,11 @@ from __future__ import annotations
 
 import os
 import signal
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
-from _campaign import same_rows, servo
+from _campaign import ctrl_c_stops_in_one_message, same_rows, servo, sweep_until_a_part
 
 pytest.importorskip("pyarrow")
 
@@ -26,6 +23,8 @@ from previewctl.campaign.plan import make_plan
 pytestmark = pytest.mark.skipif(not can_fork(), reason="the pool route forks (Linux)")
 
 ROOT = Path(__file__).resolve().parent.parent
+#: the options of the pool tests' sweeps
+POOL = ("--task-size", "2", "--execution", "pool")
 
 
 def _exit_once(marker: Path, real):  # type: ignore[no-untyped-def]
@@ -171,45 +170,16 @@ def _slow_campaign(tmp_path: Path) -> Path:
     return path
 
 
-def _sweep_until_a_part(camp: Path, store: Path) -> subprocess.Popen[bytes]:
-    from _helpers import interactive_signals
-
-    env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
-    proc = subprocess.Popen([sys.executable, "-m", "previewctl", "sweep", str(camp), "--out", str(store),
-                             "--task-size", "2", "--no-report", "--execution", "pool"],
-                            env=env, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            start_new_session=True, preexec_fn=interactive_signals)
-    t0 = time.time()
-    while time.time() - t0 < 120 and proc.poll() is None:
-        if store.exists() and list((store / "cases").glob("part-*.parquet")):
-            break
-        time.sleep(0.02)
-    assert proc.poll() is None, proc.communicate()
-    return proc
-
-
 def test_ctrl_c_to_the_process_group_stops_the_pool_in_one_message(tmp_path: Path) -> None:
+    # a terminal's Ctrl-C: the driver and its workers at once
     camp, store = _slow_campaign(tmp_path), tmp_path / "store"
-    proc = _sweep_until_a_part(camp, store)
-    try:
-        os.killpg(proc.pid, signal.SIGINT)  # a terminal's Ctrl-C: the driver and its workers at once
-        _, err = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait(timeout=30)
-    text = err.decode()
-    assert proc.returncode == 130, text
-    assert "Traceback" not in text and "KeyboardInterrupt" not in text
-    assert "interrupted: the finished tasks are stored" in text
-    ids = read_cases(store).column("case_id").to_numpy()
-    assert ids.size == np.unique(ids).size >= 2
+    ctrl_c_stops_in_one_message(sweep_until_a_part(camp, store, *POOL), store, parts=2)
 
 
 def test_a_killed_driver_leaves_no_worker_and_a_rerun_completes_the_store(tmp_path: Path) -> None:
     psutil = pytest.importorskip("psutil")
     camp, store = _slow_campaign(tmp_path), tmp_path / "store"
-    proc = _sweep_until_a_part(camp, store)
+    proc = sweep_until_a_part(camp, store, *POOL)
     try:
         workers = psutil.Process(proc.pid).children()
         assert workers
