@@ -45,6 +45,7 @@ for its first few hundred samples).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 
@@ -87,6 +88,80 @@ def _growth(theta: FloatArray, n: int, N: int) -> float:
     return float(np.exp(min(N * np.log(max(rho, 1.0)), 700.0)))
 
 
+def _fit(
+    theta: FloatArray, iterations: int, *,
+    simulate: Callable[[FloatArray, bool], tuple[FloatArray, FloatArray | None] | None],
+    grows: Callable[[FloatArray], bool], residual: Callable[[FloatArray], FloatArray],
+    jacobian: Callable[[FloatArray], FloatArray], free: FloatArray, samples: int, floor: float,
+) -> IVEstimate | None:
+    """Damped Gauss-Newton from ``theta`` and the estimate's covariance (I14): both models' fit.
+
+    ``simulate(theta, with_jacobian)`` gives ``(y_hat, J or None)`` or ``None`` (overflow);
+    ``grows(theta)``: the model would overflow the data's length; ``residual(y_hat)`` the whitened
+    residual vector and ``jacobian(J)`` its Jacobian on the ``free`` coefficients. It steps while a
+    step lowers the residual (halving the step up to 10 times), for ``iterations`` steps, and up to
+    ``STEP_LIMIT`` times more while the last step still halved it (far from the minimum yet: not a
+    fit). ``floor``: the mean square of the whitened output (the covariance's round-off floor).
+    """
+    th = np.asarray(theta, dtype=float).copy()
+    q = th.size
+    sim = simulate(th, True)
+    if sim is None or sim[1] is None:
+        return None
+    yh, J = sim[0], sim[1]
+    res = residual(yh)
+    sse = float(res @ res)
+    done = False
+    still_falling = False
+    for it in range(STEP_LIMIT * iterations):
+        if it >= iterations and not still_falling:
+            break
+        Jw = jacobian(J)
+        scale = np.sqrt(np.sum(Jw * Jw, axis=0))
+        if not np.all(scale > 0):
+            return None
+        step = np.zeros(q)
+        step[free] = np.linalg.lstsq(Jw / scale, res, rcond=None)[0] / scale
+        t, improved = 1.0, False
+        while t > 1e-3:
+            cand = th + t * step
+            s = None if grows(cand) else simulate(cand, False)
+            if s is not None:
+                r_new = residual(s[0])
+                e_new = float(r_new @ r_new)
+                if e_new <= sse:
+                    full = s if s[1] is not None else simulate(cand, True)
+                    if full is None or full[1] is None:
+                        return None
+                    th, yh, J, improved = cand, full[0], np.asarray(full[1]), True
+                    res = r_new
+                    done = sse - e_new <= 1e-10 * sse
+                    still_falling = e_new < 0.5 * sse  # far from the minimum yet: not a fit
+                    sse = e_new
+                    break
+            t *= 0.5
+        if not improved or done:
+            break
+    Jw = jacobian(J)
+    scale = np.sqrt(np.sum(Jw * Jw, axis=0))
+    if not np.all(scale > 0):
+        return None
+    # from the singular values of J itself (the condition of J'J is their ratio squared)
+    _, sv, Vt = np.linalg.svd(Jw / scale, full_matrices=False)
+    if not sv[-1] > 1e-12 * sv[0]:
+        return None
+    s2 = sse / (res.size - int(np.count_nonzero(free)))
+    # Cov theta = s^2 (J'J)^-1   (I14); noise-free data: round-off (1e-10 of the output) is the floor
+    s2_cov = max(s2, 1e-20 * floor)
+    cf = s2_cov * (Vt.T / sv**2) @ Vt / np.outer(scale, scale)
+    cov = np.zeros((q, q))
+    cov[np.ix_(free, free)] = 0.5 * (cf + cf.T)
+    # Cov^-1 = root' root, root = S V' diag(scale) / s: the Wald statistic (I5) without an inverse
+    root = (sv[:, None] * Vt) * scale[None, :] / math.sqrt(s2_cov)  # on the free coefficients
+    return IVEstimate(theta=th, cov=cov, sigma2=s2, samples=float(samples),
+                      free=None if np.all(free) else free, root=root)
+
+
 def oe_estimate(theta: FloatArray, n: int, u: FloatArray, y: FloatArray, *,
                 iterations: int = 6) -> IVEstimate | None:
     """The output-error estimate (I12)-(I14) by Gauss-Newton from ``theta``.
@@ -123,61 +198,17 @@ def oe_estimate(theta: FloatArray, n: int, u: FloatArray, y: FloatArray, *,
     >>> np.round(est.theta, 6) + 0.0
     array([0.4, 0. , 0. , 1. ])
     """
-    th = np.asarray(theta, dtype=float).copy()
+    th = np.asarray(theta, dtype=float)
     u = np.asarray(u, dtype=float)
     y = np.asarray(y, dtype=float)
     keep = np.isfinite(y)
     N = int(keep.sum())
-    q = 2 * n
-    if MIN_SAMPLES_PER_PARAMETER * q > N or _growth(th, n, u.size) > GROWTH_LIMIT:
+    if MIN_SAMPLES_PER_PARAMETER * 2 * n > N or _growth(th, n, u.size) > GROWTH_LIMIT:
         return None
-    sim = _simulate(th, n, u)
-    if sim is None:
-        return None
-    yh, J = sim
-    sse = float(np.sum((y[keep] - yh[keep]) ** 2))
-    still_falling = False
-    done = False
-    for it in range(STEP_LIMIT * iterations):
-        if it >= iterations and not still_falling:
-            break
-        Jk = J[keep]
-        scale = np.sqrt(np.sum(Jk * Jk, axis=0))
-        if not np.all(scale > 0):
-            return None
-        step = np.linalg.lstsq(Jk / scale, y[keep] - yh[keep], rcond=None)[0] / scale
-        t = 1.0
-        improved = False
-        while t > 1e-3:
-            cand = th + t * step
-            s = None if _growth(cand, n, u.size) > GROWTH_LIMIT else _simulate(cand, n, u)
-            if s is not None:
-                e_new = float(np.sum((y[keep] - s[0][keep]) ** 2))
-                if e_new <= sse:
-                    th, (yh, J), improved = cand, s, True
-                    done = sse - e_new <= 1e-10 * sse
-                    still_falling = e_new < 0.5 * sse  # far from the minimum yet: not a fit
-                    sse = e_new
-                    break
-            t *= 0.5
-        if not improved or done:
-            break
-    Jk = J[keep]
-    scale = np.sqrt(np.sum(Jk * Jk, axis=0))
-    if not np.all(scale > 0):
-        return None
-    # from the singular values of J itself (the condition of J'J is their ratio squared)
-    _, sv, Vt = np.linalg.svd(Jk / scale, full_matrices=False)
-    if not sv[-1] > 1e-12 * sv[0]:
-        return None
-    s2 = sse / (N - q)
-    # Cov theta = s^2 (J'J)^-1   (I14); noise-free data: round-off (1e-10 of the output) is the floor
-    s2_cov = max(s2, 1e-20 * float(np.mean(y[keep] ** 2)))
-    cov = s2_cov * (Vt.T / sv**2) @ Vt / np.outer(scale, scale)
-    cov = 0.5 * (cov + cov.T)
-    # Cov^-1 = root' root, root = S V' diag(scale) / s: the Wald statistic (I5) without an inverse
-    root = (sv[:, None] * Vt) * scale[None, :] / math.sqrt(s2_cov)
-    return IVEstimate(theta=th, cov=cov, sigma2=s2, samples=float(N), root=root)
+    return _fit(th, iterations, simulate=lambda c, _: _simulate(c, n, u),
+                grows=lambda c: _growth(c, n, u.size) > GROWTH_LIMIT,
+                residual=lambda yh: y[keep] - yh[keep], jacobian=lambda J: J[keep],
+                free=np.ones(th.size, dtype=bool), samples=N, floor=float(np.mean(y[keep] ** 2)))
 
 
 # -- several inputs and outputs, a known disturbance input: eq (I20) ---------------------------------------
@@ -336,60 +367,6 @@ def oe_estimate_channels(theta: FloatArray, anc: IndexAnchor, u: FloatArray, d: 
     def jac(J: FloatArray) -> FloatArray:
         return np.einsum("ab,nbq->naq", Lw, J[keep][:, :, free]).reshape(Nk * p, qf)
 
-    sim = _simulate_channels(th, anc, ud, True)
-    if sim is None:
-        return None
-    yh, J0 = sim
-    if J0 is None:  # pragma: no cover - asked for
-        return None
-    J = J0
-    res = residual(yh)
-    sse = float(res @ res)
-    done = False
-    still_falling = False
-    for it in range(STEP_LIMIT * iterations):
-        if it >= iterations and not still_falling:
-            break
-        Jw = jac(J)
-        scale = np.sqrt(np.sum(Jw * Jw, axis=0))
-        if not np.all(scale > 0):
-            return None
-        step = np.zeros(q)
-        step[free] = np.linalg.lstsq(Jw / scale, res, rcond=None)[0] / scale
-        t, improved = 1.0, False
-        while t > 1e-3:
-            cand = th + t * step
-            s = None if _growth_of(anc.parts(cand)[0], N) > GROWTH_LIMIT else _simulate_channels(
-                cand, anc, ud, False)
-            if s is not None:
-                r_new = residual(s[0])
-                e_new = float(r_new @ r_new)
-                if e_new <= sse:
-                    full = _simulate_channels(cand, anc, ud, True)
-                    if full is None or full[1] is None:
-                        return None
-                    th, yh, J, improved = cand, full[0], full[1], True
-                    res = r_new
-                    done = sse - e_new <= 1e-10 * sse
-                    still_falling = e_new < 0.5 * sse  # far from the minimum yet: not a fit
-                    sse = e_new
-                    break
-            t *= 0.5
-        if not improved or done:
-            break
-    Jw = jac(J)
-    scale = np.sqrt(np.sum(Jw * Jw, axis=0))
-    if not np.all(scale > 0):
-        return None
-    _, sv, Vt = np.linalg.svd(Jw / scale, full_matrices=False)
-    if not sv[-1] > 1e-12 * sv[0]:
-        return None
-    s2 = sse / (Nk * p - qf)
-    ywt = (y[keep] @ Lw.T).ravel()
-    s2_cov = max(s2, 1e-20 * float(np.mean(ywt**2)))
-    cf = s2_cov * (Vt.T / sv**2) @ Vt / np.outer(scale, scale)
-    cov = np.zeros((q, q))
-    cov[np.ix_(free, free)] = 0.5 * (cf + cf.T)
-    root = (sv[:, None] * Vt) * scale[None, :] / math.sqrt(s2_cov)  # on the free coefficients
-    return IVEstimate(theta=th, cov=cov, sigma2=s2, samples=float(Nk), free=None if free.all() else free,
-                      root=root)
+    return _fit(th, iterations, simulate=lambda c, with_j: _simulate_channels(c, anc, ud, with_j),
+                grows=lambda c: _growth_of(anc.parts(c)[0], N) > GROWTH_LIMIT, residual=residual,
+                jacobian=jac, free=free, samples=Nk, floor=float(np.mean(((y[keep] @ Lw.T).ravel()) ** 2)))
