@@ -548,17 +548,7 @@ class OutputSelfTuningRuntime(RuntimeBase):
         zu.insert(0, float(us[0]))
         del zy[n:], zu[n:]
         self._xs = self._A @ self._xs + self._B @ us
-        # the filter's measurement update (K5)
-        if missing:
-            self._e = np.zeros(self.p)
-            self._xf = self._xp.copy()
-            y_law = self._C @ self._xf
-        else:
-            self._e = yv - self._C @ self._xp
-            self._xf = self._xp + self._M @ self._e
-            y_law = yv
-        xl = self._xf if self._current else self._xp
-        y_law = self._summed(y_law, xl, yv)
+        xl, y_law = self._measured(yv, missing)
         u = self._law(self, xl, y_law - rw[0], rw)
         self._u_last = u.copy()
         self._stepped = True
@@ -570,6 +560,22 @@ class OutputSelfTuningRuntime(RuntimeBase):
             "estimate": np.full(2 * self.n, math.nan) if est is None else est.theta,
         }
         return u.copy()
+
+    def _measured(self, yv: FloatArray, missing: bool) -> tuple[FloatArray, FloatArray]:
+        """The filter's measurement update (K5): the estimate the law reads and what its error sum adds.
+
+        A channel not measured (NaN): the filter predicts, and the sum adds the filter's output there.
+        """
+        if missing:
+            self._e = np.zeros(self.p)
+            self._xf = self._xp.copy()
+            y_law = np.where(np.isnan(yv), self._C @ self._xf, yv)
+        else:
+            self._e = yv - self._C @ self._xp
+            self._xf = self._xp + self._M @ self._e
+            y_law = yv
+        xl = self._xf if self._current else self._xp
+        return xl, self._summed(y_law, xl, yv)
 
     def _summed(self, y_law: FloatArray, xl: FloatArray, yv: FloatArray) -> FloatArray:
         """What the error sum adds: ``y_law``, or ``C x_hat + G_v e_bar(k)`` (filtered; ``e_bar`` held on a
@@ -591,16 +597,7 @@ class OutputSelfTuningRuntime(RuntimeBase):
         code = 0
         if self._k > 0 and self._k % self.design.redesign_every == 0:
             code = self._consider_channels()
-        if missing:  # a channel not measured: the filter predicts (the law sums its output there)
-            self._e = np.zeros(self.p)
-            self._xf = self._xp.copy()
-            y_law = np.where(np.isnan(yv), self._C @ self._xf, yv)
-        else:
-            self._e = yv - self._C @ self._xp
-            self._xf = self._xp + self._M @ self._e
-            y_law = yv
-        xl = self._xf if self._current else self._xp
-        y_law = self._summed(y_law, xl, yv)
+        xl, y_law = self._measured(yv, missing)
         u = self._law(self, xl, y_law - rw[0], rw, dw)
         self._u_last = u.copy()
         self._stepped = True
