@@ -98,3 +98,24 @@ def _sqrt(M: np.ndarray) -> np.ndarray:
 def full(value: Any, size: int) -> np.ndarray:
     """A covariance given as a scalar, a diagonal or a matrix, as a matrix."""
     return _full(value, size)
+
+
+# -- the self-tuning-from-outputs tests' signals and their nominal check -------------------------------
+def square(steps: int, period: int = 200) -> np.ndarray:
+    """A 0/1 square wave of ``period`` samples, starting low."""
+    return np.resize(np.r_[np.zeros(period // 2), np.ones(period // 2)], steps)
+
+
+def iae(res: Any, r: np.ndarray, start: int = 0) -> float:
+    """Sum of ``|y - r|`` on the first output from ``start``."""
+    return float(np.abs(res.y[start:, 0] - r[start:]).sum())
+
+
+def runs_as_fixed(plant: pc.DiscreteSystem, fixed: Any, st: Any, r: np.ndarray, noise: pc.NoiseSpec) -> Any:
+    """The self-tuning run of ``st`` on ``plant``, checked to redesign never and to apply the input of
+    ``fixed`` (the same estimator and error sum) to 1e-9 of its peak; the self-tuning result."""
+    a = pc.simulate(plant, fixed, r, noise=noise, start="positional")
+    b = pc.simulate(plant, st, r, noise=noise)
+    assert not np.any(b.redesign == 1)
+    np.testing.assert_allclose(b.u, a.u, rtol=0, atol=1e-9 * np.abs(a.u).max())
+    return b

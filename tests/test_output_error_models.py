@@ -17,6 +17,7 @@ from typing import Any
 import control as ct
 import numpy as np
 import pytest
+from _estimation_plants import iae, runs_as_fixed, square
 
 import previewctl as pc
 from previewctl.adaptive.io_estimation import GainEstimator, anchor
@@ -28,14 +29,6 @@ CHAIN = {"Q": 10.0, "R": 1.0, "horizon": 20}
 
 def _filter(system: pc.DiscreteSystem) -> Any:
     return pc.design_kalman(system, W=1e-2, V=1e-4, G=system.B)
-
-
-def _square(steps: int, period: int = 200) -> np.ndarray:
-    return np.resize(np.r_[np.zeros(period // 2), np.ones(period // 2)], steps)
-
-
-def _iae(res: Any, r: np.ndarray, start: int = 0) -> float:
-    return float(np.abs(res.y[start:, 0] - r[start:]).sum())
 
 
 def chain(k: float = 1.0) -> pc.DiscreteSystem:
@@ -56,7 +49,7 @@ def _fixed_loop(nominal: pc.DiscreteSystem, true: pc.DiscreteSystem, design: dic
                 std: float, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """The measured ``y`` and applied ``u`` of the fixed output-feedback controller on ``true``."""
     fixed = _sums_y(nominal, design, _filter(nominal))
-    res = pc.simulate(true, fixed, _square(steps), noise=pc.NoiseSpec(std=std, seed=seed), start="positional",
+    res = pc.simulate(true, fixed, square(steps), noise=pc.NoiseSpec(std=std, seed=seed), start="positional",
                       on_divergence="flag")  # a slowly unstable loop: its data are what the estimate sees
     return res.y_measured[:, 0], res.u[:, 0]
 
@@ -132,13 +125,10 @@ def test_on_the_nominal_servo_and_chain_it_is_the_fixed_controller(nominal: pc.D
     est = _filter(nominal)
     fixed = _sums_y(nominal, design, est)
     st = pc.design_self_tuning(nominal, **design, estimator=est)
-    r = _square(800)  # the 20-draw, 4000-sample measurement is the study's
+    r = square(800)  # the 20-draw, 4000-sample measurement is the study's
     for seed in range(2):
         noise = pc.NoiseSpec(std=0.01, seed=seed)
-        a = pc.simulate(nominal, fixed, r, noise=noise, start="positional")
-        b = pc.simulate(nominal, st, r, noise=noise)
-        assert not np.any(b.redesign == 1)
-        np.testing.assert_allclose(b.u, a.u, rtol=0, atol=1e-9 * np.abs(a.u).max())
+        runs_as_fixed(nominal, fixed, st, r, noise)
 
 
 @pytest.mark.parametrize(("true", "route"), [
@@ -152,14 +142,14 @@ def test_a_servo_mismatch_the_fixed_design_cannot_stabilize_is_learned(true: pc.
     st = pc.design_self_tuning(servo, **SERVO, estimator=_filter(servo))
     fixed = _sums_y(servo, SERVO, _filter(servo))
     oracle = _sums_y(true, SERVO, _filter(true))
-    r = _square(1200)
+    r = square(1200)
     noise = pc.NoiseSpec(std=0.01, seed=3)
     rf = pc.simulate(true, fixed, r, noise=noise, start="positional", on_divergence="flag")
     assert rf.diverged
     rt = st.runtime()
     rs = pc.simulate(true, rt, r, noise=noise)
     ro = pc.simulate(true, oracle, r, noise=noise, start="positional")
-    assert not rs.diverged and _iae(rs, r, 900) <= 1.10 * _iae(ro, r, 900)
+    assert not rs.diverged and iae(rs, r, 900) <= 1.10 * iae(ro, r, 900)
     assert any(code == 1 and detail.startswith(route) for _, code, detail in rt.log)
 
 
@@ -167,12 +157,12 @@ def test_the_chains_springs_are_learned_from_the_output_error_model() -> None:
     true = chain(0.7)
     st = pc.design_self_tuning(chain(), **CHAIN, estimator=_filter(chain()))
     oracle = _sums_y(true, CHAIN, _filter(true))
-    r = _square(1200)
+    r = square(1200)
     noise = pc.NoiseSpec(std=0.01, seed=5)
     rt = st.runtime()
     rs = pc.simulate(true, rt, r, noise=noise)
     ro = pc.simulate(true, oracle, r, noise=noise, start="positional")
-    assert not rs.diverged and _iae(rs, r, 900) <= 1.10 * _iae(ro, r, 900)
+    assert not rs.diverged and iae(rs, r, 900) <= 1.10 * iae(ro, r, 900)
     assert any(code == 1 and detail.startswith("output-error model") for _, code, detail in rt.log)
 
 
@@ -184,12 +174,9 @@ def test_a_filter_v_off_the_noise_does_not_make_the_nominal_plant_redesign(v_sca
     est = pc.design_kalman(nominal, W=1e-2, V=1e-4 * v_scale, G=nominal.B)
     fixed = _sums_y(nominal, CHAIN, est)
     st = pc.design_self_tuning(nominal, **CHAIN, estimator=est)
-    r = _square(800)
+    r = square(800)
     noise = pc.NoiseSpec(std=0.01, seed=8)
-    a = pc.simulate(nominal, fixed, r, noise=noise, start="positional")
-    b = pc.simulate(nominal, st, r, noise=noise)
-    assert not np.any(b.redesign == 1)
-    np.testing.assert_allclose(b.u, a.u, rtol=0, atol=1e-9 * np.abs(a.u).max())
+    runs_as_fixed(nominal, fixed, st, r, noise)
 
 
 # -- the data of a diverging loop (the servo with its stiffness at x0.6) ----------------------------
@@ -243,7 +230,7 @@ def test_the_servo_with_its_stiffness_at_0_6_is_rescued_in_every_draw(stiffness:
     servo, true = pc.models.servomechanism(), pc.models.servomechanism(stiffness=stiffness)
     st = pc.design_self_tuning(servo, **SERVO, estimator=_filter(servo))
     oracle = _sums_y(true, SERVO, _filter(true))
-    r = _square(800)
+    r = square(800)
     noise = pc.NoiseSpec(std=0.01, seed=seed)
     rt = st.runtime()
     rs = pc.simulate(true, rt, r, noise=noise, on_divergence="flag")
@@ -251,7 +238,7 @@ def test_the_servo_with_its_stiffness_at_0_6_is_rescued_in_every_draw(stiffness:
     first = next(k for k, code, detail in rt.log if code == 1)
     assert first <= 180 and rt.log[[k for k, _, _ in rt.log].index(first)][2].startswith("output-error")
     ro = pc.simulate(true, oracle, r, noise=noise, start="positional")
-    assert _iae(rs, r, 600) <= 1.10 * _iae(ro, r, 600)
+    assert iae(rs, r, 600) <= 1.10 * iae(ro, r, 600)
 
 
 def test_a_fit_that_does_not_describe_the_data_is_no_start_for_the_next() -> None:
@@ -260,7 +247,7 @@ def test_a_fit_that_does_not_describe_the_data_is_no_start_for_the_next() -> Non
     # near 720
     true = chain(0.7)
     st = pc.design_self_tuning(chain(), **CHAIN, estimator=_filter(chain()))
-    r = _square(900)
+    r = square(900)
     rt = st.runtime()
     rs = pc.simulate(true, rt, r, noise=pc.NoiseSpec(std=0.01, seed=1007), on_divergence="flag")
     assert not rs.diverged

@@ -16,6 +16,7 @@ from typing import Any
 import control as ct
 import numpy as np
 import pytest
+from _estimation_plants import iae, runs_as_fixed, square
 
 import previewctl as pc
 from previewctl.adaptive.io_estimation import IVEstimator, anchor
@@ -29,14 +30,6 @@ DESIGN = {"Q": 10.0, "R": 1.0, "horizon": 10}
 
 def _filter(system: pc.DiscreteSystem, **kw: Any) -> Any:
     return pc.design_kalman(system, W=1e-2, V=1e-4, G=system.B, **kw)
-
-
-def _square(steps: int, period: int = 200) -> np.ndarray:
-    return np.resize(np.r_[np.zeros(period // 2), np.ones(period // 2)], steps)
-
-
-def _iae(res: Any, r: np.ndarray, start: int = 0) -> float:
-    return float(np.abs(res.y[start:, 0] - r[start:]).sum())
 
 
 # -- the anchored coordinates (I6)-(I7) ------------------------------------------------------------
@@ -79,7 +72,7 @@ def _closed_loop_data(seed: int, steps: int, std: float) -> tuple[np.ndarray, np
                                                                    np.ndarray]:
     est = _filter(NOMINAL)
     fixed = pc.design_preview(NOMINAL, **DESIGN, estimator=est)
-    r = _square(steps)
+    r = square(steps)
     res = pc.simulate(GAIN07, fixed, r, noise=pc.NoiseSpec(std=std, seed=seed), start="positional")
     # the instruments (I2): the noise-free loop of the model in force (the design model) under the same law
     sim = pc.simulate(NOMINAL, fixed, r, start="positional")
@@ -125,12 +118,9 @@ def test_without_a_redesign_it_is_the_fixed_output_feedback_controller(form: str
                                         integrate="measurement")
     st = pc.design_self_tuning(NOMINAL, **DESIGN, form=form, estimator=est)
     assert isinstance(st, OutputSelfTuningController)
-    r = _square(1200)
+    r = square(1200)
     noise = pc.NoiseSpec(std=0.01, seed=4)
-    a = pc.simulate(NOMINAL, fixed, r, noise=noise, start="positional")
-    b = pc.simulate(NOMINAL, st, r, noise=noise)
-    assert not np.any(b.redesign == 1)
-    np.testing.assert_allclose(b.u, a.u, rtol=0, atol=1e-9 * np.abs(a.u).max())
+    b = runs_as_fixed(NOMINAL, fixed, st, r, noise)
     # every check was skipped: too few data, no evidence, or a gate (a false rejection at 1 % is refused
     # by the robust-stability or the input check)
     assert set(np.unique(b.redesign).astype(int)) <= {0, 6, 9, 10, 11}
@@ -158,12 +148,12 @@ def test_it_learns_the_gain_a_transfer_function_puts_in_c() -> None:
     est = _filter(NOMINAL)
     st = pc.design_self_tuning(NOMINAL, **DESIGN, estimator=est)
     oracle = pc.design_preview(GAIN07, **DESIGN, estimator=_filter(GAIN07))
-    r = _square(2000)
+    r = square(2000)
     noise = pc.NoiseSpec(std=0.01, seed=7)
     rs = pc.simulate(GAIN07, st, r, noise=noise)
     ro = pc.simulate(GAIN07, oracle, r, noise=noise, start="positional")
     assert np.any(rs.redesign == 1)
-    assert _iae(rs, r, 1500) <= 1.10 * _iae(ro, r, 1500)
+    assert iae(rs, r, 1500) <= 1.10 * iae(ro, r, 1500)
     # the model in force has the true plant's DC gain, 0.7 / (1 + 0.8)
     th = rs.model_in_force[-1]
     assert th[2:].sum() / (1 + th[:2].sum()) == pytest.approx(0.7 / 1.8, rel=0.03)
@@ -201,7 +191,7 @@ def test_the_step_peak_is_the_simulated_peak() -> None:
 def test_a_redesign_needing_more_input_than_allowed_is_refused_and_recorded() -> None:
     weak = NOMINAL.with_matrices(B=0.5 * NOMINAL.B)  # needs about twice the input
     st = pc.design_self_tuning(NOMINAL, **DESIGN, estimator=_filter(NOMINAL), max_input_ratio=1.0)
-    res = pc.simulate(weak, st, _square(600), noise=pc.NoiseSpec(std=0.01, seed=2))
+    res = pc.simulate(weak, st, square(600), noise=pc.NoiseSpec(std=0.01, seed=2))
     codes = set(np.unique(res.redesign).astype(int))
     assert 11 in codes and 1 not in codes
     np.testing.assert_array_equal(res.model_in_force[-1], anchor(NOMINAL).theta0)
@@ -280,12 +270,12 @@ def test_a_non_minimum_phase_gain_error_is_learned() -> None:
     st = pc.design_self_tuning(nmp, **kw, estimator=_filter(nmp))
     oracle = pc.design_preview(true, **kw, estimator=_filter(true))
     fixed = pc.design_preview(nmp, **kw, estimator=_filter(nmp))
-    r = _square(2000)
+    r = square(2000)
     noise = pc.NoiseSpec(std=0.01, seed=11)
     rs = pc.simulate(true, st, r, noise=noise)
     ro = pc.simulate(true, oracle, r, noise=noise, start="positional")
     rf = pc.simulate(true, fixed, r, noise=noise, start="positional")
-    assert _iae(rs, r, 1500) <= 1.10 * _iae(ro, r, 1500) < _iae(rf, r, 1500)
+    assert iae(rs, r, 1500) <= 1.10 * iae(ro, r, 1500) < iae(rf, r, 1500)
 
 
 def test_with_estimator_refuses_a_design_that_reads_y_through_its_own_filter() -> None:
