@@ -432,7 +432,7 @@ def main(argv: list[str] | None = None) -> int:
     formatwarning = warnings.formatwarning
     warnings.formatwarning = _plain_warning  # one line per warning, without Python's source location
     try:
-        return _run(argv)
+        code = _run(argv)
     except KeyboardInterrupt:
         _ignore_sigint()
         _say("previewctl: interrupted")
@@ -449,6 +449,34 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         warnings.formatwarning = formatwarning
         _restore(saved)
+    if argv is None:  # the command line of this process: the command owns it
+        _end_sweep_now(code)
+    return code
+
+
+def _end_sweep_now(code: int) -> None:
+    """End the process at once (``os._exit``) after a ``previewctl sweep`` that finished, instead of
+    the interpreter's teardown (0.1-0.2 s here: the modules, numba's and Arrow's objects freed one by
+    one), once it is safe: the command said it is done (its store closed, its lock released, its
+    workers gone: ``previewctl.campaign.cli.finished``), its output flushed, no other thread left to
+    wait for. Otherwise (another command, an error, a caller's own ``main(argv)``) nothing happens and
+    the interpreter ends as usual.
+    """
+    sweep = sys.modules.get("previewctl.campaign.cli")
+    if code != 0 or sweep is None or not getattr(sweep, "finished", False):
+        return
+    if any(t is not threading.main_thread() and not t.daemon for t in threading.enumerate()):
+        return
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    except (OSError, ValueError):  # a closed pipe: the usual exit reports it
+        return
+    if "logging" in sys.modules:
+        import logging
+
+        logging.shutdown()
+    os._exit(code)
 
 
 def _plain_warning(message: Warning | str, category: type[Warning], filename: str, lineno: int,

@@ -25,6 +25,9 @@ __all__ = ["sweep"]
 
 #: seconds between two progress lines when stderr is not a terminal (a log file: no carriage returns)
 LOG_EVERY = 5.0
+#: whether the last ``sweep`` command of this process finished: its store written and closed, its lock
+#: released, its workers or cluster gone (``previewctl.cli.main`` then ends the process at once)
+finished = False
 
 
 class _RunByDefault(click.Group):
@@ -116,14 +119,16 @@ def run_cmd(
     execution: str,
 ) -> None:
     """Run CAMPAIGN (a TOML file) and write its rows and report under --out."""
+    global finished
+    finished = False
     _require_campaign_extra()
     if scheduler is not None:
         _check_scheduler(scheduler)
-    from .execute import Progress, run_campaign, tune_malloc
+    from .execute import Progress, run_campaign, tune_memory
     from .report import write_report
     from .spec import load_campaign
 
-    tune_malloc()  # this process runs tasks (in process) and writes parts, nothing else
+    tune_memory()  # this process runs tasks (in process) and writes parts, nothing else
 
     try:
         spec = load_campaign(campaign)
@@ -187,6 +192,7 @@ def run_cmd(
     if not no_report:
         with _warnings_as_lines():
             click.echo(f"wrote {write_report(store)}")
+    finished = True
 
 
 @sweep.command("report")

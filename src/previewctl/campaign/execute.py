@@ -26,7 +26,9 @@ reruns its tasks; a rerun of the campaign runs only the cases the store does not
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
+import importlib
 import multiprocessing
 import os
 import pickle
@@ -64,7 +66,7 @@ __all__ = [
     "run_serial",
     "task_cost",
     "tasks_of",
-    "tune_malloc",
+    "tune_memory",
 ]
 
 #: the Dask settings of the LocalCluster a campaign starts: no statistical profiler on the workers (it
@@ -155,6 +157,53 @@ class CampaignRun:
         return self.ran / self.elapsed if self.elapsed > 0 else 0.0
 
 
+@dataclass(frozen=True)
+class _Run:
+    """What every runner of a call's tasks takes (in this process, on the forked workers, on Dask, on
+    a LocalCluster being started): the plan and its parameter rows, the store, the tasks (slowest
+    first), the cases the store held before, the caller's callbacks and the call's start."""
+
+    plan: Plan
+    params: FloatArray
+    root: Path
+    tasks: tuple[FloatArray, ...]
+    skipped: int
+    t_start: float
+    progress: Callable[[Progress], None] | None = None
+    notify: Callable[[str], None] | None = None
+
+    def rows_of(self, ids: FloatArray) -> FloatArray:
+        """The parameter rows of the cases ``ids``."""
+        return self.params[ids % self.plan.variants]
+
+    def store(self, table: Any, ran: int, left: float) -> int:
+        """Write a finished task's rows as a part and report the progress (``left``: the estimated
+        seconds still to run); the cases run with them (``ran`` before)."""
+        write_part(self.root, table)
+        ran += table.num_rows
+        if self.progress is not None:
+            now = time.perf_counter() - self.t_start
+            self.progress(Progress(self.skipped + ran, self.plan.cases, ran, now, left))
+        return ran
+
+    def say(self, note: str) -> None:
+        if note and self.notify is not None:
+            self.notify(note)
+
+    def result(self, ran: int, workers: int, execution: str, start_up: float | None = None,
+               errors: list[str] | None = None) -> CampaignRun:
+        """The call's :class:`CampaignRun` (``start_up``: the whole call when not given), or the
+        ``RuntimeError`` of the tasks that failed (their cases stay missing: a rerun retries them)."""
+        if errors:
+            raise RuntimeError(
+                f"{len(errors)} of {len(self.tasks)} tasks failed (their cases are not stored; a rerun "
+                f"retries them); the first: {errors[0]}"
+            )
+        elapsed = time.perf_counter() - self.t_start
+        return CampaignRun(self.root, self.plan.cases, self.skipped, ran, len(self.tasks), elapsed, workers,
+                           execution, elapsed if start_up is None else start_up)
+
+
 def tasks_of(todo: FloatArray, task_size: int) -> list[FloatArray]:
     """``todo`` (sorted case ids) cut into blocks of at most ``task_size`` consecutive entries."""
     return [todo[i : i + task_size] for i in range(0, todo.size, task_size)]
@@ -201,6 +250,13 @@ POOL_RESTARTS = 3
 #: fault: 25-30 % of a task's CPU as system time on the long benchmark campaign, 8-13 % after); the
 #: reason of :data:`LOCAL_CLUSTER_CONFIG`'s malloc setting, for the forked workers and the command
 MALLOC_SETTINGS: dict[int, int] = {-3: 32 << 20, -1: 256 << 20}
+#: whether numpy asks the kernel for transparent huge pages for its large arrays (``madvise``) in the
+#: processes a sweep owns: not. Where the kernel then compacts memory to find them (``defrag`` =
+#: ``madvise``, as on this machine), each first touch of a fresh 2 MB page costs far more than the 512
+#: small pages it replaces: on the long benchmark campaign 1.7-1.9 s of system time of the 2 forked
+#: workers' 6.7 s of CPU (0.9 s without), 1.0 s of the 6.0 s in process (0.7 s without), the user time
+#: the same; the batch kernel's arrays over 32 MB (mapped afresh for each task) are the pages concerned
+NUMPY_HUGEPAGES = False
 #: what one more task at once must gain, in cores, for the pool to keep it (see ``_Width``)
 POOL_WIDTH_GAIN = 0.25
 #: tasks run at a lower width before the pool tries one more at once again
@@ -514,26 +570,22 @@ def run_campaign(
                         "dask": f"on a LocalCluster of {cores} workers",
                     }[execution]
                     notify(f"about {work:.3g} s of work on one core: running {where}")
-        skipped = int(done.size)
+        run = _Run(plan, params, root, tuple(tasks), int(done.size), t_start, progress, notify)
         if execution == "process" or (execution == "pool" and (n_workers or cores) <= 1):
-            count = len(tasks)
-            ran = _run_here(plan, params, root, tasks, skipped, 0, progress, t_start, _Clock(plan, tasks, 1))
-            elapsed = time.perf_counter() - t_start
-            return CampaignRun(root, plan.cases, skipped, ran, count, elapsed, 1, "process", elapsed)
+            return run.result(_run_here(run, list(tasks), 0, _Clock(plan, tasks, 1)), 1, "process")
         if execution == "pool":
-            workers = n_workers or cores
-            return _run_pool(plan, params, root, tasks, skipped, progress, t_start, workers, notify)
+            return _run_pool(run, n_workers or cores)
         if client is not None or scheduler is not None:  # a cluster that is there (or is being started)
             if client is None:
                 client = connect(scheduler, n_workers, processes, timeout)[0]
             try:
                 _wait_for_workers(client, scheduler, wait_workers, notify)
                 client.run(_warm_up)  # the imports of a fresh worker are start-up, not the tasks' time
-                return _run(client, plan, params, root, tasks, skipped, 0, progress, t_start, len(tasks))
+                return _run(client, run, list(tasks), 0)
             finally:
                 if scheduler is not None:
                     client.close()
-        return _run_starting(plan, params, root, tasks, skipped, progress, t_start, n_workers, processes)
+        return _run_starting(run, n_workers, processes)
 
 
 def _start_local(n_workers: int | None, processes: bool) -> tuple[Any, Any]:
@@ -548,34 +600,23 @@ def _start_local(n_workers: int | None, processes: bool) -> tuple[Any, Any]:
     return client, own
 
 
-def _run_starting(
-    plan: Plan,
-    params: FloatArray,
-    root: Path,
-    tasks: list[FloatArray],
-    skipped: int,
-    progress: Callable[[Progress], None] | None,
-    t_start: float,
-    n_workers: int | None,
-    processes: bool,
-) -> CampaignRun:
+def _run_starting(run: _Run, n_workers: int | None, processes: bool) -> CampaignRun:
     """On a LocalCluster this call starts: while it starts (seconds: its workers import the library),
     the driver runs the first tasks (the slowest) itself, then hands the rest to the workers."""
     from concurrent.futures import ThreadPoolExecutor
 
-    count = len(tasks)
-    queue = list(tasks)
+    queue = list(run.tasks)
     if processes:
         _start_forkserver()
     pool = ThreadPoolExecutor(1, thread_name_prefix="previewctl-cluster-start")
     starting = pool.submit(_start_local, n_workers, processes)
-    clock = _Clock(plan, queue, 1)
+    clock = _Clock(run.plan, queue, 1)
     # the cluster's scheduler and nannies run on an event loop in this process: switching the GIL
     # every 0.1 ms instead of 5 keeps the tasks here from starving it (the convoy of a CPU-bound thread)
     switch = sys.getswitchinterval()
     sys.setswitchinterval(OVERLAP_SWITCH_INTERVAL)
     try:
-        ran = _run_here(plan, params, root, queue, skipped, 0, progress, t_start, clock, stop=starting.done)
+        ran = _run_here(run, queue, 0, clock, stop=starting.done)
         sys.setswitchinterval(switch)
         client, own = starting.result()
     except BaseException:
@@ -589,37 +630,23 @@ def _run_starting(
     pool.shutdown(wait=False)
     try:
         if not queue:
-            elapsed = time.perf_counter() - t_start
-            return CampaignRun(root, plan.cases, skipped, ran, count, elapsed, 1, "process", elapsed)
-        return _run(client, plan, params, root, queue, skipped, ran, progress, t_start, count, clock.seen)
+            return run.result(ran, 1, "process")
+        return _run(client, run, queue, ran, clock.seen)
     finally:
         client.close()
         own.close()
 
 
 def _run_here(
-    plan: Plan,
-    params: FloatArray,
-    root: Path,
-    queue: list[FloatArray],
-    skipped: int,
-    ran: int,
-    progress: Callable[[Progress], None] | None,
-    t_start: float,
-    clock: _Clock,
-    stop: Callable[[], bool] | None = None,
+    run: _Run, queue: list[FloatArray], ran: int, clock: _Clock, stop: Callable[[], bool] | None = None
 ) -> int:
     """Run tasks from the front of ``queue`` in this process, each stored as it finishes, until the
     queue is empty or ``stop()`` says so; the cases run (with ``ran`` before)."""
     while queue and not (stop is not None and stop()):
         ids = queue.pop(0)
         t0 = time.perf_counter()
-        table = run_cases(plan, ids, params[ids % plan.variants])
-        write_part(root, table)
-        ran += table.num_rows
-        left = clock.finished(int(ids[0]), time.perf_counter() - t0)
-        if progress is not None:
-            progress(Progress(skipped + ran, plan.cases, ran, time.perf_counter() - t_start, left))
+        table = run_cases(run.plan, ids, run.rows_of(ids))
+        ran = run.store(table, ran, clock.finished(int(ids[0]), time.perf_counter() - t0))
     return ran
 
 
@@ -627,14 +654,19 @@ def _run_here(
 _POOL: dict[str, Any] = {}
 
 
-def tune_malloc() -> bool:
-    """Set :data:`MALLOC_SETTINGS` in this process (glibc on Linux; elsewhere nothing); whether it did.
+def tune_memory() -> bool:
+    """Set :data:`MALLOC_SETTINGS` (glibc on Linux; elsewhere nothing) and :data:`NUMPY_HUGEPAGES` in
+    this process; whether the malloc settings took.
 
     For a process that runs campaign tasks and nothing else: a pool worker, the ``previewctl sweep``
     command. It keeps up to 256 MB of freed memory for reuse instead of returning it to the system.
     """
     if not sys.platform.startswith("linux"):
         return False
+    for where in ("numpy._core.multiarray", "numpy.core.multiarray"):  # numpy 2, numpy 1
+        with contextlib.suppress(ImportError, AttributeError):
+            importlib.import_module(where)._set_madvise_hugepage(NUMPY_HUGEPAGES)
+            break
     import ctypes
 
     try:
@@ -647,14 +679,14 @@ def tune_malloc() -> bool:
 def _pool_init(plan: Plan, params: FloatArray, driver: int) -> None:
     """A pool worker's start: the plan and parameters (inherited through the fork, not pickled),
     SIGINT ignored (a terminal's Ctrl-C reaches the whole process group: the driver alone handles it),
-    :func:`tune_malloc`, and a watch that ends the worker once the driver that forked it is gone (a
+    :func:`tune_memory`, and a watch that ends the worker once the driver that forked it is gone (a
     killed driver leaves no orphan behind)."""
     import threading
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
     _POOL.update(plan=plan, params=params)
-    tune_malloc()
+    tune_memory()
 
     def watch() -> None:
         while os.getppid() == driver:
@@ -736,17 +768,54 @@ def _stop_pool(pool: Any) -> None:
     pool.shutdown(wait=True, cancel_futures=True)
 
 
-def _run_pool(
-    plan: Plan,
-    params: FloatArray,
-    root: Path,
-    tasks: list[FloatArray],
-    skipped: int,
-    progress: Callable[[Progress], None] | None,
-    t_start: float,
-    workers: int,
-    notify: Callable[[str], None] | None,
-) -> CampaignRun:
+def _before_fork(run: _Run) -> None:
+    """What the driver does once before it forks its workers, so that they inherit it instead of each
+    doing it again: the compiled step of the fixed designs loaded (numba's import and the cache's load,
+    0.3-0.5 s of CPU per process here; its compilation, with a cold cache, 1-2 s), when a task will
+    run it, and the driver's objects moved out of the collector's reach (``gc.freeze``: a collection
+    in a worker would otherwise write to every inherited object, each write a page copied)."""
+    import gc
+
+    from ..simulation import PlantBatch, simulate_batch
+    from ..simulation.batch import COMPILED_FROM
+    from ..simulation.kernels import numba_installed
+
+    plan = run.plan
+    compiled = [
+        d for d in {int(t[0]) // plan.variants for t in run.tasks if t.size * plan.steps >= COMPILED_FROM}
+        if plan.spec.designs[d].kind == "preview" and plan.spec.designs[d].on == "nominal"
+    ]
+    if compiled and numba_installed() and not plan.spec.saturation:
+        nominal = plan.nominal
+        batch = PlantBatch.from_systems([nominal, nominal])
+        # the same compiled function and argument types as a task's (any size loads them); a warm-up
+        # only: whatever fails here fails (and is reported) in the tasks
+        with contextlib.suppress(Exception):
+            simulate_batch(batch, plan.designs[min(compiled)], np.zeros((4, nominal.p)), kernel="numba")
+    gc.collect()
+    gc.freeze()
+
+
+def _in_flight(width: int, workers: int) -> int:
+    """Tasks handed to a pool of ``workers`` at once: ``width``, and one more waiting in the pool's
+    queue while every worker runs one (a worker that finishes takes it at once, without waiting for
+    the driver to store the rows it sent: a part's write and fsyncs take 10-40 ms here)."""
+    return width + 1 if width >= workers else width
+
+
+def _run_pool(run: _Run, workers: int) -> CampaignRun:
+    """The tasks on a pool of ``workers`` processes forked from this one (:func:`_pools`), the driver
+    prepared for the forks first (:func:`_before_fork`)."""
+    import gc
+
+    _before_fork(run)
+    try:
+        return _pools(run, workers)
+    finally:
+        gc.unfreeze()
+
+
+def _pools(run: _Run, workers: int) -> CampaignRun:
     """The tasks on a pool of ``workers`` processes forked from this one, each task's rows stored by
     the driver as they come back (the store is written here only, as on Dask).
 
@@ -758,15 +827,17 @@ def _run_pool(
     from concurrent.futures import FIRST_COMPLETED, wait
     from concurrent.futures.process import BrokenProcessPool
 
-    count, ran, breaks = len(tasks), 0, 0
-    clock = _Clock(plan, tasks, workers)
-    pending, errors = list(tasks), []
+    plan = run.plan
+    ran, breaks = 0, 0
+    clock = _Clock(plan, list(run.tasks), workers)
+    pending, errors = list(run.tasks), []
     start_up = -1.0
     width = _Width(workers)
     while pending:
         # after POOL_RESTARTS broken pools, each lost task runs alone on a pool of one worker: one that
         # kills its worker every time then fails by itself, and the others are stored
         alone = breaks >= POOL_RESTARTS
+        size = 1 if alone else workers
         queue = pending[:1] if alone else list(pending)
         pool: Any = None
         lost: list[FloatArray] = []
@@ -779,14 +850,15 @@ def _run_pool(
                     # Python 3.12+ warns of a fork in a process with threads: the driver's are Arrow's
                     # own pool (which Arrow starts again in a forked child), none of Python's
                     warnings.filterwarnings("ignore", r".*multi-threaded, use of fork", DeprecationWarning)
-                    pool = _start_pool(plan, params, 1 if alone else workers)
-                    _feed(pool, queue, running, lost, 1 if alone else width.now)  # the forks: at the first
+                    pool = _start_pool(plan, run.params, size)
+                    _feed(pool, queue, running, lost, _in_flight(1 if alone else width.now, size))
             finally:
                 signal.pthread_sigmask(signal.SIG_SETMASK, masked)
             if start_up < 0:
-                start_up = time.perf_counter() - t_start
+                start_up = time.perf_counter() - run.t_start
             while running:
                 done, _ = wait(running, return_when=FIRST_COMPLETED)
+                back: list[tuple[FloatArray, Any, float]] = []
                 for fut in done:
                     ids = running.pop(fut)
                     try:
@@ -801,16 +873,12 @@ def _run_pool(
                     except Exception as exc:  # a task that raised: its cases stay missing, the rest goes on
                         errors.append(f"{type(exc).__name__}: {exc}")
                         continue
-                    write_part(root, table)
-                    ran += table.num_rows
-                    note = width.finished(seconds, cpu)
-                    if note and notify is not None:
-                        notify(note)
-                    left = clock.finished(int(ids[0]), seconds)
-                    if progress is not None:
-                        now = time.perf_counter() - t_start
-                        progress(Progress(skipped + ran, plan.cases, ran, now, left))
-                _feed(pool, queue, running, lost, 1 if alone else width.now)
+                    run.say(width.finished(seconds, cpu))
+                    back.append((ids, table, seconds))
+                # the next tasks first, then the parts: the workers compute while the driver writes
+                _feed(pool, queue, running, lost, _in_flight(1 if alone else width.now, size))
+                for ids, table, seconds in back:
+                    ran = run.store(table, ran, clock.finished(int(ids[0]), seconds))
         except BaseException:
             if pool is not None:
                 _stop_pool(pool)
@@ -823,17 +891,10 @@ def _run_pool(
         elif lost:
             breaks += 1
             pending = sorted(lost, key=lambda t: -task_cost(plan, t))
-            if notify is not None:
-                notify(f"a worker process died: {len(pending)} tasks run again on a new pool")
+            run.say(f"a worker process died: {len(pending)} tasks run again on a new pool")
         else:
             pending = []
-    elapsed = time.perf_counter() - t_start
-    if errors:
-        raise RuntimeError(
-            f"{len(errors)} of {count} tasks failed (their cases are not stored; a rerun "
-            f"retries them); the first: {errors[0]}"
-        )
-    return CampaignRun(root, plan.cases, skipped, ran, count, elapsed, workers, "pool", start_up)
+    return run.result(ran, workers, "pool", start_up, errors)
 
 
 def _wait_for_workers(
@@ -884,21 +945,13 @@ def _run_task(blob: bytes, digest: str, case_ids: FloatArray, params: FloatArray
 
 
 def _run(
-    client: Any,
-    plan: Plan,
-    params: FloatArray,
-    root: Path,
-    tasks: list[FloatArray],
-    skipped: int,
-    ran: int,
-    progress: Callable[[Progress], None] | None,
-    t_start: float,
-    count: int,
-    seen: dict[str, list[float]] | None = None,
+    client: Any, run: _Run, tasks: list[FloatArray], ran: int, seen: dict[str, list[float]] | None = None
 ) -> CampaignRun:
-    """The tasks on the cluster of ``client``, each stored as it finishes (``ran`` cases before them
-    in this call; ``count`` tasks in all; ``seen``: the costs of the tasks run here before)."""
+    """The ``tasks`` (of ``run.tasks``) on the cluster of ``client``, each stored as it finishes (``ran``
+    cases before them in this call; ``seen``: the costs of the tasks run here before)."""
     from distributed import as_completed
+
+    plan = run.plan
 
     workers = len(client.scheduler_info().get("workers", {}))
     # the plan goes with every task (10 kB pickled for a servo campaign, less than a task's parameter
@@ -906,14 +959,14 @@ def _run(
     blob = pickle.dumps(plan, protocol=pickle.HIGHEST_PROTOCOL)
     digest = hashlib.sha256(blob).hexdigest()[:16]
     clock = _Clock(plan, tasks, workers, seen)
-    start_up = time.perf_counter() - t_start
+    start_up = time.perf_counter() - run.t_start
     futures = [
         client.submit(
             _run_task,
             blob,
             digest,
             ids,
-            params[ids % plan.variants],
+            run.rows_of(ids),
             pure=False,
             key=f"previewctl-campaign-{plan.spec.fingerprint}-{int(ids[0])}-{os.getpid()}",
         )
@@ -927,22 +980,12 @@ def _run(
             except Exception as exc:  # a task that raised: its cases stay missing, the rest goes on
                 errors.append(f"{type(exc).__name__}: {exc}")
                 continue
-            write_part(root, table)
-            ran += table.num_rows
             fut.release()
-            left = clock.finished(int(table.column("case_id")[0].as_py()), seconds)
-            if progress is not None:
-                progress(Progress(skipped + ran, plan.cases, ran, time.perf_counter() - t_start, left))
+            ran = run.store(table, ran, clock.finished(int(table.column("case_id")[0].as_py()), seconds))
     except BaseException:
         client.cancel(futures)
         raise
-    elapsed = time.perf_counter() - t_start
-    if errors:
-        raise RuntimeError(
-            f"{len(errors)} of {count} tasks failed (their cases are not stored; a rerun "
-            f"retries them); the first: {errors[0]}"
-        )
-    return CampaignRun(root, plan.cases, skipped, ran, count, elapsed, workers, "dask", start_up)
+    return run.result(ran, workers, "dask", start_up, errors)
 
 
 def run_serial(
