@@ -48,6 +48,10 @@ from previewctl.simulation import NoiseSpec, PlantBatch, simulate_batch
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _report import machine, write_section
 
+#: the design's gamma: ``"minimal"`` (``--quick``: the paper's 27.36 above it, without the bisection each
+#: plan would run again, a tenth of a second each)
+GAMMA: list[float | str] = ["minimal"]
+
 
 def campaign(samples: int, task_size: int | str) -> dict[str, Any]:
     return {
@@ -58,7 +62,7 @@ def campaign(samples: int, task_size: int | str) -> dict[str, Any]:
             "inertia_load": {"dist": "lognormal", "median": 1.0, "sigma": 0.2},
             "input_gain": {"dist": "uniform", "low": -1.3, "high": -0.7},
         },
-        "design": [{"name": "hinf", "kind": "preview", "Q": 20, "R": 1, "horizon": 7, "gamma": "minimal"}],
+        "design": [{"name": "hinf", "kind": "preview", "Q": 20, "R": 1, "horizon": 7, "gamma": GAMMA[0]}],
         "reference": {"kind": "step", "time": 2.0},
         "simulation": {"duration": 30.0},
         "noise": {"std": 0.001},
@@ -101,6 +105,11 @@ def _cpu() -> float:
     return time.process_time()
 
 
+#: whether the LocalClusters run process workers (``--quick``: threads of this process, the smoke run's
+#: few seconds of CPU; the same code paths but the workers' start)
+PROCESSES = [True]
+
+
 @contextlib.contextmanager
 def local_cluster(workers: int, *, defaults: bool = False) -> Iterator[tuple[Any, float]]:
     """A new LocalCluster of process workers, warmed up as run_campaign warms its own, and its start-up
@@ -111,9 +120,11 @@ def local_cluster(workers: int, *, defaults: bool = False) -> Iterator[tuple[Any
     from distributed import Client, LocalCluster
 
     t0 = time.perf_counter()
+    processes = PROCESSES[0]
     if not defaults:
-        _start_forkserver()  # as run_campaign starts it, before the cluster
-        client, cluster = connect(None, workers, True, 60.0)
+        if processes:
+            _start_forkserver()  # as run_campaign starts it, before the cluster
+        client, cluster = connect(None, workers, processes, 60.0)
         try:
             start = time.perf_counter() - t0
             client.run(_warm_up)  # as run_campaign does: the imports are start-up, not the tasks' CPU
@@ -123,7 +134,7 @@ def local_cluster(workers: int, *, defaults: bool = False) -> Iterator[tuple[Any
             cluster.close()
         return
     with dask.config.set({}), LocalCluster(
-            n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
+            n_workers=workers, threads_per_worker=1, processes=processes, dashboard_address=":0",
             silence_logs=40) as cluster, Client(cluster) as client:
         start = time.perf_counter() - t0
         client.run(_warm_up)
@@ -159,6 +170,8 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="small runs, write nothing")
     args = ap.parse_args()
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    PROCESSES[0] = not args.quick
+    GAMMA[0] = "minimal" if not args.quick else 27.36
     # --quick: the smallest sizes that still run every route with more than one task each
     cases, loop_cases, over_cases, rounds = (64, 10, 32, 1) if args.quick else (10240, 1000, 2048, 3)
     task = FIXED_TASK_CASES if not args.quick else 16

@@ -69,7 +69,7 @@ ADAPTIVE = [
 #: what the sweep's own phases are timed by (a new process: ``python -c PHASES FILE STORE EXECUTION``):
 #: the functions the driver calls, wrapped, their seconds summed; the rest of the command is ``other``
 PHASES = r"""
-import json, sys, time
+import json, os, sys, time
 t0 = time.perf_counter()
 import previewctl.cli
 from previewctl.campaign import execute, spec
@@ -91,9 +91,17 @@ for name in ("store_lock", "open_store", "finished_cases"):
 timed(execute, "run_cases", "tasks")
 timed(execute, "_run_pool", "pool")
 timed(execute, "write_part", "writes")
-code = previewctl.cli.main(["sweep", sys.argv[1], "--out", sys.argv[2], "--no-report", "--execution", sys.argv[3]])
-spent.update(imports=t1 - t0, total=time.perf_counter() - t0, code=code)
-print("PHASES " + json.dumps(spent))
+# the command's own command line, so that it ends the process as `previewctl sweep` does (os._exit once
+# done): the phases are written first, straight to the file descriptor
+sys.argv = ["previewctl", "sweep", sys.argv[1], "--out", sys.argv[2], "--no-report", "--execution", sys.argv[3]]
+end, main = os._exit, os.getpid()
+def report(code):
+    if os.getpid() == main:  # not a forked worker
+        spent.update(imports=t1 - t0, total=time.perf_counter() - t0, code=code)
+        os.write(1, ("PHASES " + json.dumps(spent) + "\n").encode())
+    end(code)
+os._exit = report
+report(previewctl.cli.main())
 """
 PHASE_ROWS = (
     ("start", "interpreter start and exit (outside the command's own clock)"),
@@ -246,15 +254,16 @@ def main() -> None:
     args = ap.parse_args()
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     rounds, big, fixed, long_n = (1, 16, 40, 8) if args.quick else (3, 1250, 1000, args.long_samples)
+    spin = 200_000 if args.quick else 3_000_000
     run_serial(parse_campaign(campaign(4, True)))  # warm up: imports, compiled kernels from their cache
     cases = {"adaptive": campaign(big, True), "fixed": campaign(fixed, False),
-             "long": campaign(long_n, True, duration=300.0)}
+             "long": campaign(long_n, True, duration=300.0 if not args.quick else 30.0)}
     # the first campaign's sweeps (auto, process) are the runs that time their phases; a quick run
     # leaves out what goes through the same code
     routes = {"adaptive": ("serial", "script", "sweep", "process"), "fixed": ("serial", "script", "sweep", "process"),
               "long": ("serial", "script", "sweep", "process", "dask")}
-    if args.quick:
-        routes.update(fixed=("serial", "sweep"), long=("serial", "sweep"))
+    if args.quick:  # the smoke run (about 2 s of CPU): one new process, the first campaign's sweep
+        routes.update(adaptive=("serial", "sweep"), fixed=("serial",), long=("serial",))
     wall: dict[str, dict[str, list[float]]] = {k: {r: [] for r in routes[k]} for k in cases}
     cpu: dict[str, dict[str, list[float]]] = {k: {r: [] for r in routes[k]} for k in cases}
     old: list[float] = []
@@ -266,8 +275,10 @@ def main() -> None:
     notes: dict[str, str] = {}
     loads: list[float] = []
     with tempfile.TemporaryDirectory() as tmp:
-        ENV.update(os.environ, OPENBLAS_NUM_THREADS="1", PYTHONPYCACHEPREFIX=str(Path(tmp) / "pycache"))
-        ENV.pop("PYTHONDONTWRITEBYTECODE", None)
+        ENV.update(os.environ, OPENBLAS_NUM_THREADS="1")
+        if not args.quick:  # a smoke run has no untimed start to fill a new cache: the installed one
+            ENV.update(PYTHONPYCACHEPREFIX=str(Path(tmp) / "pycache"))
+            ENV.pop("PYTHONDONTWRITEBYTECODE", None)
         files = {}
         for key, raw in cases.items():
             files[key] = Path(tmp) / f"{key}.toml"
@@ -276,17 +287,17 @@ def main() -> None:
             sweep(files["fixed"], Path(tmp) / "store-cache", "process")  # fills the bytecode cache, untimed
         for r in range(rounds):
             loads.append(os.getloadavg()[0])
-            sw, sc, _ = start_only()  # the same for every campaign
+            sw, sc, _ = start_only() if not args.quick else (np.nan, np.nan, "")  # the same for every campaign
             start_wall.append(sw)
             start_cpu.append(sc)
             pools.append(pool_start())
-            free.append(cores_free())
+            free.append(cores_free(spin))
             for key, raw in cases.items():
                 w, c = serial(raw)
                 wall[key]["serial"].append(w)
                 cpu[key]["serial"].append(c)
                 if key == "adaptive" and r == 0:
-                    old.append(case_by_case(raw))
+                    old.append(case_by_case(raw) if not args.quick else np.nan)
                 for route in routes[key][1:]:
                     store = Path(tmp) / f"store-{key}-{route}-{r}"
                     execution = {"sweep": "auto"}.get(route, route)
@@ -303,34 +314,37 @@ def main() -> None:
                     if route == "sweep":
                         notes[key] = next((ln for ln in text.splitlines() if ln.startswith("about ")), "")
             loads.append(os.getloadavg()[0])
-            free.append(cores_free())
-    w = {k: {r: float(np.median(v)) for r, v in d.items()} for k, d in wall.items()}
-    c = {k: {r: float(np.median(v)) for r, v in d.items()} for k, d in cpu.items()}
+            free.append(cores_free(spin))
+    every = ("serial", "script", "sweep", "process", "dask")  # a route not run (--quick): NaN, shown "-"
+    w = {k: {r: float(np.median(d[r])) if d.get(r) else np.nan for r in every} for k, d in wall.items()}
+    c = {k: {r: float(np.median(d[r])) if d.get(r) else np.nan for r in every} for k, d in cpu.items()}
     a, f, g = w["adaptive"], w["fixed"], w["long"]
     st_w, st_c = float(np.median(start_wall)), float(np.median(start_cpu))
     n_big, n_long = 4 * big, 4 * long_n
 
     def cell(key: str, route: str) -> str:
-        return f"{w[key][route]:.2f} ({c[key][route]:.2f})" if route in w[key] else "-"
+        return f"{w[key][route]:.2f} ({c[key][route]:.2f})" if np.isfinite(w[key][route]) else "-"
 
     def against(key: str, route: str, base: str) -> str:
         x = w[key]
-        if base not in x:
+        if not np.isfinite(x[base] + x[route]):
             return "-"
         return f"{x[route] / x[base]:.2f} x" if key != "fixed" else f"{x[route] - x[base]:+.2f} s"
 
     def row(name: str, key: str) -> str:
         return (f"| {name} | {cell(key, 'serial')} | {cell(key, 'script')} | {cell(key, 'sweep')} | "
                 f"{cell(key, 'process')} | {cell(key, 'dask')} | {against(key, 'sweep', 'serial')} | "
-                f"{against(key, 'sweep', 'script')} | {notes[key]} |")
+                f"{against(key, 'sweep', 'script')} | {notes.get(key, '-')} |")
 
     def rounds_of(key: str, base: str) -> str:
-        return ", ".join(f"{s / b:.2f}" for s, b in zip(wall[key]["sweep"], wall[key].get(base, []), strict=False))
+        return ", ".join(f"{s / b:.2f}" for s, b in zip(wall[key].get("sweep", []), wall[key].get(base, []),
+                                                          strict=False))
 
     def ratio(key: str, base: str) -> float:
-        return w[key]["sweep"] / w[key][base] if base in w[key] else float("nan")
+        return w[key]["sweep"] / w[key][base]
 
-    med = {e: {k: float(np.median([p[k] for p in prof[e]])) for k in prof[e][0] if k != "text"} for e in prof}
+    keys = ["wall", "cpu", *(k for k, _ in PHASE_ROWS)]
+    med = {e: {k: float(np.median([p[k] for p in prof[e]])) if prof[e] else np.nan for k in keys} for e in prof}
     # the floor of a new process on the first campaign: its start-up, then the work shared by two cores
     floor = st_w + a["serial"] / 2
     lines = [

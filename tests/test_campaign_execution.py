@@ -7,11 +7,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from _campaign import servo
+from _campaign import same_rows, servo
 
 pytest.importorskip("pyarrow")
 
-from previewctl.campaign import execute, make_plan, parse_campaign, read_cases, run_campaign
+from previewctl.campaign import execute, make_plan, parse_campaign, read_cases, run_campaign, run_serial
 from previewctl.campaign.execute import (
     CASE_COST,
     DASK_START_COST,
@@ -79,9 +79,13 @@ def test_the_clock_scales_each_kind_by_its_finished_tasks() -> None:
 NOT_IN_PROCESS = ("dask", "distributed", "tornado", "matplotlib", "previewctl.walking", "previewctl.config")
 
 
-def test_cli_in_a_log_file_says_where_it_runs_prints_lines_and_imports_no_dask(tmp_path: Path) -> None:
-    # a new process, as a user runs it: its stderr a pipe (a log file: no carriage returns), and the
-    # modules it loaded read from its sys.modules at the end (the in-process route's start-up is imports)
+def test_cli_in_a_log_file_says_where_it_runs_prints_lines_imports_no_dask_and_ends_at_once(
+        tmp_path: Path) -> None:
+    # a new process, as a user runs it (previewctl.cli.main() on its command line): its stderr a pipe (a
+    # log file: no carriage returns). The command ends the process with os._exit once it is done, here
+    # replaced by one that first writes the modules loaded (the in-process route's start-up is imports)
+    # straight to the file descriptor (unbuffered: the summary line is there only if the command flushed
+    # it itself); the interpreter's teardown, and so the atexit handler, never runs
     import subprocess
     import sys
 
@@ -89,17 +93,20 @@ def test_cli_in_a_log_file_says_where_it_runs_prints_lines_and_imports_no_dask(t
 
     path = tmp_path / "c.toml"
     path.write_text(_toml(servo(campaign={"samples": 3})))
-    code = ("import sys; from previewctl.cli import main; code = main(sys.argv[1:]); "
-            f"print('loaded:', sorted(m for m in sys.modules if m.split('.')[0] in {NOT_IN_PROCESS!r} "
-            f"or m.startswith({NOT_IN_PROCESS!r}))); sys.exit(code)")
+    loaded = (f"sorted(m for m in sys.modules if m.split('.')[0] in {NOT_IN_PROCESS!r} "
+              f"or m.startswith({NOT_IN_PROCESS!r}))")
+    code = ("import atexit, os, sys; atexit.register(print, 'teardown ran'); end = os._exit; "
+            f"os._exit = lambda c: (os.write(1, ('loaded: %s\\n' % {loaded}).encode()), end(c)); "
+            "from previewctl.cli import main; sys.exit(main())")
     proc = subprocess.run([sys.executable, "-c", code, "sweep", str(path), "--out", str(tmp_path / "s"),
                            "--no-report", "--task-size", "2"], capture_output=True, text=True, timeout=300)
     out, err = proc.stdout, proc.stderr
     assert proc.returncode == 0, err
+    assert "teardown ran" not in out and not (tmp_path / "s" / ".lock").exists()  # ended at once, lock released
     assert "\r" not in err and "\r" not in out
     below = "~0.05 s a pool of worker processes costs" if can_fork() else "~4 s a LocalCluster takes"
     assert f"s of work on one core: running in this process (below the {below}" in err
     assert "6/6 cases" in err  # the last progress line, always printed
     assert "6 cases run, 0 already stored, 6 in all; " in out and "from start to end (" in out
     assert "loaded: []" in out, out
-    assert read_cases(tmp_path / "s").num_rows == 6
+    assert same_rows(read_cases(tmp_path / "s"), run_serial(servo(campaign={"samples": 3}))) == []
