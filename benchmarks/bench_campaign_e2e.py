@@ -340,6 +340,13 @@ def main() -> None:
         return ", ".join(f"{s / b:.2f}" for s, b in zip(wall[key].get("sweep", []), wall[key].get(base, []),
                                                           strict=False))
 
+    def cpu_ratio(key: str, route: str) -> str:
+        return f"{c[key][route] / c[key]['script']:.2f} x"
+
+    def cpu_rounds(key: str, route: str) -> str:
+        return ", ".join(f"{s / b:.2f}" for s, b in zip(cpu[key].get(route, []), cpu[key].get("script", []),
+                                                          strict=False))
+
     def ratio(key: str, base: str) -> float:
         return w[key]["sweep"] / w[key][base]
 
@@ -393,9 +400,14 @@ def main() -> None:
         f"against a new process's {'met' if f['sweep'] - f.get('script', np.nan) <= 1.5 else 'not met'} "
         f"({f['sweep'] - f.get('script', np.nan):+.2f} s). The long campaign: {ratio('long', 'serial'):.2f} x "
         f"`run_serial` here (rounds {rounds_of('long', 'serial')}), {ratio('long', 'script'):.2f} x in a new process "
-        f"(rounds {rounds_of('long', 'script')}); 0.6 x {'met' if g['sweep'] <= 0.6 * g['serial'] else 'not met'}. "
-        "(The LocalCluster's workers are not the command's children: the CPU seconds of `--execution dask` leave "
-        "them out.)",
+        f"(rounds {rounds_of('long', 'script')}); 0.6 x of a warm `run_serial` "
+        f"{'met' if g['sweep'] <= 0.6 * g['serial'] else 'not met'}, of `run_serial` in a new process "
+        f"{'met' if g['sweep'] <= 0.6 * g['script'] else 'not met'}. What does not depend on the load: the CPU "
+        f"seconds of the sweep's whole process tree (the command and its forked workers) over those of "
+        f"`run_serial` in a new process, {cpu_ratio('long', 'sweep')} (rounds {cpu_rounds('long', 'sweep')}; "
+        f"`--execution process`: {cpu_ratio('long', 'process')}); two cores give at best half the CPU seconds "
+        "as wall seconds, so the sweep reaches 0.6 x only below 1.2 x. (The LocalCluster's workers are not the "
+        "command's children: the CPU seconds of `--execution dask` leave them out.)",
         "",
         f"The floor of the first campaign, on two free cores: a new process's start-up ({st_w:.2f} s) before any "
         f"case, then the work ({a['serial']:.2f} s on one core) split in two, {floor:.2f} s: "
