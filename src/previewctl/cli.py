@@ -449,21 +449,30 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         warnings.formatwarning = formatwarning
         _restore(saved)
-    if argv is None:  # the command line of this process: the command owns it
-        _end_sweep_now(code)
+    if _sweep_finished() and argv is None:  # the command line of this process: the command owns it
+        _end_now(code)
     return code
 
 
-def _end_sweep_now(code: int) -> None:
-    """End the process at once (``os._exit``) after a ``previewctl sweep`` that finished, instead of
-    the interpreter's teardown (0.1-0.2 s here: the modules, numba's and Arrow's objects freed one by
-    one), once it is safe: the command said it is done (its store closed, its lock released, its
-    workers gone: ``previewctl.campaign.cli.finished``), its output flushed, no other thread left to
-    wait for. Otherwise (another command, an error, a caller's own ``main(argv)``) nothing happens and
-    the interpreter ends as usual.
-    """
+def _sweep_finished() -> bool:
+    """Whether the command just run was a ``previewctl sweep`` that finished (its store written and
+    closed, its lock released, its workers gone: ``previewctl.campaign.cli.finished``); cleared, so that
+    it says so of this command only."""
     sweep = sys.modules.get("previewctl.campaign.cli")
-    if code != 0 or sweep is None or not getattr(sweep, "finished", False):
+    done = bool(getattr(sweep, "finished", False))
+    if done:
+        sweep.finished = False  # type: ignore[union-attr]
+    return done
+
+
+def _end_now(code: int) -> None:
+    """End the process at once (``os._exit``) after a ``previewctl sweep`` that finished
+    (:func:`_sweep_finished`), instead of the interpreter's teardown (0.1-0.2 s here: the modules,
+    numba's and Arrow's objects freed one by one), once it is safe: its output flushed, no other thread
+    left to wait for. Otherwise (an error code, a closed pipe, a thread still running) nothing happens
+    and the interpreter ends as usual; so does a caller's own ``main(argv)``.
+    """
+    if code != 0:
         return
     if any(t is not threading.main_thread() and not t.daemon for t in threading.enumerate()):
         return
