@@ -199,3 +199,43 @@ def test_a_killed_driver_leaves_no_worker_and_a_rerun_completes_the_store(tmp_pa
     again = run_campaign(spec, store, execution="pool", n_workers=2)  # the dead driver's lock is stale
     assert again.skipped == stored and again.ran == 30 - stored
     assert same_rows(read_cases(store), run_serial(spec)) == []
+
+
+def test_the_driver_loads_the_compiled_step_and_freezes_gc_before_it_forks() -> None:
+    # a new process (this one may have loaded numba already): a task of 1024 cases of 751 samples runs
+    # the fixed design's compiled step (COMPILED_FROM member-steps), so the driver loads it before the
+    # fork, once, where each worker would load it again; the frozen objects are what the workers inherit
+    pytest.importorskip("numba")
+    import subprocess
+    import sys
+
+    code = (
+        "import gc, sys, numpy as np\n"
+        "from _campaign import servo\n"
+        "from previewctl.campaign import execute, make_plan, parse_campaign\n"
+        "raw = servo(simulation={'duration': 150.0}); raw.pop('saturation')  # a saturated loop runs in numpy\n"
+        "plan, params = make_plan(parse_campaign(raw))\n"
+        "small = execute._Run(plan, params, None, (np.arange(2),), 0, 0.0)\n"
+        "execute._before_fork(small)\n"
+        "print('small', 'previewctl.simulation.kernels._batch_compiled' in sys.modules, gc.get_freeze_count() > 0)\n"
+        "gc.unfreeze()\n"
+        "big = execute._Run(plan, params, None, (np.zeros(1024, dtype=np.int64),), 0, 0.0)\n"
+        "execute._before_fork(big)\n"
+        "from previewctl.simulation.kernels import _batch_compiled\n"
+        "print('big', len(_batch_compiled.folded.signatures), gc.get_freeze_count() > 0)\n"
+        "ids = np.arange(1024) % plan.variants\n"
+        "execute.run_cases(plan, ids, params[ids % plan.variants])  # a task: the same specialization\n"
+        "print('task', len(_batch_compiled.folded.signatures))\n"
+    )
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT / "tests"), os.environ.get("PYTHONPATH", "")]))
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, env=env)
+    assert proc.returncode == 0, proc.stderr
+    assert "small False True" in proc.stdout  # tasks below COMPILED_FROM: no numba in the driver
+    assert "big 1 True" in proc.stdout and "task 1" in proc.stdout, proc.stdout
+
+
+def test_the_pool_keeps_one_task_queued_while_every_worker_runs_one() -> None:
+    from previewctl.campaign.execute import _in_flight
+
+    assert _in_flight(2, 2) == 3 and _in_flight(4, 4) == 5  # the full width: one more waits in the queue
+    assert _in_flight(1, 2) == 1  # a lower width (a shared machine): no more at once than it says

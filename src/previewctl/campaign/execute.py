@@ -792,7 +792,8 @@ def _before_fork(run: _Run) -> None:
         # only: whatever fails here fails (and is reported) in the tasks
         with contextlib.suppress(Exception):
             simulate_batch(batch, plan.designs[min(compiled)], np.zeros((4, nominal.p)), kernel="numba")
-    gc.collect()
+    # no gc.collect() first (0.1-0.15 s here once numba is loaded): what garbage is frozen with the rest
+    # is freed after the pool, when the driver unfreezes (_run_pool)
     gc.freeze()
 
 
