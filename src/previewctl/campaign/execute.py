@@ -157,7 +157,7 @@ class CampaignRun:
         return self.ran / self.elapsed if self.elapsed > 0 else 0.0
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # its arrays have no equality to compare by
 class _Run:
     """What every runner of a call's tasks takes (in this process, on the forked workers, on Dask, on
     a LocalCluster being started): the plan and its parameter rows, the store, the tasks (slowest
@@ -245,11 +245,15 @@ POOL_START_COST = 0.05
 #: pools the pool route lets break (a worker lost) before it runs each lost task alone
 POOL_RESTARTS = 3
 #: glibc's malloc settings of the processes a sweep owns (``mallopt``: ``M_MMAP_THRESHOLD``,
-#: ``M_TRIM_THRESHOLD``): arrays up to 32 MB from the heap, and up to 256 MB of freed heap kept, where
-#: the defaults map and unmap the batch kernel's large arrays on every call (fresh pages, each a page
-#: fault: 25-30 % of a task's CPU as system time on the long benchmark campaign, 8-13 % after); the
+#: ``M_TRIM_THRESHOLD``, ``M_MMAP_MAX``): arrays up to 32 MB from the heap, and up to 256 MB of freed
+#: heap kept, where the defaults map and unmap the batch kernel's large arrays on every call (fresh
+#: pages, each a page fault: 25-30 % of a task's CPU as system time on the long benchmark campaign,
+#: 8-13 % after); and no array mapped on its own at all (``M_MMAP_MAX = 0``: the largest ones, over the
+#: 32 MB glibc lets the threshold reach, were still mapped afresh for each task of 1024 cases of 1501
+#: samples; from the heap, reused: on 8000 such cases in process 0.18-0.21 s of system time instead of
+#: 0.48-0.52 s, 87000 page faults instead of 204000, the peak memory 497 MB instead of 439 MB); the
 #: reason of :data:`LOCAL_CLUSTER_CONFIG`'s malloc setting, for the forked workers and the command
-MALLOC_SETTINGS: dict[int, int] = {-3: 32 << 20, -1: 256 << 20}
+MALLOC_SETTINGS: dict[int, int] = {-3: 32 << 20, -1: 256 << 20, -4: 0}
 #: whether numpy asks the kernel for transparent huge pages for its large arrays (``madvise``) in the
 #: processes a sweep owns: not. Where the kernel then compacts memory to find them (``defrag`` =
 #: ``madvise``, as on this machine), each first touch of a fresh 2 MB page costs far more than the 512
