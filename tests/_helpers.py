@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-import subprocess
+import ast
+import functools
 import sys
 from pathlib import Path
 
@@ -32,6 +33,21 @@ def rel_diff(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.abs(a - b).max() / max(np.abs(b).max(), 1e-300))
 
 
+def parsed(path: Path) -> ast.Module:
+    """``ast.parse`` of the file at ``path``, parsed once per process for its contents.
+
+    The source checks (tests/test_layers.py, tests/test_kinds.py) read every module of the package:
+    about 1 s of CPU a full parse, which each of them paid again.
+    """
+    st = path.stat()
+    return _parsed(path.resolve(), st.st_mtime_ns, st.st_size)
+
+
+@functools.cache
+def _parsed(path: Path, mtime_ns: int, size: int) -> ast.Module:
+    return ast.parse(path.read_text(encoding="utf-8"))
+
+
 def interactive_signals() -> None:
     """``preexec_fn`` of a subprocess that must see Ctrl-C as a terminal user's command does.
 
@@ -47,27 +63,44 @@ def interactive_signals() -> None:
 BENCH = Path(__file__).resolve().parent.parent / "benchmarks"
 TESTS = Path(__file__).resolve().parent
 
-#: runs ``sys.argv[1]`` as ``python SCRIPT ARGS...`` would, numba's compilations locked first
-_LAUNCH = ("import runpy, sys; sys.path.insert(0, {tests!r}); import _numba_lock; _numba_lock.install(); "
-           "script = sys.argv[1]; sys.argv = sys.argv[1:]; sys.path.insert(0, __import__('os').path.dirname("
-           "script)); runpy.run_path(script, run_name='__main__')")
+def run_script(script: Path | str, *args: str) -> str:
+    """Run ``python script args...`` in this process, as ``__main__`` (``runpy``); its stdout.
 
-
-def script_command(script: Path | str, *args: str) -> list[str]:
-    """The command that runs ``python script args...`` with the tests' numba compile lock (tests/_numba_lock.py).
-
-    A benchmark script that compiles a kernel then waits for a worker compiling the same one (and
-    loads its cache), instead of compiling it a second time at once.
+    A smoke run of a benchmark or study script pays for the script's own work only: in a subprocess
+    it paid again for an interpreter and the imports of numpy, scipy and the library (0.8-2.3 s of
+    CPU a script on the 2-core machine, docs/reliability.md). The script sees the ``sys.argv`` and
+    ``sys.path[0]`` that ``python script`` gives it (both restored after), and its warnings are
+    ignored, as the subprocess's were; a nonzero ``SystemExit`` or an exception fails the test, with
+    the script's traceback.
     """
-    return [sys.executable, "-c", _LAUNCH.format(tests=str(TESTS)), str(script), *args]
+    import contextlib
+    import io
+    import runpy
+    import warnings
+
+    out = io.StringIO()
+    argv, path = sys.argv[:], sys.path[:]
+    sys.argv[:] = [str(script), *args]
+    sys.path.insert(0, str(Path(script).resolve().parent))
+    try:
+        with contextlib.redirect_stdout(out), warnings.catch_warnings():
+            # as in the subprocess it replaces, whose stderr no test read: a script's warnings are not
+            # the suite's errors (pyproject's filterwarnings), e.g. a benchmark's deliberate mid-step start
+            warnings.simplefilter("ignore")
+            runpy.run_path(str(script), run_name="__main__")
+    except SystemExit as exc:
+        if exc.code not in (None, 0):
+            raise AssertionError(f"{script} exited with {exc.code}: {out.getvalue()[-2000:]}") from exc
+    finally:
+        sys.argv[:], sys.path[:] = argv, path
+    return out.getvalue()
 
 
-def quick_run_writes_nothing(script: str, timeout: float) -> str:
-    """Run ``benchmarks/script --quick``; check it succeeds and leaves docs/benchmarks.md as it was; its stdout."""
+def quick_run_writes_nothing(script: str) -> str:
+    """Run ``benchmarks/script --quick`` (in this process, :func:`run_script`); check it succeeds and
+    leaves docs/benchmarks.md as it was; its stdout."""
     doc = BENCH.parent / "docs" / "benchmarks.md"
     before = doc.read_bytes()
-    proc = subprocess.run(script_command(BENCH / script, "--quick"), capture_output=True, text=True,
-                          timeout=timeout)
-    assert proc.returncode == 0, proc.stderr
+    out = run_script(BENCH / script, "--quick")
     assert doc.read_bytes() == before  # --quick writes nothing
-    return proc.stdout
+    return out

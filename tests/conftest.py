@@ -15,6 +15,14 @@ import sys
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
+# numba's on-disk cache of the kernels the tests compile: beside pytest's cache, out of the source
+# tree (numba's default is a __pycache__ beside each source file, in src/); set before numba is
+# imported, and inherited by the xdist workers and the subprocesses the tests start, so that one
+# compilation serves them all (tests/_numba_lock.py). A cache the user chose is kept.
+os.environ.setdefault(
+    "NUMBA_CACHE_DIR", os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), ".pytest_cache", "numba")
+)
+
 import _numba_lock  # noqa: E402
 import pytest  # noqa: E402
 from threadpoolctl import threadpool_limits  # noqa: E402
@@ -41,7 +49,7 @@ def _close_pyplot_figures():
 
 
 # -- numba: one cold compilation of a kernel per run, not one per xdist worker (tests/_numba_lock.py;
-# the benchmark scripts the tests start take the same locks: _helpers.script_command)
+# the benchmark scripts run in the workers' processes: _helpers.run_script)
 _numba_lock.install()
 
 

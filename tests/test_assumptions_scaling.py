@@ -12,12 +12,11 @@ the known answer the design tests compare with.
 from __future__ import annotations
 
 import re
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from _helpers import run_script
 
 import previewctl as pc
 from previewctl.design.assumptions import CIRCLE_BAND, RANK_TOL
@@ -333,14 +332,7 @@ def test_schur_route_agrees_with_one_svd_per_point(seed: int, monkeypatch: pytes
 
 
 def test_benchmark_runs_quick() -> None:
-    proc = subprocess.run(
-        [sys.executable, str(BENCH / "bench_assumptions.py"), "--quick"],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert proc.returncode == 0, proc.stderr
-    assert "| checks alone |" in proc.stdout
+    assert "| checks alone |" in run_script(BENCH / "bench_assumptions.py", "--quick")
 
 
 @pytest.mark.parametrize("T", [np.eye(3), np.diag([1e-5, 1e3, 1e6])], ids=["as built", "other units"])

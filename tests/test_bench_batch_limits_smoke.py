@@ -10,7 +10,7 @@ BENCH = Path(__file__).resolve().parent.parent / "benchmarks"
 
 
 def test_bench_batch_quick() -> None:
-    out = quick_run_writes_nothing("bench_batch.py", 300)
+    out = quick_run_writes_nothing("bench_batch.py")
     # both cases ran, and the baseline loop agreed with simulate_batch (diff column, round-off only)
     rows = [line for line in out.splitlines() if line.startswith("| servo mismatch") or line.startswith("| cart")]
     assert len(rows) == 2
@@ -20,7 +20,7 @@ def test_bench_batch_quick() -> None:
 
 
 def test_limits_quick() -> None:
-    out = quick_run_writes_nothing("limits.py", 300)
+    out = quick_run_writes_nothing("limits.py")
     assert "peak (GEMM, 1 thread):" in out
     rows = [line for line in out.splitlines() if line.startswith("| ")]
     names = [row.split("|")[1].strip() for row in rows]

@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-import subprocess
 from pathlib import Path
 
 import pytest
-from _helpers import script_command
+from _helpers import run_script
 
 # the numba kernels compile (cold: about a minute) in one xdist worker, once per run; the
 # other tests of the group load them from numba's cache (pyproject: --dist loadgroup)
@@ -22,24 +21,15 @@ def _unchanged(paths: list[Path]) -> dict[Path, bytes | None]:
 def test_bench_self_tuning_quick() -> None:
     watched = [ROOT / "docs" / "benchmarks.md"]
     before = _unchanged(watched)
-    proc = subprocess.run(
-        script_command(ROOT / "benchmarks" / "bench_self_tuning.py", "--quick"),
-        capture_output=True, text=True, timeout=900,  # a hang guard: a loaded machine took 303 s
-    )
-    assert proc.returncode == 0, proc.stderr
-    assert "| self-tuning, nominal plant |" in proc.stdout
-    assert "one redesign" in proc.stdout
-    assert "the user's parametrized model (3 parameters)" in proc.stdout  # issue 25's comparison
+    out = run_script(ROOT / "benchmarks" / "bench_self_tuning.py", "--quick")
+    assert "| self-tuning, nominal plant |" in out
+    assert "one redesign" in out
+    assert "the user's parametrized model (3 parameters)" in out  # issue 25's comparison
     assert _unchanged(watched) == before  # --quick writes nothing
 
 
 def test_self_tuning_study_quick() -> None:
     watched = [ROOT / "docs" / "adaptation-scenarios.md", ROOT / "docs" / "figures" / "self-tuning-study.png"]
     before = _unchanged(watched)
-    proc = subprocess.run(
-        script_command(ROOT / "examples" / "self_tuning_study.py", "--quick"),
-        capture_output=True, text=True, timeout=900,  # a hang guard: a loaded machine took 303 s
-    )
-    assert proc.returncode == 0, proc.stderr
-    assert "| stiffness x2 |" in proc.stdout
+    assert "| stiffness x2 |" in run_script(ROOT / "examples" / "self_tuning_study.py", "--quick")
     assert _unchanged(watched) == before  # --quick writes nothing

@@ -10,5 +10,5 @@ from previewctl.tune.browser import missing
 
 @pytest.mark.skipif(missing() is not None, reason=f"no browser to drive: {missing()}")
 def test_bench_tune_quick() -> None:
-    out = quick_run_writes_nothing("bench_tune.py", timeout=300)
+    out = quick_run_writes_nothing("bench_tune.py")
     assert "| servo | 151 | 7 | 1 |" in out and "| cart-table | 300 | 40 | 1 |" in out

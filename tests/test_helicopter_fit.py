@@ -4,12 +4,11 @@ from __future__ import annotations
 
 import math
 import re
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from _helpers import run_script
 
 import previewctl as pc
 from previewctl.reproduce.helicopter import (
@@ -87,17 +86,16 @@ def test_fit_script_reproduces_the_fitted_weights() -> None:
     # the script's own search on the fitted reading (a coarse grid and Nelder-Mead) finds FITTED's error,
     # and weights that give FITTED's four numbers to 1 % (the valley is flat along the yaw weights, so the
     # weights themselves are not unique: docs/reproduction.md)
-    proc = subprocess.run([sys.executable, str(SCRIPT), "--quick"], capture_output=True, text=True, timeout=600)
-    assert proc.returncode == 0, proc.stderr
+    out = run_script(SCRIPT, "--quick")
     m = re.search(r"fitted: variant='(\S+)' discretization='(\S+)' q=\(([\d.e+-]+), ([\d.e+-]+)\) "
-                  r"r=\(1, ([\d.e+-]+)\) error=([\d.]+)", proc.stdout)
-    assert m, proc.stdout
+                  r"r=\(1, ([\d.e+-]+)\) error=([\d.]+)", out)
+    assert m, out
     assert (m[1], m[2]) == (FITTED.variant, FITTED.discretization)
     assert float(m[6]) == pytest.approx(FITTED.error, abs=2e-3)
     found = classical_numbers(FITTED.variant, FITTED.discretization, (float(m[3]), float(m[4])), (1.0, float(m[5])))
     recorded = classical_numbers(FITTED.variant, FITTED.discretization, FITTED.q, FITTED.r)
     np.testing.assert_allclose([*found.settling, *found.iae], [*recorded.settling, *recorded.iae], rtol=0.01)
-    assert "Sensitivity of the best fit" in proc.stdout
+    assert "Sensitivity of the best fit" in out
 
 
 # -- the paper's ordering (APC better than classical preview), on the reading ---------------

@@ -13,6 +13,7 @@ References:
 from __future__ import annotations
 
 import ast
+import functools
 import inspect
 import json
 import os
@@ -24,6 +25,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from _helpers import parsed
 
 import previewctl as pc
 from previewctl import kinds
@@ -401,33 +403,38 @@ def _defined_controller_classes() -> set[str]:
     the runtime protocol aside: a kind added later is checked without an edit here."""
     out = set()
     for path in ROOT.rglob("*.py"):
-        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        for node in ast.walk(parsed(path)):
             if isinstance(node, ast.ClassDef) and node.name.endswith(("Controller", "Runtime")):
                 out.add(node.name)
     return out - {"RuntimeController"}
 
 
-CONCRETE = {"PreviewController", "AdaptiveController", "SelfTuningController", "PreviewRuntime",
-            "IncrementalPreviewRuntime", "AdaptiveRuntime", "SelfTuningRuntime", "RestStart",
-            *_defined_controller_classes()}
+@functools.cache
+def concrete() -> frozenset[str]:
+    """The concrete classes no generic layer may name (found when a test asks, not at collection)."""
+    return frozenset({"PreviewController", "AdaptiveController", "SelfTuningController", "PreviewRuntime",
+                      "IncrementalPreviewRuntime", "AdaptiveRuntime", "SelfTuningRuntime", "RestStart",
+                      *_defined_controller_classes()})
 
 
 def _named(path: Path) -> list[str]:
     out = []
-    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+    names_of = concrete()
+    for node in ast.walk(parsed(path)):
         names = [a.name for a in node.names] if isinstance(node, ast.ImportFrom) else []
         names += [node.id] if isinstance(node, ast.Name) else [node.attr] if isinstance(node, ast.Attribute) else []
-        out += [f"{path.name}:{node.lineno} {n}" for n in names if n in CONCRETE]
+        out += [f"{path.name}:{node.lineno} {n}" for n in names if n in names_of]
     return sorted(out)
 
 
+@pytest.mark.xdist_group("source")  # the package's sources parsed once per run, with tests/test_layers.py's
 def test_the_generic_layers_name_no_controller_class() -> None:
     files = [*ROOT.glob("simulation/**/*.py"), *ROOT.glob("config/*.py"), *ROOT.glob("campaign/*.py"),
              ROOT / "cli.py", ROOT / "plots.py", *ROOT.glob("kinds/*.py"), *ROOT.glob("tune/*.py")]
     assert len(files) > 20
     # the kinds' classes found in the package, the later ones included
     assert {"ConstrainedPreviewController", "OutputFeedbackRuntime", "OutputSelfTuningController",
-            "AntiWindupRuntime"} <= CONCRETE
+            "AntiWindupRuntime"} <= concrete()
     found = [hit for f in files for hit in _named(f)]
     assert not found, found
 

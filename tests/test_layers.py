@@ -17,8 +17,12 @@ import ast
 from pathlib import Path
 
 import pytest
+from _helpers import parsed
 
 ROOT = Path(__file__).resolve().parent.parent / "src" / "previewctl"
+
+# the package's sources parsed once per run (_helpers.parsed), in the worker of the other source checks
+pytestmark = pytest.mark.xdist_group("source")
 
 #: the layers, lowest first: systems and models -> design -> runtime -> simulation -> the controller
 #: kinds (adaptive, constrained, controllers) -> metrics
@@ -72,7 +76,7 @@ def imports_of(path: Path, root: Path = ROOT) -> list[tuple[str, int]]:
     mod = module_name(path, root)
     package = mod if path.name == "__init__.py" else mod.rsplit(".", 1)[0]
     out = []
-    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+    for node in ast.walk(parsed(path)):
         if isinstance(node, ast.ImportFrom):
             if node.level:
                 base = package.split(".")[: len(package.split(".")) - (node.level - 1)]

@@ -4,9 +4,9 @@ plant)."""
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from pathlib import Path
+
+from _helpers import run_script
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -18,12 +18,7 @@ def _unchanged(paths: list[Path]) -> dict[Path, bytes | None]:
 def test_output_feedback_study_quick() -> None:
     watched = [ROOT / "docs" / "output-feedback-study.md", ROOT / "docs" / "figures" / "output-feedback-study.png"]
     before = _unchanged(watched)
-    proc = subprocess.run(
-        [sys.executable, str(ROOT / "examples" / "output_feedback_study.py"), "--quick"],
-        capture_output=True, text=True, timeout=300,
-    )
-    assert proc.returncode == 0, proc.stderr
-    out = proc.stdout
+    out = run_script(ROOT / "examples" / "output_feedback_study.py", "--quick")
     for law in ("LQ", "H-inf"):  # the three error sums of each law (integrate="measurement", "estimate", "filtered")
         assert f"| non-minimum phase | {law}" in out
     assert "| non-minimum phase | LQ, sum y |" in out and "| non-minimum phase | LQ, sum C x_hat |" in out

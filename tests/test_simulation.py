@@ -529,20 +529,13 @@ def test_package_layout_keeps_the_import_path() -> None:
 
 
 def test_bench_simulate_quick_runs_and_writes_nothing() -> None:
-    import subprocess
-    import sys
+    from _helpers import run_script
 
     root = Path(__file__).resolve().parent.parent
     doc = root / "docs" / "benchmarks.md"
     before = doc.read_text() if doc.exists() else None
-    proc = subprocess.run(
-        [sys.executable, str(root / "benchmarks" / "bench_simulate.py"), "--quick"],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert proc.returncode == 0, proc.stderr
-    assert "| servo | 7 |" in proc.stdout
-    assert "| cart-table, lateral sway | 320 |" in proc.stdout
-    assert "servo mismatch" in proc.stdout
+    out = run_script(root / "benchmarks" / "bench_simulate.py", "--quick")
+    assert "| servo | 7 |" in out
+    assert "| cart-table, lateral sway | 320 |" in out
+    assert "servo mismatch" in out
     assert (doc.read_text() if doc.exists() else None) == before

@@ -15,13 +15,12 @@ from __future__ import annotations
 
 import dataclasses
 import re
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 import scipy.linalg as sla
+from _helpers import run_script
 from click.testing import CliRunner
 
 import previewctl as pc
@@ -447,11 +446,8 @@ def test_parse_config_defaults() -> None:
 
 # -- the benchmark script --------------------------------------------------------------------
 def test_bench_walking_quick() -> None:
-    proc = subprocess.run(
-        [sys.executable, str(BENCH / "bench_walking.py"), "--quick"], capture_output=True, text=True, timeout=300
-    )
-    assert proc.returncode == 0, proc.stderr
-    assert "design, h = 3000" in proc.stdout and "10 s walk" in proc.stdout
+    out = run_script(BENCH / "bench_walking.py", "--quick")
+    assert "design, h = 3000" in out and "10 s walk" in out
 
 
 def test_walking_figures_behave_like_matplotlib(tmp_path: Path) -> None:
