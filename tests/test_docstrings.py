@@ -12,6 +12,7 @@ import importlib
 import inspect
 import re
 from collections.abc import Callable, Iterator
+from pathlib import Path
 from typing import Any
 
 import control as ct
@@ -140,3 +141,22 @@ def test_the_shared_fragment_is_filled_in_at_the_docstring_s_indentation() -> No
     assert all(line.startswith("    ") for line in doc.split("The model:\n")[1].splitlines())
     with pytest.raises(ValueError, match=r"no '\{accepted models\}' line"):
         accepts_models(lambda: None)
+
+
+def test_the_modules_left_out_of_the_doctest_run_have_no_doctests() -> None:
+    # pyproject's --ignore-glob keeps the doctest collection from importing the modules that compile
+    # numba kernels on import; a doctest written in one of them would never run
+    import fnmatch
+    import tomllib
+
+    root = Path(__file__).resolve().parent.parent
+    addopts = tomllib.loads((root / "pyproject.toml").read_text())["tool"]["pytest"]["ini_options"]["addopts"]
+    globs = [opt.split("=", 1)[1] for opt in addopts.split() if opt.startswith("--ignore-glob=")]
+    left_out = [p for p in (root / "src" / "previewctl").rglob("*.py") if any(fnmatch.fnmatch(str(p), g) for g in globs)]
+    assert len(left_out) >= 6  # _numba and the compiled twins of the design, adaptive, constrained and batch code
+    for path in left_out:
+        assert ">>>" not in path.read_text(encoding="utf-8"), path
+    # and they are the ones that import numba (previewctl._numba) when imported
+    for path in left_out:
+        text = path.read_text(encoding="utf-8")
+        assert path.name == "_numba.py" or "_numba import" in text or "import _numba" in text, path
