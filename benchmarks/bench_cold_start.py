@@ -66,7 +66,13 @@ def main() -> None:
                 # (--quick: numba's own cache, which a test run has already compiled into, so the smoke
                 # run exercises every step without paying a second cold compilation)
                 warm_cache = os.environ.get("NUMBA_CACHE_DIR", "") if args.quick else cache
-                if state == "warm":
+                if state == "warm" and args.quick:
+                    # numba's own cache is this process's: compile (or load) the loop here, without an
+                    # interpreter start of its own
+                    from previewctl.adaptive.kernels import tiering
+
+                    tiering.compile_now(self_tuning=False)
+                elif state == "warm":
                     code = "from previewctl.adaptive.kernels import tiering; tiering.compile_now(self_tuning=False)"
                     subprocess.run([sys.executable, "-c", code], env={**os.environ, "NUMBA_CACHE_DIR": warm_cache},
                                    check=True, timeout=900)

@@ -51,12 +51,16 @@ def _osqp(ctrl: Any) -> Any:
     return solver
 
 
-def walk(h: int, n_steps: int, push: float, with_osqp: bool, backend: str = "auto") -> dict[str, Any]:
-    """One walk under the constrained controller; per-step times (us) of it, OSQP and the unconstrained law."""
+def walk(h: int, n_steps: int, push: float, with_osqp: bool, backend: str = "auto",
+         samples: int | None = None) -> dict[str, Any]:
+    """One walk under the constrained controller; per-step times (us) of it, OSQP and the unconstrained law.
+
+    ``samples``: only the walk's first samples (the smoke run's), the push in their middle.
+    """
     dt = 0.005
     model = pc.walking.cart_table(zc=0.8, dt=dt)
     plan = pc.walking.straight_walk(n_steps)
-    ref = plan.zmp_reference(np.arange(0.0, plan.duration, dt))[:, 1]
+    ref = plan.zmp_reference(np.arange(0.0, plan.duration, dt))[:, 1][:samples]
     lim = pc.Constraints(model, y={"zmp": (ref - 0.05, ref + 0.05)})
     ctrl = pc.design_constrained_preview(model, Q=1, R=1e-6, horizon=h, constraints=lim, backend=backend)
     rt = ConstrainedPreviewRuntime(ctrl, initial="zero")
@@ -149,13 +153,14 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="the smallest size, write nothing")
     args = ap.parse_args()
-    h, steps, ns = (20, 1, 100) if args.quick else (320, 6, 4000)
+    # --quick: the first 200 samples (1 s) of a one-step walk, a push at 0.5 s
+    h, steps, ns, samples = (20, 1, 100, 200) if args.quick else (320, 6, 4000, None)
     # --quick: the interpreted solver, the same lines as the compiled one (constrained/_compiled.py), so
     # that a smoke run pays no numba compilation (16 s of CPU cold); the compiled route is the one
     # tests/test_constrained.py holds equal to it (test_numpy_and_numba_routes_are_equal)
     backend = "numpy" if args.quick else "auto"
-    nominal = walk(h, steps, 0.0, True, backend)
-    pushed = walk(h, steps, 0.1, True, backend)
+    nominal = walk(h, steps, 0.0, True, backend, samples)
+    pushed = walk(h, steps, 0.1, True, backend, samples)
     sv = servo(ns, backend)
     header = [
         "| walk | N | median us | p99 us | max us | OSQP median us | OSQP p99 us | speed-up at the median |",

@@ -5,8 +5,9 @@ So a docstring that breaks the reference (bad reST, a missing object) fails the 
 
 from __future__ import annotations
 
-import subprocess
-import sys
+import contextlib
+import io
+import warnings
 from html import unescape
 from pathlib import Path
 
@@ -18,12 +19,16 @@ DOCS = Path(__file__).resolve().parent.parent / "docs" / "api"
 
 
 def test_api_site_builds_without_warnings(tmp_path: Path) -> None:
-    proc = subprocess.run(
-        [sys.executable, "-m", "sphinx", "-b", "html", "-W", "--keep-going", "-q", "-d", str(tmp_path / "doctrees"),
-         str(DOCS), str(tmp_path / "html")],
-        capture_output=True, text=True, timeout=600,
-    )
-    assert proc.returncode == 0, proc.stderr
+    # `sphinx-build -W` in this process (sphinx.cmd.build.build_main, the command's own entry): the
+    # same build and exit status, without an interpreter and the library's import of its own
+    from sphinx.cmd.build import build_main
+
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()), warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # Sphinx's own deprecations (napoleon), as the command's stderr had them
+        status = build_main(["-b", "html", "-W", "--keep-going", "-q", "-d", str(tmp_path / "doctrees"),
+                             str(DOCS), str(tmp_path / "html")])
+    assert status == 0, err.getvalue()
     page = (tmp_path / "html" / "interop.html").read_text()
     assert 'id="previewctl.interop.ClosedLoop"' in page and 'id="previewctl.interop.as_system"' in page
     design = (tmp_path / "html" / "design.html").read_text()
