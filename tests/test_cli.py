@@ -36,8 +36,9 @@ def test_usage_error_exits_2() -> None:
 
 
 def test_help_and_version() -> None:
-    assert run("--help").returncode == 0
-    assert "example" in run("--help").stdout
+    helped = run("--help")
+    assert helped.returncode == 0
+    assert "example" in helped.stdout
     proc = run("--version")
     assert proc.returncode == 0 and pc.__version__ in proc.stdout
 

@@ -439,6 +439,7 @@ def test_the_generic_layers_name_no_controller_class() -> None:
     assert not found, found
 
 
+@pytest.mark.xdist_group("source")  # concrete() parses the package: with the other source checks
 def test_the_checker_sees_a_class_name(tmp_path: Path) -> None:
     probe = tmp_path / "probe.py"
     probe.write_text("from x import PreviewController\nisinstance(a, m.AdaptiveRuntime)\n")
