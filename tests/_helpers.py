@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import ast
 import functools
+import subprocess
 import sys
 from pathlib import Path
 
@@ -94,6 +95,23 @@ def run_script(script: Path | str, *args: str) -> str:
     finally:
         sys.argv[:], sys.path[:] = argv, path
     return out.getvalue()
+
+
+def run_cli(*args: str) -> subprocess.CompletedProcess[str]:
+    """``previewctl args...`` run by :func:`previewctl.cli.main` in this process: its exit code, stdout, stderr.
+
+    The command's messages, files and exit codes without an interpreter start and the library's
+    import of its own (0.7-1 s of CPU each); tests/test_cli.py runs the real entry point in a subprocess.
+    """
+    import contextlib
+    import io
+
+    from previewctl.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = main(list(args))
+    return subprocess.CompletedProcess(list(args), code, out.getvalue(), err.getvalue())
 
 
 def quick_run_writes_nothing(script: str) -> str:

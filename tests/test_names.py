@@ -9,13 +9,12 @@ model (``ct.ss(..., states=, inputs=, outputs=)``, ``ct.tf(..., inputs=, outputs
 from __future__ import annotations
 
 import pickle
-import subprocess
-import sys
 from pathlib import Path
 
 import control as ct
 import numpy as np
 import pytest
+from _helpers import run_cli
 
 import previewctl as pc
 from previewctl import plots
@@ -285,8 +284,7 @@ def test_cli_simulation_csv_has_the_tomls_names(tmp_path: Path) -> None:
         '[simulation]\nduration = 3.0\n'
     )
     out = tmp_path / "out"
-    proc = subprocess.run([sys.executable, "-m", "previewctl", "simulate", str(cfg), "--out", str(out)],
-                          capture_output=True, text=True, timeout=300)
+    proc = run_cli("simulate", str(cfg), "--out", str(out))
     assert proc.returncode == 0, proc.stderr
     header = (out / "simulation.csv").read_text().splitlines()[0]
     assert header == "t,x_position,x_velocity,y_position,u_force,r_position,e_position"

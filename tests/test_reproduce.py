@@ -4,12 +4,11 @@ from __future__ import annotations
 
 import csv
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from _helpers import run_cli
 
 import previewctl as pc
 from previewctl.adaptive.gain_rule import gamma_by_rule
@@ -21,8 +20,7 @@ from previewctl.reproduce.servo import STEP_SAMPLE
 @pytest.fixture(scope="module")
 def servo_out(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("reproduce")
-    proc = subprocess.run([sys.executable, "-m", "previewctl", "reproduce", "servo", "--out", str(out)],
-                          capture_output=True, text=True, timeout=300)
+    proc = run_cli("reproduce", "servo", "--out", str(out))
     assert proc.returncode == 0, proc.stderr
     assert "servo: design/channel" in proc.stdout
     return out / "servo"
@@ -64,8 +62,7 @@ def test_servo_preview_row_against_an_independent_run(servo_out: Path) -> None:
 
 
 def test_usage_error() -> None:
-    proc = subprocess.run([sys.executable, "-m", "previewctl", "reproduce", "boat"], capture_output=True, text=True)
-    assert proc.returncode == 2
+    assert run_cli("reproduce", "boat").returncode == 2
 
 
 @pytest.fixture(scope="module")
