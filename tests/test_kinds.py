@@ -17,7 +17,6 @@ import functools
 import inspect
 import json
 import os
-import subprocess
 import sys
 import textwrap
 from pathlib import Path
@@ -25,7 +24,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from _helpers import parsed
+from _helpers import parsed, run_cli
 
 import previewctl as pc
 from previewctl import kinds
@@ -295,11 +294,12 @@ def _toml(kind: str, **extra: str) -> str:
 def test_a_users_kind_runs_through_the_cli(user_kind: str, tmp_path: Path) -> None:
     cfg = tmp_path / "user.toml"
     cfg.write_text(_toml(user_kind))
-    env = os.environ | {"OPENBLAS_NUM_THREADS": "1"}
+    # the commands in this process (previewctl.cli.main): the config names the module, which the
+    # command imports (the fixture wrote it, nothing imported it yet)
+    assert user_kind.split(":")[0] not in sys.modules
     for args in (["design", str(cfg), "--json-out", str(tmp_path / "gains.json")],
                  ["simulate", str(cfg), "--out", str(tmp_path / "simulate")]):
-        proc = subprocess.run([sys.executable, "-m", "previewctl", *args],
-                              capture_output=True, text=True, env=env, timeout=120)
+        proc = run_cli(*args)
         assert proc.returncode == 0, proc.stderr
     gains = json.loads((tmp_path / "gains.json").read_text())
     assert gains["design"] == kinds.get(user_kind).name
