@@ -46,13 +46,15 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 
 from .._validation import FloatArray
 from .io_estimation import GROWTH_LIMIT, MIN_SAMPLES_PER_PARAMETER, IndexAnchor, IVEstimate
 
-__all__ = ["GROWTH_LIMIT", "STEP_LIMIT", "oe_estimate", "oe_estimate_channels"]
+__all__ = ["CLOE_TOLERANCE", "GROWTH_LIMIT", "MODAL_CONDITION", "STEP_LIMIT", "ClosedLoopData", "LoopSegment",
+           "cloe_estimate_channels", "oe_estimate", "oe_estimate_channels"]
 
 #: Gauss-Newton goes past its ``iterations`` while each step still halves the residual, up to this many
 #: times as many steps: from the nominal model on the data of a diverging loop (the servo with its
@@ -93,6 +95,7 @@ def _fit(
     simulate: Callable[[FloatArray, bool], tuple[FloatArray, FloatArray | None] | None],
     grows: Callable[[FloatArray], bool], residual: Callable[[FloatArray], FloatArray],
     jacobian: Callable[[FloatArray], FloatArray], free: FloatArray, samples: int, floor: float,
+    tolerance: float = 1e-10,
 ) -> IVEstimate | None:
     """Damped Gauss-Newton from ``theta`` and the estimate's covariance (I14): both models' fit.
 
@@ -101,7 +104,8 @@ def _fit(
     residual vector and ``jacobian(J)`` its Jacobian on the ``free`` coefficients. It steps while a
     step lowers the residual (halving the step up to 10 times), for ``iterations`` steps, and up to
     ``STEP_LIMIT`` times more while the last step still halved it (far from the minimum yet: not a
-    fit). ``floor``: the mean square of the whitened output (the covariance's round-off floor).
+    fit), and stops once a step lowers it by at most ``tolerance`` of itself. ``floor``: the mean square of
+    the whitened output (the covariance's round-off floor).
     """
     th = np.asarray(theta, dtype=float).copy()
     q = th.size
@@ -135,7 +139,7 @@ def _fit(
                         return None
                     th, yh, J, improved = cand, full[0], np.asarray(full[1]), True
                     res = r_new
-                    done = sse - e_new <= 1e-10 * sse
+                    done = sse - e_new <= tolerance * sse
                     still_falling = e_new < 0.5 * sse  # far from the minimum yet: not a fit
                     sse = e_new
                     break
@@ -214,69 +218,104 @@ def oe_estimate(theta: FloatArray, n: int, u: FloatArray, y: FloatArray, *,
 # -- several inputs and outputs, a known disturbance input: eq (I20) ---------------------------------------
 
 
-def _adjugate(A: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """``a(z) = det(zI - A)`` (``[1, a_1..a_n]``) and ``B_k`` with ``adj(zI - A) = sum_k B_k z^(n-1-k)``.
+#: the closed-loop output-error fit (I21) stops once a Gauss-Newton step lowers the residual by at most this
+#: fraction: it starts from the last estimate, whose residual a step changes by about ``q / N`` of itself
+#: (the estimate's own noise), and each step is a pass of the loop over the whole run
+CLOE_TOLERANCE = 1e-6
 
-    Faddeev-LeVerrier: ``B_0 = I``, ``B_k = A B_(k-1) + a_k I``.
+#: the modal simulation of (I20) is used while the eigenvector matrix of ``A_o`` has at most this condition
+#: (distinct, well-separated poles); otherwise the state recursion, slower but exact for any ``A_o``
+MODAL_CONDITION = 1e8
+
+
+def _state_responses(Ao: FloatArray, sig: FloatArray) -> FloatArray | None:
+    """``R[k, r, s] = sum_j (A_o^(k-1-j))[:, r] sig[j, s]``: the state's response to ``sig`` entering row ``r``.
+
+    ``(N, n, n, w)`` for ``sig`` of shape ``(N, w)``: in the modal form ``A_o = V diag(lambda) V^-1``
+    each mode is a first-order filter (``scipy.signal.lfilter``), exact in any order and far better
+    conditioned than a polynomial of degree ``n`` (the adjugate route lost 310 of a 500 output on a 2x2
+    chain of order 6, its poles clustered near ``z = 1``). ``None`` when ``V`` is ill-conditioned
+    (:data:`MODAL_CONDITION`): the caller falls back to the state recursion.
     """
-    n = A.shape[0]
-    a = np.real(np.poly(A))
-    Bk = np.empty((n, n, n))
-    Bk[0] = np.eye(n)
-    for k in range(1, n):
-        Bk[k] = A @ Bk[k - 1] + a[k] * np.eye(n)
-    return a, Bk
+    from scipy import signal  # deferred: scipy.signal is slow to import (tests/test_import.py)
+
+    lam, Vm = np.linalg.eig(Ao)
+    if not np.linalg.cond(Vm) < MODAL_CONDITION:
+        return None
+    Vi = np.linalg.inv(Vm)
+    N, w = sig.shape
+    n = Ao.shape[0]
+    out = np.zeros((N, n, n, w))
+    with np.errstate(all="ignore"):
+        for i, li in enumerate(lam):
+            if np.iscomplex(li) and li.imag < 0:
+                continue  # its conjugate's real part carries both
+            f = signal.lfilter([0.0, 1.0], [1.0, -li], sig.astype(complex), axis=0)  # (N, w)
+            coef = np.multiply.outer(Vm[:, i], Vi[i])  # (n, n): x row, input row
+            term = np.einsum("ab,ns->nabs", coef, f)
+            out += (2.0 * term.real) if np.iscomplex(li) else term.real
+    return out
+
+
+def _recursion(Ao: FloatArray, sig: FloatArray) -> FloatArray:
+    """:func:`_state_responses` by the state recursion itself (any ``A_o``)."""
+    N, w = sig.shape
+    n = Ao.shape[0]
+    out = np.zeros((N, n, n, w))
+    Z = np.zeros((n, n, w))
+    with np.errstate(all="ignore"):
+        for k in range(N):
+            out[k] = Z
+            Z = np.einsum("ab,brs->ars", Ao, Z)
+            Z[np.arange(n), np.arange(n)] += sig[k]
+    return out
 
 
 def _simulate_channels(theta: FloatArray, anc: IndexAnchor, ud: FloatArray, jacobian: bool
                        ) -> tuple[FloatArray, FloatArray | None] | None:
     """``y_hat`` (N, p) of (I20) and, if asked, ``d y_hat / d theta`` (N, p, q); ``None`` on overflow.
 
-    Every transfer function of the model shares ``a(q)``: ``e_c' (zI - A_o)^-1 e_r`` has the numerator
-    ``sum_k B_k[c, r] z^(n-1-k)`` (:func:`_adjugate`), each filtered by ``scipy.signal.lfilter``.
+    ``x(k+1) = A_o x(k) + [B_o E_o] [u; d](k)`` from rest, ``y_hat = C_o x``, by the modal responses of
+    :func:`_state_responses` (the state recursion when the modes are ill-conditioned); the sensitivities
+    ``d y_hat / d A_o[r, c] = C_o (qI - A_o)^-1 e_r x_c`` and ``d y_hat / d [B_o E_o][r, j] = C_o (qI -
+    A_o)^-1 e_r [u, d]_j`` are the same responses to ``[x, u, d]``.
     """
-    from scipy import signal  # deferred: scipy.signal is slow to import (tests/test_import.py)
-
     n, m, p, l = anc.sizes
     Ao, Bo, Co, Eo = anc.parts(theta)
-    a, Bk = _adjugate(Ao)
     G = np.concatenate([Bo, Eo], axis=1)  # the state's inputs [u, d]
     N = ud.shape[0]
     with np.errstate(all="ignore"):
-        # x_c = sum_j e_c' (zI - A)^-1 G_j [u, d]_j: numerators sum_k (B_k G)[c, j] z^(n-1-k)
-        BG = np.einsum("kcr,rj->kcj", Bk, G)
-        X = np.zeros((N, n))
-        for c in range(n):
-            for j in range(m + l):
-                if np.any(BG[:, c, j]) and np.any(ud[:, j]):
-                    X[:, c] += signal.lfilter(np.r_[0.0, BG[:, c, j]], a, ud[:, j])
+        R = _state_responses(Ao, ud)
+        if R is None:
+            R = _recursion(Ao, ud)
+        X = np.einsum("narj,rj->na", R, G)
         yh = X @ Co.T
-        if not np.all(np.isfinite(yh)):
+        if not (np.all(np.isfinite(yh)) and np.all(np.isfinite(X))):
             return None
         if not jacobian:
             return yh, None
-        # d y_i / d A_o[r, c] = C_i (zI - A)^-1 e_r x_c,
-        # d y_i / d [B_o E_o][r, j] = C_i (zI - A)^-1 e_r [u, d]_j   (I20)
-        Gam = np.einsum("ic,kcr->kir", Co, Bk)  # (n, p, n): numerators of C_i (zI - A)^-1 e_r
-        q = p * n + n * (m + l)
-        J = np.zeros((N, p, q))
         sig = np.concatenate([X, ud], axis=1)
-        for i in range(p):
-            for r in range(n):
-                num = np.r_[0.0, Gam[:, i, r]]
-                if not np.any(num):
-                    continue
-                f = signal.lfilter(num, a, sig, axis=0)
-                if r in anc.free:
-                    row = anc.free.index(r)
-                    J[:, i, row * n:(row + 1) * n] = f[:, :n]
-                J[:, i, p * n + r * m: p * n + (r + 1) * m] = f[:, n:n + m]
-                if l:
-                    base = p * n + n * m
-                    J[:, i, base + r * l: base + (r + 1) * l] = f[:, n + m:]
+        Rs = _state_responses(Ao, sig)
+        if Rs is None:
+            Rs = _recursion(Ao, sig)
+        resp = np.einsum("ia,nars->nirs", Co, Rs)  # (N, p, n, n + m + l)
+    q = p * n + n * (m + l)
+    J = np.zeros((N, p, q))
+    for row, r in enumerate(anc.free):
+        J[:, :, row * n:(row + 1) * n] = resp[:, :, r, :n]
+    for r in range(n):
+        J[:, :, p * n + r * m: p * n + (r + 1) * m] = resp[:, :, r, n:n + m]
+        if l:
+            base = p * n + n * m
+            J[:, :, base + r * l: base + (r + 1) * l] = resp[:, :, r, n + m:]
     if not np.all(np.isfinite(J)):
         return None
     return yh, J
+
+
+def loop_growth(Ao: FloatArray, N: int) -> float:
+    """``max(1, max |eig A_o|)^N``: how much the open-loop simulation of (I20) amplifies round-off."""
+    return _growth_of(Ao, N)
 
 
 def _growth_of(Ao: FloatArray, N: int) -> float:
@@ -285,7 +324,8 @@ def _growth_of(Ao: FloatArray, N: int) -> float:
 
 
 def oe_estimate_channels(theta: FloatArray, anc: IndexAnchor, u: FloatArray, d: FloatArray | None,
-                         y: FloatArray, V: FloatArray, *, iterations: int = 6) -> IVEstimate | None:
+                         y: FloatArray, V: FloatArray, *, iterations: int = 6,
+                         per_parameter: int = MIN_SAMPLES_PER_PARAMETER) -> IVEstimate | None:
     r"""The output-error estimate of a model with several channels (I20) by Gauss-Newton from ``theta``.
 
     .. math::
@@ -315,6 +355,9 @@ def oe_estimate_channels(theta: FloatArray, anc: IndexAnchor, u: FloatArray, d: 
     iterations : int
         The Gauss-Newton steps after which it stops unless the last step still halved the residual (as
         :func:`oe_estimate`).
+    per_parameter : int
+        The samples per estimated coefficient it needs (the runtime's early estimate asks for
+        :data:`~previewctl.adaptive.output_tuning.EARLY_SAMPLES_PER_PARAMETER`).
 
     Returns
     -------
@@ -357,7 +400,7 @@ def oe_estimate_channels(theta: FloatArray, anc: IndexAnchor, u: FloatArray, d: 
             base = p * n + n * m
             free[base + j: base + n * l: l] = False
     qf = int(free.sum())
-    if MIN_SAMPLES_PER_PARAMETER * qf > Nk or _growth_of(anc.parts(th)[0], N) > GROWTH_LIMIT:
+    if per_parameter * qf > Nk or _growth_of(anc.parts(th)[0], N) > GROWTH_LIMIT:
         return None
     Lw = np.linalg.inv(np.linalg.cholesky(np.asarray(V, dtype=float)))  # whitening: Lw V Lw' = I
 
@@ -370,3 +413,315 @@ def oe_estimate_channels(theta: FloatArray, anc: IndexAnchor, u: FloatArray, d: 
     return _fit(th, iterations, simulate=lambda c, with_j: _simulate_channels(c, anc, ud, with_j),
                 grows=lambda c: _growth_of(anc.parts(c)[0], N) > GROWTH_LIMIT, residual=residual,
                 jacobian=jac, free=free, samples=Nk, floor=float(np.mean(((y[keep] @ Lw.T).ravel()) ** 2)))
+
+
+# -- closed-loop output error (CLOE) of several channels: eqs (I21)-(I23) ------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class LoopSegment:
+    """The law and the filter in force from sample ``start`` on (the runtime's velocity form (O3)).
+
+    Attributes
+    ----------
+    start : int
+    Kx, Ki, Kd, Kdist
+        The preview gains (``Ki``, ``Kdist`` may be ``None``).
+    A, B, C, E, M, cross : ndarray
+        The filter's model and gains: ``x(k|k) = x(k|k-1) + M e``, ``x(k+1|k) = A x(k|k) + B u + cross e
+        + E d`` (eqs (K5)-(K6)).
+    current : bool
+        The law reads ``x(k|k)`` (else ``x(k|k-1)``).
+    """
+
+    start: int
+    Kx: FloatArray
+    Ki: FloatArray | None
+    Kd: FloatArray
+    Kdist: FloatArray | None
+    A: FloatArray
+    B: FloatArray
+    C: FloatArray
+    E: FloatArray
+    M: FloatArray
+    cross: FloatArray
+    current: bool
+
+
+def _segment_maps(seg: LoopSegment, Ao: FloatArray, Bo: FloatArray, Co: FloatArray, missing: FloatArray
+                  ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    """One sample of the model-theta loop (I21) as matrices: ``(F, Gv, Cu, Du, Bx)``.
+
+    State ``X = [x_m; x(k|k-1); u(k-1); x_l(k-1)]`` (model, filter, the law's memory). With the measured
+    ``y = C_o x_m + v`` (``missing``: the channels not measured, ``e = 0`` there as in the runtime):
+    ``X(k+1) = F X + Gv v + Bx u_ex``, ``u = Cu X + Du v + u_ex``, ``u_ex`` the exogenous part of the law
+    (``Kd`` and ``Kdist`` on the windows' increments, ``-Ki r(k)``).
+    """
+    n, m, p = Ao.shape[0], Bo.shape[1], Co.shape[0]
+    W = 3 * n + m
+    I = np.eye(W)
+    Xm, Xp, Up, Xl = I[:n], I[n:2 * n], I[2 * n:2 * n + m], I[2 * n + m:]
+    y_x, y_v = Co @ Xm, np.eye(p)
+    if np.any(missing):
+        e_x, e_v = np.zeros((p, W)), np.zeros((p, p))
+        keep = (~missing).astype(float)[:, None]
+        ylaw_x = keep * y_x + (1.0 - keep) * (seg.C @ Xp)
+        ylaw_v = keep * y_v
+    else:
+        e_x, e_v = y_x - seg.C @ Xp, y_v
+        ylaw_x, ylaw_v = y_x, y_v
+    xf_x, xf_v = Xp + seg.M @ e_x, seg.M @ e_v
+    xl_x, xl_v = (xf_x, xf_v) if seg.current else (Xp, np.zeros((n, p)))
+    Cu = Up + seg.Kx @ (xl_x - Xl)
+    Du = seg.Kx @ xl_v
+    if seg.Ki is not None:
+        Cu = Cu + seg.Ki @ ylaw_x
+        Du = Du + seg.Ki @ ylaw_v
+    F = np.vstack([Ao @ Xm + Bo @ Cu, seg.A @ xf_x + seg.B @ Cu + seg.cross @ e_x, Cu, xl_x])
+    Gv = np.vstack([Bo @ Du, seg.A @ xf_v + seg.B @ Du + seg.cross @ e_v, Du, xl_v])
+    Bx = np.vstack([Bo, seg.B, np.eye(m), np.zeros((n, m))])
+    return F, Gv, Cu, Du, Bx
+
+
+class ClosedLoopData:
+    """What the closed-loop output-error estimate (I21) needs of a run: segments, windows, data.
+
+    Parameters
+    ----------
+    segments : list of LoopSegment
+        The laws and filters in force, by their first sample (the first at 0).
+    r_windows : ndarray, (N, h + 1, p)
+        The reference windows the law saw.
+    d_windows : ndarray, (N, h + 1, l) or None
+        The known disturbance windows.
+    y : ndarray, (N, p)
+        The measured outputs (NaN: not measured).
+    x0_hat : ndarray, (n,)
+        The filter's prior ``x(0|-1)``.
+    """
+
+    def __init__(self, segments: list[LoopSegment], r_windows: FloatArray, d_windows: FloatArray | None,
+                 y: FloatArray, x0_hat: FloatArray) -> None:
+        self.segments = segments
+        self.r = np.asarray(r_windows, dtype=float)
+        self.dw = None if d_windows is None else np.asarray(d_windows, dtype=float)
+        self.y = np.asarray(y, dtype=float)
+        self.x0 = np.asarray(x0_hat, dtype=float)
+        N = self.y.shape[0]
+        self.missing = np.isnan(self.y)
+        self.keys = [row.tobytes() for row in self.missing]  # the missing-channel pattern of each sample
+        # u_ex(k) = sum_i Kd[i] (r(k+i) - r(k+i-1)) - Ki r(k) + sum_i Kdist[i] (d(k+i) - d(k+i-1)), with the
+        # windows before sample 0 taken as zero (the runtime's first, positional step)
+        dr = np.diff(self.r, axis=0, prepend=np.zeros((1, *self.r.shape[1:])))
+        ddw = None if self.dw is None else np.diff(self.dw, axis=0, prepend=np.zeros((1, *self.dw.shape[1:])))
+        self.seg_of = np.zeros(N, dtype=int)
+        for i, seg in enumerate(segments):
+            self.seg_of[seg.start:] = i
+        m = segments[0].Kx.shape[0]
+        self.u_ex = np.zeros((N, m))
+        for i, seg in enumerate(segments):
+            sl = self.seg_of == i
+            u = np.einsum("imp,kip->km", seg.Kd, dr[sl])
+            if seg.Ki is not None:
+                u = u - self.r[sl, 0, :] @ seg.Ki.T
+            if seg.Kdist is not None and ddw is not None:
+                u = u + np.einsum("iml,kil->km", seg.Kdist, ddw[sl])
+            self.u_ex[sl] = u
+        self.d0 = None if self.dw is None else self.dw[:, 0, :]
+
+    def maps(self, Ao: FloatArray, Bo: FloatArray, Co: FloatArray) -> list[dict[bytes, tuple[FloatArray, ...]]]:
+        """Per segment, the matrices of :func:`_segment_maps` for each missing-channel pattern that occurs."""
+        out: list[dict[bytes, tuple[FloatArray, ...]]] = []
+        for i, seg in enumerate(self.segments):
+            table: dict[bytes, tuple[FloatArray, ...]] = {}
+            for mask in {self.keys[k] for k in np.flatnonzero(self.seg_of == i)}:
+                pattern = np.frombuffer(mask, dtype=bool)
+                table[mask] = _segment_maps(seg, Ao, Bo, Co, pattern)
+            out.append(table)
+        return out
+
+
+def _loop_growth(data: ClosedLoopData, Ao: FloatArray, Bo: FloatArray, Co: FloatArray) -> float:
+    """``prod_segments max(1, rho(F))^length``: how much the model-theta loop may amplify round-off."""
+    N = data.y.shape[0]
+    total = 0.0
+    maps = data.maps(Ao, Bo, Co)
+    for i, seg in enumerate(data.segments):
+        length = int(np.count_nonzero(data.seg_of == i))
+        F = next(iter(maps[i].values()))[0] if maps[i] else None
+        if F is None or length == 0:
+            continue
+        rho = float(np.max(np.abs(np.linalg.eigvals(F))))
+        total += length * math.log(max(rho, 1.0))
+        del seg
+    return float(np.exp(min(total, 700.0))) if N else 1.0
+
+
+def _simulate_loop(theta: FloatArray, anc: IndexAnchor, data: ClosedLoopData, jacobian: bool
+                   ) -> tuple[FloatArray, FloatArray | None] | None:
+    """``y_hat`` (N, p) of the model-theta loop (I21) and, if asked, ``d y_hat / d theta`` (N, p, q).
+
+    The sensitivities (I22) run through the same loop: ``dX(k+1) = F dX(k) + e_m (dA_o x_m + dB_o u + dE_o
+    d)`` (the filter and the law do not depend on ``theta``).
+    """
+    n, m, p, l = anc.sizes
+    Ao, Bo, Co, Eo = anc.parts(theta)
+    maps = data.maps(Ao, Bo, Co)
+    N = data.y.shape[0]
+    q = p * n + n * (m + l)
+    cols = 1 + (q if jacobian else 0)
+    W = 3 * n + m
+    X = np.zeros((W, cols))
+    X[n:2 * n, 0] = data.x0
+    Y = np.zeros((N, p, cols))
+    # the scatter of d(A_o x + B_o u + E_o d) / d theta: A_o's free rows, B_o, E_o row by row (column 0 is
+    # the value)
+    a_rows, a_cols = np.asarray(anc.free)[:, None], 1 + np.arange(p * n).reshape(p, n)
+    b_rows, b_cols = np.arange(n)[:, None], 1 + p * n + np.arange(n * m).reshape(n, m)
+    e_cols = 1 + p * n + n * m + np.arange(n * l).reshape(n, l)
+    segs, seg_of, keys, u_ex = data.segments, data.seg_of, data.keys, data.u_ex
+    with np.errstate(all="ignore"):
+        for k in range(N):
+            F, _, Cu, _, Bx = maps[seg_of[k]][keys[k]]
+            xm = X[:n, 0].copy()
+            Y[k] = Co @ X[:n]
+            u = Cu @ X[:, 0] + u_ex[k]
+            X = F @ X
+            X[:, 0] += Bx @ u_ex[k]
+            if l and data.d0 is not None:
+                d = data.d0[k]
+                X[:n, 0] += Eo @ d
+                X[n:2 * n, 0] += segs[seg_of[k]].E @ d
+            if jacobian:
+                X[a_rows, a_cols] += xm[None, :]
+                X[b_rows, b_cols] += u[None, :]
+                if l and data.d0 is not None:
+                    X[b_rows, e_cols] += data.d0[k][None, :]
+    if not np.all(np.isfinite(Y)):
+        return None
+    return Y[:, :, 0], (Y[:, :, 1:] if jacobian else None)
+
+
+def _noise_root(theta: FloatArray, anc: IndexAnchor, data: ClosedLoopData, G: FloatArray,
+                Lw: FloatArray) -> tuple[FloatArray, float]:
+    """``Z = S_w' G`` and ``E |S_w xi|^2`` (I23): the loop's response to the measurement noise.
+
+    ``S`` maps the noise ``v`` to the residual at the plant, ``eps = v + C_o dx_m``, ``dX(k+1) = F dX +
+    Gv v``; whitened, ``S_w = Lw S Lw^-1``. ``G`` (N, p, q): the whitened Jacobian (zero on samples not
+    measured). ``Z`` by the adjoint recursion ``mu(k) = F' mu(k+1) + H' Lw' G(k)``, ``(S' g)(k) = g(k) +
+    Gv' mu(k+1)``; the expected energy by ``P(k+1) = F P F' + Gv V Gv'``.
+    """
+    n, m, p, l = anc.sizes
+    Ao, Bo, Co, _ = anc.parts(theta)
+    maps = data.maps(Ao, Bo, Co)
+    N = data.y.shape[0]
+    q = G.shape[2]
+    W = 3 * n + m
+    Lc = np.linalg.inv(Lw)  # v = Lc xi
+    V = Lc @ Lc.T
+    Z = np.zeros((N, p, q))
+    mu = np.zeros((W, q))
+    for k in range(N - 1, -1, -1):
+        F, Gv, *_ = maps[data.seg_of[k]][data.keys[k]]
+        g = Lw.T @ G[k]  # (p, q): S' acts on the unwhitened residual's weights
+        Z[k] = Lc.T @ (g + Gv.T @ mu)
+        mu = F.T @ mu
+        mu[:n] += Co.T @ g
+    P = np.zeros((W, W))
+    energy = 0.0
+    keep = ~np.any(data.missing, axis=1)
+    LH = Lw @ Co
+    for k in range(N):
+        F, Gv, *_ = maps[data.seg_of[k]][data.keys[k]]
+        if keep[k]:
+            energy += p + float(np.sum((LH @ P[:n, :n]) * LH))
+        P = F @ P @ F.T + Gv @ V @ Gv.T
+    return Z.reshape(N * p, q), energy
+
+
+def cloe_estimate_channels(theta: FloatArray, anc: IndexAnchor, data: ClosedLoopData, V: FloatArray, *,
+                           iterations: int = 6) -> IVEstimate | None:
+    r"""The closed-loop output-error estimate (I21)-(I23) of a model with several channels.
+
+    .. math::
+
+        \hat y(k, \theta) = C_o x_m(k), \quad
+        X(k+1) = F_k(\theta) X(k) + B_k u_{ex}(k) + E_k(\theta) d(k), \qquad
+        \min_\theta \sum_k e(k)' V^{-1} e(k), \ e = y - \hat y(\theta)                          \tag{I21}
+
+    the model ``theta`` (the coordinates (I16)) in closed loop with the filters and laws in force over the
+    data (``data.segments``, the runtime's velocity form (O3)), driven by the reference windows and the
+    known disturbance only (Landau's CLOE; Ljung 1999, chapter 13). Its regressors are functions of the
+    reference, so the estimate is consistent in closed loop whatever the noise, and the simulation is
+    bounded wherever the law in force stabilizes the model (an unstable plant the controller holds, where
+    the open-loop simulation of (I20) grows as ``rho^N``). Gauss-Newton on the sensitivities (I22) through
+    the same loop. At the plant the residual is the loop's response to the noise, ``e = S v`` (coloured),
+    so the covariance is the sandwich
+
+    .. math::
+
+        \operatorname{Cov}\hat\theta = s^2 (J'J)^{-1} J' S S' J (J'J)^{-1}, \qquad
+        s^2 = \frac{|e|^2}{E|S \xi|^2 - q}                                                      \tag{I23}
+
+    (whitened by ``V``; ``xi`` white of unit variance), and the Wald test (I5) uses its root.
+
+    Returns
+    -------
+    IVEstimate or None
+        ``None`` before 20 samples per coefficient, when the model's loop would amplify round-off past
+        :data:`GROWTH_LIMIT`, or when the Jacobian is singular.
+    """
+    n, m, p, l = anc.sizes
+    th = np.asarray(theta, dtype=float).copy()
+    y = data.y
+    N = y.shape[0]
+    keep = ~np.any(data.missing, axis=1)
+    Nk = int(keep.sum())
+    q = th.size
+    if MIN_SAMPLES_PER_PARAMETER * q > Nk:
+        return None
+
+    def grows(c: FloatArray) -> bool:
+        Ao, Bo, Co, _ = anc.parts(c)
+        return _loop_growth(data, Ao, Bo, Co) > GROWTH_LIMIT
+
+    if grows(th):
+        return None
+    Lw = np.linalg.inv(np.linalg.cholesky(np.asarray(V, dtype=float)))
+    yk = np.where(data.missing, 0.0, y)
+
+    def residual(yh: FloatArray) -> FloatArray:
+        return ((yk[keep] - yh[keep]) @ Lw.T).ravel()
+
+    def jac(J: FloatArray) -> FloatArray:
+        return np.einsum("ab,nbq->naq", Lw, J[keep]).reshape(Nk * p, q)
+
+    est = _fit(th, iterations, simulate=lambda c, with_j: _simulate_loop(c, anc, data, with_j),
+               grows=grows, residual=residual, jacobian=jac, free=np.ones(q, dtype=bool), samples=Nk,
+               floor=float(np.mean(((yk[keep] @ Lw.T).ravel()) ** 2)), tolerance=CLOE_TOLERANCE)
+    if est is None:
+        return None
+    sim = _simulate_loop(est.theta, anc, data, True)
+    if sim is None or sim[1] is None:
+        return None
+    res = residual(sim[0])
+    G = np.zeros((N, p, q))
+    G[keep] = np.einsum("ab,nbq->naq", Lw, sim[1][keep])
+    Z, energy = _noise_root(est.theta, anc, data, G, Lw)
+    Jw = G[keep].reshape(Nk * p, q)
+    scale = np.sqrt(np.sum(Jw * Jw, axis=0))
+    if not np.all(scale > 0):
+        return None
+    A = (Jw / scale).T @ (Jw / scale)  # (D^-1 J'J D^-1)
+    Zs = Z / scale
+    _, sz, Vzt = np.linalg.svd(Zs, full_matrices=False)
+    if not sz[-1] > 1e-12 * sz[0]:
+        return None
+    s2 = float(res @ res) / max(energy - q, 1.0)
+    s2_cov = max(s2, 1e-20 * float(np.mean(((yk[keep] @ Lw.T).ravel()) ** 2)))
+    # Cov = s2 A^-1 (Z'Z) A^-1 (scaled); Cov^-1 = A (Z'Z)^-1 A / s2 = root' root, root = S^-1 V' A / s
+    Ai = np.linalg.inv(A)
+    cs = s2_cov * Ai @ (Zs.T @ Zs) @ Ai
+    cov = cs / np.outer(scale, scale)
+    root = ((Vzt / sz[:, None]) @ A) * scale[None, :] / math.sqrt(s2_cov)
+    return IVEstimate(theta=est.theta, cov=0.5 * (cov + cov.T), sigma2=s2, samples=float(Nk), root=root)

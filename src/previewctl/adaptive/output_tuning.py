@@ -85,6 +85,7 @@ from ..runtime import RuntimeBase
 from ..system import DiscreteSystem
 from .io_estimation import (
     GAIN_FIT,
+    GROWTH_LIMIT,
     MIN_SAMPLES_PER_PARAMETER,
     Anchor,
     ChannelGainEstimate,
@@ -97,7 +98,14 @@ from .io_estimation import (
     anchor,
     channel_model,
 )
-from .output_error import oe_estimate, oe_estimate_channels
+from .output_error import (
+    ClosedLoopData,
+    LoopSegment,
+    cloe_estimate_channels,
+    loop_growth,
+    oe_estimate,
+    oe_estimate_channels,
+)
 
 #: before its 20 samples per parameter, from this many on, an output-error estimate is acted on only when
 #: the loop in force is unstable on it and on every extreme model of its 99 % ellipsoid (the data reject
@@ -105,7 +113,11 @@ from .output_error import oe_estimate, oe_estimate_channels
 #: at sample 265, five samples after the output-error model's 20 per parameter
 EARLY_SAMPLES_PER_PARAMETER = 10
 
-__all__ = ["EARLY_SAMPLES_PER_PARAMETER", "OutputSelfTuningController", "OutputSelfTuningRuntime",
+#: the closed-loop output-error model (I21) is fitted again once the run has this many times the samples of
+#: its last fit (about 30 fits over a 4000-sample run instead of 380: each is a pass of the loop over the run)
+CLOE_SCHEDULE = 1.1
+
+__all__ = ["CLOE_SCHEDULE", "EARLY_SAMPLES_PER_PARAMETER", "OutputSelfTuningController", "OutputSelfTuningRuntime",
            "design_output_self_tuning", "loop_radius", "step_peak"]
 
 
@@ -456,6 +468,8 @@ class OutputSelfTuningRuntime(RuntimeBase):
             self._cg.reset()
         self._law.reset()
         self._sim_law.reset()
+        self._k = 0
+        self._segments: list[LoopSegment] = []  # the laws and filters in force, by their first sample (I21)
         self._put(d.initial, d.estimator, d.anchor.theta0.copy(), d.gamma)
         self._g_f: float | None = 1.0  # the gain (I9) of the model in force; None once it is not a gain model
         # the channel gains (I18) of the model in force; None once it is not one of them
@@ -463,6 +477,10 @@ class OutputSelfTuningRuntime(RuntimeBase):
         self._uh: list[Any] = []  # the applied inputs and the measured outputs (the output-error estimate)
         self._yh: list[Any] = []
         self._dh: list[FloatArray] = []  # the known disturbance d(k) (l > 0)
+        self._rwh: list[FloatArray] = []  # the reference and disturbance windows the law saw (I21)
+        self._dwh: list[FloatArray] = []
+        self._cloe: IVEstimate | None = None
+        self._cloe_at = 0  # the samples of the last closed-loop output-error fit (its schedule)
         self._d = np.zeros(self.l)
         self._moved = 0  # samples since the reference (or the disturbance) first moved
         self._oe: IVEstimate | None = None
@@ -502,6 +520,12 @@ class OutputSelfTuningRuntime(RuntimeBase):
         self._filtered = self.design.integrate == "filtered" and ctrl.Ki is not None
         self._alpha = lowpass_corner(ctrl, est) if self._filtered else 0.0
         self._Gv = residual_gain(est) if self._filtered else np.zeros((0, 0))
+        seg = LoopSegment(start=self._k, Kx=self._Kx, Ki=self._Ki, Kd=self._Kd, Kdist=self._Kdist, A=model.A,
+                          B=model.B, C=model.C, E=model.E, M=est.M, cross=self._cross, current=self._current)
+        if self._segments and self._segments[-1].start == self._k:
+            self._segments[-1] = seg
+        else:
+            self._segments.append(seg)
 
     # -- one sample ---------------------------------------------------------------------------
     def step(self, x: Any, y: Any, r_window: Any, d_window: Any = None) -> FloatArray:
@@ -594,6 +618,9 @@ class OutputSelfTuningRuntime(RuntimeBase):
         assert self._cg is not None
         self._cg.update(yv, moved=self._moved > 0)
         self._yh.append(yv.copy())
+        self._rwh.append(rw.copy())
+        if dw is not None:
+            self._dwh.append(dw.copy())
         code = 0
         if self._k > 0 and self._k % self.design.redesign_every == 0:
             code = self._consider_channels()
@@ -870,10 +897,22 @@ class OutputSelfTuningRuntime(RuntimeBase):
                 code, oe = self._consider_channel_gains(gest)
                 if code is not None:
                     return code
+        early = False
         if oe is None:
-            oe = self._output_error_channels()
+            oe, early = self._output_error_channels(early=True)
         if oe is not None and oe.sigma2 <= GAIN_FIT:
+            if early and not self._in_force_unstable(oe):
+                return self._note(6, f"output-error model: {self._moved} samples since the reference moved, "
+                                     f"fewer than {MIN_SAMPLES_PER_PARAMETER} per coefficient: acted on only "
+                                     "when the loop in force is unstable on it and on every extreme")
             return self._consider_estimate(oe, "output-error model: ", dominate=True)
+        if oe is None and self._closed_loop_due():
+            cl = self._closed_loop_channels()
+            if cl is not None and cl.sigma2 <= GAIN_FIT:
+                return self._consider_estimate(cl, "closed-loop output-error model: ")
+            if cl is not None:
+                return self._note(6, f"no model describes the data: the closed-loop output-error model leaves "
+                                     f"s2 = {cl.sigma2:.3g} V")
         q = self.design.anchor.theta0.size
         if oe is None:
             return self._note(6, f"output-error model: not determined yet ({self._moved} samples since the "
@@ -895,7 +934,7 @@ class OutputSelfTuningRuntime(RuntimeBase):
         if not pval < level:
             return self._note(9, f"channel-gain model: F-test p = {pval:.3g} >= {level:.3g} (test "
                                  f"{self._tests}; s, a = {shown}; s2 = {gest.s2_fit:.3g} V)"), None
-        oe = self._output_error_channels()
+        oe = self._output_error_channels()[0]
         if oe is not None:
             sse_oe = oe.sigma2 * (oe.samples * p - oe.dof)
             obs = oe.samples * p
@@ -927,12 +966,19 @@ class OutputSelfTuningRuntime(RuntimeBase):
         return self._note(1, f"channel-gain model: s, a = {shown}, F-test p = {pval:.3g} on "
                              f"{gest.samples:.0f} samples"), oe
 
-    def _output_error_channels(self) -> IVEstimate | None:
-        """The output-error estimate (I20) on the whole run, from the last one or the model in force."""
+    def _output_error_channels(self, early: bool = False) -> tuple[IVEstimate | None, bool]:
+        """The output-error estimate (I20) on the whole run, from the last one or the model in force.
+
+        As :meth:`_output_error`: 20 samples per coefficient since the reference moved, or, with
+        ``early``, :data:`EARLY_SAMPLES_PER_PARAMETER` (the second value says the estimate is early); the
+        next fit starts from this one only if it described the data.
+        """
         anc = self.design.anchor
         assert isinstance(anc, IndexAnchor)
-        if self._moved < MIN_SAMPLES_PER_PARAMETER * anc.theta0.size:
-            return None
+        q = anc.theta0.size
+        per = EARLY_SAMPLES_PER_PARAMETER if early else MIN_SAMPLES_PER_PARAMETER
+        if self._moved < per * q:
+            return None, False
         start = self._theta_f if self._oe is None else self._oe.theta
         y = np.asarray(self._yh)
         N = y.shape[0]
@@ -942,7 +988,38 @@ class OutputSelfTuningRuntime(RuntimeBase):
         if self.l:
             dd = np.zeros((N, self.l))
             dd[: len(self._dh)] = np.asarray(self._dh).reshape(-1, self.l)
-        oe = oe_estimate_channels(start, anc, u, dd, y, self.design.estimator.V)
-        if oe is not None:
+        oe = oe_estimate_channels(start, anc, u, dd, y, self.design.estimator.V, per_parameter=per)
+        if oe is not None and oe.sigma2 <= GAIN_FIT:
             self._oe = oe
-        return oe
+        return oe, self._moved < MIN_SAMPLES_PER_PARAMETER * q
+
+    def _closed_loop_due(self) -> bool:
+        """The closed-loop output-error model (I21) is tried: the model in force's open-loop simulation is out
+        of reach (``rho^N`` past ``GROWTH_LIMIT``), 20 samples per coefficient since the reference moved, the
+        measured error sum, and 10 % more samples than at its last fit (the schedule bounds its cost)."""
+        anc = self.design.anchor
+        assert isinstance(anc, IndexAnchor)
+        N = len(self._yh)
+        if self.design.integrate != "measurement" or self._moved < MIN_SAMPLES_PER_PARAMETER * anc.theta0.size:
+            return False
+        if N < CLOE_SCHEDULE * self._cloe_at:
+            return False
+        Ao = anc.parts(self._theta_f)[0]
+        return loop_growth(Ao, N) > GROWTH_LIMIT
+
+    def _closed_loop_channels(self) -> IVEstimate | None:
+        """The closed-loop output-error estimate (I21)-(I23) on the whole run, from the last one or the model
+        in force."""
+        anc = self.design.anchor
+        assert isinstance(anc, IndexAnchor)
+        N = len(self._yh)
+        self._cloe_at = N
+        y = np.asarray(self._yh)
+        dw = np.asarray(self._dwh) if self.l else None
+        x0 = np.zeros(self.n) if self.design.x0_hat is None else np.asarray(self.design.x0_hat)
+        data = ClosedLoopData(list(self._segments), np.asarray(self._rwh), dw, y, x0)
+        start = self._theta_f if self._cloe is None else self._cloe.theta
+        est = cloe_estimate_channels(start, anc, data, self.design.estimator.V)
+        if est is not None and est.sigma2 <= GAIN_FIT:
+            self._cloe = est
+        return est
