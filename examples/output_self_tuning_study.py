@@ -23,9 +23,10 @@ quarter's IAE within 10 % of the oracle's.
 
 The plants (none of them used to choose a default): the issue's transfer function ``1 / (z^2 +
 0.8 z)`` at 0.1 s (its gain lands in ``C``), the paper's servo measuring the load angle, a
-lightly damped 3-mass chain, an unstable pendulum, a non-minimum-phase plant, and two 2x2
-plants: the quadruple tank (Johansson 2000, minimum-phase setting, both lower levels measured)
-and two coupled masses, lightly damped, a force on each and both positions measured;
+lightly damped 3-mass chain, an unstable pendulum, a non-minimum-phase plant, and three 2x2
+plants: the quadruple tank (Johansson 2000, minimum-phase setting, both lower levels measured),
+two coupled masses, lightly damped, a force on each and both positions measured, and two coupled
+inverted pendula (unstable), a torque on each and both angles measured;
 mismatches of 30-60 % in ``A``, ``B`` and ``C``. With two outputs the reference is a square wave
 on each, the second a quarter period later, and the IAE sums both outputs.
 
@@ -58,7 +59,8 @@ NOMINAL_BOUND, INPUT_BOUND, ORACLE_BOUND = 1.02, 1.2, 1.10
 #: what the self-tuning runtime's error sum adds up by default (``OutputSelfTuningController.integrate``)
 SUMS = pc.adaptive.output_tuning.OutputSelfTuningController.integrate
 #: how the runtime's log names the model of a redesign (docs/adaptive.md, section 6)
-MODELS = (("gain model", "channel-gain model"), ("output-error model",), ("ARX model",))
+MODELS = (("gain model", "channel-gain model"), ("output-error model",), ("ARX model",),
+          ("closed-loop output-error model",))
 
 
 def tf_plant(num: list[float], den: list[float]) -> pc.DiscreteSystem:
@@ -104,6 +106,14 @@ def masses(k: float = 1.0, gain1: float = 1.0, sensor2: float = 1.0) -> pc.Discr
     B = np.vstack([np.zeros((2, 2)), np.diag([gain1, 1.0])])
     C = np.hstack([np.diag([1.0, sensor2]), np.zeros((2, 2))])
     return pc.DiscreteSystem.from_continuous(A, B, C, dt=0.1)
+
+
+def pendula(a: float = 2.0, sensor1: float = 1.0, gain2: float = 1.0) -> pc.DiscreteSystem:
+    """Two inverted pendula (``a`` on each) coupled by 0.5, a torque on each, both angles measured, at 0.05 s."""
+    A = np.array([[0, 1.0, 0, 0], [a, 0, 0.5, 0], [0, 0, 0, 1.0], [0.5, 0, a, 0]])
+    B = np.array([[0, 0], [1.0, 0], [0, 0], [0, gain2]])
+    C = np.array([[sensor1, 0, 0, 0], [0, 0, 1.0, 0]])
+    return pc.DiscreteSystem.from_continuous(A, B, C, dt=0.05)
 
 
 def servo_sensor(gain: float) -> pc.DiscreteSystem:
@@ -176,6 +186,10 @@ def cases() -> list[Case]:
         Case("coupled masses 2x2", "sensor 2 x1.4 (C)", masses, lambda: masses(sensor2=1.4), MASSES),
         Case("coupled masses 2x2", "force 1 x0.6 (B)", masses, lambda: masses(gain1=0.6), MASSES),
         Case("coupled masses 2x2", "coupling spring x0.6 (A)", masses, lambda: masses(k=0.6), MASSES),
+        Case("coupled pendula 2x2", "nominal", pendula, pendula, PEND),
+        Case("coupled pendula 2x2", "sensor 1 x0.6 (C)", pendula, lambda: pendula(sensor1=0.6), PEND),
+        Case("coupled pendula 2x2", "actuator 2 x1.5 (B)", pendula, lambda: pendula(gain2=1.5), PEND),
+        Case("coupled pendula 2x2", "a = 2 -> 3 (A)", pendula, lambda: pendula(a=3.0), PEND),
     ]
     return out
 
@@ -264,7 +278,7 @@ def table(results: list[dict[str, Any]]) -> str:
         "max abs u / fixed's: worst | last quarter / oracle: worst (median) | "
         "fixed / oracle, last quarter (median) | redesigns per run: "
         "median (max) | first redesign (median sample) | redesigns on the gain (channel-gain) / "
-        "output-error / ARX model (all draws) |",
+        "output-error / ARX / closed-loop output-error model (all draws) |",
         "|---|---|---:|---:|---:|---:|---:|---:|---:|---|",
     ]
     for res in results:

@@ -23,11 +23,18 @@ from previewctl.adaptive.io_estimation import (
     ChannelGainEstimator,
     GainEstimator,
     IndexAnchor,
+    IVEstimate,
     anchor,
     channel_model,
     index_anchor,
 )
-from previewctl.adaptive.output_error import oe_estimate_channels
+from previewctl.adaptive.output_error import (
+    ClosedLoopData,
+    ClosedLoopEstimate,
+    _simulate_loop,
+    cloe_estimate_channels,
+    oe_estimate_channels,
+)
 from previewctl.adaptive.output_tuning import loop_radius
 from previewctl.controllers.output_feedback import loop_matrix
 
@@ -258,3 +265,83 @@ def test_bad_input_gets_clear_errors() -> None:
     direct = PLANT.with_matrices(D=np.full((2, 2), 0.1))
     with pytest.raises(pc.ShapeError, match="feedthrough D"):
         pc.design_self_tuning(direct, **DESIGN, form="plain", estimator=pc.design_kalman(direct, W=1e-2, V=1e-4))
+
+
+# -- the closed-loop output-error model (I21)-(I23): an unstable plant past the growth limit --------------
+def _pendula(a: float = 1.5) -> pc.DiscreteSystem:
+    """Two coupled inverted pendula at 0.05 s (``a`` on each, coupling 0.3), a torque on each, both angles."""
+    A = np.array([[0, 1.0, 0, 0], [a, 0, 0.3, 0], [0, 0, 0, 1.0], [0.3, 0, a, 0]])
+    B = np.array([[0, 0], [1.0, 0], [0, 0], [0, 1.0]])
+    return pc.DiscreteSystem.from_continuous(A, B, np.array([[1.0, 0, 0, 0], [0, 0, 1.0, 0]]), dt=0.05)
+
+
+def _loop_data(rt: Any, y: np.ndarray) -> ClosedLoopData:
+    return ClosedLoopData(list(rt._segments), np.asarray(rt._rwh), None, y, np.zeros(rt.n))
+
+
+def test_the_closed_loop_output_error_model_is_the_loop_that_ran_and_learns_an_error_in_A() -> None:
+    # noise-free, a 50 % error in A on an unstable 2x2 plant: the open-loop models stop at the growth limit
+    # (175 samples), the closed-loop one (I21) takes over and redesigns
+    nominal, true = _pendula(), _pendula(2.25)
+    st = pc.design_self_tuning(nominal, **DESIGN, estimator=_filter(nominal))
+    rt = st.runtime()
+    pc.simulate(true, rt, _reference(900, 2))
+    made = [detail for _, code, detail in rt.log if code == 1]
+    assert made and all(d.startswith("closed-loop output-error model") for d in made)
+    assert len(rt._segments) >= 2  # the loop switched: the simulation must follow every law in force
+    anc = st.anchor
+    theta = anc.coordinates(true)
+    y = np.asarray(rt._yh)
+    data = _loop_data(rt, y)
+    yh, J = _simulate_loop(theta, anc, data, True)
+    # the second route: pc.simulate's plant under the runtime itself (round-off of a stable loop)
+    np.testing.assert_allclose(yh, y, rtol=0, atol=1e-10 * np.abs(y).max())
+    for j in (0, anc.theta0.size - 1):  # the sensitivities (I22) against central differences
+        h = 1e-6 * max(1.0, abs(theta[j]))
+        e = np.zeros_like(theta)
+        e[j] = h
+        fd = (_simulate_loop(theta + e, anc, data, False)[0] - _simulate_loop(theta - e, anc, data, False)[0])
+        # (central differences carry 1e-5 of the largest sensitivity in truncation and round-off here)
+        np.testing.assert_allclose(J[:, :, j], fd / (2 * h), rtol=0, atol=1e-4 * np.abs(fd / (2 * h)).max())
+    # noise-free data: the estimate is the plant (from the design model, 50 % off)
+    est = cloe_estimate_channels(anc.theta0, anc, data, 1e-4 * np.eye(2), iterations=20)
+    assert est is not None
+    np.testing.assert_allclose(est.theta, theta, rtol=0, atol=1e-8 * np.abs(theta).max())
+    np.testing.assert_allclose(rt._theta_f, theta, rtol=0, atol=1e-6 * np.abs(theta).max())  # in force
+
+
+def test_the_closed_loop_covariance_and_test_carry_the_noise_colouring() -> None:
+    # a Monte Carlo over noise draws (the reference): at the plant the residual is the loop's response to the
+    # noise (I23), so the Wald statistic of the true model has the chi2_q mean q only with the sandwich (the
+    # white-noise covariance s^2 (J'J)^-1 gives several times q: 70 for q = 16 over 40 draws of 400
+    # samples), and the likelihood ratio (I24) has the mean sum(lambda_i) of its weights
+    plant = _pendula()
+    est = _filter(plant)
+    st = pc.design_self_tuning(plant, **DESIGN, estimator=est)
+    r = _reference(700, 2)  # CLOE_SAMPLES_PER_PARAMETER x 16 = 640 samples
+    rt = st.runtime()
+    # the law in force and the windows: a noisy nominal run, which does not redesign (without noise the
+    # estimate's round-off, 1e-12, is significant against a covariance at its round-off floor)
+    pc.simulate(plant, rt, r, noise=pc.NoiseSpec(std=0.01, seed=99))
+    assert len(rt._segments) == 1
+    anc = st.anchor
+    q = anc.theta0.size
+    wald, naive, ratio, mean, pvalues = [], [], [], [], []
+    for seed in range(10):
+        res = pc.simulate(plant, st.fixed, r, noise=pc.NoiseSpec(std=0.01, seed=100 + seed), start="positional")
+        data = _loop_data(rt, res.y_measured)
+        fit = cloe_estimate_channels(anc.theta0, anc, data, est.V)
+        assert isinstance(fit, ClosedLoopEstimate) and fit.weights is not None
+        wald.append(IVEstimate.chi2(fit, anc.theta0))  # the Wald form (I5) on the sandwich's root
+        J = _simulate_loop(fit.theta, anc, data, True)[1].reshape(-1, q) / 0.01
+        d = fit.theta - anc.theta0
+        naive.append(d @ (J.T @ J) @ d / fit.sigma2)
+        ratio.append(fit.chi2(anc.theta0))
+        mean.append(float(np.sum(fit.weights)))
+        pvalues.append(fit.pvalue(anc.theta0))
+    # the mean of 10 chi2_16 draws: 16 +- 1.8 (one standard deviation); the white-noise form is far above
+    assert q - 4 * 1.8 < np.mean(wald) < q + 4 * 1.8
+    assert np.mean(naive) > 2 * q
+    # (I24): the statistic's mean is sum(lambda) (about 66 here, four times q); its p-values are not small
+    assert 0.6 < np.mean(ratio) / np.mean(mean) < 1.4
+    assert min(pvalues) > 1e-3

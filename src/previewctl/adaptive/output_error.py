@@ -53,7 +53,7 @@ import numpy as np
 from .._validation import FloatArray
 from .io_estimation import GROWTH_LIMIT, MIN_SAMPLES_PER_PARAMETER, IndexAnchor, IVEstimate
 
-__all__ = ["CLOE_TOLERANCE", "GROWTH_LIMIT", "MODAL_CONDITION", "STEP_LIMIT", "ClosedLoopData", "LoopSegment",
+__all__ = ["CLOE_SAMPLES_PER_PARAMETER", "CLOE_TOLERANCE", "GROWTH_LIMIT", "MODAL_CONDITION", "STEP_LIMIT", "ClosedLoopData", "ClosedLoopEstimate", "LoopSegment",
            "cloe_estimate_channels", "oe_estimate", "oe_estimate_channels"]
 
 #: Gauss-Newton goes past its ``iterations`` while each step still halves the residual, up to this many
@@ -222,6 +222,12 @@ def oe_estimate(theta: FloatArray, n: int, u: FloatArray, y: FloatArray, *,
 #: fraction: it starts from the last estimate, whose residual a step changes by about ``q / N`` of itself
 #: (the estimate's own noise), and each step is a pass of the loop over the whole run
 CLOE_TOLERANCE = 1e-6
+
+#: the closed-loop output-error estimate (I21) waits for this many samples per coefficient, twice the
+#: open-loop models' 20: on the nominal coupled pendula of the tests (q = 16, 20 noise draws) the Wald
+#: statistic of the true model had the mean 42.8 and the maximum 203 for 16 degrees of freedom at 341
+#: samples (the normal approximation fails there), 18.4 and 32.9 at 700
+CLOE_SAMPLES_PER_PARAMETER = 40
 
 #: the modal simulation of (I20) is used while the eigenvector matrix of ``A_o`` has at most this condition
 #: (distinct, well-separated poles); otherwise the state recursion, slower but exact for any ``A_o``
@@ -448,6 +454,56 @@ class LoopSegment:
     current: bool
 
 
+@dataclass(frozen=True, eq=False)
+class ClosedLoopEstimate(IVEstimate):
+    r"""The closed-loop output-error estimate (I21)-(I23): its test is the likelihood ratio (I24).
+
+    .. math::
+
+        \Lambda = \frac{\mathrm{SSE}(\theta_f) - \mathrm{SSE}(\hat\theta)}{s^2}
+        \approx \sum_i \lambda_i \chi^2_{1,i}, \quad
+        \lambda = \operatorname{eig}\big((J'J)^{-1} J' S S' J\big), \qquad
+        P(\Lambda > x) \approx P\big(\chi^2_\nu > x / c\big), \
+        c = \frac{\sum \lambda_i^2}{\sum \lambda_i}, \ \nu = \frac{(\sum \lambda_i)^2}{\sum \lambda_i^2}  \tag{I24}
+
+    (the residual at the plant is ``S v``, coloured: the statistic is a weighted sum of chi-squares,
+    matched in mean and variance by a scaled chi-square, Satterthwaite 1946). It is invariant to the
+    parametrization, where the Wald statistic (I5) on the sandwich covariance is not: on the nominal coupled
+    pendula of the tests one draw in 20 had ``chi2`` 65-220 for 16 degrees of freedom at 640-900 samples,
+    while its ``Lambda`` was 83 against the mean ``sum lambda_i`` = 66 (p = 0.25).
+
+    Attributes
+    ----------
+    sse : float
+        ``SSE(theta_hat)``, whitened by ``V``.
+    weights : ndarray
+        ``lambda_i`` of (I24).
+    sse_of : callable
+        ``SSE(theta)`` of the same data (NaN where the loop of ``theta`` would grow past the limit).
+    """
+
+    sse: float = math.nan
+    weights: FloatArray | None = None
+    sse_of: Callable[[FloatArray], float] | None = None
+
+    def chi2(self, theta_f: FloatArray, cov_f: FloatArray | None = None) -> float:
+        """``Lambda`` of (I24) for the model ``theta_f`` (``cov_f`` is not used)."""
+        assert self.sse_of is not None
+        return max(self.sse_of(np.asarray(theta_f, dtype=float)) - self.sse, 0.0) / max(self.sigma2, 1e-300)
+
+    def pvalue(self, theta_f: FloatArray, cov_f: FloatArray | None = None) -> float:
+        """``P(chi2_nu > Lambda / c)`` of (I24); NaN when ``SSE(theta_f)`` is not computed."""
+        from scipy import special
+
+        stat = self.chi2(theta_f)
+        lam = np.asarray(self.weights, dtype=float)
+        if not (math.isfinite(stat) and lam.size and np.sum(lam) > 0):
+            return math.nan
+        c = float(np.sum(lam**2) / np.sum(lam))
+        nu = float(np.sum(lam) ** 2 / np.sum(lam**2))
+        return float(special.chdtrc(nu, stat / c))
+
+
 def _segment_maps(seg: LoopSegment, Ao: FloatArray, Bo: FloatArray, Co: FloatArray, missing: FloatArray
                   ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
     """One sample of the model-theta loop (I21) as matrices: ``(F, Gv, Cu, Du, Bx)``.
@@ -640,7 +696,8 @@ def _noise_root(theta: FloatArray, anc: IndexAnchor, data: ClosedLoopData, G: Fl
 
 
 def cloe_estimate_channels(theta: FloatArray, anc: IndexAnchor, data: ClosedLoopData, V: FloatArray, *,
-                           iterations: int = 6) -> IVEstimate | None:
+                           iterations: int = 6, per_parameter: int = CLOE_SAMPLES_PER_PARAMETER
+                           ) -> IVEstimate | None:
     r"""The closed-loop output-error estimate (I21)-(I23) of a model with several channels.
 
     .. math::
@@ -661,14 +718,17 @@ def cloe_estimate_channels(theta: FloatArray, anc: IndexAnchor, data: ClosedLoop
     .. math::
 
         \operatorname{Cov}\hat\theta = s^2 (J'J)^{-1} J' S S' J (J'J)^{-1}, \qquad
-        s^2 = \frac{|e|^2}{E|S \xi|^2 - q}                                                      \tag{I23}
+        s^2 = \frac{|e|^2}{E|S \xi|^2 - \operatorname{tr}((J'J)^{-1} J' S S' J)}              \tag{I23}
 
-    (whitened by ``V``; ``xi`` white of unit variance), and the Wald test (I5) uses its root.
+    (whitened by ``V``; ``xi`` white of unit variance; the denominator is the expected residual energy at
+    the fit, which absorbs the part of the coloured noise its sensitivities span), and the Wald test (I5)
+    uses its root; the runtime's test is the likelihood ratio (I24) of :class:`ClosedLoopEstimate`.
 
     Returns
     -------
-    IVEstimate or None
-        ``None`` before 20 samples per coefficient, when the model's loop would amplify round-off past
+    ClosedLoopEstimate or None
+        ``None`` before ``per_parameter`` measured samples per coefficient
+        (:data:`CLOE_SAMPLES_PER_PARAMETER`), when the model's loop would amplify round-off past
         :data:`GROWTH_LIMIT`, or when the Jacobian is singular.
     """
     n, m, p, l = anc.sizes
@@ -678,7 +738,7 @@ def cloe_estimate_channels(theta: FloatArray, anc: IndexAnchor, data: ClosedLoop
     keep = ~np.any(data.missing, axis=1)
     Nk = int(keep.sum())
     q = th.size
-    if MIN_SAMPLES_PER_PARAMETER * q > Nk:
+    if per_parameter * q > Nk:
         return None
 
     def grows(c: FloatArray) -> bool:
@@ -717,11 +777,27 @@ def cloe_estimate_channels(theta: FloatArray, anc: IndexAnchor, data: ClosedLoop
     _, sz, Vzt = np.linalg.svd(Zs, full_matrices=False)
     if not sz[-1] > 1e-12 * sz[0]:
         return None
-    s2 = float(res @ res) / max(energy - q, 1.0)
+    Ai = np.linalg.inv(A)
+    # E |e(theta_hat)|^2 = tr((I - P_J) S S') = E |S xi|^2 - tr((J'J)^-1 J' S S' J): the fit absorbs the
+    # part of the coloured noise its sensitivities span (far more than q when S shares the loop's modes)
+    absorbed = float(np.trace(Ai @ (Zs.T @ Zs)))
+    s2 = float(res @ res) / max(energy - absorbed, 1.0)
     s2_cov = max(s2, 1e-20 * float(np.mean(((yk[keep] @ Lw.T).ravel()) ** 2)))
     # Cov = s2 A^-1 (Z'Z) A^-1 (scaled); Cov^-1 = A (Z'Z)^-1 A / s2 = root' root, root = S^-1 V' A / s
-    Ai = np.linalg.inv(A)
     cs = s2_cov * Ai @ (Zs.T @ Zs) @ Ai
     cov = cs / np.outer(scale, scale)
     root = ((Vzt / sz[:, None]) @ A) * scale[None, :] / math.sqrt(s2_cov)
-    return IVEstimate(theta=est.theta, cov=0.5 * (cov + cov.T), sigma2=s2, samples=float(Nk), root=root)
+    # the weights of the likelihood-ratio statistic under the model: the eigenvalues of (J'J)^-1 J'S S'J
+    weights = np.clip(np.linalg.eigvals(Ai @ (Zs.T @ Zs)).real, 0.0, None)
+
+    def sse_of(c: FloatArray) -> float:
+        if grows(c):
+            return math.nan
+        sim_c = _simulate_loop(c, anc, data, False)
+        if sim_c is None:
+            return math.nan
+        r_c = residual(sim_c[0])
+        return float(r_c @ r_c)
+
+    return ClosedLoopEstimate(theta=est.theta, cov=0.5 * (cov + cov.T), sigma2=s2, samples=float(Nk),
+                              root=root, sse=float(res @ res), weights=weights, sse_of=sse_of)

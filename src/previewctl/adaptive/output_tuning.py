@@ -99,6 +99,7 @@ from .io_estimation import (
     channel_model,
 )
 from .output_error import (
+    CLOE_SAMPLES_PER_PARAMETER,
     ClosedLoopData,
     LoopSegment,
     cloe_estimate_channels,
@@ -995,12 +996,12 @@ class OutputSelfTuningRuntime(RuntimeBase):
 
     def _closed_loop_due(self) -> bool:
         """The closed-loop output-error model (I21) is tried: the model in force's open-loop simulation is out
-        of reach (``rho^N`` past ``GROWTH_LIMIT``), 20 samples per coefficient since the reference moved, the
+        of reach (``rho^N`` past ``GROWTH_LIMIT``), 40 samples per coefficient since the reference moved, the
         measured error sum, and 10 % more samples than at its last fit (the schedule bounds its cost)."""
         anc = self.design.anchor
         assert isinstance(anc, IndexAnchor)
         N = len(self._yh)
-        if self.design.integrate != "measurement" or self._moved < MIN_SAMPLES_PER_PARAMETER * anc.theta0.size:
+        if self.design.integrate != "measurement" or self._moved < CLOE_SAMPLES_PER_PARAMETER * anc.theta0.size:
             return False
         if N < CLOE_SCHEDULE * self._cloe_at:
             return False
