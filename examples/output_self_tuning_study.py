@@ -23,7 +23,8 @@ quarter's IAE within 10 % of the oracle's.
 
 The plants (none of them used to choose a default): the issue's transfer function ``1 / (z^2 +
 0.8 z)`` at 0.1 s (its gain lands in ``C``), the paper's servo measuring the load angle, a
-lightly damped 3-mass chain, an unstable pendulum, a non-minimum-phase plant, and three 2x2
+the servo with a known load input (zero here: it sends the servo through the multi-channel
+models of docs/adaptive.md section 6b), a lightly damped 3-mass chain, an unstable pendulum, a non-minimum-phase plant, and three 2x2
 plants: the quadruple tank (Johansson 2000, minimum-phase setting, both lower levels measured),
 two coupled masses, lightly damped, a force on each and both positions measured, and two coupled
 inverted pendula (unstable), a torque on each and both angles measured;
@@ -116,6 +117,12 @@ def pendula(a: float = 2.0, sensor1: float = 1.0, gain2: float = 1.0) -> pc.Disc
     return pc.DiscreteSystem.from_continuous(A, B, C, dt=0.05)
 
 
+def servo_load(stiffness: float | None = None) -> pc.DiscreteSystem:
+    """The servo with a known load input (``E = B / 2``, zero in the study): the multi-channel models (6b)."""
+    s = pc.models.servomechanism() if stiffness is None else pc.models.servomechanism(stiffness=stiffness)
+    return s.with_matrices(E=0.5 * s.B)
+
+
 def servo_sensor(gain: float) -> pc.DiscreteSystem:
     s = pc.models.servomechanism()
     return s.with_matrices(C=gain * s.C)
@@ -165,6 +172,9 @@ def cases() -> list[Case]:
         Case("servo", "sensor gain x1.4 (C)", servo, lambda: servo_sensor(1.4), SERVO),
         Case("servo", "input gain x0.6 (B)", servo, lambda: servo(input_gain=-0.6), SERVO),
         Case("servo", "stiffness x0.6 (A)", servo, lambda: servo(stiffness=0.75), SERVO),
+        Case("servo, load input", "nominal", servo_load, servo_load, SERVO),
+        Case("servo, load input", "stiffness x0.6 (A)", servo_load, lambda: servo_load(0.75), SERVO),
+        Case("servo, load input", "stiffness x0.52 (A)", servo_load, lambda: servo_load(0.65), SERVO),
         Case("3-mass chain", "nominal", chain, chain, CHAIN),
         Case("3-mass chain", "input gain x1.4 (B)", chain, lambda: chain(gain=1.4), CHAIN),
         Case("3-mass chain", "sensor gain x0.7 (C)", chain, lambda: chain(sensor=0.7), CHAIN),

@@ -51,7 +51,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .._validation import FloatArray
-from .io_estimation import GROWTH_LIMIT, MIN_SAMPLES_PER_PARAMETER, IndexAnchor, IVEstimate
+from .io_estimation import GAIN_FIT, GROWTH_LIMIT, MIN_SAMPLES_PER_PARAMETER, IndexAnchor, IVEstimate
 
 __all__ = ["CLOE_SAMPLES_PER_PARAMETER", "CLOE_TOLERANCE", "GROWTH_LIMIT", "MODAL_CONDITION", "STEP_LIMIT", "ClosedLoopData", "ClosedLoopEstimate", "LoopSegment",
            "cloe_estimate_channels", "oe_estimate", "oe_estimate_channels"]
@@ -95,7 +95,7 @@ def _fit(
     simulate: Callable[[FloatArray, bool], tuple[FloatArray, FloatArray | None] | None],
     grows: Callable[[FloatArray], bool], residual: Callable[[FloatArray], FloatArray],
     jacobian: Callable[[FloatArray], FloatArray], free: FloatArray, samples: int, floor: float,
-    tolerance: float = 1e-10,
+    tolerance: float = 1e-10, target: float | None = None,
 ) -> IVEstimate | None:
     """Damped Gauss-Newton from ``theta`` and the estimate's covariance (I14): both models' fit.
 
@@ -104,7 +104,9 @@ def _fit(
     residual vector and ``jacobian(J)`` its Jacobian on the ``free`` coefficients. It steps while a
     step lowers the residual (halving the step up to 10 times), for ``iterations`` steps, and up to
     ``STEP_LIMIT`` times more while the last step still halved it (far from the minimum yet: not a
-    fit), and stops once a step lowers it by at most ``tolerance`` of itself. ``floor``: the mean square of
+    fit) or, up to twice as many, while it is above ``target`` (the sum a fit would leave: not a fit yet),
+    and stops once a step
+    lowers it by at most ``tolerance`` of itself. ``floor``: the mean square of
     the whitened output (the covariance's round-off floor).
     """
     th = np.asarray(theta, dtype=float).copy()
@@ -117,8 +119,8 @@ def _fit(
     sse = float(res @ res)
     done = False
     still_falling = False
-    for it in range(STEP_LIMIT * iterations):
-        if it >= iterations and not still_falling:
+    for it in range((STEP_LIMIT if target is None else 2 * STEP_LIMIT) * iterations):
+        if it >= iterations and not still_falling and not (target is not None and sse > target):
             break
         Jw = jacobian(J)
         scale = np.sqrt(np.sum(Jw * Jw, axis=0))
@@ -416,9 +418,13 @@ def oe_estimate_channels(theta: FloatArray, anc: IndexAnchor, u: FloatArray, d: 
     def jac(J: FloatArray) -> FloatArray:
         return np.einsum("ab,nbq->naq", Lw, J[keep][:, :, free]).reshape(Nk * p, qf)
 
+    # whitened, the residual of a model that describes the data sums to about N p - q: Gauss-Newton goes on
+    # past ``iterations`` while it is GAIN_FIT times that (the servo with a load input and its stiffness at
+    # x0.6, 221 samples of a diverging loop: 2.9e7 V after 6 steps, 0.90 V after 30)
     return _fit(th, iterations, simulate=lambda c, with_j: _simulate_channels(c, anc, ud, with_j),
                 grows=lambda c: _growth_of(anc.parts(c)[0], N) > GROWTH_LIMIT, residual=residual,
-                jacobian=jac, free=free, samples=Nk, floor=float(np.mean(((y[keep] @ Lw.T).ravel()) ** 2)))
+                jacobian=jac, free=free, samples=Nk, floor=float(np.mean(((y[keep] @ Lw.T).ravel()) ** 2)),
+                target=GAIN_FIT * (Nk * p - qf))
 
 
 # -- closed-loop output error (CLOE) of several channels: eqs (I21)-(I23) ------------------------------------

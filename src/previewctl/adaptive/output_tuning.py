@@ -914,7 +914,7 @@ class OutputSelfTuningRuntime(RuntimeBase):
             if cl is not None:
                 return self._note(6, f"no model describes the data: the closed-loop output-error model leaves "
                                      f"s2 = {cl.sigma2:.3g} V")
-        q = self.design.anchor.theta0.size
+        q = self._free_coefficients()
         if oe is None:
             return self._note(6, f"output-error model: not determined yet ({self._moved} samples since the "
                                  f"reference moved, {MIN_SAMPLES_PER_PARAMETER} per coefficient needed for "
@@ -976,7 +976,7 @@ class OutputSelfTuningRuntime(RuntimeBase):
         """
         anc = self.design.anchor
         assert isinstance(anc, IndexAnchor)
-        q = anc.theta0.size
+        q = self._free_coefficients()
         per = EARLY_SAMPLES_PER_PARAMETER if early else MIN_SAMPLES_PER_PARAMETER
         if self._moved < per * q:
             return None, False
@@ -993,6 +993,13 @@ class OutputSelfTuningRuntime(RuntimeBase):
         if oe is not None and oe.sigma2 <= GAIN_FIT:
             self._oe = oe
         return oe, self._moved < MIN_SAMPLES_PER_PARAMETER * q
+
+    def _free_coefficients(self) -> int:
+        """The coefficients of (I20) the data determine: ``p n + n m``, and ``n`` per disturbance that moved
+        (the columns of ``E_o`` of one that stayed zero are held, :func:`oe_estimate_channels`)."""
+        n, m, p = self.n, self.m, self.p
+        moved = int(np.count_nonzero(np.any(np.asarray(self._dh) != 0.0, axis=0))) if self._dh else 0
+        return p * n + n * m + n * moved
 
     def _closed_loop_due(self) -> bool:
         """The closed-loop output-error model (I21) is tried: the model in force's open-loop simulation is out
