@@ -24,7 +24,8 @@ quarter's IAE within 10 % of the oracle's.
 The plants (none of them used to choose a default): the issue's transfer function ``1 / (z^2 +
 0.8 z)`` at 0.1 s (its gain lands in ``C``), the paper's servo measuring the load angle, a
 the servo with a known load input (zero here: it sends the servo through the multi-channel
-models of docs/adaptive.md section 6b), a lightly damped 3-mass chain, an unstable pendulum, a non-minimum-phase plant, and three 2x2
+models of docs/adaptive.md section 6b), a lightly damped 3-mass chain, an unstable pendulum, a
+non-minimum-phase plant, and three 2x2
 plants: the quadruple tank (Johansson 2000, minimum-phase setting, both lower levels measured),
 two coupled masses, lightly damped, a force on each and both positions measured, and two coupled
 inverted pendula (unstable), a torque on each and both angles measured;
@@ -110,7 +111,7 @@ def masses(k: float = 1.0, gain1: float = 1.0, sensor2: float = 1.0) -> pc.Discr
 
 
 def pendula(a: float = 2.0, sensor1: float = 1.0, gain2: float = 1.0) -> pc.DiscreteSystem:
-    """Two inverted pendula (``a`` on each) coupled by 0.5, a torque on each, both angles measured, at 0.05 s."""
+    """Two inverted pendula (``a`` on each, coupled by 0.5), a torque on each, both angles measured."""
     A = np.array([[0, 1.0, 0, 0], [a, 0, 0.5, 0], [0, 0, 0, 1.0], [0.5, 0, a, 0]])
     B = np.array([[0, 0], [1.0, 0], [0, 0], [0, gain2]])
     C = np.array([[sensor1, 0, 0, 0], [0, 0, 1.0, 0]])

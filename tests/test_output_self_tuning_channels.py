@@ -19,6 +19,7 @@ import pytest
 import previewctl as pc
 from previewctl.adaptive.io_estimation import (
     GROWTH_LIMIT,
+    MIN_SAMPLES_PER_PARAMETER,
     Anchor,
     ChannelGainEstimator,
     GainEstimator,
@@ -345,3 +346,27 @@ def test_the_closed_loop_covariance_and_test_carry_the_noise_colouring() -> None
     # (I24): the statistic's mean is sum(lambda) (about 66 here, four times q); its p-values are not small
     assert 0.6 < np.mean(ratio) / np.mean(mean) < 1.4
     assert min(pvalues) > 1e-3
+
+
+def test_an_early_output_error_estimate_rescues_a_diverging_loop_through_the_channel_models() -> None:
+    # two masses, the force on the first, the position of the second measured (non-collocated), a load input
+    # (zero here) that sends it through the models (I16)-(I20): the coupling spring at x0.6 makes the fixed loop
+    # unstable on the plant (radius 1.023, y near 400 by sample 400); the early output-error estimate
+    # (EARLY_SAMPLES_PER_PARAMETER x 8 free coefficients = 80 moved samples, before the 160 of the usual
+    # rule) is acted on because the loop in force is unstable on it and on every extreme (section 6, item 4)
+    def masses(k: float) -> pc.DiscreteSystem:
+        K = np.array([[1.0 + k, -k], [-k, k]])
+        A = np.block([[np.zeros((2, 2)), np.eye(2)], [-K, -0.02 * np.eye(2)]])
+        sys_ = pc.DiscreteSystem.from_continuous(A, [[0.0], [0.0], [1.0], [0.0]], [[0.0, 1.0, 0, 0]], dt=DT)
+        return sys_.with_matrices(E=[[0.0], [0.0], [0.0], [0.1]])
+
+    nominal, true = masses(1.0), masses(0.6)
+    st = pc.design_self_tuning(nominal, **DESIGN, estimator=_filter(nominal))
+    assert loop_radius(st.initial, st.estimator, true.A, true.B, true.C) > 1.0
+    rt = st.runtime()
+    r = _reference(400, 1)  # the reference moves at sample 50 - h = 40
+    res = pc.simulate(true, rt, r, noise=pc.NoiseSpec(std=0.01, seed=20), on_divergence="flag")
+    first = next(k for k, code, detail in rt.log if code == 1 and detail.startswith("output-error model"))
+    assert first - 40 < MIN_SAMPLES_PER_PARAMETER * 8  # an early estimate
+    assert not res.diverged and np.abs(res.y).max() < 5.0
+    assert loop_radius(rt.controller, rt.filter, true.A, true.B, true.C) < 1.0

@@ -53,8 +53,9 @@ import numpy as np
 from .._validation import FloatArray
 from .io_estimation import GAIN_FIT, GROWTH_LIMIT, MIN_SAMPLES_PER_PARAMETER, IndexAnchor, IVEstimate
 
-__all__ = ["CLOE_SAMPLES_PER_PARAMETER", "CLOE_TOLERANCE", "GROWTH_LIMIT", "MODAL_CONDITION", "STEP_LIMIT", "ClosedLoopData", "ClosedLoopEstimate", "LoopSegment",
-           "cloe_estimate_channels", "oe_estimate", "oe_estimate_channels"]
+__all__ = ["CLOE_SAMPLES_PER_PARAMETER", "CLOE_TOLERANCE", "GROWTH_LIMIT", "MODAL_CONDITION", "STEP_LIMIT",
+           "ClosedLoopData", "ClosedLoopEstimate", "LoopSegment", "cloe_estimate_channels", "loop_growth",
+           "oe_estimate", "oe_estimate_channels"]
 
 #: Gauss-Newton goes past its ``iterations`` while each step still halves the residual, up to this many
 #: times as many steps: from the nominal model on the data of a diverging loop (the servo with its
@@ -237,7 +238,7 @@ MODAL_CONDITION = 1e8
 
 
 def _state_responses(Ao: FloatArray, sig: FloatArray) -> FloatArray | None:
-    """``R[k, r, s] = sum_j (A_o^(k-1-j))[:, r] sig[j, s]``: the state's response to ``sig`` entering row ``r``.
+    """``R[k, :, r, s] = sum_j (A_o^(k-1-j))[:, r] sig[j, s]``: the state's response to ``sig`` at row ``r``.
 
     ``(N, n, n, w)`` for ``sig`` of shape ``(N, w)``: in the modal form ``A_o = V diag(lambda) V^-1``
     each mode is a first-order filter (``scipy.signal.lfilter``), exact in any order and far better
@@ -470,7 +471,8 @@ class ClosedLoopEstimate(IVEstimate):
         \approx \sum_i \lambda_i \chi^2_{1,i}, \quad
         \lambda = \operatorname{eig}\big((J'J)^{-1} J' S S' J\big), \qquad
         P(\Lambda > x) \approx P\big(\chi^2_\nu > x / c\big), \
-        c = \frac{\sum \lambda_i^2}{\sum \lambda_i}, \ \nu = \frac{(\sum \lambda_i)^2}{\sum \lambda_i^2}  \tag{I24}
+        c = \frac{\sum \lambda_i^2}{\sum \lambda_i}, \
+        \nu = \frac{(\sum \lambda_i)^2}{\sum \lambda_i^2}                                         \tag{I24}
 
     (the residual at the plant is ``S v``, coloured: the statistic is a weighted sum of chi-squares,
     matched in mean and variance by a scaled chi-square, Satterthwaite 1946). It is invariant to the
@@ -591,7 +593,8 @@ class ClosedLoopData:
             self.u_ex[sl] = u
         self.d0 = None if self.dw is None else self.dw[:, 0, :]
 
-    def maps(self, Ao: FloatArray, Bo: FloatArray, Co: FloatArray) -> list[dict[bytes, tuple[FloatArray, ...]]]:
+    def maps(self, Ao: FloatArray, Bo: FloatArray, Co: FloatArray
+             ) -> list[dict[bytes, tuple[FloatArray, ...]]]:
         """Per segment, the matrices of :func:`_segment_maps` for each missing-channel pattern that occurs."""
         out: list[dict[bytes, tuple[FloatArray, ...]]] = []
         for i, seg in enumerate(self.segments):
@@ -605,18 +608,13 @@ class ClosedLoopData:
 
 def _loop_growth(data: ClosedLoopData, Ao: FloatArray, Bo: FloatArray, Co: FloatArray) -> float:
     """``prod_segments max(1, rho(F))^length``: how much the model-theta loop may amplify round-off."""
-    N = data.y.shape[0]
     total = 0.0
-    maps = data.maps(Ao, Bo, Co)
-    for i, seg in enumerate(data.segments):
+    for i, table in enumerate(data.maps(Ao, Bo, Co)):
         length = int(np.count_nonzero(data.seg_of == i))
-        F = next(iter(maps[i].values()))[0] if maps[i] else None
-        if F is None or length == 0:
-            continue
-        rho = float(np.max(np.abs(np.linalg.eigvals(F))))
-        total += length * math.log(max(rho, 1.0))
-        del seg
-    return float(np.exp(min(total, 700.0))) if N else 1.0
+        if table and length:
+            F = next(iter(table.values()))[0]
+            total += length * math.log(max(float(np.max(np.abs(np.linalg.eigvals(F)))), 1.0))
+    return float(np.exp(min(total, 700.0)))
 
 
 def _simulate_loop(theta: FloatArray, anc: IndexAnchor, data: ClosedLoopData, jacobian: bool
@@ -673,7 +671,7 @@ def _noise_root(theta: FloatArray, anc: IndexAnchor, data: ClosedLoopData, G: Fl
     measured). ``Z`` by the adjoint recursion ``mu(k) = F' mu(k+1) + H' Lw' G(k)``, ``(S' g)(k) = g(k) +
     Gv' mu(k+1)``; the expected energy by ``P(k+1) = F P F' + Gv V Gv'``.
     """
-    n, m, p, l = anc.sizes
+    n, m, p, _ = anc.sizes
     Ao, Bo, Co, _ = anc.parts(theta)
     maps = data.maps(Ao, Bo, Co)
     N = data.y.shape[0]
@@ -737,7 +735,7 @@ def cloe_estimate_channels(theta: FloatArray, anc: IndexAnchor, data: ClosedLoop
         (:data:`CLOE_SAMPLES_PER_PARAMETER`), when the model's loop would amplify round-off past
         :data:`GROWTH_LIMIT`, or when the Jacobian is singular.
     """
-    n, m, p, l = anc.sizes
+    p = anc.sizes[2]
     th = np.asarray(theta, dtype=float).copy()
     y = data.y
     N = y.shape[0]

@@ -118,8 +118,8 @@ EARLY_SAMPLES_PER_PARAMETER = 10
 #: its last fit (about 30 fits over a 4000-sample run instead of 380: each is a pass of the loop over the run)
 CLOE_SCHEDULE = 1.1
 
-__all__ = ["CLOE_SCHEDULE", "EARLY_SAMPLES_PER_PARAMETER", "OutputSelfTuningController", "OutputSelfTuningRuntime",
-           "design_output_self_tuning", "loop_radius", "step_peak"]
+__all__ = ["CLOE_SCHEDULE", "EARLY_SAMPLES_PER_PARAMETER", "OutputSelfTuningController",
+           "OutputSelfTuningRuntime", "design_output_self_tuning", "loop_radius", "step_peak"]
 
 
 @dataclass(frozen=True, eq=False, repr=False)
@@ -912,8 +912,8 @@ class OutputSelfTuningRuntime(RuntimeBase):
             if cl is not None and cl.sigma2 <= GAIN_FIT:
                 return self._consider_estimate(cl, "closed-loop output-error model: ")
             if cl is not None:
-                return self._note(6, f"no model describes the data: the closed-loop output-error model leaves "
-                                     f"s2 = {cl.sigma2:.3g} V")
+                return self._note(6, f"no model describes the data: the closed-loop output-error model "
+                                     f"leaves s2 = {cl.sigma2:.3g} V")
         q = self._free_coefficients()
         if oe is None:
             return self._note(6, f"output-error model: not determined yet ({self._moved} samples since the "
@@ -1008,9 +1008,9 @@ class OutputSelfTuningRuntime(RuntimeBase):
         anc = self.design.anchor
         assert isinstance(anc, IndexAnchor)
         N = len(self._yh)
-        if self.design.integrate != "measurement" or self._moved < CLOE_SAMPLES_PER_PARAMETER * anc.theta0.size:
+        if self.design.integrate != "measurement":
             return False
-        if N < CLOE_SCHEDULE * self._cloe_at:
+        if self._moved < CLOE_SAMPLES_PER_PARAMETER * anc.theta0.size or CLOE_SCHEDULE * self._cloe_at > N:
             return False
         Ao = anc.parts(self._theta_f)[0]
         return loop_growth(Ao, N) > GROWTH_LIMIT
