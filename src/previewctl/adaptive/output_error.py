@@ -229,7 +229,7 @@ CLOE_TOLERANCE = 1e-6
 #: the closed-loop output-error estimate (I21) waits for this many samples per coefficient, twice the
 #: open-loop models' 20: on the nominal coupled pendula of the tests (q = 16, 20 noise draws) the Wald
 #: statistic of the true model had the mean 42.8 and the maximum 203 for 16 degrees of freedom at 341
-#: samples (the normal approximation fails there), 18.4 and 32.9 at 700
+#: samples, 18.4 and 32.9 at 700
 CLOE_SAMPLES_PER_PARAMETER = 40
 
 #: the modal simulation of (I20) is used while the eigenvector matrix of ``A_o`` has at most this condition
@@ -477,8 +477,8 @@ class ClosedLoopEstimate(IVEstimate):
     (the residual at the plant is ``S v``, coloured: the statistic is a weighted sum of chi-squares,
     matched in mean and variance by a scaled chi-square, Satterthwaite 1946). It is invariant to the
     parametrization, where the Wald statistic (I5) on the sandwich covariance is not: on the nominal coupled
-    pendula of the tests one draw in 20 had ``chi2`` 65-220 for 16 degrees of freedom at 640-900 samples,
-    while its ``Lambda`` was 83 against the mean ``sum lambda_i`` = 66 (p = 0.25).
+    pendula of the tests one draw of 20 had ``chi2`` = 186-368 for 16 degrees of freedom at 640-900
+    samples, while its ``Lambda`` was 83 against the mean ``sum lambda_i`` = 66 (p = 0.25).
 
     Attributes
     ----------

@@ -43,7 +43,10 @@ filter's ``V``: the **channel-gain model** (I18)-(I19)
 (:class:`~previewctl.adaptive.io_estimation.ChannelGainEstimator`: a gain per actuator and per sensor,
 its likelihood-ratio F-test) and the **output-error model** (I20)
 (:func:`~previewctl.adaptive.output_error.oe_estimate_channels`) in the observability-index
-coordinates (I16)-(I17) (:class:`~previewctl.adaptive.io_estimation.IndexAnchor`); no ARX fallback.
+coordinates (I16)-(I17) (:class:`~previewctl.adaptive.io_estimation.IndexAnchor`), and, once an unstable
+model in force is past the open-loop simulation's growth limit, the **closed-loop output-error model**
+(I21)-(I24) (:func:`~previewctl.adaptive.output_error.cloe_estimate_channels`: the model in closed loop
+with the laws and filters that were in force, its likelihood-ratio test); no ARX fallback.
 
 A redesign on the estimate needs, in this order (the codes of ``res.redesign``,
 :data:`~previewctl.adaptive.self_tuning.REDESIGN_CODES`):
@@ -101,6 +104,7 @@ from .io_estimation import (
 from .output_error import (
     CLOE_SAMPLES_PER_PARAMETER,
     ClosedLoopData,
+    ClosedLoopEstimate,
     LoopSegment,
     cloe_estimate_channels,
     loop_growth,
@@ -482,6 +486,7 @@ class OutputSelfTuningRuntime(RuntimeBase):
         self._dwh: list[FloatArray] = []
         self._cloe: IVEstimate | None = None
         self._cloe_at = 0  # the samples of the last closed-loop output-error fit (its schedule)
+        self._altered = False  # an applied input differed from the law's output
         self._d = np.zeros(self.l)
         self._moved = 0  # samples since the reference (or the disturbance) first moved
         self._oe: IVEstimate | None = None
@@ -644,6 +649,8 @@ class OutputSelfTuningRuntime(RuntimeBase):
         uv = np.asarray(u, dtype=float).reshape(-1)
         if uv.shape != (self.m,):
             raise ShapeError(f"u must have shape ({self.m},), got {np.shape(u)}")
+        if self._stepped and not np.array_equal(uv, self._u_last):
+            self._altered = True  # another input than the law's (a saturation): (I21) is not the loop
         # x(k+1|k) = A x(k|k) + B u(k) + (L - A M) e(k) + E d(k)   (K6)
         self._xp = self._A @ self._xf + self._B @ uv + self._cross @ self._e
         if self.l:
@@ -790,14 +797,16 @@ class OutputSelfTuningRuntime(RuntimeBase):
         """
         d = self.design
         self._last = est
+        test = "likelihood-ratio test" if isinstance(est, ClosedLoopEstimate) else "Wald test"  # (I24), (I5)
         pval = est.pvalue(self._theta_f)
         self._pvalue = pval
         if math.isnan(pval):  # the statistic is round-off: not evidence either way (IVEstimate.chi2)
-            return self._note(6, f"{label}the Wald statistic is not computed (its covariance is "
-                                 f"numerically singular){suffix}")
+            why = ("the model in force's loop would grow past the limit on these data" if test[0] == "l"
+                   else "its covariance is numerically singular")
+            return self._note(6, f"{label}the {test}'s statistic is not computed ({why}){suffix}")
         level = self._level()
         if not pval < level:
-            return self._note(9, f"{label}Wald test p = {pval:.3g} >= {level:.3g} (test {self._tests})"
+            return self._note(9, f"{label}{test} p = {pval:.3g} >= {level:.3g} (test {self._tests})"
                                  f"{suffix}")
         try:
             cand = d.anchor.realize(est.theta)
@@ -818,13 +827,13 @@ class OutputSelfTuningRuntime(RuntimeBase):
         for i, model in enumerate(models):
             rho = loop_radius(ctrl, filt, *model, sums)
             if not rho < 1.0 and (not dominate or i == 0):
-                return self._note(10, f"{label}Wald test p = {pval:.3g}; the new loop has radius {rho:.4g} "
+                return self._note(10, f"{label}{test} p = {pval:.3g}; the new loop has radius {rho:.4g} "
                                       "on a model "
                                       f"the data cannot reject{suffix}")
-        detail = f"{label}Wald test p = {pval:.3g} on {est.samples:.0f} samples{suffix}"
+        detail = f"{label}{test} p = {pval:.3g} on {est.samples:.0f} samples{suffix}"
         peak = step_peak(ctrl, filt, cand, d.integrate)
         if not peak <= d.max_input_ratio * d.peak_input:
-            return self._note(11, f"{label}Wald test p = {pval:.3g}; the new design's peak input {peak:.3g} "
+            return self._note(11, f"{label}{test} p = {pval:.3g}; the new design's peak input {peak:.3g} "
                                   "exceeds "
                                   f"{d.max_input_ratio:g} x {d.peak_input:.3g}{suffix}")
         self._put(ctrl, filt, est.theta.copy(), gamma)
@@ -1004,11 +1013,12 @@ class OutputSelfTuningRuntime(RuntimeBase):
     def _closed_loop_due(self) -> bool:
         """The closed-loop output-error model (I21) is tried: the model in force's open-loop simulation is out
         of reach (``rho^N`` past ``GROWTH_LIMIT``), 40 samples per coefficient since the reference moved, the
-        measured error sum, and 10 % more samples than at its last fit (the schedule bounds its cost)."""
+        measured error sum, every applied input the law's own (a saturated input is not the linear loop
+        (I21)), and 10 % more samples than at its last fit (the schedule bounds its cost)."""
         anc = self.design.anchor
         assert isinstance(anc, IndexAnchor)
         N = len(self._yh)
-        if self.design.integrate != "measurement":
+        if self.design.integrate != "measurement" or self._altered:
             return False
         if self._moved < CLOE_SAMPLES_PER_PARAMETER * anc.theta0.size or CLOE_SCHEDULE * self._cloe_at > N:
             return False
