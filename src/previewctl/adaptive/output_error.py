@@ -237,47 +237,72 @@ CLOE_SAMPLES_PER_PARAMETER = 40
 MODAL_CONDITION = 1e8
 
 
-def _state_responses(Ao: FloatArray, sig: FloatArray) -> FloatArray | None:
-    """``R[k, :, r, s] = sum_j (A_o^(k-1-j))[:, r] sig[j, s]``: the state's response to ``sig`` at row ``r``.
-
-    ``(N, n, n, w)`` for ``sig`` of shape ``(N, w)``: in the modal form ``A_o = V diag(lambda) V^-1``
-    each mode is a first-order filter (``scipy.signal.lfilter``), exact in any order and far better
-    conditioned than a polynomial of degree ``n`` (the adjugate route lost 310 of a 500 output on a 2x2
-    chain of order 6, its poles clustered near ``z = 1``). ``None`` when ``V`` is ill-conditioned
-    (:data:`MODAL_CONDITION`): the caller falls back to the state recursion.
-    """
-    from scipy import signal  # deferred: scipy.signal is slow to import (tests/test_import.py)
-
+def _modes(Ao: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray] | None:
+    """``(lambda, V, V^-1)`` of ``A_o`` (one of each conjugate pair kept, its weight 2 in :func:`_modal`), or
+    ``None`` when ``V`` is ill-conditioned (:data:`MODAL_CONDITION`)."""
     lam, Vm = np.linalg.eig(Ao)
     if not np.linalg.cond(Vm) < MODAL_CONDITION:
         return None
     Vi = np.linalg.inv(Vm)
+    keep = ~(np.iscomplex(lam) & (lam.imag < 0))
+    return lam[keep], Vm[:, keep], Vi[keep]
+
+
+def _modal(modes: tuple[FloatArray, FloatArray, FloatArray], out: FloatArray, into: FloatArray,
+           sig: FloatArray) -> FloatArray:
+    """``R[k, a, r, s] = sum_j (out' A_o^(k-1-j) into)[a, r] sig[j, s]``, ``(N, out rows, into cols, w)``.
+
+    In the modal form ``A_o = V diag(lambda) V^-1`` each mode is a first-order filter
+    (``scipy.signal.lfilter``), exact in any order and far better conditioned than a polynomial of degree
+    ``n``: the adjugate route of the first version lost 310 of a 500 output on a 2x2 chain of order 6 (its
+    poles within 0.003 of ``z = 1``), this one 0.41.
+    """
+    from scipy import signal  # deferred: scipy.signal is slow to import (tests/test_import.py)
+
+    lam, Vm, Vi = modes
     N, w = sig.shape
-    n = Ao.shape[0]
-    out = np.zeros((N, n, n, w))
+    res = np.zeros((N, out.shape[0], into.shape[1], w))
+    left, right = out @ Vm, Vi @ into
     with np.errstate(all="ignore"):
         for i, li in enumerate(lam):
-            if np.iscomplex(li) and li.imag < 0:
-                continue  # its conjugate's real part carries both
             f = signal.lfilter([0.0, 1.0], [1.0, -li], sig.astype(complex), axis=0)  # (N, w)
-            coef = np.multiply.outer(Vm[:, i], Vi[i])  # (n, n): x row, input row
-            term = np.einsum("ab,ns->nabs", coef, f)
-            out += (2.0 * term.real) if np.iscomplex(li) else term.real
-    return out
+            term = np.einsum("ar,ns->nars", np.multiply.outer(left[:, i], right[i]), f)
+            res += (2.0 * term.real) if np.iscomplex(li) else term.real
+    return res
 
 
-def _recursion(Ao: FloatArray, sig: FloatArray) -> FloatArray:
-    """:func:`_state_responses` by the state recursion itself (any ``A_o``)."""
+def _state(Ao: FloatArray, G: FloatArray, ud: FloatArray,
+           modes: tuple[FloatArray, FloatArray, FloatArray] | None) -> FloatArray:
+    """``x(k)`` (N, n) of ``x(k+1) = A_o x(k) + G ud(k)`` from rest: modal, or the recursion."""
+    from scipy import signal  # deferred: scipy.signal is slow to import (tests/test_import.py)
+
+    N, n = ud.shape[0], Ao.shape[0]
+    X = np.zeros((N, n))
+    if modes is None:
+        x = np.zeros(n)
+        for k in range(N):
+            X[k] = x
+            x = Ao @ x + G @ ud[k]
+        return X
+    lam, Vm, Vi = modes
+    drive = ud @ (Vi @ G).T  # (N, modes)
+    for i, li in enumerate(lam):
+        z = signal.lfilter([0.0, 1.0], [1.0, -li], drive[:, i])
+        X += (2.0 if np.iscomplex(li) else 1.0) * np.real(np.multiply.outer(z, Vm[:, i]))
+    return X
+
+
+def _recursion(Ao: FloatArray, out: FloatArray, into: FloatArray, sig: FloatArray) -> FloatArray:
+    """:func:`_modal` by the state recursion itself (any ``A_o``)."""
     N, w = sig.shape
     n = Ao.shape[0]
-    out = np.zeros((N, n, n, w))
-    Z = np.zeros((n, n, w))
+    res = np.zeros((N, out.shape[0], into.shape[1], w))
+    Z = np.zeros((n, into.shape[1], w))
     with np.errstate(all="ignore"):
         for k in range(N):
-            out[k] = Z
-            Z = np.einsum("ab,brs->ars", Ao, Z)
-            Z[np.arange(n), np.arange(n)] += sig[k]
-    return out
+            res[k] = np.einsum("ab,brs->ars", out, Z)
+            Z = np.einsum("ab,brs->ars", Ao, Z) + np.einsum("ar,s->ars", into, sig[k])
+    return res
 
 
 def _simulate_channels(theta: FloatArray, anc: IndexAnchor, ud: FloatArray, jacobian: bool
@@ -285,29 +310,28 @@ def _simulate_channels(theta: FloatArray, anc: IndexAnchor, ud: FloatArray, jaco
     """``y_hat`` (N, p) of (I20) and, if asked, ``d y_hat / d theta`` (N, p, q); ``None`` on overflow.
 
     ``x(k+1) = A_o x(k) + [B_o E_o] [u; d](k)`` from rest, ``y_hat = C_o x``, by the modal responses of
-    :func:`_state_responses` (the state recursion when the modes are ill-conditioned); the sensitivities
+    :func:`_modal` (the state recursion when the modes are ill-conditioned); the sensitivities
     ``d y_hat / d A_o[r, c] = C_o (qI - A_o)^-1 e_r x_c`` and ``d y_hat / d [B_o E_o][r, j] = C_o (qI -
-    A_o)^-1 e_r [u, d]_j`` are the same responses to ``[x, u, d]``.
+    A_o)^-1 e_r [u, d]_j`` are the responses to ``[x, u, d]`` entering row ``r``.
     """
     n, m, p, l = anc.sizes
     Ao, Bo, Co, Eo = anc.parts(theta)
     G = np.concatenate([Bo, Eo], axis=1)  # the state's inputs [u, d]
     N = ud.shape[0]
+    modes = _modes(Ao)
+    I = np.eye(n)
+
+    def responses(out: FloatArray, into: FloatArray, sig: FloatArray) -> FloatArray:
+        return _recursion(Ao, out, into, sig) if modes is None else _modal(modes, out, into, sig)
+
     with np.errstate(all="ignore"):
-        R = _state_responses(Ao, ud)
-        if R is None:
-            R = _recursion(Ao, ud)
-        X = np.einsum("narj,rj->na", R, G)
+        X = _state(Ao, G, ud, modes)
         yh = X @ Co.T
         if not (np.all(np.isfinite(yh)) and np.all(np.isfinite(X))):
             return None
         if not jacobian:
             return yh, None
-        sig = np.concatenate([X, ud], axis=1)
-        Rs = _state_responses(Ao, sig)
-        if Rs is None:
-            Rs = _recursion(Ao, sig)
-        resp = np.einsum("ia,nars->nirs", Co, Rs)  # (N, p, n, n + m + l)
+        resp = responses(Co, I, np.concatenate([X, ud], axis=1))  # (N, p, n, n + m + l)
     q = p * n + n * (m + l)
     J = np.zeros((N, p, q))
     for row, r in enumerate(anc.free):
