@@ -39,7 +39,11 @@ Gauss-Newton goes past its ``iterations`` while a step still halves the residual
 
 Open-loop simulation of an unstable ``A(q)`` amplifies round-off by ``max |pole|^N``: the estimate is
 offered only while that stays below :data:`GROWTH_LIMIT` (an unstable plant, the inverted pendulum,
-for its first few hundred samples).
+for its first few hundred samples). With several channels the runtime then turns to the closed-loop
+output-error estimate (:func:`cloe_estimate_channels`, eqs (I21)-(I24)): the model simulated in closed
+loop with the laws and filters that were in force, bounded wherever they stabilize it, its
+covariance the sandwich of the loop's noise response and its test the likelihood ratio
+(:class:`ClosedLoopEstimate`; docs/adaptive.md, section 6b, item 3).
 """
 
 from __future__ import annotations
