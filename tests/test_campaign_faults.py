@@ -255,6 +255,31 @@ def test_size_guards_refuse_before_any_cluster_starts(tmp_path: Path, capsys) ->
         assert "of memory, over the limit of" in err and time.process_time() - t0 < 5
 
 
+def test_a_long_run_gets_tasks_that_fit_the_memory_limit(tmp_path: Path, monkeypatch) -> None:
+    """A batch design's 1024-case task of a long run would pass the memory limit in ``simulate_batch``
+    (every such task failed: 1250 draws of 7501 samples, 3.2 GiB a task against 2 GiB); under
+    ``task_size = "auto"`` it is cut into tasks that fit. The expected size is the closed form
+    ``floor(TASK_MEMORY_SHARE * limit / run_bytes(steps))``, and the rows equal those of explicit tasks
+    of that size (bitwise)."""
+    from previewctl._limits import run_bytes
+    from previewctl.campaign.execute import plan_tasks
+    from previewctl.campaign.plan import TASK_MEMORY_SHARE, make_plan
+    from previewctl.errors import SizeLimitError
+
+    spec = parse_campaign(servo(campaign={"samples": 40}, design=[servo()["design"][1]]))  # APC: batched
+    plan, _ = make_plan(spec)
+    nominal = plan.nominal
+    one = run_bytes(plan.steps, n=nominal.n, m=nominal.m, p=nominal.p, horizon=7)
+    monkeypatch.setenv("PREVIEWCTL_MEMORY_LIMIT", str(int(12.5 * one)))  # tasks of 6 cases fit, 40 do not
+    assert plan.task_size(0) == int(TASK_MEMORY_SHARE * 12.5 * one // one) == 6
+    tasks = plan_tasks(plan, np.arange(plan.cases, dtype=np.int64))
+    assert [t.size for t in tasks] == [6] * 6 + [4]
+    rows = run_serial(spec)  # no task fails
+    assert rows.num_rows == 40 and same_rows(rows, run_serial(spec, task_size=6)) == []
+    with pytest.raises(SizeLimitError, match="over the limit"):  # the one task the old size gave
+        run_serial(spec, task_size=40)
+
+
 def test_a_corrupted_campaign_json_is_a_one_line_error(tmp_path: Path, capsys) -> None:
     run_campaign(_small(), tmp_path / "s", execution="process")
     (tmp_path / "s" / "campaign.json").write_text('{"fingerprint": "abc", "na')

@@ -25,7 +25,7 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING
 
-from .._limits import check_memory
+from .._limits import check_memory, run_bytes
 from ..errors import ConfigError, SizeLimitError
 
 if TYPE_CHECKING:
@@ -67,13 +67,14 @@ def check_variants(spec: CampaignSpec) -> int:
 
 
 def check_steps(
-    spec: CampaignSpec, steps: int, dt: float, *, n: int, m: int, p: int, cases_per_task: int
+    spec: CampaignSpec, steps: int, dt: float, *, n: int, m: int, p: int, l: int = 0, horizon: int = 0,
+    cases_per_task: int,
 ) -> None:
     """A task of ``cases_per_task`` cases of ``steps`` samples must fit the memory limit.
 
-    A task keeps, per case and sample, the output, reference, input and (for the batch kernel)
-    the state and noise arrays: about ``2n + 3p + 2m`` floats, twice over while the rows are
-    built.
+    The estimate is the one ``simulate`` and ``simulate_batch`` check before they allocate
+    (:func:`previewctl._limits.run_bytes`, a run's signals and result), times the cases of a task:
+    a campaign refused here would have failed in every task, one let through does not fail there.
     """
     key = "simulation.steps" if spec.steps is not None else "simulation.duration"
     given = (
@@ -81,7 +82,7 @@ def check_steps(
         if spec.steps is not None
         else f"{spec.duration:g} s = {float(steps):.3g} samples"
     )
-    nbytes = 2.0 * _F8 * float(steps) * (2 * n + 3 * p + 2 * m) * max(1, cases_per_task)
+    nbytes = max(1, cases_per_task) * run_bytes(steps, n=n, m=m, p=p, l=l, horizon=horizon)
     _check(
         f"{key}: {given} at dt = {dt:g} s, for tasks of {cases_per_task} cases,",
         nbytes,

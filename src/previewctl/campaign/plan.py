@@ -22,6 +22,7 @@ from typing import Any, cast
 import numpy as np
 
 from .. import kinds
+from .._limits import memory_limit, run_bytes
 from .._validation import FloatArray
 from ..errors import ConfigError, DesignError
 from ..models import helicopter, helicopter_variants, servo_variants, servomechanism
@@ -33,7 +34,7 @@ from .distributions import unit_points
 from .guards import check_steps, check_variants
 from .spec import POSITIVE, CampaignSpec, DesignSpec
 
-__all__ = ["Plan", "make_plan"]
+__all__ = ["Plan", "auto_task_size", "make_plan"]
 
 #: the noise seed of a variant is this plus one for the state noise (the output noise has the seed)
 STATE_NOISE_OFFSET = 2**32
@@ -47,6 +48,33 @@ FIXED_TASK_CASES = 1024
 #: this many samples per task, a few seconds, so that progress, load balance and a rerun after a lost
 #: worker stay fine-grained
 ADAPTIVE_TASK_SAMPLES = 20_000
+#: the share of the memory limit (``PREVIEWCTL_MEMORY_LIMIT``) one task of a batch design may take
+#: under ``task_size = "auto"``: two workers run a task each at once, beside the driver
+TASK_MEMORY_SHARE = 0.5
+
+
+def _horizon_of(design: DesignSpec) -> int:
+    """The preview horizon a design asks for (0 where it gives none): the padding of its runs."""
+    h = design.args.get("horizon", 0)
+    return h if isinstance(h, int) and not isinstance(h, bool) and h > 0 else 0
+
+
+def auto_task_size(design: DesignSpec, steps: int, nominal: DiscreteSystem) -> int:
+    """Cases per task of ``design`` under ``[execution] task_size = "auto"``.
+
+    A batch design: :data:`FIXED_TASK_CASES`, or fewer where one ``simulate_batch`` of that many runs
+    of ``steps`` samples would take more than :data:`TASK_MEMORY_SHARE` of the memory limit (the
+    estimate ``simulate_batch`` itself checks, :func:`previewctl._limits.run_bytes`): a long run
+    gives smaller tasks, not tasks that fail. Another design: about :data:`ADAPTIVE_TASK_SAMPLES`
+    samples a task.
+    """
+    if not design.batch:
+        return max(1, ADAPTIVE_TASK_SAMPLES // max(1, steps))
+    limit = memory_limit()
+    if limit is None:
+        return FIXED_TASK_CASES
+    one = run_bytes(steps, n=nominal.n, m=nominal.m, p=nominal.p, l=nominal.l, horizon=_horizon_of(design))
+    return int(max(1, min(FIXED_TASK_CASES, (TASK_MEMORY_SHARE * limit) // one)))
 
 
 def _model(model: str, values: dict[str, float], variant: str) -> DiscreteSystem:
@@ -122,12 +150,11 @@ class Plan:
 
     def task_size(self, index: int) -> int:
         """Cases per task of design ``index``: ``[execution] task_size``, or by its kind for ``"auto"``
-        (:data:`FIXED_TASK_CASES`; :data:`ADAPTIVE_TASK_SAMPLES` samples for the adaptive kinds)."""
+        (:func:`auto_task_size`: :data:`FIXED_TASK_CASES` while it fits the memory limit;
+        :data:`ADAPTIVE_TASK_SAMPLES` samples for the adaptive kinds)."""
         if self.spec.task_size is not None:
             return self.spec.task_size
-        if self.spec.designs[index].batch:
-            return FIXED_TASK_CASES
-        return max(1, ADAPTIVE_TASK_SAMPLES // self.steps)
+        return auto_task_size(self.spec.designs[index], self.steps, self.nominal)
 
     def values(self, row: FloatArray) -> dict[str, float]:
         """A parameter row as ``{column: value}``."""
@@ -344,9 +371,9 @@ def _check_task_memory(spec: CampaignSpec, nominal: DiscreteSystem, variants: in
     """Every design's tasks fit the memory limit (:func:`.guards.check_steps`), before any design."""
     steps = spec.steps if spec.steps is not None else round((spec.duration or 0.0) / nominal.dt) + 1
     for d in spec.designs:
-        auto = FIXED_TASK_CASES if d.batch else max(1, ADAPTIVE_TASK_SAMPLES // max(1, steps))
-        size = min(spec.task_size or auto, variants)
-        check_steps(spec, steps, nominal.dt, n=nominal.n, m=nominal.m, p=nominal.p, cases_per_task=size)
+        size = min(spec.task_size or auto_task_size(d, steps, nominal), variants)
+        check_steps(spec, steps, nominal.dt, n=nominal.n, m=nominal.m, p=nominal.p, l=nominal.l,
+                    horizon=_horizon_of(d), cases_per_task=size)
 
 
 def make_plan(spec: CampaignSpec) -> tuple[Plan, FloatArray]:
