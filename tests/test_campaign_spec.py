@@ -58,6 +58,22 @@ def test_bad_descriptions_name_the_key(changes: dict, match: str) -> None:
         parse_campaign(servo(**changes))
 
 
+def test_a_step_time_past_the_run_is_refused_and_a_drawn_one_acts_never() -> None:
+    """A fixed reference or disturbance time after the run's last sample is refused by name, as in a
+    ``previewctl simulate`` configuration (``1e308 / dt`` had overflowed in the plan: a traceback); a
+    drawn time past the end (a distribution's tail) gives a disturbance that never acts in that case."""
+    for key in ("reference", "disturbance"):
+        raw = servo(**{key: {"kind": "step" if key == "reference" else "input", "value": 0.2, "time": 1e308}})
+        with pytest.raises(ConfigError, match=rf"{key}.time: expected a time within the run \(0 to 20 s\), got 1e\+308"):
+            make_plan(parse_campaign(raw))
+    raw = servo(disturbance={"kind": "input", "value": 0.2, "time": {"dist": "uniform", "low": 10.0, "high": 1e308}})
+    plan, _ = make_plan(parse_campaign(raw))
+    late = plan.disturbance({"disturbance.time": 1e308})["input_disturbance"]
+    early = plan.disturbance({"disturbance.time": 10.0})["input_disturbance"]
+    assert not late.any() and early[round(10.0 / plan.dt):].min() == 0.2 == early.max()
+    assert early[: round(10.0 / plan.dt)].max() == 0.0
+
+
 def test_a_design_that_fails_on_the_nominal_model_is_named() -> None:
     # gamma = 1 is far below the servo's minimal gamma for these weights (about 8.1 for Q = 20, h = 7)
     raw = servo(design=[{"name": "tight", "kind": "preview", "Q": 20, "R": 1, "horizon": 7, "gamma": 1.0}])

@@ -22,6 +22,7 @@ from typing import Any, cast
 import numpy as np
 
 from .. import kinds
+from .._checks import expected
 from .._limits import memory_limit, run_bytes
 from .._validation import FloatArray
 from ..errors import ConfigError, DesignError
@@ -250,7 +251,8 @@ class Plan:
         dist.update({k[len("disturbance.") :]: v for k, v in values.items() if k.startswith("disturbance.")})
         size = self.nominal.m if dist["kind"] == "input" else self.nominal.l
         series = np.zeros((self.steps, size))
-        series[max(0, math.ceil(dist["time"] / self.dt - 1e-9)) :] = dist["value"]
+        k = dist["time"] / self.dt  # a drawn time may fall past the run: then no step in it
+        series[self.steps if not k < self.steps else max(0, math.ceil(k - 1e-9)) :] = dist["value"]
         return {"input_disturbance" if dist["kind"] == "input" else "disturbance": series}
 
     def exogenous(self, values: dict[str, float], variant: int, seed: int | None = None) -> dict[str, Any]:
@@ -367,6 +369,17 @@ def _check_disturbance(spec: CampaignSpec, nominal: DiscreteSystem) -> None:
         )
 
 
+def _check_times(spec: CampaignSpec, nominal: DiscreteSystem) -> None:
+    """A fixed ``reference.time`` or ``disturbance.time`` falls within the run, as in a ``previewctl
+    simulate`` configuration (a step after the last sample would never act)."""
+    steps = spec.steps if spec.steps is not None else round((spec.duration or 0.0) / nominal.dt) + 1
+    end = (steps - 1) * nominal.dt
+    for key, tab in (("reference", spec.reference), ("disturbance", spec.disturbance)):
+        time = (tab or {}).get("time")
+        if isinstance(time, (int, float)) and not time <= end * (1 + 1e-12):
+            raise expected(f"{key}.time", f"a time within the run (0 to {end:g} s)", time)
+
+
 def _check_task_memory(spec: CampaignSpec, nominal: DiscreteSystem, variants: int) -> None:
     """Every design's tasks fit the memory limit (:func:`.guards.check_steps`), before any design."""
     steps = spec.steps if spec.steps is not None else round((spec.duration or 0.0) / nominal.dt) + 1
@@ -396,6 +409,7 @@ def make_plan(spec: CampaignSpec) -> tuple[Plan, FloatArray]:
     except ValueError as exc:
         raise ConfigError(f"plant: the design model cannot be built: {exc}") from None
     _check_disturbance(spec, nominal)
+    _check_times(spec, nominal)
     _check_task_memory(spec, nominal, variants)
     designs: list[Any] = []
     gammas: list[float | None] = []
