@@ -104,6 +104,6 @@ def test_the_plants_of_a_task_built_at_once_are_the_plants_built_one_by_one() ->
             np.testing.assert_allclose(M[i], getattr(one, key), rtol=0, atol=1e-12)
     cart, cart_params = make_plan(parse_campaign(servo(
         plant={"model": "cart_table", "zc": {"dist": "uniform", "low": 0.7, "high": 0.9}}, nominal={"zc": 0.8},
-        design=[{"name": "lq", "kind": "preview", "Q": 10, "R": 1e-6, "horizon": 50}], reference={"kind": "step"},
+        design=[{"name": "lq", "kind": "preview", "Q": 10, "R": 1e-6, "horizon": 50}], reference={"kind": "step", "time": 0.5},
         simulation={"duration": 1.0}, campaign={"samples": 2})))
     assert cart.plant_matrices([cart.values(p) for p in cart_params]) is None
