@@ -278,6 +278,14 @@ def test_a_long_run_gets_tasks_that_fit_the_memory_limit(tmp_path: Path, monkeyp
     assert rows.num_rows == 40 and same_rows(rows, run_serial(spec, task_size=6)) == []
     with pytest.raises(SizeLimitError, match="over the limit"):  # the one task the old size gave
         run_serial(spec, task_size=40)
+    # the plan's guard: a batch design's explicit 40-case task is one simulate_batch of 40 runs, refused
+    # before any design; a case-by-case design's keeps one run and the 40 cases' y, r, u (about 5.3 runs)
+    with pytest.raises(SizeLimitError, match="for tasks of 40 cases, needs about"):
+        make_plan(parse_campaign(servo(campaign={"samples": 40}, design=[servo()["design"][1]],
+                                       execution={"task_size": 40})))
+    of = {"name": "of", "kind": "preview", "Q": 20, "R": 1, "horizon": 7, "estimator": {"W": 1e-4, "V": 1e-4}}
+    plan, _ = make_plan(parse_campaign(servo(campaign={"samples": 40}, execution={"task_size": 40}, design=[of])))
+    assert not plan.spec.designs[0].batch  # output feedback: one simulate per case
 
 
 def test_a_corrupted_campaign_json_is_a_one_line_error(tmp_path: Path, capsys) -> None:

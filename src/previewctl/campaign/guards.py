@@ -68,13 +68,15 @@ def check_variants(spec: CampaignSpec) -> int:
 
 def check_steps(
     spec: CampaignSpec, steps: int, dt: float, *, n: int, m: int, p: int, l: int = 0, horizon: int = 0,
-    cases_per_task: int,
+    cases_per_task: int, batch: bool = True,
 ) -> None:
     """A task of ``cases_per_task`` cases of ``steps`` samples must fit the memory limit.
 
-    The estimate is the one ``simulate`` and ``simulate_batch`` check before they allocate
-    (:func:`previewctl._limits.run_bytes`, a run's signals and result), times the cases of a task:
-    a campaign refused here would have failed in every task, one let through does not fail there.
+    A ``batch`` design's task is one ``simulate_batch`` of its cases: the estimate is the one
+    ``simulate_batch`` checks before it allocates (:func:`previewctl._limits.run_bytes`, a run's signals
+    and result, times the cases), so a campaign let through here has no task that fails there. Another
+    design's task runs one ``simulate`` at a time and keeps, per case and sample, the output, reference
+    and input (``2 p + m`` floats, twice over while the rows are built), beside one run.
     """
     key = "simulation.steps" if spec.steps is not None else "simulation.duration"
     given = (
@@ -82,7 +84,9 @@ def check_steps(
         if spec.steps is not None
         else f"{spec.duration:g} s = {float(steps):.3g} samples"
     )
-    nbytes = max(1, cases_per_task) * run_bytes(steps, n=n, m=m, p=p, l=l, horizon=horizon)
+    one = run_bytes(steps, n=n, m=m, p=p, l=l, horizon=horizon)
+    cases = max(1, cases_per_task)
+    nbytes = cases * one if batch else one + 2.0 * _F8 * float(steps) * (2 * p + m) * cases
     _check(
         f"{key}: {given} at dt = {dt:g} s, for tasks of {cases_per_task} cases,",
         nbytes,

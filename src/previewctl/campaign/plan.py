@@ -386,7 +386,7 @@ def _check_task_memory(spec: CampaignSpec, nominal: DiscreteSystem, variants: in
     for d in spec.designs:
         size = min(spec.task_size or auto_task_size(d, steps, nominal), variants)
         check_steps(spec, steps, nominal.dt, n=nominal.n, m=nominal.m, p=nominal.p, l=nominal.l,
-                    horizon=_horizon_of(d), cases_per_task=size)
+                    horizon=_horizon_of(d), cases_per_task=size, batch=d.batch)
 
 
 def make_plan(spec: CampaignSpec) -> tuple[Plan, FloatArray]:
