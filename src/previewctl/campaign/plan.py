@@ -369,10 +369,15 @@ def _check_disturbance(spec: CampaignSpec, nominal: DiscreteSystem) -> None:
         )
 
 
+def _steps_of(spec: CampaignSpec, nominal: DiscreteSystem) -> int:
+    """The samples of every run: ``simulation.steps``, or ``duration / dt + 1``."""
+    return spec.steps if spec.steps is not None else round((spec.duration or 0.0) / nominal.dt) + 1
+
+
 def _check_times(spec: CampaignSpec, nominal: DiscreteSystem) -> None:
     """A fixed ``reference.time`` or ``disturbance.time`` falls within the run, as in a ``previewctl
     simulate`` configuration (a step after the last sample would never act)."""
-    steps = spec.steps if spec.steps is not None else round((spec.duration or 0.0) / nominal.dt) + 1
+    steps = _steps_of(spec, nominal)
     end = (steps - 1) * nominal.dt
     for key, tab in (("reference", spec.reference), ("disturbance", spec.disturbance)):
         time = (tab or {}).get("time")
@@ -382,7 +387,7 @@ def _check_times(spec: CampaignSpec, nominal: DiscreteSystem) -> None:
 
 def _check_task_memory(spec: CampaignSpec, nominal: DiscreteSystem, variants: int) -> None:
     """Every design's tasks fit the memory limit (:func:`.guards.check_steps`), before any design."""
-    steps = spec.steps if spec.steps is not None else round((spec.duration or 0.0) / nominal.dt) + 1
+    steps = _steps_of(spec, nominal)
     for d in spec.designs:
         size = min(spec.task_size or auto_task_size(d, steps, nominal), variants)
         check_steps(spec, steps, nominal.dt, n=nominal.n, m=nominal.m, p=nominal.p, l=nominal.l,
@@ -426,8 +431,7 @@ def make_plan(spec: CampaignSpec) -> tuple[Plan, FloatArray]:
             raise ConfigError(f"design {d.label!r}: {exc}") from None
         designs.append(ctrl)
         gammas.append(gamma)
-    duration = spec.duration if spec.duration is not None else 0.0
-    steps = spec.steps if spec.steps is not None else round(duration / nominal.dt) + 1
+    steps = _steps_of(spec, nominal)
     axis_keys = tuple(dict.fromkeys(k for d in spec.designs for k in d.axes))
     plan = Plan(spec, nominal, tuple(designs), tuple(gammas), columns, table.shape[0], steps, axis_keys)
     return plan, table
