@@ -360,6 +360,28 @@ def _growth_of(Ao: FloatArray, N: int) -> float:
     return float(np.exp(min(N * np.log(max(rho, 1.0)), 700.0)))
 
 
+_Whitening = Callable[[FloatArray], FloatArray]
+
+
+def _whitened(V: FloatArray, y: FloatArray, keep: FloatArray, free: FloatArray
+              ) -> tuple[FloatArray, _Whitening, _Whitening, float]:
+    """The whitening ``Lw`` (``Lw V Lw' = I``) of the measured samples ``keep`` of ``y`` ``(N, p)``, and
+    what Gauss-Newton (:func:`_fit`) takes of it: the whitened residual of a simulated ``yh``, the
+    whitened Jacobian of the ``free`` coefficients of ``J`` ``(N, p, q)``, and the mean square of the
+    whitened data (the residual's floor). Shared by (I20) and (I21)."""
+    Lw = np.linalg.inv(np.linalg.cholesky(np.asarray(V, dtype=float)))
+    yk = y[keep]
+    Nk, p, qf = yk.shape[0], y.shape[1], int(np.count_nonzero(free))
+
+    def residual(yh: FloatArray) -> FloatArray:
+        return ((yk - yh[keep]) @ Lw.T).ravel()
+
+    def jac(J: FloatArray) -> FloatArray:
+        return np.einsum("ab,nbq->naq", Lw, J[keep][:, :, free]).reshape(Nk * p, qf)
+
+    return Lw, residual, jac, float(np.mean(((yk @ Lw.T).ravel()) ** 2))
+
+
 def oe_estimate_channels(theta: FloatArray, anc: IndexAnchor, u: FloatArray, d: FloatArray | None,
                          y: FloatArray, V: FloatArray, *, iterations: int = 6,
                          per_parameter: int = MIN_SAMPLES_PER_PARAMETER) -> IVEstimate | None:
@@ -439,21 +461,14 @@ def oe_estimate_channels(theta: FloatArray, anc: IndexAnchor, u: FloatArray, d: 
     qf = int(free.sum())
     if per_parameter * qf > Nk or _growth_of(anc.parts(th)[0], N) > GROWTH_LIMIT:
         return None
-    Lw = np.linalg.inv(np.linalg.cholesky(np.asarray(V, dtype=float)))  # whitening: Lw V Lw' = I
-
-    def residual(yh: FloatArray) -> FloatArray:
-        return ((y[keep] - yh[keep]) @ Lw.T).ravel()
-
-    def jac(J: FloatArray) -> FloatArray:
-        return np.einsum("ab,nbq->naq", Lw, J[keep][:, :, free]).reshape(Nk * p, qf)
+    _, residual, jac, floor = _whitened(V, y, keep, free)
 
     # whitened, the residual of a model that describes the data sums to about N p - q: Gauss-Newton goes on
     # past ``iterations`` while it is GAIN_FIT times that (the servo with a load input and its stiffness at
     # x0.6, 221 samples of a diverging loop: 2.9e7 V after 6 steps, 0.90 V after 30)
     return _fit(th, iterations, simulate=lambda c, with_j: _simulate_channels(c, anc, ud, with_j),
                 grows=lambda c: _growth_of(anc.parts(c)[0], N) > GROWTH_LIMIT, residual=residual,
-                jacobian=jac, free=free, samples=Nk, floor=float(np.mean(((y[keep] @ Lw.T).ravel()) ** 2)),
-                target=GAIN_FIT * (Nk * p - qf))
+                jacobian=jac, free=free, samples=Nk, floor=floor, target=GAIN_FIT * (Nk * p - qf))
 
 
 # -- closed-loop output error (CLOE) of several channels: eqs (I21)-(I23) ------------------------------------
@@ -779,18 +794,11 @@ def cloe_estimate_channels(theta: FloatArray, anc: IndexAnchor, data: ClosedLoop
 
     if grows(th):
         return None
-    Lw = np.linalg.inv(np.linalg.cholesky(np.asarray(V, dtype=float)))
-    yk = np.where(data.missing, 0.0, y)
-
-    def residual(yh: FloatArray) -> FloatArray:
-        return ((yk[keep] - yh[keep]) @ Lw.T).ravel()
-
-    def jac(J: FloatArray) -> FloatArray:
-        return np.einsum("ab,nbq->naq", Lw, J[keep]).reshape(Nk * p, q)
-
+    free = np.ones(q, dtype=bool)
+    Lw, residual, jac, floor = _whitened(V, y, keep, free)
     est = _fit(th, iterations, simulate=lambda c, with_j: _simulate_loop(c, anc, data, with_j),
-               grows=grows, residual=residual, jacobian=jac, free=np.ones(q, dtype=bool), samples=Nk,
-               floor=float(np.mean(((yk[keep] @ Lw.T).ravel()) ** 2)), tolerance=CLOE_TOLERANCE)
+               grows=grows, residual=residual, jacobian=jac, free=free, samples=Nk, floor=floor,
+               tolerance=CLOE_TOLERANCE)
     if est is None:
         return None
     sim = _simulate_loop(est.theta, anc, data, True)
@@ -814,7 +822,7 @@ def cloe_estimate_channels(theta: FloatArray, anc: IndexAnchor, data: ClosedLoop
     # part of the coloured noise its sensitivities span (far more than q when S shares the loop's modes)
     absorbed = float(np.trace(Ai @ (Zs.T @ Zs)))
     s2 = float(res @ res) / max(energy - absorbed, 1.0)
-    s2_cov = max(s2, 1e-20 * float(np.mean(((yk[keep] @ Lw.T).ravel()) ** 2)))
+    s2_cov = max(s2, 1e-20 * floor)
     # Cov = s2 A^-1 (Z'Z) A^-1 (scaled); Cov^-1 = A (Z'Z)^-1 A / s2 = root' root, root = S^-1 V' A / s
     cs = s2_cov * Ai @ (Zs.T @ Zs) @ Ai
     cov = cs / np.outer(scale, scale)
