@@ -14,18 +14,22 @@ __all__ = ["main"]
 def main() -> int:
     """Import and run :func:`previewctl.cli.main`; a Ctrl-C during the import exits 130.
 
-    A Ctrl-C that lands inside an extension module's import can surface as another exception
-    (numpy turns the interrupted import of its C parts into an ``ImportError``); a flag set by the
-    signal handler tells such a failure from a real one.
+    A first Ctrl-C while the package is imported (0.3-2 s) is held until the import ends: one
+    that landed inside a compiled module's initialization (numpy's, scipy's) would surface as
+    another exception (``ImportError: initialization failed``) and can leave the interpreter to
+    abort at exit. A second Ctrl-C acts at once; the failure it may cause is then reported as
+    the interruption it is. The command itself holds Ctrl-C over the same kind of import
+    (``previewctl._signals``).
     """
-    interrupted = False
     try:
         import signal
 
+        interrupted: list[int] = []
+
         def on_interrupt(signum: int, frame: object) -> None:
-            nonlocal interrupted
-            interrupted = True
-            raise KeyboardInterrupt
+            interrupted.append(signum)
+            if len(interrupted) > 1:
+                raise KeyboardInterrupt
 
         previous = signal.signal(signal.SIGINT, on_interrupt)
         try:
@@ -36,6 +40,8 @@ def main() -> int:
             raise
         finally:
             signal.signal(signal.SIGINT, previous)
+        if interrupted:
+            raise KeyboardInterrupt
         code = run()
         signal.signal(signal.SIGINT, signal.SIG_IGN)  # done: a late Ctrl-C cannot change the outcome
         return code

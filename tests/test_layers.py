@@ -34,6 +34,7 @@ LAYERS: dict[str, int] = {
     "_numba": 0,
     "_docs": 0,
     "_atomic": 0,
+    "_signals": 0,
     "_limits": 0,
     "options": 0,
     "_version": 0,

@@ -123,7 +123,7 @@ def test_obscure_a_ctrl_c_that_an_import_turns_into_an_import_error_exits_130(
         monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
     # seen on a fresh clone: SIGINT while numpy imported its C parts surfaced as numpy's ImportError
     # ("Importing the numpy C-extensions failed"), a traceback instead of exit 130. A finder that does
-    # what numpy does: the signal lands inside the import, the import raises ImportError
+    # what numpy does: a signal that lands inside the import makes it raise ImportError
     import importlib.abc
     import os
     import signal
@@ -131,28 +131,41 @@ def test_obscure_a_ctrl_c_that_an_import_turns_into_an_import_error_exits_130(
 
     import _previewctl_entry
 
+    before = signal.getsignal(signal.SIGINT)
+
     class Interrupted(importlib.abc.MetaPathFinder):
+        def __init__(self, signals: int) -> None:
+            self.signals = signals
+
         def find_spec(self, name: str, path: object, target: object = None) -> None:
             if name == "previewctl.cli":
                 try:
-                    os.kill(os.getpid(), signal.SIGINT)
+                    for _ in range(self.signals):
+                        os.kill(os.getpid(), signal.SIGINT)
                 except KeyboardInterrupt as exc:
                     raise ImportError("the C-extensions failed") from exc
             return None
 
-    monkeypatch.delitem(sys.modules, "previewctl.cli", raising=False)
-    monkeypatch.setattr(sys, "meta_path", [Interrupted(), *sys.meta_path])
-    assert _previewctl_entry.main() == 130
-    assert capsys.readouterr().err == "previewctl: interrupted\n"
-    # a real ImportError (no signal) is not an interruption
-    monkeypatch.setattr(sys, "meta_path", [m for m in sys.meta_path if not isinstance(m, Interrupted)])
+    def entry_with(finder: importlib.abc.MetaPathFinder) -> int:
+        with monkeypatch.context() as m:
+            m.delitem(sys.modules, "previewctl.cli", raising=False)
+            m.setattr(sys, "meta_path", [finder, *sys.meta_path])
+            return _previewctl_entry.main()
 
+    # one Ctrl-C: held until the import ends, then the run ends (the command itself never starts)
+    assert entry_with(Interrupted(1)) == 130
+    assert capsys.readouterr().err == "previewctl: interrupted\n"
+    # a second Ctrl-C acts at once: the import fails, and the failure is the interruption it is
+    assert entry_with(Interrupted(2)) == 130
+    assert capsys.readouterr().err == "previewctl: interrupted\n"
+
+    # a real ImportError (no signal) is not an interruption
     class Broken(importlib.abc.MetaPathFinder):
         def find_spec(self, name: str, path: object, target: object = None) -> None:
             if name == "previewctl.cli":
                 raise ImportError("broken")
             return None
 
-    monkeypatch.setattr(sys, "meta_path", [Broken(), *sys.meta_path])
     with pytest.raises(ImportError, match="broken"):
-        _previewctl_entry.main()
+        entry_with(Broken())
+    assert signal.getsignal(signal.SIGINT) is before

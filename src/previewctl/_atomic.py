@@ -30,14 +30,13 @@ import json
 import os
 import secrets
 import shutil
-import signal
 import stat
-import threading
 import tomllib
 from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import IO, Any
 
+from ._signals import held
 from .errors import ConfigError
 
 __all__ = [
@@ -233,7 +232,7 @@ def staged_folder(final: str | Path) -> Iterator[Path]:
         raise
     with _naming(target):
         _remove(previous)
-        with _signals_held():
+        with held():
             if target.exists():
                 os.replace(target, previous)
             os.replace(staging, target)
@@ -261,20 +260,6 @@ def _naming(path: Path) -> Iterator[None]:
 
 
 @contextlib.contextmanager
-def _signals_held() -> Iterator[None]:
-    """Hold SIGINT and SIGTERM back (POSIX, main thread) over a few renames that belong together."""
-    held = {signal.SIGINT, signal.SIGTERM}
-    if not hasattr(signal, "pthread_sigmask") or threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, held)
-    try:
-        yield
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
-
-
-@contextlib.contextmanager
 def staged_files(folder: str | Path) -> Iterator[Path]:
     """Write a set of files into a hidden staging folder inside ``folder``, then move them in together.
 
@@ -294,7 +279,7 @@ def staged_files(folder: str | Path) -> Iterator[Path]:
     try:
         yield staging
         names = sorted(p.name for p in staging.iterdir())
-        with _signals_held():
+        with held():
             for name in names:
                 os.replace(staging / name, d / name)
     finally:

@@ -23,6 +23,7 @@ import click
 import numpy as np
 
 from . import _atomic
+from ._signals import extension_imports_held
 from ._version import __version__
 from .design import design_preview, minimal_gamma
 from .design.assumptions import check_assumptions
@@ -432,7 +433,8 @@ def main(argv: list[str] | None = None) -> int:
     formatwarning = warnings.formatwarning
     warnings.formatwarning = _plain_warning  # one line per warning, without Python's source location
     try:
-        code = _run(argv)
+        with extension_imports_held():  # a Ctrl-C never lands inside a compiled module's import
+            code = _run(argv)
     except KeyboardInterrupt:
         _ignore_sigint()
         _say("previewctl: interrupted")
