@@ -125,26 +125,41 @@ def test_obscure_a_ctrl_c_that_an_import_turns_into_an_import_error_exits_130(
     # ("Importing the numpy C-extensions failed"), a traceback instead of exit 130. A finder that does
     # what numpy does: a signal that lands inside the import makes it raise ImportError
     import importlib.abc
+    import importlib.machinery
+    import importlib.util
     import os
     import signal
     import sys
+    import types
 
     import _previewctl_entry
+    import previewctl.cli
 
     before = signal.getsignal(signal.SIGINT)
+    loaded = previewctl.cli
+
+    class Loaded(importlib.abc.Loader):
+        # the module already imported, handed back as it is: the test never runs its code a second
+        # time (a second module object would leave the tests after this one patching the wrong one)
+        def create_module(self, spec: object) -> types.ModuleType:
+            return loaded
+
+        def exec_module(self, module: object) -> None:
+            pass
 
     class Interrupted(importlib.abc.MetaPathFinder):
         def __init__(self, signals: int) -> None:
             self.signals = signals
 
-        def find_spec(self, name: str, path: object, target: object = None) -> None:
-            if name == "previewctl.cli":
-                try:
-                    for _ in range(self.signals):
-                        os.kill(os.getpid(), signal.SIGINT)
-                except KeyboardInterrupt as exc:
-                    raise ImportError("the C-extensions failed") from exc
-            return None
+        def find_spec(self, name: str, path: object, target: object = None) -> importlib.machinery.ModuleSpec | None:
+            if name != "previewctl.cli":
+                return None
+            try:
+                for _ in range(self.signals):
+                    os.kill(os.getpid(), signal.SIGINT)
+            except KeyboardInterrupt as exc:
+                raise ImportError("the C-extensions failed") from exc
+            return importlib.util.spec_from_loader(name, Loaded())
 
     def entry_with(finder: importlib.abc.MetaPathFinder) -> int:
         with monkeypatch.context() as m:
@@ -169,3 +184,4 @@ def test_obscure_a_ctrl_c_that_an_import_turns_into_an_import_error_exits_130(
     with pytest.raises(ImportError, match="broken"):
         entry_with(Broken())
     assert signal.getsignal(signal.SIGINT) is before
+    assert sys.modules["previewctl.cli"] is loaded and previewctl.cli is loaded

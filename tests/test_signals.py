@@ -14,7 +14,6 @@ import importlib.machinery
 import signal
 import sys
 import threading
-from pathlib import Path
 
 import pytest
 
@@ -77,17 +76,20 @@ def test_outside_the_main_thread_nothing_is_held() -> None:
     assert seen == [before]
 
 
+#: leaf extension modules of the standard library that import nothing and that nothing in the suite
+#: uses (CPython's example modules first): one can be imported here and left as it is
+LEAF_EXTENSIONS = ("xxlimited", "xxlimited_35", "audioop", "_statistics", "_lsprof", "_bz2", "_lzma")
+
+
 def _unimported_extension() -> str:
-    """The name of a standard-library extension module (a file in lib-dynload) not imported yet."""
-    folders = [Path(p) for p in sys.path if Path(p).name == "lib-dynload"]
-    suffixes = tuple(importlib.machinery.EXTENSION_SUFFIXES)
-    for p in sorted(f for folder in folders for f in folder.glob("*")):
-        name = next((p.name[: -len(s)] for s in suffixes if p.name.endswith(s)), None)
-        if name and name.isidentifier() and name not in sys.modules and not name.startswith("_test"):
-            spec = importlib.machinery.PathFinder.find_spec(name)
-            if spec is not None and type(spec.loader) is importlib.machinery.ExtensionFileLoader:
-                return name
-    pytest.skip("no standard-library extension module left to import")
+    """The name of a leaf extension module of the standard library (a file) not imported yet."""
+    for name in LEAF_EXTENSIONS:
+        if name in sys.modules:
+            continue
+        spec = importlib.machinery.PathFinder.find_spec(name)
+        if spec is not None and type(spec.loader) is importlib.machinery.ExtensionFileLoader:
+            return name
+    pytest.skip("no leaf extension module of the standard library left to import")
 
 
 def _interrupted_loader(monkeypatch: pytest.MonkeyPatch) -> list[str]:
@@ -112,8 +114,7 @@ def test_without_the_hold_a_ctrl_c_cuts_the_initialization(monkeypatch: pytest.M
     done = _interrupted_loader(monkeypatch)
     with pytest.raises(KeyboardInterrupt):
         importlib.import_module(name)
-    assert done == []
-    sys.modules.pop(name, None)
+    assert done == [] and name not in sys.modules
 
 
 @main_thread_only
@@ -126,8 +127,7 @@ def test_a_ctrl_c_during_an_extension_import_waits_for_its_initialization(monkey
 
     with pytest.raises(KeyboardInterrupt):
         load()
-    assert name in done  # its initialization ran to its end (and any it imported); the KeyboardInterrupt came after
-    sys.modules.pop(name, None)
+    assert done == [name]  # its initialization ran to its end; the KeyboardInterrupt came after
     # the finder is gone after the block
     assert not any(type(f).__name__ == "_HeldExtensionFinder" for f in sys.meta_path)
 
