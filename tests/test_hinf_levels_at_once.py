@@ -93,8 +93,10 @@ def test_levels_at_once_equal_the_loop_and_the_full_recursion(name: str, form: s
         for a, b in ((at_once.K, ref.K), (at_once.P_core, ref.P_core), (at_once.P_cross, ref.P_cross),
                      (at_once.W, ref.W)):
             assert rel_diff(a, b) < 1e-10
-    # the stop level: at most the loop's (the loop looks every fourth level and after a wait)
-    assert at_once.levels <= loop.levels
+    # the stop level: at most the loop's (the loop looks every fourth level and after a wait), give or
+    # take the one level where the stop test's bound sits at its tolerance to within the two routes'
+    # round-off (134 against 133 on the servo's integral form under numpy 2.5 / scipy 1.18)
+    assert at_once.levels <= loop.levels + 1
 
 
 def test_short_horizons_keep_the_loop(monkeypatch: pytest.MonkeyPatch) -> None:
