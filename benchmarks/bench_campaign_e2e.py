@@ -58,7 +58,8 @@ from _report import machine, write_section
 
 from previewctl.campaign import make_plan, parse_campaign, run_serial
 from previewctl.campaign.evaluate import run_cases
-from previewctl.campaign.execute import POOL_START_COST, _start_pool, plan_tasks
+from previewctl.campaign.execute import plan_tasks
+from previewctl.campaign.pool import POOL_START_COST, _start_pool
 
 HINF = {"name": "hinf", "kind": "preview", "Q": 20, "R": 1, "horizon": 7, "gamma": "minimal"}
 ADAPTIVE = [
@@ -89,7 +90,7 @@ timed(execute, "make_plan", "plan")
 for name in ("store_lock", "open_store", "finished_cases"):
     timed(execute, name, "store")
 timed(execute, "run_cases", "tasks")
-timed(execute, "_run_pool", "pool")
+timed(execute, "run_pool", "pool")
 timed(execute, "write_part", "writes")
 # the command's own command line, so that it ends the process as `previewctl sweep` does (os._exit once
 # done): the phases are written first, straight to the file descriptor

@@ -15,10 +15,11 @@ from _campaign import ctrl_c_stops_in_one_message, same_rows, servo, sweep_until
 
 pytest.importorskip("pyarrow")
 
-from previewctl.campaign import execute, parse_campaign, read_cases, run_campaign, run_serial
-from previewctl.campaign.execute import POOL_START_COST, can_fork, choose_execution, plan_tasks
+from previewctl.campaign import execute, parse_campaign, pool, read_cases, run_campaign, run_serial
+from previewctl.campaign.execute import choose_execution, plan_tasks
 from previewctl.campaign.lock import StoreLocked, store_lock
 from previewctl.campaign.plan import make_plan
+from previewctl.campaign.pool import POOL_START_COST, can_fork
 
 pytestmark = pytest.mark.skipif(not can_fork(), reason="the pool route forks (Linux)")
 
@@ -63,7 +64,7 @@ def test_without_a_fork_auto_weighs_a_local_cluster_and_pool_is_refused(monkeypa
     assert not (tmp_path / "s").exists()  # refused before the store
 
 
-_POOL_TASK = execute._pool_task
+_POOL_TASK = pool._pool_task
 
 
 def _starved(ids):  # type: ignore[no-untyped-def]
@@ -73,7 +74,7 @@ def _starved(ids):  # type: ignore[no-untyped-def]
 
 
 def test_the_width_drops_while_the_workers_share_a_core_and_probes_back() -> None:
-    from previewctl.campaign.execute import POOL_WIDTH_PROBE, _Width
+    from previewctl.campaign.pool import POOL_WIDTH_PROBE, _Width
 
     free = _Width(2)
     assert all(free.finished(1.0, 0.97) == "" for _ in range(10)) and free.now == 2  # each its core
@@ -88,7 +89,7 @@ def test_the_width_drops_while_the_workers_share_a_core_and_probes_back() -> Non
 
 def test_workers_starved_of_cpu_run_one_task_at_once_with_the_same_rows(monkeypatch, tmp_path: Path) -> None:
     spec = parse_campaign(servo(campaign={"samples": 12}))
-    monkeypatch.setattr(execute, "_pool_task", _starved)  # what the driver hands the workers
+    monkeypatch.setattr(pool, "_pool_task", _starved)  # what the driver hands the workers
     notes: list[str] = []
     run = run_campaign(spec, tmp_path, execution="pool", n_workers=2, task_size=2, notify=notes.append)
     assert any("the workers got 0.50 cores of the 2 (other jobs): 1 task at once" in n for n in notes), notes
@@ -99,7 +100,7 @@ def test_a_worker_killed_mid_run_loses_and_duplicates_no_row(monkeypatch, tmp_pa
     spec = parse_campaign(servo(campaign={"samples": 9}))
     expect = run_serial(spec)
     # forked workers inherit this process's modules: the first task to start kills its worker
-    monkeypatch.setattr(execute, "run_cases", _exit_once(tmp_path / "killed", execute.run_cases))
+    monkeypatch.setattr(pool, "run_cases", _exit_once(tmp_path / "killed", pool.run_cases))
     notes: list[str] = []
     run = run_campaign(spec, tmp_path / "s", execution="pool", n_workers=2, task_size=2, notify=notes.append)
     assert (tmp_path / "killed").exists() and any("a worker process died" in n for n in notes)
@@ -112,17 +113,17 @@ def test_a_worker_killed_mid_run_loses_and_duplicates_no_row(monkeypatch, tmp_pa
 def test_a_task_that_always_kills_its_worker_fails_the_run_which_a_rerun_completes(
         monkeypatch, tmp_path: Path) -> None:
     spec = parse_campaign(servo(campaign={"samples": 6}))
-    real = execute.run_cases
+    real = pool.run_cases
 
     def deadly(plan, ids, params):  # type: ignore[no-untyped-def]
         if 0 in ids:
             os._exit(9)
         return real(plan, ids, params)
 
-    monkeypatch.setattr(execute, "run_cases", deadly)
+    monkeypatch.setattr(pool, "run_cases", deadly)
     with pytest.raises(RuntimeError, match=r"^1 of 4 tasks failed .* its worker process died running it \(the task of case 0\)"):
         run_campaign(spec, tmp_path, execution="pool", n_workers=2, task_size=3)
-    monkeypatch.setattr(execute, "run_cases", real)
+    monkeypatch.setattr(pool, "run_cases", real)
     again = run_campaign(spec, tmp_path, execution="pool", n_workers=2, task_size=3)
     assert again.ran == 3 and again.skipped == 9  # the task of case 0 alone was missing
     assert same_rows(read_cases(tmp_path), run_serial(spec)) == []
@@ -212,15 +213,15 @@ def test_the_driver_loads_the_compiled_step_and_freezes_gc_before_it_forks() -> 
     code = (
         "import gc, sys, numpy as np\n"
         "from _campaign import servo\n"
-        "from previewctl.campaign import execute, make_plan, parse_campaign\n"
+        "from previewctl.campaign import execute, make_plan, parse_campaign, pool\n"
         "raw = servo(simulation={'duration': 150.0}); raw.pop('saturation')  # a saturated loop runs in numpy\n"
         "plan, params = make_plan(parse_campaign(raw))\n"
         "small = execute._Run(plan, params, None, (np.arange(2),), 0, 0.0)\n"
-        "execute._before_fork(small)\n"
+        "pool._before_fork(small)\n"
         "print('small', 'previewctl.simulation.kernels._batch_compiled' in sys.modules, gc.get_freeze_count() > 0)\n"
         "gc.unfreeze()\n"
         "big = execute._Run(plan, params, None, (np.zeros(1024, dtype=np.int64),), 0, 0.0)\n"
-        "execute._before_fork(big)\n"
+        "pool._before_fork(big)\n"
         "from previewctl.simulation.kernels import _batch_compiled\n"
         "print('big', len(_batch_compiled.folded.signatures), gc.get_freeze_count() > 0)\n"
         "ids = np.arange(1024) % plan.variants\n"
@@ -235,7 +236,7 @@ def test_the_driver_loads_the_compiled_step_and_freezes_gc_before_it_forks() -> 
 
 
 def test_the_pool_keeps_one_task_queued_while_every_worker_runs_one() -> None:
-    from previewctl.campaign.execute import _in_flight
+    from previewctl.campaign.pool import _in_flight
 
     assert _in_flight(2, 2) == 3 and _in_flight(4, 4) == 5  # the full width: one more waits in the queue
     assert _in_flight(1, 2) == 1  # a lower width (a shared machine): no more at once than it says

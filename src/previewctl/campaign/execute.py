@@ -14,10 +14,12 @@ once: the scheduler reruns the lost tasks on the workers that come back (a nanny
 worker within a second or two).
 
 On this machine, without a cluster named or sized by the caller, ``execution = "auto"`` runs the
-tasks on a pool of worker processes forked from the driver (Linux: milliseconds to start, the library
-and the plan inherited, where a LocalCluster takes seconds), or in this process when their estimated
-work is below what the pool would save (:func:`choose_execution`). The driver alone writes the store
-on every route.
+tasks on a pool of worker processes forked from the driver (:mod:`.pool`; Linux: milliseconds to
+start, the library and the plan inherited, where a LocalCluster takes seconds), or in this process
+when their estimated work is below what the pool would save (:func:`choose_execution`, by the tasks'
+estimated cost, :mod:`.tasks`). The driver alone writes the store on every route. The workers of the
+forked pool and of the LocalCluster a campaign starts run with the memory settings of
+:mod:`.memory` (:func:`~.memory.tune_memory`).
 
 An interrupted run (Ctrl-C, a crash, a killed driver) keeps every part written so far: a part
 is written to a temporary name and renamed. A worker that dies is replaced by Dask, which
@@ -26,16 +28,13 @@ reruns its tasks; a rerun of the campaign runs only the cases the store does not
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
-import importlib
 import multiprocessing
 import os
 import pickle
 import signal
 import sys
 import time
-import warnings
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -48,10 +47,15 @@ from ..errors import ConfigError
 from ..options import check_option
 from .evaluate import run_cases
 from .lock import store_lock
+from .memory import memory_plugin, tune_memory
 from .plan import Plan, make_plan
+from .pool import POOL_START_COST, can_fork, run_pool
 from .spec import CampaignSpec, load_campaign, parse_campaign
 from .store import finished_cases, open_store, write_part
+from .tasks import CASE_COST, _Clock, plan_tasks, task_cost
 
+# CASE_COST, POOL_START_COST, can_fork, plan_tasks, task_cost and tune_memory live in .tasks, .pool and
+# .memory; they stay importable from here, where the command, the tests and the benchmarks read them
 __all__ = [
     "CASE_COST",
     "DASK_START_COST",
@@ -65,7 +69,6 @@ __all__ = [
     "run_campaign",
     "run_serial",
     "task_cost",
-    "tasks_of",
     "tune_memory",
 ]
 
@@ -204,113 +207,15 @@ class _Run:
                            execution, elapsed if start_up is None else start_up)
 
 
-def tasks_of(todo: FloatArray, task_size: int) -> list[FloatArray]:
-    """``todo`` (sorted case ids) cut into blocks of at most ``task_size`` consecutive entries."""
-    return [todo[i : i + task_size] for i in range(0, todo.size, task_size)]
-
-
-def plan_tasks(plan: Plan, todo: FloatArray, task_size: int | None = None) -> list[FloatArray]:
-    """``todo`` cut into tasks: blocks of ``task_size`` (any design), or per design of its
-    :meth:`~.plan.Plan.task_size` (``[execution] task_size``, or by the design's kind)."""
-    if task_size is not None:
-        return tasks_of(todo, task_size)
-    index = todo // plan.variants
-    out: list[FloatArray] = []
-    for d in range(len(plan.spec.designs)):
-        out += tasks_of(todo[index == d], plan.task_size(d))
-    return out
-
-
-#: the estimated cost of a case, in seconds: a fixed part and a part per sample, by design kind (the
-#: servo on this 2-core machine, CPU time of ``run_cases`` at 151 and 601 samples, tasks of 1000 cases;
-#: docs/campaigns.md). Fixed designs, APC and MRAC run in one batch-kernel call per task (the noise
-#: draws, the plants and the metrics are most of a fixed case's time); the self-tuning controller runs
-#: one ``simulate`` per case. They order the tasks (slow ones first), start the time-left estimate
-#: (which then follows the finished tasks) and decide ``execution = "auto"``.
-CASE_COST: dict[str, tuple[float, float]] = {
-    "preview": (6e-5, 0.15e-6),
-    "apc": (5e-5, 0.3e-6),
-    "mrac": (4e-5, 0.27e-6),
-    "self_tuning": (8e-4, 31e-6),  # batched (adaptive.kernels.batch_self_tuning): a quarter of one by one
-}
 #: what a LocalCluster costs before its first task: start the workers, import and warm up (1-7 s here,
 #: with the load of the shared machine); where there is no pool of forked workers, ``execution =
 #: "auto"`` runs in this process when the estimated work is smaller than what the workers would save
 DASK_START_COST = 4.0
-#: what a pool of worker processes forked from the driver costs before its first task and in all
-#: beyond the cases (the forks of a process that has the library loaded and the plan laid out: 5-15 ms
-#: each here; the rows pickled back, 1-3 ms a task); ``execution = "auto"`` runs in this process when
-#: the estimated work is smaller than what the workers would save over it
-POOL_START_COST = 0.05
-#: pools the pool route lets break (a worker lost) before it runs each lost task alone
-POOL_RESTARTS = 3
-#: glibc's malloc settings of the processes a sweep owns (``mallopt``: ``M_MMAP_THRESHOLD``,
-#: ``M_TRIM_THRESHOLD``, ``M_MMAP_MAX``): arrays up to 32 MB from the heap, and up to 256 MB of freed
-#: heap kept, where the defaults map and unmap the batch kernel's large arrays on every call (fresh
-#: pages, each a page fault: 25-30 % of a task's CPU as system time on the long benchmark campaign,
-#: 8-13 % after); and no array mapped on its own at all (``M_MMAP_MAX = 0``: the largest ones, over the
-#: 32 MB glibc lets the threshold reach, were still mapped afresh for each task of 1024 cases of 1501
-#: samples; from the heap, reused: on 8000 such cases in process 0.18-0.21 s of system time instead of
-#: 0.48-0.52 s, 87000 page faults instead of 204000, the peak memory 497 MB instead of 439 MB); the
-#: reason of :data:`LOCAL_CLUSTER_CONFIG`'s malloc setting, for the forked workers and the command
-MALLOC_SETTINGS: dict[int, int] = {-3: 32 << 20, -1: 256 << 20, -4: 0}
-#: whether numpy asks the kernel for transparent huge pages for its large arrays (``madvise``) in the
-#: processes a sweep owns: not. Where the kernel then compacts memory to find them (``defrag`` =
-#: ``madvise``, as on this machine), each first touch of a fresh 2 MB page costs far more than the 512
-#: small pages it replaces: on the long benchmark campaign 1.7-1.9 s of system time of the 2 forked
-#: workers' 6.7 s of CPU (0.9 s without), 1.0 s of the 6.0 s in process (0.7 s without), the user time
-#: the same; the batch kernel's arrays over 32 MB (mapped afresh for each task) are the pages concerned
-NUMPY_HUGEPAGES = False
-#: what one more task at once must gain, in cores, for the pool to keep it (see ``_Width``)
-POOL_WIDTH_GAIN = 0.25
-#: tasks run at a lower width before the pool tries one more at once again
-POOL_WIDTH_PROBE = 16
-#: seconds between two checks, in a pool worker, that the driver that forked it still lives
-POOL_WATCH_EVERY = 0.25
 #: the GIL's switch interval (s) while the driver runs tasks beside the start of its LocalCluster
 OVERLAP_SWITCH_INTERVAL = 1e-4
 #: how ``run_campaign`` runs the tasks: on Dask, on a pool of worker processes forked from this one, in
 #: this process, or chosen by the estimated work
 Execution = Literal["auto", "dask", "pool", "process"]
-
-
-def task_cost(plan: Plan, ids: FloatArray) -> float:
-    """The estimated seconds of the task ``ids`` on one core (:data:`CASE_COST`; one design per task
-    under ``task_size = "auto"``, else per case)."""
-    designs = np.asarray(ids) // plan.variants
-    total = 0.0
-    for d, count in zip(*np.unique(designs, return_counts=True), strict=True):
-        fixed, per_sample = CASE_COST.get(plan.spec.designs[int(d)].kind, CASE_COST["apc"])
-        total += float(count) * (fixed + per_sample * plan.steps)
-    return total
-
-
-def _kind(plan: Plan, ids: FloatArray) -> str:
-    return plan.spec.designs[int(ids[0]) // plan.variants].kind
-
-
-class _Clock:
-    """The time left: the estimated cost of the tasks still to run, each kind's estimate scaled by
-    what its finished tasks took (their measured seconds over their estimates), over the workers."""
-
-    def __init__(
-        self, plan: Plan, tasks: list[FloatArray], workers: int, seen: dict[str, list[float]] | None = None
-    ) -> None:
-        self.plan, self.workers = plan, max(1, workers)
-        self.left = {int(t[0]): (_kind(plan, t), task_cost(plan, t)) for t in tasks}
-        self.seen: dict[str, list[float]] = {k: list(v) for k, v in (seen or {}).items()}
-
-    def finished(self, first: int, seconds: float) -> float:
-        kind, cost = self.left.pop(first, ("apc", 0.0))
-        acc = self.seen.setdefault(kind, [0.0, 0.0])
-        acc[0] += seconds
-        acc[1] += cost
-        every = [sum(v[0] for v in self.seen.values()), sum(v[1] for v in self.seen.values())]
-        total = 0.0
-        for k, c in self.left.values():
-            done, est = self.seen.get(k, every)
-            total += c * (done / est if est > 0 else 1.0)
-        return total / self.workers
 
 
 def choose_execution(plan: Plan, tasks: list[FloatArray], workers: int) -> tuple[str, float]:
@@ -327,12 +232,6 @@ def choose_execution(plan: Plan, tasks: list[FloatArray], workers: int) -> tuple
     if workers <= 1 or len(tasks) <= 1 or work * (1.0 - 1.0 / workers) < start:
         return "process", work
     return parallel, work
-
-
-def can_fork() -> bool:
-    """Whether the pool route is there: Linux, whose ``fork`` copies the driver's loaded library and
-    plan to each worker in milliseconds (elsewhere a fork of a process with threads may deadlock)."""
-    return sys.platform.startswith("linux") and "fork" in multiprocessing.get_all_start_methods()
 
 
 def _spec(campaign: CampaignSpec | Mapping[str, Any] | str | Path) -> CampaignSpec:
@@ -379,7 +278,17 @@ def connect(scheduler: str | None, n_workers: int | None, processes: bool, timeo
         signal.pthread_sigmask(signal.SIG_SETMASK, masked)
     client = Client(cluster)
     client.register_plugin(_quiet_on_ctrl_c(), name="previewctl-quiet-on-ctrl-c")
+    if processes:  # thread workers would tune this process, the caller's
+        _tune_workers(client)
     return client, cluster
+
+
+def _tune_workers(client: Any) -> None:
+    """Register :func:`~.memory.memory_plugin` on the LocalCluster a campaign starts: its workers, and
+    those a nanny restarts, run :func:`~.memory.tune_memory` as the forked pool's workers do. Not on a
+    cluster named by the caller (``scheduler``, ``client``): its workers are the user's, see
+    docs/campaigns.md."""
+    client.register_plugin(memory_plugin(), name="previewctl-tune-memory")
 
 
 def _cluster_config() -> dict[str, Any]:
@@ -578,7 +487,9 @@ def run_campaign(
         if execution == "process" or (execution == "pool" and (n_workers or cores) <= 1):
             return run.result(_run_here(run, list(tasks), 0, _Clock(plan, tasks, 1)), 1, "process")
         if execution == "pool":
-            return _run_pool(run, n_workers or cores)
+            workers = n_workers or cores
+            ran, start_up, errors = run_pool(run, workers)
+            return run.result(ran, workers, "pool", start_up, errors)
         if client is not None or scheduler is not None:  # a cluster that is there (or is being started)
             if client is None:
                 client = connect(scheduler, n_workers, processes, timeout)[0]
@@ -652,254 +563,6 @@ def _run_here(
         table = run_cases(run.plan, ids, run.rows_of(ids))
         ran = run.store(table, ran, clock.finished(int(ids[0]), time.perf_counter() - t0))
     return ran
-
-
-#: what a pool worker runs its tasks with: the plan and the parameter rows of the driver that forked it
-_POOL: dict[str, Any] = {}
-
-
-def tune_memory() -> bool:
-    """Set :data:`MALLOC_SETTINGS` (glibc on Linux; elsewhere nothing) and :data:`NUMPY_HUGEPAGES` in
-    this process; whether the malloc settings took.
-
-    For a process that runs campaign tasks and nothing else: a pool worker, the ``previewctl sweep``
-    command. It keeps up to 256 MB of freed memory for reuse instead of returning it to the system.
-    """
-    if not sys.platform.startswith("linux"):
-        return False
-    for where in ("numpy._core.multiarray", "numpy.core.multiarray"):  # numpy 2, numpy 1
-        with contextlib.suppress(ImportError, AttributeError):
-            importlib.import_module(where)._set_madvise_hugepage(NUMPY_HUGEPAGES)
-            break
-    import ctypes
-
-    try:
-        mallopt = ctypes.CDLL(None).mallopt
-    except (OSError, AttributeError):  # pragma: no cover - a libc without mallopt
-        return False
-    return all(mallopt(option, value) == 1 for option, value in MALLOC_SETTINGS.items())
-
-
-def _pool_init(plan: Plan, params: FloatArray, driver: int) -> None:
-    """A pool worker's start: the plan and parameters (inherited through the fork, not pickled),
-    SIGINT ignored (a terminal's Ctrl-C reaches the whole process group: the driver alone handles it),
-    :func:`tune_memory`, and a watch that ends the worker once the driver that forked it is gone (a
-    killed driver leaves no orphan behind)."""
-    import threading
-
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
-    _POOL.update(plan=plan, params=params)
-    tune_memory()
-
-    def watch() -> None:
-        while os.getppid() == driver:
-            time.sleep(POOL_WATCH_EVERY)
-        os._exit(1)
-
-    threading.Thread(target=watch, name="previewctl-watch-driver", daemon=True).start()
-
-
-def _pool_task(case_ids: FloatArray) -> tuple[Any, float, float]:
-    """A task in a pool worker: its rows, the seconds they took and the worker's CPU seconds in them."""
-    plan, params = _POOL["plan"], _POOL["params"]
-    t0, c0 = time.perf_counter(), time.process_time()
-    table = run_cases(plan, case_ids, params[case_ids % plan.variants])
-    return table, time.perf_counter() - t0, time.process_time() - c0
-
-
-class _Width:
-    """How many tasks the pool runs at once: all its workers while each gets its core, fewer while the
-    machine's other jobs leave them less (a shared machine: two workers on one core's worth each take
-    longer than one worker alone, their caches thrashed: 26 % more CPU on the long benchmark campaign).
-
-    The cores the running tasks got are their CPU seconds over their wall seconds times the tasks at
-    once, over the last ``2 x width`` tasks: below ``width - 1 + POOL_WIDTH_GAIN``, one task fewer at
-    once; after ``POOL_WIDTH_PROBE`` tasks at a lower width, one more again, to see whether the cores
-    came back.
-    """
-
-    def __init__(self, workers: int) -> None:
-        self.workers = self.now = workers
-        self.seen: list[tuple[float, float]] = []
-
-    def finished(self, seconds: float, cpu: float) -> str:
-        """Take a finished task's wall and CPU seconds; a note when the width changes, else ``""``."""
-        self.seen.append((seconds, cpu))
-        window = self.seen[-2 * self.now :]
-        if self.now > 1 and len(window) >= 2 * self.now:
-            got = self.now * sum(c for _, c in window) / max(sum(w for w, _ in window), 1e-9)
-            if got < self.now - 1 + POOL_WIDTH_GAIN:
-                self.now, self.seen = self.now - 1, []
-                return (f"the workers got {got:.2f} cores of the {self.workers} (other jobs): "
-                        f"{self.now} task{'s' if self.now > 1 else ''} at once")
-        if self.now < self.workers and len(self.seen) >= POOL_WIDTH_PROBE:
-            self.now, self.seen = self.now + 1, []
-        return ""
-
-
-def _start_pool(plan: Plan, params: FloatArray, workers: int) -> Any:
-    """A pool of ``workers`` processes forked from this one, each with the plan, SIGINT ignored from
-    birth (blocked here while they fork: the mask is inherited, the worker then ignores and unblocks it)."""
-    from concurrent.futures import ProcessPoolExecutor
-
-    ctx = multiprocessing.get_context("fork")
-    init = (plan, params, os.getpid())
-    return ProcessPoolExecutor(workers, mp_context=ctx, initializer=_pool_init, initargs=init)
-
-
-def _feed(pool: Any, queue: list[FloatArray], running: dict[Any, FloatArray], lost: list[FloatArray],
-          width: int) -> None:
-    """Hand tasks from the front of ``queue`` to ``pool`` until ``width`` run at once; a pool that broke
-    takes no more, and the task it refused and the rest of the queue wait (``lost``) for a new one."""
-    from concurrent.futures.process import BrokenProcessPool
-
-    while queue and len(running) < width:
-        ids = queue.pop(0)
-        try:
-            running[pool.submit(_pool_task, ids)] = ids
-        except BrokenProcessPool:  # a worker died already
-            lost.append(ids)
-            lost.extend(queue)
-            queue.clear()
-
-
-def _stop_pool(pool: Any) -> None:
-    """End a pool now: its workers killed (a task cannot be cancelled while it runs), then shut down."""
-    for proc in list((getattr(pool, "_processes", None) or {}).values()):
-        if proc.is_alive():
-            proc.kill()
-    pool.shutdown(wait=True, cancel_futures=True)
-
-
-def _before_fork(run: _Run) -> None:
-    """What the driver does once before it forks its workers, so that they inherit it instead of each
-    doing it again: the compiled step of the fixed designs loaded (numba's import and the cache's load,
-    0.3-0.5 s of CPU per process here; its compilation, with a cold cache, 1-2 s), when a task will
-    run it, and the driver's objects moved out of the collector's reach (``gc.freeze``: a collection
-    in a worker would otherwise write to every inherited object, each write a page copied)."""
-    import gc
-
-    from ..simulation import PlantBatch, simulate_batch
-    from ..simulation.batch import COMPILED_FROM
-    from ..simulation.kernels import numba_installed
-
-    plan = run.plan
-    compiled = [
-        d for d in {int(t[0]) // plan.variants for t in run.tasks if t.size * plan.steps >= COMPILED_FROM}
-        if plan.spec.designs[d].kind == "preview" and plan.spec.designs[d].on == "nominal"
-    ]
-    if compiled and numba_installed() and not plan.spec.saturation:
-        nominal = plan.nominal
-        batch = PlantBatch.from_systems([nominal, nominal])
-        # the same compiled function and argument types as a task's (any size loads them); a warm-up
-        # only: whatever fails here fails (and is reported) in the tasks
-        with contextlib.suppress(Exception):
-            simulate_batch(batch, plan.designs[min(compiled)], np.zeros((4, nominal.p)), kernel="numba")
-    # no gc.collect() first (0.1-0.15 s here once numba is loaded): what garbage is frozen with the rest
-    # is freed after the pool, when the driver unfreezes (_run_pool)
-    gc.freeze()
-
-
-def _in_flight(width: int, workers: int) -> int:
-    """Tasks handed to a pool of ``workers`` at once: ``width``, and one more waiting in the pool's
-    queue while every worker runs one (a worker that finishes takes it at once, without waiting for
-    the driver to store the rows it sent: a part's write and fsyncs take 10-40 ms here)."""
-    return width + 1 if width >= workers else width
-
-
-def _run_pool(run: _Run, workers: int) -> CampaignRun:
-    """The tasks on a pool of ``workers`` processes forked from this one (:func:`_pools`), the driver
-    prepared for the forks first (:func:`_before_fork`)."""
-    import gc
-
-    _before_fork(run)
-    try:
-        return _pools(run, workers)
-    finally:
-        gc.unfreeze()
-
-
-def _pools(run: _Run, workers: int) -> CampaignRun:
-    """The tasks on a pool of ``workers`` processes forked from this one, each task's rows stored by
-    the driver as they come back (the store is written here only, as on Dask).
-
-    A worker that dies breaks the pool: the tasks whose rows have not come back run again on a new
-    pool, so no case is lost or stored twice; after :data:`POOL_RESTARTS` broken pools each of them
-    runs alone on a pool of one worker, and one whose worker dies again fails (its cases stay
-    missing, as a task that raises). Ctrl-C kills the workers and keeps the parts stored so far.
-    """
-    from concurrent.futures import FIRST_COMPLETED, wait
-    from concurrent.futures.process import BrokenProcessPool
-
-    plan = run.plan
-    ran, breaks = 0, 0
-    clock = _Clock(plan, list(run.tasks), workers)
-    pending, errors = list(run.tasks), []
-    start_up = -1.0
-    width = _Width(workers)
-    while pending:
-        # after POOL_RESTARTS broken pools, each lost task runs alone on a pool of one worker: one that
-        # kills its worker every time then fails by itself, and the others are stored
-        alone = breaks >= POOL_RESTARTS
-        size = 1 if alone else workers
-        queue = pending[:1] if alone else list(pending)
-        pool: Any = None
-        lost: list[FloatArray] = []
-        running: dict[Any, FloatArray] = {}
-
-        try:  # whatever stops the driver (Ctrl-C, a failed write) stops the workers too
-            masked = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-            try:
-                with warnings.catch_warnings():
-                    # Python 3.12+ warns of a fork in a process with threads: the driver's are Arrow's
-                    # own pool (which Arrow starts again in a forked child), none of Python's
-                    warnings.filterwarnings("ignore", r".*multi-threaded, use of fork", DeprecationWarning)
-                    pool = _start_pool(plan, run.params, size)
-                    _feed(pool, queue, running, lost, _in_flight(1 if alone else width.now, size))
-            finally:
-                signal.pthread_sigmask(signal.SIG_SETMASK, masked)
-            if start_up < 0:
-                start_up = time.perf_counter() - run.t_start
-            while running:
-                done, _ = wait(running, return_when=FIRST_COMPLETED)
-                back: list[tuple[FloatArray, Any, float]] = []
-                for fut in done:
-                    ids = running.pop(fut)
-                    try:
-                        table, seconds, cpu = fut.result()
-                    except BrokenProcessPool:  # a worker died: this task runs again on a new pool
-                        if alone:
-                            first = int(ids[0])
-                            errors.append(f"its worker process died running it (the task of case {first})")
-                        else:
-                            lost.append(ids)
-                        continue
-                    except Exception as exc:  # a task that raised: its cases stay missing, the rest goes on
-                        errors.append(f"{type(exc).__name__}: {exc}")
-                        continue
-                    run.say(width.finished(seconds, cpu))
-                    back.append((ids, table, seconds))
-                # the next tasks first, then the parts: the workers compute while the driver writes
-                _feed(pool, queue, running, lost, _in_flight(1 if alone else width.now, size))
-                for ids, table, seconds in back:
-                    ran = run.store(table, ran, clock.finished(int(ids[0]), seconds))
-        except BaseException:
-            if pool is not None:
-                _stop_pool(pool)
-            raise
-        pool.shutdown(wait=True)
-        if alone:
-            if lost:  # the pool of one broke before it took the task
-                errors.append(f"its worker process died before it ran (the task of case {int(lost[0][0])})")
-            pending = pending[1:]
-        elif lost:
-            breaks += 1
-            pending = sorted(lost, key=lambda t: -task_cost(plan, t))
-            run.say(f"a worker process died: {len(pending)} tasks run again on a new pool")
-        else:
-            pending = []
-    return run.result(ran, workers, "pool", start_up, errors)
 
 
 def _wait_for_workers(
