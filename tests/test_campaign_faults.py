@@ -4,6 +4,7 @@ once (or a clean refusal in one line)."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -88,6 +89,59 @@ def test_one_worker_then_every_worker_killed_loses_no_row(cluster: Client, tmp_p
     assert same_rows(read_cases(tmp_path), run_serial(spec)) == []
     cluster.wait_for_workers(1, timeout=120)
     assert set(cluster.run(os.getpid).values()).isdisjoint(killed)  # new processes did the rest
+
+
+def _settings(client: Client) -> dict[str, dict[str, object]]:
+    from previewctl.campaign.memory import memory_tuned
+
+    return client.run(memory_tuned)
+
+
+@pytest.mark.xdist_group("dask")
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the settings are glibc's and Linux's")
+def test_every_worker_of_the_sweeps_cluster_runs_tuned_memory_a_restarted_one_too(cluster: Client) -> None:
+    # the LocalCluster a sweep starts registers memory.memory_plugin: each worker process has run
+    # tune_memory (its marker: the malloc settings took) and numpy asks for no huge pages; a worker
+    # killed by its PID and restarted by its nanny is a new process that gets the plugin from the
+    # scheduler. The control: a fresh interpreter has numpy's default (huge pages asked for, on Linux)
+    # and no marker, so the check below fails for a worker the plugin missed
+    fresh = subprocess.run([sys.executable, "-c", "from previewctl.campaign.memory import memory_tuned; "
+                            "print(memory_tuned())"], capture_output=True, text=True, timeout=120)
+    assert fresh.stdout.strip() == "{'tuned': None, 'hugepages': True}", fresh.stderr
+    tuned = {"tuned": True, "hugepages": False}
+    cluster.wait_for_workers(2, timeout=120)  # a test before may have left a worker restarting
+    before = _settings(cluster)
+    assert len(before) == 2 and all(v == tuned for v in before.values()), before
+    plugins = cluster.run_on_scheduler(lambda dask_scheduler: sorted(dask_scheduler.worker_plugins))
+    assert "previewctl-tune-memory" in plugins
+    pids = cluster.run(os.getpid)
+    victim = sorted(pids.values())[0]
+    os.kill(victim, signal.SIGKILL)
+    t0 = time.time()
+    now: dict[str, int] = {}
+    while time.time() - t0 < 120:  # until two workers answer again, none of them the killed process
+        with contextlib.suppress(OSError):  # the dead worker is still listed: the call cannot reach it
+            now = cluster.run(os.getpid)
+        if len(now) == 2 and victim not in now.values():
+            break
+        time.sleep(0.2)
+    assert len(now) == 2 and victim not in now.values(), now
+    after = _settings(cluster)
+    assert len(after) == 2 and all(v == tuned for v in after.values()), after
+
+
+def test_a_cluster_of_threads_leaves_the_callers_process_alone() -> None:
+    # processes=False: the workers are threads of this process, which the plugin would tune; it is
+    # not registered (the scheduler's plugin list says so)
+    from previewctl.campaign.execute import connect
+
+    client, own = connect(None, 1, False, 10.0)
+    try:
+        plugins = client.run_on_scheduler(lambda dask_scheduler: sorted(dask_scheduler.worker_plugins))
+        assert "previewctl-quiet-on-ctrl-c" in plugins and "previewctl-tune-memory" not in plugins
+    finally:
+        client.close()
+        own.close()
 
 
 def _dask(kind: str, *args: str) -> subprocess.Popen:
