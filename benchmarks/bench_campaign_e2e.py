@@ -104,6 +104,50 @@ def report(code):
 os._exit = report
 report(previewctl.cli.main())
 """
+#: a ``previewctl sweep --execution dask`` (a LocalCluster of 2 workers) in a new process
+#: (``python -c DASK_MEMORY FILE STORE on|off``) that reads its workers' CPU and page faults
+#: (``getrusage`` on each worker, before and after the tasks the workers run) and whether they run
+#: tuned (``memory.memory_tuned``); ``off``: the cluster's memory plugin not registered
+DASK_MEMORY = r"""
+import json, os, sys
+import previewctl.cli
+from previewctl.campaign import execute
+from previewctl.campaign.memory import memory_tuned
+if sys.argv[3] == "off":
+    execute._tune_workers = lambda client: None
+elif sys.argv[3] == "arenas":  # the plugin without ONE_ARENA: the executor's thread keeps its own arena
+    from distributed import WorkerPlugin
+    class Arenas(WorkerPlugin):
+        def setup(self, worker):
+            from previewctl.campaign.memory import tune_memory
+            tune_memory()
+    execute._tune_workers = lambda client: client.register_plugin(Arenas(), name="arenas")
+got = {}
+def usage():
+    import resource
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return [r.ru_utime, r.ru_stime, r.ru_minflt]
+real = execute._run
+def run(client, run, tasks, ran, seen=None):
+    before = client.run(usage)
+    got["tuned"] = list(client.run(memory_tuned).values())
+    try:
+        return real(client, run, tasks, ran, seen)
+    finally:
+        after = client.run(usage)
+        spent = [[a - b for a, b in zip(after[w], before[w])] for w in after if w in before]
+        got.update(user=sum(u for u, _, _ in spent), sys=sum(s for _, s, _ in spent),
+                   faults=sum(f for _, _, f in spent), tasks=len(tasks), cases=int(sum(t.size for t in tasks)))
+execute._run = run
+sys.argv = ["previewctl", "sweep", sys.argv[1], "--out", sys.argv[2], "--no-report", "--execution", "dask"]
+end, main = os._exit, os.getpid()
+def report(code):
+    if os.getpid() == main:
+        os.write(1, ("DASK " + json.dumps(dict(got, code=code)) + "\n").encode())
+    end(code)
+os._exit = report
+report(previewctl.cli.main())
+"""
 PHASE_ROWS = (
     ("start", "interpreter start and exit (outside the command's own clock)"),
     ("imports", "imports (`previewctl.cli`, `previewctl.campaign`: numpy, scipy.linalg, the library)"),
@@ -248,12 +292,86 @@ def case_by_case(raw: dict[str, Any]) -> float:
     return time.perf_counter() - t0
 
 
+#: the variants of ``--dask-memory``: no plugin, the plugin without ``ONE_ARENA``, the plugin
+DASK_MODES = {"off": "without the plugin", "arenas": "`tune_memory()` (the arena of the executor's thread kept)",
+              "on": "the plugin (`tune_memory(one_arena=True)`)"}
+
+
+def dask_memory(quick: bool, variants: int, runs: int) -> None:
+    """The LocalCluster's workers with and without the memory plugin (``memory.memory_plugin``, which
+    runs ``tune_memory`` on each worker), ``runs`` sweeps of each variant (:data:`DASK_MODES`), their
+    order rotated from run to run, of the long campaign: the sweep's wall seconds, the workers' user and
+    system CPU seconds and minor page faults in the tasks they ran (the driver runs the first tasks
+    itself while the cluster starts, so per case)."""
+    raw = campaign(variants, True, duration=30.0 if quick else 300.0)
+    modes = list(DASK_MODES)
+    got: dict[str, list[dict[str, Any]]] = {m: [] for m in modes}
+    loads = []
+    with tempfile.TemporaryDirectory() as tmp:
+        ENV.update(os.environ, OPENBLAS_NUM_THREADS="1")
+        path = Path(tmp) / "long.toml"
+        path.write_text(_toml(raw))
+        for r in range(runs):
+            for mode in modes[r % len(modes):] + modes[: r % len(modes)]:
+                loads.append(os.getloadavg()[0])
+                wall, _, text = _new_process(["-c", DASK_MEMORY, str(path), str(Path(tmp) / f"s-{mode}-{r}"), mode])
+                row = json.loads(next(ln for ln in text.splitlines() if ln.startswith("DASK "))[5:])
+                # a campaign the driver finished before its cluster started: nothing ran on the workers
+                row = {"user": 0.0, "sys": 0.0, "faults": 0, "cases": 0, "tuned": [], **row, "wall": wall}
+                got[mode].append(row)
+                print(mode, f"wall {wall:.2f} s, workers: user {row['user']:.2f} s, sys {row['sys']:.2f} s, "
+                      f"{row['faults']} faults, {row['cases']} cases, tuned {row['tuned']}", flush=True)
+        loads.append(os.getloadavg()[0])
+
+    def per(mode: str, key: str, scale: float = 1.0) -> list[float]:
+        return [scale * x[key] / max(x["cases"], 1) for x in got[mode]]
+
+    def cell(values: list[float], fmt: str) -> str:
+        return f"{np.median(values):{fmt}} ({', '.join(f'{v:{fmt}}' for v in values)})"
+
+    rows = [
+        ("sweep, wall s", {m: [x["wall"] for x in got[m]] for m in modes}, ".2f"),
+        ("workers' system CPU, ms per 1000 cases", {m: per(m, "sys", 1e6) for m in modes}, ".0f"),
+        ("workers' user CPU, ms per 1000 cases", {m: per(m, "user", 1e6) for m in modes}, ".0f"),
+        ("workers' minor page faults per case", {m: per(m, "faults") for m in modes}, ".1f"),
+        ("cases the workers ran", {m: [x["cases"] for x in got[m]] for m in modes}, ".0f"),
+    ]
+    lines = [
+        "## Campaigns on a LocalCluster: the workers' memory settings",
+        "",
+        f"`benchmarks/bench_campaign_e2e.py --dask-memory`: `previewctl sweep --no-report --execution dask` (a "
+        f"LocalCluster of 2 workers, the driver running the first tasks while it starts) of the long campaign "
+        f"({4 * variants} cases, the first campaign's designs, {raw['simulation']['duration'] / 0.2 + 1:.0f} "
+        "samples), in a new process, without the cluster's memory plugin, with a plugin that runs `tune_memory()` "
+        "on each worker (numpy's huge pages off and glibc's `mallopt` settings), and with the plugin the sweep "
+        "registers (`campaign.memory.memory_plugin`: the same and one malloc arena, `ONE_ARENA`); "
+        f"{runs} runs each, their order rotated. The workers' CPU and page faults are read on each worker "
+        "(`getrusage`) before and after the tasks they ran, per case (how many tasks the driver runs while the "
+        "cluster starts varies). Medians, the runs in brackets; load average "
+        f"{min(loads):.1f} to {max(loads):.1f} on the 2 shared cores. {machine()}.",
+        "",
+        "| | " + " | ".join(DASK_MODES.values()) + " |",
+        "|---|" + "---|" * len(modes),
+        *(f"| {name} | " + " | ".join(cell(v[m], fmt) for m in modes) + " |" for name, v, fmt in rows),
+    ]
+    text = "\n".join(lines)
+    print(text)
+    if not quick:
+        print(f"wrote {write_section('campaign-dask-memory', text)}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="small runs, write nothing")
     ap.add_argument("--long-samples", type=int, default=14000, help="variants of the long campaign")
+    ap.add_argument("--dask-memory", action="store_true",
+                    help="only the LocalCluster's workers with and without the memory plugin (the long campaign)")
+    ap.add_argument("--runs", type=int, default=4, help="runs of each with --dask-memory")
     args = ap.parse_args()
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    if args.dask_memory:
+        dask_memory(args.quick, 400 if args.quick else args.long_samples, 1 if args.quick else args.runs)
+        return
     rounds, big, fixed, long_n = (1, 16, 40, 8) if args.quick else (3, 1250, 1000, args.long_samples)
     spin = 200_000 if args.quick else 3_000_000
     run_serial(parse_campaign(campaign(4, True)))  # warm up: imports, compiled kernels from their cache

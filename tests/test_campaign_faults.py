@@ -154,7 +154,9 @@ def _dask(kind: str, *args: str) -> subprocess.Popen:
 def test_external_scheduler_waits_for_workers_and_survives_losing_them_all(tmp_path: Path) -> None:
     # a scheduler started alone on 127.0.0.1 (no worker yet: the sweep waits for one), a worker started
     # a second later, killed by its PID after the first stored part (no worker left at all), and a
-    # new worker started: the campaign completes with every case once, equal to the serial rows
+    # new worker started: the campaign completes with every case once, equal to the serial rows. The
+    # sweep registers no memory plugin on a cluster it is pointed at (its workers are the user's); the
+    # new worker asks for the settings itself (dask worker --preload previewctl.campaign.memory)
     spec = parse_campaign(servo(campaign={"samples": 10}, design=ADAPTIVE))
     sched_file = tmp_path / "scheduler.json"
     procs = [_dask("scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
@@ -180,7 +182,7 @@ def test_external_scheduler_waits_for_workers_and_survives_losing_them_all(tmp_p
                 os.kill(procs[1].pid, signal.SIGKILL)
                 killed.append(procs[1].pid)
                 procs[1].wait(timeout=30)
-                procs.append(_dask("worker", *worker))
+                procs.append(_dask("worker", *worker, "--preload", "previewctl.campaign.memory"))
 
         run = run_campaign(spec, tmp_path / "store", scheduler=address, task_size=2, wait_workers=90,
                            progress=kill_then_replace, notify=start_worker)
@@ -188,6 +190,10 @@ def test_external_scheduler_waits_for_workers_and_survives_losing_them_all(tmp_p
         assert run.ran == 10
         np.testing.assert_array_equal(_ids(tmp_path / "store"), np.arange(10))
         assert same_rows(read_cases(tmp_path / "store"), run_serial(spec)) == []
+        with Client(address, timeout=30) as client:
+            plugins = client.run_on_scheduler(lambda dask_scheduler: sorted(dask_scheduler.worker_plugins))
+            assert "previewctl-tune-memory" not in plugins
+            assert list(_settings(client).values()) == [{"tuned": True, "hugepages": False}]
     finally:
         for proc in procs:
             if proc.poll() is None:
