@@ -115,13 +115,15 @@ from previewctl.campaign import execute
 from previewctl.campaign.memory import memory_tuned
 if sys.argv[3] == "off":
     execute._tune_workers = lambda client: None
-elif sys.argv[3] == "arenas":  # the plugin without ONE_ARENA: the executor's thread keeps its own arena
+elif sys.argv[3] == "arena":  # the plugin and one malloc arena (M_ARENA_MAX = 1), tried, not adopted
     from distributed import WorkerPlugin
-    class Arenas(WorkerPlugin):
+    class OneArena(WorkerPlugin):
         def setup(self, worker):
+            import ctypes
             from previewctl.campaign.memory import tune_memory
             tune_memory()
-    execute._tune_workers = lambda client: client.register_plugin(Arenas(), name="arenas")
+            ctypes.CDLL(None).mallopt(-8, 1)
+    execute._tune_workers = lambda client: client.register_plugin(OneArena(), name="one-arena")
 got = {}
 def usage():
     import resource
@@ -292,9 +294,10 @@ def case_by_case(raw: dict[str, Any]) -> float:
     return time.perf_counter() - t0
 
 
-#: the variants of ``--dask-memory``: no plugin, the plugin without ``ONE_ARENA``, the plugin
-DASK_MODES = {"off": "without the plugin", "arenas": "`tune_memory()` (the arena of the executor's thread kept)",
-              "on": "the plugin (`tune_memory(one_arena=True)`)"}
+#: the variants of ``--dask-memory``: no plugin, the sweep's plugin, the plugin and one malloc arena (a Dask
+#: worker runs its tasks on a thread, which glibc gives an arena of its own; tried, not adopted)
+DASK_MODES = {"off": "without the plugin", "on": "the plugin (`memory.memory_plugin`)",
+              "arena": "the plugin and `M_ARENA_MAX = 1`"}
 
 
 def dask_memory(quick: bool, variants: int, runs: int) -> None:
@@ -305,7 +308,7 @@ def dask_memory(quick: bool, variants: int, runs: int) -> None:
     itself while the cluster starts, so per case)."""
     raw = campaign(variants, True, duration=30.0 if quick else 300.0)
     modes = list(DASK_MODES)
-    got: dict[str, list[dict[str, Any]]] = {m: [] for m in modes}
+    got: dict[str, list[dict[str, Any]]] = {m: [] for m in modes}  # by mode, the runs in order
     loads = []
     with tempfile.TemporaryDirectory() as tmp:
         ENV.update(os.environ, OPENBLAS_NUM_THREADS="1")
@@ -322,6 +325,16 @@ def dask_memory(quick: bool, variants: int, runs: int) -> None:
                 print(mode, f"wall {wall:.2f} s, workers: user {row['user']:.2f} s, sys {row['sys']:.2f} s, "
                       f"{row['faults']} faults, {row['cases']} cases, tuned {row['tuned']}", flush=True)
         loads.append(os.getloadavg()[0])
+    text = dask_section(got, min(loads), max(loads), raw, runs)
+    print(text)
+    if not quick:
+        print(f"wrote {write_section('campaign-dask-memory', text)}")
+
+
+def dask_section(got: dict[str, list[dict[str, Any]]], low: float, high: float, raw: dict[str, Any],
+                 runs: int) -> str:
+    """The section of :func:`dask_memory`'s runs ``got`` (by mode), the load average from ``low`` to ``high``."""
+    modes = list(DASK_MODES)
 
     def per(mode: str, key: str, scale: float = 1.0) -> list[float]:
         return [scale * x[key] / max(x["cases"], 1) for x in got[mode]]
@@ -341,23 +354,20 @@ def dask_memory(quick: bool, variants: int, runs: int) -> None:
         "",
         f"`benchmarks/bench_campaign_e2e.py --dask-memory`: `previewctl sweep --no-report --execution dask` (a "
         f"LocalCluster of 2 workers, the driver running the first tasks while it starts) of the long campaign "
-        f"({4 * variants} cases, the first campaign's designs, {raw['simulation']['duration'] / 0.2 + 1:.0f} "
-        "samples), in a new process, without the cluster's memory plugin, with a plugin that runs `tune_memory()` "
-        "on each worker (numpy's huge pages off and glibc's `mallopt` settings), and with the plugin the sweep "
-        "registers (`campaign.memory.memory_plugin`: the same and one malloc arena, `ONE_ARENA`); "
-        f"{runs} runs each, their order rotated. The workers' CPU and page faults are read on each worker "
+        f"({4 * raw['campaign']['samples']} cases, the first campaign's designs, {raw['simulation']['duration'] / 0.2 + 1:.0f} "
+        "samples), in a new process, without the cluster's memory plugin, with it (`campaign.memory.memory_plugin`: "
+        "`tune_memory` on each worker, numpy's huge pages off and glibc's `mallopt` settings), and with it and "
+        "glibc's `M_ARENA_MAX = 1` (the tasks run on a thread of the worker, which glibc gives a malloc arena of "
+        f"its own; tried, not adopted); {runs} runs each, their order rotated. The workers' CPU and page faults are read on each worker "
         "(`getrusage`) before and after the tasks they ran, per case (how many tasks the driver runs while the "
         "cluster starts varies). Medians, the runs in brackets; load average "
-        f"{min(loads):.1f} to {max(loads):.1f} on the 2 shared cores. {machine()}.",
+        f"{low:.1f} to {high:.1f} on the 2 shared cores. {machine()}.",
         "",
         "| | " + " | ".join(DASK_MODES.values()) + " |",
         "|---|" + "---|" * len(modes),
         *(f"| {name} | " + " | ".join(cell(v[m], fmt) for m in modes) + " |" for name, v, fmt in rows),
     ]
-    text = "\n".join(lines)
-    print(text)
-    if not quick:
-        print(f"wrote {write_section('campaign-dask-memory', text)}")
+    return "\n".join(lines)
 
 
 def main() -> None:

@@ -16,7 +16,6 @@ from typing import Any
 __all__ = [
     "MALLOC_SETTINGS",
     "NUMPY_HUGEPAGES",
-    "ONE_ARENA",
     "dask_setup",
     "memory_plugin",
     "memory_tuned",
@@ -40,33 +39,26 @@ MALLOC_SETTINGS: dict[int, int] = {-3: 32 << 20, -1: 256 << 20, -4: 0}
 #: workers' 6.7 s of CPU (0.9 s without), 1.0 s of the 6.0 s in process (0.7 s without), the user time
 #: the same; the batch kernel's arrays over 32 MB (mapped afresh for each task) are the pages concerned
 NUMPY_HUGEPAGES = False
-#: glibc's ``M_ARENA_MAX`` = 1 on a Dask worker: its tasks run on a thread of the worker's executor, to
-#: which glibc gives a malloc arena of its own, made of 64 MB heaps it maps and trims apart from the main
-#: heap, so that the settings above do not keep its arrays: 3 tasks of 1024 cases of 1501 samples on
-#: such a thread took 4300-18000 page faults with them (27000 without), on the main thread or with one
-#: arena 75-80. One arena, set before the executor's thread allocates, gives that thread the main heap
-ONE_ARENA: dict[int, int] = {-8: 1}
 
 #: what :func:`tune_memory` did in this process: ``None`` before its first call, else whether the malloc
 #: settings took (read on a worker by :func:`memory_tuned`)
 _TUNED: list[bool] = []
 
 
-def tune_memory(*, one_arena: bool = False) -> bool:
+def tune_memory() -> bool:
     """Set :data:`MALLOC_SETTINGS` (glibc on Linux; elsewhere nothing) and :data:`NUMPY_HUGEPAGES` in
-    this process, and :data:`ONE_ARENA` with ``one_arena`` (a Dask worker, whose tasks run on a thread);
-    whether the malloc settings took.
+    this process; whether the malloc settings took.
 
     For a process that runs campaign tasks and nothing else: a pool worker, a Dask worker of a sweep
     (:func:`memory_plugin`), the ``previewctl sweep`` command. It keeps up to 256 MB of freed memory
     for reuse instead of returning it to the system.
     """
-    took = _tune({**MALLOC_SETTINGS, **(ONE_ARENA if one_arena else {})})
+    took = _tune()
     _TUNED[:] = [took]
     return took
 
 
-def _tune(settings: dict[int, int]) -> bool:
+def _tune() -> bool:
     if not sys.platform.startswith("linux"):
         return False
     for where in ("numpy._core.multiarray", "numpy.core.multiarray"):  # numpy 2, numpy 1
@@ -79,7 +71,7 @@ def _tune(settings: dict[int, int]) -> bool:
         mallopt = ctypes.CDLL(None).mallopt
     except (OSError, AttributeError):  # pragma: no cover - a libc without mallopt
         return False
-    return all(mallopt(option, value) == 1 for option, value in settings.items())
+    return all(mallopt(option, value) == 1 for option, value in MALLOC_SETTINGS.items())
 
 
 def memory_tuned() -> dict[str, Any]:
@@ -96,8 +88,7 @@ def memory_tuned() -> dict[str, Any]:
 
 
 def memory_plugin() -> Any:
-    """A Dask worker plugin whose ``setup`` runs :func:`tune_memory` on the worker process (with
-    :data:`ONE_ARENA`: the worker runs its tasks on a thread).
+    """A Dask worker plugin whose ``setup`` runs :func:`tune_memory` on the worker process.
 
     Registered on a client (``client.register_plugin``), it goes to the scheduler, which hands it to
     every worker that joins, so a worker its nanny restarts gets the settings too. The worker must run
@@ -110,13 +101,13 @@ def memory_plugin() -> Any:
         name = "previewctl-tune-memory"
 
         def setup(self, worker: Any) -> None:
-            tune_memory(one_arena=True)
+            tune_memory()
 
     return TuneMemory()
 
 
 def dask_setup(worker: Any) -> None:
     """What ``dask worker ADDRESS --preload previewctl.campaign.memory`` runs in each worker process it
-    starts (Dask's preload hook): :func:`tune_memory` with :data:`ONE_ARENA`, for a cluster of one's
-    own whose workers run campaign tasks (docs/campaigns.md)."""
-    tune_memory(one_arena=True)
+    starts (Dask's preload hook): :func:`tune_memory`, for a cluster of one's own whose workers run
+    campaign tasks (docs/campaigns.md)."""
+    tune_memory()
