@@ -4,6 +4,7 @@ once (or a clean refusal in one line)."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -90,6 +91,59 @@ def test_one_worker_then_every_worker_killed_loses_no_row(cluster: Client, tmp_p
     assert set(cluster.run(os.getpid).values()).isdisjoint(killed)  # new processes did the rest
 
 
+def _settings(client: Client) -> dict[str, dict[str, object]]:
+    from previewctl.campaign.memory import memory_tuned
+
+    return client.run(memory_tuned)
+
+
+@pytest.mark.xdist_group("dask")
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the settings are glibc's and Linux's")
+def test_every_worker_of_the_sweeps_cluster_runs_tuned_memory_a_restarted_one_too(cluster: Client) -> None:
+    # the LocalCluster a sweep starts registers memory.memory_plugin: each worker process has run
+    # tune_memory (its marker: the malloc settings took) and numpy asks for no huge pages; a worker
+    # killed by its PID and restarted by its nanny is a new process that gets the plugin from the
+    # scheduler. The control: a fresh interpreter has numpy's default (huge pages asked for, on Linux)
+    # and no marker, so the check below fails for a worker the plugin missed
+    fresh = subprocess.run([sys.executable, "-c", "from previewctl.campaign.memory import memory_tuned; "
+                            "print(memory_tuned())"], capture_output=True, text=True, timeout=120)
+    assert fresh.stdout.strip() == "{'tuned': None, 'hugepages': True}", fresh.stderr
+    tuned = {"tuned": True, "hugepages": False}
+    cluster.wait_for_workers(2, timeout=120)  # a test before may have left a worker restarting
+    before = _settings(cluster)
+    assert len(before) == 2 and all(v == tuned for v in before.values()), before
+    plugins = cluster.run_on_scheduler(lambda dask_scheduler: sorted(dask_scheduler.worker_plugins))
+    assert "previewctl-tune-memory" in plugins
+    pids = cluster.run(os.getpid)
+    victim = sorted(pids.values())[0]
+    os.kill(victim, signal.SIGKILL)
+    t0 = time.time()
+    now: dict[str, int] = {}
+    while time.time() - t0 < 120:  # until two workers answer again, none of them the killed process
+        with contextlib.suppress(OSError):  # the dead worker is still listed: the call cannot reach it
+            now = cluster.run(os.getpid)
+        if len(now) == 2 and victim not in now.values():
+            break
+        time.sleep(0.2)
+    assert len(now) == 2 and victim not in now.values(), now
+    after = _settings(cluster)
+    assert len(after) == 2 and all(v == tuned for v in after.values()), after
+
+
+def test_a_cluster_of_threads_leaves_the_callers_process_alone() -> None:
+    # processes=False: the workers are threads of this process, which the plugin would tune; it is
+    # not registered (the scheduler's plugin list says so)
+    from previewctl.campaign.execute import connect
+
+    client, own = connect(None, 1, False, 10.0)
+    try:
+        plugins = client.run_on_scheduler(lambda dask_scheduler: sorted(dask_scheduler.worker_plugins))
+        assert "previewctl-quiet-on-ctrl-c" in plugins and "previewctl-tune-memory" not in plugins
+    finally:
+        client.close()
+        own.close()
+
+
 def _dask(kind: str, *args: str) -> subprocess.Popen:
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
     return subprocess.Popen([sys.executable, "-m", f"distributed.cli.dask_{kind}", *args], env=env,
@@ -100,7 +154,9 @@ def _dask(kind: str, *args: str) -> subprocess.Popen:
 def test_external_scheduler_waits_for_workers_and_survives_losing_them_all(tmp_path: Path) -> None:
     # a scheduler started alone on 127.0.0.1 (no worker yet: the sweep waits for one), a worker started
     # a second later, killed by its PID after the first stored part (no worker left at all), and a
-    # new worker started: the campaign completes with every case once, equal to the serial rows
+    # new worker started: the campaign completes with every case once, equal to the serial rows. The
+    # sweep registers no memory plugin on a cluster it is pointed at (its workers are the user's); the
+    # new worker asks for the settings itself (dask worker --preload previewctl.campaign.memory)
     spec = parse_campaign(servo(campaign={"samples": 10}, design=ADAPTIVE))
     sched_file = tmp_path / "scheduler.json"
     procs = [_dask("scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
@@ -126,7 +182,7 @@ def test_external_scheduler_waits_for_workers_and_survives_losing_them_all(tmp_p
                 os.kill(procs[1].pid, signal.SIGKILL)
                 killed.append(procs[1].pid)
                 procs[1].wait(timeout=30)
-                procs.append(_dask("worker", *worker))
+                procs.append(_dask("worker", *worker, "--preload", "previewctl.campaign.memory"))
 
         run = run_campaign(spec, tmp_path / "store", scheduler=address, task_size=2, wait_workers=90,
                            progress=kill_then_replace, notify=start_worker)
@@ -134,6 +190,10 @@ def test_external_scheduler_waits_for_workers_and_survives_losing_them_all(tmp_p
         assert run.ran == 10
         np.testing.assert_array_equal(_ids(tmp_path / "store"), np.arange(10))
         assert same_rows(read_cases(tmp_path / "store"), run_serial(spec)) == []
+        with Client(address, timeout=30) as client:
+            plugins = client.run_on_scheduler(lambda dask_scheduler: sorted(dask_scheduler.worker_plugins))
+            assert "previewctl-tune-memory" not in plugins
+            assert list(_settings(client).values()) == [{"tuned": True, "hugepages": False}]
     finally:
         for proc in procs:
             if proc.poll() is None:
