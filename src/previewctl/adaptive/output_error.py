@@ -283,10 +283,14 @@ def _state(Ao: FloatArray, G: FloatArray, ud: FloatArray,
     N, n = ud.shape[0], Ao.shape[0]
     X = np.zeros((N, n))
     if modes is None:
+        # sample by sample (a blocked form with the powers A_o^i lost 1e-7 of the state on the servo's
+        # near-Jordan A_o, against 1e-10 here: both against the recursion in long double); the inputs'
+        # term for all samples at once
+        drive = ud @ G.T
         x = np.zeros(n)
         for k in range(N):
             X[k] = x
-            x = Ao @ x + G @ ud[k]
+            x = Ao @ x + drive[k]
         return X
     lam, Vm, Vi = modes
     drive = ud @ (Vi @ G).T  # (N, modes)
@@ -297,7 +301,27 @@ def _state(Ao: FloatArray, G: FloatArray, ud: FloatArray,
 
 
 def _recursion(Ao: FloatArray, out: FloatArray, into: FloatArray, sig: FloatArray) -> FloatArray:
-    """:func:`_modal` by the state recursion itself (any ``A_o``)."""
+    """:func:`_modal` by the state recursion itself (any ``A_o``).
+
+    ``Z(k+1) = A_o Z(k) + into (x) sig(k)`` with ``Z`` as an ``(n, rows of into x w)`` matrix, one product
+    per sample; the output map ``out Z(k)`` for all samples at once after the loop.
+    """
+    N, w = sig.shape
+    n, rr = Ao.shape[0], into.shape[1]
+    drive = (into[None, :, :, None] * sig[:, None, None, :]).reshape(N, n, rr * w)
+    Zs = np.empty((N, n, rr * w))
+    Z = np.zeros((n, rr * w))
+    with np.errstate(all="ignore"):
+        for k in range(N):
+            Zs[k] = Z
+            Z = Ao @ Z + drive[k]
+        res = np.matmul(out, Zs)  # (N, out rows, rr w)
+    return res.reshape(N, out.shape[0], rr, w)
+
+
+def _recursion_reference(Ao: FloatArray, out: FloatArray, into: FloatArray, sig: FloatArray) -> FloatArray:
+    """:func:`_recursion` as its first version wrote it (a tensor product per sample): the tests' second
+    route."""
     N, w = sig.shape
     n = Ao.shape[0]
     res = np.zeros((N, out.shape[0], into.shape[1], w))
