@@ -319,20 +319,6 @@ def _recursion(Ao: FloatArray, out: FloatArray, into: FloatArray, sig: FloatArra
     return res.reshape(N, out.shape[0], rr, w)
 
 
-def _recursion_reference(Ao: FloatArray, out: FloatArray, into: FloatArray, sig: FloatArray) -> FloatArray:
-    """:func:`_recursion` as its first version wrote it (a tensor product per sample): the tests' second
-    route."""
-    N, w = sig.shape
-    n = Ao.shape[0]
-    res = np.zeros((N, out.shape[0], into.shape[1], w))
-    Z = np.zeros((n, into.shape[1], w))
-    with np.errstate(all="ignore"):
-        for k in range(N):
-            res[k] = np.einsum("ab,brs->ars", out, Z)
-            Z = np.einsum("ab,brs->ars", Ao, Z) + np.einsum("ar,s->ars", into, sig[k])
-    return res
-
-
 def _simulate_channels(theta: FloatArray, anc: IndexAnchor, ud: FloatArray, jacobian: bool
                        ) -> tuple[FloatArray, FloatArray | None] | None:
     """``y_hat`` (N, p) of (I20) and, if asked, ``d y_hat / d theta`` (N, p, q); ``None`` on overflow.

@@ -122,8 +122,9 @@ EARLY_SAMPLES_PER_PARAMETER = 10
 #: its last fit (about 30 fits over a 4000-sample run instead of 380: each is a pass of the loop over the run)
 CLOE_SCHEDULE = 1.1
 
-#: the open-loop output-error model with several channels (I20) is fitted again once the run has this many
-#: times the samples of its last fit that described the data, as the closed-loop one (:data:`CLOE_SCHEDULE`);
+#: the open-loop output-error model ((I12), and (I20) with several channels) is fitted again once the run has
+#: this many times the samples of its last fit that described the data, as the closed-loop one
+#: (:data:`CLOE_SCHEDULE`);
 #: sooner (at the next check) while there is no such fit, when the loop in force is not stable on it (a
 #: diverging loop: waiting is not the safe choice), and once the 20 samples per coefficient of a regular
 #: estimate are reached after an early one. Between its fits a check tests nothing (code 6, the log says
@@ -498,7 +499,7 @@ class OutputSelfTuningRuntime(RuntimeBase):
         self._d = np.zeros(self.l)
         self._moved = 0  # samples since the reference (or the disturbance) first moved
         self._oe: IVEstimate | None = None
-        self._oe_at = 0  # the samples of the last output-error fit (I20) that described the data (its schedule)
+        self._oe_at = 0  # the samples of the last output-error fit that described the data (its schedule)
         self._oe_moved = 0  # the samples since the reference moved at that fit
         self._xp = np.zeros(n) if d.x0_hat is None else np.array(d.x0_hat, dtype=float)
         self._xf = self._xp.copy()
@@ -740,6 +741,9 @@ class OutputSelfTuningRuntime(RuntimeBase):
         # the output-error model (I12) when the gain model does not fit: the efficient estimate
         early = False
         if oe is None:
+            held = self._output_error_held(int(self._iv.Sz), 2 * self.n)
+            if held:
+                return self._note(6, held)
             oe, early = self._output_error(early=True)
         if oe is not None and oe.sigma2 <= GAIN_FIT * noise:
             if early and not self._in_force_unstable(oe):
@@ -788,6 +792,7 @@ class OutputSelfTuningRuntime(RuntimeBase):
             # the next fit starts here; a fit that does not describe the data is no start (on the chain
             # with its springs at x0.7 an early one left every later fit without an estimate)
             self._oe = oe
+            self._oe_at, self._oe_moved = y.size, int(moved)
         return oe, moved < MIN_SAMPLES_PER_PARAMETER * q
 
     def _in_force_unstable(self, est: IVEstimate) -> bool:
@@ -919,7 +924,7 @@ class OutputSelfTuningRuntime(RuntimeBase):
                     return code
         early = False
         if oe is None:
-            held = self._output_error_held()
+            held = self._output_error_held(self._moved, self._free_coefficients())
             if held:
                 return self._note(6, held)
             oe, early = self._output_error_channels(early=True)
@@ -1017,23 +1022,25 @@ class OutputSelfTuningRuntime(RuntimeBase):
             self._oe_at, self._oe_moved = N, self._moved
         return oe, self._moved < MIN_SAMPLES_PER_PARAMETER * q
 
-    def _output_error_held(self) -> str:
-        """Why this check holds the last output-error fit (I20) instead of fitting again (:data:`OE_SCHEDULE`),
-        or ``""`` when a fit is due: no fit yet that described the data, the run past ``OE_SCHEDULE`` times its
-        samples, the 20 per coefficient of a regular estimate reached since an early one, or the loop in force
-        not stable on it."""
+    def _output_error_held(self, moved: int, q: int) -> str:
+        """Why this check holds the last output-error fit ((I12) or (I20)) instead of fitting again
+        (:data:`OE_SCHEDULE`), or ``""`` when a fit is due: no fit yet that described the data, the run
+        past ``OE_SCHEDULE`` times its samples, the 20 per coefficient of a regular estimate reached since
+        an early one (``moved`` samples since the reference moved now, ``q`` coefficients), or the loop in
+        force not stable on it."""
         oe = self._oe
-        N = len(self._yh)
-        if oe is None or N >= OE_SCHEDULE * self._oe_at:
+        samples = len(self._yh)
+        if oe is None or samples >= OE_SCHEDULE * self._oe_at:
             return ""
-        regular = MIN_SAMPLES_PER_PARAMETER * self._free_coefficients()
-        if self._oe_moved < regular <= self._moved:
+        regular = MIN_SAMPLES_PER_PARAMETER * q
+        if self._oe_moved < regular and moved >= regular:
             return ""
         d = self.design
         if not loop_radius(self.controller, self.filter, *d.anchor.canonical(oe.theta), d.integrate) < 1.0:
             return ""
         return (f"output-error model: held, fitted on {self._oe_at} samples; the next fit at "
-                f"{math.ceil(OE_SCHEDULE * self._oe_at)} (OE_SCHEDULE) unless the loop in force is unstable on it")
+                f"{math.ceil(OE_SCHEDULE * self._oe_at)} (OE_SCHEDULE) unless the loop in force is unstable "
+                "on it")
 
     def _free_coefficients(self) -> int:
         """The coefficients of (I20) the data determine: ``p n + n m``, and ``n`` per disturbance that moved
