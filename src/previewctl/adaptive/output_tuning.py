@@ -54,7 +54,9 @@ A redesign on the estimate needs, in this order (the codes of ``res.redesign``,
 - enough data: the moments determine the model (code 6 otherwise); an output-error estimate from
   :data:`EARLY_SAMPLES_PER_PARAMETER` samples per parameter (instead of 20) only when the loop in force
   is unstable on it and on every extreme of its ellipsoid (the data reject a stable loop in force);
-  the next Gauss-Newton starts from the last estimate only if that described the data;
+  the next Gauss-Newton starts from the last estimate only if that described the data; a fit that
+  described the data is held until the run has :data:`OE_SCHEDULE` times its samples (sooner while the
+  loop in force is not stable on it), and a check between fits tests nothing (code 6, "held");
 - **evidence**: the Wald test (I5), or (I10) for the gain, rejects the model in force; the ``j``-th
   test of the run at the level ``6 significance / (pi^2 j^2)``, so that the chance of any false
   rejection over the whole run is at most ``significance`` (code 9 otherwise);
@@ -491,6 +493,7 @@ class OutputSelfTuningRuntime(RuntimeBase):
         self._uh: list[Any] = []  # the applied inputs and the measured outputs (the output-error estimate)
         self._yh: list[Any] = []
         self._dh: list[FloatArray] = []  # the known disturbance d(k) (l > 0)
+        self._d_moved = np.zeros(self.l, dtype=bool)  # which disturbances have been nonzero (kept per sample)
         self._rwh: list[FloatArray] = []  # the reference and disturbance windows the law saw (I21)
         self._dwh: list[FloatArray] = []
         self._cloe: IVEstimate | None = None
@@ -674,6 +677,7 @@ class OutputSelfTuningRuntime(RuntimeBase):
             self._uh.append(uv.copy())
             if self.l:
                 self._dh.append(self._d.copy())
+                self._d_moved |= self._d != 0.0
             self._stepped = False
             return
         self._iv.applied(float(uv[0]))
@@ -1046,7 +1050,7 @@ class OutputSelfTuningRuntime(RuntimeBase):
         """The coefficients of (I20) the data determine: ``p n + n m``, and ``n`` per disturbance that moved
         (the columns of ``E_o`` of one that stayed zero are held, :func:`oe_estimate_channels`)."""
         n, m, p = self.n, self.m, self.p
-        moved = int(np.count_nonzero(np.any(np.asarray(self._dh) != 0.0, axis=0))) if self._dh else 0
+        moved = int(np.count_nonzero(self._d_moved))  # not a pass over the run's d at each call
         return p * n + n * m + n * moved
 
     def _closed_loop_due(self) -> bool:
