@@ -2,10 +2,10 @@
 
 ``previewctl.adaptive.output_tuning.OE_SCHEDULE`` (docs/adaptive.md, section 6): the open-loop
 output-error model ((I12), and (I20) with several channels) is fitted again once the run has
-``OE_SCHEDULE`` times the samples of its last fit that described the data, sooner when there is none,
-when the loop in force is not stable on it, or once the 20 samples per coefficient of a regular estimate
-are reached after an early one; the checks between hold it (code 6). Also the state recursion of (I20)
-(one product per sample) against the tensor recursion it replaced, and a fit started from the last one
+``OE_SCHEDULE`` times the samples of its last fit that described the data; at every check instead while
+there is none, while it is an early one (fewer than 20 samples per coefficient), and when the loop in
+force is not stable on it; the checks between hold it (code 6). Also the state recursion of (I20) (one
+product per sample) against the tensor recursion it replaced, and a fit started from the last one
 against a fit started from the design model. The plants are this file's own (a 2x2 plant of order 3 with
 observability indices 2 and 1, a lightly damped one-channel plant of order 2), not the study's.
 """
@@ -131,26 +131,25 @@ def test_the_schedule_holds_until_the_stated_sample_count_and_not_on_an_unstable
     # at 1.1 x 401 = 441.1, the first check with 442 samples or more (sample 450)
     rt._oe, rt._oe_at, rt._oe_moved = est, 401, 401
     rt._yh = [np.zeros(2)] * 441
-    moved = 441
-    held = rt._output_error_held(moved, q)
+    held = rt._output_error_held(q)
     assert "held" in held and "442" in held
     rt._yh = [np.zeros(2)] * 442
-    assert rt._output_error_held(moved + 1, q) == ""  # due at OE_SCHEDULE x the last fit's samples
+    assert rt._output_error_held(q) == ""  # due at OE_SCHEDULE x the last fit's samples
     rt._yh = [np.zeros(2)] * 441
-    # an early fit (fewer than 20 per coefficient) is fitted again once the regular count is reached
-    regular = MIN_SAMPLES_PER_PARAMETER * q
-    rt._oe_moved = regular - 10
-    assert rt._output_error_held(regular - 1, q) != ""
-    assert rt._output_error_held(regular, q) == ""
+    # an early fit (fewer than 20 samples per coefficient since the reference moved) is never held
+    rt._oe_moved = MIN_SAMPLES_PER_PARAMETER * q - 1
+    assert rt._output_error_held(q) == ""
+    rt._oe_moved = MIN_SAMPLES_PER_PARAMETER * q
+    assert rt._output_error_held(q) != ""
     rt._oe_moved = 401
     # the loop in force unstable on the held fit: no waiting
     unstable = PLANT.with_matrices(B=-2.0 * B3)  # the inputs reversed: positive feedback
     theta_u = anc.coordinates(unstable)
     assert not loop_radius(rt.controller, rt.filter, *anc.canonical(theta_u)) < 1.0
     rt._oe = replace(est, theta=theta_u)
-    assert rt._output_error_held(moved, q) == ""
+    assert rt._output_error_held(q) == ""
     rt._oe = None
-    assert rt._output_error_held(moved, q) == ""  # no fit that described the data yet
+    assert rt._output_error_held(q) == ""  # no fit that described the data yet
 
 
 def _fits(monkeypatch: pytest.MonkeyPatch, name: str) -> list[tuple[int, bool]]:

@@ -126,6 +126,15 @@ CLOE_SCHEDULE = 1.1
 
 #: the open-loop output-error model ((I12), and (I20) with several channels) is fitted again once the run has
 #: this many times the samples of its last fit that described the data, as the closed-loop one
+#: (:data:`CLOE_SCHEDULE`); at every check instead while there is no such fit, while it is an early one
+#: (fewer than 20 samples per coefficient: the short fits of a loop that may be diverging), and when the loop
+#: in force is not stable on it (waiting is not the safe choice). Between its fits a check tests nothing
+#: (code 6, the log says so): each test made keeps its level (the ``j``-th of the run, docs/adaptive.md
+#: section 6, *The refit schedule*)
+OE_SCHEDULE = 1.1
+
+#: the open-loop output-error model ((I12), and (I20) with several channels) is fitted again once the run has
+#: this many times the samples of its last fit that described the data, as the closed-loop one
 #: (:data:`CLOE_SCHEDULE`);
 #: sooner (at the next check) while there is no such fit, when the loop in force is not stable on it (a
 #: diverging loop: waiting is not the safe choice), and once the 20 samples per coefficient of a regular
@@ -745,7 +754,7 @@ class OutputSelfTuningRuntime(RuntimeBase):
         # the output-error model (I12) when the gain model does not fit: the efficient estimate
         early = False
         if oe is None:
-            held = self._output_error_held(int(self._iv.Sz), 2 * self.n)
+            held = self._output_error_held(2 * self.n)
             if held:
                 return self._note(6, held)
             oe, early = self._output_error(early=True)
@@ -928,7 +937,7 @@ class OutputSelfTuningRuntime(RuntimeBase):
                     return code
         early = False
         if oe is None:
-            held = self._output_error_held(self._moved, self._free_coefficients())
+            held = self._output_error_held(self._free_coefficients())
             if held:
                 return self._note(6, held)
             oe, early = self._output_error_channels(early=True)
@@ -1026,18 +1035,16 @@ class OutputSelfTuningRuntime(RuntimeBase):
             self._oe_at, self._oe_moved = N, self._moved
         return oe, self._moved < MIN_SAMPLES_PER_PARAMETER * q
 
-    def _output_error_held(self, moved: int, q: int) -> str:
+    def _output_error_held(self, q: int) -> str:
         """Why this check holds the last output-error fit ((I12) or (I20)) instead of fitting again
-        (:data:`OE_SCHEDULE`), or ``""`` when a fit is due: no fit yet that described the data, the run
-        past ``OE_SCHEDULE`` times its samples, the 20 per coefficient of a regular estimate reached since
-        an early one (``moved`` samples since the reference moved now, ``q`` coefficients), or the loop in
-        force not stable on it."""
+        (:data:`OE_SCHEDULE`), or ``""`` when a fit is due: no fit yet that described the data, an early
+        one (fewer than 20 samples per coefficient since the reference moved at its fit; ``q``
+        coefficients), the run past ``OE_SCHEDULE`` times its samples, or the loop in force not stable on
+        it."""
         oe = self._oe
         samples = len(self._yh)
-        if oe is None or samples >= OE_SCHEDULE * self._oe_at:
-            return ""
-        regular = MIN_SAMPLES_PER_PARAMETER * q
-        if self._oe_moved < regular and moved >= regular:
+        early = self._oe_moved < MIN_SAMPLES_PER_PARAMETER * q
+        if oe is None or early or samples >= OE_SCHEDULE * self._oe_at:
             return ""
         d = self.design
         if not loop_radius(self.controller, self.filter, *d.anchor.canonical(oe.theta), d.integrate) < 1.0:
