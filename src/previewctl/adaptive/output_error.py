@@ -319,9 +319,16 @@ def _recursion(Ao: FloatArray, out: FloatArray, into: FloatArray, sig: FloatArra
     return res.reshape(N, out.shape[0], rr, w)
 
 
-def _simulate_channels(theta: FloatArray, anc: IndexAnchor, ud: FloatArray, jacobian: bool
-                       ) -> tuple[FloatArray, FloatArray | None] | None:
+_StateMemo = dict[bytes, tuple[tuple[FloatArray, FloatArray, FloatArray] | None, FloatArray]]
+
+
+def _simulate_channels(theta: FloatArray, anc: IndexAnchor, ud: FloatArray, jacobian: bool,
+                       memo: _StateMemo | None = None) -> tuple[FloatArray, FloatArray | None] | None:
     """``y_hat`` (N, p) of (I20) and, if asked, ``d y_hat / d theta`` (N, p, q); ``None`` on overflow.
+
+    ``memo``: the modes and the state of the last ``theta`` simulated (Gauss-Newton simulates an accepted
+    step twice, without and then with the sensitivities: the second reuses the first's state, the same
+    numbers).
 
     ``x(k+1) = A_o x(k) + [B_o E_o] [u; d](k)`` from rest, ``y_hat = C_o x``, by the modal responses of
     :func:`_modal` (the state recursion when the modes are ill-conditioned); the sensitivities
@@ -332,14 +339,22 @@ def _simulate_channels(theta: FloatArray, anc: IndexAnchor, ud: FloatArray, jaco
     Ao, Bo, Co, Eo = anc.parts(theta)
     G = np.concatenate([Bo, Eo], axis=1)  # the state's inputs [u, d]
     N = ud.shape[0]
-    modes = _modes(Ao)
+    key = np.asarray(theta, dtype=float).tobytes()
+    if memo is not None and key in memo:
+        modes, X = memo[key]
+    else:
+        modes = _modes(Ao)
+        with np.errstate(all="ignore"):
+            X = _state(Ao, G, ud, modes)
+        if memo is not None:
+            memo.clear()
+            memo[key] = (modes, X)
     I = np.eye(n)
 
     def responses(out: FloatArray, into: FloatArray, sig: FloatArray) -> FloatArray:
         return _recursion(Ao, out, into, sig) if modes is None else _modal(modes, out, into, sig)
 
     with np.errstate(all="ignore"):
-        X = _state(Ao, G, ud, modes)
         yh = X @ Co.T
         if not (np.all(np.isfinite(yh)) and np.all(np.isfinite(X))):
             return None
@@ -476,7 +491,8 @@ def oe_estimate_channels(theta: FloatArray, anc: IndexAnchor, u: FloatArray, d: 
     # whitened, the residual of a model that describes the data sums to about N p - q: Gauss-Newton goes on
     # past ``iterations`` while it is GAIN_FIT times that (the servo with a load input and its stiffness at
     # x0.6, 221 samples of a diverging loop: 2.9e7 V after 6 steps, 0.90 V after 30)
-    return _fit(th, iterations, simulate=lambda c, with_j: _simulate_channels(c, anc, ud, with_j),
+    memo: _StateMemo = {}
+    return _fit(th, iterations, simulate=lambda c, with_j: _simulate_channels(c, anc, ud, with_j, memo),
                 grows=lambda c: _growth_of(anc.parts(c)[0], N) > GROWTH_LIMIT, residual=residual,
                 jacobian=jac, free=free, samples=Nk, floor=floor, target=GAIN_FIT * (Nk * p - qf))
 
