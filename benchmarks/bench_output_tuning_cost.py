@@ -95,8 +95,9 @@ def main(argv: list[str] | None = None) -> None:
         f"load average {start_load} at the start, {load()} at the end. The fixed run (`st.fixed`, the "
         "median of 3) and the self-tuning runs in the same process on the same plant, reference and draw; "
         "the self-tuning run once with the output-error models refitted at every check (`OE_SCHEDULE = 1`, "
-        "the behaviour before the schedule) and once on the schedule (`OE_SCHEDULE = "
-        f"{output_tuning.OE_SCHEDULE:g}`, the default: docs/adaptive.md section 6).",
+        "the rule before the schedule, with this revision's simulation of the model: the code before it "
+        "took 41.3 s on the first case at load 0.6, docs/adaptive.md section 6b, *Cost*) and once on the schedule "
+        f"(`OE_SCHEDULE = {output_tuning.OE_SCHEDULE:g}`, the default: docs/adaptive.md section 6).",
         "",
         *lines,
         "",
