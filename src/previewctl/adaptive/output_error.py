@@ -283,10 +283,14 @@ def _state(Ao: FloatArray, G: FloatArray, ud: FloatArray,
     N, n = ud.shape[0], Ao.shape[0]
     X = np.zeros((N, n))
     if modes is None:
+        # sample by sample (a blocked form with the powers A_o^i lost 1e-7 of the state on the servo's
+        # near-Jordan A_o, against 1e-10 here: both against the recursion in long double); the inputs'
+        # term for all samples at once
+        drive = ud @ G.T
         x = np.zeros(n)
         for k in range(N):
             X[k] = x
-            x = Ao @ x + G @ ud[k]
+            x = Ao @ x + drive[k]
         return X
     lam, Vm, Vi = modes
     drive = ud @ (Vi @ G).T  # (N, modes)
@@ -297,21 +301,34 @@ def _state(Ao: FloatArray, G: FloatArray, ud: FloatArray,
 
 
 def _recursion(Ao: FloatArray, out: FloatArray, into: FloatArray, sig: FloatArray) -> FloatArray:
-    """:func:`_modal` by the state recursion itself (any ``A_o``)."""
+    """:func:`_modal` by the state recursion itself (any ``A_o``).
+
+    ``Z(k+1) = A_o Z(k) + into (x) sig(k)`` with ``Z`` as an ``(n, rows of into x w)`` matrix, one product
+    per sample; the output map ``out Z(k)`` for all samples at once after the loop.
+    """
     N, w = sig.shape
-    n = Ao.shape[0]
-    res = np.zeros((N, out.shape[0], into.shape[1], w))
-    Z = np.zeros((n, into.shape[1], w))
+    n, rr = Ao.shape[0], into.shape[1]
+    drive = (into[None, :, :, None] * sig[:, None, None, :]).reshape(N, n, rr * w)
+    Zs = np.empty((N, n, rr * w))
+    Z = np.zeros((n, rr * w))
     with np.errstate(all="ignore"):
         for k in range(N):
-            res[k] = np.einsum("ab,brs->ars", out, Z)
-            Z = np.einsum("ab,brs->ars", Ao, Z) + np.einsum("ar,s->ars", into, sig[k])
-    return res
+            Zs[k] = Z
+            Z = Ao @ Z + drive[k]
+        res = np.matmul(out, Zs)  # (N, out rows, rr w)
+    return res.reshape(N, out.shape[0], rr, w)
 
 
-def _simulate_channels(theta: FloatArray, anc: IndexAnchor, ud: FloatArray, jacobian: bool
-                       ) -> tuple[FloatArray, FloatArray | None] | None:
+_StateMemo = dict[bytes, tuple[tuple[FloatArray, FloatArray, FloatArray] | None, FloatArray]]
+
+
+def _simulate_channels(theta: FloatArray, anc: IndexAnchor, ud: FloatArray, jacobian: bool,
+                       memo: _StateMemo | None = None) -> tuple[FloatArray, FloatArray | None] | None:
     """``y_hat`` (N, p) of (I20) and, if asked, ``d y_hat / d theta`` (N, p, q); ``None`` on overflow.
+
+    ``memo``: the modes and the state of the last ``theta`` simulated (Gauss-Newton simulates an accepted
+    step twice, without and then with the sensitivities: the second reuses the first's state, the same
+    numbers).
 
     ``x(k+1) = A_o x(k) + [B_o E_o] [u; d](k)`` from rest, ``y_hat = C_o x``, by the modal responses of
     :func:`_modal` (the state recursion when the modes are ill-conditioned); the sensitivities
@@ -322,14 +339,22 @@ def _simulate_channels(theta: FloatArray, anc: IndexAnchor, ud: FloatArray, jaco
     Ao, Bo, Co, Eo = anc.parts(theta)
     G = np.concatenate([Bo, Eo], axis=1)  # the state's inputs [u, d]
     N = ud.shape[0]
-    modes = _modes(Ao)
+    key = np.asarray(theta, dtype=float).tobytes()
+    if memo is not None and key in memo:
+        modes, X = memo[key]
+    else:
+        modes = _modes(Ao)
+        with np.errstate(all="ignore"):
+            X = _state(Ao, G, ud, modes)
+        if memo is not None:
+            memo.clear()
+            memo[key] = (modes, X)
     I = np.eye(n)
 
     def responses(out: FloatArray, into: FloatArray, sig: FloatArray) -> FloatArray:
         return _recursion(Ao, out, into, sig) if modes is None else _modal(modes, out, into, sig)
 
     with np.errstate(all="ignore"):
-        X = _state(Ao, G, ud, modes)
         yh = X @ Co.T
         if not (np.all(np.isfinite(yh)) and np.all(np.isfinite(X))):
             return None
@@ -466,7 +491,8 @@ def oe_estimate_channels(theta: FloatArray, anc: IndexAnchor, u: FloatArray, d: 
     # whitened, the residual of a model that describes the data sums to about N p - q: Gauss-Newton goes on
     # past ``iterations`` while it is GAIN_FIT times that (the servo with a load input and its stiffness at
     # x0.6, 221 samples of a diverging loop: 2.9e7 V after 6 steps, 0.90 V after 30)
-    return _fit(th, iterations, simulate=lambda c, with_j: _simulate_channels(c, anc, ud, with_j),
+    memo: _StateMemo = {}
+    return _fit(th, iterations, simulate=lambda c, with_j: _simulate_channels(c, anc, ud, with_j, memo),
                 grows=lambda c: _growth_of(anc.parts(c)[0], N) > GROWTH_LIMIT, residual=residual,
                 jacobian=jac, free=free, samples=Nk, floor=floor, target=GAIN_FIT * (Nk * p - qf))
 

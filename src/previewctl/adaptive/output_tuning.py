@@ -54,7 +54,9 @@ A redesign on the estimate needs, in this order (the codes of ``res.redesign``,
 - enough data: the moments determine the model (code 6 otherwise); an output-error estimate from
   :data:`EARLY_SAMPLES_PER_PARAMETER` samples per parameter (instead of 20) only when the loop in force
   is unstable on it and on every extreme of its ellipsoid (the data reject a stable loop in force);
-  the next Gauss-Newton starts from the last estimate only if that described the data;
+  the next Gauss-Newton starts from the last estimate only if that described the data; a fit that
+  described the data is held until the run has :data:`OE_SCHEDULE` times its samples (sooner while the
+  loop in force is not stable on it), and a check between fits tests nothing (code 6, "held");
 - **evidence**: the Wald test (I5), or (I10) for the gain, rejects the model in force; the ``j``-th
   test of the run at the level ``6 significance / (pi^2 j^2)``, so that the chance of any false
   rejection over the whole run is at most ``significance`` (code 9 otherwise);
@@ -122,7 +124,25 @@ EARLY_SAMPLES_PER_PARAMETER = 10
 #: its last fit (about 30 fits over a 4000-sample run instead of 380: each is a pass of the loop over the run)
 CLOE_SCHEDULE = 1.1
 
-__all__ = ["CLOE_SCHEDULE", "EARLY_SAMPLES_PER_PARAMETER", "OutputSelfTuningController",
+#: the open-loop output-error model ((I12), and (I20) with several channels) is fitted again once the run has
+#: this many times the samples of its last fit that described the data, as the closed-loop one
+#: (:data:`CLOE_SCHEDULE`); at every check instead while there is no such fit, while it is an early one
+#: (fewer than 20 samples per coefficient: the short fits of a loop that may be diverging), and when the loop
+#: in force is not stable on it (waiting is not the safe choice). Between its fits a check tests nothing
+#: (code 6, the log says so): each test made keeps its level (the ``j``-th of the run, docs/adaptive.md
+#: section 6, *The refit schedule*)
+OE_SCHEDULE = 1.1
+
+#: the open-loop output-error model ((I12), and (I20) with several channels) is fitted again once the run has
+#: this many times the samples of its last fit that described the data, as the closed-loop one
+#: (:data:`CLOE_SCHEDULE`);
+#: sooner (at the next check) while there is no such fit, when the loop in force is not stable on it (a
+#: diverging loop: waiting is not the safe choice), and once the 20 samples per coefficient of a regular
+#: estimate are reached after an early one. Between its fits a check tests nothing (code 6, the log says
+#: so): the level of each test is unchanged (the ``j``-th of the run, item 2 of docs/adaptive.md section 6)
+OE_SCHEDULE = 1.1
+
+__all__ = ["CLOE_SCHEDULE", "EARLY_SAMPLES_PER_PARAMETER", "OE_SCHEDULE", "OutputSelfTuningController",
            "OutputSelfTuningRuntime", "design_output_self_tuning", "loop_radius", "step_peak"]
 
 
@@ -482,6 +502,7 @@ class OutputSelfTuningRuntime(RuntimeBase):
         self._uh: list[Any] = []  # the applied inputs and the measured outputs (the output-error estimate)
         self._yh: list[Any] = []
         self._dh: list[FloatArray] = []  # the known disturbance d(k) (l > 0)
+        self._d_moved = np.zeros(self.l, dtype=bool)  # which disturbances have been nonzero (kept per sample)
         self._rwh: list[FloatArray] = []  # the reference and disturbance windows the law saw (I21)
         self._dwh: list[FloatArray] = []
         self._cloe: IVEstimate | None = None
@@ -490,6 +511,8 @@ class OutputSelfTuningRuntime(RuntimeBase):
         self._d = np.zeros(self.l)
         self._moved = 0  # samples since the reference (or the disturbance) first moved
         self._oe: IVEstimate | None = None
+        self._oe_at = 0  # the samples of the last output-error fit that described the data (its schedule)
+        self._oe_moved = 0  # the samples since the reference moved at that fit
         self._xp = np.zeros(n) if d.x0_hat is None else np.array(d.x0_hat, dtype=float)
         self._xf = self._xp.copy()
         self._e = np.zeros(self.p)
@@ -663,6 +686,7 @@ class OutputSelfTuningRuntime(RuntimeBase):
             self._uh.append(uv.copy())
             if self.l:
                 self._dh.append(self._d.copy())
+                self._d_moved |= self._d != 0.0
             self._stepped = False
             return
         self._iv.applied(float(uv[0]))
@@ -730,6 +754,9 @@ class OutputSelfTuningRuntime(RuntimeBase):
         # the output-error model (I12) when the gain model does not fit: the efficient estimate
         early = False
         if oe is None:
+            held = self._output_error_held(2 * self.n)
+            if held:
+                return self._note(6, held)
             oe, early = self._output_error(early=True)
         if oe is not None and oe.sigma2 <= GAIN_FIT * noise:
             if early and not self._in_force_unstable(oe):
@@ -778,6 +805,7 @@ class OutputSelfTuningRuntime(RuntimeBase):
             # the next fit starts here; a fit that does not describe the data is no start (on the chain
             # with its springs at x0.7 an early one left every later fit without an estimate)
             self._oe = oe
+            self._oe_at, self._oe_moved = y.size, int(moved)
         return oe, moved < MIN_SAMPLES_PER_PARAMETER * q
 
     def _in_force_unstable(self, est: IVEstimate) -> bool:
@@ -909,6 +937,9 @@ class OutputSelfTuningRuntime(RuntimeBase):
                     return code
         early = False
         if oe is None:
+            held = self._output_error_held(self._free_coefficients())
+            if held:
+                return self._note(6, held)
             oe, early = self._output_error_channels(early=True)
         if oe is not None and oe.sigma2 <= GAIN_FIT:
             if early and not self._in_force_unstable(oe):
@@ -1001,13 +1032,32 @@ class OutputSelfTuningRuntime(RuntimeBase):
         oe = oe_estimate_channels(start, anc, u, dd, y, self.design.estimator.V, per_parameter=per)
         if oe is not None and oe.sigma2 <= GAIN_FIT:
             self._oe = oe
+            self._oe_at, self._oe_moved = N, self._moved
         return oe, self._moved < MIN_SAMPLES_PER_PARAMETER * q
+
+    def _output_error_held(self, q: int) -> str:
+        """Why this check holds the last output-error fit ((I12) or (I20)) instead of fitting again
+        (:data:`OE_SCHEDULE`), or ``""`` when a fit is due: no fit yet that described the data, an early
+        one (fewer than 20 samples per coefficient since the reference moved at its fit; ``q``
+        coefficients), the run past ``OE_SCHEDULE`` times its samples, or the loop in force not stable on
+        it."""
+        oe = self._oe
+        samples = len(self._yh)
+        early = self._oe_moved < MIN_SAMPLES_PER_PARAMETER * q
+        if oe is None or early or samples >= OE_SCHEDULE * self._oe_at:
+            return ""
+        d = self.design
+        if not loop_radius(self.controller, self.filter, *d.anchor.canonical(oe.theta), d.integrate) < 1.0:
+            return ""
+        return (f"output-error model: held, fitted on {self._oe_at} samples; the next fit at "
+                f"{math.ceil(OE_SCHEDULE * self._oe_at)} (OE_SCHEDULE) unless the loop in force is unstable "
+                "on it")
 
     def _free_coefficients(self) -> int:
         """The coefficients of (I20) the data determine: ``p n + n m``, and ``n`` per disturbance that moved
         (the columns of ``E_o`` of one that stayed zero are held, :func:`oe_estimate_channels`)."""
         n, m, p = self.n, self.m, self.p
-        moved = int(np.count_nonzero(np.any(np.asarray(self._dh) != 0.0, axis=0))) if self._dh else 0
+        moved = int(np.count_nonzero(self._d_moved))  # not a pass over the run's d at each call
         return p * n + n * m + n * moved
 
     def _closed_loop_due(self) -> bool:
