@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from _helpers import square_references, study_filter
 
 import previewctl as pc
 from previewctl.adaptive.io_estimation import (
@@ -46,18 +47,6 @@ B3 = np.array([[0.1, 0.0], [0.05, 0.02], [0.0, 0.1]])
 C3 = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
 PLANT = pc.DiscreteSystem(A3, B3, C3, dt=DT)
 DESIGN: dict[str, Any] = {"Q": 10.0, "R": 1.0, "horizon": 10}
-
-
-def _filter(system: pc.DiscreteSystem) -> Any:
-    return pc.design_kalman(system, W=1e-2, V=1e-4, G=system.B)
-
-
-def _reference(steps: int, p: int) -> np.ndarray:
-    r = np.zeros((steps, p))
-    r[:, 0] = np.resize(np.r_[np.zeros(50), np.ones(50)], steps)
-    if p > 1:
-        r[:, 1] = np.resize(np.r_[np.zeros(25), np.ones(50), np.zeros(25)], steps)
-    return r
 
 
 def _markov(system: pc.DiscreteSystem, k: int) -> np.ndarray:
@@ -181,7 +170,7 @@ def test_without_a_redesign_it_is_the_fixed_output_feedback_controller(form: str
     st = replace(pc.design_self_tuning(PLANT, **design, estimator=est, redesign_every=10**6),
                  integrate=integrate)
     assert st.fixed.integrate == integrate
-    r = _reference(300, 2)
+    r = square_references(300, 2)
     noise = pc.NoiseSpec(std=0.01, seed=5)
     a = pc.simulate(PLANT, st, r, noise=noise)
     b = pc.simulate(PLANT, st.fixed, r, noise=noise, start="positional")
@@ -192,7 +181,7 @@ def test_without_a_redesign_it_is_the_fixed_output_feedback_controller(form: str
 def test_the_robust_stability_check_is_the_true_loops_radius_with_either_error_sum(integrate: str) -> None:
     # two routes: the runtime's loop (plant, filter, law) against the output-feedback kind's loop matrix
     ctrl = pc.design_preview(PLANT, **DESIGN)
-    est = _filter(PLANT)
+    est = study_filter(PLANT)
     fixed = pc.estimator.with_estimator(ctrl, est, integrate=integrate)  # type: ignore[arg-type]
     for true in (channel_model(PLANT, np.array([0.5, 1.0, 1.6, 1.0])), PLANT.with_matrices(A=1.08 * A3)):
         F = loop_matrix(fixed, true)
@@ -203,9 +192,9 @@ def test_the_robust_stability_check_is_the_true_loops_radius_with_either_error_s
 
 def test_with_a_previewed_disturbance_it_is_the_fixed_controller_until_a_redesign() -> None:
     plant = PLANT.with_matrices(E=[[0.0], [0.1], [0.05]])
-    st = pc.design_self_tuning(plant, **DESIGN, preview_disturbance=True, estimator=_filter(plant),
+    st = pc.design_self_tuning(plant, **DESIGN, preview_disturbance=True, estimator=study_filter(plant),
                                redesign_every=10**6)
-    r = _reference(300, 2)
+    r = square_references(300, 2)
     dist = np.resize(np.r_[np.zeros(30), np.ones(40)], 300)[:, None]
     noise = pc.NoiseSpec(std=0.01, seed=6)
     a = pc.simulate(plant, st, r, disturbance=dist, noise=noise)
@@ -215,9 +204,9 @@ def test_with_a_previewed_disturbance_it_is_the_fixed_controller_until_a_redesig
 
 def test_it_learns_a_sensor_gain_on_one_output_and_an_actuator_gain() -> None:
     true = channel_model(PLANT, np.array([1.0, 0.6, 1.0, 1.4]))  # sensor 2 at x0.6, actuator 2 at x1.4
-    st = pc.design_self_tuning(PLANT, **DESIGN, estimator=_filter(PLANT))
+    st = pc.design_self_tuning(PLANT, **DESIGN, estimator=study_filter(PLANT))
     rt = st.runtime()
-    res = pc.simulate(true, rt, _reference(600, 2), noise=pc.NoiseSpec(std=0.01, seed=7))
+    res = pc.simulate(true, rt, square_references(600, 2), noise=pc.NoiseSpec(std=0.01, seed=7))
     made = [detail for _, code, detail in rt.log if code == 1]
     assert made and all(m.startswith("channel-gain model") for m in made)
     model = rt.filter.system  # the model in force: the true transfer function to the noise's precision
@@ -229,9 +218,9 @@ def test_it_learns_a_sensor_gain_on_one_output_and_an_actuator_gain() -> None:
 def test_a_nominal_one_input_two_output_plant_does_not_redesign() -> None:
     plant = pc.DiscreteSystem(A3, B3[:, :1], C3, dt=DT)  # m = 1, p = 2: a reference on one output
     st = pc.design_self_tuning(plant, Q=np.diag([10.0, 0.0]), R=1.0, horizon=10, form="plain",
-                               estimator=_filter(plant))
+                               estimator=study_filter(plant))
     r = np.zeros((800, 2))
-    r[:, 0] = _reference(800, 1)[:, 0]
+    r[:, 0] = square_references(800, 1)[:, 0]
     for seed in (8, 9):
         res = pc.simulate(plant, st, r, noise=pc.NoiseSpec(std=0.01, seed=seed))
         assert not np.any(res.redesign == 1)
@@ -247,17 +236,17 @@ def test_on_an_unstable_plant_the_channel_gains_stop_before_round_off_grows() ->
     rho = float(np.max(np.abs(np.linalg.eigvals(plant.A))))
     est = ChannelGainEstimator(plant, 1.0, np.eye(2) * 1e-4)
     assert est.horizon_ == pytest.approx(np.log(GROWTH_LIMIT) / np.log(rho), rel=1e-12)
-    st = pc.design_self_tuning(plant, **DESIGN, estimator=_filter(plant))
+    st = pc.design_self_tuning(plant, **DESIGN, estimator=study_filter(plant))
     for seed in (10, 11):
         rt = st.runtime()
-        res = pc.simulate(plant, rt, _reference(600, 2), noise=pc.NoiseSpec(std=0.01, seed=seed))
+        res = pc.simulate(plant, rt, square_references(600, 2), noise=pc.NoiseSpec(std=0.01, seed=seed))
         assert not np.any(res.redesign == 1)
         assert rt._cg is not None and rt._cg.estimate() is None  # past its horizon
 
 
 def test_bad_input_gets_clear_errors() -> None:
     plant = PLANT.with_matrices(E=[[0.0], [0.1], [0.05]])
-    rt = pc.design_self_tuning(plant, **DESIGN, estimator=_filter(plant)).runtime()
+    rt = pc.design_self_tuning(plant, **DESIGN, estimator=study_filter(plant)).runtime()
     with pytest.raises(pc.ShapeError, match=r"d_window is required: the design model has a disturbance input"):
         rt.step(None, np.zeros(2), np.zeros((DESIGN["horizon"] + 1, 2)))
     twice = pc.DiscreteSystem(A3, B3, np.vstack([C3[0], 2.0 * C3[0]]), dt=DT)
@@ -284,9 +273,9 @@ def test_the_closed_loop_output_error_model_is_the_loop_that_ran_and_learns_an_e
     # noise-free, a 50 % error in A on an unstable 2x2 plant: the open-loop models stop at the growth limit
     # (175 samples), the closed-loop one (I21) takes over and redesigns
     nominal, true = _pendula(), _pendula(2.25)
-    st = pc.design_self_tuning(nominal, **DESIGN, estimator=_filter(nominal))
+    st = pc.design_self_tuning(nominal, **DESIGN, estimator=study_filter(nominal))
     rt = st.runtime()
-    pc.simulate(true, rt, _reference(900, 2))
+    pc.simulate(true, rt, square_references(900, 2))
     made = [detail for _, code, detail in rt.log if code == 1]
     assert made and all(d.startswith("closed-loop output-error model") for d in made)
     assert len(rt._segments) >= 2  # the loop switched: the simulation must follow every law in force
@@ -317,9 +306,9 @@ def test_the_closed_loop_covariance_and_test_carry_the_noise_colouring() -> None
     # white-noise covariance s^2 (J'J)^-1 gives several times q: 70 for q = 16 over 40 draws of 400
     # samples), and the likelihood ratio (I24) has the mean sum(lambda_i) of its weights
     plant = _pendula()
-    est = _filter(plant)
+    est = study_filter(plant)
     st = pc.design_self_tuning(plant, **DESIGN, estimator=est)
-    r = _reference(700, 2)  # CLOE_SAMPLES_PER_PARAMETER x 16 = 640 samples
+    r = square_references(700, 2)  # CLOE_SAMPLES_PER_PARAMETER x 16 = 640 samples
     rt = st.runtime()
     # the law in force and the windows: a noisy nominal run, which does not redesign (without noise the
     # estimate's round-off, 1e-12, is significant against a covariance at its round-off floor)
@@ -361,10 +350,10 @@ def test_an_early_output_error_estimate_rescues_a_diverging_loop_through_the_cha
         return sys_.with_matrices(E=[[0.0], [0.0], [0.0], [0.1]])
 
     nominal, true = masses(1.0), masses(0.6)
-    st = pc.design_self_tuning(nominal, **DESIGN, estimator=_filter(nominal))
+    st = pc.design_self_tuning(nominal, **DESIGN, estimator=study_filter(nominal))
     assert loop_radius(st.initial, st.estimator, true.A, true.B, true.C) > 1.0
     rt = st.runtime()
-    r = _reference(400, 1)  # the reference moves at sample 50 - h = 40
+    r = square_references(400, 1)  # the reference moves at sample 50 - h = 40
     res = pc.simulate(true, rt, r, noise=pc.NoiseSpec(std=0.01, seed=20), on_divergence="flag")
     first = next(k for k, code, detail in rt.log if code == 1 and detail.startswith("output-error model"))
     assert first - 40 < MIN_SAMPLES_PER_PARAMETER * 8  # an early estimate

@@ -19,6 +19,7 @@ from typing import Any
 import control as ct
 import numpy as np
 import pytest
+from _helpers import square_references, study_filter
 from scipy import signal
 
 import previewctl as pc
@@ -35,18 +36,6 @@ PLANT = pc.DiscreteSystem(A3, B3, C3, dt=DT)
 #: one channel: poles 0.95 +- 0.2 j (lightly damped), a zero at -0.5
 SISO = pc.DiscreteSystem.from_control(ct.tf([0.1, 0.05], [1.0, -1.9, 0.9425], DT))
 DESIGN: dict[str, Any] = {"Q": 10.0, "R": 1.0, "horizon": 10}
-
-
-def _filter(system: pc.DiscreteSystem) -> Any:
-    return pc.design_kalman(system, W=1e-2, V=1e-4, G=system.B)
-
-
-def _reference(steps: int, p: int) -> np.ndarray:
-    r = np.zeros((steps, p))
-    r[:, 0] = np.resize(np.r_[np.zeros(50), np.ones(50)], steps)
-    if p > 1:
-        r[:, 1] = np.resize(np.r_[np.zeros(25), np.ones(50), np.zeros(25)], steps)
-    return r
 
 
 # -- the recursion: the second route is the tensor recursion of the first version -------------------------
@@ -119,7 +108,7 @@ def test_a_warm_started_fit_is_the_cold_fit() -> None:
 # -- the schedule ------------------------------------------------------------------------------------------
 def test_the_schedule_holds_until_the_stated_sample_count_and_not_on_an_unstable_loop() -> None:
     true = PLANT.with_matrices(A=A3 * np.array([[1.0, 1.2, 1.0], [1.25, 0.85, 1.0], [1.0, 1.0, 1.15]]))
-    st = pc.design_self_tuning(PLANT, **DESIGN, estimator=_filter(PLANT))
+    st = pc.design_self_tuning(PLANT, **DESIGN, estimator=study_filter(PLANT))
     anc = st.anchor
     assert isinstance(anc, IndexAnchor)
     u, y = _data(true, 400, 7)
@@ -177,10 +166,10 @@ def test_a_run_refits_on_the_schedule_and_still_learns(plant: str, monkeypatch: 
         nominal = SISO
         true = pc.DiscreteSystem.from_control(ct.tf([0.1, 0.05], [1.0, -1.8, 0.8725], DT))
         calls = _fits(monkeypatch, "oe_estimate")
-    st = pc.design_self_tuning(nominal, **DESIGN, estimator=_filter(nominal))
+    st = pc.design_self_tuning(nominal, **DESIGN, estimator=study_filter(nominal))
     rt = st.runtime()
     steps = 1500
-    r = _reference(steps, nominal.p)
+    r = square_references(steps, nominal.p)
     noise = pc.NoiseSpec(std=0.01, seed=11)
     res = pc.simulate(true, rt, r, noise=noise, on_divergence="flag")
     held = [k for k, code, detail in rt.log if "held" in detail]
@@ -196,7 +185,7 @@ def test_a_run_refits_on_the_schedule_and_still_learns(plant: str, monkeypatch: 
     for a, b in itertools.pairwise(described):
         assert b >= OE_SCHEDULE * a or a - moved_at < regular, (a, b)  # or a was an early fit
     # and it learns: the last third within 10 % of the oracle (the output-feedback design of the true plant)
-    oracle = pc.estimator.with_estimator(pc.design_preview(true, **DESIGN), _filter(true), integrate=st.integrate)
+    oracle = pc.estimator.with_estimator(pc.design_preview(true, **DESIGN), study_filter(true), integrate=st.integrate)
     ro = pc.simulate(true, oracle, r, start="positional", noise=noise, on_divergence="flag")
     tail = slice(steps - steps // 3, steps)
     iae = lambda run: float(np.abs(run.y[tail] - r[tail]).sum())  # noqa: E731

@@ -133,15 +133,6 @@ CLOE_SCHEDULE = 1.1
 #: section 6, *The refit schedule*)
 OE_SCHEDULE = 1.1
 
-#: the open-loop output-error model ((I12), and (I20) with several channels) is fitted again once the run has
-#: this many times the samples of its last fit that described the data, as the closed-loop one
-#: (:data:`CLOE_SCHEDULE`);
-#: sooner (at the next check) while there is no such fit, when the loop in force is not stable on it (a
-#: diverging loop: waiting is not the safe choice), and once the 20 samples per coefficient of a regular
-#: estimate are reached after an early one. Between its fits a check tests nothing (code 6, the log says
-#: so): the level of each test is unchanged (the ``j``-th of the run, item 2 of docs/adaptive.md section 6)
-OE_SCHEDULE = 1.1
-
 __all__ = ["CLOE_SCHEDULE", "EARLY_SAMPLES_PER_PARAMETER", "OE_SCHEDULE", "OutputSelfTuningController",
            "OutputSelfTuningRuntime", "design_output_self_tuning", "loop_radius", "step_peak"]
 
