@@ -106,6 +106,21 @@ def square(steps: int, period: int = 200) -> np.ndarray:
     return np.resize(np.r_[np.zeros(period // 2), np.ones(period // 2)], steps)
 
 
+def square_references(steps: int, p: int) -> np.ndarray:
+    """(steps, p) references: :func:`square` of period 100 on the first output; on a second, the same a
+    quarter period later."""
+    r = np.zeros((steps, p))
+    r[:, 0] = square(steps, 100)
+    if p > 1:
+        r[:, 1] = square(steps + 25, 100)[25:]
+    return r
+
+
+def study_filter(system: pc.DiscreteSystem, **kw: Any) -> Any:
+    """The output self-tuning study's Kalman filter of ``system`` (docs/output-self-tuning-study.md)."""
+    return pc.design_kalman(system, W=1e-2, V=1e-4, G=system.B, **kw)
+
+
 def iae(res: Any, r: np.ndarray, start: int = 0) -> float:
     """Sum of ``|y - r|`` on the first output from ``start``."""
     return float(np.abs(res.y[start:, 0] - r[start:]).sum())

@@ -34,21 +34,6 @@ def rel_diff(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.abs(a - b).max() / max(np.abs(b).max(), 1e-300))
 
 
-
-def study_filter(system: pc.DiscreteSystem) -> pc.KalmanEstimator:
-    """The output self-tuning study's Kalman filter of ``system`` (docs/output-self-tuning-study.md)."""
-    return pc.design_kalman(system, W=1e-2, V=1e-4, G=system.B)
-
-
-def square_references(steps: int, p: int) -> np.ndarray:
-    """``steps`` samples of a 0/1 square wave of period 100 on the first output; on a second, one a
-    quarter period later."""
-    r = np.zeros((steps, p))
-    r[:, 0] = np.resize(np.r_[np.zeros(50), np.ones(50)], steps)
-    if p > 1:
-        r[:, 1] = np.resize(np.r_[np.zeros(25), np.ones(50), np.zeros(25)], steps)
-    return r
-
 def parsed(path: Path) -> ast.Module:
     """``ast.parse`` of the file at ``path``, parsed once per process for its contents.
 

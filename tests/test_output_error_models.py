@@ -17,7 +17,7 @@ from typing import Any
 import control as ct
 import numpy as np
 import pytest
-from _estimation_plants import iae, runs_as_fixed, square
+from _estimation_plants import iae, runs_as_fixed, square, study_filter
 
 import previewctl as pc
 from previewctl.adaptive.io_estimation import GainEstimator, anchor
@@ -25,10 +25,6 @@ from previewctl.adaptive.output_error import oe_estimate
 
 SERVO = {"Q": 20.0, "R": 1.0, "horizon": 7}
 CHAIN = {"Q": 10.0, "R": 1.0, "horizon": 20}
-
-
-def _filter(system: pc.DiscreteSystem) -> Any:
-    return pc.design_kalman(system, W=1e-2, V=1e-4, G=system.B)
 
 
 def chain(k: float = 1.0) -> pc.DiscreteSystem:
@@ -48,7 +44,7 @@ def _sums_y(nominal: pc.DiscreteSystem, design: dict[str, Any], est: Any) -> Any
 def _fixed_loop(nominal: pc.DiscreteSystem, true: pc.DiscreteSystem, design: dict[str, Any], steps: int,
                 std: float, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """The measured ``y`` and applied ``u`` of the fixed output-feedback controller on ``true``."""
-    fixed = _sums_y(nominal, design, _filter(nominal))
+    fixed = _sums_y(nominal, design, study_filter(nominal))
     res = pc.simulate(true, fixed, square(steps), noise=pc.NoiseSpec(std=std, seed=seed), start="positional",
                       on_divergence="flag")  # a slowly unstable loop: its data are what the estimate sees
     return res.y_measured[:, 0], res.u[:, 0]
@@ -122,7 +118,7 @@ def test_the_output_error_estimate_is_consistent_in_closed_loop() -> None:
 @pytest.mark.parametrize(("nominal", "design"), [(pc.models.servomechanism(), SERVO), (chain(), CHAIN)])
 def test_on_the_nominal_servo_and_chain_it_is_the_fixed_controller(nominal: pc.DiscreteSystem,
                                                                    design: dict[str, Any]) -> None:
-    est = _filter(nominal)
+    est = study_filter(nominal)
     fixed = _sums_y(nominal, design, est)
     st = pc.design_self_tuning(nominal, **design, estimator=est)
     r = square(800)  # the 20-draw, 4000-sample measurement is the study's
@@ -139,9 +135,9 @@ def test_a_servo_mismatch_the_fixed_design_cannot_stabilize_is_learned(true: pc.
                                                                        route: str) -> None:
     # sensor gain x1.4 (C) and stiffness x0.6 (A): the fixed output-feedback design diverges on both
     servo = pc.models.servomechanism()
-    st = pc.design_self_tuning(servo, **SERVO, estimator=_filter(servo))
-    fixed = _sums_y(servo, SERVO, _filter(servo))
-    oracle = _sums_y(true, SERVO, _filter(true))
+    st = pc.design_self_tuning(servo, **SERVO, estimator=study_filter(servo))
+    fixed = _sums_y(servo, SERVO, study_filter(servo))
+    oracle = _sums_y(true, SERVO, study_filter(true))
     r = square(1200)
     noise = pc.NoiseSpec(std=0.01, seed=3)
     rf = pc.simulate(true, fixed, r, noise=noise, start="positional", on_divergence="flag")
@@ -155,8 +151,8 @@ def test_a_servo_mismatch_the_fixed_design_cannot_stabilize_is_learned(true: pc.
 
 def test_the_chains_springs_are_learned_from_the_output_error_model() -> None:
     true = chain(0.7)
-    st = pc.design_self_tuning(chain(), **CHAIN, estimator=_filter(chain()))
-    oracle = _sums_y(true, CHAIN, _filter(true))
+    st = pc.design_self_tuning(chain(), **CHAIN, estimator=study_filter(chain()))
+    oracle = _sums_y(true, CHAIN, study_filter(true))
     r = square(1200)
     noise = pc.NoiseSpec(std=0.01, seed=5)
     rt = st.runtime()
@@ -228,8 +224,8 @@ def test_the_servo_with_its_stiffness_at_0_6_is_rescued_in_every_draw(stiffness:
     # bound at about 265, five samples after the output-error model's 20 samples per parameter; the early
     # estimate (10 per parameter, the loop in force unstable on all its extremes) redesigns at 180
     servo, true = pc.models.servomechanism(), pc.models.servomechanism(stiffness=stiffness)
-    st = pc.design_self_tuning(servo, **SERVO, estimator=_filter(servo))
-    oracle = _sums_y(true, SERVO, _filter(true))
+    st = pc.design_self_tuning(servo, **SERVO, estimator=study_filter(servo))
+    oracle = _sums_y(true, SERVO, study_filter(true))
     r = square(800)
     noise = pc.NoiseSpec(std=0.01, seed=seed)
     rt = st.runtime()
@@ -246,7 +242,7 @@ def test_a_fit_that_does_not_describe_the_data_is_no_start_for_the_next() -> Non
     # as the start of the later fits, none of them returned an estimate after 250 and the loop diverged
     # near 720
     true = chain(0.7)
-    st = pc.design_self_tuning(chain(), **CHAIN, estimator=_filter(chain()))
+    st = pc.design_self_tuning(chain(), **CHAIN, estimator=study_filter(chain()))
     r = square(900)
     rt = st.runtime()
     rs = pc.simulate(true, rt, r, noise=pc.NoiseSpec(std=0.01, seed=1007), on_divergence="flag")

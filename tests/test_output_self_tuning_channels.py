@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from _helpers import square_references, study_filter
+from _estimation_plants import square_references, study_filter
 
 import previewctl as pc
 from previewctl.adaptive.io_estimation import (

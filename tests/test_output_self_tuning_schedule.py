@@ -19,7 +19,7 @@ from typing import Any
 import control as ct
 import numpy as np
 import pytest
-from _helpers import square_references, study_filter
+from _estimation_plants import square_references, study_filter
 from scipy import signal
 
 import previewctl as pc

@@ -16,7 +16,7 @@ from typing import Any
 import control as ct
 import numpy as np
 import pytest
-from _estimation_plants import iae, runs_as_fixed, square
+from _estimation_plants import iae, runs_as_fixed, square, study_filter
 
 import previewctl as pc
 from previewctl.adaptive.io_estimation import IVEstimator, anchor
@@ -26,10 +26,6 @@ DT = 0.1
 NOMINAL = pc.DiscreteSystem.from_control(ct.tf([1.0], [1.0, 0.8, 0.0], DT))
 GAIN07 = pc.DiscreteSystem.from_control(ct.tf([0.7], [1.0, 0.8, 0.0], DT))
 DESIGN = {"Q": 10.0, "R": 1.0, "horizon": 10}
-
-
-def _filter(system: pc.DiscreteSystem, **kw: Any) -> Any:
-    return pc.design_kalman(system, W=1e-2, V=1e-4, G=system.B, **kw)
 
 
 # -- the anchored coordinates (I6)-(I7) ------------------------------------------------------------
@@ -70,7 +66,7 @@ def test_a_realized_model_has_the_arx_impulse_response(system: pc.DiscreteSystem
 # -- the estimate (I3)-(I5): consistent under output noise in closed loop, least squares is not ------
 def _closed_loop_data(seed: int, steps: int, std: float) -> tuple[np.ndarray, np.ndarray, np.ndarray,
                                                                    np.ndarray]:
-    est = _filter(NOMINAL)
+    est = study_filter(NOMINAL)
     fixed = pc.design_preview(NOMINAL, **DESIGN, estimator=est)
     r = square(steps)
     res = pc.simulate(GAIN07, fixed, r, noise=pc.NoiseSpec(std=std, seed=seed), start="positional")
@@ -111,7 +107,7 @@ def test_iv_is_consistent_where_least_squares_is_biased_in_closed_loop() -> None
 # -- the runtime ----------------------------------------------------------------------------------
 @pytest.mark.parametrize(("form", "est_form"), [("integral", "current"), ("plain", "predictor")])
 def test_without_a_redesign_it_is_the_fixed_output_feedback_controller(form: str, est_form: str) -> None:
-    est = _filter(NOMINAL, form=est_form)
+    est = study_filter(NOMINAL, form=est_form)
     # the self-tuning runtime's error sum reads the measured y: the fixed controller that sums y, not the
     # default's filtered sum (docs/estimation.md section 5a)
     fixed = pc.estimator.with_estimator(pc.design_preview(NOMINAL, **DESIGN, form=form), est,
@@ -127,7 +123,7 @@ def test_without_a_redesign_it_is_the_fixed_output_feedback_controller(form: str
 
 
 def test_simulate_never_hands_it_the_state() -> None:
-    st = pc.design_self_tuning(NOMINAL, **DESIGN, estimator=_filter(NOMINAL))
+    st = pc.design_self_tuning(NOMINAL, **DESIGN, estimator=study_filter(NOMINAL))
     rt = st.runtime()
     seen = []
     step = rt.step
@@ -145,9 +141,9 @@ def test_simulate_never_hands_it_the_state() -> None:
 
 def test_it_learns_the_gain_a_transfer_function_puts_in_c() -> None:
     # the case: the state self-tuning controller never redesigns here (the gain is in C)
-    est = _filter(NOMINAL)
+    est = study_filter(NOMINAL)
     st = pc.design_self_tuning(NOMINAL, **DESIGN, estimator=est)
-    oracle = pc.design_preview(GAIN07, **DESIGN, estimator=_filter(GAIN07))
+    oracle = pc.design_preview(GAIN07, **DESIGN, estimator=study_filter(GAIN07))
     r = square(2000)
     noise = pc.NoiseSpec(std=0.01, seed=7)
     rs = pc.simulate(GAIN07, st, r, noise=noise)
@@ -180,7 +176,7 @@ def test_the_robust_stability_check_is_the_true_loops_radius(est_form: str) -> N
 
 
 def test_the_step_peak_is_the_simulated_peak() -> None:
-    est = _filter(NOMINAL)
+    est = study_filter(NOMINAL)
     ctrl = pc.design_preview(NOMINAL, **DESIGN)
     h1 = DESIGN["horizon"] + 1
     r = np.r_[np.zeros(h1), np.ones(300)]
@@ -190,7 +186,7 @@ def test_the_step_peak_is_the_simulated_peak() -> None:
 
 def test_a_redesign_needing_more_input_than_allowed_is_refused_and_recorded() -> None:
     weak = NOMINAL.with_matrices(B=0.5 * NOMINAL.B)  # needs about twice the input
-    st = pc.design_self_tuning(NOMINAL, **DESIGN, estimator=_filter(NOMINAL), max_input_ratio=1.0)
+    st = pc.design_self_tuning(NOMINAL, **DESIGN, estimator=study_filter(NOMINAL), max_input_ratio=1.0)
     res = pc.simulate(weak, st, square(600), noise=pc.NoiseSpec(std=0.01, seed=2))
     codes = set(np.unique(res.redesign).astype(int))
     assert 11 in codes and 1 not in codes
@@ -204,17 +200,17 @@ def test_bad_input_gets_clear_errors() -> None:
                                             r"model \(2, 1, 1\)"):
         pc.design_self_tuning(NOMINAL, **DESIGN, estimator=pc.design_kalman(servo, W=1e-4, V=1e-4))
     with pytest.raises(ValueError, match="estimator's model is not the design model"):
-        pc.design_self_tuning(NOMINAL, **DESIGN, estimator=_filter(GAIN07))
+        pc.design_self_tuning(NOMINAL, **DESIGN, estimator=study_filter(GAIN07))
     with pytest.raises(TypeError, match="estimator must be a KalmanEstimator"):
         pc.design_self_tuning(NOMINAL, **DESIGN, estimator="kalman")
     with pytest.raises(ValueError, match="significance must be a level"):
-        pc.design_self_tuning(NOMINAL, **DESIGN, estimator=_filter(NOMINAL), significance=None)
+        pc.design_self_tuning(NOMINAL, **DESIGN, estimator=study_filter(NOMINAL), significance=None)
     with pytest.raises(ValueError, match="max_input_ratio must be a number >= 1"):
-        pc.design_self_tuning(NOMINAL, **DESIGN, estimator=_filter(NOMINAL), max_input_ratio=0.5)
+        pc.design_self_tuning(NOMINAL, **DESIGN, estimator=study_filter(NOMINAL), max_input_ratio=0.5)
     with pytest.raises(ValueError, match="x0_hat is the Kalman filter's prior"):
         pc.design_self_tuning(NOMINAL, **DESIGN, x0_hat=[0.0, 0.0])
     with pytest.raises(ValueError, match="held_rows are for the state-measuring estimate"):
-        pc.design_self_tuning(NOMINAL, **DESIGN, estimator=_filter(NOMINAL), held_rows=[0])
+        pc.design_self_tuning(NOMINAL, **DESIGN, estimator=study_filter(NOMINAL), held_rows=[0])
     direct = NOMINAL.with_matrices(D=[[0.1]])  # a feedthrough stays refused (several channels are not)
     with pytest.raises(pc.ShapeError, match=r"strictly proper plant; the design model has a feedthrough D"):
         pc.design_self_tuning(direct, Q=1, R=1, horizon=3, form="plain",
@@ -223,7 +219,7 @@ def test_bad_input_gets_clear_errors() -> None:
     rt = pc.design_self_tuning(NOMINAL, **DESIGN).runtime()
     with pytest.raises(ValueError, match=r"x is None, but this controller reads the state.*estimator="):
         rt.step(None, np.zeros(1), np.ones((DESIGN["horizon"] + 1, 1)))
-    rt = pc.design_self_tuning(NOMINAL, **DESIGN, estimator=_filter(NOMINAL)).runtime()
+    rt = pc.design_self_tuning(NOMINAL, **DESIGN, estimator=study_filter(NOMINAL)).runtime()
     with pytest.raises(pc.ShapeError, match=r"y must have shape \(1,\)"):
         rt.step(None, np.zeros(2), np.ones((DESIGN["horizon"] + 1, 1)))
 
@@ -267,9 +263,9 @@ def test_a_non_minimum_phase_gain_error_is_learned() -> None:
     nmp = pc.DiscreteSystem.from_control(ct.tf([-1.0, 1.0], [1.0, 3.0, 2.0]), dt=DT)
     true = pc.DiscreteSystem.from_control(ct.tf([-0.6, 0.6], [1.0, 3.0, 2.0]), dt=DT)
     kw = {"Q": 10.0, "R": 1.0, "horizon": 20}
-    st = pc.design_self_tuning(nmp, **kw, estimator=_filter(nmp))
-    oracle = pc.design_preview(true, **kw, estimator=_filter(true))
-    fixed = pc.design_preview(nmp, **kw, estimator=_filter(nmp))
+    st = pc.design_self_tuning(nmp, **kw, estimator=study_filter(nmp))
+    oracle = pc.design_preview(true, **kw, estimator=study_filter(true))
+    fixed = pc.design_preview(nmp, **kw, estimator=study_filter(nmp))
     r = square(2000)
     noise = pc.NoiseSpec(std=0.01, seed=11)
     rs = pc.simulate(true, st, r, noise=noise)
@@ -279,9 +275,9 @@ def test_a_non_minimum_phase_gain_error_is_learned() -> None:
 
 
 def test_with_estimator_refuses_a_design_that_reads_y_through_its_own_filter() -> None:
-    st = pc.design_self_tuning(NOMINAL, **DESIGN, estimator=_filter(NOMINAL))
+    st = pc.design_self_tuning(NOMINAL, **DESIGN, estimator=study_filter(NOMINAL))
     with pytest.raises(TypeError, match="reads y through its own filter already"):
-        pc.estimator.with_estimator(st, _filter(NOMINAL))
+        pc.estimator.with_estimator(st, study_filter(NOMINAL))
 
 
 def test_a_campaign_self_tuning_design_with_an_estimator_tunes_from_outputs() -> None:
