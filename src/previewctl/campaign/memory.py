@@ -61,10 +61,8 @@ def tune_memory() -> bool:
 def _tune() -> bool:
     if not sys.platform.startswith("linux"):
         return False
-    for where in ("numpy._core.multiarray", "numpy.core.multiarray"):  # numpy 2, numpy 1
-        with contextlib.suppress(ImportError, AttributeError):
-            importlib.import_module(where)._set_madvise_hugepage(NUMPY_HUGEPAGES)
-            break
+    with contextlib.suppress(AttributeError):  # a numpy without the flag
+        _multiarray()._set_madvise_hugepage(NUMPY_HUGEPAGES)
     import ctypes
 
     try:
@@ -74,16 +72,20 @@ def _tune() -> bool:
     return all(mallopt(option, value) == 1 for option, value in MALLOC_SETTINGS.items())
 
 
+def _multiarray() -> Any:
+    """numpy's ``multiarray`` module, where its huge-page flag lives (numpy 2's path, else numpy 1's)."""
+    try:
+        return importlib.import_module("numpy._core.multiarray")
+    except ImportError:
+        return importlib.import_module("numpy.core.multiarray")
+
+
 def memory_tuned() -> dict[str, Any]:
     """What this process runs with: whether :func:`tune_memory` ran in it (``tuned``: ``None`` before,
     else whether the malloc settings took) and whether numpy asks for huge pages (``hugepages``: numpy's
     own flag, ``None`` where numpy has none). For ``client.run(memory_tuned)`` on a cluster's workers."""
-    hugepages = None
-    for where in ("numpy._core.multiarray", "numpy.core.multiarray"):
-        with contextlib.suppress(ImportError, AttributeError):
-            flag = importlib.import_module(where)._get_madvise_hugepage
-            hugepages = bool(flag())
-            break
+    flag = getattr(_multiarray(), "_get_madvise_hugepage", None)
+    hugepages = None if flag is None else bool(flag())
     return {"tuned": _TUNED[0] if _TUNED else None, "hugepages": hugepages}
 
 
